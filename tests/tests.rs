@@ -11,6 +11,7 @@ mod io_ply;
 mod mesh;
 mod normals;
 mod poisson;
+mod reconstruct;
 mod sample_render;
 mod toolkit;
 mod tsdf;

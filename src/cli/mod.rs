@@ -17,6 +17,7 @@ mod reconstruct;
 mod render;
 mod sample;
 mod solve;
+mod stages;
 mod subdivide;
 mod voronoi;
 

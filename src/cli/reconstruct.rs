@@ -3,7 +3,8 @@
 //! The default method is `poisson`: ingest into a job's octree → screened Poisson solve →
 //! dual marching cubes (`octosurf::ingest`, `octosurf::poisson`, `octosurf::dmc`), each stage
 //! resumable in the job directory (`--job`; without it a temporary job is used and removed).
-//! With no input it reconstructs a built-in synthetic sphere. The classic grid methods stay:
+//! With no input it reconstructs a built-in virtual scan of a genus-2 double torus.
+//! Every stage is measured into `JOB/stats.json` (see `stages`). The classic grid methods stay:
 //! Hoppe et al.'s signed distance and a partition of unity (`octosurf::implicit`),
 //! contoured by marching cubes, on a single input. This file only turns arguments into
 //! parameters.
@@ -20,6 +21,8 @@ use octosurf::memory;
 use octosurf::normals;
 use octosurf::poisson::{solve_job, PoissonParams};
 
+use super::stages::{set_stats_entry, StageMeter, StageStats};
+
 /// Reconstruction methods.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
 pub enum Method {
@@ -34,8 +37,8 @@ pub enum Method {
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Oriented point clouds (any point format with normals; Hoppe and PU take one). None: a
-    /// built-in synthetic sphere (`synthetic:sphere:100000`).
+    /// Point clouds (any point format; normals estimated when missing; Hoppe and PU take one
+    /// oriented cloud). None: a built-in virtual scan of a double torus.
     #[arg(value_name = "INPUT")]
     pub inputs: Vec<PathBuf>,
     /// Output mesh, by extension.
@@ -66,6 +69,10 @@ pub struct Args {
         help_heading = "Poisson"
     )]
     pub point_weight: f64,
+    /// Poisson: copy the job's `stats.json` (per-stage wall and CPU time, peak memory, counts,
+    /// options, version) here when done; useful without --job, whose temporary job is removed.
+    #[arg(long, value_name = "FILE", help_heading = "Poisson")]
+    pub stats: Option<PathBuf>,
     /// Poisson: write per-vertex normals from ∇χ.
     #[arg(long, help_heading = "Poisson")]
     pub vertex_normals: bool,
@@ -162,14 +169,56 @@ fn scans_cloud(conf: &Path, job: &Path, k: usize) -> anyhow::Result<PathBuf> {
     Ok(cloud)
 }
 
-/// Ingest → solve → extract in a job directory (given, or temporary and removed on success).
+/// The built-in default input: a virtual range scan of the genus-2 double torus (12 sensors,
+/// occluded parts unsampled, exact normals), written once into `JOB/input/`.
+fn builtin_scan(job: &Path) -> anyhow::Result<PathBuf> {
+    let path = job.join("input").join("virtual-scan.ply");
+    if path.is_file() {
+        return Ok(path);
+    }
+    let dir = job.join("input");
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let shape = octosurf::sample::Shape::standard("double-torus", 1.0)?;
+    let options = octosurf::sample::ScanOptions::default().with_total_rays(BUILTIN_RAYS);
+    let cloud = octosurf::sample::virtual_scan(shape.surface(), &options)?;
+    let schema = octosurf::core::PointSchema {
+        normal_type: Some(octosurf::core::ScalarType::F32),
+        ..octosurf::core::PointSchema::default()
+    };
+    let mut sink = octosurf::io::create_sink(&path, &schema, &WriteOptions::default())?;
+    sink.write_vertices(&cloud)?;
+    sink.finish()?;
+    octosurf::progress::note(&format!(
+        "octosurf: no input given: reconstructing a virtual scan of a double torus ({} points from {} sensors)",
+        cloud.len(),
+        options.views
+    ));
+    Ok(path)
+}
+
+/// Rays of the built-in virtual scan (about half of them hit the shape).
+const BUILTIN_RAYS: u64 = 200_000;
+
+/// What `stats.json`'s `"reconstruct"` entry records about the run.
+#[derive(serde::Serialize)]
+struct RunRecord<'a> {
+    version: &'static str,
+    inputs: Vec<String>,
+    depth: u8,
+    memory_budget: u64,
+    point_weight: f64,
+    normals: String,
+    vertex_normals: bool,
+    stages: &'a [StageStats],
+    wall_seconds: f64,
+    cpu_seconds: f64,
+    peak_anonymous_bytes: u64,
+}
+
+/// Ingest → solve → extract in a job directory (given, or temporary and removed on success),
+/// each stage measured into `JOB/stats.json` under `"reconstruct"`.
 fn run_poisson(args: &Args) -> anyhow::Result<ExitCode> {
     let builtin = args.inputs.is_empty() && args.scans.is_none();
-    let inputs = if builtin {
-        vec![PathBuf::from("synthetic:sphere:100000")]
-    } else {
-        args.inputs.clone()
-    };
     let memory = match &args.memory {
         Some(text) => memory::parse_size(text)?,
         None => memory::default_budget(),
@@ -186,21 +235,93 @@ fn run_poisson(args: &Args) -> anyhow::Result<ExitCode> {
         (None, Some(dir)) => dir.path().join("job"),
         (None, None) => anyhow::bail!("no job directory"),
     };
+    std::fs::create_dir_all(&job).with_context(|| format!("creating {}", job.display()))?;
+    let stage_bar = octosurf::progress::bar(3, "reconstruct");
+    let mut stages: Vec<StageStats> = Vec::new();
+    let record = |stages: &[StageStats]| -> anyhow::Result<()> {
+        let run = RunRecord {
+            version: env!("CARGO_PKG_VERSION"),
+            inputs: args
+                .inputs
+                .iter()
+                .map(|p| p.display().to_string())
+                .collect(),
+            depth,
+            memory_budget: memory,
+            point_weight: args.point_weight,
+            normals: format!("{:?}", args.input_normals.normals).to_lowercase(),
+            vertex_normals: args.vertex_normals,
+            stages,
+            wall_seconds: stages.iter().map(|s| s.wall_seconds).sum(),
+            cpu_seconds: stages.iter().map(|s| s.cpu_seconds).sum(),
+            peak_anonymous_bytes: stages
+                .iter()
+                .map(|s| s.peak_anonymous_bytes)
+                .max()
+                .unwrap_or(0),
+        };
+        set_stats_entry(&job, "reconstruct", serde_json::to_value(&run)?)
+    };
+
+    stage_bar.set_message("normals");
+    let meter = StageMeter::start("normals");
+    let inputs = match (&args.scans, builtin) {
+        (Some(conf), _) => vec![scans_cloud(conf, &job, args.input_normals.normals_k)?],
+        (None, true) => vec![builtin_scan(&job)?],
+        (None, false) => args
+            .input_normals
+            .prepare(&args.inputs, &job, memory, false)?,
+    };
+    stages.push(meter.finish(false, serde_json::json!({ "inputs": inputs.len() })));
+
+    stage_bar.set_message("ingest");
+    let meter = StageMeter::start("ingest");
     let params = IngestParams {
         depth,
         memory,
         force: false,
     };
-    let inputs = match &args.scans {
-        Some(conf) => vec![scans_cloud(conf, &job, args.input_normals.normals_k)?],
-        None => args.input_normals.prepare(&inputs, &job, memory, false)?,
+    let outcome = ingest::ingest(&job, &FileInputs::new(inputs), &params, &Control::default())?;
+    let counts = match &outcome {
+        ingest::Outcome::Built(report) => serde_json::json!({
+            "points": report.points_kept,
+            "dropped": report.dropped_bad_positions + report.dropped_bad_normals,
+            "nodes_per_level": report.nodes_per_level,
+        }),
+        ingest::Outcome::AlreadyDone => serde_json::json!({}),
     };
-    ingest::ingest(&job, &FileInputs::new(inputs), &params, &Control::default())?;
+    stages.push(meter.finish(outcome == ingest::Outcome::AlreadyDone, counts));
+    record(&stages)?;
+    stage_bar.inc(1);
+
+    stage_bar.set_message("solve");
+    let meter = StageMeter::start("solve");
     let solve = PoissonParams {
         point_weight: args.point_weight,
         ..PoissonParams::default()
     };
-    solve_job(&job, &solve, Some(memory), |_, _| {})?;
+    let level_bar = octosurf::progress::bar(u64::from(depth) + 1, "solve");
+    let mut levels = Vec::new();
+    let mut resumed = 0u32;
+    let solution = solve_job(&job, &solve, Some(memory), |report, restored| {
+        resumed += u32::from(restored);
+        level_bar.set_position(u64::from(report.depth) + 1);
+        level_bar.set_message(format!("level {} ({} nodes)", report.depth, report.nodes));
+        levels.push(report.clone());
+    })?;
+    level_bar.finish_and_clear();
+    let counts = serde_json::json!({
+        "levels": levels,
+        "levels_resumed": resumed,
+        "iso_value": solution.iso_value(),
+    });
+    drop(solution);
+    stages.push(meter.finish(resumed as usize == levels.len(), counts));
+    record(&stages)?;
+    stage_bar.inc(1);
+
+    stage_bar.set_message("extract");
+    let meter = StageMeter::start("extract");
     let mesh = super::extract::extract_job(
         &job,
         3,
@@ -211,13 +332,24 @@ fn run_poisson(args: &Args) -> anyhow::Result<ExitCode> {
     )?;
     write_mesh(&args.output, &mesh, &WriteOptions { ascii: args.ascii })
         .with_context(|| format!("writing {}", args.output.display()))?;
-    if octosurf::progress::enabled() {
-        eprintln!(
-            "{} vertices, {} triangles to {}",
-            mesh.vertex_count(),
-            mesh.face_count(),
-            args.output.display()
-        );
+    let counts = serde_json::json!({
+        "vertices": mesh.vertex_count(),
+        "triangles": mesh.face_count(),
+    });
+    stages.push(meter.finish(false, counts));
+    record(&stages)?;
+    stage_bar.finish_and_clear();
+    if let Some(path) = &args.stats {
+        let from = job.join("stats.json");
+        std::fs::copy(&from, path)
+            .with_context(|| format!("copying {} to {}", from.display(), path.display()))?;
     }
+    let total: f64 = stages.iter().map(|s| s.wall_seconds).sum();
+    octosurf::progress::note(&format!(
+        "octosurf: {} vertices, {} triangles to {} in {total:.2} s",
+        mesh.vertex_count(),
+        mesh.face_count(),
+        args.output.display()
+    ));
     Ok(ExitCode::SUCCESS)
 }

@@ -9,7 +9,7 @@ use anyhow::Context;
 
 use octosurf::core::{PointSchema, ScalarType};
 use octosurf::io::{self, WriteOptions};
-use octosurf::sample::{self, MeshSampler, Noise, PointSampler, SampleOptions, Shape};
+use octosurf::sample::{self, MeshSampler, Noise, PointSampler, SampleOptions, ScanOptions, Shape};
 
 /// The analytic shapes (see `octosurf::sample::Shape::standard`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -88,6 +88,11 @@ pub struct Args {
         help_heading = "Noise"
     )]
     pub outliers: f64,
+    /// Instead of area-uniform samples, a virtual range scan from this many sensors around the
+    /// shape (sphere-traced rays, occluded parts unsampled, --noise along the rays); --count is
+    /// then the number of rays, so fewer points come out. Analytic shapes only.
+    #[arg(long, value_name = "K", conflicts_with = "mesh", help_heading = "Scan")]
+    pub scan_views: Option<usize>,
     /// Store positions as doubles (default: floats). Normals are always floats.
     #[arg(long, help_heading = "Output")]
     pub f64: bool,
@@ -97,6 +102,10 @@ pub struct Args {
 }
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
+    if let (Some(views), Some(name)) = (args.scan_views, args.shape) {
+        let shape = Shape::standard(name.library_name(), args.scale)?;
+        return write_scan(args, &shape, views);
+    }
     let mesh = match &args.mesh {
         Some(path) => Some((
             path,
@@ -133,15 +142,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         },
     };
     options.noise.validate()?;
-    let schema = PointSchema {
-        position_type: if args.f64 {
-            ScalarType::F64
-        } else {
-            ScalarType::F32
-        },
-        normal_type: Some(ScalarType::F32),
-        ..PointSchema::default()
-    };
+    let schema = output_schema(args);
     let write_options = WriteOptions { ascii: args.ascii };
     let mut sink = io::create_sink(&args.output, &schema, &write_options)?;
     let bar = octosurf::progress::bar(args.count, "sampling");
@@ -154,5 +155,50 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         .with_context(|| format!("finishing {}", args.output.display()))?;
     bar.finish_and_clear();
     eprintln!("wrote {} ({written} points)", args.output.display());
+    Ok(ExitCode::SUCCESS)
+}
+
+fn output_schema(args: &Args) -> PointSchema {
+    PointSchema {
+        position_type: if args.f64 {
+            ScalarType::F64
+        } else {
+            ScalarType::F32
+        },
+        normal_type: Some(ScalarType::F32),
+        ..PointSchema::default()
+    }
+}
+
+/// `--scan-views K`: a virtual scan of the analytic shape written in one go.
+fn write_scan(args: &Args, shape: &Shape, views: usize) -> anyhow::Result<ExitCode> {
+    let diagonal = shape.surface().bounds().diagonal();
+    if args.normal_noise != 0.0 || args.outliers != 0.0 {
+        anyhow::bail!("--scan-views takes --noise only (range noise along the rays)");
+    }
+    let options = ScanOptions {
+        views,
+        range_sigma: if args.absolute_noise {
+            args.noise
+        } else {
+            args.noise * diagonal
+        },
+        seed: args.seed,
+        ..ScanOptions::default()
+    }
+    .with_total_rays(args.count);
+    let cloud = sample::virtual_scan(shape.surface(), &options)?;
+    let write_options = WriteOptions { ascii: args.ascii };
+    let mut sink = io::create_sink(&args.output, &output_schema(args), &write_options)?;
+    sink.write_vertices(&cloud)
+        .with_context(|| format!("writing {}", args.output.display()))?;
+    sink.finish()
+        .with_context(|| format!("finishing {}", args.output.display()))?;
+    eprintln!(
+        "wrote {} ({} points from {views} views of {} rays)",
+        args.output.display(),
+        cloud.len(),
+        options.rays * options.rays
+    );
     Ok(ExitCode::SUCCESS)
 }

@@ -324,6 +324,7 @@ fn refuse_foreign_folder(dir: &Path) -> Result<()> {
         "octree",
         "stats.json",
         "normals",
+        "input",
     ];
     let entries = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
     for entry in entries {

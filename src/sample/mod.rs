@@ -6,12 +6,15 @@
 //! that later stages can measure a reconstruction against the true surface. This module does
 //! no file I/O: `octosurf sample` streams the chunks into an `io::MeshSink`.
 //!
-//! Entry points: `Shape::standard`, `MeshSampler::new`, `stream_samples`, `sample_points`.
+//! `scan` makes virtual range scans (sphere-traced rays from sensors around a shape).
+//!
+//! Entry points: `Shape::standard`, `virtual_scan`, `MeshSampler::new`, `stream_samples`, `sample_points`.
 
 mod double_torus;
 mod mesh;
 mod noise;
 mod rng;
+mod scan;
 mod shapes;
 mod stream;
 
@@ -19,5 +22,6 @@ pub use double_torus::DoubleTorus;
 pub use mesh::MeshSampler;
 pub use noise::Noise;
 pub use rng::Rng;
+pub use scan::{sensor_positions, virtual_scan, ScanOptions};
 pub use shapes::{Cuboid, PointSampler, Shape, Sphere, Surface, Torus, SHAPE_NAMES};
 pub use stream::{sample_chunk, sample_points, stream_samples, SampleOptions, SAMPLE_CHUNK};

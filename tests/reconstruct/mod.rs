@@ -1,0 +1,157 @@
+//! `octosurf reconstruct` end to end: the built-in default input gives a closed genus-2 mesh
+//! near the true surface, every stage is measured in `stats.json`, a run killed at any moment
+//! and started again writes the same bytes as an uninterrupted one, and a failed run leaves an
+//! existing output alone.
+
+use std::path::Path;
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use octosurf::mesh::check;
+use octosurf::octree::store::OctreeStore;
+use octosurf::sample::Shape;
+
+fn reconstruct(job: &Path, out: &Path, extra: &[&str]) -> Command {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_octosurf"));
+    cmd.arg("--quiet")
+        .arg("reconstruct")
+        .arg("-o")
+        .arg(out)
+        .arg("--job")
+        .arg(job)
+        .args(["--depth", "6"])
+        .args(extra);
+    cmd
+}
+
+fn succeed(cmd: &mut Command) {
+    let out = cmd.output().expect("octosurf runs");
+    assert!(
+        out.status.success(),
+        "{cmd:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+#[test]
+fn the_builtin_scan_gives_a_closed_genus_2_mesh_near_the_true_surface() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let job = dir.path().join("job");
+    let out = dir.path().join("dt.ply");
+    succeed(&mut reconstruct(&job, &out, &[]));
+    let mesh = octosurf::io::read_mesh(&out).expect("read the output");
+    let report = check(&mesh);
+    assert!(report.watertight && report.oriented, "{report:?}");
+    assert_eq!(report.components, 1, "{report:?}");
+    assert_eq!(report.genus, Some(2), "{report:?}");
+    assert!(
+        report.volume.unwrap_or(0.0) > 0.0,
+        "outward orientation: {report:?}"
+    );
+    // Distances to the exact surface, in finest cells.
+    let store = OctreeStore::open(&job.join("octree")).expect("store");
+    let cell = store.header().scale / f64::from(1u32 << store.depth());
+    let shape = Shape::standard("double-torus", 1.0).expect("shape");
+    let distances: Vec<f64> = mesh
+        .vertices
+        .positions
+        .iter()
+        .map(|p| shape.signed_distance(*p).abs() / cell)
+        .collect();
+    let mean = distances.iter().sum::<f64>() / distances.len() as f64;
+    let max = distances.iter().copied().fold(0.0, f64::max);
+    eprintln!("depth 6: mean {mean:.4} and max {max:.4} finest cells from the true surface");
+    assert!(mean < 0.05 && max < 0.25, "mean {mean}, max {max} cells");
+}
+
+#[test]
+fn stats_record_every_stage_and_can_be_copied_out_of_a_temporary_job() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("dt.ply");
+    let stats = dir.path().join("stats.json");
+    let status = Command::new(env!("CARGO_BIN_EXE_octosurf"))
+        .args(["--quiet", "reconstruct", "--depth", "5", "-o"])
+        .arg(&out)
+        .arg("--stats")
+        .arg(&stats)
+        .output()
+        .expect("runs");
+    assert!(status.status.success(), "{status:?}");
+    let all: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&stats).expect("stats copied")).expect("json");
+    let run = &all["reconstruct"];
+    assert_eq!(run["version"], env!("CARGO_PKG_VERSION"));
+    assert_eq!(run["depth"], 5);
+    let names: Vec<&str> = run["stages"]
+        .as_array()
+        .expect("stages")
+        .iter()
+        .map(|s| s["name"].as_str().expect("name"))
+        .collect();
+    assert_eq!(names, ["normals", "ingest", "solve", "extract"]);
+    for stage in run["stages"].as_array().expect("stages") {
+        assert!(stage["wall_seconds"].as_f64().expect("wall") >= 0.0);
+        assert!(stage["cpu_seconds"].as_f64().expect("cpu") >= 0.0);
+        assert!(stage["peak_anonymous_bytes"].as_u64().expect("peak") > 0);
+    }
+    let mesh = octosurf::io::read_mesh(&out).expect("output");
+    let extract = &run["stages"][3]["counts"];
+    assert_eq!(extract["triangles"], mesh.faces.len());
+    assert_eq!(extract["vertices"], mesh.vertices.positions.len());
+    let levels = run["stages"][2]["counts"]["levels"]
+        .as_array()
+        .expect("levels");
+    assert_eq!(levels.len(), 6);
+    assert!(all["ingest"]["points_kept"].as_u64().expect("points") > 1000);
+}
+
+#[test]
+fn killed_at_any_moment_then_rerun_gives_the_bytes_of_an_uninterrupted_run() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let whole_out = dir.path().join("whole.ply");
+    let started = Instant::now();
+    succeed(&mut reconstruct(&dir.path().join("whole"), &whole_out, &[]));
+    let full_run = started.elapsed();
+    let job = dir.path().join("killed");
+    let out = dir.path().join("killed.ply");
+    // Kills spread over the whole run, so they land in every stage.
+    for fraction in [0.05, 0.2, 0.35, 0.5, 0.65, 0.8, 0.95] {
+        let mut child = reconstruct(&job, &out, &[]).spawn().expect("spawn");
+        std::thread::sleep(full_run.mul_f64(fraction));
+        let _ = child.kill(); // SIGKILL
+        let _ = child.wait();
+        if out.exists() {
+            // Only ever the complete output, renamed into place at the very end.
+            assert_eq!(
+                std::fs::read(&out).expect("read"),
+                std::fs::read(&whole_out).expect("read")
+            );
+        }
+    }
+    std::thread::sleep(Duration::from_millis(10));
+    succeed(&mut reconstruct(&job, &out, &[]));
+    assert!(
+        std::fs::read(&out).expect("read") == std::fs::read(&whole_out).expect("read"),
+        "a resumed reconstruction differs from an uninterrupted one"
+    );
+}
+
+#[test]
+fn a_failing_run_leaves_an_existing_output_alone() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("keep.ply");
+    std::fs::write(&out, b"precious").expect("write");
+    let bad = dir.path().join("bad.xyz");
+    std::fs::write(&bad, "0 0 0 0 0 1\n1 1 oops 0 0 1\n").expect("write");
+    let result = Command::new(env!("CARGO_BIN_EXE_octosurf"))
+        .args(["--quiet", "reconstruct"])
+        .arg(&bad)
+        .arg("-o")
+        .arg(&out)
+        .output()
+        .expect("runs");
+    assert!(!result.status.success());
+    let message = String::from_utf8_lossy(&result.stderr);
+    assert!(message.contains("bad.xyz"), "{message}");
+    assert_eq!(std::fs::read(&out).expect("read"), b"precious");
+}
