@@ -1,5 +1,5 @@
-//! `octosurf check MESH [--json]`: reads a mesh whole and prints `mesh::check`'s report,
-//! as text or as one JSON object.
+//! `octosurf check MESH [--json] [--self-intersections]`: reads a mesh whole and prints
+//! `mesh::check`'s report (and `mesh::self_intersections`'), as text or as one JSON object.
 //!
 //! The exit code is 0 whatever the report says; only a file that cannot be read is an error.
 //! This file only formats; the checks are the library's (`octosurf::mesh::check`).
@@ -11,7 +11,7 @@ use std::process::ExitCode;
 use anyhow::Context;
 use serde::Serialize;
 
-use octosurf::mesh::{self, MeshReport};
+use octosurf::mesh::{self, IntersectionReport, MeshReport};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -20,6 +20,9 @@ pub struct Args {
     /// Print one JSON object instead of text.
     #[arg(long)]
     pub json: bool,
+    /// Also look for faces that cross or touch each other (exact predicates; slower).
+    #[arg(long)]
+    pub self_intersections: bool,
 }
 
 #[derive(Serialize)]
@@ -27,22 +30,34 @@ struct Output<'a> {
     file: String,
     #[serde(flatten)]
     report: &'a MeshReport,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    self_intersections: Option<IntersectionReport>,
 }
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let poly = octosurf::io::read_mesh(&args.mesh)
         .with_context(|| format!("reading {}", args.mesh.display()))?;
     let report = mesh::check(&poly);
+    let crossings = args
+        .self_intersections
+        .then(|| mesh::self_intersections(&poly));
     let mut out = std::io::stdout().lock();
     if args.json {
         let output = Output {
             file: args.mesh.display().to_string(),
             report: &report,
+            self_intersections: crossings,
         };
         serde_json::to_writer_pretty(&mut out, &output)?;
         writeln!(out)?;
     } else {
         write_text(&mut out, &args.mesh.display().to_string(), &report)?;
+        if let Some(c) = &crossings {
+            writeln!(out, "self-intersecting face pairs: {}", c.pairs)?;
+            for (a, b) in &c.examples {
+                writeln!(out, "  faces {a} and {b}")?;
+            }
+        }
     }
     out.flush()?;
     Ok(ExitCode::SUCCESS)

@@ -9,13 +9,15 @@
 //!   `split_face`, `validate`, `to_poly`;
 //! - `builder`: non-manifold detection and splitting ([`NonManifold`], [`BuildReport`]);
 //! - `checks`: [`check`] and [`MeshReport`], on any soup, without halfedges;
-//! - `normals`, `measures`: face and vertex normals, area, volume.
+//! - `normals`, `measures`: face and vertex normals, area, volume;
+//! - `intersect`: [`self_intersections`] with exact predicates.
 
 mod builder;
 mod checks;
 mod corners;
 mod halfedge;
 mod ids;
+mod intersect;
 mod measures;
 mod normals;
 
@@ -23,6 +25,7 @@ pub use builder::{BuildReport, NonManifold};
 pub use checks::{check, ComponentReport, MeshReport, MAX_COMPONENT_DETAILS};
 pub use halfedge::{Circulator, HalfedgeMesh};
 pub use ids::{EdgeId, FaceId, HalfedgeId, VertexId};
+pub use intersect::{self_intersections, IntersectionReport};
 pub use measures::{mesh_area, mesh_volume, signed_volume, surface_area};
 pub use normals::NormalWeighting;
 pub use normals::{face_normal, face_normals, newell_vector, vertex_normals, vertex_normals_of};
