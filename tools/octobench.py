@@ -134,13 +134,14 @@ def rss_anon_kib(pid):
     return None
 
 
-def run_measured(command, log_path=None, env=None, preexec=None, poll=0.05):
+def run_measured(command, log_path=None, env=None, preexec=None, poll=0.05, on_sample=None):
     """Runs `command` (a list) to completion, measuring it.
 
     Returns a dict: `rc`, `wall` (s), `cpu` (user + system s of the process and the
     children it waited for), `max_rss_kib` (ru_maxrss: peak resident set, file-backed
     pages included), `peak_anon_kib` (the largest RssAnon seen, sampled every `poll` s).
-    Output goes to `log_path` (or is discarded)."""
+    Output goes to `log_path` (or is discarded). `preexec` runs in the child before exec
+    (e.g. to join a cgroup); `on_sample` is called at every poll while the command runs."""
     out = open(log_path, "wb") if log_path else subprocess.DEVNULL
     start = time.perf_counter()
     proc = subprocess.Popen(command, stdout=out, stderr=subprocess.STDOUT, env=env,
@@ -153,6 +154,8 @@ def run_measured(command, log_path=None, env=None, preexec=None, poll=0.05):
             kib = rss_anon_kib(proc.pid)
             if kib is not None:
                 peak[0] = max(peak[0], kib)
+            if on_sample is not None:
+                on_sample()
             stop.wait(poll)
 
     sampler = threading.Thread(target=sample, daemon=True)
