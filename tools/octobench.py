@@ -122,6 +122,23 @@ def log(message):
 # --------------------------------------------------------------------------- measuring
 
 
+def tree_rss_anon_kib(pid):
+    """RssAnon in KiB summed over a live process and its descendants (so that wrappers such
+    as `xvfb-run` are measured by what they run), or None when the process is gone."""
+    own = rss_anon_kib(pid)
+    if own is None:
+        return None
+    total = own
+    try:
+        with open(f"/proc/{pid}/task/{pid}/children") as f:
+            children = [int(c) for c in f.read().split()]
+    except OSError:
+        children = []
+    for child in children:
+        total += tree_rss_anon_kib(child) or 0
+    return total
+
+
 def rss_anon_kib(pid):
     """RssAnon of a live process in KiB, or None when it is gone."""
     try:
@@ -139,7 +156,8 @@ def run_measured(command, log_path=None, env=None, preexec=None, poll=0.05, on_s
 
     Returns a dict: `rc`, `wall` (s), `cpu` (user + system s of the process and the
     children it waited for), `max_rss_kib` (ru_maxrss: peak resident set, file-backed
-    pages included), `peak_anon_kib` (the largest RssAnon seen, sampled every `poll` s).
+    pages included, of the largest process in the tree), `peak_anon_kib` (the largest
+    RssAnon of the process tree seen, sampled every `poll` s).
     Output goes to `log_path` (or is discarded). `preexec` runs in the child before exec
     (e.g. to join a cgroup); `on_sample` is called at every poll while the command runs."""
     out = open(log_path, "wb") if log_path else subprocess.DEVNULL
@@ -151,7 +169,7 @@ def run_measured(command, log_path=None, env=None, preexec=None, poll=0.05, on_s
 
     def sample():
         while not stop.is_set():
-            kib = rss_anon_kib(proc.pid)
+            kib = tree_rss_anon_kib(proc.pid)
             if kib is not None:
                 peak[0] = max(peak[0], kib)
             if on_sample is not None:
