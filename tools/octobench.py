@@ -85,9 +85,7 @@ def ensure_libusb():
 def open3d_or_none():
     """Imports Open3D, installing it (and libusb) on first use; None when that fails."""
     ensure_libusb()
-    try:
-        import open3d  # noqa: F401
-    except ImportError:
+    if not importable("open3d"):
         log(f"installing open3d=={OPEN3D_VERSION} into {VENV}")
         done = subprocess.run([venv_python(), "-m", "pip", "install", "-q",
                                f"open3d=={OPEN3D_VERSION}"])
