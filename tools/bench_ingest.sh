@@ -1,39 +1,59 @@
 #!/usr/bin/env bash
-# Ingest scaling run: `octosurf ingest synthetic:sphere:N` (a generated cloud with normals, no
-# file reading) at several sizes, from scratch each time, printing a table and optionally CSV.
+# Ingest scaling run at several sizes, from scratch each time, printing a table and
+# optionally CSV. Two sources:
+#   SOURCE=ply (default)   a binary little-endian PLY with float normals, written first by
+#                          `octosurf sample sphere -n N` into the work folder and read once
+#                          (`cat > /dev/null`) so the ingest starts from a warm page cache;
+#   SOURCE=synthetic       `synthetic:sphere:N`, generated in memory (no file parsing).
 #
 #   tools/bench_ingest.sh [SIZES...]            default sizes: 1000000 10000000
-#   DEPTH=10 MEMORY=6G CSV=out.csv tools/bench_ingest.sh 1000000 50000000
+#   DEPTH=8 MEMORY=3G SYNC=0 CSV=out.csv tools/bench_ingest.sh 1000000 50000000
 #
-# Needs a release build (CARGO_TARGET_DIR honoured). Columns: points, wall s, CPU s,
-# M points/s (wall), peak RssAnon (sampled), VmHWM, levels' nodes at the finest depth.
+# SYNC=0 passes --no-sync (no fsync of the finished store). Needs a release build
+# (CARGO_TARGET_DIR honoured); TMPDIR picks the work folder (a 50M-point PLY is 1.2 GB, the
+# job as much again; both are removed after each size). Columns: points, wall s, CPU s,
+# M points/s (wall), M points/s per CPU second, peak RssAnon (sampled), VmHWM, runs, nodes
+# at the finest depth. Note the machine's load average with the figures: wall times on a
+# shared machine stretch with it, CPU seconds much less.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 target="${CARGO_TARGET_DIR:-target}"
 bin="$target/release/octosurf"
 [ -x "$bin" ] || { echo "build first: cargo build --release" >&2; exit 1; }
 depth="${DEPTH:-10}"
-memory_arg=()
-[ -n "${MEMORY:-}" ] && memory_arg=(--memory "$MEMORY")
+source_kind="${SOURCE:-ply}"
+extra=()
+[ -n "${MEMORY:-}" ] && extra+=(--memory "$MEMORY")
+[ "${SYNC:-1}" = 0 ] && extra+=(--no-sync)
 sizes=("$@")
 [ ${#sizes[@]} -gt 0 ] || sizes=(1000000 10000000)
 work="$(mktemp -d "${TMPDIR:-/tmp}/bench-ingest.XXXXXX")"
 trap 'rm -rf "$work"' EXIT
-printf '%12s %8s %8s %10s %10s %10s %12s\n' points wall_s cpu_s Mpts_per_s peak_anon vm_hwm finest_nodes
-[ -n "${CSV:-}" ] && echo "points,depth,wall_s,cpu_s,mpts_per_s,peak_rss_anon,vm_hwm,finest_nodes" > "$CSV"
+echo "# source $source_kind, depth $depth, ${extra[*]:-default budget}, load average: $(cut -d' ' -f1-3 /proc/loadavg)"
+printf '%12s %8s %8s %10s %10s %10s %10s %6s %12s\n' points wall_s cpu_s Mpts_per_s Mpts_cpu_s peak_anon vm_hwm runs finest_nodes
+[ -n "${CSV:-}" ] && echo "points,source,depth,wall_s,cpu_s,mpts_per_s,peak_rss_anon,vm_hwm,runs,finest_nodes" > "$CSV"
 for n in "${sizes[@]}"; do
   job="$work/job-$n"
-  "$bin" ingest "synthetic:sphere:$n" --job "$job" --depth "$depth" "${memory_arg[@]}" --quiet 2>/dev/null
-  python3 - "$job/stats.json" "$n" "$depth" "${CSV:-}" <<'PY'
+  if [ "$source_kind" = ply ]; then
+    input="$work/sphere-$n.ply"
+    "$bin" sample sphere -n "$n" -o "$input" > /dev/null
+    cat "$input" > /dev/null
+  else
+    input="synthetic:sphere:$n"
+  fi
+  "$bin" ingest "$input" --job "$job" --depth "$depth" --normals keep "${extra[@]}" --quiet 2>/dev/null
+  python3 - "$job/stats.json" "$n" "$source_kind" "$depth" "${CSV:-}" <<'PY'
 import json, sys
 s = json.load(open(sys.argv[1]))["ingest"]
-n, depth, csv = int(sys.argv[2]), sys.argv[3], sys.argv[4]
+n, kind, depth, csv = int(sys.argv[2]), sys.argv[3], sys.argv[4], sys.argv[5]
 rate = n / s["wall_seconds"] / 1e6
+cpu_rate = n / s["cpu_seconds"] / 1e6
 mib = lambda b: f"{b / 2**20:.1f}M"
-print(f'{n:12d} {s["wall_seconds"]:8.2f} {s["cpu_seconds"]:8.2f} {rate:10.2f} {mib(s["peak_rss_anon"]):>10} {mib(s["vm_hwm"]):>10} {s["nodes_per_level"][-1]:12d}')
+print(f'{n:12d} {s["wall_seconds"]:8.2f} {s["cpu_seconds"]:8.2f} {rate:10.2f} {cpu_rate:10.2f} {mib(s["peak_rss_anon"]):>10} {mib(s["vm_hwm"]):>10} {s["runs"]:6d} {s["nodes_per_level"][-1]:12d}')
 if csv:
     with open(csv, "a") as f:
-        f.write(f'{n},{depth},{s["wall_seconds"]},{s["cpu_seconds"]},{rate},{s["peak_rss_anon"]},{s["vm_hwm"]},{s["nodes_per_level"][-1]}\n')
+        f.write(f'{n},{kind},{depth},{s["wall_seconds"]},{s["cpu_seconds"]},{rate},{s["peak_rss_anon"]},{s["vm_hwm"]},{s["runs"]},{s["nodes_per_level"][-1]}\n')
 PY
   rm -rf "$job"
+  [ "$source_kind" = ply ] && rm -f "$input"
 done

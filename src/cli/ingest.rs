@@ -84,6 +84,10 @@ pub struct Args {
     /// Memory budget, e.g. 512M or 4G (default: a quarter of RAM).
     #[arg(long, value_name = "SIZE", help_heading = "Resources")]
     pub memory: Option<String>,
+    /// Do not fsync the finished store before publishing it: faster on a slow disk, still
+    /// safe against a kill, but a power loss may leave a store that looks complete and is not.
+    #[arg(long, help_heading = "Resources")]
+    pub no_sync: bool,
     #[command(flatten)]
     pub normals: NormalsArgs,
 }
@@ -102,7 +106,11 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         .normals
         .prepare(&args.inputs, &args.job, memory, args.force)?;
     let inputs = FileInputs::new(paths);
-    match ingest::ingest(&args.job, &inputs, &params, &Control::default())? {
+    let control = Control {
+        skip_sync: args.no_sync,
+        ..Control::default()
+    };
+    match ingest::ingest(&args.job, &inputs, &params, &control)? {
         Outcome::AlreadyDone => {
             eprintln!(
                 "octosurf: {} is already ingested with these inputs and options; nothing to do",

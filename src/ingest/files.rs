@@ -2,8 +2,10 @@
 //! temporary name and renamed into place, record readers over sorted run files.
 //!
 //! These files are scratch or parts of a store still being assembled in `octree.partial/`;
-//! they are not synced (a killed process leaves them in the page cache, which is all a
-//! resumed run needs; after a power loss, rerun with `--force`).
+//! they are not synced as they are written (a killed process leaves them in the page cache,
+//! which is all a resumed run needs; after a power loss, rerun with `--force`). The finished
+//! store is synced once, file by file and then its folder, before it is renamed into place
+//! (`sync_folder`, `sync_dir`).
 
 use std::fs::{File, OpenOptions};
 use std::io::{BufWriter, Read, Seek, SeekFrom, Write};
@@ -13,6 +15,35 @@ use bytemuck::Pod;
 
 use crate::error::{Error, Result};
 use crate::io::atomic::temp_path_for;
+
+/// Flushes every file of `dir` (in parallel, so the disk sees them queued together) and then
+/// the folder itself to stable storage.
+///
+/// # Errors
+/// `Error::Io` when the folder cannot be listed or a file cannot be synced.
+pub fn sync_folder(dir: &Path) -> Result<()> {
+    use rayon::prelude::*;
+    let paths = std::fs::read_dir(dir)
+        .map_err(|e| Error::io(dir, e))?
+        .map(|entry| entry.map(|e| e.path()).map_err(|e| Error::io(dir, e)))
+        .collect::<Result<Vec<_>>>()?;
+    paths.par_iter().try_for_each(|path| {
+        File::open(path)
+            .and_then(|f| f.sync_all())
+            .map_err(|e| Error::io(path, e))
+    })?;
+    sync_dir(dir)
+}
+
+/// Flushes a folder's entries (names created or renamed in it) to stable storage.
+///
+/// # Errors
+/// `Error::Io` when the folder cannot be opened or synced.
+pub fn sync_dir(dir: &Path) -> Result<()> {
+    File::open(dir)
+        .and_then(|f| f.sync_all())
+        .map_err(|e| Error::io(dir, e))
+}
 
 /// Writes `bytes` to `path` through a temporary name.
 ///

@@ -6,6 +6,10 @@
 //! are flushed and their lengths, the runs' read positions and the nodes still open are
 //! recorded, so a resumed merge truncates the outputs and carries on from there.
 //!
+//! A cloud sorted in memory (see `spill`) is merged by `run_in_memory` instead: the columns
+//! are written from the sorted buffer by one thread while the calling thread forms the nodes,
+//! without checkpoints (the unit is the whole spill and merge).
+//!
 //! Sums follow `octree::build`'s rule: a finest node sums its points in order, a coarser
 //! node its children in key order (the cascade below closes a child before its parent).
 
@@ -21,7 +25,7 @@ use crate::ingest::Context;
 use crate::job::manifest::MergeCheckpoint;
 use crate::octree::build::{add_child, add_point, empty_node, PointRecord};
 use crate::octree::store::{files, NodeRecord};
-use crate::octree::writer::append_columns;
+use crate::octree::writer::{append_colors, append_columns};
 use crate::octree::NodeKey;
 
 /// Output points between checkpoints (unless a test asks for another interval).
@@ -114,6 +118,114 @@ pub(crate) fn run(ctx: &mut Context<'_>) -> Result<()> {
     ctx.unit_done()
 }
 
+/// Records split into column bytes at a time by `run_in_memory`.
+const MEMORY_BATCH: usize = 1 << 16;
+
+/// Writes the point columns and the per-level sample files of `records`, the whole cloud
+/// sorted by key. It does not touch the manifest; the caller records the unit.
+pub(crate) fn run_in_memory(ctx: &Context<'_>, records: &[PointRecord]) -> Result<()> {
+    let depth = usize::from(ctx.depth);
+    let fresh = MergeCheckpoint {
+        points: 0,
+        cursors: Vec::new(),
+        samples: vec![0; depth + 1],
+        open: vec![None; depth + 1],
+    };
+    let mut cascade = Cascade::open(ctx, &fresh)?;
+    let dir = ctx.job.partial_store();
+    let bar = crate::progress::bar(records.len() as u64, "merge");
+    let colors = ctx.colors;
+    let (columns, nodes) = std::thread::scope(|scope| {
+        let writer = scope.spawn(|| write_all_columns(&dir, records, colors));
+        let nodes = records
+            .iter()
+            .enumerate()
+            .try_for_each(|(index, r)| {
+                if index % (1 << 16) == 0 {
+                    bar.set_position(index as u64);
+                }
+                cascade.push(index as u64, r)
+            })
+            .and_then(|()| cascade.finish());
+        let columns = writer.join().unwrap_or_else(|_| {
+            Err(Error::Job {
+                path: dir.clone(),
+                message: "the column-writing thread panicked".into(),
+            })
+        });
+        (columns, nodes)
+    });
+    bar.finish_and_clear();
+    columns.and(nodes)
+}
+
+/// Writes the point columns of `records` (with colours if asked) into `dir`, from scratch.
+fn write_all_columns(dir: &std::path::Path, records: &[PointRecord], colors: bool) -> Result<()> {
+    let mut files = ColumnFiles::open(dir, 0, colors, 0)?;
+    let mut bytes = ColumnBytes::default();
+    for batch in records.chunks(MEMORY_BATCH) {
+        files.write(batch, &mut bytes)?;
+    }
+    files.flush()
+}
+
+/// The point column files being appended to.
+struct ColumnFiles {
+    columns: [Appender; 4],
+    colors: Option<Appender>,
+}
+
+/// Reused byte buffers, one per column.
+#[derive(Default)]
+struct ColumnBytes {
+    columns: [Vec<u8>; 4],
+    colors: Vec<u8>,
+}
+
+impl ColumnFiles {
+    /// Opens the columns in `dir` at `points` points (`buffer` bytes of buffering each).
+    fn open(dir: &std::path::Path, points: u64, colors: bool, buffer: usize) -> Result<Self> {
+        let open =
+            |name: &str, size: u64| Appender::open_at(&dir.join(name), points * size, buffer);
+        Ok(ColumnFiles {
+            columns: [
+                open(files::KEYS, 8)?,
+                open(files::POSITIONS, 12)?,
+                open(files::NORMALS, 12)?,
+                open(files::SOURCES, 2)?,
+            ],
+            colors: if colors {
+                Some(open(files::COLORS, 3)?)
+            } else {
+                None
+            },
+        })
+    }
+
+    /// Splits `batch` into the columns' bytes and appends them.
+    fn write(&mut self, batch: &[PointRecord], bytes: &mut ColumnBytes) -> Result<()> {
+        let [k, p, n, s] = &mut bytes.columns;
+        for b in [&mut *k, &mut *p, &mut *n, &mut *s] {
+            b.clear();
+        }
+        append_columns(batch, k, p, n, s);
+        for (file, bytes) in self.columns.iter_mut().zip(bytes.columns.iter()) {
+            file.write(bytes)?;
+        }
+        if let Some(file) = &mut self.colors {
+            bytes.colors.clear();
+            append_colors(batch, &mut bytes.colors);
+            file.write(&bytes.colors)?;
+        }
+        Ok(())
+    }
+
+    fn flush(&mut self) -> Result<()> {
+        self.columns.iter_mut().try_for_each(Appender::flush)?;
+        self.colors.as_mut().map_or(Ok(()), Appender::flush)
+    }
+}
+
 /// What the merge sends the column-writing thread.
 enum ColumnMessage {
     /// Points to split into the columns and append.
@@ -134,31 +246,24 @@ struct Columns {
 impl Columns {
     fn open(ctx: &Context<'_>, points: u64) -> Result<Columns> {
         let dir = ctx.job.partial_store();
-        let open =
-            |name: &str, size: u64| Appender::open_at(&dir.join(name), points * size, 1 << 18);
-        let mut files = [
-            open(files::KEYS, 8)?,
-            open(files::POSITIONS, 12)?,
-            open(files::NORMALS, 12)?,
-            open(files::SOURCES, 2)?,
-        ];
+        let mut files = ColumnFiles::open(&dir, points, ctx.colors, 1 << 18)?;
         let (sender, receiver) = mpsc::sync_channel::<ColumnMessage>(1);
         let thread = std::thread::Builder::new()
             .name("merge-columns".into())
             .spawn(move || {
-                let mut bytes: [Vec<u8>; 4] = Default::default();
+                let mut bytes = ColumnBytes::default();
                 let mut error: Option<Error> = None;
                 for message in receiver {
                     match message {
                         ColumnMessage::Batch(batch) => {
                             if error.is_none() {
-                                error = write_columns(&mut files, &batch, &mut bytes).err();
+                                error = files.write(&batch, &mut bytes).err();
                             }
                         }
                         ColumnMessage::Flush(answer) => {
                             let result = match error.take() {
                                 Some(e) => Err(e),
-                                None => files.iter_mut().try_for_each(Appender::flush),
+                                None => files.flush(),
                             };
                             let _ = answer.send(result);
                         }
@@ -214,23 +319,6 @@ impl Drop for Columns {
             let _ = thread.join();
         }
     }
-}
-
-/// Splits `batch` into the four columns' bytes and appends them.
-fn write_columns(
-    files: &mut [Appender; 4],
-    batch: &[PointRecord],
-    bytes: &mut [Vec<u8>; 4],
-) -> Result<()> {
-    let [k, p, n, s] = bytes;
-    for b in [&mut *k, &mut *p, &mut *n, &mut *s] {
-        b.clear();
-    }
-    append_columns(batch, k, p, n, s);
-    for (file, bytes) in files.iter_mut().zip(bytes.iter()) {
-        file.write(bytes)?;
-    }
-    Ok(())
 }
 
 /// The nodes holding points at every level, built bottom-up as sorted points stream past.

@@ -9,6 +9,9 @@
 //! written and `octree.partial/` renamed to `octree/`. A killed run continues from its last
 //! unit and produces the same bytes; the result equals `octree::build::write_store`'s.
 //!
+//! Colours: when some input has colours, every record carries one (`NO_COLOR` grey for
+//! inputs without) and the merge writes the optional `points.rgb` column as well.
+//!
 //! This module does not parse files (inputs come as `PointSource`s) and does not own the
 //! store layout.
 
@@ -61,13 +64,17 @@ impl Default for IngestParams {
     }
 }
 
-/// Hooks for tests: stop after some units as if killed, checkpoint the merge more often.
+/// Hooks for tests and benchmarks: stop after some units as if killed, checkpoint the merge
+/// more often, skip the final fsync.
 #[derive(Clone, Debug, Default)]
 pub struct Control {
     /// Fail with `Error::Job` right after this many units complete in this call.
     pub stop_after_units: Option<u64>,
     /// Merge checkpoint interval in points (default `merge::CHECKPOINT_POINTS`).
     pub merge_checkpoint_points: Option<u64>,
+    /// Do not fsync the store before publishing it (faster on a slow disk; a `kill -9` is
+    /// still safe, but after a power loss the store may look complete and not be).
+    pub skip_sync: bool,
 }
 
 /// What an ingest did, also written to `DIR/stats.json` under `"ingest"`.
@@ -136,6 +143,8 @@ pub(crate) struct Context<'a> {
     pub depth: u8,
     pub memory: u64,
     pub control: &'a Control,
+    /// Some input has colours: the store gets the `points.rgb` column.
+    pub colors: bool,
     units: u64,
     started: Instant,
     cpu_at_start: f64,
@@ -149,7 +158,11 @@ impl Context<'_> {
         self.manifest.ingest.wall_seconds = self.base_wall + self.started.elapsed().as_secs_f64();
         self.manifest.ingest.cpu_seconds =
             self.base_cpu + memory::cpu_seconds() - self.cpu_at_start;
-        self.manifest.save(&self.job.manifest())?;
+        if self.manifest.ingest.finished && !self.control.skip_sync {
+            self.manifest.save_synced(&self.job.manifest())?;
+        } else {
+            self.manifest.save(&self.job.manifest())?;
+        }
         self.units += 1;
         if self.control.stop_after_units == Some(self.units) {
             return Err(Error::Job {
@@ -221,7 +234,13 @@ pub fn ingest(
     let options = JobOptions {
         depth: params.depth,
     };
-    if params.force {
+    let mut colors = false;
+    for i in 0..inputs.len() {
+        let source = inputs.open(i)?;
+        scan::require_normals(source.as_ref(), &inputs.name(i))?;
+        colors |= source.schema().has_colors;
+    }
+    if params.force || never_started(&job)? {
         job.clear()?;
     }
     let manifest = if job.exists() {
@@ -252,9 +271,6 @@ pub fn ingest(
     };
     job.create()?;
     job.remove_stale_temporaries()?;
-    for i in 0..inputs.len() {
-        scan::require_normals(inputs.open(i)?.as_ref(), &inputs.name(i))?;
-    }
     let sampler = PeakSampler::start(Duration::from_millis(5));
     let mut ctx = Context {
         job,
@@ -262,6 +278,7 @@ pub fn ingest(
         depth: params.depth,
         memory: params.memory,
         control,
+        colors,
         units: 0,
         started: Instant::now(),
         cpu_at_start: memory::cpu_seconds(),
@@ -288,6 +305,19 @@ pub fn ingest(
     std::fs::remove_dir_all(&work).map_err(|e| Error::io(&work, e))?;
     ctx.unit_done()?;
     Ok(Outcome::Built(report))
+}
+
+/// True when the folder holds an ingest manifest whose first unit never completed (a run
+/// that failed or was killed before scanning anything): there is nothing to keep, so it
+/// does not hold the job to its inputs and options.
+fn never_started(job: &JobDir) -> Result<bool> {
+    if !job.exists() {
+        return Ok(false);
+    }
+    match Manifest::load(&job.manifest()) {
+        Ok(m) => Ok(m.ingest.scans.iter().all(Option::is_none) && !m.ingest.finished),
+        Err(_) => Ok(false),
+    }
 }
 
 /// Names what differs between a job's manifest and what is asked now.
@@ -370,10 +400,16 @@ fn finish_store(ctx: &Context<'_>) -> Result<Vec<u64>> {
     let header = crate::octree::build::header_for(ctx.depth, points, counts.clone(), &ctx.frame());
     let header_path = partial.join(store_files::HEADER);
     files::write_atomic(&header_path, &header_bytes(&header, &header_path)?)?;
+    if !ctx.control.skip_sync {
+        files::sync_folder(&partial)?;
+    }
     if store.exists() {
         std::fs::remove_dir_all(&store).map_err(|e| Error::io(&store, e))?;
     }
     std::fs::rename(&partial, &store).map_err(|e| Error::io(&store, e))?;
+    if !ctx.control.skip_sync {
+        files::sync_dir(ctx.job.root())?;
+    }
     Ok(counts)
 }
 

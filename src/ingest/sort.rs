@@ -1,13 +1,49 @@
 //! In-memory sorting for the ingest passes: a stable least-significant-digit radix sort on
-//! integer keys (11-bit digits, so 30-bit depth-10 keys take three passes; passes over digits
-//! that all items share are skipped), so runs sort in linear time and ties keep their order.
+//! integer keys, so runs sort in linear time and ties keep their order. The digit width is
+//! chosen per call (at most 12 bits, as few passes as that allows: 24-bit depth-8 keys take
+//! two passes of 12 bits, 30-bit depth-10 keys three of 10), and passes over digits that all
+//! items share are skipped.
+//!
+//! Each pass runs on all rayon threads: the items are cut into one piece per thread, each
+//! piece counts its digits, the offsets are laid out digit by digit and piece by piece, and
+//! every piece scatters its items into its own disjoint slots. The result is the one stable
+//! order, whatever the thread count.
 //!
 //! It sorts slices it is given; choosing run sizes is the caller's business.
 
-/// Bits per radix digit, buckets per pass, and the digit mask.
-const DIGIT_BITS: u32 = 11;
-const RADIX: usize = 1 << DIGIT_BITS;
-const MASK: u64 = RADIX as u64 - 1;
+use rayon::prelude::*;
+
+/// Widest digit, in bits.
+const MAX_DIGIT_BITS: u32 = 12;
+/// Below this many items a pass runs on one thread.
+const PARALLEL_MIN: usize = 1 << 16;
+
+/// The digit width for keys of `bits` bits: as few passes as `MAX_DIGIT_BITS` allows, the
+/// bits spread evenly over them.
+fn digit_bits(bits: u32) -> u32 {
+    let passes = bits.div_ceil(MAX_DIGIT_BITS).max(1);
+    bits.div_ceil(passes).max(1)
+}
+
+/// A raw pointer to the scratch buffer that the pieces of one pass write through.
+#[derive(Clone, Copy)]
+struct ScatterTarget<T>(*mut T);
+
+impl<T> ScatterTarget<T> {
+    /// Writes `item` into slot `slot`.
+    ///
+    /// # Safety
+    /// `slot` lies inside the buffer, and no other thread writes or reads it meanwhile.
+    unsafe fn write(self, slot: usize, item: T) {
+        // SAFETY: guaranteed by the caller.
+        unsafe { self.0.add(slot).write(item) }
+    }
+}
+// SAFETY: the pointer is only used inside one pass, where every piece writes a disjoint set
+// of slots (see `scatter`), and the buffer outlives the pass.
+unsafe impl<T: Send> Send for ScatterTarget<T> {}
+// SAFETY: as above; no two threads ever touch the same slot.
+unsafe impl<T: Send> Sync for ScatterTarget<T> {}
 
 /// Sorts `items` by `key`, stably, looking only at the low `bits` bits of the keys.
 /// `scratch` is reused between calls to avoid reallocating.
@@ -23,30 +59,75 @@ pub fn radix_sort_by_key<T: Copy + Send + Sync>(
     }
     scratch.clear();
     scratch.resize(n, items[0]);
+    let digit = digit_bits(bits);
+    let radix = 1usize << digit;
+    let mask = radix as u64 - 1;
+    let pieces = if n < PARALLEL_MIN {
+        1
+    } else {
+        rayon::current_num_threads().max(1)
+    };
+    let piece_len = n.div_ceil(pieces);
     let mut shift = 0;
     while shift < bits {
-        let mut counts = vec![0usize; RADIX];
-        for item in items.iter() {
-            counts[((key(item) >> shift) & MASK) as usize] += 1;
+        let digit_of = |item: &T| ((key(item) >> shift) & mask) as usize;
+        let counts: Vec<Vec<usize>> = items
+            .par_chunks(piece_len)
+            .map(|piece| {
+                let mut c = vec![0usize; radix];
+                for item in piece {
+                    c[digit_of(item)] += 1;
+                }
+                c
+            })
+            .collect();
+        let all_one_digit = (0..radix).any(|d| counts.iter().map(|c| c[d]).sum::<usize>() == n);
+        if !all_one_digit {
+            let offsets = piece_offsets(&counts, radix);
+            scatter(items, scratch, piece_len, offsets, &digit_of);
+            std::mem::swap(items, scratch);
         }
-        if counts.contains(&n) {
-            shift += DIGIT_BITS;
-            continue;
-        }
-        let mut offsets = vec![0usize; RADIX];
-        let mut total = 0;
-        for (o, &c) in offsets.iter_mut().zip(&counts) {
-            *o = total;
-            total += c;
-        }
-        for item in items.iter() {
-            let digit = ((key(item) >> shift) & MASK) as usize;
-            scratch[offsets[digit]] = *item;
-            offsets[digit] += 1;
-        }
-        std::mem::swap(items, scratch);
-        shift += DIGIT_BITS;
+        shift += digit;
     }
+}
+
+/// Where each piece's items of each digit start: digit by digit, piece by piece.
+fn piece_offsets(counts: &[Vec<usize>], radix: usize) -> Vec<Vec<usize>> {
+    let mut offsets = vec![vec![0usize; radix]; counts.len()];
+    let mut total = 0;
+    for d in 0..radix {
+        for (piece, c) in counts.iter().enumerate() {
+            offsets[piece][d] = total;
+            total += c[d];
+        }
+    }
+    offsets
+}
+
+/// Moves every item of `items` to its slot in `scratch`, each piece from its own offsets.
+fn scatter<T: Copy + Send + Sync>(
+    items: &[T],
+    scratch: &mut [T],
+    piece_len: usize,
+    offsets: Vec<Vec<usize>>,
+    digit_of: &(impl Fn(&T) -> usize + Sync),
+) {
+    assert_eq!(items.len(), scratch.len(), "scratch is sized to the items");
+    let target = ScatterTarget(scratch.as_mut_ptr());
+    items
+        .par_chunks(piece_len)
+        .zip(offsets)
+        .for_each(|(piece, mut next)| {
+            for item in piece {
+                let slot = &mut next[digit_of(item)];
+                // SAFETY: the offsets partition `0..items.len()` (their counts add up to the
+                // items, laid out without overlap by `piece_offsets`), so each slot is written
+                // by exactly one piece, once, and lies inside `scratch`, which is borrowed
+                // mutably for the whole pass.
+                unsafe { target.write(*slot, *item) };
+                *slot += 1;
+            }
+        });
 }
 
 /// Sorts and deduplicates `keys` (using `scratch`), looking at the low `bits` bits.
@@ -69,6 +150,26 @@ mod tests {
             radix_sort_by_key(&mut items, &mut Vec::new(), 20, |p| p.0);
             prop_assert_eq!(items, expected);
         }
+    }
+
+    #[test]
+    fn a_parallel_sort_of_many_items_equals_the_standard_stable_sort() {
+        let mut items: Vec<(u64, u32)> = (0..200_000u32)
+            .map(|i| ((u64::from(i).wrapping_mul(0x9e37_79b9) >> 7) & 0xff_ffff, i))
+            .collect();
+        let mut expected = items.clone();
+        expected.sort_by_key(|p| p.0);
+        radix_sort_by_key(&mut items, &mut Vec::new(), 24, |p| p.0);
+        assert_eq!(items, expected);
+    }
+
+    #[test]
+    fn digits_are_at_most_twelve_bits_in_as_few_passes_as_possible() {
+        assert_eq!(digit_bits(24), 12);
+        assert_eq!(digit_bits(30), 10);
+        assert_eq!(digit_bits(48), 12);
+        assert_eq!(digit_bits(3), 3);
+        assert_eq!(digit_bits(0), 1);
     }
 
     #[test]

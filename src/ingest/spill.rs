@@ -5,17 +5,25 @@
 //!
 //! A resumed spill reopens the input the next run starts in and skips the points the
 //! manifest says were consumed.
+//!
+//! When the whole cloud fits the budget (two copies of its records: the buffer and the
+//! sort's scratch), no run is written: the points are sorted in memory and merged straight
+//! from there (`merge::run_in_memory`), and the spill and the merge complete as one unit.
+//! A run killed in that unit starts again from the scans, the last unit completed; the
+//! bytes are the same either way, as the budget never decides the outputs.
 
 use std::sync::mpsc;
 
+use glam::DVec3;
 use rayon::prelude::*;
 
 use crate::core::PointChunk;
 use crate::error::{Error, Result};
 use crate::ingest::files::write_atomic;
 use crate::ingest::sort::radix_sort_by_key;
-use crate::ingest::{Context, READ_CHUNK};
+use crate::ingest::{merge, Context, READ_CHUNK};
 use crate::io::PointSource;
+use crate::job::manifest::InputScan;
 use crate::octree::build::{is_valid_point, PointRecord};
 
 /// Bytes of memory a spilled point costs: the buffer being filled, the one being sorted,
@@ -28,6 +36,12 @@ pub const MAX_RUN: u64 = 4 << 20;
 pub fn run_name(index: usize) -> String {
     format!("run-{index:06}.bin")
 }
+
+/// Bytes of memory a point costs when the whole cloud is sorted at once: its record and the
+/// sort's scratch copy.
+pub const BYTES_PER_MEMORY_POINT: u64 = 2 * std::mem::size_of::<PointRecord>() as u64;
+/// Budget kept aside from the in-memory sort for read chunks and write buffers.
+const MEMORY_SORT_RESERVE: u64 = 8 << 20;
 
 /// Points per run for a budget: what is left after the fixed buffers, over three copies.
 pub fn run_capacity(memory: u64) -> usize {
@@ -56,6 +70,9 @@ struct RunDone {
 pub(crate) fn run(ctx: &mut Context<'_>) -> Result<()> {
     if ctx.manifest.ingest.spill.done {
         return Ok(());
+    }
+    if let Some(kept) = fits_in_memory(ctx) {
+        return sort_in_memory(ctx, kept);
     }
     let capacity = run_capacity(ctx.memory);
     let bits = 3 * u32::from(ctx.depth);
@@ -101,6 +118,91 @@ pub(crate) fn run(ctx: &mut Context<'_>) -> Result<()> {
     ctx.manifest.ingest.spill.consumed = 0;
     ctx.manifest.ingest.spill.done = true;
     ctx.unit_done()
+}
+
+/// The number of kept points when a spill not yet started can sort them all in memory.
+fn fits_in_memory(ctx: &Context<'_>) -> Option<usize> {
+    let state = &ctx.manifest.ingest.spill;
+    if !state.runs.is_empty() || state.input != 0 || state.consumed != 0 {
+        return None;
+    }
+    let kept: u64 = ctx.scans().iter().map(InputScan::kept).sum();
+    let needed = kept.checked_mul(BYTES_PER_MEMORY_POINT)?;
+    let room = ctx.memory.checked_sub(MEMORY_SORT_RESERVE)?;
+    (needed <= room)
+        .then(|| usize::try_from(kept).ok())
+        .flatten()
+}
+
+/// Reads every input into one buffer, sorts it and merges it without writing runs; records
+/// the spill and the merge as done together.
+fn sort_in_memory(ctx: &mut Context<'_>, kept: usize) -> Result<()> {
+    let frame = ctx.frame();
+    let depth = ctx.depth;
+    let total: u64 = ctx.scans().iter().map(|s| s.points).sum();
+    let bar = crate::progress::bar(total, "read");
+    let mut records: Vec<PointRecord> = Vec::with_capacity(kept);
+    let mut chunk = PointChunk::default();
+    for input in 0..ctx.inputs.len() {
+        let mut source = ctx.inputs.open(input)?;
+        while source.read_chunk(&mut chunk, READ_CHUNK)? > 0 {
+            extend_records(&mut records, &chunk, &frame, input as u16, depth);
+            bar.inc(chunk.len() as u64);
+        }
+    }
+    bar.finish_and_clear();
+    if records.len() != kept {
+        return Err(Error::Job {
+            path: ctx.job.root().to_path_buf(),
+            message: format!(
+                "the inputs now hold {} valid points, not the {kept} their scan counted; were they changed during the ingest?",
+                records.len()
+            ),
+        });
+    }
+    let mut scratch = Vec::new();
+    radix_sort_by_key(&mut records, &mut scratch, 3 * u32::from(depth), |r| r.key);
+    drop(scratch);
+    merge::run_in_memory(ctx, &records)?;
+    let state = &mut ctx.manifest.ingest;
+    state.spill.runs = if records.is_empty() {
+        Vec::new()
+    } else {
+        vec![records.len() as u64]
+    };
+    state.spill.input = ctx.inputs.len() as u32;
+    state.spill.consumed = 0;
+    state.spill.done = true;
+    state.merge.checkpoint = None;
+    state.merge.done = true;
+    ctx.unit_done()
+}
+
+/// Appends the stored records of `chunk`'s valid points (in parallel, in order), with
+/// their colours when the chunk has them (`NO_COLOR` otherwise).
+fn extend_records(
+    records: &mut Vec<PointRecord>,
+    chunk: &PointChunk,
+    frame: &crate::octree::build::Frame,
+    source_index: u16,
+    depth: u8,
+) {
+    let record = |p: DVec3, n: DVec3| PointRecord::new(frame.to_unit(p), n, source_index, depth);
+    let points = chunk.positions.par_iter().zip(chunk.normals.par_iter());
+    if chunk.colors.len() == chunk.positions.len() && !chunk.colors.is_empty() {
+        records.par_extend(
+            points
+                .zip(chunk.colors.par_iter())
+                .filter(|((p, n), _)| is_valid_point(**p, **n))
+                .map(|((&p, &n), &c)| record(p, n).with_color(c)),
+        );
+    } else {
+        records.par_extend(
+            points
+                .filter(|(p, n)| is_valid_point(**p, **n))
+                .map(|(&p, &n)| record(p, n)),
+        );
+    }
 }
 
 /// The calling thread's side of the spill: buffers going out, written runs coming back.
@@ -183,15 +285,7 @@ fn read_inputs(ctx: &mut Context<'_>, runs: &mut Runs, capacity: usize) -> Resul
                 break;
             }
             consumed += got as u64;
-            let source_index = input as u16;
-            records.par_extend(
-                chunk
-                    .positions
-                    .par_iter()
-                    .zip(chunk.normals.par_iter())
-                    .filter(|(p, n)| is_valid_point(**p, **n))
-                    .map(|(&p, &n)| PointRecord::new(frame.to_unit(p), n, source_index, depth)),
-            );
+            extend_records(&mut records, &chunk, &frame, input as u16, depth);
             bar.inc(got as u64);
             if records.len() == capacity {
                 records = runs.hand_over(ctx, records, input as u32, consumed)?;

@@ -158,6 +158,19 @@ impl Manifest {
     /// # Errors
     /// `Error::Io` when it cannot be written or renamed.
     pub fn save(&self, path: &Path) -> Result<()> {
+        self.write(path, false)
+    }
+
+    /// Like [`Manifest::save`], and flushes the new manifest and its folder to stable
+    /// storage before returning (for the state that publishes a finished stage).
+    ///
+    /// # Errors
+    /// As [`Manifest::save`], and `Error::Io` when the file or folder cannot be synced.
+    pub fn save_synced(&self, path: &Path) -> Result<()> {
+        self.write(path, true)
+    }
+
+    fn write(&self, path: &Path, sync: bool) -> Result<()> {
         let payload =
             bincode::serde::encode_to_vec(self, bincode::config::standard()).map_err(|e| {
                 Error::Job {
@@ -171,11 +184,27 @@ impl Manifest {
         bytes.extend_from_slice(&(payload.len() as u64).to_le_bytes());
         bytes.extend_from_slice(&payload);
         bytes.extend_from_slice(&fnv1a(FNV_OFFSET, &payload).to_le_bytes());
-        // Write then rename, not synced: a killed process leaves either the old or the new
-        // manifest (the page cache survives it); after a power loss, rerun with --force.
+        // Write then rename: a killed process leaves either the old or the new manifest (the
+        // page cache survives it). Only `save_synced` also survives a power loss.
         let temp = temp_path_for(path);
-        std::fs::write(&temp, &bytes).map_err(|e| Error::io(&temp, e))?;
-        std::fs::rename(&temp, path).map_err(|e| Error::io(path, e))
+        let written = if sync {
+            std::fs::File::create(&temp).and_then(|mut f| {
+                std::io::Write::write_all(&mut f, &bytes)?;
+                f.sync_all()
+            })
+        } else {
+            std::fs::write(&temp, &bytes)
+        };
+        written.map_err(|e| Error::io(&temp, e))?;
+        std::fs::rename(&temp, path).map_err(|e| Error::io(path, e))?;
+        if sync {
+            if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+                std::fs::File::open(dir)
+                    .and_then(|f| f.sync_all())
+                    .map_err(|e| Error::io(dir, e))?;
+            }
+        }
+        Ok(())
     }
 }
 

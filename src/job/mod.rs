@@ -5,7 +5,7 @@
 //!
 //! ```text
 //! DIR/manifest.bin     options, inputs, stage states (atomic replace after every unit)
-//! DIR/lock             pid of the process driving the job
+//! DIR/lock             flock held by the process driving the job (its pid inside)
 //! DIR/stats.json       per-stage measurements (wall, CPU, peak memory, counts)
 //! DIR/work/            stage scratch (sorted runs, per-level samples), removed when done
 //! DIR/octree.partial/  the store being written; renamed to DIR/octree/ when complete
@@ -124,7 +124,14 @@ impl JobDir {
         Ok(())
     }
 
-    /// Takes the job's lock: fails when a live process holds it, takes over a stale one.
+    /// Takes the job's lock: fails when another process (or another lock in this one)
+    /// holds it, takes over one a killed process left.
+    ///
+    /// Mutual exclusion is an advisory `flock` on `DIR/lock`, which the kernel drops when
+    /// its holder exits however it dies, so taking it is atomic and a stale lock is never
+    /// mistaken for a live one. The file also holds the holder's pid, for the message and
+    /// to respect a live process that wrote its pid without taking the `flock` (older
+    /// versions did that).
     ///
     /// # Errors
     /// `Error::Job` when the folder does not exist or another live process drives the job;
@@ -139,32 +146,106 @@ impl JobDir {
             });
         }
         let path = self.root.join("lock");
-        let me = std::process::id();
-        if let Ok(text) = std::fs::read_to_string(&path) {
-            if let Ok(pid) = text.trim().parse::<u32>() {
-                if pid != me && Path::new(&format!("/proc/{pid}")).exists() {
-                    return Err(Error::Job {
-                        path: self.root.clone(),
-                        message: format!(
-                            "in use by process {pid} (remove {} if it is not an octosurf)",
-                            path.display()
-                        ),
-                    });
+        // A holder that is releasing unlinks the file before closing it; a lock taken on
+        // the unlinked file is worthless, so retry on the new one.
+        for _ in 0..16 {
+            let mut file = std::fs::OpenOptions::new()
+                .read(true)
+                .write(true)
+                .create(true)
+                .truncate(false)
+                .open(&path)
+                .map_err(|e| Error::io(&path, e))?;
+            match try_flock(&file) {
+                Ok(true) => {}
+                Ok(false) => return Err(self.in_use(&path, holder_pid(&mut file))),
+                Err(e) => return Err(Error::io(&path, e)),
+            }
+            if !is_same_file(&file, &path) {
+                continue;
+            }
+            if let Some(pid) = holder_pid(&mut file) {
+                if pid != std::process::id() && Path::new(&format!("/proc/{pid}")).exists() {
+                    return Err(self.in_use(&path, Some(pid)));
                 }
             }
+            write_pid(&mut file).map_err(|e| Error::io(&path, e))?;
+            return Ok(JobLock { path, _file: file });
         }
-        std::fs::write(&path, format!("{me}\n")).map_err(|e| Error::io(&path, e))?;
-        Ok(JobLock { path })
+        Err(Error::Job {
+            path: self.root.clone(),
+            message: format!(
+                "could not take {} (it keeps being replaced)",
+                path.display()
+            ),
+        })
+    }
+
+    fn in_use(&self, path: &Path, pid: Option<u32>) -> Error {
+        let holder = pid.map_or_else(|| "another process".to_string(), |p| format!("process {p}"));
+        Error::Job {
+            path: self.root.clone(),
+            message: format!(
+                "in use by {holder} (remove {} if it is not an octosurf)",
+                path.display()
+            ),
+        }
     }
 }
 
-/// Held while a process drives a job; removes the lock file when dropped.
+/// Takes an exclusive `flock` on `file` without waiting: `Ok(false)` when another open
+/// file description holds it.
+fn try_flock(file: &std::fs::File) -> std::io::Result<bool> {
+    use std::os::unix::io::AsRawFd;
+    // SAFETY: `flock` only reads the descriptor number, which `file` keeps open for the call.
+    let result = unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
+    if result == 0 {
+        return Ok(true);
+    }
+    let error = std::io::Error::last_os_error();
+    if error.raw_os_error() == Some(libc::EWOULDBLOCK) {
+        Ok(false)
+    } else {
+        Err(error)
+    }
+}
+
+/// The pid written in a lock file, if any.
+fn holder_pid(file: &mut std::fs::File) -> Option<u32> {
+    use std::io::{Read, Seek};
+    let mut text = String::new();
+    file.seek(std::io::SeekFrom::Start(0)).ok()?;
+    file.read_to_string(&mut text).ok()?;
+    text.trim().parse().ok()
+}
+
+/// Replaces the lock file's content with this process's pid.
+fn write_pid(file: &mut std::fs::File) -> std::io::Result<()> {
+    use std::io::{Seek, Write};
+    file.set_len(0)?;
+    file.seek(std::io::SeekFrom::Start(0))?;
+    file.write_all(format!("{}\n", std::process::id()).as_bytes())
+}
+
+/// True when `path` still names the open `file` (it was not unlinked or replaced).
+fn is_same_file(file: &std::fs::File, path: &Path) -> bool {
+    use std::os::unix::fs::MetadataExt;
+    match (file.metadata(), std::fs::metadata(path)) {
+        (Ok(a), Ok(b)) => a.dev() == b.dev() && a.ino() == b.ino(),
+        _ => false,
+    }
+}
+
+/// Held while a process drives a job; removes the lock file and releases the `flock` when
+/// dropped (a killed holder's `flock` is released by the kernel).
 pub struct JobLock {
     path: PathBuf,
+    _file: std::fs::File,
 }
 
 impl Drop for JobLock {
     fn drop(&mut self) {
+        // Unlink while still holding the lock; `lock` retries on a file unlinked under it.
         let _ = std::fs::remove_file(&self.path);
     }
 }
@@ -185,5 +266,40 @@ mod tests {
         let lock = job.lock().expect("stale lock taken over");
         drop(lock);
         assert!(!dir.path().join("lock").exists());
+    }
+
+    #[test]
+    fn a_held_lock_is_refused_even_to_the_same_process_and_free_once_dropped() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let job = JobDir::new(dir.path());
+        job.create().expect("create");
+        let held = job.lock().expect("first lock");
+        let err = job.lock().err().expect("a second lock is refused");
+        assert!(
+            err.to_string()
+                .contains(&format!("process {}", std::process::id())),
+            "{err}"
+        );
+        drop(held);
+        job.lock().expect("free again once dropped");
+    }
+
+    #[test]
+    fn a_lock_file_left_by_a_killed_holder_is_taken_over() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let job = JobDir::new(dir.path());
+        job.create().expect("create");
+        // A killed holder leaves its file (and pid) but no flock.
+        let mut child = std::process::Command::new("sleep")
+            .arg("0")
+            .spawn()
+            .expect("spawn");
+        let pid = child.id();
+        child.wait().expect("wait");
+        std::fs::write(dir.path().join("lock"), format!("{pid}\n")).expect("write");
+        let lock = job.lock().expect("taken over");
+        let text = std::fs::read_to_string(dir.path().join("lock")).expect("read");
+        assert_eq!(text.trim(), std::process::id().to_string());
+        drop(lock);
     }
 }

@@ -69,9 +69,15 @@ pub struct PointRecord {
     pub normal: [f32; 3],
     /// Index of the input file.
     pub source: u16,
+    /// RGB colour (`NO_COLOR` for a point whose input has none).
+    pub color: [u8; 3],
     /// Always zero (keeps the record `Pod` without implicit padding).
-    pub pad: [u16; 3],
+    pub pad: [u8; 3],
 }
+
+/// The colour stored for a point whose input has no colours, in a store where some input
+/// has them: a neutral mid grey.
+pub const NO_COLOR: [u8; 3] = [128, 128, 128];
 
 /// The largest `f32` below 1: stored coordinates are clamped to `[0, ONE_BELOW]`.
 const ONE_BELOW: f32 = 1.0 - f32::EPSILON / 2.0;
@@ -102,8 +108,14 @@ impl PointRecord {
             position,
             normal: [n.x as f32, n.y as f32, n.z as f32],
             source,
+            color: NO_COLOR,
             pad: [0; 3],
         }
+    }
+
+    /// The same record with colour `rgb`.
+    pub fn with_color(self, rgb: [u8; 3]) -> PointRecord {
+        PointRecord { color: rgb, ..self }
     }
 }
 
@@ -124,7 +136,30 @@ pub fn write_store(
     depth: u8,
     frame: &Frame,
 ) -> Result<()> {
+    write_store_with_colors(dir, points, None, depth, frame)
+}
+
+/// [`write_store`] with a colour per point (same order as `points`), stored in the
+/// optional `points.rgb` column; `None` writes no colour column.
+///
+/// # Errors
+/// As [`write_store`], and `Error::InvalidArgument` when `colors` does not have one entry
+/// per point.
+pub fn write_store_with_colors(
+    dir: &Path,
+    points: &[(DVec3, DVec3, u16)],
+    colors: Option<&[[u8; 3]]>,
+    depth: u8,
+    frame: &Frame,
+) -> Result<()> {
     check_depth(depth)?;
+    if let Some(c) = colors.filter(|c| c.len() != points.len()) {
+        return Err(Error::InvalidArgument(format!(
+            "{} colours for {} points",
+            c.len(),
+            points.len()
+        )));
+    }
     let mut records = Vec::with_capacity(points.len());
     for (index, &(position, normal, source)) in points.iter().enumerate() {
         if !is_valid_point(position, normal) {
@@ -132,13 +167,17 @@ pub fn write_store(
                 "point {index}: position {position} or normal {normal} is not finite or the normal is zero"
             )));
         }
-        records.push(PointRecord::new(position, normal, source, depth));
+        let record = PointRecord::new(position, normal, source, depth);
+        records.push(match colors {
+            Some(c) => record.with_color(c[index]),
+            None => record,
+        });
     }
     // Stable: ties keep input order.
     records.sort_by_key(|r| r.key);
     let levels = reference_levels(&records, depth);
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
-    let mut writer = StoreWriter::create(dir, depth)?;
+    let mut writer = StoreWriter::create_with_colors(dir, depth, colors.is_some())?;
     writer.push_points(&records)?;
     for (d, level) in levels.iter().enumerate() {
         writer.push_nodes(d as u8, level)?;
@@ -304,6 +343,7 @@ fn validate_points(store: &OctreeStore) -> std::result::Result<(), String> {
         || store.positions().len() != n
         || store.normals().len() != n
         || store.sources().len() != n
+        || store.colors().is_some_and(|c| c.len() != n)
     {
         return Err("column lengths differ from the point count".into());
     }
@@ -497,6 +537,66 @@ mod tests {
             .collect();
         pts.push((pts[0].0, -pts[0].1, 7));
         pts
+    }
+
+    #[test]
+    fn colours_follow_their_points_into_key_order_and_leave_other_files_unchanged() {
+        let pts = cloud(1500);
+        // A colour that names its point: the input index in two bytes.
+        let colors: Vec<[u8; 3]> = (0..pts.len())
+            .map(|i| [(i >> 8) as u8, i as u8, 7])
+            .collect();
+        let plain = tempfile::tempdir().expect("tempdir");
+        let colored = tempfile::tempdir().expect("tempdir");
+        write_store(plain.path(), &pts, 5, &Frame::identity()).expect("write");
+        write_store_with_colors(colored.path(), &pts, Some(&colors), 5, &Frame::identity())
+            .expect("write");
+        assert!(!plain
+            .path()
+            .join(crate::octree::store::files::COLORS)
+            .exists());
+        let store = OctreeStore::open(colored.path()).expect("open");
+        validate(&store).expect("valid");
+        let stored = store.colors().expect("a colour column");
+        assert_eq!(stored.len(), pts.len());
+        assert!(OctreeStore::open(plain.path())
+            .expect("open")
+            .colors()
+            .is_none());
+        // Each stored point carries the colour of the input point it came from.
+        for (i, c) in stored.iter().enumerate() {
+            let from = (usize::from(c[0]) << 8) | usize::from(c[1]);
+            let (p, _, source) = pts[from];
+            assert_eq!(store.sources()[i], source);
+            let key = NodeKey::of_point(
+                [
+                    f64::from(p.x as f32),
+                    f64::from(p.y as f32),
+                    f64::from(p.z as f32),
+                ],
+                5,
+            );
+            assert_eq!(
+                store.keys()[i],
+                key,
+                "point {i} came from input point {from}"
+            );
+        }
+        // Every other file is the same bytes as without colours.
+        for entry in std::fs::read_dir(plain.path()).expect("list") {
+            let name = entry.expect("entry").file_name();
+            let a = std::fs::read(plain.path().join(&name)).expect("read");
+            let b = std::fs::read(colored.path().join(&name)).expect("read");
+            assert!(a == b, "{name:?} differs");
+        }
+        assert!(write_store_with_colors(
+            colored.path(),
+            &pts,
+            Some(&colors[1..]),
+            5,
+            &Frame::identity()
+        )
+        .is_err());
     }
 
     #[test]

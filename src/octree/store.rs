@@ -10,7 +10,14 @@
 //! | `points.pos`      | `[f32; 3]` unit-cube position  | same as `points.key`               |
 //! | `points.nrm`      | `[f32; 3]` unit normal         | same                               |
 //! | `points.src`      | `u16` index of the input file  | same                               |
+//! | `points.rgb`      | `[u8; 3]` RGB colour, optional | same                               |
 //! | `level-DD.nodes`  | [`NodeRecord`] (80 bytes)      | ascending key at depth `DD`        |
+//!
+//! `points.rgb` is present only when at least one input had colours (PLY `red green blue`,
+//! PCD `rgb`, LAS colours); points of inputs without colours then hold the neutral grey
+//! `octree::build::NO_COLOR` (128, 128, 128). Its presence is told by the file alone: the
+//! header and every other file are the same bytes with or without it, so a store without
+//! colours is exactly what it was before the column existed.
 //!
 //! Because points are sorted by their finest key, every node at every level owns one
 //! contiguous run `point_start .. point_start + point_count` of the point columns, and every
@@ -96,6 +103,8 @@ pub mod files {
     pub const POSITIONS: &str = "points.pos";
     pub const NORMALS: &str = "points.nrm";
     pub const SOURCES: &str = "points.src";
+    /// Optional: present only when some input had colours.
+    pub const COLORS: &str = "points.rgb";
 
     /// The node file of level `depth`.
     pub fn level(depth: u8) -> String {
@@ -111,6 +120,7 @@ pub struct OctreeStore {
     positions: Column,
     normals: Column,
     sources: Column,
+    colors: Option<Column>,
     levels: Vec<Column>,
 }
 
@@ -140,6 +150,12 @@ impl OctreeStore {
         let positions = Column::open(&dir.join(files::POSITIONS), n, 12)?;
         let normals = Column::open(&dir.join(files::NORMALS), n, 12)?;
         let sources = Column::open(&dir.join(files::SOURCES), n, 2)?;
+        let colors_path = dir.join(files::COLORS);
+        let colors = if colors_path.exists() {
+            Some(Column::open(&colors_path, n, 3)?)
+        } else {
+            None
+        };
         let levels = (0..=header.depth)
             .map(|d| {
                 let count = header
@@ -161,6 +177,7 @@ impl OctreeStore {
             positions,
             normals,
             sources,
+            colors,
             levels,
         })
     }
@@ -216,6 +233,12 @@ impl OctreeStore {
     /// Input-file index of all points.
     pub fn sources(&self) -> &[u16] {
         self.sources.records()
+    }
+
+    /// RGB colours of all points, when some input had colours (`points.rgb`; points of
+    /// inputs without colours hold `octree::build::NO_COLOR`).
+    pub fn colors(&self) -> Option<&[[u8; 3]]> {
+        self.colors.as_ref().map(Column::records)
     }
 }
 

@@ -1,5 +1,6 @@
-//! Writing a store folder: the point columns and level files through `AtomicFile`s, then
-//! `header.bin` last, so a folder with a header is always complete.
+//! Writing a store folder: the point columns (with the optional colour column) and level
+//! files through `AtomicFile`s, then `header.bin` last, so a folder with a header is always
+//! complete.
 //!
 //! It writes what it is given, in the order given; it does not sort or check (the builders
 //! produce sorted records, `build::validate` checks them).
@@ -20,6 +21,7 @@ pub struct StoreWriter {
     positions: AtomicFile,
     normals: AtomicFile,
     sources: AtomicFile,
+    colors: Option<AtomicFile>,
     levels: Vec<(AtomicFile, u64)>,
 }
 
@@ -29,6 +31,15 @@ impl StoreWriter {
     /// # Errors
     /// `Error::Io` when a file cannot be created.
     pub fn create(dir: &Path, depth: u8) -> Result<StoreWriter> {
+        Self::create_with_colors(dir, depth, false)
+    }
+
+    /// Starts a store like [`StoreWriter::create`], with the `points.rgb` column when
+    /// `colors` is true.
+    ///
+    /// # Errors
+    /// `Error::Io` when a file cannot be created.
+    pub fn create_with_colors(dir: &Path, depth: u8, colors: bool) -> Result<StoreWriter> {
         let file = |name: &str| AtomicFile::create(&dir.join(name));
         let levels = (0..=depth)
             .map(|d| Ok((AtomicFile::create(&dir.join(files::level(d)))?, 0)))
@@ -41,11 +52,17 @@ impl StoreWriter {
             positions: file(files::POSITIONS)?,
             normals: file(files::NORMALS)?,
             sources: file(files::SOURCES)?,
+            colors: if colors {
+                Some(file(files::COLORS)?)
+            } else {
+                None
+            },
             levels,
         })
     }
 
-    /// Appends points (already in key order) to the four columns.
+    /// Appends points (already in key order) to the four columns, and their colours to the
+    /// colour column if the store has one.
     ///
     /// # Errors
     /// `Error::Io` on a failed write.
@@ -65,6 +82,11 @@ impl StoreWriter {
         self.positions.write_all(&positions)?;
         self.normals.write_all(&normals)?;
         self.sources.write_all(&sources)?;
+        if let Some(colors) = &mut self.colors {
+            let mut bytes = Vec::with_capacity(records.len() * 3);
+            append_colors(records, &mut bytes);
+            colors.write_all(&bytes)?;
+        }
         self.points += records.len() as u64;
         Ok(())
     }
@@ -87,6 +109,9 @@ impl StoreWriter {
     pub fn finish(self, frame: &Frame) -> Result<StoreHeader> {
         let mut level_counts = Vec::with_capacity(self.levels.len());
         for file in [self.keys, self.positions, self.normals, self.sources] {
+            file.commit()?;
+        }
+        if let Some(file) = self.colors {
             file.commit()?;
         }
         for (file, count) in self.levels {
@@ -116,6 +141,13 @@ pub fn append_columns(
             normals.extend_from_slice(&c.to_le_bytes());
         }
         sources.extend_from_slice(&r.source.to_le_bytes());
+    }
+}
+
+/// Appends the records' colours, three bytes each, to the colour column's bytes.
+pub fn append_colors(records: &[PointRecord], colors: &mut Vec<u8>) {
+    for r in records {
+        colors.extend_from_slice(&r.color);
     }
 }
 

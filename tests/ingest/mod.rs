@@ -127,6 +127,69 @@ fn streaming_store_is_byte_identical_to_the_reference_builder() {
     assert!((frame.scale - 4.4).abs() < 1e-3, "scale {}", frame.scale);
 }
 
+/// A budget the test clouds fit in, so the spill sorts them in memory without runs.
+fn roomy_params(depth: u8) -> IngestParams {
+    IngestParams {
+        depth,
+        memory: 64 << 20,
+        force: false,
+    }
+}
+
+#[test]
+fn a_cloud_that_fits_the_budget_is_sorted_in_memory_with_the_same_bytes() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let sizes = [9000, 5000];
+    let roomy = dir.path().join("roomy");
+    let Outcome::Built(report) =
+        ingest::ingest(&roomy, &spheres(&sizes), &roomy_params(7), &often()).expect("ingest")
+    else {
+        panic!("a new job is built");
+    };
+    assert_eq!(report.runs, 1, "the whole cloud is one in-memory run");
+    let tight = dir.path().join("tight");
+    let Outcome::Built(tight_report) =
+        ingest::ingest(&tight, &spheres(&sizes), &small_params(7), &often()).expect("ingest")
+    else {
+        panic!("a new job is built");
+    };
+    assert!(tight_report.runs > 1, "the small budget spills runs");
+    assert_same_store(&roomy.join("octree"), &tight.join("octree"));
+    let store = OctreeStore::open(&roomy.join("octree")).expect("open");
+    let reference = dir.path().join("reference");
+    let frame = frame_of(&store);
+    build::write_store(&reference, &reference_points(&sizes, &frame), 7, &frame)
+        .expect("reference");
+    assert_same_store(&roomy.join("octree"), &reference);
+}
+
+#[test]
+fn stopping_an_in_memory_ingest_after_any_unit_then_resuming_gives_the_same_bytes() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let sizes = [4000, 3000];
+    let whole = dir.path().join("whole");
+    ingest::ingest(&whole, &spheres(&sizes), &small_params(6), &often()).expect("whole");
+    let job = dir.path().join("stopped");
+    let mut stops = 0;
+    loop {
+        let control = Control {
+            stop_after_units: Some(1),
+            ..often()
+        };
+        match ingest::ingest(&job, &spheres(&sizes), &roomy_params(6), &control) {
+            Ok(_) => break,
+            Err(e) => {
+                assert!(e.to_string().contains("stopped after"), "{e}");
+                stops += 1;
+                assert!(stops < 100, "no progress");
+            }
+        }
+    }
+    // Two scans, the in-memory spill and merge as one unit, seven levels, the finish.
+    assert_eq!(stops, 11);
+    assert_same_store(&whole.join("octree"), &job.join("octree"));
+}
+
 #[test]
 fn depth_sixteen_works_and_matches_the_reference() {
     let dir = tempfile::tempdir().expect("tempdir");
@@ -220,6 +283,43 @@ fn changed_inputs_or_options_are_refused_and_force_starts_over() {
             .depth(),
         6
     );
+}
+
+/// A source with normals whose reading fails.
+struct Unreadable(PointSchema);
+
+impl PointSource for Unreadable {
+    fn schema(&self) -> &PointSchema {
+        &self.0
+    }
+    fn point_count(&self) -> Option<u64> {
+        Some(10)
+    }
+    fn read_chunk(&mut self, _chunk: &mut PointChunk, _max: usize) -> octosurf::Result<usize> {
+        Err(octosurf::Error::format("broken.ply", "truncated body"))
+    }
+    fn info(&self) -> SourceInfo {
+        SourceInfo::default()
+    }
+}
+
+#[test]
+fn a_job_that_failed_before_its_first_unit_does_not_hold_a_rerun_to_its_inputs() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let broken = SourceInputs::new(vec!["broken.ply".to_string()], |_| {
+        Ok(Box::new(Unreadable(PointSchema {
+            normal_type: Some(ScalarType::F32),
+            ..PointSchema::positions(ScalarType::F32)
+        })) as Box<dyn PointSource>)
+    });
+    let err = ingest::ingest(dir.path(), &broken, &small_params(5), &often())
+        .expect_err("the input cannot be read");
+    assert!(err.to_string().contains("truncated body"), "{err}");
+    assert!(!dir.path().join("lock").exists(), "the lock is released");
+    // Another input and depth: nothing was done, so nothing is refused.
+    let outcome =
+        ingest::ingest(dir.path(), &spheres(&[1500]), &small_params(6), &often()).expect("rerun");
+    assert!(matches!(outcome, Outcome::Built(r) if r.points_in == 1500));
 }
 
 /// A source whose points have no normals.
@@ -481,6 +581,8 @@ fn ingesting_binary_ply_files_from_the_cli() {
 /// Points held in memory, handed out in chunks.
 struct VecSource {
     points: Vec<(DVec3, DVec3)>,
+    /// One per point, or empty for a source without colours.
+    colors: Vec<[u8; 3]>,
     next: usize,
     schema: PointSchema,
 }
@@ -499,6 +601,9 @@ impl PointSource for VecSource {
             chunk.positions.push(p);
             chunk.normals.push(n);
         }
+        if !self.colors.is_empty() {
+            chunk.colors.extend_from_slice(&self.colors[self.next..end]);
+        }
         let got = end - self.next;
         self.next = end;
         Ok(got)
@@ -511,17 +616,85 @@ impl PointSource for VecSource {
 fn vec_inputs(
     clouds: Vec<Vec<(DVec3, DVec3)>>,
 ) -> SourceInputs<impl Fn(usize) -> octosurf::Result<Box<dyn PointSource>> + Sync> {
+    colored_inputs(clouds.into_iter().map(|c| (c, Vec::new())).collect())
+}
+
+/// A cloud's points (position, normal) and a colour per point, or none (an empty list).
+type ColoredCloud = (Vec<(DVec3, DVec3)>, Vec<[u8; 3]>);
+
+/// Inputs held in memory, each with a colour per point or none.
+fn colored_inputs(
+    clouds: Vec<ColoredCloud>,
+) -> SourceInputs<impl Fn(usize) -> octosurf::Result<Box<dyn PointSource>> + Sync> {
     let names = (0..clouds.len()).map(|i| format!("cloud-{i}")).collect();
     SourceInputs::new(names, move |i| {
+        let (points, colors) = clouds[i].clone();
         Ok(Box::new(VecSource {
-            points: clouds[i].clone(),
-            next: 0,
+            points,
             schema: PointSchema {
                 normal_type: Some(ScalarType::F32),
+                has_colors: !colors.is_empty(),
                 ..PointSchema::positions(ScalarType::F32)
             },
+            colors,
+            next: 0,
         }) as Box<dyn PointSource>)
     })
+}
+
+#[test]
+fn colours_are_kept_and_inputs_without_them_get_grey_whether_sorted_in_memory_or_not() {
+    let sphere = |n: u64| -> Vec<(DVec3, DVec3)> {
+        let s = SyntheticSphere::new(n, 97);
+        (0..n).map(|k| s.point(k)).collect()
+    };
+    let a = sphere(6000);
+    let a_colors: Vec<[u8; 3]> = (0..a.len())
+        .map(|k| [(k % 251) as u8, (k / 251) as u8, 200])
+        .collect();
+    let b: Vec<(DVec3, DVec3)> = sphere(2500)
+        .into_iter()
+        .map(|(p, n)| (p * 0.5, n))
+        .collect();
+    let clouds = vec![(a.clone(), a_colors.clone()), (b.clone(), Vec::new())];
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut jobs = Vec::new();
+    for (name, params) in [("tight", small_params(6)), ("roomy", roomy_params(6))] {
+        let job = dir.path().join(name);
+        let Outcome::Built(report) =
+            ingest::ingest(&job, &colored_inputs(clouds.clone()), &params, &often())
+                .expect("ingest")
+        else {
+            panic!("a new job is built");
+        };
+        assert_eq!(report.runs > 1, name == "tight");
+        jobs.push(job);
+    }
+    assert_same_store(&jobs[0].join("octree"), &jobs[1].join("octree"));
+    let store = OctreeStore::open(&jobs[0].join("octree")).expect("open");
+    build::validate(&store).expect("valid");
+    let stored = store.colors().expect("a colour column");
+    let grey = stored.iter().filter(|&&c| c == build::NO_COLOR).count();
+    let from_b = store.sources().iter().filter(|&&s| s == 1).count();
+    assert_eq!(
+        grey, from_b,
+        "exactly the points of the input without colours are grey"
+    );
+    let frame = frame_of(&store);
+    let mut kept = Vec::new();
+    let mut kept_colors = Vec::new();
+    for (i, (cloud, colors)) in [(&a, Some(&a_colors)), (&b, None)].into_iter().enumerate() {
+        for (k, &(p, n)) in cloud.iter().enumerate() {
+            if build::is_valid_point(p, n) {
+                kept.push((frame.to_unit(p), n, i as u16));
+                kept_colors.push(colors.map_or(build::NO_COLOR, |c| c[k]));
+            }
+        }
+    }
+    let reference = dir.path().join("reference");
+    build::write_store_with_colors(&reference, &kept, Some(&kept_colors), 6, &frame)
+        .expect("reference");
+    assert_same_store(&jobs[0].join("octree"), &reference);
 }
 
 /// A cloud: clustered points on a small grid (many duplicates and shared cells), some
@@ -564,7 +737,7 @@ proptest::proptest! {
         let inputs = vec_inputs(clouds.clone());
         // Stop once after `stop` units (0: never), then finish.
         if stop > 0 {
-            let control = Control { stop_after_units: Some(stop), merge_checkpoint_points: Some(97) };
+            let control = Control { stop_after_units: Some(stop), merge_checkpoint_points: Some(97), ..Control::default() };
             let _ = ingest::ingest(&job, &inputs, &small_params(depth), &control);
         }
         let control = Control { merge_checkpoint_points: Some(97), ..Control::default() };
