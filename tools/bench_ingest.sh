@@ -36,7 +36,7 @@ for n in "${sizes[@]}"; do
   job="$work/job-$n"
   if [ "$source_kind" = ply ]; then
     input="$work/sphere-$n.ply"
-    "$bin" sample sphere -n "$n" -o "$input" > /dev/null
+    "$bin" sample sphere -n "$n" -o "$input" > /dev/null 2>&1
     cat "$input" > /dev/null
   else
     input="synthetic:sphere:$n"

@@ -90,7 +90,7 @@ pub struct IngestReport {
     pub dropped_bad_normals: u64,
     /// Nodes per level.
     pub nodes_per_level: Vec<u64>,
-    /// Sorted runs spilled.
+    /// Sorted runs spilled (1 when the cloud was sorted in memory without run files).
     pub runs: u64,
     /// Wall seconds over all runs of this job's ingest.
     pub wall_seconds: f64,
