@@ -537,6 +537,72 @@ fn write_ply(path: &PathBuf, points: &[([f32; 3], [f32; 3])]) {
 }
 
 #[test]
+fn ply_colours_reach_the_store_through_the_cli() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let input = dir.path().join("colored.ply");
+    let n = 2000usize;
+    let mut bytes = format!(
+        "ply\nformat binary_little_endian 1.0\nelement vertex {n}\nproperty float x\nproperty float y\nproperty float z\nproperty float nx\nproperty float ny\nproperty float nz\nproperty uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n"
+    )
+    .into_bytes();
+    for i in 0..n {
+        let z = 2.0 * i as f32 / n as f32 - 1.0;
+        let r = (1.0 - z * z).sqrt();
+        let a = i as f32 * 2.4;
+        let p = [r * a.cos(), r * a.sin(), z];
+        for c in p.iter().chain(&p) {
+            bytes.extend_from_slice(&c.to_le_bytes());
+        }
+        // The colour names the point: its index in red and green.
+        bytes.extend_from_slice(&[(i % 256) as u8, (i / 256) as u8, 9]);
+    }
+    std::fs::write(&input, bytes).expect("write ply");
+    let job = dir.path().join("job");
+    let out = octosurf(&[
+        "ingest",
+        input.to_str().expect("utf-8"),
+        "--job",
+        job.to_str().expect("utf-8"),
+        "--depth",
+        "6",
+        "--quiet",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let store = OctreeStore::open(&job.join("octree")).expect("open");
+    let colors = store.colors().expect("a colour column");
+    assert_eq!(colors.len(), n);
+    let mut seen: Vec<usize> = colors
+        .iter()
+        .map(|c| usize::from(c[0]) + 256 * usize::from(c[1]))
+        .collect();
+    assert!(colors.iter().all(|c| c[2] == 9));
+    // Each stored point sits where the input point its colour names was.
+    for (k, &i) in seen.iter().enumerate() {
+        let [x, y, z] = store.positions()[k].map(f64::from);
+        let back = store.header().to_input(DVec3::new(x, y, z));
+        let zi = 2.0 * i as f32 / n as f32 - 1.0;
+        let ai = i as f32 * 2.4;
+        let ri = (1.0 - zi * zi).sqrt();
+        let expected = DVec3::new(
+            f64::from(ri * ai.cos()),
+            f64::from(ri * ai.sin()),
+            f64::from(zi),
+        );
+        assert!((back - expected).length() < 1e-5, "point {k} (colour {i})");
+    }
+    seen.sort_unstable();
+    assert_eq!(
+        seen,
+        (0..n).collect::<Vec<_>>(),
+        "every point keeps its own colour"
+    );
+}
+
+#[test]
 fn ingesting_binary_ply_files_from_the_cli() {
     let dir = tempfile::tempdir().expect("tempdir");
     let s = SyntheticSphere::new(5000, 0);
