@@ -1,13 +1,15 @@
-//! Speed of normal estimation: points per second for k-NN plane fits with k = 16 (kd-tree
-//! build, neighbour search and Jacobi eigen solves, on a Morton-ordered copy), their parts, and
-//! MST orientation on top.
+//! Speed of normal estimation: points per second for k-NN plane fits with k = 16 (Morton
+//! order, grid neighbour search, plane fits), their parts, the kd-tree search it replaced,
+//! and MST orientation on top.
 //!
 //! Run: `CARGO_TARGET_DIR=... cargo bench --bench normals` (the target: ≥ 1M points/s for
 //! estimation on 2 cores).
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 
-use octosurf::normals::{estimate_oriented, NormalParams, Orientation};
+use glam::DVec3;
+use octosurf::normals::estimate::{build_tree, neighbourhoods, neighbourhoods_in, spatial_order};
+use octosurf::normals::{estimate_from, estimate_oriented, NormalParams, Orientation};
 use octosurf::sample::{Rng, Shape};
 
 fn estimation(c: &mut Criterion) {
@@ -24,16 +26,24 @@ fn estimation(c: &mut Criterion) {
     group.bench_function("estimate_k16_500k", |b| {
         b.iter(|| estimate_oriented(&positions, &params, &Orientation::None).expect("estimate"))
     });
-    let tree = octosurf::normals::estimate::build_tree(&positions).expect("tree");
-    group.bench_function("tree_500k", |b| {
-        b.iter(|| octosurf::normals::estimate::build_tree(&positions).expect("tree"))
+    // The parts, on a Morton-ordered copy as `estimate_oriented` runs them.
+    let order = spatial_order(&positions);
+    let sorted: Vec<DVec3> = order.iter().map(|&i| positions[i as usize]).collect();
+    group.bench_function("morton_order_500k", |b| {
+        b.iter(|| spatial_order(&positions))
     });
-    group.bench_function("neighbours_k16_500k", |b| {
-        b.iter(|| octosurf::normals::estimate::neighbourhoods_in(&tree, &positions, &params))
+    group.bench_function("neighbours_grid_k16_500k", |b| {
+        b.iter(|| neighbourhoods(&sorted, &params).expect("grid"))
     });
-    let graph = octosurf::normals::estimate::neighbourhoods_in(&tree, &positions, &params);
+    let graph = neighbourhoods(&sorted, &params).expect("grid");
     group.bench_function("plane_fits_k16_500k", |b| {
-        b.iter(|| octosurf::normals::estimate_from(&positions, &graph))
+        b.iter(|| estimate_from(&sorted, &graph))
+    });
+    group.bench_function("neighbours_kdtree_k16_500k", |b| {
+        b.iter(|| {
+            let tree = build_tree(&sorted).expect("tree");
+            neighbourhoods_in(&tree, &sorted, &params)
+        })
     });
     group.bench_function("estimate_and_mst_k16_500k", |b| {
         b.iter(|| estimate_oriented(&positions, &params, &Orientation::Mst).expect("estimate"))

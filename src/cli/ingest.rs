@@ -14,12 +14,18 @@ use octosurf::normals::{self, NormalParams, NormalsMode};
 #[derive(Debug, clap::Args)]
 pub struct NormalsArgs {
     /// auto: estimate normals where an input has none (and say so); estimate: for every input;
-    /// keep: use the inputs' normals only.
+    /// keep: use the inputs' normals only; reorient: keep the inputs' normal directions but
+    /// re-decide their signs (for unoriented or partly flipped normals).
     #[arg(long, value_enum, default_value_t = NormalsChoice::Auto, help_heading = "Normals")]
     pub normals: NormalsChoice,
     /// Neighbours per plane fit when estimating normals.
     #[arg(long, default_value_t = 16, value_name = "K", help_heading = "Normals")]
     pub normals_k: usize,
+    /// Sensor position that estimated or reoriented normals face: once for all inputs, or
+    /// repeated, one per input in order. Without it, per-point sensor properties
+    /// (sensor_x/y/z, vp_x/y/z, viewpoint_x/y/z) or a PCD VIEWPOINT are used, else MST.
+    #[arg(long, value_name = "X,Y,Z", value_parser = super::normals::parse_point, help_heading = "Normals")]
+    pub viewpoint: Vec<glam::DVec3>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -27,6 +33,7 @@ pub enum NormalsChoice {
     Auto,
     Estimate,
     Keep,
+    Reorient,
 }
 
 impl NormalsArgs {
@@ -42,23 +49,32 @@ impl NormalsArgs {
             NormalsChoice::Auto => NormalsMode::Auto,
             NormalsChoice::Estimate => NormalsMode::Estimate,
             NormalsChoice::Keep => NormalsMode::Keep,
+            NormalsChoice::Reorient => NormalsMode::Reorient,
         };
-        let params = NormalParams {
-            k: self.normals_k,
-            ..NormalParams::default()
+        let options = normals::PrepareOptions {
+            mode,
+            normals: NormalParams {
+                k: self.normals_k,
+                ..NormalParams::default()
+            },
+            viewpoints: self.viewpoint.clone(),
+            memory,
+            force,
         };
-        let (paths, estimated) = normals::prepare_inputs(inputs, job, mode, params, memory, force)?;
+        let (paths, estimated) = normals::prepare_inputs(inputs, job, &options)?;
         for e in &estimated {
-            let verb = if e.computed_now {
-                "estimated"
-            } else {
-                "reusing estimated"
+            let what = match (e.computed_now, e.reoriented) {
+                (true, false) => "estimated",
+                (true, true) => "reoriented",
+                (false, false) => "reusing estimated",
+                (false, true) => "reusing reoriented",
             };
             eprintln!(
-                "octosurf: {} normals for {} (k = {}, MST orientation) in {}",
-                verb,
+                "octosurf: {} normals for {} (k = {}, {}) in {}",
+                what,
                 e.input.display(),
                 self.normals_k,
+                super::normals::describe(&e.orientation),
                 e.companion.display()
             );
         }

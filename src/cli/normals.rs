@@ -1,8 +1,8 @@
 //! `octosurf normals`: estimates and orients normals for a cloud (or for range scans registered
-//! by a `.conf` file) and writes the cloud with normals and a `confidence` property. The
-//! geometry is in `octosurf::normals`; this file maps arguments to its parameters and picks
-//! the in-memory path (keeps every input property) or the out-of-core one (positions only)
-//! from `--memory`.
+//! by a `.conf` file), or with `--reorient` keeps the cloud's normal directions and re-decides
+//! their signs, and writes the cloud with normals and a `confidence` property. The geometry is
+//! in `octosurf::normals`; this file maps arguments to its parameters and picks the in-memory
+//! path or the out-of-core one from `--memory` (both keep the input's other properties).
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -11,7 +11,7 @@ use anyhow::Context;
 use glam::DVec3;
 
 use octosurf::core::{PointChunk, PointSchema, ScalarType};
-use octosurf::io::{self, pcd::PcdReader, Format, PointSource, WriteOptions, DEFAULT_CHUNK};
+use octosurf::io::{self, PointSource, WriteOptions, DEFAULT_CHUNK};
 use octosurf::normals::{self, chunked, scans, ChunkedParams, NormalParams, Orientation};
 
 /// How normals are oriented.
@@ -21,6 +21,9 @@ pub enum OrientMode {
     Mst,
     /// Face the sensor: --viewpoint, or the PCD header's VIEWPOINT.
     Viewpoint,
+    /// Face each point's own sensor position (properties sensor_x/y/z, vp_x/y/z or
+    /// viewpoint_x/y/z).
+    Sensors,
     /// Leave the sign as estimated (largest component positive).
     None,
 }
@@ -43,7 +46,12 @@ pub struct Args {
     /// Use only neighbours within this distance (still at most K).
     #[arg(long, value_name = "R", help_heading = "Estimation")]
     pub radius: Option<f64>,
-    /// Orientation (default: viewpoint when one is known, else mst).
+    /// Keep the input's normal directions and decide only their signs (for unoriented or
+    /// partly flipped normals); the confidence is still the plane fit's.
+    #[arg(long, help_heading = "Orientation")]
+    pub reorient: bool,
+    /// Orientation (default: --viewpoint, else per-point sensor properties, else a PCD
+    /// VIEWPOINT, else mst).
     #[arg(long, value_enum, help_heading = "Orientation")]
     pub orient: Option<OrientMode>,
     /// Sensor position for viewpoint orientation.
@@ -60,8 +68,8 @@ pub struct Args {
     pub ascii: bool,
 }
 
-/// Parses `X,Y,Z`.
-fn parse_point(text: &str) -> Result<DVec3, String> {
+/// Parses `X,Y,Z` (also `--viewpoint` of ingest and reconstruct).
+pub(crate) fn parse_point(text: &str) -> Result<DVec3, String> {
     let values: Vec<f64> = text
         .split(',')
         .map(|w| w.trim().parse::<f64>().map_err(|e| format!("{w:?}: {e}")))
@@ -101,8 +109,11 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         .input
         .as_ref()
         .context("give an input cloud or --scans")?;
-    let orientation = orientation_for(args, input)?;
     let source = io::open_points(input)?;
+    let orientation = orientation_for(args, input, source.schema())?;
+    if args.reorient && !source.schema().has_normals() {
+        anyhow::bail!("--reorient: {} has no normals to reorient", input.display());
+    }
     let fits = source
         .point_count()
         .is_some_and(|n| n.saturating_mul(chunked::bytes_per_point(&params)) <= args.memory);
@@ -114,6 +125,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             orientation,
             memory: args.memory,
             workdir: args.workdir.clone(),
+            keep_directions: args.reorient,
         };
         drop(source);
         let stats = chunked::estimate_to_file(
@@ -124,7 +136,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         )
         .with_context(|| format!("estimating normals of {}", input.display()))?;
         eprintln!(
-            "{} points ({} non-finite left out) in {} chunks (largest with halo: {} points, {} inexact neighbourhoods{}), written to {} (positions only)",
+            "{} points ({} non-finite left out) in {} chunks (largest with halo: {} points, {} inexact neighbourhoods{}), written to {}",
             stats.points,
             stats.dropped,
             stats.chunks,
@@ -137,31 +149,45 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     }
 }
 
-/// The orientation the arguments ask for: `--orient`, else a viewpoint when one is known
-/// (`--viewpoint`, or a PCD VIEWPOINT other than the default origin), else MST.
-fn orientation_for(args: &Args, input: &Path) -> anyhow::Result<Orientation> {
-    let header_viewpoint = pcd_viewpoint(input)?;
-    let known = args
-        .viewpoint
-        .or(header_viewpoint.filter(|v| *v != DVec3::ZERO));
+/// The orientation the arguments ask for: `--orient`, else the best sensor known
+/// (`normals::sensor_for`: `--viewpoint`, per-point sensors, a PCD VIEWPOINT other than the
+/// default origin), else MST.
+fn orientation_for(args: &Args, input: &Path, schema: &PointSchema) -> anyhow::Result<Orientation> {
     Ok(match args.orient {
         Some(OrientMode::None) => Orientation::None,
         Some(OrientMode::Mst) => Orientation::Mst,
+        Some(OrientMode::Sensors) => Orientation::Sensors,
         Some(OrientMode::Viewpoint) => {
-            Orientation::Viewpoint(args.viewpoint.or(header_viewpoint).context(
+            Orientation::Viewpoint(args.viewpoint.or(normals::file_viewpoint(input)?).context(
                 "--orient viewpoint needs --viewpoint X,Y,Z (or a PCD file with VIEWPOINT)",
             )?)
         }
-        None => known.map_or(Orientation::Mst, Orientation::Viewpoint),
+        None => normals::sensor_for(input, schema, args.viewpoint)?,
     })
 }
 
-fn pcd_viewpoint(input: &Path) -> anyhow::Result<Option<DVec3>> {
-    if Format::from_path(input).ok() != Some(Format::Pcd) {
-        return Ok(None);
+/// How normals were oriented, for messages.
+pub(crate) fn describe(orientation: &Orientation) -> String {
+    match orientation {
+        Orientation::Mst => "oriented by MST propagation".to_string(),
+        Orientation::Viewpoint(v) => format!("facing the viewpoint {},{},{}", v.x, v.y, v.z),
+        Orientation::Direction(d) => format!("facing {},{},{}", d.x, d.y, d.z),
+        Orientation::Sensors => "facing each point's sensor".to_string(),
+        Orientation::None => "not oriented".to_string(),
     }
-    let reader = PcdReader::open(input)?;
-    Ok(reader.viewpoint().map(|(t, _)| DVec3::from_array(t)))
+}
+
+/// The per-point sensor positions of `cloud`, when its schema has them.
+fn sensor_column(schema: &PointSchema, cloud: &PointChunk) -> Option<Vec<DVec3>> {
+    let [x, y, z] = normals::sensor_columns(schema.extras.iter().map(|(n, _)| n.as_str()))?;
+    let (xs, ys, zs) = (&cloud.extras[x], &cloud.extras[y], &cloud.extras[z]);
+    Some(
+        xs.iter()
+            .zip(ys)
+            .zip(zs)
+            .map(|((x, y), z)| DVec3::new(*x, *y, *z))
+            .collect(),
+    )
 }
 
 fn in_memory(
@@ -182,7 +208,12 @@ fn in_memory(
     if dropped > 0 {
         eprintln!("{dropped} points with a NaN or infinite coordinate left out");
     }
-    let estimate = normals::estimate_oriented(&cloud.positions, params, orientation)
+    let sensors = sensor_column(&schema, &cloud);
+    let hints = normals::PointHints {
+        directions: args.reorient.then_some(cloud.normals.as_slice()),
+        sensors: sensors.as_deref(),
+    };
+    let estimate = normals::estimate_oriented_with(&cloud.positions, hints, params, orientation)
         .with_context(|| format!("estimating normals of {}", input.display()))?;
     if let Some(i) = schema
         .extras
@@ -198,14 +229,10 @@ fn in_memory(
     cloud.extras.push(estimate.confidence);
     write_cloud(&args.output, &schema, &cloud, options)?;
     eprintln!(
-        "{} points, normals {}, written to {}",
+        "{} points, normals {}{}, written to {}",
         cloud.len(),
-        match orientation {
-            Orientation::Mst => "oriented by MST propagation".to_string(),
-            Orientation::Viewpoint(v) => format!("facing the viewpoint {},{},{}", v.x, v.y, v.z),
-            Orientation::Direction(d) => format!("facing {},{},{}", d.x, d.y, d.z),
-            Orientation::None => "not oriented".to_string(),
-        },
+        if args.reorient { "reoriented, " } else { "" },
+        describe(orientation),
         args.output.display()
     );
     Ok(ExitCode::SUCCESS)

@@ -17,10 +17,14 @@
 //! spanning forest of |vote| decides each node's flip, rooted at the node holding the highest
 //! point of its component (whose normal points up, +z), as within a chunk.
 //!
+//! Every point carries its input's other properties through the chunk files (colours and
+//! extra scalar properties, written back to the output; the input's normals when their
+//! directions are kept, `keep_directions`; per-point sensor positions for
+//! `Orientation::Sensors`), when all inputs share one schema; inputs with different schemas
+//! keep positions only. An input property named `confidence` is replaced by ours.
+//!
 //! This module owns the chunk files in a private temporary folder and the chunk graph. The
-//! plane fits are `estimate.rs`'s, the propagation `orient.rs`'s. Only positions are carried
-//! through: colours and extra properties of the input are not kept (use the in-memory path for
-//! clouds that fit).
+//! plane fits are `estimate.rs`'s, the propagation `orient.rs`'s.
 //!
 //! # References
 //! Hugues Hoppe et al., "Surface reconstruction from unorganized points", SIGGRAPH 1992.
@@ -33,8 +37,8 @@ use std::path::{Path, PathBuf};
 use glam::DVec3;
 
 use super::estimate::NormalParams;
-use super::fit_and_orient;
-use super::orient::Orientation;
+use super::orient::{sensor_columns, Orientation};
+use super::{fit_and_orient, PointHints};
 use crate::core::{Aabb, PointChunk, PointSchema, ScalarType};
 use crate::error::{Error, Result};
 use crate::io::{self, MeshSink, DEFAULT_CHUNK};
@@ -51,6 +55,9 @@ pub struct ChunkedParams {
     pub memory: u64,
     /// Where the temporary chunk folder goes (default: the system's temporary folder).
     pub workdir: Option<PathBuf>,
+    /// Keep the inputs' normal directions and decide only their signs (`--normals
+    /// reorient`); the inputs must have normals.
+    pub keep_directions: bool,
 }
 
 /// What the estimator did.
@@ -71,20 +78,126 @@ pub struct ChunkStats {
     pub dropped: u64,
 }
 
-/// Approximate bytes per point of a chunk while it is processed (positions, tree, neighbour
-/// lists, adjacency, normals, heap).
+/// Approximate bytes per point of a chunk while it is processed (positions, grid, neighbour
+/// lists, adjacency, normals, heap), without carried properties (8 bytes each, twice).
 pub fn bytes_per_point(params: &NormalParams) -> u64 {
     128 + 16 * params.k as u64
 }
 
-/// The schema the estimator writes: positions as the input stored them, float normals and a
-/// float `confidence`.
+/// The schema the estimator writes for inputs of schema `input`: positions as the input
+/// stored them, float normals, the input's colours and extra properties (but an input
+/// `confidence`), and a float `confidence` last.
 pub fn output_schema(input: &PointSchema) -> PointSchema {
+    let mut extras: Vec<(String, ScalarType)> = input
+        .extras
+        .iter()
+        .filter(|(name, _)| name != "confidence")
+        .cloned()
+        .collect();
+    extras.push(("confidence".into(), ScalarType::F32));
     PointSchema {
         position_type: input.position_type,
         normal_type: Some(ScalarType::F32),
-        has_colors: false,
-        extras: vec![("confidence".into(), ScalarType::F32)],
+        has_colors: input.has_colors,
+        extras,
+    }
+}
+
+/// The schema every input shares, or positions only (of the first input's type) when they
+/// differ.
+///
+/// # Errors
+/// Unreadable inputs.
+pub fn common_schema(inputs: &[PathBuf]) -> Result<PointSchema> {
+    let mut common: Option<PointSchema> = None;
+    for path in inputs {
+        let schema = io::open_points(path)?.schema().clone();
+        match &common {
+            None => common = Some(schema),
+            Some(c) if *c == schema => {}
+            Some(c) => return Ok(PointSchema::positions(c.position_type)),
+        }
+    }
+    Ok(common.unwrap_or_default())
+}
+
+/// What each spilled point carries after its position: the input's normals (when their
+/// directions are kept), colours, extras, in that order.
+#[derive(Clone, Debug, PartialEq)]
+struct Layout {
+    normals: bool,
+    colors: bool,
+    extras: usize,
+    /// Offsets (in the carried values) of the sensor position.
+    sensors: Option<[usize; 3]>,
+    /// Extra columns written to the output (all but an input `confidence`).
+    kept_extras: Vec<usize>,
+}
+
+impl Layout {
+    fn new(schema: &PointSchema, params: &ChunkedParams) -> Result<Layout> {
+        let normals = params.keep_directions;
+        if normals && !schema.has_normals() {
+            return Err(Error::InvalidArgument(
+                "normals to reorient, but the inputs have none (or not all the same properties)"
+                    .into(),
+            ));
+        }
+        let base = 3 * usize::from(normals) + 3 * usize::from(schema.has_colors);
+        let sensors = sensor_columns(schema.extras.iter().map(|(name, _)| name.as_str()))
+            .map(|c| c.map(|e| base + e));
+        if params.orientation == Orientation::Sensors && sensors.is_none() {
+            return Err(Error::InvalidArgument(
+                "orientation toward per-point sensors, but the inputs have no sensor positions \
+                 (properties sensor_x/y/z, vp_x/y/z or viewpoint_x/y/z, the same in every input)"
+                    .into(),
+            ));
+        }
+        Ok(Layout {
+            normals,
+            colors: schema.has_colors,
+            extras: schema.extras.len(),
+            sensors,
+            kept_extras: (0..schema.extras.len())
+                .filter(|&e| schema.extras[e].0 != "confidence")
+                .collect(),
+        })
+    }
+
+    /// Values carried per point.
+    fn width(&self) -> usize {
+        3 * usize::from(self.normals) + 3 * usize::from(self.colors) + self.extras
+    }
+
+    /// Appends point `i` of `chunk` (position, then carried values) to `row`.
+    fn push(&self, chunk: &PointChunk, i: usize, row: &mut Vec<f64>) {
+        row.extend_from_slice(&chunk.positions[i].to_array());
+        if self.normals {
+            let n = chunk.normals.get(i).copied().unwrap_or(DVec3::ZERO);
+            row.extend_from_slice(&n.to_array());
+        }
+        if self.colors {
+            let c = chunk.colors.get(i).copied().unwrap_or([0; 3]);
+            row.extend(c.map(f64::from));
+        }
+        for column in chunk.extras.iter().take(self.extras) {
+            row.push(column.get(i).copied().unwrap_or(0.0));
+        }
+    }
+
+    /// Writes the carried values `values` of one point to the output `chunk`.
+    fn write_back(&self, values: &[f64], chunk: &mut PointChunk) {
+        let mut at = 3 * usize::from(self.normals);
+        if self.colors {
+            let c = |v: f64| v.clamp(0.0, 255.0) as u8;
+            chunk
+                .colors
+                .push([c(values[at]), c(values[at + 1]), c(values[at + 2])]);
+            at += 3;
+        }
+        for (column, &e) in chunk.extras.iter_mut().zip(&self.kept_extras) {
+            column.push(values[at + e]);
+        }
     }
 }
 
@@ -197,6 +310,7 @@ pub fn estimate_chunked(
         .tempdir_in(&base)
         .map_err(|e| Error::io(&base, e))?;
     let dir = work.path();
+    let layout = Layout::new(&common_schema(inputs)?, params)?;
     let (bounds, points, dropped) = input_bounds(inputs)?;
     let mut stats = ChunkStats {
         points,
@@ -209,34 +323,39 @@ pub fn estimate_chunked(
     }
     let fine = Grid::over(bounds, FINE);
     let counts = fine_counts(inputs, &fine)?;
-    let cap = (params.memory / (2 * bytes_per_point(&params.normals))).max(1);
+    let per_point = bytes_per_point(&params.normals) + 16 * layout.width() as u64;
+    let cap = (params.memory / (2 * per_point)).max(1);
     let (grid, over) = choose_grid(&fine, &counts, cap);
     stats.over_budget = over;
-    let cells = spill(inputs, &grid, params.memory, dir)?;
+    let cells = spill(inputs, &grid, &layout, params.memory, dir)?;
     stats.chunks = cells.len();
     let mut nodes = NodeTable::default();
     for &cell in &cells {
-        process_cell(&grid, cell, params, dir, &mut nodes, &mut stats)?;
+        process_cell(&grid, &layout, cell, params, dir, &mut nodes, &mut stats)?;
     }
     stats.nodes = nodes.top.len();
     let flips = if params.orientation == Orientation::Mst {
-        decide_flips(&cells, dir, &nodes)?
+        decide_flips(&cells, dir, &nodes, CORE + layout.width())?
     } else {
         vec![1.0; nodes.top.len()]
     };
+    let core_width = CORE + layout.width();
     for &cell in &cells {
-        let records: Vec<[f64; 8]> = read_records(&core_path(dir, cell))?;
+        let records = read_rows(&core_path(dir, cell), core_width)?;
         let mut chunk = PointChunk {
-            extras: vec![Vec::with_capacity(records.len())],
+            extras: vec![Vec::new(); layout.kept_extras.len() + 1],
             ..PointChunk::default()
         };
-        for r in &records {
+        for r in records.chunks_exact(core_width) {
             let node = nodes.index(cell, r[7] as u32);
             chunk.positions.push(DVec3::new(r[0], r[1], r[2]));
             chunk
                 .normals
                 .push(DVec3::new(r[3], r[4], r[5]) * flips[node]);
-            chunk.extras[0].push(r[6]);
+            layout.write_back(&r[CORE..], &mut chunk);
+            if let Some(confidence) = chunk.extras.last_mut() {
+                confidence.push(r[6]);
+            }
         }
         sink.write_vertices(&chunk)?;
     }
@@ -246,7 +365,8 @@ pub fn estimate_chunked(
 
 /// Estimates normals of `inputs` out of core and writes the cloud with normals and
 /// `confidence` to `output` (format by extension, written to a temporary name and renamed
-/// when complete). The stored position type is the first input's. This is the entry point
+/// when complete), with the inputs' other properties when they share a schema
+/// (`common_schema`, `output_schema`). This is the entry point
 /// for stages that need a cloud with normals: they estimate into a file in their work folder
 /// and stream it back with `io::open_points`.
 ///
@@ -258,10 +378,7 @@ pub fn estimate_to_file(
     output: &Path,
     options: &io::WriteOptions,
 ) -> Result<ChunkStats> {
-    let input_schema = match inputs.first() {
-        Some(first) => io::open_points(first)?.schema().clone(),
-        None => PointSchema::default(),
-    };
+    let input_schema = common_schema(inputs)?;
     let sink = io::create_sink(output, &output_schema(&input_schema), options)?;
     estimate_chunked(inputs, params, sink)
 }
@@ -341,24 +458,29 @@ fn votes_path(dir: &Path, cell: usize) -> PathBuf {
     dir.join(format!("votes-{cell}.bin"))
 }
 
-/// Appends fixed-size records of f64 to `path`.
-fn append_records<const N: usize>(path: &Path, records: &[[f64; N]]) -> Result<()> {
+/// Values in front of the carried ones in a core record: position, normal, confidence,
+/// component.
+const CORE: usize = 8;
+
+/// Values of a vote record: core index there, chunk and component here, normal here.
+const VOTE: usize = 6;
+
+/// Appends values (records back to back) to `path`.
+fn append_rows(path: &Path, values: &[f64]) -> Result<()> {
     let mut file = OpenOptions::new()
         .create(true)
         .append(true)
         .open(path)
         .map_err(|e| Error::io(path, e))?;
-    let mut bytes = Vec::with_capacity(records.len() * N * 8);
-    for r in records {
-        for v in r {
-            bytes.extend_from_slice(&v.to_le_bytes());
-        }
+    let mut bytes = Vec::with_capacity(values.len() * 8);
+    for v in values {
+        bytes.extend_from_slice(&v.to_le_bytes());
     }
     file.write_all(&bytes).map_err(|e| Error::io(path, e))
 }
 
-/// Reads all records of `path`; a missing file has none.
-fn read_records<const N: usize>(path: &Path) -> Result<Vec<[f64; N]>> {
+/// Reads all values of `path` (whole records of `width` values); a missing file has none.
+fn read_rows(path: &Path, width: usize) -> Result<Vec<f64>> {
     let mut bytes = Vec::new();
     match fs::File::open(path) {
         Ok(mut file) => {
@@ -368,40 +490,47 @@ fn read_records<const N: usize>(path: &Path) -> Result<Vec<[f64; N]>> {
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
         Err(e) => return Err(Error::io(path, e)),
     }
-    Ok(bytes
-        .chunks_exact(N * 8)
-        .map(|r| {
-            let mut out = [0.0; N];
-            for (slot, b) in out.iter_mut().zip(r.chunks_exact(8)) {
-                let mut word = [0u8; 8];
-                word.copy_from_slice(b);
-                *slot = f64::from_le_bytes(word);
-            }
-            out
+    let whole = bytes.len() / (8 * width.max(1)) * 8 * width.max(1);
+    Ok(bytes[..whole]
+        .chunks_exact(8)
+        .map(|b| {
+            let mut word = [0u8; 8];
+            word.copy_from_slice(b);
+            f64::from_le_bytes(word)
         })
         .collect())
 }
 
-/// Spills every point into its chunk's file, buffering up to half the budget. Returns the
-/// occupied chunks in increasing order.
-fn spill(inputs: &[PathBuf], grid: &Grid, memory: u64, dir: &Path) -> Result<Vec<usize>> {
-    let limit = (memory / 2 / 24).max(1024) as usize;
-    let mut buffers: BTreeMap<usize, Vec<[f64; 3]>> = BTreeMap::new();
+/// Spills every point (position and carried values) into its chunk's file, buffering up to
+/// half the budget. Returns the occupied chunks in increasing order.
+fn spill(
+    inputs: &[PathBuf],
+    grid: &Grid,
+    layout: &Layout,
+    memory: u64,
+    dir: &Path,
+) -> Result<Vec<usize>> {
+    let width = 3 + layout.width();
+    let limit = (memory / 2 / (8 * width as u64)).max(1024) as usize;
+    let mut buffers: BTreeMap<usize, Vec<f64>> = BTreeMap::new();
     let mut buffered = 0usize;
     let mut occupied = std::collections::BTreeSet::new();
-    let flush = |buffers: &mut BTreeMap<usize, Vec<[f64; 3]>>| -> Result<()> {
+    let flush = |buffers: &mut BTreeMap<usize, Vec<f64>>| -> Result<()> {
         for (cell, points) in buffers.iter_mut() {
-            append_records(&cell_path(dir, *cell), points)?;
+            append_rows(&cell_path(dir, *cell), points)?;
             points.clear();
         }
         buffers.clear();
         Ok(())
     };
     for_each_chunk(inputs, |_, chunk| {
-        for p in chunk.positions.iter().filter(|p| p.is_finite()) {
+        for (i, p) in chunk.positions.iter().enumerate() {
+            if !p.is_finite() {
+                continue;
+            }
             let cell = grid.cell_of(*p);
             occupied.insert(cell);
-            buffers.entry(cell).or_default().push(p.to_array());
+            layout.push(chunk, i, buffers.entry(cell).or_default());
             buffered += 1;
         }
         if buffered >= limit {
@@ -428,40 +557,60 @@ impl NodeTable {
     }
 }
 
-/// A chunk with its halo: positions (core first) and, for halo points, where they are core.
+/// A chunk with its halo: positions (core first), their carried values (`Layout::width` per
+/// point) and, for halo points, where they are core.
 struct Region {
     positions: Vec<DVec3>,
+    carried: Vec<f64>,
     core: usize,
     owners: Vec<(usize, usize)>,
     outer: Aabb,
 }
 
-fn load_region(grid: &Grid, cell: usize, halo: f64, dir: &Path) -> Result<Region> {
-    let core: Vec<[f64; 3]> = read_records(&cell_path(dir, cell))?;
-    let mut positions: Vec<DVec3> = core.iter().map(|p| DVec3::from_array(*p)).collect();
-    let core_len = positions.len();
+impl Region {
+    /// Three carried values starting at `offset` of every point, as vectors.
+    fn column(&self, layout: &Layout, offset: usize) -> Vec<DVec3> {
+        let width = layout.width();
+        (0..self.positions.len())
+            .map(|i| {
+                let v = &self.carried[i * width + offset..i * width + offset + 3];
+                DVec3::new(v[0], v[1], v[2])
+            })
+            .collect()
+    }
+}
+
+fn load_region(grid: &Grid, layout: &Layout, cell: usize, halo: f64, dir: &Path) -> Result<Region> {
+    let width = 3 + layout.width();
+    let mut region = Region {
+        positions: Vec::new(),
+        carried: Vec::new(),
+        core: 0,
+        owners: Vec::new(),
+        outer: Aabb::EMPTY,
+    };
+    for row in read_rows(&cell_path(dir, cell), width)?.chunks_exact(width) {
+        region.positions.push(DVec3::new(row[0], row[1], row[2]));
+        region.carried.extend_from_slice(&row[3..]);
+    }
+    region.core = region.positions.len();
     let cell_box = grid.cell_box(cell);
-    let outer = Aabb {
+    region.outer = Aabb {
         min: cell_box.min - DVec3::splat(halo),
         max: cell_box.max + DVec3::splat(halo),
     };
-    let mut owners = Vec::new();
     for other in grid.neighbours(cell) {
-        let points: Vec<[f64; 3]> = read_records(&cell_path(dir, other))?;
-        for (index, p) in points.iter().enumerate() {
-            let p = DVec3::from_array(*p);
-            if p.cmpge(outer.min).all() && p.cmple(outer.max).all() {
-                positions.push(p);
-                owners.push((other, index));
+        let rows = read_rows(&cell_path(dir, other), width)?;
+        for (index, row) in rows.chunks_exact(width).enumerate() {
+            let p = DVec3::new(row[0], row[1], row[2]);
+            if p.cmpge(region.outer.min).all() && p.cmple(region.outer.max).all() {
+                region.positions.push(p);
+                region.carried.extend_from_slice(&row[3..]);
+                region.owners.push((other, index));
             }
         }
     }
-    Ok(Region {
-        positions,
-        core: core_len,
-        owners,
-        outer,
-    })
+    Ok(region)
 }
 
 /// Distance from `p` to the faces of `outer` beyond which the cloud may hold points.
@@ -480,6 +629,7 @@ fn room(p: DVec3, outer: &Aabb, data: &Aabb) -> f64 {
 
 fn process_cell(
     grid: &Grid,
+    layout: &Layout,
     cell: usize,
     params: &ChunkedParams,
     dir: &Path,
@@ -488,8 +638,19 @@ fn process_cell(
 ) -> Result<()> {
     let mut halo = grid.side / 8.0;
     let (region, fitted) = loop {
-        let region = load_region(grid, cell, halo, dir)?;
-        let fitted = fit_and_orient(&region.positions, &params.normals, &params.orientation)?;
+        let region = load_region(grid, layout, cell, halo, dir)?;
+        let directions = layout.normals.then(|| region.column(layout, 0));
+        let sensors = layout.sensors.map(|[x, _, _]| region.column(layout, x));
+        let hints = PointHints {
+            directions: directions.as_deref(),
+            sensors: sensors.as_deref(),
+        };
+        let fitted = fit_and_orient(
+            &region.positions,
+            hints,
+            &params.normals,
+            &params.orientation,
+        )?;
         let inexact = (0..region.core)
             .filter(|&i| fitted.reach[i] >= room(region.positions[i], &region.outer, &grid.bounds))
             .count() as u64;
@@ -504,24 +665,32 @@ fn process_cell(
     let count = components.iter().max().map_or(1, |m| *m as usize + 1);
     nodes.first.insert(cell, nodes.top.len());
     let mut top = vec![f64::NEG_INFINITY; count];
-    let mut core = Vec::with_capacity(region.core);
+    let width = layout.width();
+    let mut core = Vec::with_capacity(region.core * (CORE + width));
     let core_points = region.positions[..region.core]
         .iter()
         .zip(&estimate.normals)
         .zip(&estimate.confidence)
-        .zip(&components);
-    for (((p, n), confidence), &c) in core_points {
+        .zip(&components)
+        .zip(
+            region
+                .carried
+                .chunks_exact(width.max(1))
+                .chain(std::iter::repeat(&[][..])),
+        );
+    for ((((p, n), confidence), &c), carried) in core_points {
         top[c as usize] = top[c as usize].max(p.z);
-        core.push([p.x, p.y, p.z, n.x, n.y, n.z, *confidence, f64::from(c)]);
+        core.extend_from_slice(&[p.x, p.y, p.z, n.x, n.y, n.z, *confidence, f64::from(c)]);
+        core.extend_from_slice(&carried[..width.min(carried.len())]);
     }
     nodes.top.extend(top);
-    append_records(&core_path(dir, cell), &core)?;
+    append_rows(&core_path(dir, cell), &core)?;
     if params.orientation == Orientation::Mst {
-        let mut votes: BTreeMap<usize, Vec<[f64; 6]>> = BTreeMap::new();
+        let mut votes: BTreeMap<usize, Vec<f64>> = BTreeMap::new();
         for (h, &(owner, index)) in region.owners.iter().enumerate() {
             let i = region.core + h;
             let n = estimate.normals[i];
-            votes.entry(owner).or_default().push([
+            votes.entry(owner).or_default().extend_from_slice(&[
                 index as f64,
                 cell as f64,
                 f64::from(components[i]),
@@ -531,7 +700,7 @@ fn process_cell(
             ]);
         }
         for (owner, records) in votes {
-            append_records(&votes_path(dir, owner), &records)?;
+            append_rows(&votes_path(dir, owner), &records)?;
         }
     }
     Ok(())
@@ -539,12 +708,18 @@ fn process_cell(
 
 /// Sums the halo votes into signed edge weights between nodes, takes a maximum spanning forest
 /// of |weight| and propagates flips from each tree's highest node.
-fn decide_flips(cells: &[usize], dir: &Path, nodes: &NodeTable) -> Result<Vec<f64>> {
+fn decide_flips(
+    cells: &[usize],
+    dir: &Path,
+    nodes: &NodeTable,
+    core_width: usize,
+) -> Result<Vec<f64>> {
     let mut weights: BTreeMap<(usize, usize), f64> = BTreeMap::new();
     for &cell in cells {
-        let core: Vec<[f64; 8]> = read_records(&core_path(dir, cell))?;
-        for vote in read_records::<6>(&votes_path(dir, cell))? {
-            let Some(mine) = core.get(vote[0] as usize) else {
+        let core = read_rows(&core_path(dir, cell), core_width)?;
+        for vote in read_rows(&votes_path(dir, cell), VOTE)?.chunks_exact(VOTE) {
+            let at = vote[0] as usize * core_width;
+            let Some(mine) = core.get(at..at + CORE) else {
                 continue;
             };
             let here = nodes.index(cell, mine[7] as u32);

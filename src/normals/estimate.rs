@@ -1,6 +1,8 @@
-//! Normal estimation by local plane fitting: the k nearest neighbours of each point (kiddo),
-//! the covariance of their positions, and its eigenvector of smallest eigenvalue (a Jacobi
-//! solver for 3 x 3 symmetric matrices written here). Each normal comes with a confidence from
+//! Normal estimation by local plane fitting: the k nearest neighbours of each point (the
+//! uniform grid of `grid.rs`, and a kiddo kd-tree for what it cannot settle and as the
+//! reference), the covariance of their positions, and its eigenvector of smallest eigenvalue
+//! (in closed form, with a Jacobi solver for 3 x 3 symmetric matrices written here for nearly
+//! repeated eigenvalues). Each normal comes with a confidence from
 //! the eigenvalues that a solver can use as a weight.
 //!
 //! This module owns the neighbour graph and the unoriented normals. It does not orient them
@@ -120,12 +122,12 @@ pub struct Estimate {
     pub confidence: Vec<f64>,
 }
 
-/// Builds the kd-tree over `positions`.
+/// Checks that `positions` can be searched: fewer than 2^32 points, all finite.
 ///
 /// # Errors
 /// `Error::InvalidArgument` when there are more than `u32::MAX` points or a coordinate is
-/// not finite.
-pub fn build_tree(positions: &[DVec3]) -> Result<PointTree> {
+/// not finite (naming the point).
+pub fn check_positions(positions: &[DVec3]) -> Result<()> {
     if u32::try_from(positions.len()).is_err() {
         return Err(Error::InvalidArgument(format!(
             "{} points in one neighbour search; the limit is {}",
@@ -139,40 +141,75 @@ pub fn build_tree(positions: &[DVec3]) -> Result<PointTree> {
             positions[i]
         )));
     }
+    Ok(())
+}
+
+/// Builds the kd-tree over `positions`.
+///
+/// # Errors
+/// As `check_positions`.
+pub fn build_tree(positions: &[DVec3]) -> Result<PointTree> {
+    check_positions(positions)?;
     let coords: Vec<[f64; 3]> = positions.iter().map(|p| p.to_array()).collect();
     Ok(ImmutableKdTree::new_from_slice(&coords))
 }
 
-/// The neighbourhoods of every point, in parallel.
+/// The neighbourhoods of every point, in parallel, by the uniform grid of `grid.rs` (with the
+/// kd-tree for the points the grid cannot answer exactly).
 ///
 /// # Errors
-/// As `NormalParams::validate` and `build_tree`.
+/// As `NormalParams::validate` and `check_positions`.
 pub fn neighbourhoods(positions: &[DVec3], params: &NormalParams) -> Result<Neighbourhoods> {
     params.validate()?;
-    let tree = build_tree(positions)?;
-    Ok(neighbourhoods_in(&tree, positions, params))
+    check_positions(positions)?;
+    let rows = super::grid::neighbour_rows(positions, params.k, params.radius);
+    Ok(assemble(positions.len(), rows))
 }
 
 /// The neighbourhoods of every point of `positions`, searched in `tree` (built from the same
-/// positions). `params` must be valid.
+/// positions) in Morton order: the reference the grid search is tested against; the same
+/// result as `neighbourhoods`. `params` must be valid.
 pub fn neighbourhoods_in(
     tree: &PointTree,
     positions: &[DVec3],
     params: &NormalParams,
 ) -> Neighbourhoods {
-    let k = NonZeroUsize::new(params.k.max(1)).expect("k is at least 1");
     let order = spatial_order(positions);
     // Queries run in Morton order: consecutive queries touch the same leaves and points.
-    let rows: Vec<(Vec<u32>, f64)> = order
+    let found: Vec<(Vec<u32>, f64)> = order
         .par_iter()
-        .map(|&i| neighbours_of(tree, positions, positions[i as usize], k, params.radius))
+        .map(|&i| {
+            tree_neighbours(
+                tree,
+                positions,
+                positions[i as usize],
+                params.k,
+                params.radius,
+            )
+        })
         .collect();
-    let n = positions.len();
+    let mut rows = super::grid::Rows {
+        order,
+        counts: Vec::with_capacity(found.len()),
+        flat: Vec::new(),
+        reach: Vec::with_capacity(found.len()),
+        fallbacks: 0,
+    };
+    for (row, reach) in found {
+        rows.counts.push(row.len() as u32);
+        rows.flat.extend(row);
+        rows.reach.push(reach);
+    }
+    assemble(positions.len(), rows)
+}
+
+/// Puts rows given in processing order into compressed rows by input index.
+fn assemble(n: usize, rows: super::grid::Rows) -> Neighbourhoods {
     let mut counts = vec![0usize; n];
     let mut reach = vec![0.0; n];
-    for (&i, (row, r)) in order.iter().zip(&rows) {
-        counts[i as usize] = row.len();
-        reach[i as usize] = *r;
+    for ((&i, &count), &r) in rows.order.iter().zip(&rows.counts).zip(&rows.reach) {
+        counts[i as usize] = count as usize;
+        reach[i as usize] = r;
     }
     let mut offsets = Vec::with_capacity(n + 1);
     offsets.push(0usize);
@@ -180,15 +217,17 @@ pub fn neighbourhoods_in(
         offsets.push(offsets.last().copied().unwrap_or(0) + c);
     }
     let mut indices = vec![0u32; offsets.last().copied().unwrap_or(0)];
-    for (&i, (row, _)) in order.iter().zip(&rows) {
-        let i = i as usize;
-        indices[offsets[i]..offsets[i + 1]].copy_from_slice(row);
+    let mut from = 0usize;
+    for (&i, &count) in rows.order.iter().zip(&rows.counts) {
+        let (i, count) = (i as usize, count as usize);
+        indices[offsets[i]..offsets[i + 1]].copy_from_slice(&rows.flat[from..from + count]);
+        from += count;
     }
     Neighbourhoods {
         offsets,
         indices,
         reach,
-        order,
+        order: rows.order,
     }
 }
 
@@ -220,7 +259,7 @@ pub fn spatial_order(positions: &[DVec3]) -> Vec<u32> {
 }
 
 /// Interleaves the low 21 bits of `x`, `y` and `z`.
-fn morton3(x: u64, y: u64, z: u64) -> u64 {
+pub(crate) fn morton3(x: u64, y: u64, z: u64) -> u64 {
     fn spread(v: u64) -> u64 {
         let mut v = v & 0x1f_ffff;
         v = (v | (v << 32)) & 0x1f_0000_0000_ffff;
@@ -233,42 +272,76 @@ fn morton3(x: u64, y: u64, z: u64) -> u64 {
     spread(x) | (spread(y) << 1) | (spread(z) << 2)
 }
 
-/// One point's neighbours in canonical order, and the reach of the search.
-fn neighbours_of(
+/// Relative slack on kd-tree search bounds, so that a rounding difference between kiddo's
+/// distances and ours never hides a point; candidates are then filtered with our distances.
+const BOUND_SLACK: f64 = 1e-12;
+
+/// One point's neighbours from the kd-tree in canonical order (the k smallest by squared
+/// distance, then coordinates, ties at the k-th distance included before choosing), and the
+/// reach of the search.
+pub(crate) fn tree_neighbours(
     tree: &PointTree,
     positions: &[DVec3],
     query: DVec3,
-    k: NonZeroUsize,
+    k: usize,
     radius: Option<f64>,
 ) -> (Vec<u32>, f64) {
     let q = query.to_array();
-    let mut found = match radius {
-        Some(r) => tree.nearest_n_within::<SquaredEuclidean>(&q, r * r, k, true),
-        None => tree.nearest_n::<SquaredEuclidean>(&q, k),
+    let count = NonZeroUsize::new(k.max(1)).expect("k is at least 1");
+    let r2 = radius.map(|r| r * r);
+    let first = match r2 {
+        Some(r2) => {
+            tree.nearest_n_within::<SquaredEuclidean>(&q, r2 * (1.0 + BOUND_SLACK), count, false)
+        }
+        None => tree.nearest_n::<SquaredEuclidean>(&q, count),
     };
-    found.sort_by(|a, b| canonical((a.distance, a.item), (b.distance, b.item), positions));
-    let farthest = found.last().map_or(0.0, |n| n.distance.sqrt());
+    let found = if first.len() == k {
+        let bound = first.iter().map(|n| n.distance).fold(0.0, f64::max);
+        tree.within_unsorted::<SquaredEuclidean>(
+            &q,
+            bound * (1.0 + BOUND_SLACK) + f64::MIN_POSITIVE,
+        )
+    } else {
+        first
+    };
+    let mut keyed: Vec<(f64, DVec3, u32)> = found
+        .iter()
+        .map(|n| {
+            let p = positions[n.item as usize];
+            (super::grid::squared_distance(query, p), p, n.item)
+        })
+        .filter(|(d2, _, _)| !matches!(r2, Some(r2) if *d2 > r2))
+        .collect();
+    keyed.sort_by(|a, b| canonical_cmp(*a, *b));
+    keyed.truncate(k);
+    let farthest = keyed.last().map_or(0.0, |n| n.0.sqrt());
     let reach = match radius {
-        Some(r) if found.len() < k.get() => r,
+        Some(r) if keyed.len() < k => r,
         _ => farthest,
     };
-    (found.iter().map(|n| n.item).collect(), reach)
+    (keyed.iter().map(|n| n.2).collect(), reach)
 }
 
-/// Orders neighbours by distance, then by coordinates, so that the order does not depend on
-/// indices (which differ between the in-memory and the chunked runs).
-fn canonical(a: (f64, u32), b: (f64, u32), positions: &[DVec3]) -> Ordering {
-    let key = |i: u32| {
-        let p = positions[i as usize];
-        [p.x, p.y, p.z]
-    };
+/// The canonical order of neighbours: by squared distance, then by coordinates, so that which
+/// positions are chosen does not depend on indices (which differ between the in-memory and
+/// the chunked runs); only copies of one position are ordered by index.
+pub(crate) fn canonical_cmp(a: (f64, DVec3, u32), b: (f64, DVec3, u32)) -> Ordering {
     a.0.total_cmp(&b.0).then_with(|| {
-        let (pa, pb) = (key(a.1), key(b.1));
-        pa[0]
-            .total_cmp(&pb[0])
-            .then(pa[1].total_cmp(&pb[1]))
-            .then(pa[2].total_cmp(&pb[2]))
+        a.1.x
+            .total_cmp(&b.1.x)
+            .then(a.1.y.total_cmp(&b.1.y))
+            .then(a.1.z.total_cmp(&b.1.z))
+            .then(a.2.cmp(&b.2))
     })
+}
+
+/// `canonical_cmp(a, b) == Less`, with a fast path when the distances differ.
+#[inline]
+pub(crate) fn canonical_key_less(a: (f64, DVec3, u32), b: (f64, DVec3, u32)) -> bool {
+    if a.0 != b.0 {
+        return a.0 < b.0;
+    }
+    canonical_cmp(a, b) == Ordering::Less
 }
 
 /// Normals and confidences of every point from its neighbourhood, in parallel.
@@ -327,14 +400,71 @@ pub fn plane_fit(positions: &[DVec3], neighbours: &[u32]) -> (DVec3, f64) {
         c[5] += d.z * d.z;
     }
     let matrix = [[c[0], c[1], c[2]], [c[1], c[3], c[4]], [c[2], c[4], c[5]]];
-    let (values, vectors) = symmetric_eigen3(matrix);
-    let total = values[0] + values[1] + values[2];
-    if total.partial_cmp(&0.0) != Some(Ordering::Greater) || !vectors[0].is_finite() {
+    let total = c[0] + c[3] + c[5];
+    let Some((smallest, normal)) = smallest_eigenpair(matrix) else {
+        return (DVec3::Z, 0.0);
+    };
+    if total.partial_cmp(&0.0) != Some(Ordering::Greater) || !normal.is_finite() {
         return (DVec3::Z, 0.0);
     }
-    let variation = values[0].max(0.0) / total;
+    let variation = smallest.max(0.0) / total;
     let confidence = (1.0 - 3.0 * variation).clamp(0.0, 1.0);
-    (canonical_sign(vectors[0].normalize()), confidence)
+    (canonical_sign(normal), confidence)
+}
+
+/// The smallest eigenvalue of a symmetric 3 x 3 matrix and a unit eigenvector of it, in
+/// closed form: the eigenvalues by the trigonometric solution of the characteristic cubic
+/// (Smith 1961), the eigenvector as the largest cross product of two rows of `m - λ I`. Falls
+/// back to the Jacobi solver when the two smallest eigenvalues are too close for the cross
+/// product to be accurate; `None` when the matrix is a multiple of the identity (every
+/// direction is an eigenvector: no plane) or not finite.
+pub fn smallest_eigenpair(m: [[f64; 3]; 3]) -> Option<(f64, DVec3)> {
+    let off = m[0][1] * m[0][1] + m[0][2] * m[0][2] + m[1][2] * m[1][2];
+    let q = (m[0][0] + m[1][1] + m[2][2]) / 3.0;
+    let (d0, d1, d2) = (m[0][0] - q, m[1][1] - q, m[2][2] - q);
+    let p2 = d0 * d0 + d1 * d1 + d2 * d2 + 2.0 * off;
+    if !p2.is_finite() || p2 <= 0.0 {
+        return None;
+    }
+    let p = (p2 / 6.0).sqrt();
+    let b = [
+        [d0 / p, m[0][1] / p, m[0][2] / p],
+        [m[1][0] / p, d1 / p, m[1][2] / p],
+        [m[2][0] / p, m[2][1] / p, d2 / p],
+    ];
+    let det = b[0][0] * (b[1][1] * b[2][2] - b[1][2] * b[2][1])
+        - b[0][1] * (b[1][0] * b[2][2] - b[1][2] * b[2][0])
+        + b[0][2] * (b[1][0] * b[2][1] - b[1][1] * b[2][0]);
+    let phi = (det / 2.0).clamp(-1.0, 1.0).acos() / 3.0;
+    let largest = q + 2.0 * p * phi.cos();
+    let smallest = q + 2.0 * p * (phi + 2.0 * std::f64::consts::FRAC_PI_3).cos();
+    let middle = 3.0 * q - largest - smallest;
+    // The cross product loses accuracy as the gap to the middle eigenvalue closes.
+    if middle - smallest < 1e-6 * (largest - smallest) {
+        let (values, vectors) = symmetric_eigen3(m);
+        return Some((values[0], vectors[0]));
+    }
+    let row = |i: usize| {
+        DVec3::new(m[i][0], m[i][1], m[i][2])
+            - DVec3::new(
+                f64::from(u8::from(i == 0)),
+                f64::from(u8::from(i == 1)),
+                f64::from(u8::from(i == 2)),
+            ) * smallest
+    };
+    let (r0, r1, r2) = (row(0), row(1), row(2));
+    let candidates = [r0.cross(r1), r0.cross(r2), r1.cross(r2)];
+    let best = candidates
+        .iter()
+        .copied()
+        .max_by(|a, b| a.length_squared().total_cmp(&b.length_squared()))
+        .unwrap_or(DVec3::ZERO);
+    let length = best.length();
+    if !(length.is_finite() && length > 0.0) {
+        let (values, vectors) = symmetric_eigen3(m);
+        return Some((values[0], vectors[0]));
+    }
+    Some((smallest, best / length))
 }
 
 /// Flips `n` so that its component of largest magnitude is positive (a deterministic sign
@@ -444,6 +574,57 @@ mod tests {
             let trace = m[0][0] + m[1][1] + m[2][2];
             assert!((values.iter().sum::<f64>() - trace).abs() < 1e-10);
         }
+    }
+
+    #[test]
+    fn closed_form_smallest_eigenpair_matches_jacobi() {
+        let mut rng = crate::sample::Rng::new(8);
+        for round in 0..500 {
+            // Flat covariances (a plane with some thickness) and arbitrary ones.
+            let thickness = if round % 2 == 0 { 1e-4 } else { 1.0 };
+            let axes = [
+                DVec3::new(
+                    rng.range(-1.0, 1.0),
+                    rng.range(-1.0, 1.0),
+                    rng.range(-1.0, 1.0),
+                ),
+                DVec3::new(
+                    rng.range(-1.0, 1.0),
+                    rng.range(-1.0, 1.0),
+                    rng.range(-1.0, 1.0),
+                ),
+            ];
+            let normal = axes[0].cross(axes[1]).normalize();
+            let u = axes[0].normalize();
+            let w = normal.cross(u);
+            let (lu, lw, ln) = (
+                rng.range(1.0, 3.0),
+                rng.range(0.5, 2.0),
+                thickness * rng.range(0.0, 0.4),
+            );
+            let mut m = [[0.0; 3]; 3];
+            for (l, v) in [(lu, u), (lw, w), (ln, normal)] {
+                for i in 0..3 {
+                    for j in 0..3 {
+                        m[i][j] += l * v[i] * v[j];
+                    }
+                }
+            }
+            let (value, vector) = smallest_eigenpair(m).expect("not isotropic");
+            let (values, vectors) = symmetric_eigen3(m);
+            assert!((value - values[0]).abs() < 1e-9, "{value} vs {}", values[0]);
+            assert!(
+                vector.dot(vectors[0]).abs() > 1.0 - 1e-9,
+                "{vector} vs {}",
+                vectors[0]
+            );
+            let residual = mat_vec(&m, vector) - vector * value;
+            assert!(residual.length() < 1e-9);
+        }
+        assert!(smallest_eigenpair([[2.0, 0.0, 0.0], [0.0, 2.0, 0.0], [0.0, 0.0, 2.0]]).is_none());
+        let (value, vector) =
+            smallest_eigenpair([[3.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 2.0]]).expect("diag");
+        assert!((value - 1.0).abs() < 1e-12 && vector.y.abs() > 1.0 - 1e-12);
     }
 
     #[test]

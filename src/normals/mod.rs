@@ -3,9 +3,12 @@
 //! chunk with a halo and makes the orientation consistent across chunks, and range scans
 //! registered by a `.conf` file.
 //!
-//! `mod.rs` only re-exports and offers the one-call in-memory entry point `estimate_oriented`.
-//! The plane fits live in `estimate.rs`, orientation in `orient.rs`, the out-of-core driver in
-//! `chunked.rs`, range scans in `scans.rs`.
+//! `mod.rs` only re-exports and offers the in-memory entry points: `estimate_oriented`,
+//! `estimate_oriented_with` (per-point sensors, directions to keep) and `reorient` (keep the
+//! input's directions, re-decide their signs). The neighbour search lives in `grid.rs` (with
+//! the kd-tree of `estimate.rs` for the points it cannot answer), the plane fits in
+//! `estimate.rs`, orientation in `orient.rs`, the out-of-core driver in `chunked.rs`, range
+//! scans in `scans.rs`.
 //!
 //! For the pipeline (`ingest`, `reconstruct`): `pipeline::prepare_inputs` gives every input
 //! without normals a companion cloud with estimated normals in the job directory, within the
@@ -18,13 +21,14 @@
 
 pub mod chunked;
 pub mod estimate;
+mod grid;
 pub mod orient;
 pub mod pipeline;
 pub mod scans;
 
 use glam::DVec3;
 
-use crate::error::Result;
+use crate::error::{Error, Result};
 
 pub use chunked::{estimate_chunked, estimate_to_file, ChunkStats, ChunkedParams};
 pub use estimate::{
@@ -32,22 +36,69 @@ pub use estimate::{
     Neighbourhoods, NormalParams,
 };
 pub use orient::{
-    orient_along, orient_mst, orient_toward_sensors, orient_toward_viewpoint, Orientation,
+    orient_along, orient_mst, orient_toward_sensors, orient_toward_viewpoint, sensor_columns,
+    Orientation, SENSOR_PREFIXES,
 };
-pub use pipeline::{prepare_inputs, Estimated, NormalsMode};
+pub use pipeline::{
+    file_viewpoint, prepare_inputs, sensor_for, Estimated, NormalsMode, PrepareOptions,
+};
 pub use scans::{read_conf, ScanEntry, ScanSet};
+
+/// Per-point data that orientation may use besides the positions, in the positions' order.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PointHints<'a> {
+    /// Directions to keep (`--normals reorient`): each point keeps its direction and only its
+    /// sign is decided. A zero or non-finite direction is replaced by the estimated normal.
+    pub directions: Option<&'a [DVec3]>,
+    /// The sensor position of each point, for `Orientation::Sensors`.
+    pub sensors: Option<&'a [DVec3]>,
+}
 
 /// Estimates normals for `positions` and orients them, all in memory.
 ///
 /// # Errors
-/// As `NormalParams::validate` and `estimate::build_tree` (non-finite coordinates, too many
-/// points).
+/// As `NormalParams::validate` and `estimate::check_positions` (non-finite coordinates, too
+/// many points).
 pub fn estimate_oriented(
     positions: &[DVec3],
     params: &NormalParams,
     orientation: &Orientation,
 ) -> Result<Estimate> {
-    Ok(fit_and_orient(positions, params, orientation)?.estimate)
+    Ok(fit_and_orient(positions, PointHints::default(), params, orientation)?.estimate)
+}
+
+/// Estimates normals for `positions` and orients them with the help of `hints` (directions to
+/// keep, per-point sensors), all in memory.
+///
+/// # Errors
+/// As `estimate_oriented`, plus `Error::InvalidArgument` when a hint column's length differs
+/// from the number of points or `Orientation::Sensors` is asked without sensor positions.
+pub fn estimate_oriented_with(
+    positions: &[DVec3],
+    hints: PointHints<'_>,
+    params: &NormalParams,
+    orientation: &Orientation,
+) -> Result<Estimate> {
+    Ok(fit_and_orient(positions, hints, params, orientation)?.estimate)
+}
+
+/// Keeps the directions of `normals` and re-decides their signs by `orientation` (a sensor
+/// when known, else MST propagation): for clouds whose normals are unoriented or partly
+/// flipped. The confidence is the plane fit's, as for estimated normals.
+///
+/// # Errors
+/// As `estimate_oriented_with`.
+pub fn reorient(
+    positions: &[DVec3],
+    normals: &[DVec3],
+    params: &NormalParams,
+    orientation: &Orientation,
+) -> Result<Estimate> {
+    let hints = PointHints {
+        directions: Some(normals),
+        sensors: None,
+    };
+    estimate_oriented_with(positions, hints, params, orientation)
 }
 
 /// What the in-memory and the chunked paths compute, in the input's order.
@@ -59,20 +110,54 @@ pub(crate) struct Fitted {
     pub components: Vec<u32>,
 }
 
+/// Checks that each hint column has one entry per point.
+fn check_hints(n: usize, hints: &PointHints<'_>, orientation: &Orientation) -> Result<()> {
+    for (name, column) in [("directions", hints.directions), ("sensors", hints.sensors)] {
+        if let Some(column) = column {
+            if column.len() != n {
+                return Err(Error::InvalidArgument(format!(
+                    "{} {name} for {n} points",
+                    column.len()
+                )));
+            }
+        }
+    }
+    if *orientation == Orientation::Sensors && hints.sensors.is_none() {
+        return Err(Error::InvalidArgument(
+            "orientation toward per-point sensors, but the cloud has no sensor positions \
+             (properties sensor_x/y/z, vp_x/y/z or viewpoint_x/y/z)"
+                .into(),
+        ));
+    }
+    Ok(())
+}
+
 /// Neighbours, plane fits and orientation, run on a Morton-ordered copy of the points (so
-/// that trees, neighbour lists and the MST heap are walked with cache locality), then put
-/// back in the input's order.
+/// that neighbour lists and the MST heap are walked with cache locality), then put back in the
+/// input's order.
 pub(crate) fn fit_and_orient(
     positions: &[DVec3],
+    hints: PointHints<'_>,
     params: &NormalParams,
     orientation: &Orientation,
 ) -> Result<Fitted> {
     params.validate()?;
+    estimate::check_positions(positions)?;
+    check_hints(positions.len(), &hints, orientation)?;
     let order = estimate::spatial_order(positions);
-    let sorted: Vec<DVec3> = order.iter().map(|&i| positions[i as usize]).collect();
-    let tree = estimate::build_tree(&sorted)?;
-    let graph = estimate::neighbourhoods_in(&tree, &sorted, params);
+    let gather =
+        |column: &[DVec3]| -> Vec<DVec3> { order.iter().map(|&i| column[i as usize]).collect() };
+    let sorted = gather(positions);
+    let graph = estimate::neighbourhoods(&sorted, params)?;
     let mut fitted = estimate_from(&sorted, &graph);
+    if let Some(directions) = hints.directions {
+        for (n, d) in fitted.normals.iter_mut().zip(gather(directions)) {
+            let length = d.length();
+            if length.is_finite() && length > 0.0 {
+                *n = estimate::canonical_sign(d / length);
+            }
+        }
+    }
     let components = match orientation {
         Orientation::Mst => orient_mst(&sorted, &mut fitted.normals, &graph).of,
         other => {
@@ -81,6 +166,10 @@ pub(crate) fn fit_and_orient(
                     orient_toward_viewpoint(&sorted, &mut fitted.normals, *v);
                 }
                 Orientation::Direction(d) => orient_along(&mut fitted.normals, *d),
+                Orientation::Sensors => {
+                    let sensors = gather(hints.sensors.unwrap_or(&[]));
+                    orient_toward_sensors(&sorted, &mut fitted.normals, &sensors);
+                }
                 Orientation::None | Orientation::Mst => {}
             }
             vec![0; sorted.len()]

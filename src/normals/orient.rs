@@ -26,9 +26,30 @@ pub enum Orientation {
     Viewpoint(DVec3),
     /// Face this direction (a sensor infinitely far along it: `n · d ≥ 0`).
     Direction(DVec3),
+    /// Face each point's own sensor position (`PointHints::sensors`; in files, the properties
+    /// named by `SENSOR_PREFIXES`).
+    Sensors,
     /// Propagate over the minimum spanning tree (Hoppe et al. 1992).
     #[default]
     Mst,
+}
+
+/// Prefixes of the per-point sensor position properties recognised in files, each followed
+/// by `x`, `y`, `z`: `sensor_x/y/z`, PCL's `vp_x/y/z` (`PointWithViewpoint`),
+/// `viewpoint_x/y/z`.
+pub const SENSOR_PREFIXES: [&str; 3] = ["sensor_", "vp_", "viewpoint_"];
+
+/// The indices (among `names`, e.g. a schema's extras) of a per-point sensor position: the
+/// first prefix of `SENSOR_PREFIXES` for which all three of `x`, `y`, `z` are present.
+pub fn sensor_columns<'a>(names: impl Iterator<Item = &'a str> + Clone) -> Option<[usize; 3]> {
+    SENSOR_PREFIXES.iter().find_map(|prefix| {
+        let find = |axis: &str| {
+            names
+                .clone()
+                .position(|name| name.strip_prefix(prefix) == Some(axis))
+        };
+        Some([find("x")?, find("y")?, find("z")?])
+    })
 }
 
 /// Flips each normal to face `viewpoint`: afterwards `n · (viewpoint − p) ≥ 0`.

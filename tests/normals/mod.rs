@@ -1,7 +1,9 @@
 //! `normals`: estimated normals on analytic shapes sampled without normals are within 10° of
 //! the truth and consistently oriented; viewpoint orientation faces the sensor; the out-of-core
 //! driver gives the in-memory normals bit for bit; the bunny's raw range scans give normals
-//! that agree with the scanner-grid normals of `bunny_oriented.ply`.
+//! that agree with the scanner-grid normals of `bunny_oriented.ply`; reorientation keeps the
+//! input's directions and makes their signs consistent; each input faces its own viewpoint or
+//! per-point sensors; the out-of-core path keeps colours and extra properties.
 
 use std::path::Path;
 
@@ -12,7 +14,8 @@ use crate::common::{octosurf, shared_file};
 use octosurf::core::{PointChunk, PointSchema, ScalarType};
 use octosurf::io::{self, WriteOptions};
 use octosurf::normals::{
-    chunked, estimate_chunked, estimate_oriented, ChunkedParams, NormalParams, Orientation,
+    chunked, estimate_chunked, estimate_oriented, prepare_inputs, reorient, ChunkedParams,
+    NormalParams, NormalsMode, Orientation, PrepareOptions,
 };
 use octosurf::sample::{sample_points, Noise, Rng, SampleOptions, Shape};
 
@@ -154,6 +157,7 @@ fn chunked_and_in_memory(
         orientation: orientation.clone(),
         memory,
         workdir: Some(dir.path().to_path_buf()),
+        keep_directions: false,
     };
     let output = dir.path().join("out.ply");
     let schema = chunked::output_schema(&PointSchema::positions(ScalarType::F32));
@@ -584,4 +588,304 @@ fn the_bunny_from_its_raw_scans_is_as_close_as_from_the_oriented_cloud() {
         scans < 1.25 * reference + 1e-4,
         "raw scans {scans:.2e} vs oriented {reference:.2e}"
     );
+}
+
+/// Writes `cloud` with `schema` (PLY, binary).
+fn write_cloud(path: &Path, schema: &PointSchema, cloud: &PointChunk) {
+    let mut sink = io::create_sink(path, schema, &WriteOptions::default()).expect("sink");
+    sink.write_vertices(cloud).expect("write");
+    sink.finish().expect("finish");
+}
+
+/// A sphere with its true normals, every second one flipped, stored with float normals.
+fn half_flipped_sphere(path: &Path, n: usize) -> PointChunk {
+    let shape = Shape::standard("sphere", 1.0).expect("sphere");
+    let positions = clean_samples(&shape, n, 12);
+    let normals = positions
+        .iter()
+        .enumerate()
+        .map(|(i, p)| shape.normal(*p) * if i % 2 == 0 { 1.0 } else { -1.0 })
+        .collect();
+    let cloud = PointChunk {
+        positions,
+        normals,
+        ..PointChunk::default()
+    };
+    let schema = PointSchema {
+        normal_type: Some(ScalarType::F32),
+        ..PointSchema::positions(ScalarType::F32)
+    };
+    write_cloud(path, &schema, &cloud);
+    read_cloud(path)
+}
+
+/// Fraction of `normals` parallel (either sign) to `reference`, to float precision.
+fn parallel(normals: &[DVec3], reference: &[DVec3]) -> f64 {
+    let same = normals
+        .iter()
+        .zip(reference)
+        .filter(|(a, b)| (a.dot(**b).abs() - 1.0).abs() < 1e-6)
+        .count();
+    same as f64 / normals.len() as f64
+}
+
+#[test]
+fn reorient_makes_a_sphere_with_half_its_normals_flipped_consistent() {
+    let shape = Shape::standard("sphere", 1.0).expect("sphere");
+    let dir = tempfile::tempdir().expect("temp dir");
+    let input = dir.path().join("flipped.ply");
+    let stored = half_flipped_sphere(&input, 20_000);
+    let (_, before) = agreement(&stored.positions, &stored.normals, |p| shape.normal(p));
+    assert!((before - 0.5).abs() < 0.01, "{before} outward before");
+    // In memory.
+    let fixed = reorient(
+        &stored.positions,
+        &stored.normals,
+        &NormalParams::default(),
+        &Orientation::Mst,
+    )
+    .expect("reorient");
+    let (_, right) = agreement(&stored.positions, &fixed.normals, |p| shape.normal(p));
+    eprintln!("half-flipped sphere: {before:.4} outward before, {right:.4} after reorient");
+    assert_eq!(right, 1.0);
+    assert_eq!(parallel(&fixed.normals, &stored.normals), 1.0);
+    // The verb, in memory and out of core (whose chunks must agree with each other too).
+    for memory in ["1G", "900K"] {
+        let output = dir.path().join(format!("fixed-{memory}.ply"));
+        let out = octosurf(&[
+            "normals",
+            input.to_str().expect("utf-8"),
+            "-o",
+            output.to_str().expect("utf-8"),
+            "--reorient",
+            "--memory",
+            memory,
+            "--quiet",
+        ]);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let cloud = read_cloud(&output);
+        assert_eq!(cloud.len(), stored.len());
+        let (_, right) = agreement(&cloud.positions, &cloud.normals, |p| shape.normal(p));
+        assert_eq!(right, 1.0, "memory {memory}");
+        let truth: Vec<DVec3> = cloud.positions.iter().map(|p| shape.normal(*p)).collect();
+        assert!(
+            parallel(&cloud.normals, &truth) > 0.999,
+            "directions were not kept"
+        );
+    }
+    let none = dir.path().join("none.ply");
+    write_positions(&none, &stored.positions);
+    let refused = octosurf(&[
+        "normals",
+        none.to_str().expect("utf-8"),
+        "-o",
+        dir.path().join("x.ply").to_str().expect("utf-8"),
+        "--reorient",
+    ]);
+    assert!(!refused.status.success());
+}
+
+#[test]
+fn ingest_normals_reorient_gives_ingest_consistent_normals() {
+    let shape = Shape::standard("sphere", 1.0).expect("sphere");
+    let dir = tempfile::tempdir().expect("temp dir");
+    let input = dir.path().join("flipped.ply");
+    half_flipped_sphere(&input, 10_000);
+    let job = dir.path().join("job");
+    let out = octosurf(&[
+        "ingest",
+        input.to_str().expect("utf-8"),
+        "--job",
+        job.to_str().expect("utf-8"),
+        "--depth",
+        "5",
+        "--normals",
+        "reorient",
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(stderr.contains("reoriented normals for"), "{stderr}");
+    let companion = job.join("normals/input-000-reoriented.ply");
+    let cloud = read_cloud(&companion);
+    let (_, right) = agreement(&cloud.positions, &cloud.normals, |p| shape.normal(p));
+    assert_eq!(right, 1.0);
+}
+
+/// The caps z > 0.3 and z < -0.3 of the unit sphere, as two files without normals.
+fn two_caps(dir: &Path) -> [std::path::PathBuf; 2] {
+    let shape = Shape::standard("sphere", 1.0).expect("sphere");
+    let positions = clean_samples(&shape, 16_000, 13);
+    let top: Vec<DVec3> = positions.iter().copied().filter(|p| p.z > 0.3).collect();
+    let bottom: Vec<DVec3> = positions.iter().copied().filter(|p| p.z < -0.3).collect();
+    let paths = [dir.join("top.ply"), dir.join("bottom.ply")];
+    write_positions(&paths[0], &top);
+    write_positions(&paths[1], &bottom);
+    paths
+}
+
+#[test]
+fn each_input_faces_its_own_viewpoint() {
+    let shape = Shape::standard("sphere", 1.0).expect("sphere");
+    let dir = tempfile::tempdir().expect("temp dir");
+    let inputs = two_caps(dir.path()).to_vec();
+    let job = dir.path().join("job");
+    let mut options = PrepareOptions {
+        mode: NormalsMode::Auto,
+        normals: NormalParams::default(),
+        viewpoints: vec![DVec3::new(0.0, 0.0, 5.0), DVec3::new(0.3, 0.0, -5.0)],
+        memory: 1 << 30,
+        force: false,
+    };
+    let (paths, estimated) = prepare_inputs(&inputs, &job, &options).expect("prepare");
+    assert_eq!(estimated.len(), 2);
+    for (path, e) in paths.iter().zip(&estimated) {
+        assert!(matches!(e.orientation, Orientation::Viewpoint(_)));
+        let cloud = read_cloud(path);
+        let (close, right) = agreement(&cloud.positions, &cloud.normals, |p| shape.normal(p));
+        eprintln!(
+            "{}: {close:.4} within 10°, {right:.4} facing its viewpoint",
+            e.input.display()
+        );
+        assert_eq!(right, 1.0, "{}", e.input.display());
+    }
+    // Without viewpoints the bottom cap is seeded upward by MST: inward.
+    options.viewpoints.clear();
+    options.force = true;
+    let (paths, _) = prepare_inputs(&inputs, &job, &options).expect("prepare");
+    let cloud = read_cloud(&paths[1]);
+    let (_, right) = agreement(&cloud.positions, &cloud.normals, |p| shape.normal(p));
+    assert_eq!(right, 0.0);
+    options.viewpoints = vec![DVec3::Z; 3];
+    assert!(prepare_inputs(&inputs, &job, &options).is_err());
+    // The verbs take repeated --viewpoint, one per input.
+    let out = octosurf(&[
+        "ingest",
+        inputs[0].to_str().expect("utf-8"),
+        inputs[1].to_str().expect("utf-8"),
+        "--job",
+        dir.path().join("job2").to_str().expect("utf-8"),
+        "--depth",
+        "5",
+        "--viewpoint",
+        "0,0,5",
+        "--viewpoint",
+        "0,0,-5",
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(stderr.contains("facing the viewpoint 0,0,-5"), "{stderr}");
+}
+
+/// The bottom cap of the unit sphere with a per-point sensor at 3 p (outside, along the
+/// radius), a colour and an `intensity` from the position.
+fn cap_with_sensors_and_colours(path: &Path, prefix: &str) -> PointChunk {
+    let shape = Shape::standard("sphere", 1.0).expect("sphere");
+    let positions: Vec<DVec3> = clean_samples(&shape, 20_000, 14)
+        .into_iter()
+        .filter(|p| p.z < -0.2)
+        .collect();
+    let mut cloud = PointChunk {
+        colors: positions
+            .iter()
+            .map(|p| [(p.x * 100.0 + 128.0) as u8, (p.y * 100.0 + 128.0) as u8, 7])
+            .collect(),
+        extras: vec![Vec::new(); 4],
+        ..PointChunk::default()
+    };
+    for p in &positions {
+        cloud.extras[0].push((p.x + p.y) as f32 as f64);
+        for (axis, column) in cloud.extras[1..].iter_mut().enumerate() {
+            column.push((3.0 * p[axis]) as f32 as f64);
+        }
+    }
+    cloud.positions = positions;
+    let schema = PointSchema {
+        has_colors: true,
+        extras: vec![
+            ("intensity".into(), ScalarType::F32),
+            (format!("{prefix}x"), ScalarType::F32),
+            (format!("{prefix}y"), ScalarType::F32),
+            (format!("{prefix}z"), ScalarType::F32),
+        ],
+        ..PointSchema::positions(ScalarType::F32)
+    };
+    write_cloud(path, &schema, &cloud);
+    read_cloud(path)
+}
+
+#[test]
+fn per_point_sensors_orient_and_every_property_survives_both_paths() {
+    let shape = Shape::standard("sphere", 1.0).expect("sphere");
+    let dir = tempfile::tempdir().expect("temp dir");
+    for prefix in ["sensor_", "vp_"] {
+        let input = dir.path().join(format!("cap-{prefix}.ply"));
+        let stored = cap_with_sensors_and_colours(&input, prefix);
+        let by_position: std::collections::HashMap<[u64; 3], usize> = stored
+            .positions
+            .iter()
+            .enumerate()
+            .map(|(i, p)| (key(*p), i))
+            .collect();
+        for memory in ["1G", "400K"] {
+            let output = dir.path().join(format!("out-{prefix}-{memory}.ply"));
+            let out = octosurf(&[
+                "normals",
+                input.to_str().expect("utf-8"),
+                "-o",
+                output.to_str().expect("utf-8"),
+                "--memory",
+                memory,
+            ]);
+            let stderr = String::from_utf8_lossy(&out.stderr);
+            assert!(out.status.success(), "{stderr}");
+            let mesh = io::read_mesh(&output).expect("read");
+            let cloud = &mesh.vertices;
+            assert_eq!(cloud.len(), stored.len());
+            let (_, right) = agreement(&cloud.positions, &cloud.normals, |p| shape.normal(p));
+            assert_eq!(right, 1.0, "{prefix} {memory}: {stderr}");
+            let names: Vec<&str> = mesh.schema.extras.iter().map(|(n, _)| n.as_str()).collect();
+            assert_eq!(
+                names,
+                [
+                    "intensity",
+                    &format!("{prefix}x"),
+                    &format!("{prefix}y"),
+                    &format!("{prefix}z"),
+                    "confidence"
+                ]
+            );
+            assert!(mesh.schema.has_colors);
+            for (i, p) in cloud.positions.iter().enumerate() {
+                let j = by_position[&key(*p)];
+                assert_eq!(cloud.colors[i], stored.colors[j], "{memory}: colour of {p}");
+                for e in 0..4 {
+                    assert_eq!(
+                        cloud.extras[e][i], stored.extras[e][j],
+                        "{memory}: extra {e}"
+                    );
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn out_of_core_regions_stay_within_the_memory_budget() {
+    let shape = Shape::standard("torus", 1.0).expect("torus");
+    let positions = clean_samples(&shape, 30_000, 15);
+    for memory in [600_000u64, 2_000_000] {
+        let (_, _, _, cloud, stats) = chunked_and_in_memory(&positions, memory, Orientation::Mst);
+        let per_point = chunked::bytes_per_point(&NormalParams::default());
+        eprintln!(
+            "memory {memory}: {stats:?}, largest region {} bytes",
+            stats.max_region as u64 * per_point
+        );
+        assert_eq!(cloud.len(), positions.len());
+        assert!(!stats.over_budget);
+        assert!(stats.max_region as u64 * per_point <= memory, "{stats:?}");
+    }
 }
