@@ -170,6 +170,34 @@ impl Elements {
         (values, gradients)
     }
 
+    /// Values at `p` of the 27 nodes at `depth` around cell `centre` (as
+    /// [`Elements::ring_values`], without the gradients).
+    pub fn ring_values_only(&self, depth: u8, centre: [u32; 3], p: [f64; 3]) -> [f64; 27] {
+        let b = self.basis();
+        let size = 1i64 << depth;
+        let mut axis_vals = [[0.0; 3]; 3];
+        for axis in 0..3 {
+            for o in -1..=1i64 {
+                let i = i64::from(centre[axis]) + o;
+                if (0..size).contains(&i) {
+                    axis_vals[axis][(o + 1) as usize] = b.eval(depth, i, p[axis]).0;
+                }
+            }
+        }
+        let mut values = [0.0; 27];
+        let mut slot = 0;
+        for z in axis_vals[2] {
+            for y in axis_vals[1] {
+                let yz = y * z;
+                for x in axis_vals[0] {
+                    values[slot] = x * yz;
+                    slot += 1;
+                }
+            }
+        }
+        values
+    }
+
     /// Elements for trees up to `max_depth`.
     pub fn new(basis: Basis1d, max_depth: u8) -> Elements {
         let tables = IntegralTables::new(basis, max_depth);

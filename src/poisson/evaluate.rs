@@ -103,12 +103,26 @@ impl Solution {
     /// χ at a point `p` known to lie in finest node `leaf` (faster: uses the stored rings).
     pub(crate) fn value_in_leaf(&self, leaf: u32, p: [f64; 3]) -> f64 {
         let depth = self.tree.depth();
+        // Ancestors first, so the levels are summed coarse to fine as in `value_gradient`.
+        let mut path = [0u32; crate::octree::MAX_DEPTH as usize + 1];
+        let mut node = leaf;
+        for d in (0..=depth).rev() {
+            path[usize::from(d)] = node;
+            node = self.tree.level(d).parent[node as usize];
+        }
         let mut value = 0.0;
-        let mut gradient = [0.0; 3];
         for d in 0..=depth {
-            let a = self.tree.ancestor(depth, leaf, d);
-            let ring = self.tree.level(d).ring[a as usize];
-            self.accumulate(d, &ring, p, &mut value, &mut gradient);
+            let node = path[usize::from(d)];
+            let level = self.tree.level(d);
+            let x = &self.coefficients[usize::from(d)];
+            let values = self
+                .elements
+                .ring_values_only(d, level.coords[node as usize], p);
+            for (&q, b) in level.ring[node as usize].iter().zip(values) {
+                if q != NONE {
+                    value += x[q as usize] * b;
+                }
+            }
         }
         value
     }

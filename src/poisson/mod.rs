@@ -195,7 +195,17 @@ impl PoissonSolver {
     /// An upper bound on the bytes of level `depth`'s rows.
     pub fn row_bytes_bound(&self, depth: u8) -> u64 {
         let side = 2 * u64::from(self.params.degree.order()) + 1;
-        self.tree.len(depth) as u64 * side * side * side * 12
+        self.tree.len(depth) as u64 * (side * side * side - 1) * self.precision(depth).entry_bytes()
+    }
+
+    /// Matrix precision of level `depth`: f64 where conjugate gradients solve to a tight
+    /// tolerance, f32 on the Gauss–Seidel levels.
+    fn precision(&self, depth: u8) -> system::Precision {
+        if depth <= self.params.full_depth {
+            system::Precision::Double
+        } else {
+            system::Precision::Single
+        }
     }
 
     /// Screening weight of `depth`.
@@ -245,7 +255,10 @@ impl PoissonSolver {
             &rings,
             alpha,
             d,
-            scratch,
+            system::RowLayout {
+                scratch,
+                precision: self.precision(d),
+            },
         )?;
         let mut x = vec![0.0; rows.len()];
         let before = multigrid::dot(&rhs, &rhs).sqrt();
@@ -259,9 +272,8 @@ impl PoissonSolver {
             );
             ("cg", it)
         } else {
-            let period = self.params.degree.colour_period();
-            let classes = multigrid::colour_classes(&self.tree.level(d).coords, period);
-            multigrid::gauss_seidel(&rows, &rhs, &mut x, &classes, self.params.iters);
+            let blocks = multigrid::Blocks::new(&self.tree.level(d).coords, d, &rows);
+            multigrid::gauss_seidel(&rows, &rhs, &mut x, &blocks, self.params.iters);
             ("gauss-seidel", self.params.iters)
         };
         let after = multigrid::residual_norm(&rows, &x, &rhs);

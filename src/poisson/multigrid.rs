@@ -13,6 +13,8 @@
 //!   Numer. Math. 1996.
 //! - Kazhdan, Hoppe 2013, §5 (cascadic solve, conjugate gradients at the coarse levels).
 
+use std::sync::atomic::{AtomicU64, Ordering};
+
 use rayon::prelude::*;
 
 use crate::poisson::system::Rows;
@@ -82,52 +84,87 @@ pub(crate) fn conjugate_gradients(
     iters
 }
 
-/// Node indices grouped by colour (cell coordinates modulo `period`), ascending in each.
-pub(crate) fn colour_classes(coords: &[[u32; 3]], period: u32) -> Vec<Vec<u32>> {
-    let mut classes = vec![Vec::new(); (period * period * period) as usize];
-    for (i, c) in coords.iter().enumerate() {
-        let colour = (c[0] % period) + period * (c[1] % period) + period * period * (c[2] % period);
-        classes[colour as usize].push(i as u32);
-    }
-    classes
+/// Level of a block below its nodes' level: blocks are the subtrees of the ancestors
+/// `BLOCK_SPAN` levels up, `2^BLOCK_SPAN` cells on a side.
+const BLOCK_SPAN: u8 = 3;
+
+/// The Gauss–Seidel walk of one level: blocks of nodes (each a contiguous range of the
+/// level's Z-ordered nodes, all under one ancestor cell) in 8 colours by the parity of that
+/// cell's coordinates. Blocks of one colour are at least a block side apart, more than the
+/// rows couple, so they are relaxed in parallel; inside a block nodes are relaxed in order.
+pub(crate) struct Blocks {
+    colours: Vec<Vec<(usize, usize)>>,
 }
 
-/// `sweeps` multi-colour Gauss–Seidel sweeps on `A x = b`.
-pub(crate) fn gauss_seidel(
-    rows: &Rows,
-    b: &[f64],
-    x: &mut [f64],
-    classes: &[Vec<u32>],
-    sweeps: u32,
-) {
-    for _ in 0..sweeps {
-        for class in classes {
-            let updates: Vec<f64> = class
-                .par_iter()
-                .map(|&i| {
-                    let i = i as usize;
-                    let d = rows.diag[i];
-                    if d == 0.0 {
-                        return x[i];
-                    }
-                    let off = rows.row_dot(i, x) - d * x[i];
-                    (b[i] - off) / d
-                })
-                .collect();
-            for (&i, u) in class.iter().zip(updates) {
-                x[i as usize] = u;
+impl Blocks {
+    /// The blocks of a level with cell coordinates `coords` (sorted in Z-order) at `depth`,
+    /// checked against `rows`: if some row couples two blocks of one colour (it cannot for
+    /// the B-spline systems, whose rows reach 2 cells), the whole level is one block.
+    pub(crate) fn new(coords: &[[u32; 3]], depth: u8, rows: &Rows) -> Blocks {
+        let span = BLOCK_SPAN.min(depth.saturating_sub(1));
+        let block_of = |c: &[u32; 3]| c.map(|v| v >> span);
+        let colour_of = |b: [u32; 3]| ((b[0] & 1) | (b[1] & 1) << 1 | (b[2] & 1) << 2) as usize;
+        let mut colours = vec![Vec::new(); 8];
+        let mut block_id = vec![0u32; coords.len()];
+        let mut first = 0;
+        let mut id = 0u32;
+        while first < coords.len() {
+            let b = block_of(&coords[first]);
+            let mut end = first + 1;
+            while end < coords.len() && block_of(&coords[end]) == b {
+                end += 1;
             }
+            block_id[first..end].fill(id);
+            colours[colour_of(b)].push((first, end));
+            id += 1;
+            first = end;
         }
+        let colour_of_node = |i: usize| colour_of(block_of(&coords[i]));
+        let conflict = (0..rows.len()).into_par_iter().any(|i| {
+            rows.columns(i).iter().any(|&j| {
+                let j = j as usize;
+                block_id[j] != block_id[i] && colour_of_node(j) == colour_of_node(i)
+            })
+        });
+        if conflict {
+            colours = vec![vec![(0, coords.len())]];
+        }
+        Blocks { colours }
+    }
+}
+
+/// `sweeps` block Gauss–Seidel sweeps on `A x = b` (see [`Blocks`]); the result does not
+/// depend on the thread count.
+pub(crate) fn gauss_seidel(rows: &Rows, b: &[f64], x: &mut [f64], blocks: &Blocks, sweeps: u32) {
+    let shared: Vec<AtomicU64> = x.iter().map(|v| AtomicU64::new(v.to_bits())).collect();
+    let read = |j: usize| f64::from_bits(shared[j].load(Ordering::Relaxed));
+    for _ in 0..sweeps {
+        for colour in &blocks.colours {
+            colour.par_iter().for_each(|&(first, end)| {
+                for i in first..end {
+                    let d = rows.diag[i];
+                    if d != 0.0 {
+                        let off = rows.off_diagonal_dot_with(i, read);
+                        shared[i].store(((b[i] - off) / d).to_bits(), Ordering::Relaxed);
+                    }
+                }
+            });
+        }
+    }
+    for (xi, si) in x.iter_mut().zip(&shared) {
+        *xi = f64::from_bits(si.load(Ordering::Relaxed));
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::poisson::system::Precision;
 
     /// The 1-D Laplacian with a unit shift, `tridiag(−1, 3, −1)`, as rows.
     fn shifted_laplacian(n: usize) -> Rows {
-        let mut rows = Rows::with_capacity(n, 3 * n, None, 0).expect("anonymous map");
+        let mut rows =
+            Rows::with_capacity(n, 3 * n, None, 0, Precision::Double).expect("anonymous map");
         for i in 0..n {
             for j in i.saturating_sub(1)..(i + 2).min(n) {
                 rows.push_entry(j as u32, if i == j { 3.0 } else { -1.0 });
@@ -145,9 +182,10 @@ mod tests {
         conjugate_gradients(&rows, &b, &mut x, 1e-13, 500);
         assert!(residual_norm(&rows, &x, &b) < 1e-11);
         let coords: Vec<[u32; 3]> = (0..50).map(|i| [i as u32, 0, 0]).collect();
-        let classes = colour_classes(&coords, 2);
+        let blocks = Blocks::new(&coords, 6, &rows);
+        assert_eq!(blocks.colours.iter().filter(|c| !c.is_empty()).count(), 2);
         let mut y = vec![0.0; 50];
-        gauss_seidel(&rows, &b, &mut y, &classes, 60);
+        gauss_seidel(&rows, &b, &mut y, &blocks, 60);
         let diff: f64 = x
             .iter()
             .zip(&y)

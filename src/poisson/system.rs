@@ -24,39 +24,79 @@ use crate::poisson::tree::{ring_slot, Hierarchy, NONE};
 /// Rows of nodes processed per parallel batch (bounds the temporary ring storage).
 const BATCH: usize = 4096;
 
-/// A sparse symmetric matrix in compressed rows, with each row's diagonal entry; the column
-/// and value arrays are memory maps (anonymous, or scratch files when a level is large).
+/// Precision of the stored off-diagonal values of a level's rows.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Precision {
+    /// f64: levels solved by conjugate gradients to a tight tolerance.
+    Double,
+    /// f32 (sums still in f64): Gauss–Seidel levels, whose few sweeps leave an algebraic
+    /// error far above f32 rounding; halves the bytes read per sweep.
+    Single,
+}
+
+impl Precision {
+    /// Bytes of one stored entry (column index and value).
+    pub fn entry_bytes(self) -> u64 {
+        match self {
+            Precision::Double => 12,
+            Precision::Single => 8,
+        }
+    }
+}
+
+/// The off-diagonal values of [`Rows`], in the level's precision.
+enum RowValues {
+    Double(MappedVec<f64>),
+    Single(MappedVec<f32>),
+}
+
+/// A sparse symmetric matrix in compressed rows: the off-diagonal entries (column and value
+/// arrays are memory maps, anonymous or scratch files when a level is large) and each row's
+/// diagonal in f64.
 pub(crate) struct Rows {
     pub start: Vec<usize>,
     pub cols: MappedVec<u32>,
-    pub vals: MappedVec<f64>,
+    vals: RowValues,
     pub diag: Vec<f64>,
 }
 
 impl Rows {
-    /// Empty rows with room for `nonzeros` entries, in `scratch/rows-DD.{cols,vals}` when
-    /// `scratch` is given.
+    /// Empty rows with room for `nonzeros` off-diagonal entries, in
+    /// `scratch/rows-DD.{cols,vals}` when `scratch` is given.
     pub fn with_capacity(
         rows: usize,
         nonzeros: usize,
         scratch: Option<&std::path::Path>,
         depth: u8,
+        precision: Precision,
     ) -> Result<Rows> {
         let file = |ext: &str| scratch.map(|d| d.join(format!("rows-{depth:02}.{ext}")));
         let mut start = Vec::with_capacity(rows + 1);
         start.push(0);
+        let vals = match precision {
+            Precision::Double => RowValues::Double(MappedVec::new(nonzeros, file("vals"))?),
+            Precision::Single => RowValues::Single(MappedVec::new(nonzeros, file("vals"))?),
+        };
         Ok(Rows {
             start,
             cols: MappedVec::new(nonzeros, file("cols"))?,
-            vals: MappedVec::new(nonzeros, file("vals"))?,
+            vals,
             diag: Vec::with_capacity(rows),
         })
     }
 
-    /// Appends entry `(col, value)` to the current row.
+    /// Appends entry `(col, value)` to the current row; the diagonal entry is not stored here
+    /// (it is given to [`Rows::end_row`]).
     pub fn push_entry(&mut self, col: u32, value: f64) {
+        if col as usize == self.diag.len() {
+            return;
+        }
         self.cols.push(col);
-        self.vals.push(value);
+        match &mut self.vals {
+            RowValues::Double(v) => v.push(value),
+            // Rounding to f32 is the point of this precision.
+            RowValues::Single(v) => v.push(value as f32),
+        }
     }
 
     /// Closes the current row with its diagonal value.
@@ -65,9 +105,9 @@ impl Rows {
         self.start.push(self.cols.len());
     }
 
-    /// Number of stored entries.
+    /// Number of stored entries, the diagonal included.
     pub fn nonzeros(&self) -> usize {
-        self.cols.len()
+        self.cols.len() + self.diag.iter().filter(|d| **d != 0.0).count()
     }
 
     /// Number of rows.
@@ -75,14 +115,34 @@ impl Rows {
         self.diag.len()
     }
 
+    /// The off-diagonal part of row `i` times `x`.
+    pub fn off_diagonal_dot(&self, i: usize, x: &[f64]) -> f64 {
+        let (s, e) = (self.start[i], self.start[i + 1]);
+        let cols = &self.cols.as_slice()[s..e];
+        match &self.vals {
+            RowValues::Double(v) => sparse_dot(cols, &v.as_slice()[s..e], x),
+            RowValues::Single(v) => sparse_dot(cols, &v.as_slice()[s..e], x),
+        }
+    }
+
+    /// The off-diagonal part of row `i` times the vector whose entry `j` is `x(j)`.
+    pub fn off_diagonal_dot_with(&self, i: usize, x: impl Fn(usize) -> f64) -> f64 {
+        let (s, e) = (self.start[i], self.start[i + 1]);
+        let cols = &self.cols.as_slice()[s..e];
+        match &self.vals {
+            RowValues::Double(v) => sparse_dot_with(cols, &v.as_slice()[s..e], x),
+            RowValues::Single(v) => sparse_dot_with(cols, &v.as_slice()[s..e], x),
+        }
+    }
+
+    /// The columns of the off-diagonal entries of row `i`.
+    pub fn columns(&self, i: usize) -> &[u32] {
+        &self.cols.as_slice()[self.start[i]..self.start[i + 1]]
+    }
+
     /// Row `i` times `x`.
     pub fn row_dot(&self, i: usize, x: &[f64]) -> f64 {
-        let (s, e) = (self.start[i], self.start[i + 1]);
-        self.cols.as_slice()[s..e]
-            .iter()
-            .zip(&self.vals.as_slice()[s..e])
-            .map(|(&j, &a)| a * x[j as usize])
-            .sum()
+        self.diag[i] * x[i] + self.off_diagonal_dot(i, x)
     }
 
     /// `y = A x`.
@@ -91,6 +151,24 @@ impl Rows {
             .enumerate()
             .for_each(|(i, yi)| *yi = self.row_dot(i, x));
     }
+}
+
+/// `Σ vals[k]·x(cols[k])` in f64.
+#[inline]
+fn sparse_dot_with<V: Copy + Into<f64>>(cols: &[u32], vals: &[V], x: impl Fn(usize) -> f64) -> f64 {
+    cols.iter()
+        .zip(vals)
+        .map(|(&j, &a)| a.into() * x(j as usize))
+        .sum()
+}
+
+/// `Σ vals[k]·x[cols[k]]` in f64.
+#[inline]
+fn sparse_dot<V: Copy + Into<f64>>(cols: &[u32], vals: &[V], x: &[f64]) -> f64 {
+    cols.iter()
+        .zip(vals)
+        .map(|(&j, &a)| a.into() * x[j as usize])
+        .sum()
 }
 
 /// The screening weight of level `depth`: `α · 2^d · area / Σw`.
@@ -166,17 +244,17 @@ fn for_window(
 pub(crate) fn divergence(tree: &Hierarchy, elements: &Elements, splat: &Splat) -> Vec<Vec<f64>> {
     let depth = tree.depth();
     let mut rhs: Vec<Vec<f64>> = (0..=depth).map(|d| vec![0.0; tree.len(d)]).collect();
-    // Field nodes at depth e, constraint nodes at depths d ≤ e: push from each field node
-    // into the ring around its ancestor at d.
+    // Field nodes at depth e, constraint nodes at coarser depths d < e: push from each field
+    // node into the ring around its ancestor at d (few nodes overlap, sequential).
     let mut cache = RingCache::new(tree);
-    for e in 0..=depth {
+    for e in 1..=depth {
         let level = tree.level(e);
         for (q, v) in splat.field[usize::from(e)].iter().enumerate() {
             if *v == [0.0; 3] {
                 continue;
             }
             let cq = level.coords[q];
-            for d in 0..=e {
+            for d in 0..e {
                 let a = tree.ancestor(e, q as u32, d);
                 let window = elements.window(e, cq, d, tree.level(d).coords[a as usize]);
                 let target = &mut rhs[usize::from(d)];
@@ -187,9 +265,9 @@ pub(crate) fn divergence(tree: &Hierarchy, elements: &Elements, splat: &Splat) -
             }
         }
     }
-    // Field nodes at depth e < d: pull into each constraint node from the ring around its
-    // ancestor at e.
-    for d in 1..=depth {
+    // Field nodes at depth e ≤ d: pull into each constraint node from the ring around its
+    // ancestor at e (in parallel over the constraint nodes).
+    for d in 0..=depth {
         let coords = &tree.level(d).coords;
         let pulled: Vec<f64> = (0..tree.len(d))
             .into_par_iter()
@@ -197,7 +275,7 @@ pub(crate) fn divergence(tree: &Hierarchy, elements: &Elements, splat: &Splat) -
                 || RingCache::new(tree),
                 |cache, n| {
                     let mut total = 0.0;
-                    for e in 0..d {
+                    for e in 0..=d {
                         let field = &splat.field[usize::from(e)];
                         let a = tree.ancestor(d, n as u32, e);
                         let window =
@@ -239,6 +317,14 @@ pub(crate) fn sample_rings(
         .collect()
 }
 
+/// Where and how a level's rows are stored.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct RowLayout<'a> {
+    /// Folder for scratch files (`None`: anonymous memory).
+    pub scratch: Option<&'a std::path::Path>,
+    pub precision: Precision,
+}
+
 /// The rows of `L + α S` at `depth`.
 pub(crate) fn assemble(
     tree: &Hierarchy,
@@ -247,11 +333,12 @@ pub(crate) fn assemble(
     rings: &[[f64; 27]],
     alpha: f64,
     depth: u8,
-    scratch: Option<&std::path::Path>,
+    layout: RowLayout<'_>,
 ) -> Result<Rows> {
     let n_nodes = tree.len(depth);
     let side = 2 * elements.basis().degree.order() as usize + 1;
-    let mut rows = Rows::with_capacity(n_nodes, n_nodes * side * side * side, scratch, depth)?;
+    let capacity = n_nodes * (side * side * side - 1);
+    let mut rows = Rows::with_capacity(n_nodes, capacity, layout.scratch, depth, layout.precision)?;
     let mut batch_start = 0;
     while batch_start < n_nodes {
         let batch_end = (batch_start + BATCH).min(n_nodes);

@@ -30,9 +30,11 @@ pub(crate) struct Level {
     pub coords: Vec<[u32; 3]>,
     /// Index of the parent in the level above (`NONE` for the root).
     pub parent: Vec<u32>,
-    /// First child in the level below and the number of children.
+    /// First child in the level below, and which octants have a child (bit `o` for octant
+    /// `o`; children are stored in octant order, so child `o` is at `first_child` plus the
+    /// number of set bits below `o`).
     pub first_child: Vec<u32>,
-    pub child_count: Vec<u8>,
+    pub child_mask: Vec<u8>,
     /// 3×3×3 neighbours at this level.
     pub ring: Vec<Ring27>,
 }
@@ -87,7 +89,7 @@ impl Hierarchy {
                 coords,
                 parent: vec![NONE; records.len()],
                 first_child: Vec::new(),
-                child_count: Vec::new(),
+                child_mask: Vec::new(),
                 ring: Vec::new(),
             };
             if let Some(above) = built.last_mut() {
@@ -102,7 +104,7 @@ impl Hierarchy {
         }
         if let Some(last) = built.last_mut() {
             last.first_child = vec![0; last.keys.len()];
-            last.child_count = vec![0; last.keys.len()];
+            last.child_mask = vec![0; last.keys.len()];
         }
         Ok(Hierarchy {
             depth: (levels.len() - 1) as u8,
@@ -191,7 +193,7 @@ impl Hierarchy {
 /// to their child runs, in one merge pass over both sorted arrays.
 fn link_parents(d: usize, above: &mut Level, level: &mut Level) -> Result<()> {
     above.first_child = vec![0; above.keys.len()];
-    above.child_count = vec![0; above.keys.len()];
+    above.child_mask = vec![0; above.keys.len()];
     let mut p = 0usize;
     for (i, key) in level.keys.iter().enumerate() {
         let want = key.parent();
@@ -205,10 +207,10 @@ fn link_parents(d: usize, above: &mut Level, level: &mut Level) -> Result<()> {
                 d - 1
             )));
         }
-        if above.child_count[p] == 0 {
+        if above.child_mask[p] == 0 {
             above.first_child[p] = i as u32;
         }
-        above.child_count[p] += 1;
+        above.child_mask[p] |= 1 << key.octant();
         level.parent[i] = p as u32;
     }
     Ok(())
@@ -258,7 +260,6 @@ fn ring_around(
     let size = 1i64 << depth;
     let side = 2 * radius + 1;
     let above = &levels[usize::from(depth) - 1];
-    let here = &levels[usize::from(depth)];
     let parent = [cell[0] >> 1, cell[1] >> 1, cell[2] >> 1];
     for oz in lo[2].max(-radius)..=hi[2].min(radius) {
         for oy in lo[1].max(-radius)..=hi[1].min(radius) {
@@ -277,11 +278,10 @@ fn ring_around(
                     if q != NONE {
                         let q = q as usize;
                         let octant = ((t[0] & 1) | ((t[1] & 1) << 1) | ((t[2] & 1) << 2)) as u8;
-                        let want = above.keys[q].child(octant);
-                        let first = above.first_child[q] as usize;
-                        let count = usize::from(above.child_count[q]);
-                        if let Some(c) = (first..first + count).find(|&c| here.keys[c] == want) {
-                            out[slot] = c as u32;
+                        let mask = above.child_mask[q];
+                        if mask & (1 << octant) != 0 {
+                            let before = (mask & ((1u8 << octant) - 1)).count_ones();
+                            out[slot] = above.first_child[q] + before;
                         }
                     }
                 }
