@@ -186,11 +186,11 @@ impl Elements {
         }
         let mut values = [0.0; 27];
         let mut slot = 0;
+        // Multiplied in the order `ring_values` uses, so both give the same bits.
         for z in axis_vals[2] {
             for y in axis_vals[1] {
-                let yz = y * z;
                 for x in axis_vals[0] {
-                    values[slot] = x * yz;
+                    values[slot] = x * y * z;
                     slot += 1;
                 }
             }

@@ -45,9 +45,32 @@ pub struct Solution {
 }
 
 impl Solution {
-    /// χ at `p` (unit-cube coordinates).
+    /// χ at `p` (unit-cube coordinates); the same walk as [`Solution::value_gradient`]
+    /// without the gradients.
     pub fn value(&self, p: [f64; 3]) -> f64 {
-        self.value_gradient(p).0
+        let mut value = 0.0;
+        let mut ring: Ring27 = [NONE; 27];
+        ring[ring_slot([0, 0, 0], 1)] = 0;
+        for d in 0..=self.tree.depth() {
+            let size = (1u64 << d) as f64;
+            let cell = p.map(|c| (c * size).floor().clamp(0.0, size - 1.0) as i64);
+            if d > 0 {
+                let parent_ring = ring;
+                self.tree
+                    .ring_from_parent(d, cell, &parent_ring, 1, &mut ring);
+                if ring.iter().all(|&q| q == NONE) {
+                    break;
+                }
+            }
+            let x = &self.coefficients[usize::from(d)];
+            let values = self.elements.ring_values_only(d, cell.map(|c| c as u32), p);
+            for (&q, b) in ring.iter().zip(values) {
+                if q != NONE {
+                    value += x[q as usize] * b;
+                }
+            }
+        }
+        value
     }
 
     /// ∇χ at `p`.

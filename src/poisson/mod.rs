@@ -10,7 +10,7 @@
 //! Files: `bspline` (1-D splines and exact integral tables), `elements` (3-D tensor
 //! products), `tree` (topology and neighbour rings), `density` (splatting depths, area
 //! weights, the normal field, screening samples), `system` (rows, constraints, coarse-level
-//! correction), `multigrid` (CG and multi-colour Gauss–Seidel), `evaluate` (the solution),
+//! correction), `multigrid` (CG and block-coloured Gauss–Seidel), `evaluate` (the solution),
 //! `storage` (the job's `solve/` folder: per-level results and the resumable driver).
 //!
 //! Out of core only in part: a level's matrix rows may live in a memory-mapped scratch file

@@ -1,11 +1,16 @@
 //! The level solvers of the cascadic multigrid: conjugate gradients to a tight tolerance on
-//! the coarse levels, multi-colour Gauss–Seidel sweeps on the finer ones, and the residual
-//! norms the report needs.
+//! the coarse levels, block Gauss–Seidel sweeps on the finer ones, and the residual norms
+//! the report needs.
 //!
-//! Gauss–Seidel colours nodes by their cell coordinates modulo the degree's colour period
-//! (3 for degree 2: 27 colours; 2 for degree 1: 8 colours). Two nodes of one colour are at
-//! least a full support apart on some axis, so they do not couple: updating one colour in
-//! parallel is exactly the sequential sweep in colour order, whatever the thread count.
+//! Gauss–Seidel walks a level in blocks: the nodes under one ancestor 3 levels up (8×8×8
+//! cells), which are a contiguous run of the Z-ordered node array, so a block's rows and
+//! unknowns are read in order from memory. Blocks get 8 colours by the parity of that
+//! ancestor's cell; two blocks of one colour are a whole block (8 cells) apart on some axis,
+//! farther than any row reaches (2 cells), so the blocks of a colour are relaxed in parallel,
+//! each sequentially in node order, and the result is exactly that of the sequential sweep
+//! in (colour, block, node) order, whatever the thread count. This is the "equivalent
+//! ordering" the issue allows instead of per-node colours; it reads every row once per
+//! sweep instead of once per colour pass over a scattered class.
 //! Dot products are summed in fixed-size chunks in a fixed order for the same reason.
 //!
 //! # References

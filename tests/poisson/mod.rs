@@ -500,3 +500,17 @@ fn screening_keeps_a_thin_plate_close_to_its_samples() {
         "the plate's middle is inside"
     );
 }
+
+#[test]
+fn value_alone_is_the_value_of_value_gradient() {
+    let (_dir, store) = store_of(&sphere(3000, 0.3, 21), 5);
+    let solution = poisson::solve(&store, &PoissonParams::default()).expect("solves");
+    let mut rng = Rng(99);
+    for _ in 0..500 {
+        let p = [rng.next(), rng.next(), rng.next()];
+        let (v, _) = solution.value_gradient(p);
+        assert_eq!(solution.value(p).to_bits(), v.to_bits(), "at {p:?}");
+    }
+    let inside = solution.value([0.5, 0.5, 0.5]) - solution.iso_value();
+    assert!(inside > 0.0, "centre of the sphere is inside: {inside}");
+}
