@@ -14,9 +14,12 @@
 //! `storage` (the job's `solve/` folder: per-level results and the resumable driver).
 //!
 //! Out of core only in part: a level's matrix rows may live in a memory-mapped scratch file
-//! (see `storage`), but the per-node vectors (topology rings, constraints, coefficients,
-//! the splatted field) of all levels are in memory and levels are not walked in slabs yet.
-//! Finished levels are saved to the job and a killed solve resumes from them.
+//! (see `storage`; off-diagonal values in f32 on the Gauss–Seidel levels, 8 bytes an entry),
+//! but the per-node vectors (topology rings, constraints, coefficients, the splatted field)
+//! of all levels are in memory, about 170 bytes a node, so the anonymous memory grows with
+//! the tree and is not bounded by `--memory` yet. Gauss–Seidel walks each level in Z-order
+//! blocks (see `multigrid`), the unit a slab-wise walk would stream. Finished levels are
+//! saved to the job and a killed solve resumes from them.
 //!
 //! Measured (see `tools/runs/`): at depth 8 the zero set of χ − iso lies within a mean of
 //! 0.008 and a max of 0.06 finest cells of the true sphere and torus.
