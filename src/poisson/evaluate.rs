@@ -45,9 +45,32 @@ pub struct Solution {
 }
 
 impl Solution {
-    /// χ at `p` (unit-cube coordinates).
+    /// χ at `p` (unit-cube coordinates); the same walk as [`Solution::value_gradient`]
+    /// without the gradients.
     pub fn value(&self, p: [f64; 3]) -> f64 {
-        self.value_gradient(p).0
+        let mut value = 0.0;
+        let mut ring: Ring27 = [NONE; 27];
+        ring[ring_slot([0, 0, 0], 1)] = 0;
+        for d in 0..=self.tree.depth() {
+            let size = (1u64 << d) as f64;
+            let cell = p.map(|c| (c * size).floor().clamp(0.0, size - 1.0) as i64);
+            if d > 0 {
+                let parent_ring = ring;
+                self.tree
+                    .ring_from_parent(d, cell, &parent_ring, 1, &mut ring);
+                if ring.iter().all(|&q| q == NONE) {
+                    break;
+                }
+            }
+            let x = &self.coefficients[usize::from(d)];
+            let values = self.elements.ring_values_only(d, cell.map(|c| c as u32), p);
+            for (&q, b) in ring.iter().zip(values) {
+                if q != NONE {
+                    value += x[q as usize] * b;
+                }
+            }
+        }
+        value
     }
 
     /// ∇χ at `p`.
@@ -103,12 +126,26 @@ impl Solution {
     /// χ at a point `p` known to lie in finest node `leaf` (faster: uses the stored rings).
     pub(crate) fn value_in_leaf(&self, leaf: u32, p: [f64; 3]) -> f64 {
         let depth = self.tree.depth();
+        // Ancestors first, so the levels are summed coarse to fine as in `value_gradient`.
+        let mut path = [0u32; crate::octree::MAX_DEPTH as usize + 1];
+        let mut node = leaf;
+        for d in (0..=depth).rev() {
+            path[usize::from(d)] = node;
+            node = self.tree.level(d).parent[node as usize];
+        }
         let mut value = 0.0;
-        let mut gradient = [0.0; 3];
         for d in 0..=depth {
-            let a = self.tree.ancestor(depth, leaf, d);
-            let ring = self.tree.level(d).ring[a as usize];
-            self.accumulate(d, &ring, p, &mut value, &mut gradient);
+            let node = path[usize::from(d)];
+            let level = self.tree.level(d);
+            let x = &self.coefficients[usize::from(d)];
+            let values = self
+                .elements
+                .ring_values_only(d, level.coords[node as usize], p);
+            for (&q, b) in level.ring[node as usize].iter().zip(values) {
+                if q != NONE {
+                    value += x[q as usize] * b;
+                }
+            }
         }
         value
     }

@@ -10,13 +10,16 @@
 //! Files: `bspline` (1-D splines and exact integral tables), `elements` (3-D tensor
 //! products), `tree` (topology and neighbour rings), `density` (splatting depths, area
 //! weights, the normal field, screening samples), `system` (rows, constraints, coarse-level
-//! correction), `multigrid` (CG and multi-colour Gauss–Seidel), `evaluate` (the solution),
+//! correction), `multigrid` (CG and block-coloured Gauss–Seidel), `evaluate` (the solution),
 //! `storage` (the job's `solve/` folder: per-level results and the resumable driver).
 //!
 //! Out of core only in part: a level's matrix rows may live in a memory-mapped scratch file
-//! (see `storage`), but the per-node vectors (topology rings, constraints, coefficients,
-//! the splatted field) of all levels are in memory and levels are not walked in slabs yet.
-//! Finished levels are saved to the job and a killed solve resumes from them.
+//! (see `storage`; off-diagonal values in f32 on the Gauss–Seidel levels, 8 bytes an entry),
+//! but the per-node vectors (topology rings, constraints, coefficients, the splatted field)
+//! of all levels are in memory, about 170 bytes a node, so the anonymous memory grows with
+//! the tree and is not bounded by `--memory` yet. Gauss–Seidel walks each level in Z-order
+//! blocks (see `multigrid`), the unit a slab-wise walk would stream. Finished levels are
+//! saved to the job and a killed solve resumes from them.
 //!
 //! Measured (see `tools/runs/`): at depth 8 the zero set of χ − iso lies within a mean of
 //! 0.008 and a max of 0.06 finest cells of the true sphere and torus.
@@ -195,7 +198,17 @@ impl PoissonSolver {
     /// An upper bound on the bytes of level `depth`'s rows.
     pub fn row_bytes_bound(&self, depth: u8) -> u64 {
         let side = 2 * u64::from(self.params.degree.order()) + 1;
-        self.tree.len(depth) as u64 * side * side * side * 12
+        self.tree.len(depth) as u64 * (side * side * side - 1) * self.precision(depth).entry_bytes()
+    }
+
+    /// Matrix precision of level `depth`: f64 where conjugate gradients solve to a tight
+    /// tolerance, f32 on the Gauss–Seidel levels.
+    fn precision(&self, depth: u8) -> system::Precision {
+        if depth <= self.params.full_depth {
+            system::Precision::Double
+        } else {
+            system::Precision::Single
+        }
     }
 
     /// Screening weight of `depth`.
@@ -245,7 +258,10 @@ impl PoissonSolver {
             &rings,
             alpha,
             d,
-            scratch,
+            system::RowLayout {
+                scratch,
+                precision: self.precision(d),
+            },
         )?;
         let mut x = vec![0.0; rows.len()];
         let before = multigrid::dot(&rhs, &rhs).sqrt();
@@ -259,9 +275,8 @@ impl PoissonSolver {
             );
             ("cg", it)
         } else {
-            let period = self.params.degree.colour_period();
-            let classes = multigrid::colour_classes(&self.tree.level(d).coords, period);
-            multigrid::gauss_seidel(&rows, &rhs, &mut x, &classes, self.params.iters);
+            let blocks = multigrid::Blocks::new(&self.tree.level(d).coords, d, &rows);
+            multigrid::gauss_seidel(&rows, &rhs, &mut x, &blocks, self.params.iters);
             ("gauss-seidel", self.params.iters)
         };
         let after = multigrid::residual_norm(&rows, &x, &rhs);
