@@ -1,37 +1,29 @@
-//! The chunked, parallel extraction driver: chunks of the dual grid contoured in parallel
-//! with rayon, then assembled in a canonical order so that the output does not depend on the
-//! chunk depth or the number of threads.
+//! The in-memory extraction driver: every chunk contoured in parallel with rayon (with its
+//! halo, `stream::contour_part`), then assembled by the same `stream::assemble` the job
+//! extraction streams files with, into a `PolyMesh`. So the in-memory and the streamed
+//! outputs are the same mesh, and neither depends on the chunk depth or the thread count.
 //!
-//! This module owns scheduling and assembly. Cells and vertices come from `dual_grid` and
-//! `contour`.
-//!
-//! # Order
-//! Faces come in the Morton order of their cells' points (then the order of the cell's
-//! marching-cubes triangles); vertices in the order of their global ids. Both orders are
-//! properties of the octree and the field alone.
+//! This module owns the one-call API (`extract`, `extract_with_report`, `extract_unsplit`).
+//! Ordering and ownership are `stream`'s; files are `job`'s.
 //!
 //! # Memory
-//! Every chunk holds only its own leaves, cells and field values while it is contoured (the
-//! store itself is memory-mapped). The assembly (deduplicating vertices by id across chunks,
-//! sorting faces, splitting pinches) holds all chunks' triangles and vertices, i.e. memory is
-//! bounded by the output mesh, not by a chunk: a streaming assembly into a `MeshSink` (vertex
-//! ownership by chunk, two passes for the PLY header counts) is not written yet.
+//! This path holds every chunk's part (the whole mesh, as it returns it). The job extraction
+//! (`job`) holds one chunk and its neighbours at a time.
 
-use glam::DVec3;
+use std::sync::Arc;
+
 use rayon::prelude::*;
 
-use super::contour::{CellContourer, CellTriangles, ChunkVertex, VertexId};
+use super::contour::{CellContourer, CellTriangles};
 use super::dual_grid::DualGrid;
-use super::split::split_nonmanifold;
+use super::stream::{assemble, contour_part, output_schema, ChunkLayout, ChunkPart, MemoryParts};
 use super::{ExtractOptions, ImplicitField};
-use crate::core::{FaceList, PointChunk, PointSchema, PolyMesh, ScalarType};
-use crate::error::{Error, Result};
+use crate::core::{FaceList, PointChunk, PolyMesh};
+use crate::error::Result;
 use crate::octree::store::OctreeStore;
 
-/// The name of the per-vertex density property.
-pub const DENSITY: &str = "density";
-
-/// Contours one chunk of the dual grid (chunk `chunk` of depth `options.chunk_depth`).
+/// Contours the cells one chunk of the dual grid owns (chunk `chunk` of depth
+/// `options.chunk_depth`), without its halo: the unit of contouring work, for benchmarks.
 pub fn contour_chunk<F: ImplicitField + ?Sized>(
     grid: &DualGrid<'_>,
     field: &F,
@@ -75,12 +67,7 @@ pub fn extract_unsplit<F: ImplicitField + ?Sized>(
     field: &F,
     options: &ExtractOptions,
 ) -> Result<PolyMesh> {
-    let grid = DualGrid::new(store);
-    let chunks: Vec<CellTriangles> = (0..grid.chunk_count(options.chunk_depth))
-        .into_par_iter()
-        .map(|chunk| contour_chunk(&grid, field, options, chunk))
-        .collect();
-    assemble(chunks, options)
+    extract_in_memory(store, field, options, false).map(|(mesh, _)| mesh)
 }
 
 /// What an extraction did besides the mesh.
@@ -88,12 +75,12 @@ pub fn extract_unsplit<F: ImplicitField + ?Sized>(
 pub struct ExtractReport {
     /// Triangles made (after dropping collapsed ones).
     pub triangles: usize,
-    /// Vertices added by splitting pinched vertices (`split::split_nonmanifold`).
+    /// Vertices added by splitting pinched vertices (`split::vertex_fans`).
     pub split_vertices: usize,
 }
 
-/// [`extract`], then the vertex splitting that makes the rare pinched vertices and edges of
-/// degenerate dual cells manifold, with a report of what it did.
+/// [`extract`], with a report of what it did (triangles, vertices added by splitting the
+/// rare pinched vertices and edges of degenerate dual cells).
 ///
 /// # Errors
 /// As [`extract`].
@@ -102,60 +89,33 @@ pub fn extract_with_report<F: ImplicitField + ?Sized>(
     field: &F,
     options: &ExtractOptions,
 ) -> Result<(PolyMesh, ExtractReport)> {
-    let mut mesh = extract_unsplit(store, field, options)?;
-    let split_vertices = split_nonmanifold(&mut mesh);
-    let report = ExtractReport {
-        triangles: mesh.faces.len(),
-        split_vertices,
-    };
-    Ok((mesh, report))
+    extract_in_memory(store, field, options, true)
 }
 
-fn assemble(chunks: Vec<CellTriangles>, options: &ExtractOptions) -> Result<PolyMesh> {
-    let mut vertices: Vec<ChunkVertex> = Vec::new();
-    let mut triangles: Vec<(u64, [VertexId; 3])> = Vec::new();
-    for chunk in chunks {
-        vertices.extend(chunk.vertices);
-        triangles.extend(chunk.triangles);
-    }
-    vertices.sort_unstable_by_key(|v| v.id);
-    vertices.dedup_by_key(|v| v.id);
-    if vertices.len() > u32::MAX as usize {
-        return Err(Error::InvalidArgument(format!(
-            "the mesh would have {} vertices, more than a u32 index holds",
-            vertices.len()
-        )));
-    }
-    // Stable: triangles of one cell keep their order.
-    triangles.sort_by_key(|t| t.0);
-    let index = |id: VertexId| -> u32 {
-        let i = vertices
-            .binary_search_by_key(&id, |v| v.id)
-            .expect("every triangle's vertex was collected with it");
-        i as u32
-    };
-    let mut faces = FaceList::new();
-    for (_, tri) in &triangles {
-        faces.push(&tri.map(index));
-    }
-    let mut schema = PointSchema::positions(ScalarType::F64);
-    let mut points = PointChunk {
-        positions: vertices.iter().map(|v| v.position).collect::<Vec<DVec3>>(),
-        ..PointChunk::default()
-    };
-    if options.normals {
-        schema.normal_type = Some(ScalarType::F32);
-        points.normals = vertices.iter().map(|v| v.normal).collect();
-    }
-    if options.density {
-        schema.extras.push((DENSITY.to_string(), ScalarType::F32));
-        points
-            .extras
-            .push(vertices.iter().map(|v| v.density).collect());
-    }
-    Ok(PolyMesh {
-        vertices: points,
+/// All parts contoured in parallel, then assembled into a mesh in memory: the same code as
+/// the streamed job extraction, with a `PolyMesh` as the output.
+fn extract_in_memory<F: ImplicitField + ?Sized>(
+    store: &OctreeStore,
+    field: &F,
+    options: &ExtractOptions,
+    split: bool,
+) -> Result<(PolyMesh, ExtractReport)> {
+    let grid = DualGrid::new(store);
+    let layout = ChunkLayout::new(options.chunk_depth, grid.finest());
+    let parts: Vec<Arc<ChunkPart>> = (0..layout.chunk_count())
+        .into_par_iter()
+        .map(|chunk| Arc::new(contour_part(&grid, field, options, chunk, split)))
+        .collect();
+    let schema = output_schema(options);
+    let mut mesh = PolyMesh {
+        vertices: PointChunk::for_schema(&schema),
         schema,
-        faces,
-    })
+        faces: FaceList::new(),
+    };
+    let report = assemble(&MemoryParts(parts), layout, options, &|p| p, &mut mesh)?;
+    let report = ExtractReport {
+        triangles: report.triangles as usize,
+        split_vertices: report.split_vertices as usize,
+    };
+    Ok((mesh, report))
 }

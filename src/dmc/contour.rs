@@ -12,8 +12,14 @@
 //! corner at the finest depth, its depth, the face number)`, packed in a `u128`: every chunk
 //! computes the same id and the same position (from the two leaves alone, always from the
 //! lower end of the edge) for a shared vertex, with no global table. The rare private vertex a
-//! marching-cubes case puts inside a cell gets the id of the cell's point with the marker
-//! `0xFFFF` in the low bits.
+//! marching-cubes case puts inside a cell gets the id of the cell's owner leaf (the Morton key
+//! of its minimal corner) with the marker `0xFF00 | corner` in the low bits (the owner's corner
+//! at the cell's point). Either way the Morton key in the high bits names a leaf, the vertex's
+//! *owner leaf*, and the chunk holding that leaf owns the vertex.
+//!
+//! # Face identity
+//! A face is identified and ordered by its [`FaceKey`]: the owner leaf of its cell (canonical
+//! leaf order), the cell's point, and the triangle's rank among the cell's triangles.
 //!
 //! # Degenerate cells
 //! Where a leaf repeats, several cube edges are the same dual edge and give the same id; a
@@ -28,7 +34,9 @@ use std::collections::HashMap;
 
 use glam::DVec3;
 
-use super::dual_grid::{DualCell, Leaf};
+use serde::{Deserialize, Serialize};
+
+use super::dual_grid::{leaf_order_key, DualCell, Leaf};
 use super::ImplicitField;
 use crate::grid::cube_tables::{CENTRE, EDGE_CORNERS};
 use crate::grid::cubes::{cell_triangles, crossing, FaceRule};
@@ -52,11 +60,24 @@ pub struct ChunkVertex {
     pub density: f64,
 }
 
+/// The canonical identity and order of a face (see the module docs).
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize,
+)]
+pub struct FaceKey {
+    /// Morton key of the minimal corner of the cell's owner leaf.
+    pub owner: u64,
+    /// Morton key of the cell's point (`DualCell::order_key`).
+    pub cell: u64,
+    /// Rank of the triangle among the cell's kept triangles.
+    pub rank: u8,
+}
+
 /// The triangles of some cells, by global vertex id, and the vertices they use.
 #[derive(Clone, Debug, Default)]
 pub struct CellTriangles {
-    /// `(cell order key, triangle)` in cell order.
-    pub triangles: Vec<(u64, [VertexId; 3])>,
+    /// `(face key, triangle)` in the order the cells were contoured.
+    pub triangles: Vec<(FaceKey, [VertexId; 3])>,
     /// The vertices used (possibly repeated).
     pub vertices: Vec<ChunkVertex>,
 }
@@ -113,7 +134,12 @@ impl<'f, F: ImplicitField + ?Sized> CellContourer<'f, F> {
         if triangles.is_empty() {
             return;
         }
+        let Some(owner_octant) = cell.owner_octant(self.finest) else {
+            return;
+        };
+        let owner = leaf_order_key(cell.leaves[owner_octant], self.finest);
         let order = cell.order_key();
+        let mut rank = 0u8;
         let edge_vertex = |edge: u8| -> Option<ChunkVertex> {
             let [a, b] = EDGE_CORNERS[usize::from(edge)];
             let (la, lb) = (cell.leaves[usize::from(a)], cell.leaves[usize::from(b)]);
@@ -133,7 +159,7 @@ impl<'f, F: ImplicitField + ?Sized> CellContourer<'f, F> {
             for (slot, &edge) in corners.iter_mut().zip(tri) {
                 *slot = if edge == CENTRE {
                     if centre.is_none() {
-                        centre = self.centre_vertex(cell, &values);
+                        centre = self.centre_vertex(cell, owner, owner_octant, &values);
                     }
                     centre
                 } else {
@@ -146,7 +172,13 @@ impl<'f, F: ImplicitField + ?Sized> CellContourer<'f, F> {
             if v0.id == v1.id || v1.id == v2.id || v0.id == v2.id {
                 continue;
             }
-            out.triangles.push((order, [v0.id, v1.id, v2.id]));
+            let key = FaceKey {
+                owner,
+                cell: order,
+                rank,
+            };
+            rank += 1;
+            out.triangles.push((key, [v0.id, v1.id, v2.id]));
             out.vertices.extend([v0, v1, v2]);
         }
     }
@@ -164,8 +196,15 @@ impl<'f, F: ImplicitField + ?Sized> CellContourer<'f, F> {
         }
     }
 
-    /// The private vertex of a cell: the mean of its crossings.
-    fn centre_vertex(&self, cell: &DualCell, values: &[f64; 8]) -> Option<ChunkVertex> {
+    /// The private vertex of a cell: the mean of its crossings. `owner` is the order key of
+    /// the cell's owner leaf, the leaf of octant `owner_octant`.
+    fn centre_vertex(
+        &self,
+        cell: &DualCell,
+        owner: u64,
+        owner_octant: usize,
+        values: &[f64; 8],
+    ) -> Option<ChunkVertex> {
         let mut sum = DVec3::ZERO;
         let mut density = 0.0;
         let mut count = 0.0;
@@ -182,7 +221,8 @@ impl<'f, F: ImplicitField + ?Sized> CellContourer<'f, F> {
         (count > 0.0).then(|| {
             let position = sum / count;
             ChunkVertex {
-                id: (u128::from(cell.order_key()) << 16) | 0xFFFF,
+                // The point is the owner's corner on the side opposite its octant.
+                id: (u128::from(owner) << 16) | 0xFF00 | (!owner_octant & 7) as u128,
                 position,
                 normal: self.normal_at(position),
                 density: density / count,
@@ -208,8 +248,14 @@ impl<'f, F: ImplicitField + ?Sized> CellContourer<'f, F> {
     }
 }
 
+/// The Morton key of a vertex's owner leaf (see the module docs).
+pub fn vertex_owner_key(id: VertexId) -> u64 {
+    (id >> 16) as u64
+}
+
 /// The global id of the dual edge from `lower` to `upper` (face-adjacent along `axis`).
 pub fn edge_id(lower: Leaf, upper: Leaf, axis: usize, finest: u8) -> VertexId {
+    debug_assert!(finest < 0xFF, "depths fit below the private-vertex marker");
     // The small leaf and the face (2·axis + 1 = its + face, 2·axis = its − face) it shares.
     let (small, face) = if upper.depth > lower.depth {
         (upper, 2 * axis)

@@ -87,6 +87,39 @@ impl DualCell {
         let [x, y, z] = self.point;
         NodeKey::from_coords(x, y, z).0
     }
+
+    /// The octant of the cell's owner: the lowest-numbered octant whose leaf has the point as
+    /// a corner (`finest` is the store's depth).
+    pub fn owner_octant(&self, finest: u8) -> Option<usize> {
+        (0..8).find(|&c| is_corner_of(self.leaves[c], c, self.point, finest))
+    }
+}
+
+/// True when `point` is a corner of `leaf`, the leaf of octant `c` around it.
+fn is_corner_of(leaf: Leaf, c: usize, point: [u32; 3], finest: u8) -> bool {
+    let min = leaf.min_corner(finest);
+    let span = leaf.span(finest);
+    (0..3).all(|axis| {
+        let expected = if (c >> axis) & 1 == 1 {
+            min[axis]
+        } else {
+            min[axis] + span
+        };
+        point[axis] == expected
+    })
+}
+
+/// The Morton key of a leaf's minimal corner at the finest depth: the canonical leaf order
+/// (leaves partition the cube, so no two share it).
+pub fn leaf_order_key(leaf: Leaf, finest: u8) -> u64 {
+    let [x, y, z] = leaf.min_corner(finest);
+    NodeKey::from_coords(x, y, z).0
+}
+
+/// The chunk of depth `chunk_depth` (already clamped to `finest`) holding the finest-depth
+/// Morton key `order_key`: chunks own contiguous ranges of the canonical leaf order.
+pub fn chunk_of_order_key(order_key: u64, chunk_depth: u8, finest: u8) -> u64 {
+    order_key >> (3 * u32::from(finest - chunk_depth))
 }
 
 /// Leaf queries over an opened store.
@@ -222,18 +255,8 @@ impl<'a> DualGrid<'a> {
         })
     }
 
-    /// True when `point` is a corner of `leaf`, the leaf of octant `c` around it.
     fn is_corner_of(&self, leaf: Leaf, c: usize, point: [u32; 3]) -> bool {
-        let min = leaf.min_corner(self.finest);
-        let span = leaf.span(self.finest);
-        (0..3).all(|axis| {
-            let expected = if (c >> axis) & 1 == 1 {
-                min[axis]
-            } else {
-                min[axis] + span
-            };
-            point[axis] == expected
-        })
+        is_corner_of(leaf, c, point, self.finest)
     }
 
     /// The dual cells owned by the leaves of one chunk, in canonical (Morton) order of their
@@ -258,6 +281,97 @@ impl<'a> DualGrid<'a> {
             }
         }
         cells.sort_unstable_by_key(DualCell::order_key);
+        cells
+    }
+
+    /// The leaves (real and virtual) whose closed boxes touch the closed box `lo..=hi` of the
+    /// finest lattice, by depth then key.
+    pub fn leaves_touching(&self, lo: [u32; 3], hi: [u32; 3]) -> Vec<Leaf> {
+        let mut leaves = Vec::new();
+        if self.present(0, 0) {
+            self.collect_touching(0, NodeKey(0), lo, hi, &mut leaves);
+        }
+        leaves.sort_unstable();
+        leaves
+    }
+
+    fn touches(&self, leaf: Leaf, lo: [u32; 3], hi: [u32; 3]) -> bool {
+        let min = leaf.min_corner(self.finest);
+        let span = leaf.span(self.finest);
+        (0..3).all(|axis| min[axis] <= hi[axis] && min[axis] + span >= lo[axis])
+    }
+
+    /// Descends from the present node `(depth, key)`, which touches the box.
+    fn collect_touching(
+        &self,
+        depth: u8,
+        key: NodeKey,
+        lo: [u32; 3],
+        hi: [u32; 3],
+        out: &mut Vec<Leaf>,
+    ) {
+        if !self.has_child(depth, key.0) {
+            out.push(Leaf { depth, key });
+            return;
+        }
+        for octant in 0..8 {
+            let child = Leaf {
+                depth: depth + 1,
+                key: key.child(octant),
+            };
+            if !self.touches(child, lo, hi) {
+                continue;
+            }
+            if self.present(child.depth, child.key.0) {
+                self.collect_touching(child.depth, child.key, lo, hi, out);
+            } else {
+                out.push(child);
+            }
+        }
+    }
+
+    /// The dual cells that have a leaf of chunk `chunk` among their eight, each with its
+    /// owner leaf, in no particular order: the chunk's own cells plus its *halo* (cells on
+    /// its boundary owned by other chunks). These are all the cells that can use a vertex
+    /// whose small leaf is in the chunk, so the chunk sees every face around its vertices.
+    pub fn chunk_halo_cells(&self, chunk_depth: u8, chunk: u64) -> Vec<(DualCell, Leaf)> {
+        let chunk_depth = chunk_depth.min(self.finest);
+        let own = self.chunk_leaves(chunk_depth, chunk);
+        let Some(first) = own.first() else {
+            return Vec::new();
+        };
+        let mut lo = first.min_corner(self.finest);
+        let mut hi = lo;
+        for leaf in &own {
+            let min = leaf.min_corner(self.finest);
+            let span = leaf.span(self.finest);
+            for axis in 0..3 {
+                lo[axis] = lo[axis].min(min[axis]);
+                hi[axis] = hi[axis].max(min[axis] + span);
+            }
+        }
+        let extent = 1u32 << self.finest;
+        let inside = |p: [u32; 3]| (0..3).all(|a| lo[a] <= p[a] && p[a] <= hi[a]);
+        let in_chunk = |leaf: Leaf| {
+            chunk_of_order_key(leaf_order_key(leaf, self.finest), chunk_depth, self.finest) == chunk
+        };
+        let mut cells = Vec::new();
+        for leaf in self.leaves_touching(lo, hi) {
+            let min = leaf.min_corner(self.finest);
+            let span = leaf.span(self.finest);
+            for corner in 0..8usize {
+                let point: [u32; 3] =
+                    std::array::from_fn(|axis| min[axis] + span * ((corner as u32 >> axis) & 1));
+                if !inside(point) || point.iter().any(|&p| p == 0 || p >= extent) {
+                    continue;
+                }
+                let leaves = self.leaves_around(point);
+                let owner = (0..8).find(|&c| self.is_corner_of(leaves[c], c, point));
+                if owner.is_some_and(|c| leaves[c] == leaf) && leaves.iter().any(|&l| in_chunk(l)) {
+                    cells.push((DualCell { point, leaves }, leaf));
+                }
+            }
+        }
         cells
     }
 

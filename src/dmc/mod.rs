@@ -3,8 +3,10 @@
 //! parallel, crack-free however unbalanced the octree.
 //!
 //! This module owns the field trait and the options; `dual_grid` the leaves and dual cells,
-//! `contour` the per-cell triangles and global vertex ids, `chunks` the parallel driver and
-//! the deterministic assembly, `split` the vertex splitting of the rare pinches degenerate
+//! `contour` the per-cell triangles and global vertex and face ids, `stream` the chunk parts
+//! (a chunk with its halo) and their canonical, streamed assembly, `chunks` the in-memory
+//! driver, `job` the resumable extraction in a job directory (a file per chunk, chunks as
+//! independent tasks), `split` the vertex splitting of the rare pinches degenerate
 //! cells make (measured: 13 of 1468 random adaptive octrees with random blob fields needed
 //! it, `tests/dmc` `pinch_frequency_over_2000_random_cases`), `trim` density trimming. It does not solve for the field (the Poisson solver does) and
 //! does not write files (`io` does).
@@ -25,12 +27,16 @@
 pub mod chunks;
 pub mod contour;
 pub mod dual_grid;
+pub mod job;
 pub mod split;
+pub mod stream;
 pub mod trim;
 
-pub use chunks::{
-    contour_chunk, extract, extract_unsplit, extract_with_report, ExtractReport, DENSITY,
-};
+pub use chunks::{contour_chunk, extract, extract_unsplit, extract_with_report, ExtractReport};
+pub use stream::{assemble, contour_part, AssemblyReport, ChunkLayout, ChunkPart};
+
+/// The name of the per-vertex density property.
+pub const DENSITY: &str = "density";
 pub use dual_grid::{DualCell, DualGrid, Leaf};
 
 use glam::DVec3;
@@ -47,7 +53,7 @@ pub trait ImplicitField: Sync {
 }
 
 /// Options of an extraction.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ExtractOptions {
     /// The iso-value.
     pub iso: f64,

@@ -12,27 +12,35 @@
 //! was made); the first fan (in face order) keeps `u`, every further fan gets a new vertex at
 //! the same position, appended in order. Two sheets touching along an edge or at a vertex
 //! come apart: each sheet's faces around the pinch form their own fan at both ends of the
-//! edge. Deterministic: only face order is used.
+//! edge. Deterministic: only face order is used. `vertex_fans` decides the fans of any subset
+//! of vertices from the faces around them alone, which is what lets a chunk of the streamed
+//! extraction split its own vertices.
 
 use crate::core::{FaceList, PolyMesh};
 
-/// Splits the vertices of `mesh` (triangles) that have more than one fan; returns how many
-/// vertices were added.
-pub fn split_nonmanifold(mesh: &mut PolyMesh) -> usize {
-    let triangles: Vec<[u32; 3]> = mesh
-        .faces
-        .iter()
-        .filter_map(|f| <[u32; 3]>::try_from(f).ok())
-        .collect();
-    if triangles.len() != mesh.faces.len() {
-        return 0;
-    }
+/// The fans around one vertex that has more than one: which faces go to which further copy.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct VertexFans {
+    /// The vertex.
+    pub vertex: u32,
+    /// Number of fans (at least 2); fan 0 keeps the vertex.
+    pub fans: u32,
+    /// `(face, fan)` for every face around the vertex in fans `1..fans`, in face order.
+    pub moved: Vec<(u32, u32)>,
+}
+
+/// The fans of every vertex `wanted` accepts that has more than one, by vertex. Faces are
+/// indices into `triangles`, whose order decides which fan is first; the faces around a
+/// wanted vertex must all be in `triangles` (others may be missing).
+pub fn vertex_fans(triangles: &[[u32; 3]], wanted: impl Fn(u32) -> bool) -> Vec<VertexFans> {
     let mut directed: Vec<(u32, u32, u32)> = Vec::with_capacity(triangles.len() * 3);
     let mut corners: Vec<(u32, u32)> = Vec::with_capacity(triangles.len() * 3);
     for (f, t) in triangles.iter().enumerate() {
         for i in 0..3 {
             directed.push((t[i], t[(i + 1) % 3], f as u32));
-            corners.push((t[i], f as u32));
+            if wanted(t[i]) {
+                corners.push((t[i], f as u32));
+            }
         }
     }
     directed.sort_unstable();
@@ -48,9 +56,7 @@ pub fn split_nonmanifold(mesh: &mut PolyMesh) -> usize {
         let (forward, backward) = (run(a, b), run(b, a));
         (forward.len() == 1 && backward.len() == 1).then(|| backward[0].2)
     };
-    let mut replacements: Vec<(u32, u32, u32)> = Vec::new();
-    let before = mesh.vertices.positions.len();
-    let mut next_vertex = before as u32;
+    let mut result = Vec::new();
     let mut start = 0;
     while start < corners.len() {
         let u = corners[start].0;
@@ -87,23 +93,50 @@ pub fn split_nonmanifold(mesh: &mut PolyMesh) -> usize {
             }
             fans += 1;
         }
-        for fan in 1..fans {
-            for (slot, &f) in faces.iter().enumerate() {
-                if fan_of[slot] == fan {
-                    replacements.push((f, u, next_vertex));
-                }
-            }
-            next_vertex += 1;
-            copy_vertex(mesh, u as usize);
+        if fans > 1 {
+            let moved = faces
+                .iter()
+                .zip(&fan_of)
+                .filter(|(_, &fan)| fan > 0)
+                .map(|(&f, &fan)| (f, fan as u32))
+                .collect();
+            result.push(VertexFans {
+                vertex: u,
+                fans: fans as u32,
+                moved,
+            });
         }
         start = end;
     }
+    result
+}
+
+/// Splits the vertices of `mesh` (triangles) that have more than one fan, appending the
+/// copies after the existing vertices (by vertex, then fan); returns how many vertices were
+/// added.
+pub fn split_nonmanifold(mesh: &mut PolyMesh) -> usize {
+    let triangles: Vec<[u32; 3]> = mesh
+        .faces
+        .iter()
+        .filter_map(|f| <[u32; 3]>::try_from(f).ok())
+        .collect();
+    if triangles.len() != mesh.faces.len() {
+        return 0;
+    }
+    let before = mesh.vertices.positions.len();
     let mut out = triangles;
-    for (f, u, v) in &replacements {
-        for corner in &mut out[*f as usize] {
-            if corner == u {
-                *corner = *v;
+    let mut next_vertex = before as u32;
+    for split in vertex_fans(&out, |_| true) {
+        for fan in 1..split.fans {
+            for &(f, _) in split.moved.iter().filter(|m| m.1 == fan) {
+                for corner in &mut out[f as usize] {
+                    if *corner == split.vertex {
+                        *corner = next_vertex;
+                    }
+                }
             }
+            next_vertex += 1;
+            copy_vertex(mesh, split.vertex as usize);
         }
     }
     let added = next_vertex as usize - before;

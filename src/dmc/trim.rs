@@ -18,8 +18,8 @@
 
 use glam::DVec3;
 
-use super::chunks::DENSITY;
 use super::split::split_nonmanifold;
+use super::DENSITY;
 use crate::core::{FaceList, PolyMesh};
 use crate::error::{Error, Result};
 

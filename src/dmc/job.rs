@@ -1,0 +1,358 @@
+//! The resumable extraction in a job directory: one file per finished chunk, chunks as
+//! independent tasks, and the streamed assembly of the chunk files into a mesh output.
+//!
+//! ```text
+//! DIR/extract/state.json          options, chunking, fingerprint of the solve
+//! DIR/extract/chunk-KKKKKKK.part  the `ChunkPart` of chunk K (header, checksum, bincode body)
+//! ```
+//!
+//! A chunk file is written under a temporary name and renamed, so it is either complete or
+//! absent; a killed extraction redoes only the chunks without a file. Every file is checked
+//! (magic, length, checksum, chunk index, columns) before it is used: a damaged one is
+//! recomputed, never used. A state whose options or solve fingerprint differ from the
+//! current ones makes the chunk files stale: they are removed and the extraction starts over.
+//! Chunks are independent, so tasks `K mod N` may run in separate processes against one
+//! shared job directory (cluster array jobs), and a last run assembles.
+//!
+//! This module owns these files. It does not contour (`stream`) and does not know output
+//! formats (the assembly writes to any `stream::MeshOut`).
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use glam::DVec3;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::dual_grid::DualGrid;
+use super::stream::{
+    assemble, contour_part, AssemblyReport, ChunkLayout, ChunkPart, MeshOut, PartSource,
+};
+use super::{ExtractOptions, ImplicitField};
+use crate::error::{Error, Result};
+use crate::io::atomic::AtomicFile;
+
+/// Version of the files above.
+const STATE_VERSION: u32 = 1;
+
+/// First bytes of a chunk file.
+const PART_MAGIC: [u8; 8] = *b"OSDMCPT1";
+
+/// Bytes before a chunk file's body: magic, vertex count, body length, checksum.
+const PART_HEADER: usize = 32;
+
+/// What `state.json` records: everything the chunk files depend on.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ExtractState {
+    /// Version of the extract files.
+    pub version: u32,
+    /// The extraction's options (the chunk depth clamped to the store's depth).
+    pub options: ExtractOptions,
+    /// The store's finest depth.
+    pub finest: u8,
+    /// A fingerprint of the field (e.g. [`fingerprint`] of the solve's state file).
+    pub field_fingerprint: u64,
+}
+
+impl ExtractState {
+    /// The state of an extraction with `options` over a store of depth `finest`.
+    pub fn new(options: &ExtractOptions, finest: u8, field_fingerprint: u64) -> ExtractState {
+        let mut options = *options;
+        options.chunk_depth = options.chunk_depth.min(finest);
+        ExtractState {
+            version: STATE_VERSION,
+            options,
+            finest,
+            field_fingerprint,
+        }
+    }
+
+    /// The chunking.
+    pub fn layout(&self) -> ChunkLayout {
+        ChunkLayout::new(self.options.chunk_depth, self.finest)
+    }
+}
+
+/// What [`ExtractDir::run_chunks`] did.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct TaskReport {
+    /// Chunks contoured and saved now.
+    pub contoured: u64,
+    /// Chunks whose saved file was valid and kept.
+    pub reused: u64,
+    /// Chunks whose saved file was damaged and was recomputed.
+    pub damaged: u64,
+}
+
+/// The extraction's folder inside a job, for one [`ExtractState`].
+#[derive(Clone, Debug)]
+pub struct ExtractDir {
+    root: PathBuf,
+    state: ExtractState,
+}
+
+impl ExtractDir {
+    /// Opens (creating it if needed) `job/extract/` for `state`: a saved state that differs
+    /// makes the saved chunk files stale, and they are removed.
+    ///
+    /// # Errors
+    /// `Error::Io` when the folder or the state cannot be written or a stale file removed.
+    pub fn prepare(job: &Path, state: ExtractState) -> Result<ExtractDir> {
+        let root = job.join("extract");
+        std::fs::create_dir_all(&root).map_err(|e| Error::io(&root, e))?;
+        let dir = ExtractDir { root, state };
+        if dir.saved_state().as_ref() != Some(&dir.state) {
+            dir.remove_chunk_files()?;
+            dir.save_state()?;
+        }
+        Ok(dir)
+    }
+
+    /// The folder.
+    pub fn root(&self) -> &Path {
+        &self.root
+    }
+
+    /// The state the chunk files belong to.
+    pub fn state(&self) -> &ExtractState {
+        &self.state
+    }
+
+    /// `state.json`.
+    pub fn state_path(&self) -> PathBuf {
+        self.root.join("state.json")
+    }
+
+    /// The file of chunk `k`.
+    pub fn chunk_path(&self, k: u64) -> PathBuf {
+        self.root.join(format!("chunk-{k:07}.part"))
+    }
+
+    fn saved_state(&self) -> Option<ExtractState> {
+        let bytes = std::fs::read(self.state_path()).ok()?;
+        serde_json::from_slice(&bytes).ok()
+    }
+
+    fn save_state(&self) -> Result<()> {
+        let path = self.state_path();
+        let text = serde_json::to_vec_pretty(&self.state)
+            .map_err(|e| Error::format(&path, format!("cannot encode the extract state: {e}")))?;
+        let mut file = AtomicFile::create(&path)?;
+        file.write_all(&text)?;
+        file.commit()
+    }
+
+    fn remove_chunk_files(&self) -> Result<()> {
+        let entries = std::fs::read_dir(&self.root).map_err(|e| Error::io(&self.root, e))?;
+        for entry in entries {
+            let entry = entry.map_err(|e| Error::io(&self.root, e))?;
+            let name = entry.file_name();
+            let name = name.to_string_lossy();
+            if name.starts_with("chunk-") && name.ends_with(".part") {
+                std::fs::remove_file(entry.path()).map_err(|e| Error::io(entry.path(), e))?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Writes the file of `part` atomically.
+    ///
+    /// # Errors
+    /// `Error::Io` when it cannot be written.
+    pub fn save_part(&self, part: &ChunkPart) -> Result<()> {
+        let path = self.chunk_path(part.chunk);
+        let body = bincode::serde::encode_to_vec(part, bincode::config::standard())
+            .map_err(|e| Error::format(&path, format!("cannot encode the chunk: {e}")))?;
+        let vertices = part.vertex_count();
+        let mut file = AtomicFile::create(&path)?;
+        file.write_all(&PART_MAGIC)?;
+        file.write_all(&vertices.to_le_bytes())?;
+        file.write_all(&(body.len() as u64).to_le_bytes())?;
+        file.write_all(&checksum(vertices, &body).to_le_bytes())?;
+        file.write_all(&body)?;
+        file.commit()
+    }
+
+    /// Reads and checks the file of chunk `k`.
+    ///
+    /// # Errors
+    /// `Error::Io` when it cannot be read (e.g. it is missing), `Error::Format` naming the
+    /// file when it is damaged: wrong magic or length, checksum mismatch, undecodable body,
+    /// another chunk's part or columns that do not fit the options.
+    pub fn load_part(&self, k: u64) -> Result<ChunkPart> {
+        let path = self.chunk_path(k);
+        let bytes = std::fs::read(&path).map_err(|e| Error::io(&path, e))?;
+        let (vertices, body) = split_part_file(&path, &bytes)?;
+        let (part, used): (ChunkPart, usize) =
+            bincode::serde::decode_from_slice(body, bincode::config::standard())
+                .map_err(|e| Error::format(&path, format!("undecodable chunk: {e}")))?;
+        let fits = used == body.len()
+            && part.chunk == k
+            && part.vertex_count() == vertices
+            && part.is_consistent(&self.state.options);
+        if !fits {
+            return Err(Error::format(
+                &path,
+                format!("the file does not hold a well-formed part of chunk {k}"),
+            ));
+        }
+        Ok(part)
+    }
+
+    /// The vertex count in the header of chunk `k`'s file (the body is checked on load).
+    ///
+    /// # Errors
+    /// As [`ExtractDir::load_part`], for the header.
+    pub fn part_vertex_count(&self, k: u64) -> Result<u64> {
+        use std::io::Read;
+        let path = self.chunk_path(k);
+        let mut header = [0u8; PART_HEADER];
+        std::fs::File::open(&path)
+            .and_then(|mut f| f.read_exact(&mut header))
+            .map_err(|e| Error::io(&path, e))?;
+        if header[..8] != PART_MAGIC {
+            return Err(Error::format(&path, "not an octosurf chunk file"));
+        }
+        Ok(u64_at(&header, 8))
+    }
+
+    /// Contours and saves every chunk `select` accepts that has no valid file yet, in
+    /// parallel.
+    ///
+    /// # Errors
+    /// `Error::Io` when a file cannot be written.
+    pub fn run_chunks<F: ImplicitField + ?Sized>(
+        &self,
+        grid: &DualGrid<'_>,
+        field: &F,
+        select: impl Fn(u64) -> bool + Sync,
+    ) -> Result<TaskReport> {
+        let layout = self.state.layout();
+        let outcomes: Vec<TaskReport> = (0..layout.chunk_count())
+            .into_par_iter()
+            .filter(|&k| select(k))
+            .map(|k| self.run_chunk(grid, field, k))
+            .collect::<Result<_>>()?;
+        Ok(outcomes
+            .iter()
+            .fold(TaskReport::default(), |a, b| TaskReport {
+                contoured: a.contoured + b.contoured,
+                reused: a.reused + b.reused,
+                damaged: a.damaged + b.damaged,
+            }))
+    }
+
+    fn run_chunk<F: ImplicitField + ?Sized>(
+        &self,
+        grid: &DualGrid<'_>,
+        field: &F,
+        k: u64,
+    ) -> Result<TaskReport> {
+        let exists = self.chunk_path(k).exists();
+        if exists && self.load_part(k).is_ok() {
+            return Ok(TaskReport {
+                reused: 1,
+                ..TaskReport::default()
+            });
+        }
+        let part = contour_part(grid, field, &self.state.options, k, true);
+        self.save_part(&part)?;
+        Ok(TaskReport {
+            contoured: 1,
+            damaged: u64::from(exists),
+            ..TaskReport::default()
+        })
+    }
+
+    /// Streams the saved chunks into `out` (positions mapped by `map`); every chunk must
+    /// have a valid file.
+    ///
+    /// # Errors
+    /// `Error::Io`/`Error::Format` for a missing or damaged chunk file, and the errors of
+    /// [`assemble`].
+    pub fn assemble_into(
+        &self,
+        map: &dyn Fn(DVec3) -> DVec3,
+        out: &mut dyn MeshOut,
+    ) -> Result<AssemblyReport> {
+        assemble(self, self.state.layout(), &self.state.options, map, out)
+    }
+}
+
+impl PartSource for ExtractDir {
+    fn chunk_count(&self) -> u64 {
+        self.state.layout().chunk_count()
+    }
+    fn vertex_count(&self, k: u64) -> Result<u64> {
+        self.part_vertex_count(k)
+    }
+    fn load(&self, k: u64) -> Result<Arc<ChunkPart>> {
+        self.load_part(k).map(Arc::new)
+    }
+}
+
+/// The vertex count and the checked body of a chunk file's bytes.
+fn split_part_file<'b>(path: &Path, bytes: &'b [u8]) -> Result<(u64, &'b [u8])> {
+    if bytes.len() < PART_HEADER || bytes[..8] != PART_MAGIC {
+        return Err(Error::format(path, "not an octosurf chunk file"));
+    }
+    let vertices = u64_at(bytes, 8);
+    let length = u64_at(bytes, 16);
+    let body = &bytes[PART_HEADER..];
+    if body.len() as u64 != length {
+        return Err(Error::format(
+            path,
+            format!(
+                "the body holds {} bytes, the header says {length}",
+                body.len()
+            ),
+        ));
+    }
+    if checksum(vertices, body) != u64_at(bytes, 24) {
+        return Err(Error::format(
+            path,
+            "checksum mismatch: the file is damaged",
+        ));
+    }
+    Ok((vertices, body))
+}
+
+fn u64_at(bytes: &[u8], at: usize) -> u64 {
+    let mut word = [0u8; 8];
+    word.copy_from_slice(&bytes[at..at + 8]);
+    u64::from_le_bytes(word)
+}
+
+/// A 64-bit checksum of a chunk file's vertex count and body (FNV-style, a word at a time).
+fn checksum(vertices: u64, body: &[u8]) -> u64 {
+    let mut hash = 0xcbf2_9ce4_8422_2325u64 ^ vertices;
+    for word in body.chunks(8) {
+        let mut w = [0u8; 8];
+        w[..word.len()].copy_from_slice(word);
+        hash = (hash ^ u64::from_le_bytes(w))
+            .wrapping_mul(0x0000_0100_0000_01b3)
+            .rotate_left(23);
+    }
+    hash ^ body.len() as u64
+}
+
+/// A fingerprint of some bytes (e.g. the solve's state file), for [`ExtractState`].
+pub fn fingerprint(bytes: &[u8]) -> u64 {
+    checksum(0, bytes)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn checksum_sees_a_flipped_byte_and_a_truncation() {
+        let body: Vec<u8> = (0..100u8).collect();
+        let sum = checksum(7, &body);
+        let mut flipped = body.clone();
+        flipped[50] ^= 1;
+        assert_ne!(sum, checksum(7, &flipped));
+        assert_ne!(sum, checksum(7, &body[..99]));
+        assert_ne!(sum, checksum(8, &body));
+    }
+}

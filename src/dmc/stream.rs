@@ -1,0 +1,417 @@
+//! The streamed extraction: each chunk contoured with its halo into a self-contained
+//! [`ChunkPart`] (its own vertices, its own faces, its split decisions), and the assembly that
+//! streams parts, chunk by chunk, into any mesh output in a canonical order that does not
+//! depend on the chunk depth or the thread count.
+//!
+//! This module owns ownership, ordering and assembly. It does not enumerate cells
+//! (`dual_grid`), place vertices (`contour`), decide fans (`split`) or touch files (`job`).
+//!
+//! # Ownership
+//! A vertex belongs to the chunk holding its owner leaf (`contour::vertex_owner_key`), a face
+//! to the chunk holding its cell's owner leaf (`contour::FaceKey::owner`). Chunks own
+//! contiguous ranges of the canonical leaf order, so the global order below is the
+//! concatenation of the chunks' orders.
+//!
+//! # Halo
+//! A chunk contours every dual cell that has one of its leaves among its eight
+//! (`DualGrid::chunk_halo_cells`): all the faces around each of its vertices, so it alone
+//! decides whether the vertex is used and how it splits (`split::vertex_fans`, on the faces
+//! in canonical order, the first fan keeping the vertex). For the rare faces that use a
+//! further copy it records `(face, vertex, copy)` in a small table, `moved`.
+//!
+//! # Canonical order
+//! Vertices by id, each followed by its split copies; faces by [`FaceKey`]. The global index
+//! of a vertex is the number of output vertices in earlier chunks plus its rank in its chunk;
+//! a face corner owned by another chunk is found by binary search in that chunk's id list.
+//!
+//! # Memory
+//! Contouring holds one chunk with its halo. The assembly holds the part being streamed and
+//! the parts its faces reach into (its neighbours, at most a few dozen), plus one count per
+//! chunk.
+
+use std::collections::HashMap;
+use std::sync::Arc;
+
+use glam::DVec3;
+use serde::{Deserialize, Serialize};
+
+use super::contour::{vertex_owner_key, CellContourer, CellTriangles, FaceKey, VertexId};
+use super::dual_grid::{chunk_of_order_key, DualGrid};
+use super::split::vertex_fans;
+use super::{ExtractOptions, ImplicitField, DENSITY};
+use crate::core::{FaceList, PointChunk, PointSchema, PolyMesh, ScalarType};
+use crate::error::{Error, Result};
+use crate::io::MeshSink;
+
+/// The chunking of a store: chunks of depth `chunk_depth` (at most `finest`, the store's
+/// depth).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ChunkLayout {
+    /// Depth of the chunks, clamped to `finest`.
+    pub chunk_depth: u8,
+    /// The store's finest depth.
+    pub finest: u8,
+}
+
+impl ChunkLayout {
+    /// Chunks of depth `chunk_depth` (clamped) over a store of depth `finest`.
+    pub fn new(chunk_depth: u8, finest: u8) -> ChunkLayout {
+        ChunkLayout {
+            chunk_depth: chunk_depth.min(finest),
+            finest,
+        }
+    }
+
+    /// Number of chunks, `8^C`.
+    pub fn chunk_count(self) -> u64 {
+        1u64 << (3 * u32::from(self.chunk_depth))
+    }
+
+    /// The chunk holding the leaf whose canonical order key is `order_key`.
+    pub fn chunk_of(self, order_key: u64) -> u64 {
+        chunk_of_order_key(order_key, self.chunk_depth, self.finest)
+    }
+}
+
+/// What one chunk contributes to the mesh (see the module docs).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ChunkPart {
+    /// The chunk's index at its depth.
+    pub chunk: u64,
+    /// Ids of the chunk's vertices, increasing.
+    pub ids: Vec<VertexId>,
+    /// Index among the chunk's output vertices of each id's first copy.
+    pub first: Vec<u32>,
+    /// Number of output copies of each id (1 unless it was split).
+    pub copies: Vec<u32>,
+    /// Position of each id (unit cube).
+    pub positions: Vec<DVec3>,
+    /// Unit normal of each id (empty unless asked for).
+    pub normals: Vec<DVec3>,
+    /// Density of each id (empty unless asked for).
+    pub densities: Vec<f64>,
+    /// The chunk's faces in canonical order, by vertex id.
+    pub faces: Vec<[VertexId; 3]>,
+    /// The key of each face.
+    pub face_keys: Vec<FaceKey>,
+    /// `(face, vertex, copy)` for each face around a vertex of this chunk that uses a copy
+    /// other than the first, increasing.
+    pub moved: Vec<(FaceKey, VertexId, u32)>,
+}
+
+impl ChunkPart {
+    /// Number of output vertices (copies included).
+    pub fn vertex_count(&self) -> u64 {
+        self.copies.iter().map(|&c| u64::from(c)).sum()
+    }
+
+    /// Number of vertices added by splitting.
+    pub fn split_vertices(&self) -> u64 {
+        self.copies.iter().map(|&c| u64::from(c) - 1).sum()
+    }
+
+    /// The index among this chunk's output vertices of `id` as used by face `key`, when the
+    /// chunk owns `id`.
+    pub fn local_index(&self, id: VertexId, key: &FaceKey) -> Option<u32> {
+        let rank = self.ids.binary_search(&id).ok()?;
+        let copy = if self.copies[rank] > 1 {
+            self.moved
+                .binary_search_by(|m| (m.0, m.1).cmp(&(*key, id)))
+                .map_or(0, |i| self.moved[i].2)
+        } else {
+            0
+        };
+        Some(self.first[rank] + copy)
+    }
+
+    /// True when the columns agree in length with each other and with `options`.
+    pub fn is_consistent(&self, options: &ExtractOptions) -> bool {
+        let n = self.ids.len();
+        self.first.len() == n
+            && self.copies.len() == n
+            && self.positions.len() == n
+            && self.normals.len() == if options.normals { n } else { 0 }
+            && self.densities.len() == if options.density { n } else { 0 }
+            && self.face_keys.len() == self.faces.len()
+            && self.copies.iter().all(|&c| c >= 1)
+    }
+}
+
+/// Contours chunk `chunk` (of depth `options.chunk_depth`) with its halo; with `split`, also
+/// decides the fans of its pinched vertices.
+pub fn contour_part<F: ImplicitField + ?Sized>(
+    grid: &DualGrid<'_>,
+    field: &F,
+    options: &ExtractOptions,
+    chunk: u64,
+    split: bool,
+) -> ChunkPart {
+    let layout = ChunkLayout::new(options.chunk_depth, grid.finest());
+    let mut contourer = CellContourer::new(
+        field,
+        grid.store(),
+        options.iso,
+        options.inside_below,
+        options.normals,
+    );
+    let mut out = CellTriangles::default();
+    for (cell, _) in grid.chunk_halo_cells(layout.chunk_depth, chunk) {
+        contourer.contour(&cell, &mut out);
+    }
+    let CellTriangles {
+        mut triangles,
+        mut vertices,
+    } = out;
+    vertices.sort_unstable_by_key(|v| v.id);
+    vertices.dedup_by_key(|v| v.id);
+    triangles.sort_unstable_by_key(|t| t.0);
+    let mine = |owner_key: u64| layout.chunk_of(owner_key) == chunk;
+    let local = |id: VertexId| -> u32 {
+        vertices
+            .binary_search_by_key(&id, |v| v.id)
+            .expect("every triangle's vertex was collected with it") as u32
+    };
+    let local_triangles: Vec<[u32; 3]> = triangles.iter().map(|(_, t)| t.map(local)).collect();
+    let fans = if split {
+        vertex_fans(&local_triangles, |v| {
+            mine(vertex_owner_key(vertices[v as usize].id))
+        })
+    } else {
+        Vec::new()
+    };
+    let mut part = ChunkPart {
+        chunk,
+        ..ChunkPart::default()
+    };
+    let mut next = 0u32;
+    for (v, vertex) in vertices.iter().enumerate() {
+        if !mine(vertex_owner_key(vertex.id)) {
+            continue;
+        }
+        let copies = fans
+            .binary_search_by_key(&(v as u32), |f| f.vertex)
+            .map_or(1, |i| fans[i].fans);
+        part.ids.push(vertex.id);
+        part.first.push(next);
+        part.copies.push(copies);
+        part.positions.push(vertex.position);
+        if options.normals {
+            part.normals.push(vertex.normal);
+        }
+        if options.density {
+            part.densities.push(vertex.density);
+        }
+        next += copies;
+    }
+    for split in &fans {
+        let id = vertices[split.vertex as usize].id;
+        for &(face, copy) in &split.moved {
+            part.moved.push((triangles[face as usize].0, id, copy));
+        }
+    }
+    part.moved.sort_unstable();
+    for (key, triangle) in triangles {
+        if mine(key.owner) {
+            part.faces.push(triangle);
+            part.face_keys.push(key);
+        }
+    }
+    part
+}
+
+/// The vertex schema of the extracted mesh: `f64` positions, `f32` normals when asked for,
+/// a `density` extra when asked for.
+pub fn output_schema(options: &ExtractOptions) -> PointSchema {
+    let mut schema = PointSchema::positions(ScalarType::F64);
+    if options.normals {
+        schema.normal_type = Some(ScalarType::F32);
+    }
+    if options.density {
+        schema.extras.push((DENSITY.to_string(), ScalarType::F32));
+    }
+    schema
+}
+
+/// Where the assembly finds the chunks' parts.
+pub trait PartSource {
+    /// Number of chunks.
+    fn chunk_count(&self) -> u64;
+
+    /// Number of output vertices of chunk `k` (without necessarily loading the part).
+    ///
+    /// # Errors
+    /// When the part cannot be read.
+    fn vertex_count(&self, k: u64) -> Result<u64>;
+
+    /// The part of chunk `k`.
+    ///
+    /// # Errors
+    /// When the part cannot be read or is malformed.
+    fn load(&self, k: u64) -> Result<Arc<ChunkPart>>;
+}
+
+/// Parts held in memory, by chunk.
+pub struct MemoryParts(pub Vec<Arc<ChunkPart>>);
+
+impl PartSource for MemoryParts {
+    fn chunk_count(&self) -> u64 {
+        self.0.len() as u64
+    }
+    fn vertex_count(&self, k: u64) -> Result<u64> {
+        self.load(k).map(|p| p.vertex_count())
+    }
+    fn load(&self, k: u64) -> Result<Arc<ChunkPart>> {
+        self.0
+            .get(k as usize)
+            .cloned()
+            .ok_or_else(|| Error::InvalidArgument(format!("there is no chunk {k}")))
+    }
+}
+
+/// Where the assembly writes: a mesh in memory or a `MeshSink`.
+pub trait MeshOut {
+    /// Appends vertices.
+    ///
+    /// # Errors
+    /// The sink's write errors.
+    fn vertices(&mut self, chunk: &PointChunk) -> Result<()>;
+
+    /// Appends faces.
+    ///
+    /// # Errors
+    /// The sink's write errors.
+    fn faces(&mut self, faces: &FaceList) -> Result<()>;
+}
+
+impl MeshOut for PolyMesh {
+    fn vertices(&mut self, chunk: &PointChunk) -> Result<()> {
+        self.vertices.extend_from(chunk);
+        Ok(())
+    }
+    fn faces(&mut self, faces: &FaceList) -> Result<()> {
+        self.faces.extend_from(faces, 0);
+        Ok(())
+    }
+}
+
+impl MeshOut for Box<dyn MeshSink> {
+    fn vertices(&mut self, chunk: &PointChunk) -> Result<()> {
+        self.write_vertices(chunk)
+    }
+    fn faces(&mut self, faces: &FaceList) -> Result<()> {
+        self.write_faces(faces)
+    }
+}
+
+/// What an assembly wrote.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct AssemblyReport {
+    /// Vertices written (split copies included).
+    pub vertices: u64,
+    /// Triangles written.
+    pub triangles: u64,
+    /// Vertices added by splitting pinches.
+    pub split_vertices: u64,
+}
+
+/// Streams the parts of `parts` into `out`: all vertices chunk by chunk (positions mapped by
+/// `map`), then all faces chunk by chunk.
+///
+/// # Errors
+/// `Error::InvalidArgument` when the mesh would have more than `u32::MAX` vertices or a part
+/// does not fit the others (a face using a vertex its owner does not list); the errors of
+/// `parts` and `out`.
+pub fn assemble(
+    parts: &dyn PartSource,
+    layout: ChunkLayout,
+    options: &ExtractOptions,
+    map: &dyn Fn(DVec3) -> DVec3,
+    out: &mut dyn MeshOut,
+) -> Result<AssemblyReport> {
+    let n = parts.chunk_count();
+    if n != layout.chunk_count() {
+        return Err(Error::InvalidArgument(format!(
+            "{n} parts for the {} chunks of depth {}",
+            layout.chunk_count(),
+            layout.chunk_depth
+        )));
+    }
+    let mut bases = Vec::with_capacity(n as usize);
+    let mut total = 0u64;
+    for k in 0..n {
+        bases.push(total);
+        total += parts.vertex_count(k)?;
+    }
+    if total > u64::from(u32::MAX) {
+        return Err(Error::InvalidArgument(format!(
+            "the mesh would have {total} vertices, more than a u32 index holds"
+        )));
+    }
+    let schema = output_schema(options);
+    let mut report = AssemblyReport {
+        vertices: total,
+        ..AssemblyReport::default()
+    };
+    for k in 0..n {
+        let part = parts.load(k)?;
+        report.split_vertices += part.split_vertices();
+        out.vertices(&expand_vertices(&part, &schema, map))?;
+    }
+    let mut neighbours: HashMap<u64, Arc<ChunkPart>> = HashMap::new();
+    for k in 0..n {
+        let part = parts.load(k)?;
+        let mut faces = FaceList::new();
+        for (triangle, key) in part.faces.iter().zip(&part.face_keys) {
+            let mut indices = [0u32; 3];
+            for (slot, &id) in indices.iter_mut().zip(triangle) {
+                let owner = layout.chunk_of(vertex_owner_key(id));
+                let holder = if owner == k {
+                    Arc::clone(&part)
+                } else {
+                    match neighbours.get(&owner) {
+                        Some(p) => Arc::clone(p),
+                        None => {
+                            let p = parts.load(owner)?;
+                            neighbours.insert(owner, Arc::clone(&p));
+                            p
+                        }
+                    }
+                };
+                let local = holder.local_index(id, key).ok_or_else(|| {
+                    Error::InvalidArgument(format!(
+                        "chunk {k}: a face uses vertex {id:#x}, which chunk {owner} does not list"
+                    ))
+                })?;
+                *slot = (bases[owner as usize] + u64::from(local)) as u32;
+            }
+            faces.push(&indices);
+        }
+        report.triangles += faces.len() as u64;
+        out.faces(&faces)?;
+        if neighbours.len() > 64 {
+            neighbours.clear();
+        }
+    }
+    Ok(report)
+}
+
+/// The output vertices of one part: each id repeated for its copies.
+fn expand_vertices(
+    part: &ChunkPart,
+    schema: &PointSchema,
+    map: &dyn Fn(DVec3) -> DVec3,
+) -> PointChunk {
+    let mut chunk = PointChunk::for_schema(schema);
+    for (v, &copies) in part.copies.iter().enumerate() {
+        for _ in 0..copies {
+            chunk.positions.push(map(part.positions[v]));
+            if let Some(&n) = part.normals.get(v) {
+                chunk.normals.push(n);
+            }
+            if let (Some(column), Some(&d)) = (chunk.extras.first_mut(), part.densities.get(v)) {
+                column.push(d);
+            }
+        }
+    }
+    chunk
+}
