@@ -1,12 +1,16 @@
 //! Benchmark of dual marching cubes: one extraction chunk (the chunk of depth 2 with the most
-//! triangles) and the whole extraction, on the octree of 30 000 samples of a torus at depth 7
-//! with its exact signed distance.
+//! triangles) without and with its halo (`contour_part`, the unit of the streamed extraction),
+//! and the whole extraction, on the octree of 30 000 samples of a torus at depth 7 with its
+//! exact signed distance. The triangle count is printed so that times convert to
+//! triangles per second.
 //!
 //! Run with `cargo bench --bench dmc`.
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use glam::DVec3;
-use octosurf::dmc::{contour_chunk, extract, DualGrid, ExtractOptions, ImplicitField};
+use octosurf::dmc::{
+    contour_chunk, contour_part, extract, DualGrid, ExtractOptions, ImplicitField,
+};
 use octosurf::octree::build::{write_store, Frame};
 use octosurf::octree::store::OctreeStore;
 use octosurf::sample::{Rng, Shape};
@@ -52,6 +56,21 @@ fn bench(c: &mut Criterion) {
                 .len()
         })
     });
+    let busiest_triangles = contour_part(&grid, &field, &options, busiest, true)
+        .faces
+        .len();
+    let whole = extract(&store, &field, &options).map_or(0, |m| m.faces.len());
+    println!("busiest chunk: {busiest_triangles} triangles; whole torus: {whole} triangles");
+    c.bench_function(
+        "dmc/one chunk with its halo (depth 2 of a depth-7 torus)",
+        |b| {
+            b.iter(|| {
+                contour_part(&grid, &field, &options, busiest, true)
+                    .faces
+                    .len()
+            })
+        },
+    );
     c.bench_function("dmc/whole torus at depth 7", |b| {
         b.iter(|| extract(&store, &field, &options).map(|m| m.faces.len()))
     });

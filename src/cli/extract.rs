@@ -1,5 +1,7 @@
 //! `octosurf extract --job DIR -o OUT`: the mesh of χ = iso over the job's octree, by dual
-//! marching cubes (`octosurf::dmc`), after `octosurf ingest` and `octosurf solve`. This file
+//! marching cubes (`octosurf::dmc`), after `octosurf ingest` and `octosurf solve`; each chunk
+//! saved in `DIR/extract/` (resumable), then streamed into the output's writer.
+//! `--task K --tasks N` only contours chunks `K mod N` (one task of an array job). This file
 //! only turns arguments into calls; the output goes through the writers' atomic files.
 
 use std::path::{Path, PathBuf};
@@ -7,21 +9,23 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::Context;
-use octosurf::core::PolyMesh;
+use octosurf::core::{FaceList, PointChunk, PolyMesh};
+use octosurf::dmc::job::{fingerprint, ExtractDir, ExtractState};
+use octosurf::dmc::stream::output_schema;
 use octosurf::dmc::trim::TrimOptions;
-use octosurf::dmc::{self, ExtractOptions};
-use octosurf::io::{write_mesh, WriteOptions};
+use octosurf::dmc::{self, AssemblyReport, DualGrid, ExtractOptions};
+use octosurf::io::{create_sink, write_mesh, WriteOptions};
 use octosurf::octree::store::OctreeStore;
-use octosurf::poisson::{solve_job, SolveDir};
+use octosurf::poisson::{solve_job, Solution, SolveDir};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// The job directory (ingested and solved).
     #[arg(long, value_name = "DIR")]
     pub job: PathBuf,
-    /// Output mesh, by extension.
-    #[arg(short, long)]
-    pub output: PathBuf,
+    /// Output mesh, by extension (not with --task).
+    #[arg(short, long, required_unless_present = "task")]
+    pub output: Option<PathBuf>,
     /// Depth of the parallel chunks (the output does not depend on it).
     #[arg(long, default_value_t = 3, value_name = "C")]
     pub chunk_depth: u8,
@@ -32,6 +36,7 @@ pub struct Args {
     #[arg(long)]
     pub density: bool,
     /// Drop the triangles with a corner of density below T (caps over unsampled holes).
+    /// Trimming needs the mesh's components, so with --trim the mesh is held in memory.
     #[arg(long, value_name = "T")]
     pub trim: Option<f64>,
     /// With --trim: drop components with less than this fraction of the area.
@@ -40,6 +45,13 @@ pub struct Args {
     /// Write ASCII where the format has both encodings.
     #[arg(long)]
     pub ascii: bool,
+    /// Only contour the chunks whose index is K modulo N (saved in DIR/extract/), write no
+    /// output: one task of a cluster array job; a last run without --task assembles.
+    #[arg(long, value_name = "K", requires = "tasks", conflicts_with = "output")]
+    pub task: Option<u64>,
+    /// With --task: the number of tasks N.
+    #[arg(long, value_name = "N", requires = "task")]
+    pub tasks: Option<u64>,
 }
 
 /// What to extract besides positions and faces.
@@ -50,9 +62,16 @@ pub struct Extras {
     pub trim: Option<TrimOptions>,
 }
 
-/// Extracts the surface of a solved job, in input coordinates.
-pub fn extract_job(job: &Path, chunk_depth: u8, extras: Extras) -> anyhow::Result<PolyMesh> {
-    let state = SolveDir::in_job(job).load_state().with_context(|| {
+/// A solved job, ready to extract from.
+struct Solved {
+    solution: Solution,
+    store: OctreeStore,
+    dir: ExtractDir,
+}
+
+fn open_solved(job: &Path, chunk_depth: u8, extras: &Extras) -> anyhow::Result<Solved> {
+    let solve_dir = SolveDir::in_job(job);
+    let state = solve_dir.load_state().with_context(|| {
         format!(
             "{} has no finished solve; run `octosurf solve --job {}` first",
             job.display(),
@@ -68,6 +87,8 @@ pub fn extract_job(job: &Path, chunk_depth: u8, extras: Extras) -> anyhow::Resul
             job.display()
         );
     }
+    let state_bytes = std::fs::read(solve_dir.state_path())
+        .with_context(|| format!("reading {}", solve_dir.state_path().display()))?;
     let solution = solve_job(job, &state.params, None, |_, _| {})?;
     let store = OctreeStore::open(&job.join("octree"))?;
     let options = ExtractOptions {
@@ -77,8 +98,50 @@ pub fn extract_job(job: &Path, chunk_depth: u8, extras: Extras) -> anyhow::Resul
         normals: extras.normals,
         density: extras.density || extras.trim.is_some(),
     };
-    let (mut mesh, report) = dmc::extract_with_report(&store, &solution, &options)?;
-    dmc::to_input_coordinates(&mut mesh, store.header());
+    let state = ExtractState::new(&options, store.depth(), fingerprint(&state_bytes));
+    let dir = ExtractDir::prepare(job, state)?;
+    Ok(Solved {
+        solution,
+        store,
+        dir,
+    })
+}
+
+/// Contours the chunks `select` accepts that are not saved yet.
+fn run_chunks(solved: &Solved, select: impl Fn(u64) -> bool + Sync) -> anyhow::Result<()> {
+    let grid = DualGrid::new(&solved.store);
+    let report = solved.dir.run_chunks(&grid, &solved.solution, select)?;
+    if report.damaged > 0 {
+        eprintln!(
+            "octosurf: {} damaged chunk files in {} were recomputed",
+            report.damaged,
+            solved.dir.root().display()
+        );
+    }
+    if octosurf::progress::enabled() {
+        eprintln!(
+            "octosurf: {} chunks contoured, {} already done",
+            report.contoured, report.reused
+        );
+    }
+    Ok(())
+}
+
+/// Extracts the surface of a solved job, in input coordinates, into memory (through the job's
+/// chunk files, so a rerun reuses them).
+pub fn extract_job(job: &Path, chunk_depth: u8, extras: Extras) -> anyhow::Result<PolyMesh> {
+    let solved = open_solved(job, chunk_depth, &extras)?;
+    run_chunks(&solved, |_| true)?;
+    let schema = output_schema(&solved.dir.state().options);
+    let mut mesh = PolyMesh {
+        vertices: PointChunk::for_schema(&schema),
+        schema,
+        faces: FaceList::new(),
+    };
+    let header = solved.store.header();
+    let report = solved
+        .dir
+        .assemble_into(&|p| header.to_input(p), &mut mesh)?;
     if let Some(trim) = &extras.trim {
         let r = dmc::trim::trim(&mut mesh, trim)?;
         eprintln!(
@@ -90,10 +153,46 @@ pub fn extract_job(job: &Path, chunk_depth: u8, extras: Extras) -> anyhow::Resul
             mesh.vertices.extras.clear();
         }
     }
+    report_splits(&report);
+    Ok(mesh)
+}
+
+/// Extracts the surface of a solved job into `output`, streamed chunk by chunk through the
+/// output's writer (held in memory only with `--trim`, which needs the components). Returns
+/// the vertex and triangle counts written.
+pub fn extract_job_to(
+    job: &Path,
+    chunk_depth: u8,
+    extras: Extras,
+    output: &Path,
+    write: &WriteOptions,
+) -> anyhow::Result<(u64, u64)> {
+    if extras.trim.is_some() {
+        let mesh = extract_job(job, chunk_depth, extras)?;
+        write_mesh(output, &mesh, write)
+            .with_context(|| format!("writing {}", output.display()))?;
+        return Ok((mesh.vertex_count() as u64, mesh.face_count() as u64));
+    }
+    let solved = open_solved(job, chunk_depth, &extras)?;
+    run_chunks(&solved, |_| true)?;
+    let schema = output_schema(&solved.dir.state().options);
+    let mut sink = create_sink(output, &schema, write)
+        .with_context(|| format!("creating {}", output.display()))?;
+    let header = solved.store.header();
+    let report = solved
+        .dir
+        .assemble_into(&|p| header.to_input(p), &mut sink)
+        .with_context(|| format!("writing {}", output.display()))?;
+    sink.finish()
+        .with_context(|| format!("writing {}", output.display()))?;
+    report_splits(&report);
+    Ok((report.vertices, report.triangles))
+}
+
+fn report_splits(report: &AssemblyReport) {
     if report.split_vertices > 0 {
         eprintln!("octosurf: split {} pinched vertices", report.split_vertices);
     }
-    Ok(mesh)
 }
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
@@ -106,15 +205,27 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             min_island: args.min_island,
         }),
     };
-    let mesh = extract_job(&args.job, args.chunk_depth, extras)?;
+    if let (Some(task), Some(tasks)) = (args.task, args.tasks) {
+        if tasks == 0 || task >= tasks {
+            anyhow::bail!("--task {task} --tasks {tasks}: K must be below N");
+        }
+        let solved = open_solved(&args.job, args.chunk_depth, &extras)?;
+        run_chunks(&solved, |k| k % tasks == task)?;
+        eprintln!(
+            "octosurf: task {task} of {tasks} done in {:.2} s",
+            start.elapsed().as_secs_f64()
+        );
+        return Ok(ExitCode::SUCCESS);
+    }
+    let Some(output) = &args.output else {
+        anyhow::bail!("give -o OUT (or --task K --tasks N)");
+    };
     let options = WriteOptions { ascii: args.ascii };
-    write_mesh(&args.output, &mesh, &options)
-        .with_context(|| format!("writing {}", args.output.display()))?;
+    let (vertices, triangles) =
+        extract_job_to(&args.job, args.chunk_depth, extras, output, &options)?;
     eprintln!(
-        "octosurf: {} vertices, {} triangles to {} in {:.2} s",
-        mesh.vertices.positions.len(),
-        mesh.faces.len(),
-        args.output.display(),
+        "octosurf: {vertices} vertices, {triangles} triangles to {} in {:.2} s",
+        output.display(),
         start.elapsed().as_secs_f64()
     );
     Ok(ExitCode::SUCCESS)

@@ -201,21 +201,19 @@ fn run_poisson(args: &Args) -> anyhow::Result<ExitCode> {
         ..PoissonParams::default()
     };
     solve_job(&job, &solve, Some(memory), |_, _| {})?;
-    let mesh = super::extract::extract_job(
+    let (vertices, triangles) = super::extract::extract_job_to(
         &job,
         3,
         super::extract::Extras {
             normals: args.vertex_normals,
             ..Default::default()
         },
+        &args.output,
+        &WriteOptions { ascii: args.ascii },
     )?;
-    write_mesh(&args.output, &mesh, &WriteOptions { ascii: args.ascii })
-        .with_context(|| format!("writing {}", args.output.display()))?;
     if octosurf::progress::enabled() {
         eprintln!(
-            "{} vertices, {} triangles to {}",
-            mesh.vertex_count(),
-            mesh.face_count(),
+            "{vertices} vertices, {triangles} triangles to {}",
             args.output.display()
         );
     }

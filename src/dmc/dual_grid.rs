@@ -284,6 +284,33 @@ impl<'a> DualGrid<'a> {
         cells
     }
 
+    /// The eight leaves around `point`, corner `corner` of `leaf`, when `leaf` owns the cell
+    /// there; `None` (after looking up only the lower octants) when another leaf does.
+    fn leaves_around_if_owner(
+        &self,
+        leaf: Leaf,
+        corner: usize,
+        point: [u32; 3],
+    ) -> Option<[Leaf; 8]> {
+        // The leaf lies in the octant on the other side of each axis from its corner.
+        let own_octant = !corner & 7;
+        let at = |c: usize| {
+            let cell = std::array::from_fn(|axis| point[axis] - 1 + ((c as u32 >> axis) & 1));
+            self.leaf_at(cell)
+        };
+        let mut leaves = [leaf; 8];
+        for (c, slot) in leaves.iter_mut().enumerate().take(own_octant) {
+            *slot = at(c);
+            if self.is_corner_of(*slot, c, point) {
+                return None;
+            }
+        }
+        for (c, slot) in leaves.iter_mut().enumerate().skip(own_octant + 1) {
+            *slot = at(c);
+        }
+        Some(leaves)
+    }
+
     /// The leaves (real and virtual) whose closed boxes touch the closed box `lo..=hi` of the
     /// finest lattice, by depth then key.
     pub fn leaves_touching(&self, lo: [u32; 3], hi: [u32; 3]) -> Vec<Leaf> {
@@ -365,9 +392,10 @@ impl<'a> DualGrid<'a> {
                 if !inside(point) || point.iter().any(|&p| p == 0 || p >= extent) {
                     continue;
                 }
-                let leaves = self.leaves_around(point);
-                let owner = (0..8).find(|&c| self.is_corner_of(leaves[c], c, point));
-                if owner.is_some_and(|c| leaves[c] == leaf) && leaves.iter().any(|&l| in_chunk(l)) {
+                let Some(leaves) = self.leaves_around_if_owner(leaf, corner, point) else {
+                    continue;
+                };
+                if leaves.iter().any(|&l| in_chunk(l)) {
                     cells.push((DualCell { point, leaves }, leaf));
                 }
             }

@@ -2,6 +2,8 @@
 //! octrees built from samples of those shapes; random octrees with random fields; output
 //! independent of the chunk depth and the thread count.
 
+mod stream;
+
 use glam::DVec3;
 use octosurf::core::PolyMesh;
 use octosurf::dmc::trim::{trim, TrimOptions};

@@ -1,0 +1,249 @@
+//! The streamed, resumable job extraction (`dmc::job`, `dmc::stream`): its bytes equal the
+//! in-memory extraction's whatever the chunk depth or thread count, a run stopped after some
+//! chunks resumes to the same bytes, damaged chunk files are recomputed and missing ones
+//! refused, and chunk tasks run as separate processes assemble to the single-process bytes.
+
+use std::path::Path;
+
+use octosurf::dmc::job::{ExtractDir, ExtractState};
+use octosurf::dmc::stream::output_schema;
+use octosurf::dmc::{extract, extract_with_report, DualGrid, ExtractOptions, ImplicitField};
+use octosurf::io::create_sink;
+use octosurf::octree::store::OctreeStore;
+use octosurf::sample::Rng;
+
+use super::{assert_closed_manifold, options, ply_bytes, store_of, Blobs, ShapeField};
+
+/// A job-directory extraction folder for `options` over `store`, in `job`.
+fn job_dir(job: &Path, store: &OctreeStore, options: &ExtractOptions) -> ExtractDir {
+    let state = ExtractState::new(options, store.depth(), 42);
+    ExtractDir::prepare(job, state).expect("prepare the extract folder")
+}
+
+/// The binary PLY bytes the saved chunks of `dir` assemble to.
+fn assembled_bytes(dir: &ExtractDir) -> octosurf::Result<Vec<u8>> {
+    let out_dir = tempfile::tempdir().expect("tempdir");
+    let path = out_dir.path().join("streamed.ply");
+    let schema = output_schema(&dir.state().options);
+    let mut sink = create_sink(&path, &schema, &Default::default())?;
+    dir.assemble_into(&|p| p, &mut sink)?;
+    sink.finish()?;
+    Ok(std::fs::read(&path).expect("read the streamed output"))
+}
+
+/// Every chunk contoured into `job`, then assembled.
+fn job_bytes<F: ImplicitField>(
+    job: &Path,
+    store: &OctreeStore,
+    field: &F,
+    opts: &ExtractOptions,
+) -> Vec<u8> {
+    let dir = job_dir(job, store, opts);
+    dir.run_chunks(&DualGrid::new(store), field, |_| true)
+        .expect("run the chunks");
+    assembled_bytes(&dir).expect("assemble")
+}
+
+#[test]
+fn streamed_job_output_equals_in_memory_extract_bytes() {
+    let field = ShapeField::new("torus", 0.36);
+    let (_dir, store) = store_of(&field.samples(8000, 3), 5);
+    let opts = ExtractOptions {
+        normals: true,
+        density: true,
+        ..options(2)
+    };
+    let in_memory = ply_bytes(&extract(&store, &field, &opts).expect("extract"));
+    let job = tempfile::tempdir().expect("tempdir");
+    let streamed = job_bytes(job.path(), &store, &field, &opts);
+    assert!(in_memory.len() > 10_000, "a real mesh");
+    assert!(
+        in_memory == streamed,
+        "the streamed output differs from the in-memory one"
+    );
+}
+
+#[test]
+fn job_output_is_identical_for_chunk_depths_1_2_3_and_one_or_two_threads() {
+    let field = ShapeField::new("double-torus", 0.36);
+    let (_dir, store) = store_of(&field.samples(8000, 5), 5);
+    let reference = ply_bytes(&extract(&store, &field, &options(0)).expect("extract"));
+    for threads in [1, 2] {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .expect("pool");
+        for chunk_depth in [1, 2, 3] {
+            let job = tempfile::tempdir().expect("tempdir");
+            let bytes =
+                pool.install(|| job_bytes(job.path(), &store, &field, &options(chunk_depth)));
+            assert!(
+                bytes == reference,
+                "chunk depth {chunk_depth} with {threads} threads changed the bytes"
+            );
+        }
+    }
+}
+
+#[test]
+fn stopped_job_resumes_to_the_same_bytes_damaged_chunks_are_redone_missing_refused() {
+    let field = ShapeField::new("sphere", 0.36);
+    let (_dir, store) = store_of(&field.samples(6000, 11), 5);
+    let opts = options(2);
+    let whole = tempfile::tempdir().expect("tempdir");
+    let uninterrupted = job_bytes(whole.path(), &store, &field, &opts);
+
+    let job = tempfile::tempdir().expect("tempdir");
+    let grid = DualGrid::new(&store);
+    let dir = job_dir(job.path(), &store, &opts);
+    // Stopped after a third of the chunks.
+    let first = dir.run_chunks(&grid, &field, |k| k % 3 == 0).expect("run");
+    assert_eq!(first.contoured, 22, "chunks 0, 3, …, 63");
+    assert!(
+        assembled_bytes(&dir).is_err(),
+        "assembling with missing chunks must be refused"
+    );
+    // Started again: only the missing chunks are contoured.
+    let dir = job_dir(job.path(), &store, &opts);
+    let second = dir.run_chunks(&grid, &field, |_| true).expect("run");
+    assert_eq!(
+        (second.contoured, second.reused, second.damaged),
+        (42, 22, 0)
+    );
+    assert!(assembled_bytes(&dir).expect("assemble") == uninterrupted);
+
+    // A flipped byte and a truncation: detected, recomputed, same bytes.
+    let busiest = (0..64)
+        .max_by_key(|&k| std::fs::metadata(dir.chunk_path(k)).map_or(0, |m| m.len()))
+        .expect("chunks");
+    let path = dir.chunk_path(busiest);
+    let mut bytes = std::fs::read(&path).expect("read chunk");
+    let middle = bytes.len() / 2;
+    bytes[middle] ^= 0x10;
+    std::fs::write(&path, &bytes).expect("damage chunk");
+    assert!(dir.load_part(busiest).is_err(), "a flipped byte is seen");
+    let truncated = dir.chunk_path(busiest ^ 1);
+    let len = std::fs::metadata(&truncated).expect("chunk").len();
+    let file = std::fs::OpenOptions::new()
+        .write(true)
+        .open(&truncated)
+        .expect("open chunk");
+    file.set_len(len - 3).expect("truncate");
+    drop(file);
+    let third = dir.run_chunks(&grid, &field, |_| true).expect("run");
+    assert_eq!((third.contoured, third.damaged), (2, 2));
+    assert!(assembled_bytes(&dir).expect("assemble") == uninterrupted);
+
+    // Other options make the saved chunks stale: they are removed.
+    let normals = ExtractOptions {
+        normals: true,
+        ..opts
+    };
+    let dir = job_dir(job.path(), &store, &normals);
+    assert!(!dir.chunk_path(0).exists(), "stale chunk files are removed");
+}
+
+#[test]
+fn random_octrees_give_the_same_bytes_for_every_chunk_depth_and_split_across_chunks() {
+    let mut rng = Rng::new(31);
+    let mut split_cases = 0;
+    let mut surfaces = 0;
+    for case in 0..150 {
+        let depth = 2 + (rng.next_u64() % 5) as u8;
+        let count = 1 + (rng.next_u64() % 30) as usize;
+        let points: Vec<_> = (0..count)
+            .map(|_| {
+                let p = glam::DVec3::new(rng.uniform(), rng.uniform(), rng.uniform());
+                (p, glam::DVec3::Z, 0u16)
+            })
+            .collect();
+        let field = Blobs::random(&mut rng);
+        let (_dir, store) = store_of(&points, depth);
+        let (mesh, report) = extract_with_report(&store, &field, &options(0)).expect("extract");
+        assert_closed_manifold(&mesh, &format!("case {case}"));
+        let reference = ply_bytes(&mesh);
+        for chunk_depth in 1..=depth.min(3) {
+            let (chunked, _) =
+                extract_with_report(&store, &field, &options(chunk_depth)).expect("extract");
+            assert!(
+                ply_bytes(&chunked) == reference,
+                "case {case}: chunk depth {chunk_depth} changed the bytes"
+            );
+        }
+        split_cases += usize::from(report.split_vertices > 0);
+        surfaces += usize::from(!mesh.faces.is_empty());
+    }
+    println!("{split_cases} of {surfaces} surfaces had split vertices");
+    assert!(surfaces > 60, "only {surfaces} surfaces");
+}
+
+#[test]
+fn cli_tasks_in_separate_processes_then_assembly_equal_one_process_bytes() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let job = dir.path().join("job");
+    let job_arg = job.to_str().expect("utf-8 path");
+    let run = |args: &[&str]| {
+        let out = crate::common::octosurf(args);
+        assert!(
+            out.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    };
+    run(&[
+        "ingest",
+        "synthetic:sphere:8000",
+        "--job",
+        job_arg,
+        "--depth",
+        "5",
+    ]);
+    run(&["solve", "--job", job_arg]);
+    let single = dir.path().join("single.ply");
+    run(&[
+        "extract",
+        "--job",
+        job_arg,
+        "-o",
+        single.to_str().expect("utf-8"),
+        "--chunk-depth",
+        "2",
+    ]);
+    std::fs::remove_dir_all(job.join("extract")).expect("remove the chunk files");
+    for task in ["0", "1", "2"] {
+        run(&[
+            "extract",
+            "--job",
+            job_arg,
+            "--task",
+            task,
+            "--tasks",
+            "3",
+            "--chunk-depth",
+            "2",
+        ]);
+    }
+    let parts = std::fs::read_dir(job.join("extract"))
+        .expect("extract folder")
+        .filter(|e| {
+            e.as_ref()
+                .is_ok_and(|e| e.file_name().to_string_lossy().ends_with(".part"))
+        })
+        .count();
+    assert_eq!(parts, 64, "every chunk saved by some task");
+    let assembled = dir.path().join("assembled.ply");
+    run(&[
+        "extract",
+        "--job",
+        job_arg,
+        "-o",
+        assembled.to_str().expect("utf-8"),
+        "--chunk-depth",
+        "2",
+    ]);
+    let bytes = std::fs::read(&single).expect("read");
+    assert!(bytes.len() > 1000);
+    assert!(bytes == std::fs::read(&assembled).expect("read"));
+    let mesh = octosurf::io::read_mesh(&assembled).expect("read mesh");
+    assert_eq!(assert_closed_manifold(&mesh, "assembled sphere"), 0);
+}
