@@ -6,7 +6,7 @@
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use octosurf::core::{FaceList, PointChunk, PolyMesh};
@@ -15,6 +15,7 @@ use octosurf::dmc::stream::output_schema;
 use octosurf::dmc::trim::TrimOptions;
 use octosurf::dmc::{self, AssemblyReport, DualGrid, ExtractOptions};
 use octosurf::io::{create_sink, write_mesh, WriteOptions};
+use octosurf::memory;
 use octosurf::octree::store::OctreeStore;
 use octosurf::poisson::{solve_job, Solution, SolveDir};
 
@@ -159,21 +160,24 @@ pub fn extract_job(job: &Path, chunk_depth: u8, extras: Extras) -> anyhow::Resul
 
 /// Extracts the surface of a solved job into `output`, streamed chunk by chunk through the
 /// output's writer (held in memory only with `--trim`, which needs the components). Returns
-/// the vertex and triangle counts written.
+/// the vertex and triangle counts written, the anonymous memory in use once the solution was
+/// loaded (before any chunk was contoured), and its peak while contouring and writing.
 pub fn extract_job_to(
     job: &Path,
     chunk_depth: u8,
     extras: Extras,
     output: &Path,
     write: &WriteOptions,
-) -> anyhow::Result<(u64, u64)> {
+) -> anyhow::Result<(u64, u64, u64, u64)> {
     if extras.trim.is_some() {
         let mesh = extract_job(job, chunk_depth, extras)?;
         write_mesh(output, &mesh, write)
             .with_context(|| format!("writing {}", output.display()))?;
-        return Ok((mesh.vertex_count() as u64, mesh.face_count() as u64));
+        return Ok((mesh.vertex_count() as u64, mesh.face_count() as u64, 0, 0));
     }
     let solved = open_solved(job, chunk_depth, &extras)?;
+    let loaded = memory::status().rss_anon;
+    let sampler = memory::PeakSampler::start(Duration::from_millis(10));
     run_chunks(&solved, |_| true)?;
     let schema = output_schema(&solved.dir.state().options);
     let mut sink = create_sink(output, &schema, write)
@@ -186,7 +190,7 @@ pub fn extract_job_to(
     sink.finish()
         .with_context(|| format!("writing {}", output.display()))?;
     report_splits(&report);
-    Ok((report.vertices, report.triangles))
+    Ok((report.vertices, report.triangles, loaded, sampler.finish()))
 }
 
 fn report_splits(report: &AssemblyReport) {
@@ -221,12 +225,19 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         anyhow::bail!("give -o OUT (or --task K --tasks N)");
     };
     let options = WriteOptions { ascii: args.ascii };
-    let (vertices, triangles) =
+    let (vertices, triangles, loaded, peak) =
         extract_job_to(&args.job, args.chunk_depth, extras, output, &options)?;
     eprintln!(
         "octosurf: {vertices} vertices, {triangles} triangles to {} in {:.2} s",
         output.display(),
         start.elapsed().as_secs_f64()
+    );
+    eprintln!(
+        "octosurf: anonymous memory {} once the solution was loaded, peak {} while contouring \
+         and writing ({} more)",
+        memory::format_size(loaded),
+        memory::format_size(peak),
+        memory::format_size(peak.saturating_sub(loaded))
     );
     Ok(ExitCode::SUCCESS)
 }

@@ -201,7 +201,7 @@ fn run_poisson(args: &Args) -> anyhow::Result<ExitCode> {
         ..PoissonParams::default()
     };
     solve_job(&job, &solve, Some(memory), |_, _| {})?;
-    let (vertices, triangles) = super::extract::extract_job_to(
+    let (vertices, triangles, _, _) = super::extract::extract_job_to(
         &job,
         3,
         super::extract::Extras {

@@ -122,6 +122,78 @@ pub fn chunk_of_order_key(order_key: u64, chunk_depth: u8, finest: u8) -> u64 {
     order_key >> (3 * u32::from(finest - chunk_depth))
 }
 
+/// Most finest cells a chunk's dense leaf table may cover (16 MiB of indices).
+const DENSE_LOOKUP_CELLS: usize = 1 << 22;
+
+/// `DualGrid::leaf_at` for the finest cells around a chunk's box: a dense table of indices
+/// into the leaves touching the box when it is small enough, else the store's search.
+struct LeafLookup<'g, 'a> {
+    grid: &'g DualGrid<'a>,
+    leaves: &'g [Leaf],
+    /// Minimal finest cell of the table and its extent per axis.
+    origin: [u32; 3],
+    dims: [usize; 3],
+    table: Vec<u32>,
+}
+
+impl<'g, 'a> LeafLookup<'g, 'a> {
+    /// The table of the cells whose closure meets the closed box `lo..=hi`; every such
+    /// cell's leaf touches the box, hence is among `leaves`.
+    fn new(grid: &'g DualGrid<'a>, leaves: &'g [Leaf], lo: [u32; 3], hi: [u32; 3]) -> Self {
+        let extent = 1u32 << grid.finest;
+        let origin = lo.map(|l| l.saturating_sub(1));
+        let end: [u32; 3] = std::array::from_fn(|a| (hi[a] + 1).min(extent));
+        let dims: [usize; 3] = std::array::from_fn(|a| (end[a] - origin[a]) as usize);
+        let volume = dims.iter().product::<usize>();
+        let mut lookup = LeafLookup {
+            grid,
+            leaves,
+            origin,
+            dims,
+            table: Vec::new(),
+        };
+        if volume > DENSE_LOOKUP_CELLS || leaves.len() >= u32::MAX as usize {
+            return lookup;
+        }
+        lookup.table = vec![u32::MAX; volume];
+        for (index, leaf) in leaves.iter().enumerate() {
+            let min = leaf.min_corner(grid.finest);
+            let span = leaf.span(grid.finest);
+            let from: [u32; 3] = std::array::from_fn(|a| min[a].max(origin[a]));
+            let to: [u32; 3] = std::array::from_fn(|a| (min[a] + span).min(end[a]));
+            if (0..3).any(|a| from[a] >= to[a]) {
+                continue;
+            }
+            for z in from[2]..to[2] {
+                for y in from[1]..to[1] {
+                    let row = lookup.slot([from[0], y, z]);
+                    let len = (to[0] - from[0]) as usize;
+                    lookup.table[row..row + len].fill(index as u32);
+                }
+            }
+        }
+        lookup
+    }
+
+    fn slot(&self, cell: [u32; 3]) -> usize {
+        let [x, y, z] = std::array::from_fn(|a| (cell[a] - self.origin[a]) as usize);
+        x + self.dims[0] * (y + self.dims[1] * z)
+    }
+
+    fn leaf_at(&self, cell: [u32; 3]) -> Leaf {
+        let covered = !self.table.is_empty()
+            && (0..3).all(|a| {
+                cell[a] >= self.origin[a] && ((cell[a] - self.origin[a]) as usize) < self.dims[a]
+            });
+        if covered {
+            if let Some(&leaf) = self.leaves.get(self.table[self.slot(cell)] as usize) {
+                return leaf;
+            }
+        }
+        self.grid.leaf_at(cell)
+    }
+}
+
 /// Leaf queries over an opened store.
 pub struct DualGrid<'a> {
     store: &'a OctreeStore,
@@ -288,6 +360,7 @@ impl<'a> DualGrid<'a> {
     /// there; `None` (after looking up only the lower octants) when another leaf does.
     fn leaves_around_if_owner(
         &self,
+        lookup: &LeafLookup<'_, 'a>,
         leaf: Leaf,
         corner: usize,
         point: [u32; 3],
@@ -296,7 +369,7 @@ impl<'a> DualGrid<'a> {
         let own_octant = !corner & 7;
         let at = |c: usize| {
             let cell = std::array::from_fn(|axis| point[axis] - 1 + ((c as u32 >> axis) & 1));
-            self.leaf_at(cell)
+            lookup.leaf_at(cell)
         };
         let mut leaves = [leaf; 8];
         for (c, slot) in leaves.iter_mut().enumerate().take(own_octant) {
@@ -362,10 +435,22 @@ impl<'a> DualGrid<'a> {
     /// its boundary owned by other chunks). These are all the cells that can use a vertex
     /// whose small leaf is in the chunk, so the chunk sees every face around its vertices.
     pub fn chunk_halo_cells(&self, chunk_depth: u8, chunk: u64) -> Vec<(DualCell, Leaf)> {
+        let mut cells = Vec::new();
+        self.for_each_halo_cell(chunk_depth, chunk, |cell, owner| cells.push((*cell, owner)));
+        cells
+    }
+
+    /// [`DualGrid::chunk_halo_cells`] one at a time, without collecting them.
+    pub fn for_each_halo_cell(
+        &self,
+        chunk_depth: u8,
+        chunk: u64,
+        mut visit: impl FnMut(&DualCell, Leaf),
+    ) {
         let chunk_depth = chunk_depth.min(self.finest);
         let own = self.chunk_leaves(chunk_depth, chunk);
         let Some(first) = own.first() else {
-            return Vec::new();
+            return;
         };
         let mut lo = first.min_corner(self.finest);
         let mut hi = lo;
@@ -382,8 +467,9 @@ impl<'a> DualGrid<'a> {
         let in_chunk = |leaf: Leaf| {
             chunk_of_order_key(leaf_order_key(leaf, self.finest), chunk_depth, self.finest) == chunk
         };
-        let mut cells = Vec::new();
-        for leaf in self.leaves_touching(lo, hi) {
+        let touching = self.leaves_touching(lo, hi);
+        let lookup = LeafLookup::new(self, &touching, lo, hi);
+        for &leaf in &touching {
             let min = leaf.min_corner(self.finest);
             let span = leaf.span(self.finest);
             for corner in 0..8usize {
@@ -392,15 +478,14 @@ impl<'a> DualGrid<'a> {
                 if !inside(point) || point.iter().any(|&p| p == 0 || p >= extent) {
                     continue;
                 }
-                let Some(leaves) = self.leaves_around_if_owner(leaf, corner, point) else {
+                let Some(leaves) = self.leaves_around_if_owner(&lookup, leaf, corner, point) else {
                     continue;
                 };
                 if leaves.iter().any(|&l| in_chunk(l)) {
-                    cells.push((DualCell { point, leaves }, leaf));
+                    visit(&DualCell { point, leaves }, leaf);
                 }
             }
         }
-        cells
     }
 
     /// Number of chunks at `chunk_depth` (clamped to the finest depth): `8^C`.

@@ -25,9 +25,12 @@
 //! a face corner owned by another chunk is found by binary search in that chunk's id list.
 //!
 //! # Memory
-//! Contouring holds one chunk with its halo. The assembly holds the part being streamed and
-//! the parts its faces reach into (its neighbours, at most a few dozen), plus one count per
-//! chunk.
+//! Contouring holds one chunk with its halo (its cells are visited, not collected) and a
+//! dense table of the leaves around it. The assembly holds the part being streamed and the
+//! parts its faces reach into (its neighbours: at most 26, kept while the next chunk uses
+//! them), plus one count per chunk. So memory follows the size of a chunk (the number of
+//! triangles in it), not of the mesh: with a fixed number of finest cells per chunk
+//! (chunk depth = depth − k) it stays flat as the mesh grows.
 
 use std::collections::HashMap;
 use std::sync::Arc;
@@ -155,9 +158,9 @@ pub fn contour_part<F: ImplicitField + ?Sized>(
         options.normals,
     );
     let mut out = CellTriangles::default();
-    for (cell, _) in grid.chunk_halo_cells(layout.chunk_depth, chunk) {
-        contourer.contour(&cell, &mut out);
-    }
+    grid.for_each_halo_cell(layout.chunk_depth, chunk, |cell, _| {
+        contourer.contour(cell, &mut out);
+    });
     let CellTriangles {
         mut triangles,
         mut vertices,
@@ -361,10 +364,14 @@ pub fn assemble(
     for k in 0..n {
         let part = parts.load(k)?;
         let mut faces = FaceList::new();
+        let mut used: Vec<u64> = Vec::new();
         for (triangle, key) in part.faces.iter().zip(&part.face_keys) {
             let mut indices = [0u32; 3];
             for (slot, &id) in indices.iter_mut().zip(triangle) {
                 let owner = layout.chunk_of(vertex_owner_key(id));
+                if !used.contains(&owner) {
+                    used.push(owner);
+                }
                 let holder = if owner == k {
                     Arc::clone(&part)
                 } else {
@@ -388,9 +395,8 @@ pub fn assemble(
         }
         report.triangles += faces.len() as u64;
         out.faces(&faces)?;
-        if neighbours.len() > 64 {
-            neighbours.clear();
-        }
+        // The next chunk reaches into mostly the same neighbours; keep only those.
+        neighbours.retain(|owner, _| used.contains(owner));
     }
     Ok(report)
 }
