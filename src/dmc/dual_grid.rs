@@ -29,7 +29,11 @@
 //! # Chunks
 //! A chunk is a node of depth `C` (clamped to the finest depth). It holds the leaves of depth
 //! `≥ C` below it and the leaves of depth `< C` whose minimal corner is its minimal corner;
-//! the chunks partition the leaves, so they partition the cells (by owner).
+//! the chunks partition the leaves, so they partition the cells (by owner). A chunk's *halo
+//! cells* are all the cells that have one of its leaves among their eight; they are found
+//! from the leaves touching the closed box of the chunk's leaves (a descent of the store),
+//! each visited by its owner, with the leaves around each point looked up in a dense table
+//! of that box's finest cells (the store's binary searches when the box is too large).
 //!
 //! # References
 //! - S. Schaefer, J. Warren, "Dual Marching Cubes: Primal Contouring of Dual Grids",

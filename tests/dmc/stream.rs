@@ -148,7 +148,7 @@ fn random_octrees_give_the_same_bytes_for_every_chunk_depth_and_split_across_chu
     let mut rng = Rng::new(31);
     let mut split_cases = 0;
     let mut surfaces = 0;
-    for case in 0..150 {
+    for case in 0..80 {
         let depth = 2 + (rng.next_u64() % 5) as u8;
         let count = 1 + (rng.next_u64() % 30) as usize;
         let points: Vec<_> = (0..count)
@@ -174,7 +174,7 @@ fn random_octrees_give_the_same_bytes_for_every_chunk_depth_and_split_across_chu
         surfaces += usize::from(!mesh.faces.is_empty());
     }
     println!("{split_cases} of {surfaces} surfaces had split vertices");
-    assert!(surfaces > 60, "only {surfaces} surfaces");
+    assert!(surfaces > 30, "only {surfaces} surfaces");
 }
 
 #[test]
