@@ -322,19 +322,19 @@ fn run_poisson(args: &Args) -> anyhow::Result<ExitCode> {
 
     stage_bar.set_message("extract");
     let meter = StageMeter::start("extract");
-    let mesh = super::extract::extract_job(
+    let (vertices, triangles, _, _) = super::extract::extract_job_to(
         &job,
         3,
         super::extract::Extras {
             normals: args.vertex_normals,
             ..Default::default()
         },
+        &args.output,
+        &WriteOptions { ascii: args.ascii },
     )?;
-    write_mesh(&args.output, &mesh, &WriteOptions { ascii: args.ascii })
-        .with_context(|| format!("writing {}", args.output.display()))?;
     let counts = serde_json::json!({
-        "vertices": mesh.vertex_count(),
-        "triangles": mesh.face_count(),
+        "vertices": vertices,
+        "triangles": triangles,
     });
     stages.push(meter.finish(false, counts));
     record(&stages)?;
@@ -346,9 +346,7 @@ fn run_poisson(args: &Args) -> anyhow::Result<ExitCode> {
     }
     let total: f64 = stages.iter().map(|s| s.wall_seconds).sum();
     octosurf::progress::note(&format!(
-        "octosurf: {} vertices, {} triangles to {} in {total:.2} s",
-        mesh.vertex_count(),
-        mesh.face_count(),
+        "octosurf: {vertices} vertices, {triangles} triangles to {} in {total:.2} s",
         args.output.display()
     ));
     Ok(ExitCode::SUCCESS)

@@ -29,7 +29,11 @@
 //! # Chunks
 //! A chunk is a node of depth `C` (clamped to the finest depth). It holds the leaves of depth
 //! `≥ C` below it and the leaves of depth `< C` whose minimal corner is its minimal corner;
-//! the chunks partition the leaves, so they partition the cells (by owner).
+//! the chunks partition the leaves, so they partition the cells (by owner). A chunk's *halo
+//! cells* are all the cells that have one of its leaves among their eight; they are found
+//! from the leaves touching the closed box of the chunk's leaves (a descent of the store),
+//! each visited by its owner, with the leaves around each point looked up in a dense table
+//! of that box's finest cells (the store's binary searches when the box is too large).
 //!
 //! # References
 //! - S. Schaefer, J. Warren, "Dual Marching Cubes: Primal Contouring of Dual Grids",
@@ -86,6 +90,111 @@ impl DualCell {
     pub fn order_key(&self) -> u64 {
         let [x, y, z] = self.point;
         NodeKey::from_coords(x, y, z).0
+    }
+
+    /// The octant of the cell's owner: the lowest-numbered octant whose leaf has the point as
+    /// a corner (`finest` is the store's depth).
+    pub fn owner_octant(&self, finest: u8) -> Option<usize> {
+        (0..8).find(|&c| is_corner_of(self.leaves[c], c, self.point, finest))
+    }
+}
+
+/// True when `point` is a corner of `leaf`, the leaf of octant `c` around it.
+fn is_corner_of(leaf: Leaf, c: usize, point: [u32; 3], finest: u8) -> bool {
+    let min = leaf.min_corner(finest);
+    let span = leaf.span(finest);
+    (0..3).all(|axis| {
+        let expected = if (c >> axis) & 1 == 1 {
+            min[axis]
+        } else {
+            min[axis] + span
+        };
+        point[axis] == expected
+    })
+}
+
+/// The Morton key of a leaf's minimal corner at the finest depth: the canonical leaf order
+/// (leaves partition the cube, so no two share it).
+pub fn leaf_order_key(leaf: Leaf, finest: u8) -> u64 {
+    let [x, y, z] = leaf.min_corner(finest);
+    NodeKey::from_coords(x, y, z).0
+}
+
+/// The chunk of depth `chunk_depth` (already clamped to `finest`) holding the finest-depth
+/// Morton key `order_key`: chunks own contiguous ranges of the canonical leaf order.
+pub fn chunk_of_order_key(order_key: u64, chunk_depth: u8, finest: u8) -> u64 {
+    order_key >> (3 * u32::from(finest - chunk_depth))
+}
+
+/// Most finest cells a chunk's dense leaf table may cover (16 MiB of indices).
+const DENSE_LOOKUP_CELLS: usize = 1 << 22;
+
+/// `DualGrid::leaf_at` for the finest cells around a chunk's box: a dense table of indices
+/// into the leaves touching the box when it is small enough, else the store's search.
+struct LeafLookup<'g, 'a> {
+    grid: &'g DualGrid<'a>,
+    leaves: &'g [Leaf],
+    /// Minimal finest cell of the table and its extent per axis.
+    origin: [u32; 3],
+    dims: [usize; 3],
+    table: Vec<u32>,
+}
+
+impl<'g, 'a> LeafLookup<'g, 'a> {
+    /// The table of the cells whose closure meets the closed box `lo..=hi`; every such
+    /// cell's leaf touches the box, hence is among `leaves`.
+    fn new(grid: &'g DualGrid<'a>, leaves: &'g [Leaf], lo: [u32; 3], hi: [u32; 3]) -> Self {
+        let extent = 1u32 << grid.finest;
+        let origin = lo.map(|l| l.saturating_sub(1));
+        let end: [u32; 3] = std::array::from_fn(|a| (hi[a] + 1).min(extent));
+        let dims: [usize; 3] = std::array::from_fn(|a| (end[a] - origin[a]) as usize);
+        let volume = dims.iter().product::<usize>();
+        let mut lookup = LeafLookup {
+            grid,
+            leaves,
+            origin,
+            dims,
+            table: Vec::new(),
+        };
+        if volume > DENSE_LOOKUP_CELLS || leaves.len() >= u32::MAX as usize {
+            return lookup;
+        }
+        lookup.table = vec![u32::MAX; volume];
+        for (index, leaf) in leaves.iter().enumerate() {
+            let min = leaf.min_corner(grid.finest);
+            let span = leaf.span(grid.finest);
+            let from: [u32; 3] = std::array::from_fn(|a| min[a].max(origin[a]));
+            let to: [u32; 3] = std::array::from_fn(|a| (min[a] + span).min(end[a]));
+            if (0..3).any(|a| from[a] >= to[a]) {
+                continue;
+            }
+            for z in from[2]..to[2] {
+                for y in from[1]..to[1] {
+                    let row = lookup.slot([from[0], y, z]);
+                    let len = (to[0] - from[0]) as usize;
+                    lookup.table[row..row + len].fill(index as u32);
+                }
+            }
+        }
+        lookup
+    }
+
+    fn slot(&self, cell: [u32; 3]) -> usize {
+        let [x, y, z] = std::array::from_fn(|a| (cell[a] - self.origin[a]) as usize);
+        x + self.dims[0] * (y + self.dims[1] * z)
+    }
+
+    fn leaf_at(&self, cell: [u32; 3]) -> Leaf {
+        let covered = !self.table.is_empty()
+            && (0..3).all(|a| {
+                cell[a] >= self.origin[a] && ((cell[a] - self.origin[a]) as usize) < self.dims[a]
+            });
+        if covered {
+            if let Some(&leaf) = self.leaves.get(self.table[self.slot(cell)] as usize) {
+                return leaf;
+            }
+        }
+        self.grid.leaf_at(cell)
     }
 }
 
@@ -222,18 +331,8 @@ impl<'a> DualGrid<'a> {
         })
     }
 
-    /// True when `point` is a corner of `leaf`, the leaf of octant `c` around it.
     fn is_corner_of(&self, leaf: Leaf, c: usize, point: [u32; 3]) -> bool {
-        let min = leaf.min_corner(self.finest);
-        let span = leaf.span(self.finest);
-        (0..3).all(|axis| {
-            let expected = if (c >> axis) & 1 == 1 {
-                min[axis]
-            } else {
-                min[axis] + span
-            };
-            point[axis] == expected
-        })
+        is_corner_of(leaf, c, point, self.finest)
     }
 
     /// The dual cells owned by the leaves of one chunk, in canonical (Morton) order of their
@@ -259,6 +358,138 @@ impl<'a> DualGrid<'a> {
         }
         cells.sort_unstable_by_key(DualCell::order_key);
         cells
+    }
+
+    /// The eight leaves around `point`, corner `corner` of `leaf`, when `leaf` owns the cell
+    /// there; `None` (after looking up only the lower octants) when another leaf does.
+    fn leaves_around_if_owner(
+        &self,
+        lookup: &LeafLookup<'_, 'a>,
+        leaf: Leaf,
+        corner: usize,
+        point: [u32; 3],
+    ) -> Option<[Leaf; 8]> {
+        // The leaf lies in the octant on the other side of each axis from its corner.
+        let own_octant = !corner & 7;
+        let at = |c: usize| {
+            let cell = std::array::from_fn(|axis| point[axis] - 1 + ((c as u32 >> axis) & 1));
+            lookup.leaf_at(cell)
+        };
+        let mut leaves = [leaf; 8];
+        for (c, slot) in leaves.iter_mut().enumerate().take(own_octant) {
+            *slot = at(c);
+            if self.is_corner_of(*slot, c, point) {
+                return None;
+            }
+        }
+        for (c, slot) in leaves.iter_mut().enumerate().skip(own_octant + 1) {
+            *slot = at(c);
+        }
+        Some(leaves)
+    }
+
+    /// The leaves (real and virtual) whose closed boxes touch the closed box `lo..=hi` of the
+    /// finest lattice, by depth then key.
+    pub fn leaves_touching(&self, lo: [u32; 3], hi: [u32; 3]) -> Vec<Leaf> {
+        let mut leaves = Vec::new();
+        if self.present(0, 0) {
+            self.collect_touching(0, NodeKey(0), lo, hi, &mut leaves);
+        }
+        leaves.sort_unstable();
+        leaves
+    }
+
+    fn touches(&self, leaf: Leaf, lo: [u32; 3], hi: [u32; 3]) -> bool {
+        let min = leaf.min_corner(self.finest);
+        let span = leaf.span(self.finest);
+        (0..3).all(|axis| min[axis] <= hi[axis] && min[axis] + span >= lo[axis])
+    }
+
+    /// Descends from the present node `(depth, key)`, which touches the box.
+    fn collect_touching(
+        &self,
+        depth: u8,
+        key: NodeKey,
+        lo: [u32; 3],
+        hi: [u32; 3],
+        out: &mut Vec<Leaf>,
+    ) {
+        if !self.has_child(depth, key.0) {
+            out.push(Leaf { depth, key });
+            return;
+        }
+        for octant in 0..8 {
+            let child = Leaf {
+                depth: depth + 1,
+                key: key.child(octant),
+            };
+            if !self.touches(child, lo, hi) {
+                continue;
+            }
+            if self.present(child.depth, child.key.0) {
+                self.collect_touching(child.depth, child.key, lo, hi, out);
+            } else {
+                out.push(child);
+            }
+        }
+    }
+
+    /// The dual cells that have a leaf of chunk `chunk` among their eight, each with its
+    /// owner leaf, in no particular order: the chunk's own cells plus its *halo* (cells on
+    /// its boundary owned by other chunks). These are all the cells that can use a vertex
+    /// whose small leaf is in the chunk, so the chunk sees every face around its vertices.
+    pub fn chunk_halo_cells(&self, chunk_depth: u8, chunk: u64) -> Vec<(DualCell, Leaf)> {
+        let mut cells = Vec::new();
+        self.for_each_halo_cell(chunk_depth, chunk, |cell, owner| cells.push((*cell, owner)));
+        cells
+    }
+
+    /// [`DualGrid::chunk_halo_cells`] one at a time, without collecting them.
+    pub fn for_each_halo_cell(
+        &self,
+        chunk_depth: u8,
+        chunk: u64,
+        mut visit: impl FnMut(&DualCell, Leaf),
+    ) {
+        let chunk_depth = chunk_depth.min(self.finest);
+        let own = self.chunk_leaves(chunk_depth, chunk);
+        let Some(first) = own.first() else {
+            return;
+        };
+        let mut lo = first.min_corner(self.finest);
+        let mut hi = lo;
+        for leaf in &own {
+            let min = leaf.min_corner(self.finest);
+            let span = leaf.span(self.finest);
+            for axis in 0..3 {
+                lo[axis] = lo[axis].min(min[axis]);
+                hi[axis] = hi[axis].max(min[axis] + span);
+            }
+        }
+        let extent = 1u32 << self.finest;
+        let inside = |p: [u32; 3]| (0..3).all(|a| lo[a] <= p[a] && p[a] <= hi[a]);
+        let in_chunk = |leaf: Leaf| {
+            chunk_of_order_key(leaf_order_key(leaf, self.finest), chunk_depth, self.finest) == chunk
+        };
+        let touching = self.leaves_touching(lo, hi);
+        let lookup = LeafLookup::new(self, &touching, lo, hi);
+        for &leaf in &touching {
+            let min = leaf.min_corner(self.finest);
+            let span = leaf.span(self.finest);
+            for corner in 0..8usize {
+                let point: [u32; 3] =
+                    std::array::from_fn(|axis| min[axis] + span * ((corner as u32 >> axis) & 1));
+                if !inside(point) || point.iter().any(|&p| p == 0 || p >= extent) {
+                    continue;
+                }
+                let Some(leaves) = self.leaves_around_if_owner(&lookup, leaf, corner, point) else {
+                    continue;
+                };
+                if leaves.iter().any(|&l| in_chunk(l)) {
+                    visit(&DualCell { point, leaves }, leaf);
+                }
+            }
+        }
     }
 
     /// Number of chunks at `chunk_depth` (clamped to the finest depth): `8^C`.
