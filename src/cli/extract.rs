@@ -17,7 +17,7 @@ use octosurf::dmc::{self, AssemblyReport, DualGrid, ExtractOptions};
 use octosurf::io::{create_sink, write_mesh, WriteOptions};
 use octosurf::memory;
 use octosurf::octree::store::OctreeStore;
-use octosurf::poisson::{solve_job, Solution, SolveDir};
+use octosurf::poisson::{load_solution, Solution, SolveDir};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -90,7 +90,7 @@ fn open_solved(job: &Path, chunk_depth: u8, extras: &Extras) -> anyhow::Result<S
     }
     let state_bytes = std::fs::read(solve_dir.state_path())
         .with_context(|| format!("reading {}", solve_dir.state_path().display()))?;
-    let solution = solve_job(job, &state.params, None, |_, _| {})?;
+    let solution = load_solution(job)?;
     let store = OctreeStore::open(&job.join("octree"))?;
     let options = ExtractOptions {
         iso: solution.iso_value(),

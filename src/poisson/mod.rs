@@ -45,7 +45,7 @@ use std::time::Instant;
 pub use bspline::{Boundary, Degree};
 pub use evaluate::{LevelReport, Solution};
 pub use params::PoissonParams;
-pub use storage::{solve_job, SolveDir, SolveState};
+pub use storage::{load_solution, solve_job, SolveDir, SolveState};
 pub use tree::Hierarchy;
 
 use crate::error::{Error, Result};
@@ -314,7 +314,7 @@ impl PoissonSolver {
 
 /// The weighted average of χ over all samples (each finest node's weight shared equally among
 /// its samples).
-fn iso_value(solution: &Solution, input: &TreeInput<'_>) -> f64 {
+pub(crate) fn iso_value(solution: &Solution, input: &TreeInput<'_>) -> f64 {
     use rayon::prelude::*;
     let depth = solution.tree.depth();
     let finest = input.levels[usize::from(depth)];

@@ -36,6 +36,9 @@ pub struct SolveState {
     /// Levels `0..levels_done` are solved and saved.
     pub levels_done: u8,
     pub reports: Vec<LevelReport>,
+    /// The iso-value's bits (`f64::to_bits`, exact through JSON) once every level is solved.
+    #[serde(default)]
+    pub iso_bits: Option<u64>,
 }
 
 /// The solve's folder inside a job.
@@ -152,6 +155,7 @@ pub fn solve_job(
             .collect(),
         levels_done: 0,
         reports: Vec::new(),
+        iso_bits: None,
     };
     if let Some(saved) = dir.load_state() {
         if resumable(&saved, &state) {
@@ -180,7 +184,67 @@ pub fn solve_job(
         dir.save_state(&state)?;
         on_level(&report, false);
     }
-    Ok(solver.finish(&input))
+    let solution = solver.finish(&input);
+    let iso_bits = Some(solution.iso_value().to_bits());
+    if dir.load_state().map(|s| s.iso_bits) != Some(iso_bits) {
+        state.iso_bits = iso_bits;
+        dir.save_state(&state)?;
+    }
+    Ok(solution)
+}
+
+/// Loads the finished solve of job `job` for evaluation (extraction): the hierarchy, the saved
+/// coefficients and the saved iso-value, without the solver's splatting, constraints or
+/// rows. Gives the same `Solution` as [`solve_job`] on a finished job.
+///
+/// # Errors
+/// `Error::Job` when the solve is missing, unfinished or made on another store;
+/// `Error::Io`/`Error::Format` from the files.
+pub fn load_solution(job: &Path) -> Result<Solution> {
+    let store = OctreeStore::open(&job.join("octree"))?;
+    let dir = SolveDir::in_job(job);
+    let unfinished = |why: &str| Error::Job {
+        path: job.to_path_buf(),
+        message: format!("{why}; run `octosurf solve --job {}`", job.display()),
+    };
+    let state = dir
+        .load_state()
+        .ok_or_else(|| unfinished("the job has no readable solve state"))?;
+    let counts: Vec<u64> = (0..=store.depth())
+        .map(|d| store.level(d).len() as u64)
+        .collect();
+    if state.version != STATE_VERSION
+        || state.point_count != store.point_count()
+        || state.level_counts != counts
+    {
+        return Err(unfinished("the saved solve was made on another octree"));
+    }
+    if usize::from(state.levels_done) != counts.len() {
+        return Err(unfinished("the solve is not finished"));
+    }
+    let input = TreeInput::from_store(&store);
+    let tree = super::Hierarchy::build(&input.levels)?;
+    let basis = super::bspline::Basis1d {
+        degree: state.params.degree,
+        boundary: state.params.boundary,
+    };
+    let elements = super::elements::Elements::new(basis, tree.depth());
+    let coefficients = (0..=tree.depth())
+        .map(|d| dir.load_level(d, tree.len(d)))
+        .collect::<Result<Vec<_>>>()?;
+    let mut solution = Solution {
+        tree,
+        elements,
+        coefficients,
+        iso: 0.0,
+        reports: state.reports,
+    };
+    // A solve saved before the iso-value was recorded: compute it (same function, same bits).
+    solution.iso = match state.iso_bits {
+        Some(bits) => f64::from_bits(bits),
+        None => super::iso_value(&solution, &input),
+    };
+    Ok(solution)
 }
 
 /// True when `saved` was made with the same parameters on the same store.
