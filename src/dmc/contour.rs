@@ -30,6 +30,7 @@
 //! - S. Schaefer, J. Warren, "Dual Marching Cubes: Primal Contouring of Dual Grids",
 //!   Pacific Graphics 2004.
 
+use std::cell::RefCell;
 use std::collections::HashMap;
 
 use glam::DVec3;
@@ -42,6 +43,9 @@ use crate::grid::cube_tables::{CENTRE, EDGE_CORNERS};
 use crate::grid::cubes::{cell_triangles, crossing, FaceRule};
 use crate::octree::key::NodeKey;
 use crate::octree::store::OctreeStore;
+
+/// Regula-falsi steps refining each crossing on the field (see `refined_crossing`).
+pub const REFINE_STEPS: usize = 2;
 
 /// A global vertex id (see the module docs).
 pub type VertexId = u128;
@@ -92,6 +96,8 @@ pub struct CellContourer<'f, F: ImplicitField + ?Sized> {
     iso: f64,
     normals: bool,
     values: HashMap<Leaf, f64>,
+    /// Edge vertices made so far (a vertex is asked for by every triangle that uses it).
+    edge_vertices: RefCell<HashMap<VertexId, ChunkVertex>>,
 }
 
 impl<'f, F: ImplicitField + ?Sized> CellContourer<'f, F> {
@@ -112,6 +118,7 @@ impl<'f, F: ImplicitField + ?Sized> CellContourer<'f, F> {
             iso,
             normals,
             values: HashMap::new(),
+            edge_vertices: RefCell::new(HashMap::new()),
         }
     }
 
@@ -185,15 +192,55 @@ impl<'f, F: ImplicitField + ?Sized> CellContourer<'f, F> {
 
     /// The vertex on the dual edge from `lower` to `upper` along `axis`.
     fn edge_vertex(&self, lower: Leaf, upper: Leaf, va: f64, vb: f64, axis: usize) -> ChunkVertex {
-        let t = crossing(va, vb, 0.0);
+        let id = edge_id(lower, upper, axis, self.finest);
+        if let Some(v) = self.edge_vertices.borrow().get(&id) {
+            return *v;
+        }
         let (ca, cb) = (lower.centre(), upper.centre());
-        let position = ca + (cb - ca) * t;
-        ChunkVertex {
-            id: edge_id(lower, upper, axis, self.finest),
+        let position = ca + (cb - ca) * self.refined_crossing(ca, cb, va, vb);
+        let vertex = ChunkVertex {
+            id,
             position,
             normal: self.normal_at(position),
             density: 0.5 * (self.density(lower) + self.density(upper)),
+        };
+        self.edge_vertices.borrow_mut().insert(id, vertex);
+        vertex
+    }
+
+    /// Where `field = iso` along the dual edge `ca → cb` (values `va`, `vb` of opposite
+    /// signs), as a fraction of the edge: the linear crossing, then `REFINE_STEPS` steps of
+    /// the Illinois variant of regula falsi on the field itself, since χ is not linear
+    /// between leaf centres. A function of the edge alone, so every chunk agrees.
+    fn refined_crossing(&self, ca: DVec3, cb: DVec3, va: f64, vb: f64) -> f64 {
+        let (mut t0, mut f0, mut t1, mut f1) = (0.0, va, 1.0, vb);
+        let mut t = crossing(va, vb, 0.0);
+        let mut last_side = 0i8;
+        for _ in 0..REFINE_STEPS {
+            let f = self.sign * (self.field.value(ca + (cb - ca) * t) - self.iso);
+            if !f.is_finite() || f == 0.0 {
+                break;
+            }
+            if (f < 0.0) == (f0 < 0.0) {
+                (t0, f0) = (t, f);
+                if last_side == -1 {
+                    f1 *= 0.5;
+                }
+                last_side = -1;
+            } else {
+                (t1, f1) = (t, f);
+                if last_side == 1 {
+                    f0 *= 0.5;
+                }
+                last_side = 1;
+            }
+            let next = t0 + (t1 - t0) * f0 / (f0 - f1);
+            if !next.is_finite() {
+                break;
+            }
+            t = next.clamp(t0.min(t1), t0.max(t1));
         }
+        t
     }
 
     /// The private vertex of a cell: the mean of its crossings. `owner` is the order key of

@@ -16,7 +16,8 @@
 //! `inside_below` (signed distances) the object is where the field is below the iso-value,
 //! otherwise (an indicator function χ, larger inside) where it is at or above; either way
 //! faces wind counter-clockwise seen from outside and normals point outward. Dual vertices are
-//! the leaf centres and crossings are linear along dual edges, as in the paper. The surface
+//! the leaf centres; a crossing starts linear along its dual edge, as in the paper, and is
+//! refined by two regula-falsi steps on the field (`contour::REFINE_STEPS`). The surface
 //! is closed wherever it does not reach the leaves touching the unit cube's boundary (dual
 //! cells exist only around interior octree vertices).
 //!
