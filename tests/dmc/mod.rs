@@ -330,7 +330,7 @@ fn cli_extract_after_ingest_and_solve_gives_a_closed_sphere() {
 }
 
 #[test]
-fn cli_reconstruct_without_input_meshes_the_builtin_sphere_and_resumes_identically() {
+fn cli_reconstruct_without_input_meshes_the_builtin_scan_and_resumes_identically() {
     let dir = tempfile::tempdir().expect("tempdir");
     let first = dir.path().join("first.ply");
     let run = |args: &[&str]| {
@@ -350,7 +350,8 @@ fn cli_reconstruct_without_input_meshes_the_builtin_sphere_and_resumes_identical
     ]);
     let mesh = octosurf::io::read_mesh(&first).expect("read output");
     assert!(mesh.faces.len() > 200, "only {} faces", mesh.faces.len());
-    assert_eq!(assert_closed_manifold(&mesh, "built-in sphere"), 0);
+    // The built-in input is a virtual scan of the genus-2 double torus.
+    assert_eq!(assert_closed_manifold(&mesh, "built-in scan"), 2);
     // With a job: a second run over the finished job writes the same bytes.
     let job = dir.path().join("job");
     let job_arg = job.to_str().expect("utf-8");
