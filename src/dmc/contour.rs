@@ -44,6 +44,55 @@ use crate::grid::cubes::{cell_triangles, crossing, FaceRule};
 use crate::octree::key::NodeKey;
 use crate::octree::store::OctreeStore;
 
+/// The field at a leaf's centre, through the node holding it: the leaf itself when it is a
+/// node of the store, else its parent (a virtual leaf is an absent child).
+fn leaf_value<F: ImplicitField + ?Sized>(field: &F, store: &OctreeStore, leaf: Leaf) -> f64 {
+    value_in_leaf(field, store, leaf, leaf.centre())
+}
+
+/// The field at `p`, a point inside `leaf`, through the node holding it (see `leaf_value`).
+fn value_in_leaf<F: ImplicitField + ?Sized>(
+    field: &F,
+    store: &OctreeStore,
+    leaf: Leaf,
+    p: DVec3,
+) -> f64 {
+    if let Some(i) = store.find(leaf.depth, leaf.key) {
+        return field.value_in_node(leaf.depth, i as u32, p);
+    }
+    if leaf.depth > 0 {
+        if let Some(i) = store.find(leaf.depth - 1, leaf.key.parent()) {
+            return field.value_in_node(leaf.depth - 1, i as u32, p);
+        }
+    }
+    field.value(p)
+}
+
+/// True when `p` falls in `leaf`'s cell as the field's evaluation sees it (floor of the
+/// scaled coordinates, clamped to the cube).
+fn leaf_holds(leaf: Leaf, p: DVec3) -> bool {
+    let size = (1u64 << leaf.depth) as f64;
+    let coords = leaf.key.coords();
+    (0..3).all(|a| (p[a] * size).floor().clamp(0.0, size - 1.0) as i64 == i64::from(coords[a]))
+}
+
+/// The field at `p` on the dual edge between `a` and `b`: through whichever leaf holds it,
+/// else by a plain evaluation.
+fn value_on_edge<F: ImplicitField + ?Sized>(
+    field: &F,
+    store: &OctreeStore,
+    a: Leaf,
+    b: Leaf,
+    p: DVec3,
+) -> f64 {
+    for leaf in [a, b] {
+        if leaf_holds(leaf, p) {
+            return value_in_leaf(field, store, leaf, p);
+        }
+    }
+    field.value(p)
+}
+
 /// Regula-falsi steps refining each crossing on the field (see `refined_crossing`).
 pub const REFINE_STEPS: usize = 2;
 
@@ -124,11 +173,11 @@ impl<'f, F: ImplicitField + ?Sized> CellContourer<'f, F> {
 
     /// The oriented value at a leaf (positive outside).
     fn value(&mut self, leaf: Leaf) -> f64 {
-        let (field, sign, iso) = (self.field, self.sign, self.iso);
+        let (field, store, sign, iso) = (self.field, self.store, self.sign, self.iso);
         *self
             .values
             .entry(leaf)
-            .or_insert_with(|| sign * (field.value(leaf.centre()) - iso))
+            .or_insert_with(|| sign * (leaf_value(field, store, leaf) - iso))
     }
 
     /// Contours `cell`, appending its triangles and vertices to `out`.
@@ -197,7 +246,7 @@ impl<'f, F: ImplicitField + ?Sized> CellContourer<'f, F> {
             return *v;
         }
         let (ca, cb) = (lower.centre(), upper.centre());
-        let position = ca + (cb - ca) * self.refined_crossing(ca, cb, va, vb);
+        let position = ca + (cb - ca) * self.refined_crossing(lower, upper, va, vb);
         let vertex = ChunkVertex {
             id,
             position,
@@ -212,12 +261,14 @@ impl<'f, F: ImplicitField + ?Sized> CellContourer<'f, F> {
     /// signs), as a fraction of the edge: the linear crossing, then `REFINE_STEPS` steps of
     /// the Illinois variant of regula falsi on the field itself, since χ is not linear
     /// between leaf centres. A function of the edge alone, so every chunk agrees.
-    fn refined_crossing(&self, ca: DVec3, cb: DVec3, va: f64, vb: f64) -> f64 {
+    fn refined_crossing(&self, lower: Leaf, upper: Leaf, va: f64, vb: f64) -> f64 {
+        let (ca, cb) = (lower.centre(), upper.centre());
         let (mut t0, mut f0, mut t1, mut f1) = (0.0, va, 1.0, vb);
         let mut t = crossing(va, vb, 0.0);
         let mut last_side = 0i8;
         for _ in 0..REFINE_STEPS {
-            let f = self.sign * (self.field.value(ca + (cb - ca) * t) - self.iso);
+            let p = ca + (cb - ca) * t;
+            let f = self.sign * (value_on_edge(self.field, self.store, lower, upper, p) - self.iso);
             if !f.is_finite() || f == 0.0 {
                 break;
             }

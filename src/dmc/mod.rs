@@ -51,6 +51,13 @@ pub trait ImplicitField: Sync {
     fn value(&self, p: DVec3) -> f64;
     /// The gradient at `p` (unit-cube coordinates).
     fn gradient(&self, p: DVec3) -> DVec3;
+    /// The value at `p`, known to lie inside node `node` (store index) of level `depth`; a
+    /// field over the same octree may use that to go faster, and must return exactly
+    /// `value(p)`.
+    fn value_in_node(&self, depth: u8, node: u32, p: DVec3) -> f64 {
+        let _ = (depth, node);
+        self.value(p)
+    }
 }
 
 /// Options of an extraction.
@@ -97,5 +104,8 @@ impl ImplicitField for crate::poisson::Solution {
     }
     fn gradient(&self, p: DVec3) -> DVec3 {
         DVec3::from_array(crate::poisson::Solution::gradient(self, p.to_array()))
+    }
+    fn value_in_node(&self, depth: u8, node: u32, p: DVec3) -> f64 {
+        crate::poisson::Solution::value_in_node(self, depth, node, p.to_array())
     }
 }

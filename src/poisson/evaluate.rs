@@ -73,6 +73,48 @@ impl Solution {
         value
     }
 
+    /// χ at a point `p` inside node `node` of level `depth` (its index in the store's
+    /// level array): the same sum as [`Solution::value`], bit for bit, with the neighbour
+    /// rings of the node and its ancestors read from the hierarchy instead of rebuilt.
+    /// Extraction evaluates every leaf centre this way.
+    ///
+    /// # Panics
+    /// When `depth` is deeper than the tree or `node` is not a node of it.
+    pub fn value_in_node(&self, depth: u8, node: u32, p: [f64; 3]) -> f64 {
+        let mut chain = [0u32; 33];
+        let mut n = node;
+        for d in (0..=depth).rev() {
+            chain[usize::from(d)] = n;
+            if d > 0 {
+                n = self.tree.level(d).parent[n as usize];
+            }
+        }
+        let mut value = 0.0;
+        let mut ring: Ring27 = [NONE; 27];
+        for d in 0..=self.tree.depth() {
+            let size = (1u64 << d) as f64;
+            let cell = p.map(|c| (c * size).floor().clamp(0.0, size - 1.0) as i64);
+            if d <= depth {
+                ring = self.tree.level(d).ring[chain[usize::from(d)] as usize];
+            } else {
+                let parent_ring = ring;
+                self.tree
+                    .ring_from_parent(d, cell, &parent_ring, 1, &mut ring);
+                if ring.iter().all(|&q| q == NONE) {
+                    break;
+                }
+            }
+            let x = &self.coefficients[usize::from(d)];
+            let values = self.elements.ring_values_only(d, cell.map(|c| c as u32), p);
+            for (&q, b) in ring.iter().zip(values) {
+                if q != NONE {
+                    value += x[q as usize] * b;
+                }
+            }
+        }
+        value
+    }
+
     /// ∇χ at `p`.
     pub fn gradient(&self, p: [f64; 3]) -> [f64; 3] {
         self.value_gradient(p).1

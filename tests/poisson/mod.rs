@@ -514,3 +514,27 @@ fn value_alone_is_the_value_of_value_gradient() {
     let inside = solution.value([0.5, 0.5, 0.5]) - solution.iso_value();
     assert!(inside > 0.0, "centre of the sphere is inside: {inside}");
 }
+
+#[test]
+fn value_in_node_is_value_bit_for_bit_at_points_inside_the_node() {
+    let (_dir, store) = store_of(&sphere(3000, 0.3, 22), 5);
+    let solution = poisson::solve(&store, &PoissonParams::default()).expect("solves");
+    let mut rng = Rng(7);
+    for depth in 0..=store.depth() {
+        let level = store.level(depth);
+        for (i, node) in level.iter().enumerate().step_by(7) {
+            let [x, y, z] = node.key.coords();
+            let size = 0.5f64.powi(i32::from(depth));
+            let p = [
+                (f64::from(x) + rng.next()) * size,
+                (f64::from(y) + rng.next()) * size,
+                (f64::from(z) + rng.next()) * size,
+            ];
+            assert_eq!(
+                solution.value_in_node(depth, i as u32, p).to_bits(),
+                solution.value(p).to_bits(),
+                "node {i} of depth {depth} at {p:?}"
+            );
+        }
+    }
+}
