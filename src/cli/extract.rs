@@ -36,6 +36,10 @@ pub struct Args {
     /// Write each vertex's sampling density (samples per finest cell) as a `density` property.
     #[arg(long)]
     pub density: bool,
+    /// Write vertex colours (red, green, blue): the mean colour of the samples around each
+    /// vertex. The job's inputs must have had colours.
+    #[arg(long)]
+    pub colors: bool,
     /// Drop the triangles with a corner of density below T (caps over unsampled holes).
     /// Trimming needs the mesh's components, so with --trim the mesh is held in memory.
     #[arg(long, value_name = "T")]
@@ -60,6 +64,7 @@ pub struct Args {
 pub struct Extras {
     pub normals: bool,
     pub density: bool,
+    pub colors: bool,
     pub trim: Option<TrimOptions>,
 }
 
@@ -98,7 +103,14 @@ fn open_solved(job: &Path, chunk_depth: u8, extras: &Extras) -> anyhow::Result<S
         chunk_depth,
         normals: extras.normals,
         density: extras.density || extras.trim.is_some(),
+        colors: extras.colors,
     };
+    if extras.colors && store.colors().is_none() {
+        anyhow::bail!(
+            "{}: the job's points have no colours (none of its inputs had red/green/blue)",
+            job.display()
+        );
+    }
     let state = ExtractState::new(&options, store.depth(), fingerprint(&state_bytes));
     let dir = ExtractDir::prepare(job, state)?;
     Ok(Solved {
@@ -204,6 +216,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let extras = Extras {
         normals: args.normals,
         density: args.density,
+        colors: args.colors,
         trim: args.trim.map(|threshold| TrimOptions {
             threshold,
             min_island: args.min_island,

@@ -73,6 +73,9 @@ pub struct Args {
     /// options, version) here when done; useful without --job, whose temporary job is removed.
     #[arg(long, value_name = "FILE", help_heading = "Poisson")]
     pub stats: Option<PathBuf>,
+    /// Poisson: write vertex colours from the samples around each vertex (inputs with colours).
+    #[arg(long, help_heading = "Poisson")]
+    pub colors: bool,
     /// Poisson: write per-vertex normals from ∇χ.
     #[arg(long, help_heading = "Poisson")]
     pub vertex_normals: bool,
@@ -327,6 +330,7 @@ fn run_poisson(args: &Args) -> anyhow::Result<ExitCode> {
         3,
         super::extract::Extras {
             normals: args.vertex_normals,
+            colors: args.colors,
             ..Default::default()
         },
         &args.output,

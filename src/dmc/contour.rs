@@ -41,6 +41,7 @@ use super::dual_grid::{leaf_order_key, DualCell, Leaf};
 use super::ImplicitField;
 use crate::grid::cube_tables::{CENTRE, EDGE_CORNERS};
 use crate::grid::cubes::{cell_triangles, crossing, FaceRule};
+use crate::octree::build::NO_COLOR;
 use crate::octree::key::NodeKey;
 use crate::octree::store::OctreeStore;
 
@@ -93,6 +94,14 @@ fn value_on_edge<F: ImplicitField + ?Sized>(
     field.value(p)
 }
 
+/// The parent of a leaf (`None` for the root).
+fn parent(leaf: Leaf) -> Option<Leaf> {
+    (leaf.depth > 0).then(|| Leaf {
+        depth: leaf.depth - 1,
+        key: leaf.key.parent(),
+    })
+}
+
 /// Regula-falsi steps refining each crossing on the field (see `refined_crossing`).
 pub const REFINE_STEPS: usize = 2;
 
@@ -111,6 +120,9 @@ pub struct ChunkVertex {
     /// Sampling density: samples per finest-depth cell volume in the edge's two leaves
     /// (the mean of the cell's crossings for a private vertex).
     pub density: f64,
+    /// Mean colour of the samples in the edge's two leaves (their nearest ancestors' with
+    /// samples when both are empty); grey when the store has no colours or none are near.
+    pub color: [u8; 3],
 }
 
 /// The canonical identity and order of a face (see the module docs).
@@ -144,6 +156,8 @@ pub struct CellContourer<'f, F: ImplicitField + ?Sized> {
     sign: f64,
     iso: f64,
     normals: bool,
+    /// Give vertices the colours of nearby samples (when the store has colours).
+    colors: bool,
     values: HashMap<Leaf, f64>,
     /// Edge vertices made so far (a vertex is asked for by every triangle that uses it).
     edge_vertices: RefCell<HashMap<VertexId, ChunkVertex>>,
@@ -166,9 +180,16 @@ impl<'f, F: ImplicitField + ?Sized> CellContourer<'f, F> {
             sign: if inside_below { 1.0 } else { -1.0 },
             iso,
             normals,
+            colors: false,
             values: HashMap::new(),
             edge_vertices: RefCell::new(HashMap::new()),
         }
+    }
+
+    /// Also colours the vertices from nearby samples (see `ChunkVertex::color`).
+    pub fn with_colors(mut self, colors: bool) -> Self {
+        self.colors = colors;
+        self
     }
 
     /// The oriented value at a leaf (positive outside).
@@ -252,6 +273,7 @@ impl<'f, F: ImplicitField + ?Sized> CellContourer<'f, F> {
             position,
             normal: self.normal_at(position),
             density: 0.5 * (self.density(lower) + self.density(upper)),
+            color: self.edge_color(lower, upper),
         };
         self.edge_vertices.borrow_mut().insert(id, vertex);
         vertex
@@ -305,6 +327,7 @@ impl<'f, F: ImplicitField + ?Sized> CellContourer<'f, F> {
     ) -> Option<ChunkVertex> {
         let mut sum = DVec3::ZERO;
         let mut density = 0.0;
+        let mut color = [0.0f64; 3];
         let mut count = 0.0;
         for (e, [a, b]) in EDGE_CORNERS.iter().enumerate() {
             let (a, b) = (usize::from(*a), usize::from(*b));
@@ -313,6 +336,9 @@ impl<'f, F: ImplicitField + ?Sized> CellContourer<'f, F> {
                 let v = self.edge_vertex(la, lb, values[a], values[b], e / 4);
                 sum += v.position;
                 density += v.density;
+                for (c, v) in color.iter_mut().zip(v.color) {
+                    *c += f64::from(v);
+                }
                 count += 1.0;
             }
         }
@@ -324,6 +350,7 @@ impl<'f, F: ImplicitField + ?Sized> CellContourer<'f, F> {
                 position,
                 normal: self.normal_at(position),
                 density: density / count,
+                color: color.map(|c| (c / count).round() as u8),
             }
         })
     }
@@ -335,6 +362,39 @@ impl<'f, F: ImplicitField + ?Sized> CellContourer<'f, F> {
             .find(leaf.depth, leaf.key)
             .map_or(0, |i| self.store.level(leaf.depth)[i].point_count);
         count as f64 / 8f64.powi(i32::from(self.finest - leaf.depth))
+    }
+
+    /// The mean colour of the samples of `lower` and `upper`, else of their parents (and so on
+    /// up), else grey (`octree::build::NO_COLOR`); grey for every vertex when colours are off.
+    fn edge_color(&self, lower: Leaf, upper: Leaf) -> [u8; 3] {
+        let Some(colors) = self.store.colors().filter(|_| self.colors) else {
+            return NO_COLOR;
+        };
+        let mut sum = [0u64; 3];
+        let mut n = 0u64;
+        let (mut a, mut b) = (Some(lower), Some(upper));
+        while a.is_some() || b.is_some() {
+            let leaves = [a, b];
+            (a, b) = (a.and_then(parent), b.and_then(parent));
+            for leaf in leaves.into_iter().flatten() {
+                let Some(i) = self.store.find(leaf.depth, leaf.key) else {
+                    continue;
+                };
+                let record = &self.store.level(leaf.depth)[i];
+                let start = (record.point_start as usize).min(colors.len());
+                let end = (start + record.point_count as usize).min(colors.len());
+                for c in &colors[start..end] {
+                    for (s, &v) in sum.iter_mut().zip(c) {
+                        *s += u64::from(v);
+                    }
+                }
+                n += (end - start) as u64;
+            }
+            if n > 0 {
+                return sum.map(|s| ((s + n / 2) / n) as u8);
+            }
+        }
+        NO_COLOR
     }
 
     fn normal_at(&self, position: DVec3) -> DVec3 {

@@ -32,8 +32,9 @@ use super::{ExtractOptions, ImplicitField};
 use crate::error::{Error, Result};
 use crate::io::atomic::AtomicFile;
 
-/// Version of the files above, bumped whenever chunk contents change for the same options (2: crossings refined on the field).
-const STATE_VERSION: u32 = 2;
+/// Version of the files above, bumped whenever chunk contents change for the same options
+/// (2: crossings refined on the field; 3: vertex colours).
+const STATE_VERSION: u32 = 3;
 
 /// First bytes of a chunk file.
 const PART_MAGIC: [u8; 8] = *b"OSDMCPT1";

@@ -75,6 +75,9 @@ pub struct ExtractOptions {
     /// Give every vertex a `density` extra: samples per finest-cell volume in the leaves of
     /// its dual edge (see `trim`).
     pub density: bool,
+    /// Give every vertex the mean colour of the samples in its dual edge's leaves (the
+    /// store's `points.rgb`; grey where there are none).
+    pub colors: bool,
 }
 
 impl Default for ExtractOptions {
@@ -85,6 +88,7 @@ impl Default for ExtractOptions {
             chunk_depth: 3,
             normals: false,
             density: false,
+            colors: false,
         }
     }
 }

@@ -93,6 +93,8 @@ pub struct ChunkPart {
     pub normals: Vec<DVec3>,
     /// Density of each id (empty unless asked for).
     pub densities: Vec<f64>,
+    /// Vertex colours, when asked for.
+    pub colors: Vec<[u8; 3]>,
     /// The chunk's faces in canonical order, by vertex id.
     pub faces: Vec<[VertexId; 3]>,
     /// The key of each face.
@@ -135,6 +137,7 @@ impl ChunkPart {
             && self.positions.len() == n
             && self.normals.len() == if options.normals { n } else { 0 }
             && self.densities.len() == if options.density { n } else { 0 }
+            && self.colors.len() == if options.colors { n } else { 0 }
             && self.face_keys.len() == self.faces.len()
             && self.copies.iter().all(|&c| c >= 1)
     }
@@ -156,7 +159,8 @@ pub fn contour_part<F: ImplicitField + ?Sized>(
         options.iso,
         options.inside_below,
         options.normals,
-    );
+    )
+    .with_colors(options.colors);
     let mut out = CellTriangles::default();
     grid.for_each_halo_cell(layout.chunk_depth, chunk, |cell, _| {
         contourer.contour(cell, &mut out);
@@ -204,6 +208,9 @@ pub fn contour_part<F: ImplicitField + ?Sized>(
         if options.density {
             part.densities.push(vertex.density);
         }
+        if options.colors {
+            part.colors.push(vertex.color);
+        }
         next += copies;
     }
     for split in &fans {
@@ -232,6 +239,7 @@ pub fn output_schema(options: &ExtractOptions) -> PointSchema {
     if options.density {
         schema.extras.push((DENSITY.to_string(), ScalarType::F32));
     }
+    schema.has_colors = options.colors;
     schema
 }
 
@@ -416,6 +424,9 @@ fn expand_vertices(
             }
             if let (Some(column), Some(&d)) = (chunk.extras.first_mut(), part.densities.get(v)) {
                 column.push(d);
+            }
+            if let Some(&c) = part.colors.get(v) {
+                chunk.colors.push(c);
             }
         }
     }

@@ -155,3 +155,82 @@ fn a_failing_run_leaves_an_existing_output_alone() {
     assert!(message.contains("bad.xyz"), "{message}");
     assert_eq!(std::fs::read(&out).expect("read"), b"precious");
 }
+
+/// A sphere cloud with exact normals, red above the equator and blue below.
+fn two_colour_sphere(path: &Path) {
+    use octosurf::core::{PointChunk, PointSchema, ScalarType};
+    use octosurf::sample::{sample_points, SampleOptions};
+    let shape = Shape::standard("sphere", 1.0).expect("shape");
+    let options = SampleOptions {
+        count: 30_000,
+        seed: 3,
+        ..SampleOptions::default()
+    };
+    let mut cloud: PointChunk = sample_points(&shape, &options).expect("samples");
+    cloud.colors = cloud
+        .positions
+        .iter()
+        .map(|p| {
+            if p.z > 0.0 {
+                [220, 20, 20]
+            } else {
+                [20, 20, 220]
+            }
+        })
+        .collect();
+    let schema = PointSchema {
+        position_type: ScalarType::F32,
+        normal_type: Some(ScalarType::F32),
+        has_colors: true,
+        ..PointSchema::default()
+    };
+    let mut sink = octosurf::io::create_sink(path, &schema, &Default::default()).expect("sink");
+    sink.write_vertices(&cloud).expect("write");
+    sink.finish().expect("finish");
+}
+
+#[test]
+fn colours_of_the_samples_reach_the_vertices_near_them() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let input = dir.path().join("coloured.ply");
+    two_colour_sphere(&input);
+    let out = dir.path().join("coloured-mesh.ply");
+    succeed(
+        Command::new(env!("CARGO_BIN_EXE_octosurf"))
+            .args(["--quiet", "reconstruct"])
+            .arg(&input)
+            .arg("-o")
+            .arg(&out)
+            .args(["--depth", "6", "--colors"]),
+    );
+    let mesh = octosurf::io::read_mesh(&out).expect("read");
+    assert!(mesh.schema.has_colors, "the output has colours");
+    assert_eq!(mesh.vertices.colors.len(), mesh.vertices.positions.len());
+    let mut checked = 0;
+    for (p, c) in mesh.vertices.positions.iter().zip(&mesh.vertices.colors) {
+        if p.z > 0.2 {
+            assert!(c[0] > 150 && c[2] < 100, "red above: {c:?} at {p}");
+            checked += 1;
+        } else if p.z < -0.2 {
+            assert!(c[2] > 150 && c[0] < 100, "blue below: {c:?} at {p}");
+            checked += 1;
+        }
+    }
+    assert!(checked > 1000, "{checked}");
+    assert!(check(&mesh).watertight);
+}
+
+#[test]
+fn asking_for_colours_of_a_job_without_them_is_refused_clearly() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("x.ply");
+    let result = Command::new(env!("CARGO_BIN_EXE_octosurf"))
+        .args(["--quiet", "reconstruct", "--depth", "4", "--colors", "-o"])
+        .arg(&out)
+        .output()
+        .expect("runs");
+    assert!(!result.status.success());
+    let message = String::from_utf8_lossy(&result.stderr);
+    assert!(message.contains("no colours"), "{message}");
+    assert!(!out.exists());
+}
