@@ -62,13 +62,7 @@ impl Solution {
                     break;
                 }
             }
-            let x = &self.coefficients[usize::from(d)];
-            let values = self.elements.ring_values_only(d, cell.map(|c| c as u32), p);
-            for (&q, b) in ring.iter().zip(values) {
-                if q != NONE {
-                    value += x[q as usize] * b;
-                }
-            }
+            self.add_level_values(d, cell, &ring, p, &mut value);
         }
         value
     }
@@ -104,15 +98,21 @@ impl Solution {
                     break;
                 }
             }
-            let x = &self.coefficients[usize::from(d)];
-            let values = self.elements.ring_values_only(d, cell.map(|c| c as u32), p);
-            for (&q, b) in ring.iter().zip(values) {
-                if q != NONE {
-                    value += x[q as usize] * b;
-                }
-            }
+            self.add_level_values(d, cell, &ring, p, &mut value);
         }
         value
+    }
+
+    /// Adds level `d`'s contribution at `p` (in cell `cell`, neighbours `ring`) to `value`,
+    /// term by term in ring order (so every caller sums in the same order, to the same bits).
+    fn add_level_values(&self, d: u8, cell: [i64; 3], ring: &Ring27, p: [f64; 3], value: &mut f64) {
+        let x = &self.coefficients[usize::from(d)];
+        let values = self.elements.ring_values_only(d, cell.map(|c| c as u32), p);
+        for (&q, b) in ring.iter().zip(values) {
+            if q != NONE {
+                *value += x[q as usize] * b;
+            }
+        }
     }
 
     /// ∇χ at `p`.
