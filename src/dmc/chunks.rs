@@ -30,13 +30,7 @@ pub fn contour_chunk<F: ImplicitField + ?Sized>(
     options: &ExtractOptions,
     chunk: u64,
 ) -> CellTriangles {
-    let mut contourer = CellContourer::new(
-        field,
-        grid.store(),
-        options.iso,
-        options.inside_below,
-        options.normals,
-    );
+    let mut contourer = CellContourer::for_options(field, grid.store(), options);
     let mut out = CellTriangles::default();
     for cell in grid.chunk_cells(options.chunk_depth, chunk) {
         contourer.contour(&cell, &mut out);

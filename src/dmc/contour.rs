@@ -38,7 +38,7 @@ use glam::DVec3;
 use serde::{Deserialize, Serialize};
 
 use super::dual_grid::{leaf_order_key, DualCell, Leaf};
-use super::ImplicitField;
+use super::{ExtractOptions, ImplicitField};
 use crate::grid::cube_tables::{CENTRE, EDGE_CORNERS};
 use crate::grid::cubes::{cell_triangles, crossing, FaceRule};
 use crate::octree::build::NO_COLOR;
@@ -186,10 +186,17 @@ impl<'f, F: ImplicitField + ?Sized> CellContourer<'f, F> {
         }
     }
 
-    /// Also colours the vertices from nearby samples (see `ChunkVertex::color`).
-    pub fn with_colors(mut self, colors: bool) -> Self {
-        self.colors = colors;
-        self
+    /// A contourer for `options` (iso-value, side, normals, colours).
+    pub fn for_options(field: &'f F, store: &'f OctreeStore, options: &ExtractOptions) -> Self {
+        let mut contourer = CellContourer::new(
+            field,
+            store,
+            options.iso,
+            options.inside_below,
+            options.normals,
+        );
+        contourer.colors = options.colors;
+        contourer
     }
 
     /// The oriented value at a leaf (positive outside).

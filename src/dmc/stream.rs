@@ -153,14 +153,7 @@ pub fn contour_part<F: ImplicitField + ?Sized>(
     split: bool,
 ) -> ChunkPart {
     let layout = ChunkLayout::new(options.chunk_depth, grid.finest());
-    let mut contourer = CellContourer::new(
-        field,
-        grid.store(),
-        options.iso,
-        options.inside_below,
-        options.normals,
-    )
-    .with_colors(options.colors);
+    let mut contourer = CellContourer::for_options(field, grid.store(), options);
     let mut out = CellTriangles::default();
     grid.for_each_halo_cell(layout.chunk_depth, chunk, |cell, _| {
         contourer.contour(cell, &mut out);

@@ -48,28 +48,14 @@ impl Solution {
     /// χ at `p` (unit-cube coordinates); the same walk as [`Solution::value_gradient`]
     /// without the gradients.
     pub fn value(&self, p: [f64; 3]) -> f64 {
-        let mut value = 0.0;
-        let mut ring: Ring27 = [NONE; 27];
-        ring[ring_slot([0, 0, 0], 1)] = 0;
-        for d in 0..=self.tree.depth() {
-            let size = (1u64 << d) as f64;
-            let cell = p.map(|c| (c * size).floor().clamp(0.0, size - 1.0) as i64);
-            if d > 0 {
-                let parent_ring = ring;
-                self.tree
-                    .ring_from_parent(d, cell, &parent_ring, 1, &mut ring);
-                if ring.iter().all(|&q| q == NONE) {
-                    break;
-                }
-            }
-            self.add_level_values(d, cell, &ring, p, &mut value);
-        }
-        value
+        // Every point is inside the root.
+        self.value_in_node(0, 0, p)
     }
 
     /// χ at a point `p` inside node `node` of level `depth` (its index in the store's
-    /// level array): the same sum as [`Solution::value`], bit for bit, with the neighbour
-    /// rings of the node and its ancestors read from the hierarchy instead of rebuilt.
+    /// level array): the same sum as [`Solution::value_gradient`]'s value, bit for bit, with
+    /// the neighbour rings of the node and its ancestors read from the hierarchy instead of
+    /// rebuilt.
     /// Extraction evaluates every leaf centre this way.
     ///
     /// # Panics
