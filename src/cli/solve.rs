@@ -143,15 +143,6 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
 
 /// Sets the `"solve"` entry of `DIR/stats.json`, keeping other stages' entries.
 fn write_stats(job: &JobDir, stats: &SolveStats) -> anyhow::Result<()> {
-    let path = job.stats();
-    let mut all: serde_json::Map<String, serde_json::Value> = std::fs::read(&path)
-        .ok()
-        .and_then(|b| serde_json::from_slice(&b).ok())
-        .unwrap_or_default();
-    all.insert("solve".into(), serde_json::to_value(stats)?);
-    let text = serde_json::to_vec_pretty(&all)?;
-    let mut file = octosurf::io::atomic::AtomicFile::create(&path)?;
-    file.write_all(&text)?;
-    file.commit()?;
+    job.set_stats_entry("solve", serde_json::to_value(stats)?)?;
     Ok(())
 }

@@ -61,15 +61,6 @@ impl StageMeter {
 
 /// Replaces the `key` entry of `job/stats.json` by `value`, keeping the others (atomic).
 pub fn set_stats_entry(job: &Path, key: &str, value: serde_json::Value) -> anyhow::Result<()> {
-    let path = job.join("stats.json");
-    let mut all: serde_json::Map<String, serde_json::Value> = std::fs::read(&path)
-        .ok()
-        .and_then(|b| serde_json::from_slice(&b).ok())
-        .unwrap_or_default();
-    all.insert(key.to_string(), value);
-    let text = serde_json::to_vec_pretty(&all)?;
-    let mut file = octosurf::io::atomic::AtomicFile::create(&path)?;
-    file.write_all(&text)?;
-    file.commit()?;
+    octosurf::job::JobDir::new(job).set_stats_entry(key, value)?;
     Ok(())
 }

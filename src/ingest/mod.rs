@@ -434,15 +434,7 @@ fn report(ctx: &Context<'_>, nodes_per_level: Vec<u64>, peak: u64) -> IngestRepo
 
 /// Sets the `"ingest"` entry of `DIR/stats.json`, keeping other stages' entries.
 fn write_stats(job: &JobDir, report: &IngestReport) -> Result<()> {
-    let path = job.stats();
-    let mut stats: serde_json::Map<String, serde_json::Value> = std::fs::read(&path)
-        .ok()
-        .and_then(|b| serde_json::from_slice(&b).ok())
-        .unwrap_or_default();
     let value = serde_json::to_value(report)
-        .map_err(|e| Error::format(&path, format!("cannot encode stats: {e}")))?;
-    stats.insert("ingest".into(), value);
-    let text = serde_json::to_string_pretty(&stats)
-        .map_err(|e| Error::format(&path, format!("cannot encode stats: {e}")))?;
-    files::write_atomic(&path, text.as_bytes())
+        .map_err(|e| Error::format(job.stats(), format!("cannot encode stats: {e}")))?;
+    job.set_stats_entry("ingest", value)
 }

@@ -55,6 +55,25 @@ impl JobDir {
         self.root.join("stats.json")
     }
 
+    /// Replaces the `key` entry of `stats.json` (one JSON object, an entry per writer:
+    /// `ingest`, `solve`, `reconstruct`) by `value`, keeping the others; atomic.
+    ///
+    /// # Errors
+    /// `Error::Io` when the file cannot be written, `Error::Format` when it cannot be encoded.
+    pub fn set_stats_entry(&self, key: &str, value: serde_json::Value) -> Result<()> {
+        let path = self.stats();
+        let mut all: serde_json::Map<String, serde_json::Value> = std::fs::read(&path)
+            .ok()
+            .and_then(|b| serde_json::from_slice(&b).ok())
+            .unwrap_or_default();
+        all.insert(key.to_string(), value);
+        let text = serde_json::to_vec_pretty(&all)
+            .map_err(|e| Error::format(&path, format!("cannot encode stats: {e}")))?;
+        let mut file = crate::io::atomic::AtomicFile::create(&path)?;
+        file.write_all(&text)?;
+        file.commit()
+    }
+
     /// The scratch folder.
     pub fn work(&self) -> PathBuf {
         self.root.join("work")
