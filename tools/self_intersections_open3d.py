@@ -5,35 +5,26 @@ float converts exactly), so a near miss is not mistaken for a crossing.
 
     tools/self_intersections_open3d.py MESH.ply [MESH2.ply ...]
 
-Runs inside its own virtual environment ($OCTOSURF_OPEN3D_VENV, default under the system temp
-dir; made on first use, with
-open3d==0.20.0; its wheel needs Debian's libusb-1.0-0, installed with apt-get when missing).
+Runs inside the tools' shared virtual environment (`octobench`: numpy, and Open3D 0.20.0
+with Debian's libusb-1.0-0, installed on first use).
 Prints, per mesh: triangles, pairs Open3D reports, and how many of those truly intersect.
 Compare with `octosurf check MESH --self-intersections` (exact predicates over all pairs).
 """
 import os
-import subprocess
 import sys
-import tempfile
 
-VENV = os.environ.get("OCTOSURF_OPEN3D_VENV", os.path.join(tempfile.gettempdir(), "octosurf-open3d-venv"))
-
-
-def ensure_venv():
-    python = os.path.join(VENV, "bin", "python")
-    if not os.path.exists(python):
-        subprocess.run([sys.executable, "-m", "venv", VENV], check=True)
-        subprocess.run([python, "-m", "pip", "install", "-q", "open3d==0.20.0"], check=True)
-    if subprocess.run(["dpkg", "-s", "libusb-1.0-0"], capture_output=True).returncode != 0:
-        subprocess.run(["apt-get", "install", "-y", "-q", "libusb-1.0-0"], check=False)
-    return python
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import octobench as ob  # noqa: E402
 
 
 def exact_check(meshes):
     from fractions import Fraction as F
 
     import numpy as np
-    import open3d as o3d
+
+    o3d = ob.open3d_or_none()
+    if o3d is None:
+        sys.exit("Open3D is not available")
 
     def sub(a, b):
         return tuple(x - y for x, y in zip(a, b))
@@ -44,7 +35,8 @@ def exact_check(meshes):
     def orient(a, b, c, d):
         n = cross(sub(b, a), sub(c, a))
         e = sub(d, a)
-        return (n[0] * e[0] + n[1] * e[1] + n[2] * e[2] > 0) - (n[0] * e[0] + n[1] * e[1] + n[2] * e[2] < 0)
+        v = n[0] * e[0] + n[1] * e[1] + n[2] * e[2]
+        return (v > 0) - (v < 0)
 
     def seg_tri(p, q, t):
         if orient(*t, p) == orient(*t, q):
@@ -82,8 +74,5 @@ def exact_check(meshes):
 if __name__ == "__main__":
     if len(sys.argv) < 2:
         sys.exit(__doc__)
-    if os.environ.get("OCTOSURF_IN_VENV") != "1":
-        python = ensure_venv()
-        env = dict(os.environ, OCTOSURF_IN_VENV="1")
-        sys.exit(subprocess.run([python, __file__, *sys.argv[1:]], env=env).returncode)
+    ob.ensure_venv(["numpy"])
     exact_check(sys.argv[1:])
