@@ -192,7 +192,11 @@ mod tests {
         assert!(default_budget() >= 1 << 20);
         let sampler = PeakSampler::start(Duration::from_millis(1));
         let block = vec![1u8; 8 << 20];
-        std::thread::sleep(Duration::from_millis(20));
+        // Wait for a sample (up to 5 s: a loaded machine may not run the sampler at once).
+        let start = std::time::Instant::now();
+        while sampler.peak() < 8 << 20 && start.elapsed() < Duration::from_secs(5) {
+            std::thread::sleep(Duration::from_millis(5));
+        }
         let peak = sampler.finish();
         assert!(peak >= 8 << 20, "peak {peak} below a live 8 MiB block");
         drop(block);

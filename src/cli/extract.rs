@@ -17,7 +17,7 @@ use octosurf::dmc::{self, AssemblyReport, DualGrid, ExtractOptions};
 use octosurf::io::{create_sink, write_mesh, WriteOptions};
 use octosurf::memory;
 use octosurf::octree::store::OctreeStore;
-use octosurf::poisson::{load_solution, Solution, SolveDir};
+use octosurf::poisson::{load_solution_within, Solution, SolveDir};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -50,6 +50,10 @@ pub struct Args {
     /// Write ASCII where the format has both encodings.
     #[arg(long)]
     pub ascii: bool,
+    /// Memory budget, e.g. 512M or 4G (default: a quarter of RAM); the solution's big
+    /// per-node arrays go to scratch files in DIR/solve/scratch/ to stay within it.
+    #[arg(long, value_name = "SIZE")]
+    pub memory: Option<String>,
     /// Only contour the chunks whose index is K modulo N (saved in DIR/extract/), write no
     /// output: one task of a cluster array job; a last run without --task assembles.
     #[arg(long, value_name = "K", requires = "tasks", conflicts_with = "output")]
@@ -66,6 +70,8 @@ pub struct Extras {
     pub density: bool,
     pub colors: bool,
     pub trim: Option<TrimOptions>,
+    /// Memory budget in bytes (`None`: everything in anonymous memory).
+    pub memory: Option<u64>,
 }
 
 /// A solved job, ready to extract from.
@@ -95,7 +101,7 @@ fn open_solved(job: &Path, chunk_depth: u8, extras: &Extras) -> anyhow::Result<S
     }
     let state_bytes = std::fs::read(solve_dir.state_path())
         .with_context(|| format!("reading {}", solve_dir.state_path().display()))?;
-    let solution = load_solution(job)?;
+    let solution = load_solution_within(job, extras.memory)?;
     let store = OctreeStore::open(&job.join("octree"))?;
     let options = ExtractOptions {
         iso: solution.iso_value(),
@@ -220,6 +226,10 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         trim: args.trim.map(|threshold| TrimOptions {
             threshold,
             min_island: args.min_island,
+        }),
+        memory: Some(match &args.memory {
+            Some(text) => memory::parse_size(text)?,
+            None => memory::default_budget(),
         }),
     };
     if let (Some(task), Some(tasks)) = (args.task, args.tasks) {

@@ -331,6 +331,7 @@ fn run_poisson(args: &Args) -> anyhow::Result<ExitCode> {
         super::extract::Extras {
             normals: args.vertex_normals,
             colors: args.colors,
+            memory: Some(memory),
             ..Default::default()
         },
         &args.output,

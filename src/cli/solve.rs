@@ -54,6 +54,8 @@ struct SolveStats {
     params: PoissonParams,
     levels: Vec<LevelReport>,
     levels_resumed: usize,
+    /// Wall seconds of the phases outside the levels (set-up, iso-value).
+    phase_seconds: Vec<(String, f64)>,
     iso_value: f64,
     wall_seconds: f64,
     cpu_seconds: f64,
@@ -116,6 +118,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         params,
         levels,
         levels_resumed: resumed,
+        phase_seconds: solution.phase_seconds().to_vec(),
         iso_value: solution.iso_value(),
         wall_seconds: start.elapsed().as_secs_f64(),
         cpu_seconds: memory::cpu_seconds() - cpu_start,
@@ -124,15 +127,22 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     write_stats(&job, &stats)?;
     for l in &stats.levels {
         eprintln!(
-            "level {:2}: {:>9} nodes  {:>12} {:>4}  residual {:.3e} -> {:.3e}  {:.2}s",
+            "level {:2}: {:>9} nodes  {:>12} {:>4}  residual {:.3e} -> {:.3e}  {:.2}s \
+             (correct {:.2}s, assemble {:.2}s, relax {:.2}s)",
             l.depth,
             l.nodes,
             l.method,
             l.iterations,
             l.residual_before,
             l.residual_after,
-            l.seconds
+            l.seconds,
+            l.seconds_correct,
+            l.seconds_assemble,
+            l.seconds_relax
         );
+    }
+    for (phase, seconds) in &stats.phase_seconds {
+        eprintln!("{phase}: {seconds:.2}s");
     }
     eprintln!(
         "solved in {:.2}s ({} levels resumed), iso-value {:.6}",

@@ -18,14 +18,17 @@
 use crate::error::{Error, Result};
 use crate::octree::NodeRecord;
 use crate::poisson::elements::Elements;
+use crate::poisson::scratch::{MappedVec, Scratch};
 use crate::poisson::tree::{Hierarchy, NONE};
 use crate::poisson::TreeInput;
 
 /// The splatted field and what the screening term needs.
-#[derive(Clone, Debug)]
+#[derive(Debug)]
 pub(crate) struct Splat {
     /// Per level, per node: the coefficient of `V` (zero where nothing was splatted).
-    pub field: Vec<Vec<[f64; 3]>>,
+    pub field: Vec<MappedVec<[f64; 3]>>,
+    /// Per level: true when some node of the level has a nonzero coefficient.
+    pub level_used: Vec<bool>,
     /// Estimated surface area (sum of all samples' areas).
     pub area: f64,
     /// Number of samples splatted at each depth.
@@ -33,18 +36,21 @@ pub(crate) struct Splat {
 }
 
 /// One screening sample: a node's centroid and the weight of the samples inside.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, bytemuck::Pod, bytemuck::Zeroable)]
+#[repr(C)]
 pub(crate) struct ScreenSample {
-    pub node: u32,
     pub position: [f64; 3],
     pub weight: f64,
+    pub node: u32,
+    /// Keeps the record free of implicit padding (always zero).
+    pub pad: u32,
 }
 
 /// Per level the screening samples (sorted by node), and per node its sample's index.
-#[derive(Clone, Debug)]
+#[derive(Debug)]
 pub(crate) struct ScreenSamples {
-    pub samples: Vec<Vec<ScreenSample>>,
-    pub index_of: Vec<Vec<u32>>,
+    pub samples: Vec<MappedVec<ScreenSample>>,
+    pub index_of: Vec<MappedVec<u32>>,
     pub total_weight: f64,
 }
 
@@ -82,9 +88,12 @@ pub(crate) fn splat_normals(
     elements: &Elements,
     input: &TreeInput<'_>,
     samples_per_node: f64,
+    scratch: &Scratch,
 ) -> Result<Splat> {
     let depth = tree.depth();
-    let mut field: Vec<Vec<[f64; 3]>> = (0..=depth).map(|d| vec![[0.0; 3]; tree.len(d)]).collect();
+    let mut field = (0..=depth)
+        .map(|d| scratch.zeroed(tree.len(d), "field"))
+        .collect::<Result<Vec<MappedVec<[f64; 3]>>>>()?;
     let mut histogram = vec![0u64; usize::from(depth) + 1];
     let mut area = 0.0;
     let finest = level_records(input, depth);
@@ -121,8 +130,10 @@ pub(crate) fn splat_normals(
             histogram[usize::from(e)] += 1;
         }
     }
+    let level_used = histogram.iter().map(|&h| h > 0).collect();
     Ok(Splat {
         field,
+        level_used,
         area,
         depth_histogram: histogram,
     })
@@ -147,13 +158,19 @@ fn splat_depth(
 }
 
 /// The screening samples of every level: occupied nodes' centroids and weights.
-pub(crate) fn screen_samples(tree: &Hierarchy, input: &TreeInput<'_>) -> ScreenSamples {
+pub(crate) fn screen_samples(
+    tree: &Hierarchy,
+    input: &TreeInput<'_>,
+    scratch: &Scratch,
+) -> Result<ScreenSamples> {
     let mut samples = Vec::new();
     let mut index_of = Vec::new();
     for d in 0..=tree.depth() {
         let records = level_records(input, d);
-        let mut level = Vec::new();
-        let mut index = vec![NONE; records.len()];
+        let occupied = records.iter().filter(|r| r.point_count > 0).count();
+        let mut level: MappedVec<ScreenSample> =
+            scratch.collect(occupied, std::iter::empty(), "samples")?;
+        let mut index = scratch.filled(records.len(), NONE, "sample-index")?;
         for (i, r) in records.iter().enumerate() {
             if r.point_count == 0 || r.weight_sum.is_nan() || r.weight_sum <= 0.0 {
                 continue;
@@ -165,9 +182,10 @@ pub(crate) fn screen_samples(tree: &Hierarchy, input: &TreeInput<'_>) -> ScreenS
             }
             index[i] = level.len() as u32;
             level.push(ScreenSample {
-                node: i as u32,
                 position,
                 weight: r.weight_sum,
+                node: i as u32,
+                pad: 0,
             });
         }
         samples.push(level);
@@ -176,9 +194,9 @@ pub(crate) fn screen_samples(tree: &Hierarchy, input: &TreeInput<'_>) -> ScreenS
     let total_weight = samples
         .last()
         .map_or(0.0, |l| l.iter().map(|s| s.weight).sum());
-    ScreenSamples {
+    Ok(ScreenSamples {
         samples,
         index_of,
         total_weight,
-    }
+    })
 }

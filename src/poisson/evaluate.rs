@@ -10,10 +10,11 @@
 use serde::{Deserialize, Serialize};
 
 use crate::poisson::elements::Elements;
+use crate::poisson::scratch::MappedVec;
 use crate::poisson::tree::{ring_slot, Hierarchy, Ring27, NONE};
 
 /// Per-level outcome of the solve.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct LevelReport {
     /// Depth of the level.
     pub depth: u8,
@@ -32,16 +33,26 @@ pub struct LevelReport {
     pub residual_after: f64,
     /// Wall time for the level (constraint correction, assembly, relaxation), seconds.
     pub seconds: f64,
+    /// Of which: correcting the constraints for the coarser levels, assembling the rows
+    /// (zero when the level is relaxed matrix-free), relaxing, seconds.
+    #[serde(default)]
+    pub seconds_correct: f64,
+    #[serde(default)]
+    pub seconds_assemble: f64,
+    #[serde(default)]
+    pub seconds_relax: f64,
 }
 
 /// χ over the octree: coefficients of every level and the iso-value.
-#[derive(Clone, Debug)]
+#[derive(Debug)]
 pub struct Solution {
     pub(crate) tree: Hierarchy,
     pub(crate) elements: Elements,
-    pub(crate) coefficients: Vec<Vec<f64>>,
+    pub(crate) coefficients: Vec<MappedVec<f64>>,
     pub(crate) iso: f64,
     pub(crate) reports: Vec<LevelReport>,
+    /// Wall seconds of the solve's set-up phases and of the iso-value (empty when loaded).
+    pub(crate) phases: Vec<(String, f64)>,
 }
 
 impl Solution {
@@ -192,7 +203,13 @@ impl Solution {
     pub fn coefficients(&self, depth: u8) -> &[f64] {
         self.coefficients
             .get(usize::from(depth))
-            .map_or(&[], Vec::as_slice)
+            .map_or(&[], |c| &c[..])
+    }
+
+    /// Wall seconds of the solve's phases outside the levels (hierarchy, splatting,
+    /// constraints, iso-value), in order; empty for a solution loaded from a job.
+    pub fn phase_seconds(&self) -> &[(String, f64)] {
+        &self.phases
     }
 
     /// Per-level reports, coarse to fine.

@@ -36,6 +36,8 @@ pub mod elements;
 mod evaluate;
 mod multigrid;
 pub mod params;
+mod relax;
+pub mod scratch;
 pub mod storage;
 mod system;
 mod tree;
@@ -45,7 +47,8 @@ use std::time::Instant;
 pub use bspline::{Boundary, Degree};
 pub use evaluate::{LevelReport, Solution};
 pub use params::PoissonParams;
-pub use storage::{load_solution, solve_job, SolveDir, SolveState};
+pub use scratch::Scratch;
+pub use storage::{load_solution, load_solution_within, solve_job, SolveDir, SolveState};
 pub use tree::Hierarchy;
 
 use crate::error::{Error, Result};
@@ -53,6 +56,7 @@ use crate::octree::{NodeRecord, OctreeStore};
 use crate::poisson::bspline::Basis1d;
 use crate::poisson::density::{ScreenSamples, Splat};
 use crate::poisson::elements::Elements;
+use crate::poisson::scratch::MappedVec;
 
 /// The solver's input: the node arrays of every level (index = depth, sorted by key) and the
 /// point columns they index, as the octree store holds them.
@@ -102,11 +106,12 @@ pub struct PoissonSolver {
     elements: Elements,
     splat: Splat,
     screen: ScreenSamples,
-    constraints: Vec<Vec<f64>>,
-    solution: Vec<Vec<f64>>,
+    constraints: Vec<MappedVec<f64>>,
+    solution: Vec<MappedVec<f64>>,
     solved: u8,
     reports: Vec<LevelReport>,
-    scratch: Option<(std::path::PathBuf, u64)>,
+    scratch: Scratch,
+    setup_seconds: Vec<(&'static str, f64)>,
 }
 
 impl PoissonSolver {
@@ -115,17 +120,39 @@ impl PoissonSolver {
     /// # Errors
     /// As [`solve`].
     pub fn new(input: &TreeInput<'_>, params: &PoissonParams) -> Result<PoissonSolver> {
+        PoissonSolver::new_in(input, params, Scratch::in_memory())
+    }
+
+    /// As [`PoissonSolver::new`], with the per-node arrays (topology, field, constraints,
+    /// coefficients, per-level work arrays) placed by `scratch`.
+    ///
+    /// # Errors
+    /// As [`solve`], and `Error::Io` from the scratch files.
+    pub fn new_in(
+        input: &TreeInput<'_>,
+        params: &PoissonParams,
+        scratch: Scratch,
+    ) -> Result<PoissonSolver> {
         params.validate()?;
-        let tree = Hierarchy::build(&input.levels)?;
+        let mut clock = PhaseClock::default();
+        let tree = Hierarchy::build_in(&input.levels, &scratch)?;
+        clock.lap("hierarchy");
         let basis = Basis1d {
             degree: params.degree,
             boundary: params.boundary,
         };
         let elements = Elements::new(basis, tree.depth());
-        let splat = density::splat_normals(&tree, &elements, input, params.samples_per_node)?;
-        let screen = density::screen_samples(&tree, input);
-        let constraints = system::divergence(&tree, &elements, &splat);
-        let solution = (0..=tree.depth()).map(|d| vec![0.0; tree.len(d)]).collect();
+        clock.lap("elements");
+        let splat =
+            density::splat_normals(&tree, &elements, input, params.samples_per_node, &scratch)?;
+        clock.lap("splat");
+        let screen = density::screen_samples(&tree, input, &scratch)?;
+        clock.lap("screening samples");
+        let constraints = system::divergence(&tree, &elements, &splat, &scratch)?;
+        clock.lap("divergence");
+        let solution = (0..=tree.depth())
+            .map(|d| scratch.zeroed(tree.len(d), "coefficients"))
+            .collect::<Result<Vec<_>>>()?;
         Ok(PoissonSolver {
             params: params.clone(),
             tree,
@@ -136,8 +163,14 @@ impl PoissonSolver {
             solution,
             solved: 0,
             reports: Vec::new(),
-            scratch: None,
+            scratch,
+            setup_seconds: clock.laps,
         })
+    }
+
+    /// Wall seconds of each set-up phase (hierarchy, splatting, constraints...), in order.
+    pub fn setup_seconds(&self) -> &[(&'static str, f64)] {
+        &self.setup_seconds
     }
 
     /// The hierarchy.
@@ -157,7 +190,7 @@ impl PoissonSolver {
 
     /// The coefficients of a solved level.
     pub fn level_solution(&self, depth: u8) -> Option<&[f64]> {
-        (depth < self.solved).then(|| self.solution[usize::from(depth)].as_slice())
+        (depth < self.solved).then(|| &self.solution[usize::from(depth)][..])
     }
 
     /// Installs the coefficients of the next level, solved earlier (resuming).
@@ -168,6 +201,17 @@ impl PoissonSolver {
     pub fn restore_next_level(
         &mut self,
         coefficients: Vec<f64>,
+        report: LevelReport,
+    ) -> Result<()> {
+        let mut mapped = self.scratch.zeroed(coefficients.len(), "coefficients")?;
+        mapped.copy_from_slice(&coefficients);
+        self.restore_next_level_mapped(mapped, report)
+    }
+
+    /// As [`PoissonSolver::restore_next_level`], with the coefficients already placed.
+    pub(crate) fn restore_next_level_mapped(
+        &mut self,
+        coefficients: MappedVec<f64>,
         report: LevelReport,
     ) -> Result<()> {
         let Some(d) = self.next_level() else {
@@ -188,11 +232,9 @@ impl PoissonSolver {
         Ok(())
     }
 
-    /// Keeps the matrix rows of every level whose rows would take more than `threshold` bytes
-    /// in scratch files under `dir` (memory-mapped, removed after the level) instead of
-    /// anonymous memory.
-    pub fn set_row_scratch(&mut self, dir: &std::path::Path, threshold: u64) {
-        self.scratch = Some((dir.to_path_buf(), threshold));
+    /// Where the per-node arrays are placed.
+    pub(crate) fn scratch(&self) -> &Scratch {
+        &self.scratch
     }
 
     /// An upper bound on the bytes of level `depth`'s rows.
@@ -233,9 +275,12 @@ impl PoissonSolver {
             .next_level()
             .expect("solve_next_level called with every level solved");
         let start = Instant::now();
+        let mut clock = PhaseClock::default();
         let alpha = self.alpha(d);
-        let mut rhs = self.constraints[usize::from(d)].clone();
-        let rings = system::sample_rings(&self.tree, &self.elements, &self.screen, d);
+        let mut rhs = self.scratch.zeroed(self.tree.len(d), "rhs")?;
+        rhs.copy_from_slice(&self.constraints[usize::from(d)]);
+        let rings =
+            system::sample_rings(&self.tree, &self.elements, &self.screen, d, &self.scratch)?;
         system::correct_for_coarser(
             &self.tree,
             &self.elements,
@@ -246,26 +291,24 @@ impl PoissonSolver {
             &self.solution,
             &mut rhs,
         );
-        let scratch = self
-            .scratch
-            .as_ref()
-            .filter(|(_, threshold)| self.row_bytes_bound(d) > *threshold)
-            .map(|(dir, _)| dir.as_path());
-        let rows = system::assemble(
-            &self.tree,
-            &self.elements,
-            &self.screen,
-            &rings,
-            alpha,
-            d,
-            system::RowLayout {
-                scratch,
-                precision: self.precision(d),
-            },
-        )?;
-        let mut x = vec![0.0; rows.len()];
+        clock.lap("correct");
         let before = multigrid::dot(&rhs, &rhs).sqrt();
-        let (method, iterations) = if d <= self.params.full_depth {
+        let mut x: MappedVec<f64> = self.scratch.zeroed(self.tree.len(d), "coefficients")?;
+        let (method, iterations, nonzeros, on_disk, after) = if d <= self.params.full_depth {
+            let scratch = self.scratch.dir_for(self.row_bytes_bound(d));
+            let rows = system::assemble(
+                &self.tree,
+                &self.elements,
+                &self.screen,
+                &rings,
+                alpha,
+                d,
+                system::RowLayout {
+                    scratch,
+                    precision: self.precision(d),
+                },
+            )?;
+            clock.lap("assemble");
             let it = multigrid::conjugate_gradients(
                 &rows,
                 &rhs,
@@ -273,25 +316,39 @@ impl PoissonSolver {
                 self.params.cg_tolerance,
                 self.params.cg_max_iters,
             );
-            ("cg", it)
+            let after = multigrid::residual_norm(&rows, &x, &rhs);
+            ("cg", it, rows.nonzeros() as u64, scratch.is_some(), after)
         } else {
-            let blocks = multigrid::Blocks::new(&self.tree.level(d).coords, d, &rows);
-            multigrid::gauss_seidel(&rows, &rhs, &mut x, &blocks, self.params.iters);
-            ("gauss-seidel", self.params.iters)
+            let operator = relax::LevelOperator::new(
+                &self.tree,
+                &self.elements,
+                d,
+                alpha,
+                &self.screen.samples[usize::from(d)],
+                &self.screen.index_of[usize::from(d)],
+                &rings,
+            );
+            let chi = operator.gauss_seidel(&rhs, &mut x, self.params.iters, &self.scratch)?;
+            let after = operator.residual_norm(&rhs, &x, &chi);
+            ("gauss-seidel", self.params.iters, 0, false, after)
         };
-        let after = multigrid::residual_norm(&rows, &x, &rhs);
+        clock.lap("relax");
+        let nodes = x.len() as u64;
         self.solution[usize::from(d)] = x;
         self.solved += 1;
         let report = LevelReport {
             depth: d,
-            nodes: rows.len() as u64,
-            nonzeros: rows.nonzeros() as u64,
-            rows_on_disk: scratch.is_some(),
+            nodes,
+            nonzeros,
+            rows_on_disk: on_disk,
             method: method.to_string(),
             iterations,
             residual_before: before,
             residual_after: after,
             seconds: start.elapsed().as_secs_f64(),
+            seconds_correct: clock.seconds("correct"),
+            seconds_assemble: clock.seconds("assemble"),
+            seconds_relax: clock.seconds("relax"),
         };
         self.reports.push(report.clone());
         Ok(report)
@@ -300,15 +357,57 @@ impl PoissonSolver {
     /// The solution so far (levels not yet solved contribute nothing), with its iso-value
     /// computed at the samples of `input`.
     pub fn finish(self, input: &TreeInput<'_>) -> Solution {
+        let start = Instant::now();
+        let mut phases: Vec<(String, f64)> = self
+            .setup_seconds
+            .iter()
+            .map(|(n, s)| (n.to_string(), *s))
+            .collect();
         let mut solution = Solution {
             tree: self.tree,
             elements: self.elements,
             coefficients: self.solution,
             iso: 0.0,
             reports: self.reports,
+            phases: Vec::new(),
         };
         solution.iso = iso_value(&solution, input);
+        phases.push(("iso-value".to_string(), start.elapsed().as_secs_f64()));
+        solution.phases = phases;
         solution
+    }
+}
+
+/// Wall time of consecutive phases.
+struct PhaseClock {
+    last: Instant,
+    laps: Vec<(&'static str, f64)>,
+}
+
+impl Default for PhaseClock {
+    fn default() -> PhaseClock {
+        PhaseClock {
+            last: Instant::now(),
+            laps: Vec::new(),
+        }
+    }
+}
+
+impl PhaseClock {
+    /// Ends phase `name` now.
+    fn lap(&mut self, name: &'static str) {
+        let now = Instant::now();
+        self.laps.push((name, (now - self.last).as_secs_f64()));
+        self.last = now;
+    }
+
+    /// Seconds spent in phase `name`.
+    fn seconds(&self, name: &str) -> f64 {
+        self.laps
+            .iter()
+            .filter(|(n, _)| *n == name)
+            .map(|(_, s)| s)
+            .sum()
     }
 }
 

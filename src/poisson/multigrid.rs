@@ -1,16 +1,13 @@
-//! The level solvers of the cascadic multigrid: conjugate gradients to a tight tolerance on
-//! the coarse levels, block Gauss–Seidel sweeps on the finer ones, and the residual norms
-//! the report needs.
+//! The level solvers of the cascadic multigrid over stored rows: conjugate gradients to a
+//! tight tolerance on the coarse levels, and the residual norms the report needs.
 //!
-//! Gauss–Seidel walks a level in blocks: the nodes under one ancestor 3 levels up (8×8×8
-//! cells), which are a contiguous run of the Z-ordered node array, so a block's rows and
-//! unknowns are read in order from memory. Blocks get 8 colours by the parity of that
-//! ancestor's cell; two blocks of one colour are a whole block (8 cells) apart on some axis,
-//! farther than any row reaches (2 cells), so the blocks of a colour are relaxed in parallel,
-//! each sequentially in node order, and the result is exactly that of the sequential sweep
-//! in (colour, block, node) order, whatever the thread count. This is the "equivalent
-//! ordering" the issue allows instead of per-node colours; it reads every row once per
-//! sweep instead of once per colour pass over a scattered class.
+//! The fine levels are relaxed matrix-free (`relax`); the row-based block Gauss–Seidel
+//! here is kept for tests, as the oracle the matrix-free sweeps are checked against. It walks
+//! a level in blocks: the nodes under one ancestor 3 levels up (8×8×8 cells), a contiguous
+//! run of the Z-ordered node array, in 8 colours by the parity of that ancestor's cell; two
+//! blocks of one colour are a whole block apart, farther than any row reaches (2 cells), so
+//! the blocks of a colour are relaxed in parallel and the result is that of the sequential
+//! sweep in (colour, block, node) order, whatever the thread count.
 //! Dot products are summed in fixed-size chunks in a fixed order for the same reason.
 //!
 //! # References
@@ -18,6 +15,7 @@
 //!   Numer. Math. 1996.
 //! - Kazhdan, Hoppe 2013, §5 (cascadic solve, conjugate gradients at the coarse levels).
 
+#[cfg(test)]
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use rayon::prelude::*;
@@ -89,10 +87,12 @@ pub(crate) fn conjugate_gradients(
     iters
 }
 
+#[cfg(test)]
 /// Level of a block below its nodes' level: blocks are the subtrees of the ancestors
 /// `BLOCK_SPAN` levels up, `2^BLOCK_SPAN` cells on a side.
 const BLOCK_SPAN: u8 = 3;
 
+#[cfg(test)]
 /// The Gauss–Seidel walk of one level: blocks of nodes (each a contiguous range of the
 /// level's Z-ordered nodes, all under one ancestor cell) in 8 colours by the parity of that
 /// cell's coordinates. Blocks of one colour are at least a block side apart, more than the
@@ -101,6 +101,7 @@ pub(crate) struct Blocks {
     colours: Vec<Vec<(usize, usize)>>,
 }
 
+#[cfg(test)]
 impl Blocks {
     /// The blocks of a level with cell coordinates `coords` (sorted in Z-order) at `depth`,
     /// checked against `rows`: if some row couples two blocks of one colour (it cannot for
@@ -138,6 +139,7 @@ impl Blocks {
     }
 }
 
+#[cfg(test)]
 /// `sweeps` block Gauss–Seidel sweeps on `A x = b` (see [`Blocks`]); the result does not
 /// depend on the thread count.
 pub(crate) fn gauss_seidel(rows: &Rows, b: &[f64], x: &mut [f64], blocks: &Blocks, sweeps: u32) {

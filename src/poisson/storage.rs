@@ -20,6 +20,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{Error, Result};
 use crate::io::atomic::AtomicFile;
 use crate::octree::OctreeStore;
+use crate::poisson::scratch::{MappedVec, Scratch};
 use crate::poisson::{LevelReport, PoissonParams, PoissonSolver, Solution, TreeInput};
 
 /// Version of the files above.
@@ -95,8 +96,10 @@ impl SolveDir {
     /// `Error::Io` when the file cannot be written.
     pub fn save_level(&self, depth: u8, coefficients: &[f64]) -> Result<()> {
         let mut file = AtomicFile::create(&self.level_path(depth))?;
-        let bytes: Vec<u8> = coefficients.iter().flat_map(|c| c.to_le_bytes()).collect();
-        file.write_all(&bytes)?;
+        for chunk in coefficients.chunks(1 << 16) {
+            let bytes: Vec<u8> = chunk.iter().flat_map(|c| c.to_le_bytes()).collect();
+            file.write_all(&bytes)?;
+        }
         file.commit()
     }
 
@@ -105,21 +108,41 @@ impl SolveDir {
     /// # Errors
     /// `Error::Io` when the file cannot be read, `Error::Format` when its length is wrong.
     pub fn load_level(&self, depth: u8, count: usize) -> Result<Vec<f64>> {
+        Ok(self
+            .load_level_in(depth, count, &Scratch::in_memory())?
+            .to_vec())
+    }
+
+    /// As [`SolveDir::load_level`], into an array placed by `scratch`, read in pieces.
+    ///
+    /// # Errors
+    /// As [`SolveDir::load_level`].
+    pub(crate) fn load_level_in(
+        &self,
+        depth: u8,
+        count: usize,
+        scratch: &Scratch,
+    ) -> Result<MappedVec<f64>> {
+        use std::io::Read;
         let path = self.level_path(depth);
-        let bytes = std::fs::read(&path).map_err(|e| Error::io(&path, e))?;
-        if bytes.len() != count * 8 {
+        let mut file = std::fs::File::open(&path).map_err(|e| Error::io(&path, e))?;
+        let len = file.metadata().map_err(|e| Error::io(&path, e))?.len();
+        if len != count as u64 * 8 {
             return Err(Error::format(
                 &path,
-                format!(
-                    "holds {} bytes, level {depth} needs {count} coefficients",
-                    bytes.len()
-                ),
+                format!("holds {len} bytes, level {depth} needs {count} coefficients"),
             ));
         }
-        Ok(bytes
-            .chunks_exact(8)
-            .map(|c| f64::from_le_bytes(c.try_into().expect("chunks of 8 bytes")))
-            .collect())
+        let mut out: MappedVec<f64> = scratch.zeroed(count, "coefficients")?;
+        let mut buf = vec![0u8; 8 << 16];
+        for piece in out.chunks_mut(1 << 16) {
+            let bytes = &mut buf[..piece.len() * 8];
+            file.read_exact(bytes).map_err(|e| Error::io(&path, e))?;
+            for (c, b) in piece.iter_mut().zip(bytes.chunks_exact(8)) {
+                *c = f64::from_le_bytes([b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7]]);
+            }
+        }
+        Ok(out)
     }
 }
 
@@ -141,11 +164,8 @@ pub fn solve_job(
     let dir = SolveDir::in_job(job);
     std::fs::create_dir_all(dir.root()).map_err(|e| Error::io(dir.root(), e))?;
     let input = TreeInput::from_store(&store);
-    let mut solver = PoissonSolver::new(&input, params)?;
-    if let Some(budget) = memory {
-        // Rows beyond half the budget go to scratch files beside the results.
-        solver.set_row_scratch(dir.root(), budget / 2);
-    }
+    let scratch = scratch_for(&dir, memory)?;
+    let mut solver = PoissonSolver::new_in(&input, params, scratch)?;
     let mut state = SolveState {
         version: STATE_VERSION,
         params: params.clone(),
@@ -165,8 +185,9 @@ pub fn solve_job(
                 .take(usize::from(saved.levels_done))
                 .enumerate()
             {
-                let coefficients = dir.load_level(d as u8, solver.tree().len(d as u8))?;
-                solver.restore_next_level(coefficients, report.clone())?;
+                let coefficients =
+                    dir.load_level_in(d as u8, solver.tree().len(d as u8), solver.scratch())?;
+                solver.restore_next_level_mapped(coefficients, report.clone())?;
                 on_level(report, true);
                 state.reports.push(report.clone());
                 state.levels_done += 1;
@@ -201,6 +222,15 @@ pub fn solve_job(
 /// `Error::Job` when the solve is missing, unfinished or made on another store;
 /// `Error::Io`/`Error::Format` from the files.
 pub fn load_solution(job: &Path) -> Result<Solution> {
+    load_solution_within(job, None)
+}
+
+/// As [`load_solution`], with the per-node arrays of a big tree in scratch files under
+/// `DIR/solve/scratch/` so that the anonymous memory stays within a `memory` budget.
+///
+/// # Errors
+/// As [`load_solution`].
+pub fn load_solution_within(job: &Path, memory: Option<u64>) -> Result<Solution> {
     let store = OctreeStore::open(&job.join("octree"))?;
     let dir = SolveDir::in_job(job);
     let unfinished = |why: &str| Error::Job {
@@ -223,14 +253,15 @@ pub fn load_solution(job: &Path) -> Result<Solution> {
         return Err(unfinished("the solve is not finished"));
     }
     let input = TreeInput::from_store(&store);
-    let tree = super::Hierarchy::build(&input.levels)?;
+    let scratch = scratch_for(&dir, memory)?;
+    let tree = super::Hierarchy::build_in(&input.levels, &scratch)?;
     let basis = super::bspline::Basis1d {
         degree: state.params.degree,
         boundary: state.params.boundary,
     };
     let elements = super::elements::Elements::new(basis, tree.depth());
     let coefficients = (0..=tree.depth())
-        .map(|d| dir.load_level(d, tree.len(d)))
+        .map(|d| dir.load_level_in(d, tree.len(d), &scratch))
         .collect::<Result<Vec<_>>>()?;
     let mut solution = Solution {
         tree,
@@ -238,6 +269,7 @@ pub fn load_solution(job: &Path) -> Result<Solution> {
         coefficients,
         iso: 0.0,
         reports: state.reports,
+        phases: Vec::new(),
     };
     // A solve saved before the iso-value was recorded: compute it (same function, same bits).
     solution.iso = match state.iso_bits {
@@ -247,6 +279,19 @@ pub fn load_solution(job: &Path) -> Result<Solution> {
     Ok(solution)
 }
 
+/// Arrays of at least this share of the budget go to scratch files (so that the many
+/// per-node arrays together stay well inside it).
+const SCRATCH_SHARE: u64 = 64;
+
+/// The placement of a solve's per-node arrays under a `memory` budget: files in
+/// `DIR/solve/scratch/` for every array of at least 1/64 of the budget.
+fn scratch_for(dir: &SolveDir, memory: Option<u64>) -> Result<Scratch> {
+    match memory {
+        None => Ok(Scratch::in_memory()),
+        Some(budget) => Scratch::files(&dir.root().join("scratch"), budget / SCRATCH_SHARE),
+    }
+}
+
 /// True when `saved` was made with the same parameters on the same store.
 fn resumable(saved: &SolveState, now: &SolveState) -> bool {
     saved.version == now.version
@@ -254,76 +299,4 @@ fn resumable(saved: &SolveState, now: &SolveState) -> bool {
         && saved.point_count == now.point_count
         && saved.level_counts == now.level_counts
         && saved.reports.len() >= usize::from(saved.levels_done)
-}
-
-/// A growable array of plain records in a memory map of fixed capacity: anonymous memory,
-/// or a (sparse) scratch file that is removed when the array is dropped. File-backed pages
-/// are written back and evicted by the kernel, so a level's rows need not fit in RAM.
-pub(crate) struct MappedVec<T: bytemuck::Pod> {
-    map: memmap2::MmapMut,
-    len: usize,
-    capacity: usize,
-    file: Option<PathBuf>,
-    _records: std::marker::PhantomData<T>,
-}
-
-impl<T: bytemuck::Pod> MappedVec<T> {
-    /// Room for `capacity` records, in `file` when given, else in anonymous memory.
-    pub(crate) fn new(capacity: usize, file: Option<PathBuf>) -> Result<MappedVec<T>> {
-        let bytes = (capacity.max(1)) * std::mem::size_of::<T>();
-        let map = match &file {
-            None => memmap2::MmapMut::map_anon(bytes)
-                .map_err(|e| Error::io("anonymous memory map", e))?,
-            Some(path) => {
-                let f = std::fs::OpenOptions::new()
-                    .read(true)
-                    .write(true)
-                    .create(true)
-                    .truncate(true)
-                    .open(path)
-                    .map_err(|e| Error::io(path, e))?;
-                f.set_len(bytes as u64).map_err(|e| Error::io(path, e))?;
-                // SAFETY: the file was just created by us with a name of our own inside the
-                // job's solve folder (held under the job lock), and is mapped only here.
-                unsafe { memmap2::MmapMut::map_mut(&f) }.map_err(|e| Error::io(path, e))?
-            }
-        };
-        Ok(MappedVec {
-            map,
-            len: 0,
-            capacity,
-            file,
-            _records: std::marker::PhantomData,
-        })
-    }
-
-    /// Appends a record.
-    ///
-    /// # Panics
-    /// When the capacity (an upper bound computed by the caller) is exceeded.
-    pub(crate) fn push(&mut self, value: T) {
-        assert!(self.len < self.capacity, "mapped array capacity exceeded");
-        let size = std::mem::size_of::<T>();
-        let slot = &mut self.map[self.len * size..(self.len + 1) * size];
-        slot.copy_from_slice(bytemuck::bytes_of(&value));
-        self.len += 1;
-    }
-
-    /// Number of records.
-    pub(crate) fn len(&self) -> usize {
-        self.len
-    }
-
-    /// The records.
-    pub(crate) fn as_slice(&self) -> &[T] {
-        bytemuck::cast_slice(&self.map[..self.len * std::mem::size_of::<T>()])
-    }
-}
-
-impl<T: bytemuck::Pod> Drop for MappedVec<T> {
-    fn drop(&mut self) {
-        if let Some(path) = &self.file {
-            let _ = std::fs::remove_file(path);
-        }
-    }
 }

@@ -15,7 +15,7 @@
 use rayon::prelude::*;
 
 use crate::error::Result;
-use crate::poisson::storage::MappedVec;
+use crate::poisson::scratch::{MappedVec, Scratch};
 
 use crate::poisson::density::{ScreenSamples, Splat};
 use crate::poisson::elements::{Elements, Window};
@@ -125,6 +125,7 @@ impl Rows {
         }
     }
 
+    #[cfg(test)]
     /// The off-diagonal part of row `i` times the vector whose entry `j` is `x(j)`.
     pub fn off_diagonal_dot_with(&self, i: usize, x: impl Fn(usize) -> f64) -> f64 {
         let (s, e) = (self.start[i], self.start[i + 1]);
@@ -135,6 +136,7 @@ impl Rows {
         }
     }
 
+    #[cfg(test)]
     /// The columns of the off-diagonal entries of row `i`.
     pub fn columns(&self, i: usize) -> &[u32] {
         &self.cols.as_slice()[self.start[i]..self.start[i + 1]]
@@ -153,6 +155,7 @@ impl Rows {
     }
 }
 
+#[cfg(test)]
 /// `Σ vals[k]·x(cols[k])` in f64.
 #[inline]
 fn sparse_dot_with<V: Copy + Into<f64>>(cols: &[u32], vals: &[V], x: impl Fn(usize) -> f64) -> f64 {
@@ -240,63 +243,79 @@ fn for_window(
     }
 }
 
-/// The divergence constraints of every level from the field splatted at every depth.
-pub(crate) fn divergence(tree: &Hierarchy, elements: &Elements, splat: &Splat) -> Vec<Vec<f64>> {
+/// The divergence constraints of every level from the field splatted at every depth, in
+/// arrays placed by `scratch`.
+pub(crate) fn divergence(
+    tree: &Hierarchy,
+    elements: &Elements,
+    splat: &Splat,
+    scratch: &Scratch,
+) -> Result<Vec<MappedVec<f64>>> {
     let depth = tree.depth();
-    let mut rhs: Vec<Vec<f64>> = (0..=depth).map(|d| vec![0.0; tree.len(d)]).collect();
+    let mut rhs = (0..=depth)
+        .map(|d| scratch.zeroed::<f64>(tree.len(d), "constraints"))
+        .collect::<Result<Vec<_>>>()?;
+    let used = |e: u8| {
+        splat
+            .level_used
+            .get(usize::from(e))
+            .copied()
+            .unwrap_or(true)
+    };
     // Field nodes at depth e, constraint nodes at coarser depths d < e: push from each field
-    // node into the ring around its ancestor at d (few nodes overlap, sequential).
-    let mut cache = RingCache::new(tree);
-    for e in 1..=depth {
-        let level = tree.level(e);
-        for (q, v) in splat.field[usize::from(e)].iter().enumerate() {
-            if *v == [0.0; 3] {
+    // node into the ring around its ancestor at d (few nodes overlap). Each target level is
+    // its own task, its entries summed in (e, field node) order, as a sequential push would.
+    rhs.par_iter_mut().enumerate().for_each(|(d, target)| {
+        let d = d as u8;
+        let mut cache = RingCache::new(tree);
+        for e in (d + 1)..=depth {
+            if !used(e) {
                 continue;
             }
-            let cq = level.coords[q];
-            for d in 0..e {
+            let level = tree.level(e);
+            for (q, v) in splat.field[usize::from(e)].iter().enumerate() {
+                if *v == [0.0; 3] {
+                    continue;
+                }
+                let cq = level.coords[q];
                 let a = tree.ancestor(e, q as u32, d);
                 let window = elements.window(e, cq, d, tree.level(d).coords[a as usize]);
-                let target = &mut rhs[usize::from(d)];
                 for_window(tree, &mut cache, d, a, &window, |offset, n| {
                     let g = window.value_derivative(offset);
                     target[n as usize] -= v[0] * g[0] + v[1] * g[1] + v[2] * g[2];
                 });
             }
         }
-    }
+    });
     // Field nodes at depth e ≤ d: pull into each constraint node from the ring around its
     // ancestor at e (in parallel over the constraint nodes).
-    for d in 0..=depth {
+    for (d, target) in rhs.iter_mut().enumerate() {
+        let d = d as u8;
         let coords = &tree.level(d).coords;
-        let pulled: Vec<f64> = (0..tree.len(d))
-            .into_par_iter()
-            .map_init(
-                || RingCache::new(tree),
-                |cache, n| {
-                    let mut total = 0.0;
-                    for e in 0..=d {
-                        let field = &splat.field[usize::from(e)];
-                        let a = tree.ancestor(d, n as u32, e);
-                        let window =
-                            elements.window(d, coords[n], e, tree.level(e).coords[a as usize]);
-                        for_window(tree, cache, e, a, &window, |offset, q| {
-                            let v = field[q as usize];
-                            if v != [0.0; 3] {
-                                let g = window.derivative_value(offset);
-                                total -= v[0] * g[0] + v[1] * g[1] + v[2] * g[2];
-                            }
-                        });
+        target.par_iter_mut().enumerate().for_each_init(
+            || RingCache::new(tree),
+            |cache, (n, b)| {
+                let mut total = 0.0;
+                for e in 0..=d {
+                    if !used(e) {
+                        continue;
                     }
-                    total
-                },
-            )
-            .collect();
-        for (b, p) in rhs[usize::from(d)].iter_mut().zip(pulled) {
-            *b += p;
-        }
+                    let field = &splat.field[usize::from(e)];
+                    let a = tree.ancestor(d, n as u32, e);
+                    let window = elements.window(d, coords[n], e, tree.level(e).coords[a as usize]);
+                    for_window(tree, cache, e, a, &window, |offset, q| {
+                        let v = field[q as usize];
+                        if v != [0.0; 3] {
+                            let g = window.derivative_value(offset);
+                            total -= v[0] * g[0] + v[1] * g[1] + v[2] * g[2];
+                        }
+                    });
+                }
+                *b += total;
+            },
+        );
     }
-    rhs
+    Ok(rhs)
 }
 
 /// Values at each screening sample of `depth` of the 27 nodes around its node.
@@ -305,16 +324,18 @@ pub(crate) fn sample_rings(
     elements: &Elements,
     screen: &ScreenSamples,
     depth: u8,
-) -> Vec<[f64; 27]> {
+    scratch: &Scratch,
+) -> Result<MappedVec<[f64; 27]>> {
     let coords = &tree.level(depth).coords;
-    screen.samples[usize::from(depth)]
-        .par_iter()
-        .map(|s| {
-            elements
-                .ring_values(depth, coords[s.node as usize], s.position)
-                .0
-        })
-        .collect()
+    let samples = &screen.samples[usize::from(depth)];
+    let mut rings = scratch.zeroed(samples.len(), "sample-rings")?;
+    rings
+        .par_iter_mut()
+        .zip(samples.par_iter())
+        .for_each(|(r, s)| {
+            *r = elements.ring_values_only(depth, coords[s.node as usize], s.position);
+        });
+    Ok(rings)
 }
 
 /// Where and how a level's rows are stored.
@@ -413,7 +434,7 @@ fn dense_row(
 pub(crate) fn coarser_value(
     tree: &Hierarchy,
     elements: &Elements,
-    solution: &[Vec<f64>],
+    solution: &[MappedVec<f64>],
     depth: u8,
     node: u32,
     p: [f64; 3],
@@ -443,7 +464,7 @@ pub(crate) fn correct_for_coarser(
     rings: &[[f64; 27]],
     alpha: f64,
     depth: u8,
-    solution: &[Vec<f64>],
+    solution: &[MappedVec<f64>],
     rhs: &mut [f64],
 ) {
     if depth == 0 {

@@ -9,6 +9,7 @@
 
 use crate::error::{Error, Result};
 use crate::octree::{NodeKey, NodeRecord};
+use crate::poisson::scratch::{MappedVec, Scratch};
 
 /// Marks a neighbour slot with no node.
 pub(crate) const NONE: u32 = u32::MAX;
@@ -23,36 +24,46 @@ pub(crate) fn ring_slot(offset: [i64; 3], radius: i64) -> usize {
         as usize
 }
 
-/// One level's topology.
-#[derive(Clone, Debug, Default)]
+/// One level's topology (each array in anonymous memory or a scratch file, see
+/// [`Scratch`]).
+#[derive(Debug)]
 pub(crate) struct Level {
-    pub keys: Vec<NodeKey>,
-    pub coords: Vec<[u32; 3]>,
+    pub keys: MappedVec<NodeKey>,
+    pub coords: MappedVec<[u32; 3]>,
     /// Index of the parent in the level above (`NONE` for the root).
-    pub parent: Vec<u32>,
+    pub parent: MappedVec<u32>,
     /// First child in the level below, and which octants have a child (bit `o` for octant
     /// `o`; children are stored in octant order, so child `o` is at `first_child` plus the
     /// number of set bits below `o`).
-    pub first_child: Vec<u32>,
-    pub child_mask: Vec<u8>,
+    pub first_child: MappedVec<u32>,
+    pub child_mask: MappedVec<u8>,
     /// 3×3×3 neighbours at this level.
-    pub ring: Vec<Ring27>,
+    pub ring: MappedVec<Ring27>,
 }
 
 /// The whole tree's topology, levels `0..=depth`.
-#[derive(Clone, Debug)]
+#[derive(Debug)]
 pub struct Hierarchy {
     depth: u8,
     pub(crate) levels: Vec<Level>,
 }
 
 impl Hierarchy {
-    /// Builds the topology from the store's level arrays (index = depth).
+    /// Builds the topology from the store's level arrays (index = depth), in anonymous
+    /// memory.
     ///
     /// # Errors
     /// `Error::InvalidArgument` when the arrays break the store's invariants: level 0 not the
     /// root alone, keys not strictly ascending, a node without a parent.
     pub fn build(levels: &[&[NodeRecord]]) -> Result<Hierarchy> {
+        Hierarchy::build_in(levels, &Scratch::in_memory())
+    }
+
+    /// As [`Hierarchy::build`], with the big arrays placed by `scratch`.
+    ///
+    /// # Errors
+    /// As [`Hierarchy::build`], and `Error::Io` from the scratch files.
+    pub fn build_in(levels: &[&[NodeRecord]], scratch: &Scratch) -> Result<Hierarchy> {
         if levels.is_empty() || levels[0].len() != 1 || levels[0][0].key != NodeKey(0) {
             return Err(Error::InvalidArgument(
                 "octree level 0 must hold the root alone".into(),
@@ -67,7 +78,8 @@ impl Hierarchy {
         }
         let mut built: Vec<Level> = Vec::with_capacity(levels.len());
         for (d, records) in levels.iter().enumerate() {
-            let keys: Vec<NodeKey> = records.iter().map(|r| r.key).collect();
+            let n = records.len();
+            let keys = scratch.collect(n, records.iter().map(|r| r.key), "keys")?;
             if let Some(i) = keys.windows(2).position(|w| w[0] >= w[1]) {
                 return Err(Error::InvalidArgument(format!(
                     "octree level {d}: node {} key {} does not follow key {}",
@@ -83,28 +95,23 @@ impl Hierarchy {
                     keys[i].0
                 )));
             }
-            let coords = keys.iter().map(|k| k.coords()).collect();
+            let coords = scratch.collect(n, keys.iter().map(|k| k.coords()), "coords")?;
             let mut level = Level {
                 keys,
                 coords,
-                parent: vec![NONE; records.len()],
-                first_child: Vec::new(),
-                child_mask: Vec::new(),
-                ring: Vec::new(),
+                parent: scratch.filled(n, NONE, "parents")?,
+                first_child: scratch.zeroed(n, "first-child")?,
+                child_mask: scratch.zeroed(n, "child-mask")?,
+                ring: scratch.zeroed(0, "rings")?,
             };
             if let Some(above) = built.last_mut() {
                 link_parents(d, above, &mut level)?;
             }
             built.push(level);
-            let d8 = d as u8;
-            let rings = compute_rings(&built, d8);
+            let rings = compute_rings(&built, d as u8, scratch)?;
             if let Some(last) = built.last_mut() {
                 last.ring = rings;
             }
-        }
-        if let Some(last) = built.last_mut() {
-            last.first_child = vec![0; last.keys.len()];
-            last.child_mask = vec![0; last.keys.len()];
         }
         Ok(Hierarchy {
             depth: (levels.len() - 1) as u8,
@@ -192,8 +199,6 @@ impl Hierarchy {
 /// Links every node of `level` (at depth `d`) to its parent in `above`, and `above`'s nodes
 /// to their child runs, in one merge pass over both sorted arrays.
 fn link_parents(d: usize, above: &mut Level, level: &mut Level) -> Result<()> {
-    above.first_child = vec![0; above.keys.len()];
-    above.child_mask = vec![0; above.keys.len()];
     let mut p = 0usize;
     for (i, key) in level.keys.iter().enumerate() {
         let want = key.parent();
@@ -217,33 +222,30 @@ fn link_parents(d: usize, above: &mut Level, level: &mut Level) -> Result<()> {
 }
 
 /// The 3×3×3 rings of the last level in `built`.
-fn compute_rings(built: &[Level], depth: u8) -> Vec<Ring27> {
+fn compute_rings(built: &[Level], depth: u8, scratch: &Scratch) -> Result<MappedVec<Ring27>> {
+    use rayon::prelude::*;
     let level = &built[usize::from(depth)];
+    let mut rings: MappedVec<Ring27> = scratch.zeroed(level.keys.len(), "rings")?;
     if depth == 0 {
         let mut ring = [NONE; 27];
         ring[ring_slot([0, 0, 0], 1)] = 0;
-        return vec![ring];
+        rings[0] = ring;
+        return Ok(rings);
     }
-    level
-        .coords
-        .iter()
-        .zip(&level.parent)
-        .map(|(c, &p)| {
-            let parent_ring = &built[usize::from(depth) - 1].ring[p as usize];
-            let mut ring = [NONE; 27];
-            let cell = [i64::from(c[0]), i64::from(c[1]), i64::from(c[2])];
-            ring_around(
-                built,
-                depth,
-                cell,
-                parent_ring,
-                1,
-                ([-1; 3], [1; 3]),
-                &mut ring,
-            );
-            ring
-        })
-        .collect()
+    rings
+        .par_chunks_mut(4096)
+        .enumerate()
+        .for_each(|(chunk, out)| {
+            let first = chunk * 4096;
+            for (i, ring) in out.iter_mut().enumerate() {
+                let c = level.coords[first + i];
+                let p = level.parent[first + i];
+                let parent_ring = &built[usize::from(depth) - 1].ring[p as usize];
+                let cell = [i64::from(c[0]), i64::from(c[1]), i64::from(c[2])];
+                ring_around(built, depth, cell, parent_ring, 1, ([-1; 3], [1; 3]), ring);
+            }
+        });
+    Ok(rings)
 }
 
 /// The ring of radius `radius` at `depth` around `cell` from the ring around its parent;

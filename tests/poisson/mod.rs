@@ -147,7 +147,7 @@ fn finest_level_direct(store: &OctreeStore, params: &PoissonParams) -> Solution 
             iterations: 0,
             residual_before: 0.0,
             residual_after: 0.0,
-            seconds: 0.0,
+            ..Default::default()
         };
         solver.restore_next_level(zeros, report).expect("restores");
     }
@@ -369,14 +369,24 @@ fn a_killed_job_solve_resumes_at_its_level_with_identical_results() {
     .expect("resumes");
     let expect: Vec<(u8, bool)> = (0..6).map(|d| (d, d < 4)).collect();
     assert_eq!(restored, expect);
-    // The resumed run had a 64 KiB budget: its large levels' rows went to scratch files,
-    // which are gone afterwards, and the results are unchanged.
-    let state = dir.load_state().expect("state");
-    assert!(state.reports[5].rows_on_disk);
-    assert!(!dir.root().join("rows-05.cols").exists());
+    // The resumed run had a 64 KiB budget: its per-node arrays went to scratch files in
+    // solve/scratch/ (held by the solution), which are gone once it is dropped, and the
+    // results are unchanged.
+    let scratch = dir.root().join("scratch");
+    let held = std::fs::read_dir(&scratch).expect("scratch folder").count();
+    assert!(
+        held > 0,
+        "a budgeted solve keeps its big arrays in scratch files"
+    );
     for d in 0..=5 {
         assert_eq!(first.coefficients(d), second.coefficients(d), "level {d}");
     }
+    drop(second);
+    let left: Vec<_> = std::fs::read_dir(&scratch)
+        .expect("list")
+        .flatten()
+        .collect();
+    assert!(left.is_empty(), "scratch files left behind: {left:?}");
     // Other parameters do not reuse the saved levels.
     let mut fresh = Vec::new();
     let other = PoissonParams {
@@ -537,4 +547,91 @@ fn value_in_node_is_value_bit_for_bit_at_points_inside_the_node() {
             );
         }
     }
+}
+
+/// Fixed overhead above `--memory` the solver's memory test allows: the coarse levels kept
+/// in memory, per-thread block grids, the store's mapped pages that count as anonymous (none),
+/// thread stacks and allocator slack.
+const SOLVE_FIXED_OVERHEAD: u64 = 6 << 20;
+
+/// Runs `octosurf` with `args`, expecting success.
+fn octosurf_ok(args: &[&str]) {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_octosurf"))
+        .args(args)
+        .output()
+        .expect("runs");
+    assert!(
+        out.status.success(),
+        "{args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// The solve's peak anonymous memory from a job's `stats.json`.
+fn solve_peak(job: &std::path::Path) -> u64 {
+    let stats: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(job.join("stats.json")).expect("stats"))
+            .expect("json");
+    stats["solve"]["peak_anonymous_bytes"]
+        .as_u64()
+        .expect("peak")
+}
+
+#[test]
+fn a_solve_under_a_small_budget_stays_under_it_with_the_same_coefficients() {
+    // Each solve in its own process, so no other test's memory is counted.
+    let dir = tempfile::tempdir().expect("tempdir");
+    let (small, large) = (dir.path().join("small"), dir.path().join("large"));
+    for job in [&small, &large] {
+        let job = job.to_str().expect("utf-8 path");
+        octosurf_ok(&[
+            "ingest",
+            "synthetic:sphere:150000",
+            "--job",
+            job,
+            "--depth",
+            "7",
+            "--quiet",
+        ]);
+    }
+    let budget: u64 = 8 << 20;
+    octosurf_ok(&[
+        "solve",
+        "--job",
+        small.to_str().expect("utf-8"),
+        "--memory",
+        "8M",
+    ]);
+    octosurf_ok(&[
+        "solve",
+        "--job",
+        large.to_str().expect("utf-8"),
+        "--memory",
+        "8G",
+    ]);
+    let (tight, roomy) = (solve_peak(&small), solve_peak(&large));
+    eprintln!("solve peak anonymous: {tight} bytes under 8M, {roomy} bytes under 8G");
+    assert!(
+        tight < budget + SOLVE_FIXED_OVERHEAD,
+        "peak {tight} over the budget {budget} + {SOLVE_FIXED_OVERHEAD}"
+    );
+    assert!(
+        roomy > tight + (4 << 20),
+        "in memory the same solve needs more ({roomy} vs {tight}): the budget is what keeps it small"
+    );
+    let (a, b) = (
+        poisson::SolveDir::in_job(&small),
+        poisson::SolveDir::in_job(&large),
+    );
+    for d in 0..=7u8 {
+        let (x, y) = (
+            std::fs::read(a.level_path(d)).expect("level"),
+            std::fs::read(b.level_path(d)).expect("level"),
+        );
+        assert!(x == y, "level {d} differs between the budgets");
+    }
+    let left = std::fs::read_dir(small.join("solve").join("scratch"))
+        .expect("scratch folder")
+        .count();
+    assert_eq!(left, 0, "scratch files are removed after the solve");
 }

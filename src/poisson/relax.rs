@@ -1,0 +1,573 @@
+//! Matrix-free block Gauss–Seidel for the fine levels: the rows of `L + α S` are never
+//! stored. Each sweep walks the level's Z-order blocks (the unit of `multigrid::Blocks`, 8
+//! colours, blocks of one colour relaxed in parallel); for each block it builds a small dense
+//! grid of the node indices in the block and a halo of 2 cells (from the Z-order ranges of the
+//! 27 surrounding blocks), so a node's 5×5×5 neighbours are array lookups.
+//!
+//! Stiffness: interior nodes (at least 3 cells from the faces of the cube, where the 1-D
+//! integrals do not depend on the position) share one stencil per level; other nodes get
+//! their own window of exact integrals. Screening: the term `α Σₛ wₛ Bₙ(s) χ_d(s)` is kept
+//! matrix-free by holding `χ_d(s) = Σ_q B_q(s) x_q` at every screening sample of the level and
+//! updating it whenever a node near the sample changes, so a node's update reads 27 samples
+//! instead of 27×27 products. Samples reach two cells (node ↔ sample ↔ node), inside the
+//! block colouring's separation, so the result is that of the sequential sweep in (colour,
+//! block, node) order, whatever the thread count.
+//!
+//! Memory: the level's vectors (`x`, `b`, per-sample values) plus a 12³ grid per thread;
+//! nothing grows with the number of couplings.
+
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use rayon::prelude::*;
+
+use crate::error::Result;
+use crate::octree::NodeKey;
+use crate::poisson::density::ScreenSample;
+use crate::poisson::elements::Elements;
+use crate::poisson::multigrid::dot;
+use crate::poisson::scratch::{MappedVec, Scratch};
+use crate::poisson::tree::{Hierarchy, NONE};
+
+/// Radius of the same-level couplings, in cells (degree 2; degree 1 uses part of it).
+const REACH: i64 = 2;
+
+/// Level of a block below its nodes' level (as `multigrid::BLOCK_SPAN`).
+const BLOCK_SPAN: u8 = 3;
+
+/// One level's operator `L + α S`, applied without stored rows.
+pub(crate) struct LevelOperator<'a> {
+    tree: &'a Hierarchy,
+    elements: &'a Elements,
+    depth: u8,
+    alpha: f64,
+    samples: &'a [ScreenSample],
+    index_of: &'a [u32],
+    rings: &'a [[f64; 27]],
+    /// Nonzero off-diagonal entries of the interior stencil: the offset's step in a block's
+    /// grid and the value.
+    stencil: Vec<(isize, f64)>,
+    /// Steps in a block's grid to the 27 cells around a node (x fastest).
+    near: [isize; 27],
+    /// The interior stencil's diagonal.
+    stencil_diag: f64,
+    blocks: LevelBlocks,
+}
+
+/// A block: its Z-order node range and the cell range it covers (`origin`, `side` cells a
+/// side, halo excluded).
+#[derive(Clone, Copy, Debug)]
+struct Block {
+    first: usize,
+    end: usize,
+    origin: [i64; 3],
+    side: i64,
+}
+
+/// The level's blocks by colour.
+struct LevelBlocks {
+    colours: Vec<Vec<Block>>,
+    /// Depth of the blocks' ancestor cells (`depth − span`).
+    span: u8,
+    single: bool,
+}
+
+impl LevelBlocks {
+    fn new(keys: &[NodeKey], coords: &[[u32; 3]], depth: u8) -> LevelBlocks {
+        let span = BLOCK_SPAN.min(depth.saturating_sub(1));
+        let side = 1i64 << span;
+        if side <= REACH || coords.is_empty() {
+            // Same-colour blocks would couple: relax the level as one block, in order.
+            let size = 1i64 << depth;
+            return LevelBlocks {
+                colours: vec![vec![Block {
+                    first: 0,
+                    end: coords.len(),
+                    origin: [0; 3],
+                    side: size,
+                }]],
+                span,
+                single: true,
+            };
+        }
+        let mut colours = vec![Vec::new(); 8];
+        let shift = 3 * u32::from(span);
+        let mut first = 0;
+        while first < keys.len() {
+            let block_key = keys[first].0 >> shift;
+            let end = first + keys[first..].partition_point(|k| k.0 >> shift == block_key);
+            let b = coords[first].map(|v| i64::from(v >> span));
+            let colour = ((b[0] & 1) | (b[1] & 1) << 1 | (b[2] & 1) << 2) as usize;
+            colours[colour].push(Block {
+                first,
+                end,
+                origin: b.map(|v| v * side),
+                side,
+            });
+            first = end;
+        }
+        LevelBlocks {
+            colours,
+            span,
+            single: false,
+        }
+    }
+}
+
+/// A thread's dense grid of node indices around one block.
+struct LocalGrid {
+    cells: Vec<u32>,
+    /// The current coefficient of each cell's node (zero where there is none).
+    x: Vec<f64>,
+    /// The screening sample of each cell's node (`NONE` where there is none).
+    sample: Vec<u32>,
+    /// Cell of grid entry 0.
+    origin: [i64; 3],
+    side: i64,
+}
+
+impl LocalGrid {
+    fn new() -> LocalGrid {
+        LocalGrid {
+            cells: Vec::new(),
+            x: Vec::new(),
+            sample: Vec::new(),
+            origin: [0; 3],
+            side: 0,
+        }
+    }
+
+    /// Index in `cells` of cell `c` (inside the grid).
+    #[inline]
+    fn index(&self, c: [i64; 3]) -> usize {
+        let l = [
+            c[0] - self.origin[0],
+            c[1] - self.origin[1],
+            c[2] - self.origin[2],
+        ];
+        (l[0] + self.side * (l[1] + self.side * l[2])) as usize
+    }
+
+    /// Linear step of offset `o` in `cells`.
+    #[inline]
+    fn step(&self, o: [i64; 3]) -> isize {
+        (o[0] + self.side * (o[1] + self.side * o[2])) as isize
+    }
+}
+
+impl<'a> LevelOperator<'a> {
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn new(
+        tree: &'a Hierarchy,
+        elements: &'a Elements,
+        depth: u8,
+        alpha: f64,
+        samples: &'a [ScreenSample],
+        index_of: &'a [u32],
+        rings: &'a [[f64; 27]],
+    ) -> LevelOperator<'a> {
+        let size = 1u32 << depth;
+        // Any interior cell gives the interior stencil (the integrals are translation
+        // invariant there); for tiny levels no node is interior and it is unused.
+        let centre = [size / 2; 3];
+        let window = elements.window(depth, centre, depth, centre);
+        let mut stencil = Vec::new();
+        let mut stencil_diag = 0.0;
+        for slot in 0..125 {
+            let o = offset125(slot);
+            let inside = (0..3).all(|a| window.lo[a] <= o[a] && o[a] <= window.hi[a]);
+            if !inside {
+                continue;
+            }
+            let v = window.stiffness(o);
+            if o == [0, 0, 0] {
+                stencil_diag = v;
+            } else if v != 0.0 {
+                stencil.push((slot, v));
+            }
+        }
+        let level = tree.level(depth);
+        let blocks = LevelBlocks::new(&level.keys, &level.coords, depth);
+        let side = blocks.colours[0].first().map_or(1, |b| b.side) + 2 * REACH;
+        let step = |o: [i64; 3]| (o[0] + side * (o[1] + side * o[2])) as isize;
+        let stencil = stencil
+            .into_iter()
+            .map(|(slot, v)| (step(offset125(slot)), v))
+            .collect();
+        let near = std::array::from_fn(|slot| {
+            let s = slot as i64;
+            step([s % 3 - 1, (s / 3) % 3 - 1, s / 9 - 1])
+        });
+        LevelOperator {
+            tree,
+            elements,
+            depth,
+            alpha,
+            samples,
+            index_of,
+            rings,
+            stencil,
+            near,
+            stencil_diag,
+            blocks,
+        }
+    }
+
+    /// Number of unknowns.
+    pub(crate) fn len(&self) -> usize {
+        self.tree.len(self.depth)
+    }
+
+    /// True when cell `c` is far enough from the faces for the interior stencil (the same
+    /// test `Elements::window` uses for its cache).
+    fn interior(&self, c: [u32; 3]) -> bool {
+        let size = 1u64 << self.depth;
+        c.iter().all(|&v| v >= 3 && u64::from(v) + 4 <= size)
+    }
+
+    /// Fills `grid` with the node indices of `block` and its halo, their coefficients (from
+    /// `read_x`) and their samples.
+    fn fill_grid(&self, block: &Block, grid: &mut LocalGrid, read_x: &impl Fn(usize) -> f64) {
+        let level = self.tree.level(self.depth);
+        grid.side = block.side + 2 * REACH;
+        grid.origin = block.origin.map(|v| v - REACH);
+        let n = (grid.side * grid.side * grid.side) as usize;
+        grid.cells.clear();
+        grid.cells.resize(n, NONE);
+        grid.x.clear();
+        grid.x.resize(n, 0.0);
+        grid.sample.clear();
+        grid.sample.resize(n, NONE);
+        let lo = grid.origin;
+        let hi = grid.origin.map(|v| v + grid.side);
+        let mut place = |range: std::ops::Range<usize>| {
+            for i in range {
+                let c = level.coords[i].map(i64::from);
+                if (0..3).all(|a| lo[a] <= c[a] && c[a] < hi[a]) {
+                    let at = grid.index(c);
+                    grid.cells[at] = i as u32;
+                    grid.x[at] = read_x(i);
+                    grid.sample[at] = self.index_of[i];
+                }
+            }
+        };
+        if self.blocks.single {
+            place(0..level.keys.len());
+            return;
+        }
+        let span = self.blocks.span;
+        let blocks_per_side = 1i64 << (self.depth - span);
+        let b = block.origin.map(|v| v / block.side);
+        let shift = 3 * u32::from(span);
+        for oz in -1..=1 {
+            for oy in -1..=1 {
+                for ox in -1..=1 {
+                    let nb = [b[0] + ox, b[1] + oy, b[2] + oz];
+                    if nb.iter().any(|&v| !(0..blocks_per_side).contains(&v)) {
+                        continue;
+                    }
+                    let range = if [ox, oy, oz] == [0, 0, 0] {
+                        block.first..block.end
+                    } else {
+                        let key = NodeKey::from_coords(nb[0] as u32, nb[1] as u32, nb[2] as u32).0;
+                        let start = level.keys.partition_point(|k| k.0 >> shift < key);
+                        let end =
+                            start + level.keys[start..].partition_point(|k| k.0 >> shift == key);
+                        start..end
+                    };
+                    place(range);
+                }
+            }
+        }
+    }
+
+    /// Row `n` of the operator split as (off-diagonal part times `x`, diagonal), with the
+    /// screening read from the per-sample values `chi` (which include node `n`'s own
+    /// contribution, removed here).
+    #[inline]
+    fn row_parts(
+        &self,
+        n: usize,
+        grid: &LocalGrid,
+        read_chi: &impl Fn(usize) -> f64,
+    ) -> (f64, f64) {
+        let level = self.tree.level(self.depth);
+        let c = level.coords[n];
+        let base = grid.index(c.map(i64::from)) as isize;
+        let mut off = 0.0;
+        let mut diag;
+        if self.interior(c) {
+            diag = self.stencil_diag;
+            // Cells without a node hold zero.
+            for &(step, a) in &self.stencil {
+                off += a * grid.x[(base + step) as usize];
+            }
+        } else {
+            let window = self.elements.window(self.depth, c, self.depth, c);
+            diag = 0.0;
+            for oz in window.lo[2]..=window.hi[2] {
+                for oy in window.lo[1]..=window.hi[1] {
+                    for ox in window.lo[0]..=window.hi[0] {
+                        let o = [ox, oy, oz];
+                        if o == [0, 0, 0] {
+                            diag = window.stiffness(o);
+                            continue;
+                        }
+                        off += window.stiffness(o) * grid.x[(base + grid.step(o)) as usize];
+                    }
+                }
+            }
+        }
+        if self.alpha > 0.0 {
+            let xn = grid.x[base as usize];
+            let (mut s_off, mut s_diag) = (0.0, 0.0);
+            for_samples_near(self, grid, base, |s, bn| {
+                let w = self.samples[s].weight * bn;
+                s_diag += w * bn;
+                s_off += w * (read_chi(s) - bn * xn);
+            });
+            off += self.alpha * s_off;
+            diag += self.alpha * s_diag;
+        }
+        (off, diag)
+    }
+
+    /// `sweeps` Gauss–Seidel sweeps on `A x = b`, from `x`; returns the final `χ_d` at the
+    /// samples (for the residual), in an array placed by `scratch`.
+    ///
+    /// # Errors
+    /// `Error::Io` from the scratch file.
+    pub(crate) fn gauss_seidel(
+        &self,
+        b: &[f64],
+        x: &mut [f64],
+        sweeps: u32,
+        scratch: &Scratch,
+    ) -> Result<MappedVec<f64>> {
+        let mut chi_values: MappedVec<f64> = scratch.zeroed(self.samples.len(), "sample-values")?;
+        self.initial_chi(x, &mut chi_values);
+        let shared = as_atomic(bytemuck::cast_slice_mut(x));
+        let chi = as_atomic(bytemuck::cast_slice_mut(&mut chi_values[..]));
+        let read_x = |j: usize| f64::from_bits(shared[j].load(Ordering::Relaxed));
+        let read_chi = |s: usize| f64::from_bits(chi[s].load(Ordering::Relaxed));
+        for _ in 0..sweeps {
+            for colour in &self.blocks.colours {
+                colour
+                    .par_iter()
+                    .for_each_init(LocalGrid::new, |grid, block| {
+                        self.fill_grid(block, grid, &read_x);
+                        let coords = &self.tree.level(self.depth).coords;
+                        for n in block.first..block.end {
+                            let (off, diag) = self.row_parts(n, grid, &read_chi);
+                            if diag == 0.0 {
+                                continue;
+                            }
+                            let new = (b[n] - off) / diag;
+                            let base = grid.index(coords[n].map(i64::from));
+                            let delta = new - grid.x[base];
+                            grid.x[base] = new;
+                            shared[n].store(new.to_bits(), Ordering::Relaxed);
+                            if self.alpha > 0.0 && delta != 0.0 {
+                                let base = base as isize;
+                                for_samples_near(self, grid, base, |s, bn| {
+                                    let v = read_chi(s) + delta * bn;
+                                    chi[s].store(v.to_bits(), Ordering::Relaxed);
+                                });
+                            }
+                        }
+                    });
+            }
+        }
+        Ok(chi_values)
+    }
+
+    /// Sets `chi` to `χ_d(s) = Σ_q B_q(s) x_q` at every sample of the level.
+    fn initial_chi(&self, x: &[f64], chi: &mut [f64]) {
+        let level = self.tree.level(self.depth);
+        if x.par_iter().all(|&xi| xi == 0.0) {
+            chi.par_iter_mut().for_each(|v| *v = 0.0);
+            return;
+        }
+        chi.par_iter_mut()
+            .zip(self.samples.par_iter().zip(self.rings.par_iter()))
+            .for_each(|(v, (s, values))| {
+                *v = 0.0;
+                for (&q, &bq) in level.ring[s.node as usize].iter().zip(values) {
+                    if q != NONE {
+                        *v += bq * x[q as usize];
+                    }
+                }
+            });
+    }
+
+    /// `‖b − A x‖₂`, with `chi` the values at the samples for this `x`.
+    pub(crate) fn residual_norm(&self, b: &[f64], x: &[f64], chi: &[f64]) -> f64 {
+        let read_x = |j: usize| x[j];
+        let read_chi = |s: usize| chi[s];
+        let mut r = vec![0.0; self.len()];
+        let pieces: Vec<(usize, Vec<f64>)> = self
+            .blocks
+            .colours
+            .iter()
+            .flatten()
+            .collect::<Vec<_>>()
+            .par_iter()
+            .map_init(LocalGrid::new, |grid, block| {
+                self.fill_grid(block, grid, &read_x);
+                let values = (block.first..block.end)
+                    .map(|n| {
+                        let (off, diag) = self.row_parts(n, grid, &read_chi);
+                        b[n] - off - diag * x[n]
+                    })
+                    .collect();
+                (block.first, values)
+            })
+            .collect();
+        for (first, values) in pieces {
+            r[first..first + values.len()].copy_from_slice(&values);
+        }
+        dot(&r, &r).sqrt()
+    }
+}
+
+/// Calls `f(sample, B_n(sample))` for every screening sample in the 27 cells around node
+/// `n` (whose grid index is `base`).
+#[inline]
+fn for_samples_near(
+    op: &LevelOperator<'_>,
+    grid: &LocalGrid,
+    base: isize,
+    mut f: impl FnMut(usize, f64),
+) {
+    for (slot, step) in op.near.iter().enumerate() {
+        let s = grid.sample[(base + step) as usize];
+        if s == NONE {
+            continue;
+        }
+        // n sits at the opposite offset from the sample's node k.
+        let bn = op.rings[s as usize][26 - slot];
+        if bn != 0.0 {
+            f(s as usize, bn);
+        }
+    }
+}
+
+/// The words of `v` as atomics, for the parallel sweeps (each written by one block, read by
+/// others only across colours).
+fn as_atomic(v: &mut [u64]) -> &[AtomicU64] {
+    const { assert!(std::mem::align_of::<AtomicU64>() == std::mem::align_of::<u64>()) };
+    // SAFETY: `AtomicU64` has the size and bit validity of `u64` (std docs) and, as asserted
+    // above, its alignment here; the exclusive borrow of `v` is held for the lifetime of the
+    // result, so every access to the words goes through the atomics.
+    unsafe { &*(v as *mut [u64] as *const [AtomicU64]) }
+}
+
+/// Offset of slot `slot` in a 5×5×5 ring.
+fn offset125(slot: usize) -> [i64; 3] {
+    let s = slot as i64;
+    [s % 5 - 2, (s / 5) % 5 - 2, s / 25 - 2]
+}
+
+#[cfg(test)]
+mod tests {
+    use glam::DVec3;
+
+    use crate::octree::build::{write_store, Frame};
+    use crate::octree::OctreeStore;
+    use crate::poisson::multigrid::{self, Blocks};
+    use crate::poisson::system::{self, Precision, RowLayout};
+    use crate::poisson::{PoissonParams, PoissonSolver, Scratch, TreeInput};
+
+    /// Points on a sphere of radius 0.3 with outward normals (a fixed spiral, no RNG).
+    fn sphere(n: usize) -> Vec<(DVec3, DVec3, u16)> {
+        let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
+        (0..n)
+            .map(|i| {
+                let z = 1.0 - 2.0 * (i as f64 + 0.5) / n as f64;
+                let r = (1.0 - z * z).sqrt();
+                let t = golden * i as f64;
+                let d = DVec3::new(r * t.cos(), r * t.sin(), z);
+                (DVec3::splat(0.5) + 0.3 * d, d, 0)
+            })
+            .collect()
+    }
+
+    /// The matrix-free sweeps give what sweeps over the assembled rows (f64) give, in the
+    /// same block order, on every Gauss–Seidel level, with and without screening; so the
+    /// stencil, the boundary windows, the halo grids and the running sample values are right.
+    #[test]
+    fn matrix_free_sweeps_match_sweeps_over_assembled_rows() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        write_store(dir.path(), &sphere(6000), 6, &Frame::identity()).expect("store");
+        let store = OctreeStore::open(dir.path()).expect("opens");
+        let input = TreeInput::from_store(&store);
+        let files = tempfile::tempdir().expect("scratch dir");
+        for point_weight in [0.0, 4.0] {
+            let params = PoissonParams {
+                point_weight,
+                ..PoissonParams::default()
+            };
+            // With screening, every array in scratch files (threshold 0).
+            let scratch = if point_weight > 0.0 {
+                Scratch::files(files.path(), 0).expect("scratch")
+            } else {
+                Scratch::in_memory()
+            };
+            let solver = PoissonSolver::new_in(&input, &params, scratch.clone()).expect("solver");
+            for d in 2..=6u8 {
+                let alpha = solver.alpha(d);
+                let rings = system::sample_rings(
+                    &solver.tree,
+                    &solver.elements,
+                    &solver.screen,
+                    d,
+                    &scratch,
+                )
+                .expect("rings");
+                let rows = system::assemble(
+                    &solver.tree,
+                    &solver.elements,
+                    &solver.screen,
+                    &rings,
+                    alpha,
+                    d,
+                    RowLayout {
+                        scratch: None,
+                        precision: Precision::Double,
+                    },
+                )
+                .expect("rows");
+                let b = &solver.constraints[usize::from(d)];
+                let op = super::LevelOperator::new(
+                    &solver.tree,
+                    &solver.elements,
+                    d,
+                    alpha,
+                    &solver.screen.samples[usize::from(d)],
+                    &solver.screen.index_of[usize::from(d)],
+                    &rings,
+                );
+                let mut free = vec![0.0; b.len()];
+                let chi = op.gauss_seidel(b, &mut free, 3, &scratch).expect("sweeps");
+                let blocks = Blocks::new(&solver.tree.level(d).coords, d, &rows);
+                let mut stored = vec![0.0; b.len()];
+                multigrid::gauss_seidel(&rows, b, &mut stored, &blocks, 3);
+                let scale = stored.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                assert!(scale > 0.0, "level {d} has a non-trivial solution");
+                let diff = free
+                    .iter()
+                    .zip(&stored)
+                    .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+                assert!(
+                    diff <= 1e-9 * scale,
+                    "level {d}, α {point_weight}: matrix-free differs by {diff} (scale {scale})"
+                );
+                let r_free = op.residual_norm(b, &free, &chi);
+                let r_stored = multigrid::residual_norm(&rows, &stored, b);
+                assert!(
+                    (r_free - r_stored).abs() <= 1e-6 * r_stored.max(1e-300),
+                    "level {d}: residual {r_free} vs {r_stored}"
+                );
+            }
+        }
+    }
+}
