@@ -162,8 +162,69 @@ pub fn build_tree(positions: &[DVec3]) -> Result<PointTree> {
 pub fn neighbourhoods(positions: &[DVec3], params: &NormalParams) -> Result<Neighbourhoods> {
     params.validate()?;
     check_positions(positions)?;
-    let rows = super::grid::neighbour_rows(positions, params.k, params.radius);
+    let want = super::grid::Want {
+        lists: true,
+        fits: false,
+    };
+    let rows = super::grid::neighbour_rows(positions, params.k, params.radius, want);
     Ok(assemble(positions.len(), rows))
+}
+
+/// The neighbourhoods of every point and the plane fits of them, in one search: the same
+/// result as `neighbourhoods` and `estimate_from`, without walking the lists twice.
+///
+/// # Errors
+/// As `neighbourhoods`.
+pub fn neighbourhoods_and_fits(
+    positions: &[DVec3],
+    params: &NormalParams,
+) -> Result<(Neighbourhoods, Estimate)> {
+    params.validate()?;
+    check_positions(positions)?;
+    let want = super::grid::Want {
+        lists: true,
+        fits: true,
+    };
+    let mut rows = super::grid::neighbour_rows(positions, params.k, params.radius, want);
+    let fits = std::mem::take(&mut rows.fits);
+    let estimate = scatter_fits(positions.len(), &rows.order, &fits);
+    Ok((assemble(positions.len(), rows), estimate))
+}
+
+/// Normals, confidences and search reaches of every point, in the input's order, without
+/// neighbour lists (for orientations that do not need the graph): the same normals and
+/// confidences as `estimate_normals`, the same reaches as `neighbourhoods`.
+pub(crate) fn fits_and_reach(
+    positions: &[DVec3],
+    params: &NormalParams,
+) -> Result<(Estimate, Vec<f64>)> {
+    params.validate()?;
+    check_positions(positions)?;
+    let want = super::grid::Want {
+        lists: false,
+        fits: true,
+    };
+    let rows = super::grid::neighbour_rows(positions, params.k, params.radius, want);
+    let estimate = scatter_fits(positions.len(), &rows.order, &rows.fits);
+    let mut reach = vec![0.0; positions.len()];
+    for (&i, &r) in rows.order.iter().zip(&rows.reach) {
+        reach[i as usize] = r;
+    }
+    Ok((estimate, reach))
+}
+
+/// Puts fits given in processing order (`order[s]` is the input index of the `s`-th) into the
+/// input's order.
+fn scatter_fits(n: usize, order: &[u32], fits: &[(DVec3, f64)]) -> Estimate {
+    let mut estimate = Estimate {
+        normals: vec![DVec3::Z; n],
+        confidence: vec![0.0; n],
+    };
+    for (&i, &(normal, confidence)) in order.iter().zip(fits) {
+        estimate.normals[i as usize] = normal;
+        estimate.confidence[i as usize] = confidence;
+    }
+    estimate
 }
 
 /// The neighbourhoods of every point of `positions`, searched in `tree` (built from the same
@@ -194,6 +255,7 @@ pub fn neighbourhoods_in(
         flat: Vec::new(),
         reach: Vec::with_capacity(found.len()),
         fallbacks: 0,
+        fits: Vec::new(),
     };
     for (row, reach) in found {
         rows.counts.push(row.len() as u32);
@@ -368,30 +430,37 @@ pub fn estimate_from(positions: &[DVec3], graph: &Neighbourhoods) -> Estimate {
 /// # Errors
 /// As `neighbourhoods`.
 pub fn estimate_normals(positions: &[DVec3], params: &NormalParams) -> Result<Estimate> {
-    let graph = neighbourhoods(positions, params)?;
-    Ok(estimate_from(positions, &graph))
+    Ok(fits_and_reach(positions, params)?.0)
 }
 
 /// The plane fit of one neighbourhood (first entry: the point itself): normal and confidence.
 pub fn plane_fit(positions: &[DVec3], neighbours: &[u32]) -> (DVec3, f64) {
-    let Some(&first) = neighbours.first() else {
-        return (DVec3::Z, 0.0);
-    };
-    if neighbours.len() < 3 {
+    fit_by(neighbours.len(), |t| positions[neighbours[t] as usize])
+}
+
+/// The plane fit of the neighbour positions `points` (canonical order, the point itself
+/// first): the same arithmetic, so the same bits, as `plane_fit` on their indices.
+pub(crate) fn fit_points(points: &[DVec3]) -> (DVec3, f64) {
+    fit_by(points.len(), |t| points[t])
+}
+
+/// The plane fit of `count` neighbour positions, the `t`-th given by `at(t)`.
+#[inline]
+fn fit_by(count: usize, at: impl Fn(usize) -> DVec3) -> (DVec3, f64) {
+    if count < 3 {
         return (DVec3::Z, 0.0);
     }
     // Coordinates relative to the point itself keep the sums well conditioned far from the
     // origin (LiDAR coordinates in the millions).
-    let origin = positions[first as usize];
-    let count = neighbours.len() as f64;
+    let origin = at(0);
     let mut mean = DVec3::ZERO;
-    for &j in neighbours {
-        mean += positions[j as usize] - origin;
+    for t in 0..count {
+        mean += at(t) - origin;
     }
-    mean /= count;
+    mean /= count as f64;
     let mut c = [0.0f64; 6]; // xx xy xz yy yz zz
-    for &j in neighbours {
-        let d = positions[j as usize] - origin - mean;
+    for t in 0..count {
+        let d = at(t) - origin - mean;
         c[0] += d.x * d.x;
         c[1] += d.x * d.y;
         c[2] += d.x * d.z;

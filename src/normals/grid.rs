@@ -23,8 +23,18 @@
 //! when some point needs it, with the same canonical order, so the result is the same set either
 //! way and does not depend on the cell side, the chunking or the thread count.
 //!
-//! This module owns the grid and its queries. It returns neighbour rows in its processing
-//! order; `estimate.rs` turns them into `Neighbourhoods`.
+//! The selection is cheap because only candidates that can matter are compared: the squared
+//! distances to the block's candidates (kept in structure-of-arrays form per cell) are computed
+//! in one pass, and only those below a threshold are kept, first a guess (1.6 times the
+//! previous point's squared k-th distance), then, if fewer than k are below it, the squared
+//! margin: when the answer is exact, every neighbour is below it. The kept ones are compared as
+//! integer keys (distance bits, then slot), which is the canonical order except between equal
+//! distances; those ties are detected and ordered canonically. The plane fit of each point is
+//! done as soon as its neighbours are known, from their positions (`Want::fits`), so that
+//! orientations without a neighbour graph never build one.
+//!
+//! This module owns the grid and its queries. It returns neighbour rows and fits in its
+//! processing order; `estimate.rs` turns them into `Neighbourhoods` and `Estimate`s.
 
 use std::sync::OnceLock;
 
@@ -55,6 +65,17 @@ pub(crate) struct Rows {
     /// How many points the kd-tree had to answer (the grid's blocks of up to 9 × 9 × 9 cells
     /// did not settle them).
     pub fallbacks: usize,
+    /// Plane fit (normal, confidence) of each point (processing order), when asked.
+    pub fits: Vec<(DVec3, f64)>,
+}
+
+/// What `neighbour_rows` computes besides the order and reach of every point.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) struct Want {
+    /// The neighbour lists (`Rows::counts`, `Rows::flat`).
+    pub lists: bool,
+    /// The plane fits (`Rows::fits`), from the neighbours' positions as they are found.
+    pub fits: bool,
 }
 
 /// The grid: occupied cells in key order and the points sorted by cell.
@@ -249,8 +270,13 @@ fn cell_side(positions: &[DVec3], min: DVec3, extent: f64, k: usize) -> f64 {
 }
 
 /// The neighbour rows of every point of `positions` (all finite, fewer than 2^32), k nearest
-/// and within `radius` when given.
-pub(crate) fn neighbour_rows(positions: &[DVec3], k: usize, radius: Option<f64>) -> Rows {
+/// and within `radius` when given; the neighbour lists and the plane fits as `want` says.
+pub(crate) fn neighbour_rows(
+    positions: &[DVec3],
+    k: usize,
+    radius: Option<f64>,
+    want: Want,
+) -> Rows {
     let grid = CellGrid::build(positions, k);
     let tree: OnceLock<PointTree> = OnceLock::new();
     let fallback = |q: DVec3| {
@@ -263,20 +289,34 @@ pub(crate) fn neighbour_rows(positions: &[DVec3], k: usize, radius: Option<f64>)
         .into_par_iter()
         .map(|t| {
             let range = t * CELLS_PER_TASK..((t + 1) * CELLS_PER_TASK).min(cells);
-            query_cells(&grid, range, k, radius, &fallback)
+            let query = Query {
+                grid: &grid,
+                positions,
+                select: Select {
+                    k,
+                    radius,
+                    r2: radius.map(|r| r * r),
+                },
+                want,
+                fallback: &fallback,
+            };
+            query.cells(range)
         })
         .collect();
+    let n = positions.len();
     let mut rows = Rows {
         order: grid.order,
-        counts: Vec::with_capacity(positions.len()),
-        flat: Vec::with_capacity(positions.len() * k),
-        reach: Vec::with_capacity(positions.len()),
+        counts: Vec::with_capacity(if want.lists { n } else { 0 }),
+        flat: Vec::with_capacity(if want.lists { n * k } else { 0 }),
+        reach: Vec::with_capacity(n),
         fallbacks: 0,
+        fits: Vec::with_capacity(if want.fits { n } else { 0 }),
     };
     for task in tasks {
         rows.counts.extend(task.counts);
         rows.flat.extend(task.flat);
         rows.reach.extend(task.reach);
+        rows.fits.extend(task.fits);
         rows.fallbacks += task.fallbacks;
     }
     rows
@@ -340,15 +380,13 @@ impl Select {
         }
     }
 
-    /// Writes the answer to `out`.
-    fn emit(&self, best: &[Candidate], out: &mut Rows) {
-        out.counts.push(best.len() as u32);
-        out.flat.extend(best.iter().map(|b| b.index));
+    /// The reach of the answer `best` (see `Neighbourhoods::reach`).
+    fn reach(&self, best: &[Candidate]) -> f64 {
         let farthest = best.last().map_or(0.0, |b| b.d2.sqrt());
-        out.reach.push(match self.radius {
+        match self.radius {
             Some(r) if best.len() < self.k => r,
             _ => farthest,
-        });
+        }
     }
 }
 
@@ -361,75 +399,298 @@ fn before(a: &Candidate, b: &Candidate) -> bool {
     estimate::canonical_key_less((a.d2, a.p, a.index), (b.d2, b.p, b.index))
 }
 
-/// Answers the points of the cells `range` (indices into `grid.keys`).
-fn query_cells(
-    grid: &CellGrid,
-    range: std::ops::Range<usize>,
-    k: usize,
-    radius: Option<f64>,
-    fallback: &(dyn Fn(DVec3) -> (Vec<u32>, f64) + Sync),
-) -> Rows {
-    let offsets = grid.row_offsets();
-    let first_key = grid.keys[range.start];
-    let mut cursors = offsets.map(|o| {
-        let lo = first_key.saturating_add_signed(o);
-        grid.keys.partition_point(|&key| key < lo)
-    });
-    let points = grid.starts[range.end] - grid.starts[range.start];
-    let mut out = Rows {
-        order: Vec::new(),
-        counts: Vec::with_capacity(points),
-        flat: Vec::with_capacity(points * k),
-        reach: Vec::with_capacity(points),
-        fallbacks: 0,
+/// Relative slack on the squared margin below which candidates are kept for selection: any
+/// neighbour that passes the exactness test (distance below the margin, after rounding) has
+/// a squared distance well below `margin² · (1 + MARGIN_SLACK)`.
+const MARGIN_SLACK: f64 = 1e-9;
+
+/// The candidates of one 3 × 3 × 3 block of cells, structure of arrays (input index, and
+/// coordinates as they are, so distances are the same bits as `squared_distance`).
+#[derive(Default)]
+struct Candidates {
+    x: Vec<f64>,
+    y: Vec<f64>,
+    z: Vec<f64>,
+    index: Vec<u32>,
+}
+
+impl Candidates {
+    fn clear(&mut self) {
+        self.x.clear();
+        self.y.clear();
+        self.z.clear();
+        self.index.clear();
+    }
+
+    fn push(&mut self, p: DVec3, index: u32) {
+        self.x.push(p.x);
+        self.y.push(p.y);
+        self.z.push(p.z);
+        self.index.push(index);
+    }
+
+    fn position(&self, j: usize) -> DVec3 {
+        DVec3::new(self.x[j], self.y[j], self.z[j])
+    }
+}
+
+/// How much farther than the last point's k-th neighbour (squared) the first selection looks.
+const GUESS_FACTOR: f64 = 1.6;
+
+/// Packs the candidates with squared distance at most `threshold` (with their slots) to the
+/// front of `buffer` (as long as `d2s`), without a branch; returns how many.
+#[inline]
+fn compact(d2s: &[f64], threshold: f64, buffer: &mut [u128]) -> usize {
+    let buffer = &mut buffer[..d2s.len()];
+    let mut count = 0;
+    for (j, &d2) in d2s.iter().enumerate() {
+        buffer[count] = pack(d2, j);
+        count += usize::from(d2 <= threshold);
+    }
+    count
+}
+
+/// A kept candidate: the bits of its squared distance (non-negative, so they order as the
+/// distances do) above its slot among the block's candidates.
+#[inline]
+fn pack(d2: f64, slot: usize) -> u128 {
+    (u128::from(d2.to_bits()) << 32) | slot as u128
+}
+
+#[inline]
+fn distance2(kept: u128) -> f64 {
+    f64::from_bits((kept >> 32) as u64)
+}
+
+#[inline]
+fn slot(kept: u128) -> usize {
+    (kept & 0xffff_ffff) as usize
+}
+
+/// Writes to `top` the `k` first of `kept` under the canonical order, in that order (all of
+/// them when there are fewer). Keys are compared as integers (distance, then slot): the first
+/// `k` are sorted, and each later one that beats the current k-th is inserted by moving larger
+/// ones up (candidates come nearest rows first, so most are turned away by one comparison).
+/// Only when two candidates at the k-th distance or two chosen ones are at the same distance,
+/// where the slot is not the canonical tie-break, is the canonical order (coordinates, then
+/// input index) used instead.
+fn choose(kept: &[u128], k: usize, candidates: &Candidates, top: &mut Vec<u128>) {
+    let bits = |v: u128| (v >> 32) as u64;
+    let canonical = |a: &u128, b: &u128| {
+        let (ja, jb) = (slot(*a), slot(*b));
+        estimate::canonical_cmp(
+            (distance2(*a), candidates.position(ja), candidates.index[ja]),
+            (distance2(*b), candidates.position(jb), candidates.index[jb]),
+        )
     };
-    let mut candidates: Vec<(DVec3, u32)> = Vec::new();
-    let mut best: Vec<Candidate> = Vec::with_capacity(k + 1);
-    let select = Select {
-        k,
-        radius,
-        r2: radius.map(|r| r * r),
-    };
-    for cell in range {
-        let key = grid.keys[cell];
-        candidates.clear();
-        for (cursor, &offset) in cursors.iter_mut().zip(&offsets) {
-            let lo = key.saturating_add_signed(offset);
-            while *cursor < grid.keys.len() && grid.keys[*cursor] < lo {
-                *cursor += 1;
-            }
-            let mut end = *cursor;
-            while end < grid.keys.len() && grid.keys[end] <= lo + 2 {
-                end += 1;
-            }
-            for s in grid.starts[*cursor]..grid.starts[end] {
-                candidates.push((grid.sorted[s], grid.order[s]));
+    top.clear();
+    let first = kept.len().min(k);
+    top.extend_from_slice(&kept[..first]);
+    top.sort_unstable();
+    if kept.len() > k {
+        for &v in &kept[k..] {
+            if v < top[k - 1] {
+                let mut at = k - 1;
+                while at > 0 && top[at - 1] > v {
+                    top[at] = top[at - 1];
+                    at -= 1;
+                }
+                top[at] = v;
             }
         }
-        let c = grid.unkey(key);
-        for s in grid.starts[cell]..grid.starts[cell + 1] {
-            let q = grid.sorted[s];
-            best.clear();
-            for &(p, index) in &candidates {
-                select.consider(q, p, index, &mut best);
-            }
-            let mut b = 1;
-            while select.decisive(&best) >= grid.margin(q, c, b) && b < MAX_BLOCK {
-                b += 1;
-                grid.block(q, c, b, &select, &mut best);
-            }
-            if select.decisive(&best) < grid.margin(q, c, b) {
-                select.emit(&best, &mut out);
-            } else {
-                let (row, reach) = fallback(q);
-                out.counts.push(row.len() as u32);
-                out.flat.extend(row);
-                out.reach.push(reach);
-                out.fallbacks += 1;
-            }
+        let boundary = bits(top[k - 1]);
+        let at_boundary = |values: &[u128]| values.iter().filter(|&&v| bits(v) == boundary).count();
+        if at_boundary(kept) != at_boundary(top) {
+            // A tie across the k-th place: which of them are in depends on the coordinates.
+            top.clear();
+            top.extend_from_slice(kept);
+            top.sort_unstable_by(canonical);
+            top.truncate(k);
+            return;
         }
     }
-    out
+    if top.windows(2).any(|w| bits(w[0]) == bits(w[1])) {
+        top.sort_unstable_by(canonical);
+    }
+}
+
+/// One parallel task's view: the grid, what to select and compute, and the kd-tree fallback.
+struct Query<'a> {
+    grid: &'a CellGrid,
+    positions: &'a [DVec3],
+    select: Select,
+    want: Want,
+    fallback: &'a (dyn Fn(DVec3) -> (Vec<u32>, f64) + Sync),
+}
+
+impl Query<'_> {
+    /// Answers the points of the cells `range` (indices into `grid.keys`).
+    ///
+    /// For each point, the squared distances to the block's candidates are computed in one
+    /// pass, and only candidates closer than the block's margin are kept: when the answer is
+    /// exact, every neighbour is among them, and anything farther is never needed. The k
+    /// first of those under the canonical order are chosen by a partial selection and a small
+    /// sort, without per-point allocation. Points whose answer is not exact from the block go
+    /// to the larger blocks and the kd-tree as before, from scratch.
+    fn cells(&self, range: std::ops::Range<usize>) -> Rows {
+        let grid = self.grid;
+        let k = self.select.k;
+        let offsets = grid.row_offsets();
+        let first_key = grid.keys[range.start];
+        let mut cursors = offsets.map(|o| {
+            let lo = first_key.saturating_add_signed(o);
+            grid.keys.partition_point(|&key| key < lo)
+        });
+        let points = grid.starts[range.end] - grid.starts[range.start];
+        let mut out = Rows {
+            order: Vec::new(),
+            counts: Vec::with_capacity(if self.want.lists { points } else { 0 }),
+            flat: Vec::with_capacity(if self.want.lists { points * k } else { 0 }),
+            reach: Vec::with_capacity(points),
+            fallbacks: 0,
+            fits: Vec::with_capacity(if self.want.fits { points } else { 0 }),
+        };
+        let mut candidates = Candidates::default();
+        let mut d2s: Vec<f64> = Vec::new();
+        let mut buffer: Vec<u128> = Vec::new();
+        let mut kept: Vec<u128> = Vec::with_capacity(k);
+        // A guess of the squared k-th distance, from the last point answered in the block: the
+        // neighbours of a point are usually about as far as those of the point before.
+        let mut guess = f64::INFINITY;
+        let mut chosen: Vec<DVec3> = Vec::with_capacity(k);
+        let mut best: Vec<Candidate> = Vec::with_capacity(k + 1);
+        let r2 = self.select.r2.unwrap_or(f64::INFINITY);
+        for cell in range {
+            let key = grid.keys[cell];
+            candidates.clear();
+            for (cursor, &offset) in cursors.iter_mut().zip(&offsets) {
+                let lo = key.saturating_add_signed(offset);
+                while *cursor < grid.keys.len() && grid.keys[*cursor] < lo {
+                    *cursor += 1;
+                }
+                let mut end = *cursor;
+                while end < grid.keys.len() && grid.keys[end] <= lo + 2 {
+                    end += 1;
+                }
+                for s in grid.starts[*cursor]..grid.starts[end] {
+                    candidates.push(grid.sorted[s], grid.order[s]);
+                }
+            }
+            let c = grid.unkey(key);
+            for s in grid.starts[cell]..grid.starts[cell + 1] {
+                let q = grid.sorted[s];
+                let margin = grid.margin(q, c, 1);
+                let threshold = if margin > 0.0 {
+                    (margin * margin * (1.0 + MARGIN_SLACK)).min(r2)
+                } else {
+                    -1.0
+                };
+                // Distances in one pass over the arrays (the same sum as `squared_distance`).
+                let n = candidates.index.len();
+                let (xs, ys, zs) = (&candidates.x[..n], &candidates.y[..n], &candidates.z[..n]);
+                d2s.clear();
+                d2s.extend((0..n).map(|j| {
+                    let (dx, dy, dz) = (q.x - xs[j], q.y - ys[j], q.z - zs[j]);
+                    dx * dx + dy * dy + dz * dz
+                }));
+                if buffer.len() < n {
+                    buffer.resize(n, 0);
+                }
+                // First with the guess (fewer to choose from); again with the full threshold
+                // when fewer than k are within the guess.
+                let first = threshold.min(guess);
+                let mut count = compact(&d2s, first, &mut buffer);
+                if count < k && first < threshold {
+                    count = compact(&d2s, threshold, &mut buffer);
+                }
+                choose(&buffer[..count], k, &candidates, &mut kept);
+                let decisive = match (self.select.radius, kept.len() == k) {
+                    (_, true) => distance2(kept[k - 1]).sqrt(),
+                    (Some(r), false) => r,
+                    (None, false) => f64::INFINITY,
+                };
+                if decisive < margin {
+                    if kept.len() == k {
+                        guess = distance2(kept[k - 1]) * GUESS_FACTOR;
+                    }
+                    self.emit_kept(&kept, &candidates, &mut chosen, &mut out);
+                } else {
+                    self.retry(q, c, &mut best, &mut chosen, &mut out);
+                }
+            }
+        }
+        out
+    }
+
+    /// Writes an answer found in the 3 × 3 × 3 block (`kept`: squared distance and candidate).
+    fn emit_kept(
+        &self,
+        kept: &[u128],
+        candidates: &Candidates,
+        chosen: &mut Vec<DVec3>,
+        out: &mut Rows,
+    ) {
+        if self.want.lists {
+            out.counts.push(kept.len() as u32);
+            out.flat
+                .extend(kept.iter().map(|&v| candidates.index[slot(v)]));
+        }
+        let farthest = kept.last().map_or(0.0, |&v| distance2(v).sqrt());
+        out.reach.push(match self.select.radius {
+            Some(r) if kept.len() < self.select.k => r,
+            _ => farthest,
+        });
+        if self.want.fits {
+            chosen.clear();
+            chosen.extend(kept.iter().map(|&v| candidates.position(slot(v))));
+            out.fits.push(estimate::fit_points(chosen));
+        }
+    }
+
+    /// Answers `q` (in cell `c`) from larger blocks of cells, else from the kd-tree.
+    fn retry(
+        &self,
+        q: DVec3,
+        c: [u64; 3],
+        best: &mut Vec<Candidate>,
+        chosen: &mut Vec<DVec3>,
+        out: &mut Rows,
+    ) {
+        let (grid, select) = (self.grid, &self.select);
+        let mut b = 1;
+        let mut settled = false;
+        while b < MAX_BLOCK {
+            b += 1;
+            grid.block(q, c, b, select, best);
+            if select.decisive(best) < grid.margin(q, c, b) {
+                settled = true;
+                break;
+            }
+        }
+        if settled {
+            if self.want.lists {
+                out.counts.push(best.len() as u32);
+                out.flat.extend(best.iter().map(|b| b.index));
+            }
+            out.reach.push(select.reach(best));
+            if self.want.fits {
+                chosen.clear();
+                chosen.extend(best.iter().map(|b| b.p));
+                out.fits.push(estimate::fit_points(chosen));
+            }
+            return;
+        }
+        let (row, reach) = (self.fallback)(q);
+        if self.want.fits {
+            out.fits.push(estimate::plane_fit(self.positions, &row));
+        }
+        if self.want.lists {
+            out.counts.push(row.len() as u32);
+            out.flat.extend(row);
+        }
+        out.reach.push(reach);
+        out.fallbacks += 1;
+    }
 }
 
 /// Squared Euclidean distance, summed x, y, z in that order (as everywhere in this module).
@@ -530,6 +791,44 @@ mod tests {
                     assert_eq!(grid.of(i), expected.as_slice(), "grid, point {i}, k {k}");
                     assert_eq!(reference.of(i), expected.as_slice(), "tree, point {i}");
                     assert_eq!(grid.reach(i), reference.reach(i));
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn fits_found_with_the_neighbours_equal_fits_of_the_reference_lists_bitwise() {
+        let mut clouds = awkward_clouds();
+        // A denser surface, so that the guessed threshold is used and sometimes too small.
+        clouds.push(
+            crate::sample::Shape::standard("torus", 1.0)
+                .expect("torus")
+                .sample(20_000, &mut crate::sample::Rng::new(4))
+                .positions,
+        );
+        for positions in clouds {
+            for (k, radius) in [(16, None), (5, None), (8, Some(1.5)), (30, Some(0.05))] {
+                let params = estimate::NormalParams { k, radius };
+                let tree = estimate::build_tree(&positions).expect("tree");
+                let reference = estimate::neighbourhoods_in(&tree, &positions, &params);
+                let expected = estimate::estimate_from(&positions, &reference);
+                let (fits, reach) = estimate::fits_and_reach(&positions, &params).expect("fits");
+                let (graph, both) =
+                    estimate::neighbourhoods_and_fits(&positions, &params).expect("both");
+                for (i, &r) in reach.iter().enumerate() {
+                    let bits = |n: DVec3| n.to_array().map(f64::to_bits);
+                    assert_eq!(
+                        bits(fits.normals[i]),
+                        bits(expected.normals[i]),
+                        "point {i}"
+                    );
+                    assert_eq!(
+                        fits.confidence[i].to_bits(),
+                        expected.confidence[i].to_bits()
+                    );
+                    assert_eq!(bits(both.normals[i]), bits(expected.normals[i]));
+                    assert_eq!(r, reference.reach(i), "reach of point {i}, k {k}");
+                    assert_eq!(graph.of(i), reference.of(i), "point {i}, k {k}");
                 }
             }
         }

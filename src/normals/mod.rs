@@ -132,9 +132,12 @@ fn check_hints(n: usize, hints: &PointHints<'_>, orientation: &Orientation) -> R
     Ok(())
 }
 
-/// Neighbours, plane fits and orientation, run on a Morton-ordered copy of the points (so
-/// that neighbour lists and the MST heap are walked with cache locality), then put back in the
-/// input's order.
+/// Neighbours, plane fits and orientation. Orientations other than MST need no neighbour
+/// graph: the grid search runs on the points as given (it orders them by cell itself) and
+/// fits each plane as its neighbours are found. MST propagation runs on a Morton-ordered copy
+/// of the points (so that neighbour lists and the heap are walked with cache locality), then
+/// is put back in the input's order. Either way the normals and reaches are the same bits:
+/// they depend only on the positions of the canonically ordered neighbours.
 pub(crate) fn fit_and_orient(
     positions: &[DVec3],
     hints: PointHints<'_>,
@@ -144,37 +147,40 @@ pub(crate) fn fit_and_orient(
     params.validate()?;
     estimate::check_positions(positions)?;
     check_hints(positions.len(), &hints, orientation)?;
+    if *orientation != Orientation::Mst {
+        let (mut estimate, reach) = estimate::fits_and_reach(positions, params)?;
+        if let Some(directions) = hints.directions {
+            keep_directions(&mut estimate.normals, directions.iter().copied());
+        }
+        match orientation {
+            Orientation::Viewpoint(v) => {
+                orient_toward_viewpoint(positions, &mut estimate.normals, *v);
+            }
+            Orientation::Direction(d) => orient_along(&mut estimate.normals, *d),
+            Orientation::Sensors => {
+                let sensors = hints.sensors.unwrap_or(&[]);
+                orient_toward_sensors(positions, &mut estimate.normals, sensors);
+            }
+            Orientation::None | Orientation::Mst => {}
+        }
+        return Ok(Fitted {
+            estimate,
+            reach,
+            components: vec![0; positions.len()],
+        });
+    }
     let order = estimate::spatial_order(positions);
     let gather =
         |column: &[DVec3]| -> Vec<DVec3> { order.iter().map(|&i| column[i as usize]).collect() };
     let sorted = gather(positions);
-    let graph = estimate::neighbourhoods(&sorted, params)?;
-    let mut fitted = estimate_from(&sorted, &graph);
+    let (graph, mut fitted) = estimate::neighbourhoods_and_fits(&sorted, params)?;
     if let Some(directions) = hints.directions {
-        for (n, d) in fitted.normals.iter_mut().zip(gather(directions)) {
-            let length = d.length();
-            if length.is_finite() && length > 0.0 {
-                *n = estimate::canonical_sign(d / length);
-            }
-        }
+        keep_directions(
+            &mut fitted.normals,
+            order.iter().map(|&i| directions[i as usize]),
+        );
     }
-    let components = match orientation {
-        Orientation::Mst => orient_mst(&sorted, &mut fitted.normals, &graph).of,
-        other => {
-            match other {
-                Orientation::Viewpoint(v) => {
-                    orient_toward_viewpoint(&sorted, &mut fitted.normals, *v);
-                }
-                Orientation::Direction(d) => orient_along(&mut fitted.normals, *d),
-                Orientation::Sensors => {
-                    let sensors = gather(hints.sensors.unwrap_or(&[]));
-                    orient_toward_sensors(&sorted, &mut fitted.normals, &sensors);
-                }
-                Orientation::None | Orientation::Mst => {}
-            }
-            vec![0; sorted.len()]
-        }
-    };
+    let components = orient_mst(&sorted, &mut fitted.normals, &graph).of;
     let n = positions.len();
     let mut out = Fitted {
         estimate: Estimate {
@@ -192,4 +198,15 @@ pub(crate) fn fit_and_orient(
         out.components[i] = components[s];
     }
     Ok(out)
+}
+
+/// Replaces each normal by the kept direction given for it (`PointHints::directions`), in
+/// canonical sign, unless that direction is zero or not finite.
+fn keep_directions(normals: &mut [DVec3], directions: impl Iterator<Item = DVec3>) {
+    for (n, d) in normals.iter_mut().zip(directions) {
+        let length = d.length();
+        if length.is_finite() && length > 0.0 {
+            *n = estimate::canonical_sign(d / length);
+        }
+    }
 }
