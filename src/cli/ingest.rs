@@ -63,6 +63,13 @@ impl NormalsArgs {
         };
         let (paths, estimated) = normals::prepare_inputs(inputs, job, &options)?;
         for e in &estimated {
+            if let Some(why) = &e.redone {
+                eprintln!(
+                    "octosurf: the normals of {} in {} were made otherwise ({why}): redoing them",
+                    e.input.display(),
+                    e.companion.display()
+                );
+            }
             let what = match (e.computed_now, e.reoriented) {
                 (true, false) => "estimated",
                 (true, true) => "reoriented",

@@ -8,17 +8,26 @@
 //! properties of `orient::SENSOR_PREFIXES`), a PCD header's `VIEWPOINT` other than the default
 //! origin; otherwise by MST propagation. `sensor_for` says which applies.
 //!
-//! A companion that exists is reused, so a rerun (or a resumed run) neither estimates again
-//! nor changes what ingest sees; `--force` discards them (a companion made with other
-//! options, e.g. another viewpoint, is reused too: force to redo it).
+//! Beside each companion, `input-NNN.json` (`input-NNN-reoriented.json`) records what made it
+//! (`CompanionRecord`): a format version, the input's identity (path, size, time, sampled
+//! hashes), k, the radius, the orientation with its viewpoint, whether directions were kept,
+//! and for MST orientation the memory budget (which sets the chunks whose flips are decided
+//! together; estimated directions and sensor orientations do not depend on it). A companion is
+//! reused only when its record equals what is asked now, so a rerun (or a resumed run) neither
+//! estimates again nor changes what ingest sees; otherwise (other options, a changed input, no
+//! record) it is estimated again and `Estimated::redone` says why. `--force` discards them
+//! all. The record is written after the companion and removed before a companion is redone,
+//! so a companion is never taken for one made with other options.
 
 use std::path::{Path, PathBuf};
 
 use glam::DVec3;
+use serde::{Deserialize, Serialize};
 
 use crate::core::PointSchema;
 use crate::error::{Error, Result};
-use crate::io::{self, pcd::PcdReader, Format};
+use crate::io::{self, atomic::AtomicFile, pcd::PcdReader, Format};
+use crate::job::InputIdentity;
 use crate::normals::{estimate_to_file, sensor_columns, ChunkedParams, NormalParams, Orientation};
 
 /// What to do with the inputs' normals.
@@ -60,6 +69,126 @@ pub struct Estimated {
     pub reoriented: bool,
     /// How the normals were oriented.
     pub orientation: Orientation,
+    /// Why an existing companion was estimated again (what differs from its record), if it was.
+    pub redone: Option<String>,
+}
+
+/// Version of `CompanionRecord`; raised whenever what a companion holds for given options
+/// changes (then every older companion is redone).
+pub const COMPANION_FORMAT: u32 = 1;
+
+/// What made a companion: everything its bytes depend on. Numbers that must compare exactly
+/// (radius, viewpoint) are kept as Rust's shortest round-trip text of the `f64`.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct CompanionRecord {
+    pub format: u32,
+    pub input: InputIdentity,
+    pub k: usize,
+    pub radius: Option<String>,
+    /// `mst`, `none`, `sensors`, `viewpoint X,Y,Z` or `direction X,Y,Z`.
+    pub orientation: String,
+    /// The input's directions were kept and only their signs decided.
+    pub reoriented: bool,
+    /// The memory budget, for MST orientation only.
+    pub memory: Option<u64>,
+}
+
+impl CompanionRecord {
+    /// The record of a companion of `input` made now with these options.
+    ///
+    /// # Errors
+    /// An input whose identity cannot be read.
+    pub fn new(
+        input: &Path,
+        options: &PrepareOptions,
+        orientation: &Orientation,
+        reoriented: bool,
+    ) -> Result<CompanionRecord> {
+        let point = |v: DVec3| format!("{:?},{:?},{:?}", v.x, v.y, v.z);
+        Ok(CompanionRecord {
+            format: COMPANION_FORMAT,
+            input: InputIdentity::of_file(input)?,
+            k: options.normals.k,
+            radius: options.normals.radius.map(|r| format!("{r:?}")),
+            orientation: match orientation {
+                Orientation::Mst => "mst".into(),
+                Orientation::None => "none".into(),
+                Orientation::Sensors => "sensors".into(),
+                Orientation::Viewpoint(v) => format!("viewpoint {}", point(*v)),
+                Orientation::Direction(d) => format!("direction {}", point(*d)),
+            },
+            reoriented,
+            memory: (*orientation == Orientation::Mst).then_some(options.memory),
+        })
+    }
+
+    /// The record beside `companion`, `None` when there is none or it cannot be read as one
+    /// (a record from another version is read, and then differs by `format`).
+    pub fn load(companion: &Path) -> Option<CompanionRecord> {
+        let text = std::fs::read_to_string(record_path(companion)).ok()?;
+        serde_json::from_str(&text).ok()
+    }
+
+    /// Writes the record beside `companion` (write-then-rename).
+    ///
+    /// # Errors
+    /// I/O errors, naming the record's path.
+    pub fn save(&self, companion: &Path) -> Result<()> {
+        let path = record_path(companion);
+        let text = serde_json::to_string_pretty(self)
+            .map_err(|e| Error::InvalidArgument(format!("{}: {e}", path.display())))?;
+        let mut file = AtomicFile::create(&path)?;
+        file.write_all(text.as_bytes())?;
+        file.write_all(b"\n")?;
+        file.commit()
+    }
+
+    /// What differs between `self` (recorded) and `now`, in words, or `None` when equal.
+    pub fn difference(&self, now: &CompanionRecord) -> Option<String> {
+        if self.format != now.format {
+            return Some(format!("record format {} -> {}", self.format, now.format));
+        }
+        if let Some(change) = self.input.difference(&now.input) {
+            return Some(change);
+        }
+        let show = |v: &Option<String>| v.clone().unwrap_or_else(|| "none".into());
+        if self.k != now.k {
+            return Some(format!("k {} -> {}", self.k, now.k));
+        }
+        if self.radius != now.radius {
+            return Some(format!(
+                "radius {} -> {}",
+                show(&self.radius),
+                show(&now.radius)
+            ));
+        }
+        if self.orientation != now.orientation {
+            return Some(format!(
+                "orientation {} -> {}",
+                self.orientation, now.orientation
+            ));
+        }
+        if self.reoriented != now.reoriented {
+            return Some(format!(
+                "kept directions {} -> {}",
+                self.reoriented, now.reoriented
+            ));
+        }
+        if self.memory != now.memory {
+            let show = |m: Option<u64>| m.map_or("none".into(), crate::memory::format_size);
+            return Some(format!(
+                "memory budget {} -> {}",
+                show(self.memory),
+                show(now.memory)
+            ));
+        }
+        None
+    }
+}
+
+/// Where the record of `companion` is kept: beside it, `.json` for `.ply`.
+pub fn record_path(companion: &Path) -> PathBuf {
+    companion.with_extension("json")
 }
 
 /// Returns the paths ingest should read, estimating companions under `job/normals/` as
@@ -107,9 +236,24 @@ pub fn prepare_inputs(
         let companion = dir.join(name);
         let given = viewpoints.get(index).or(viewpoints.first()).copied();
         let orientation = sensor_for(input, &schema, given)?;
-        let computed_now = !companion.is_file();
+        let record = CompanionRecord::new(input, options, &orientation, reoriented)?;
+        let redone = if companion.is_file() {
+            match CompanionRecord::load(&companion) {
+                Some(was) => was.difference(&record),
+                None => Some("no record of the options it was made with".into()),
+            }
+        } else {
+            None
+        };
+        let computed_now = redone.is_some() || !companion.is_file();
         if computed_now {
             std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
+            let old_record = record_path(&companion);
+            match std::fs::remove_file(&old_record) {
+                Ok(()) => {}
+                Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+                Err(e) => return Err(Error::io(&old_record, e)),
+            }
             let params = ChunkedParams {
                 normals: options.normals,
                 orientation: orientation.clone(),
@@ -123,6 +267,7 @@ pub fn prepare_inputs(
                 &companion,
                 &io::WriteOptions::default(),
             )?;
+            record.save(&companion)?;
         }
         paths.push(companion.clone());
         estimated.push(Estimated {
@@ -131,6 +276,7 @@ pub fn prepare_inputs(
             computed_now,
             reoriented,
             orientation,
+            redone,
         });
     }
     Ok((paths, estimated))

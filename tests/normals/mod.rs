@@ -3,7 +3,8 @@
 //! driver gives the in-memory normals bit for bit; the bunny's raw range scans give normals
 //! that agree with the scanner-grid normals of `bunny_oriented.ply`; reorientation keeps the
 //! input's directions and makes their signs consistent; each input faces its own viewpoint or
-//! per-point sensors; the out-of-core path keeps colours and extra properties.
+//! per-point sensors; the out-of-core path keeps colours and extra properties; a job's
+//! companion clouds are estimated again when the options or the input that made them change.
 
 use std::path::Path;
 
@@ -888,4 +889,112 @@ fn out_of_core_regions_stay_within_the_memory_budget() {
         assert!(!stats.over_budget);
         assert!(stats.max_region as u64 * per_point <= memory, "{stats:?}");
     }
+}
+
+#[test]
+fn stale_companions_are_estimated_again_when_their_options_or_input_change() {
+    let shape = Shape::standard("sphere", 1.0).expect("sphere");
+    let dir = tempfile::tempdir().expect("temp dir");
+    let [top, _] = two_caps(dir.path());
+    let inputs = vec![top.clone()];
+    let job = dir.path().join("job");
+    let mut options = PrepareOptions {
+        mode: NormalsMode::Auto,
+        normals: NormalParams::default(),
+        viewpoints: vec![DVec3::new(0.0, 0.0, 5.0)],
+        memory: 1 << 30,
+        force: false,
+    };
+    let prepare = |options: &PrepareOptions| {
+        let (paths, mut estimated) = prepare_inputs(&inputs, &job, options).expect("prepare");
+        let e = estimated.pop().expect("one companion");
+        (read_cloud(&paths[0]), e)
+    };
+    // Made, then reused as long as nothing changes.
+    let (cloud, e) = prepare(&options);
+    assert!(e.computed_now && e.redone.is_none());
+    assert!(octosurf::normals::pipeline::record_path(&e.companion).is_file());
+    let (_, right) = agreement(&cloud.positions, &cloud.normals, |p| shape.normal(p));
+    assert_eq!(right, 1.0, "facing the viewpoint above: outward");
+    let (again, e) = prepare(&options);
+    assert!(!e.computed_now && e.redone.is_none());
+    assert_eq!(again.normals, cloud.normals);
+
+    // Another viewpoint: redone, and the normals now face it (inward on the top cap).
+    options.viewpoints = vec![DVec3::new(0.0, 0.0, -5.0)];
+    let (cloud, e) = prepare(&options);
+    let why = e.redone.expect("redone");
+    assert!(
+        e.computed_now && why.contains("orientation viewpoint"),
+        "{why}"
+    );
+    let (_, right) = agreement(&cloud.positions, &cloud.normals, |p| shape.normal(p));
+    assert_eq!(right, 0.0, "facing the viewpoint below: inward");
+    assert!(!prepare(&options).1.computed_now);
+
+    // Another k, another radius, MST instead of a viewpoint, then another budget for MST.
+    options.normals.k = 8;
+    let why = prepare(&options).1.redone.expect("redone for k");
+    assert!(why.contains("k 16 -> 8"), "{why}");
+    options.normals.radius = Some(0.25);
+    let why = prepare(&options).1.redone.expect("redone for the radius");
+    assert!(why.contains("radius none -> 0.25"), "{why}");
+    options.viewpoints.clear();
+    let (cloud, e) = prepare(&options);
+    assert_eq!(e.orientation, Orientation::Mst);
+    assert!(e.redone.expect("redone for MST").contains("-> mst"));
+    assert!(cloud.normals.iter().all(|n| n.is_finite()));
+    options.memory = 1 << 29;
+    let why = prepare(&options).1.redone.expect("redone for the budget");
+    assert!(why.contains("memory budget"), "{why}");
+    assert!(!prepare(&options).1.computed_now);
+
+    // A changed input, and a companion without a record (e.g. from an older octosurf).
+    let shape_points = clean_samples(&shape, 4_000, 21);
+    let fewer: Vec<DVec3> = shape_points.into_iter().filter(|p| p.z > 0.3).collect();
+    write_positions(&top, &fewer);
+    let (cloud, e) = prepare(&options);
+    assert!(e.redone.expect("redone for the input").contains("changed"));
+    assert_eq!(cloud.len(), fewer.len());
+    std::fs::remove_file(octosurf::normals::pipeline::record_path(&e.companion)).expect("rm");
+    let why = prepare(&options).1.redone.expect("redone without a record");
+    assert!(why.contains("no record"), "{why}");
+    assert!(!prepare(&options).1.computed_now);
+
+    // Through the verb: a finished job asked for other normals redoes the companion and then
+    // refuses to mix it with the octree made from the old one, until --force.
+    let job = dir.path().join("job-cli");
+    let ingest = |k: &str, force: bool| {
+        let mut args = vec![
+            "ingest",
+            top.to_str().expect("utf-8"),
+            "--job",
+            job.to_str().expect("utf-8"),
+            "--depth",
+            "5",
+            "--normals-k",
+            k,
+        ];
+        if force {
+            args.push("--force");
+        }
+        octosurf(&args)
+    };
+    let run = ingest("16", false);
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let run = ingest("12", false);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(stderr.contains("(k 16 -> 12): redoing them"), "{stderr}");
+    assert!(
+        !run.status.success() && stderr.contains("--force"),
+        "{stderr}"
+    );
+    let run = ingest("12", true);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(run.status.success(), "{stderr}");
+    assert!(!stderr.contains("redoing"), "{stderr}");
 }
