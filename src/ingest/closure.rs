@@ -1,13 +1,25 @@
 //! Pass 4: one unit per level, the level file: the level's nodes holding points (from the
 //! merge's sample file) plus every node of their 3×3×3 neighbourhoods, sorted by key.
 //!
-//! Neighbour keys are generated per parent: the children holding points of one parent form
+//! Neighbourhoods are generated per parent: the children holding points of one parent form
 //! an 8-bit mask, whose dilation by one cell is a 4×4×4 block (a 64-bit mask, by table)
-//! around the parent's two-by-two children; each set bit is one neighbour key. Keys are
-//! gathered up to the memory budget, radix-sorted and deduplicated into runs, and the runs are
-//! merged (deduplicating across them, which also joins neighbourhoods that straddle run
-//! borders) against the sorted samples to write the level. Memory: the key runs' buffer
-//! (16 bytes per key with its sort scratch) is sized from the budget; the rest is streamed.
+//! around the parent's two-by-two children. The block falls on the parent and its 26
+//! neighbours, so it is handed out as up to 27 *items*, each a neighbour parent's key with
+//! the 8-bit mask of its children in the block (`key << 8 | mask`, by a second table). Items
+//! are gathered up to the memory budget, radix-sorted by key, and items of the same parent
+//! joined by OR-ing their masks; the level's nodes are the set bits of the joined items, in
+//! key order (the children of a parent are consecutive keys). Items are an eighth of a
+//! level's nodes in number or fewer, and repeats among neighbouring parents are joined as
+//! they are made, through a small cache.
+//!
+//! The samples are read through a memory map, cut into pieces at parent borders and
+//! gathered on all threads; a level whose items fit the budget is written by all threads at
+//! once, each piece of items at its own offset of the level file (the offsets are the
+//! running counts of their nodes), so the bytes do not depend on the thread count. Items
+//! over the budget are spilled as sorted, joined runs and merged from disk (joining across
+//! runs too), and the level is written by one thread. Memory: the items and their sort
+//! scratch (16 bytes per item) are sized from the budget; samples and level files are
+//! mapped or streamed.
 
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
@@ -17,21 +29,31 @@ use std::sync::OnceLock;
 use rayon::prelude::*;
 
 use crate::error::Result;
-use crate::ingest::files::{write_atomic, PartFile, RecordReader};
+use crate::ingest::files::{
+    start_writeback, write_atomic, MappedRecords, PositionedFile, RecordReader,
+};
 use crate::ingest::merge::samples_name;
-use crate::ingest::sort::sort_unique;
+use crate::ingest::sort::radix_sort_by_key;
 use crate::ingest::Context;
 use crate::octree::build::empty_node;
 use crate::octree::store::{files, NodeRecord};
 use crate::octree::NodeKey;
 
-/// Bytes per neighbour key held in memory (the key and its sort scratch).
-const BYTES_PER_KEY: u64 = 16;
-/// Samples read at a time.
-const SAMPLE_BLOCK: usize = 4096;
+/// Bytes per item held in memory (the item and its sort scratch).
+const BYTES_PER_ITEM: u64 = 16;
+/// Nodes written at a time.
+const WRITE_BLOCK: usize = 4096;
+/// Most items one parent's children give (one per neighbour parent).
+const ITEMS_PER_GROUP: usize = 27;
+/// Below this much room a batch of items is spilled before more are gathered.
+const MIN_WINDOW: usize = 1024;
+/// Slots of each piece's cache of recent items (a power of two, as bits).
+const CACHE_BITS: u32 = 14;
+/// Node size in bytes.
+const NODE_BYTES: u64 = std::mem::size_of::<NodeRecord>() as u64;
 
-/// Writes every level not written yet, as many at once as there are threads (finest
-/// first, sharing the budget), recording each batch when it is complete.
+/// Writes every level not written yet, finest first, each on all threads with the whole
+/// budget, recording each when it is complete.
 pub(crate) fn run(ctx: &mut Context<'_>) -> Result<()> {
     // A level file appears under its name only when complete, so one that a killed run
     // finished but did not get to record is done too.
@@ -48,19 +70,30 @@ pub(crate) fn run(ctx: &mut Context<'_>) -> Result<()> {
         .collect();
     let bar = crate::progress::bar(u64::from(ctx.depth) + 1, "levels");
     bar.set_position((usize::from(ctx.depth) + 1 - todo.len()) as u64);
-    let width = rayon::current_num_threads().clamp(1, 4);
-    for batch in todo.chunks(width) {
-        let memory = ctx.memory / batch.len() as u64;
-        let shared: &Context<'_> = ctx;
-        batch
-            .par_iter()
-            .map(|&d| write_level(shared, d, memory))
-            .collect::<Result<Vec<()>>>()?;
-        for &d in batch {
-            ctx.manifest.ingest.levels_done[usize::from(d)] = true;
-            ctx.unit_done()?;
-            bar.inc(1);
+    let store = ctx.job.partial_store();
+    let sync = !ctx.control.skip_sync;
+    let writeback = |name: &str| {
+        if sync {
+            start_writeback(&store.join(name));
         }
+    };
+    if !todo.is_empty() {
+        for name in [
+            files::KEYS,
+            files::POSITIONS,
+            files::NORMALS,
+            files::SOURCES,
+            files::COLORS,
+        ] {
+            writeback(name);
+        }
+    }
+    for d in todo {
+        write_level(ctx, d, ctx.memory)?;
+        writeback(&files::level(d));
+        ctx.manifest.ingest.levels_done[usize::from(d)] = true;
+        ctx.unit_done()?;
+        bar.inc(1);
     }
     bar.finish_and_clear();
     Ok(())
@@ -69,63 +102,157 @@ pub(crate) fn run(ctx: &mut Context<'_>) -> Result<()> {
 /// Builds and writes level `d`.
 fn write_level(ctx: &Context<'_>, d: u8, memory: u64) -> Result<()> {
     let samples_path = ctx.job.work().join(samples_name(d));
-    let capacity = (memory / 2 / BYTES_PER_KEY).max(1 << 12) as usize;
-    let mut runs = KeyRuns::new(ctx, d, capacity);
+    let mapped = MappedRecords::<NodeRecord>::open(&samples_path)?;
+    let samples = mapped.records();
+    let total_points: u64 = ctx.manifest.ingest.spill.runs.iter().sum();
+    let out = PositionedFile::create(&ctx.job.partial_store().join(files::level(d)))?;
     if d == 0 {
-        runs.keys.push(0);
-    } else {
-        let mut samples = RecordReader::<NodeRecord>::open(&samples_path, 0, SAMPLE_BLOCK)?;
-        let mut group: Option<(NodeKey, u8)> = None;
-        while let Some(s) = samples.next_record()? {
-            let parent = s.key.parent();
-            match &mut group {
-                Some((p, mask)) if *p == parent => *mask |= 1 << s.key.octant(),
-                _ => {
-                    if let Some((p, mask)) = group {
-                        runs.add_group(p, mask, d)?;
-                    }
-                    group = Some((parent, 1 << s.key.octant()));
+        let mut nodes = Nodes::new(samples, 0, total_points);
+        nodes.push_key(0);
+        out.write_at(0, &nodes.buffer)?;
+        return out.finish();
+    }
+    let capacity = (memory / 2 / BYTES_PER_ITEM).max(1 << 12) as usize;
+    let mut items = Items::new(ctx, d, capacity, samples.len());
+    let mut start = 0;
+    while start < samples.len() {
+        let mut room = capacity.saturating_sub(items.items.len());
+        if room < ITEMS_PER_GROUP * MIN_WINDOW && !items.items.is_empty() {
+            items.spill()?;
+            room = capacity;
+        }
+        let end = group_end(
+            samples,
+            (start + (room / ITEMS_PER_GROUP).max(1)).min(samples.len()),
+        );
+        items.gather(&samples[start..end]);
+        start = end;
+    }
+    match &mut items.finish()? {
+        Merged::Memory(items) => write_in_parallel(&out, items, samples, total_points)?,
+        runs => {
+            let mut nodes = Nodes::new(samples, 0, total_points);
+            let mut offset = 0;
+            while let Some(item) = runs.next_item()? {
+                nodes.push_item(item);
+                if nodes.buffer.len() >= WRITE_BLOCK {
+                    offset = nodes.write(&out, offset)?;
                 }
             }
-        }
-        if let Some((p, mask)) = group {
-            runs.add_group(p, mask, d)?;
+            nodes.write(&out, offset)?;
         }
     }
-    let keys = runs.finish()?;
-    let total_points: u64 = ctx.manifest.ingest.spill.runs.iter().sum();
-    let samples = RecordReader::<NodeRecord>::open(&samples_path, 0, SAMPLE_BLOCK)?;
-    let out = PartFile::create(&ctx.job.partial_store().join(files::level(d)))?;
-    join(keys, samples, out, total_points)
+    out.finish()
 }
 
-/// Writes every key as a node: the sample with that key, or an empty node placed where its
-/// points would be.
-fn join(
-    mut keys: MergedKeys,
-    mut samples: RecordReader<NodeRecord>,
-    mut out: PartFile,
+/// The first index at or after `end` that starts a new parent (or the end of `samples`).
+fn group_end(samples: &[NodeRecord], mut end: usize) -> usize {
+    while end > 0
+        && end < samples.len()
+        && samples[end].key.parent() == samples[end - 1].key.parent()
+    {
+        end += 1;
+    }
+    end
+}
+
+/// Writes the nodes of `items` (sorted, joined) into `out`, a piece of items per task at the
+/// offset given by the nodes of the pieces before it.
+fn write_in_parallel(
+    out: &PositionedFile,
+    items: &[u64],
+    samples: &[NodeRecord],
     total_points: u64,
 ) -> Result<()> {
-    let mut batch: Vec<NodeRecord> = Vec::with_capacity(SAMPLE_BLOCK);
-    while let Some(key) = keys.next_key()? {
-        let key = NodeKey(key);
-        while samples.peek()?.is_some_and(|s| s.key < key) {
-            samples.next_record()?;
-        }
-        let node = match samples.peek()? {
-            Some(s) if s.key == key => *s,
-            Some(s) => empty_node(key, s.point_start),
-            None => empty_node(key, total_points),
-        };
-        batch.push(node);
-        if batch.len() == SAMPLE_BLOCK {
-            out.write(&batch)?;
-            batch.clear();
+    if items.is_empty() {
+        return Ok(());
+    }
+    let pieces = 4 * rayon::current_num_threads().max(1);
+    let piece_len = items.len().div_ceil(pieces).max(1 << 12);
+    let counts: Vec<u64> = items
+        .par_chunks(piece_len)
+        .map(|piece| {
+            piece
+                .iter()
+                .map(|i| u64::from((i & 0xff).count_ones()))
+                .sum()
+        })
+        .collect();
+    let offsets: Vec<u64> = counts
+        .iter()
+        .scan(0u64, |before, &n| {
+            let at = *before;
+            *before += n;
+            Some(at * NODE_BYTES)
+        })
+        .collect();
+    out.preallocate(counts.iter().sum::<u64>() * NODE_BYTES)?;
+    items
+        .par_chunks(piece_len)
+        .zip(offsets)
+        .try_for_each(|(piece, mut offset)| {
+            let first = (piece[0] >> 8) << 3;
+            let next = samples.partition_point(|s| s.key.0 < first);
+            let mut nodes = Nodes::new(samples, next, total_points);
+            for &item in piece {
+                nodes.push_item(item);
+                if nodes.buffer.len() >= WRITE_BLOCK {
+                    offset = nodes.write(out, offset)?;
+                }
+            }
+            nodes.write(out, offset).map(|_| ())
+        })
+}
+
+/// Turns keys into nodes: the sample with that key, or an empty node placed where its
+/// points would be.
+struct Nodes<'a> {
+    samples: &'a [NodeRecord],
+    next: usize,
+    total_points: u64,
+    buffer: Vec<NodeRecord>,
+}
+
+impl<'a> Nodes<'a> {
+    fn new(samples: &'a [NodeRecord], next: usize, total_points: u64) -> Nodes<'a> {
+        Nodes {
+            samples,
+            next,
+            total_points,
+            buffer: Vec::with_capacity(WRITE_BLOCK + 8),
         }
     }
-    out.write(&batch)?;
-    out.finish()
+
+    fn push_key(&mut self, key: u64) {
+        while self.samples.get(self.next).is_some_and(|s| s.key.0 < key) {
+            self.next += 1;
+        }
+        let node = match self.samples.get(self.next) {
+            Some(s) if s.key.0 == key => *s,
+            Some(s) => empty_node(NodeKey(key), s.point_start),
+            None => empty_node(NodeKey(key), self.total_points),
+        };
+        self.buffer.push(node);
+    }
+
+    /// Pushes the children in `item`'s mask, in key order.
+    fn push_item(&mut self, item: u64) {
+        let parent = item >> 8;
+        let mut mask = item & 0xff;
+        while mask != 0 {
+            let octant = u64::from(mask.trailing_zeros());
+            mask &= mask - 1;
+            self.push_key((parent << 3) | octant);
+        }
+    }
+
+    /// Writes the buffered nodes at byte `offset`; returns the offset after them.
+    fn write(&mut self, out: &PositionedFile, offset: u64) -> Result<u64> {
+        out.write_at(offset, &self.buffer)?;
+        let next = offset + self.buffer.len() as u64 * NODE_BYTES;
+        self.buffer.clear();
+        Ok(next)
+    }
 }
 
 /// The 4×4×4 dilation masks of each child octant (bit `x + 4y + 16z`, local cells 0..4
@@ -154,96 +281,102 @@ fn dilation_table() -> &'static [u64; 256] {
     })
 }
 
-/// Neighbour keys gathered in memory and spilled as sorted, deduplicated runs.
-struct KeyRuns {
+/// For each 8-bit set of children, the masks of the children of the parent and its 26
+/// neighbours (index `(ox + 1) + 3 (oy + 1) + 9 (oz + 1)`) that the set's dilation covers.
+fn neighbour_masks() -> &'static [[u8; ITEMS_PER_GROUP]; 256] {
+    static TABLE: OnceLock<[[u8; ITEMS_PER_GROUP]; 256]> = OnceLock::new();
+    TABLE.get_or_init(|| {
+        // Local cell 0..4 along an axis: (neighbour offset + 1, child bit in that parent).
+        const CELL: [(usize, u8); 4] = [(0, 1), (1, 0), (1, 1), (2, 0)];
+        let mut table = [[0u8; ITEMS_PER_GROUP]; 256];
+        for (set, masks) in table.iter_mut().enumerate() {
+            let mut bits = dilation_table()[set];
+            while bits != 0 {
+                let b = bits.trailing_zeros() as usize;
+                bits &= bits - 1;
+                let (ox, bx) = CELL[b & 3];
+                let (oy, by) = CELL[(b >> 2) & 3];
+                let (oz, bz) = CELL[b >> 4];
+                masks[ox + 3 * oy + 9 * oz] |= 1 << (bx | (by << 1) | (bz << 2));
+            }
+        }
+        table
+    })
+}
+
+/// Items gathered in memory and spilled as sorted, joined runs.
+struct Items {
     dir: PathBuf,
     depth: u8,
     capacity: usize,
-    keys: Vec<u64>,
+    items: Vec<u64>,
     scratch: Vec<u64>,
     files: Vec<PathBuf>,
-    /// A direct-mapped cache of recently emitted keys (key + 1; 0 is empty): neighbouring
-    /// parents' blocks overlap, and skipping repeats here spares the sort most duplicates.
-    recent: Vec<u64>,
 }
 
-/// Slots in `KeyRuns::recent` (a power of two).
-const RECENT_SLOTS: usize = 1 << 15;
-
-impl KeyRuns {
-    fn new(ctx: &Context<'_>, depth: u8, capacity: usize) -> KeyRuns {
-        KeyRuns {
+impl Items {
+    fn new(ctx: &Context<'_>, depth: u8, capacity: usize, samples: usize) -> Items {
+        Items {
             dir: ctx.job.work(),
             depth,
             capacity,
-            keys: Vec::new(),
+            items: Vec::with_capacity(capacity.min(samples.saturating_mul(ITEMS_PER_GROUP))),
             scratch: Vec::new(),
             files: Vec::new(),
-            recent: vec![0; RECENT_SLOTS],
         }
     }
 
-    /// Adds the neighbourhoods of `parent`'s children in `mask` (children at depth `d`).
-    fn add_group(&mut self, parent: NodeKey, mask: u8, d: u8) -> Result<()> {
-        if self.keys.len() + 64 > self.capacity {
-            self.spill()?;
-        }
-        let size = 1i64 << d;
-        let [px, py, pz] = parent.coords();
-        // The interleaved bits of the four child-level coordinates around the parent, per
-        // axis (`None` outside the cube); a key is the OR of one entry per axis.
-        let axis = |p: u32, axis: usize| -> [Option<u64>; 4] {
-            let mut spread = [None; 4];
-            for (l, s) in spread.iter_mut().enumerate() {
-                let c = 2 * i64::from(p) - 1 + l as i64;
-                if (0..size).contains(&c) {
-                    let mut v = [0u32; 3];
-                    v[axis] = c as u32;
-                    *s = Some(NodeKey::from_coords(v[0], v[1], v[2]).0);
-                }
+    /// Adds the items of `samples` (whole parent groups), gathered in pieces on all threads
+    /// and appended in order.
+    fn gather(&mut self, samples: &[NodeRecord]) {
+        let pieces = 2 * rayon::current_num_threads().max(1);
+        let piece_len = samples.len().div_ceil(pieces).max(1 << 12);
+        let mut bounds = vec![0];
+        while let Some(&last) = bounds.last() {
+            if last >= samples.len() {
+                break;
             }
-            spread
-        };
-        let (sx, sy, sz) = (axis(px, 0), axis(py, 1), axis(pz, 2));
-        let mut bits = dilation_table()[usize::from(mask)];
-        while bits != 0 {
-            let b = bits.trailing_zeros() as usize;
-            bits &= bits - 1;
-            if let (Some(x), Some(y), Some(z)) = (sx[b & 3], sy[(b >> 2) & 3], sz[b >> 4]) {
-                let key = x | y | z;
-                let slot = (key.wrapping_mul(0x9e37_79b9_7f4a_7c15) >> 49) as usize;
-                if self.recent[slot] != key + 1 {
-                    self.recent[slot] = key + 1;
-                    self.keys.push(key);
-                }
-            }
+            bounds.push(group_end(samples, (last + piece_len).min(samples.len())));
         }
-        Ok(())
+        let depth = self.depth;
+        let parts: Vec<Vec<u64>> = bounds
+            .par_windows(2)
+            .map(|w| piece_items(&samples[w[0]..w[1]], depth))
+            .collect();
+        for part in parts {
+            self.items.extend_from_slice(&part);
+        }
+    }
+
+    /// Sorts the items by key and joins those of one parent.
+    fn sort_and_join(&mut self) {
+        sort_and_join(&mut self.items, &mut self.scratch, self.depth);
     }
 
     fn spill(&mut self) -> Result<()> {
-        sort_unique(&mut self.keys, &mut self.scratch, 3 * u32::from(self.depth));
+        self.sort_and_join();
         let path = self.dir.join(format!(
             "closure-{:02}-{:04}.bin",
             self.depth,
             self.files.len()
         ));
-        write_atomic(&path, bytemuck::cast_slice(&self.keys))?;
+        write_atomic(&path, bytemuck::cast_slice(&self.items))?;
         self.files.push(path);
-        self.keys.clear();
+        self.items.clear();
         Ok(())
     }
 
-    /// All keys, sorted and unique, in memory when they fit or merged from the runs.
-    fn finish(mut self) -> Result<MergedKeys> {
+    /// All items, sorted and joined, in memory when they fit or merged from the runs.
+    fn finish(mut self) -> Result<Merged> {
         if self.files.is_empty() {
-            sort_unique(&mut self.keys, &mut self.scratch, 3 * u32::from(self.depth));
-            return Ok(MergedKeys::Memory(self.keys.into_iter()));
+            self.sort_and_join();
+            return Ok(Merged::Memory(self.items));
         }
-        if !self.keys.is_empty() {
+        if !self.items.is_empty() {
             self.spill()?;
         }
         drop(self.scratch);
+        drop(self.items);
         let block = (self.capacity / self.files.len()).clamp(512, 1 << 16);
         let mut readers = self
             .files
@@ -256,58 +389,178 @@ impl KeyRuns {
                 heap.push(Reverse((k, r)));
             }
         }
-        Ok(MergedKeys::Runs {
+        Ok(Merged::Runs {
             readers,
             heap,
-            last: None,
             files: self.files,
         })
     }
 }
 
-/// Sorted unique keys from memory or from runs on disk (removed when dropped).
-enum MergedKeys {
-    Memory(std::vec::IntoIter<u64>),
+/// Sorts `items` (of level `depth`'s parents) by key and joins those of one parent, OR-ing
+/// their masks.
+fn sort_and_join(items: &mut Vec<u64>, scratch: &mut Vec<u64>, depth: u8) {
+    let bits = 3 * u32::from(depth - 1);
+    radix_sort_by_key(items, scratch, bits, |&i| i >> 8);
+    let mut kept = 0;
+    for r in 0..items.len() {
+        let item = items[r];
+        if kept > 0 && items[kept - 1] >> 8 == item >> 8 {
+            items[kept - 1] |= item & 0xff;
+        } else {
+            items[kept] = item;
+            kept += 1;
+        }
+    }
+    items.truncate(kept);
+}
+
+/// The items of one piece of samples (whole parent groups), repeats joined through a cache.
+fn piece_items(samples: &[NodeRecord], d: u8) -> Vec<u64> {
+    let mut items = Vec::with_capacity(samples.len() * 4);
+    let mut cache = vec![(0u64, 0usize); 1 << CACHE_BITS];
+    let size = 1u32 << (d - 1);
+    let mut push = |items: &mut Vec<u64>, key: u64, mask: u8| {
+        let slot = (key.wrapping_mul(0x9e37_79b9_7f4a_7c15) >> (64 - CACHE_BITS)) as usize;
+        let (cached, index) = cache[slot];
+        if cached == key + 1 {
+            items[index] |= u64::from(mask);
+        } else {
+            cache[slot] = (key + 1, items.len());
+            items.push((key << 8) | u64::from(mask));
+        }
+    };
+    let mut i = 0;
+    while i < samples.len() {
+        let parent = samples[i].key.parent();
+        let mut set = 0u8;
+        while i < samples.len() && samples[i].key.parent() == parent {
+            set |= 1 << samples[i].key.octant();
+            i += 1;
+        }
+        // The interleaved bits of the parent-level coordinates p - 1, p, p + 1 per axis
+        // (`None` outside the cube); a key is the OR of one entry per axis.
+        let axis = |p: u32, shift: u32| -> [Option<u64>; 3] {
+            let mut spread = [None; 3];
+            for (o, s) in spread.iter_mut().enumerate() {
+                let c = (p + o as u32).wrapping_sub(1);
+                if c < size {
+                    *s = Some(NodeKey::from_coords(c, 0, 0).0 << shift);
+                }
+            }
+            spread
+        };
+        let [px, py, pz] = parent.coords();
+        let (sx, sy, sz) = (axis(px, 0), axis(py, 1), axis(pz, 2));
+        for (t, &mask) in neighbour_masks()[usize::from(set)].iter().enumerate() {
+            if mask == 0 {
+                continue;
+            }
+            if let (Some(x), Some(y), Some(z)) = (sx[t % 3], sy[(t / 3) % 3], sz[t / 9]) {
+                push(&mut items, x | y | z, mask);
+            }
+        }
+    }
+    items
+}
+
+/// Sorted, joined items from memory or from runs on disk (removed when dropped).
+enum Merged {
+    Memory(Vec<u64>),
     Runs {
         readers: Vec<RecordReader<u64>>,
         heap: BinaryHeap<Reverse<(u64, usize)>>,
-        last: Option<u64>,
         files: Vec<PathBuf>,
     },
 }
 
-impl MergedKeys {
-    fn next_key(&mut self) -> Result<Option<u64>> {
-        match self {
-            MergedKeys::Memory(keys) => Ok(keys.next()),
-            MergedKeys::Runs {
-                readers,
-                heap,
-                last,
-                ..
-            } => {
-                while let Some(Reverse((k, r))) = heap.pop() {
-                    readers[r].next_record()?;
-                    if let Some(&next) = readers[r].peek()? {
-                        heap.push(Reverse((next, r)));
-                    }
-                    if *last != Some(k) {
-                        *last = Some(k);
-                        return Ok(Some(k));
-                    }
-                }
-                Ok(None)
+impl Merged {
+    /// The next item of the runs, joined across them (only called on `Runs`).
+    fn next_item(&mut self) -> Result<Option<u64>> {
+        let Merged::Runs { readers, heap, .. } = self else {
+            return Ok(None);
+        };
+        let Some(Reverse((mut item, r))) = heap.pop() else {
+            return Ok(None);
+        };
+        advance(readers, heap, r)?;
+        while let Some(&Reverse((next, r))) = heap.peek() {
+            if next >> 8 != item >> 8 {
+                break;
+            }
+            heap.pop();
+            item |= next & 0xff;
+            advance(readers, heap, r)?;
+        }
+        Ok(Some(item))
+    }
+}
+
+/// Moves run `r` past its head and puts its next item in the heap.
+fn advance(
+    readers: &mut [RecordReader<u64>],
+    heap: &mut BinaryHeap<Reverse<(u64, usize)>>,
+    r: usize,
+) -> Result<()> {
+    readers[r].next_record()?;
+    if let Some(&next) = readers[r].peek()? {
+        heap.push(Reverse((next, r)));
+    }
+    Ok(())
+}
+
+impl Drop for Merged {
+    fn drop(&mut self) {
+        if let Merged::Runs { files, .. } = self {
+            for f in files {
+                let _ = std::fs::remove_file(f);
             }
         }
     }
 }
 
-impl Drop for MergedKeys {
-    fn drop(&mut self) {
-        if let MergedKeys::Runs { files, .. } = self {
-            for f in files {
-                let _ = std::fs::remove_file(f);
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+    use std::collections::BTreeSet;
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(128))]
+        /// The items of any set of samples, gathered in two pieces, sorted and joined, give
+        /// exactly the 3×3×3 neighbourhoods of the samples (inside the cube), in key order.
+        #[test]
+        fn joined_items_are_exactly_the_neighbourhoods(
+            depth in 1u8..7,
+            raw in proptest::collection::vec(any::<u64>(), 1..300),
+            cut in 0usize..300,
+        ) {
+            let mask = (1u64 << (3 * u32::from(depth))) - 1;
+            let keys: BTreeSet<u64> = raw.iter().map(|k| k & mask).collect();
+            let samples: Vec<NodeRecord> =
+                keys.iter().map(|&k| empty_node(NodeKey(k), 0)).collect();
+            let mut expected = BTreeSet::new();
+            for &k in &keys {
+                for dz in -1..=1 {
+                    for dy in -1..=1 {
+                        for dx in -1..=1 {
+                            if let Some(n) = NodeKey(k).offset(depth, dx, dy, dz) {
+                                expected.insert(n.0);
+                            }
+                        }
+                    }
+                }
             }
+            let c = group_end(&samples, cut.min(samples.len()));
+            let mut items = piece_items(&samples[..c], depth);
+            items.extend(piece_items(&samples[c..], depth));
+            sort_and_join(&mut items, &mut Vec::new(), depth);
+            let mut nodes = Nodes::new(&samples, 0, 0);
+            for &item in &items {
+                nodes.push_item(item);
+            }
+            let got: Vec<u64> = nodes.buffer.iter().map(|n| n.key.0).collect();
+            prop_assert_eq!(got, expected.into_iter().collect::<Vec<_>>());
         }
     }
 }
