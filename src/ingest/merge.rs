@@ -7,8 +7,9 @@
 //! recorded, so a resumed merge truncates the outputs and carries on from there.
 //!
 //! A cloud sorted in memory (see `spill`) is merged by `run_in_memory` instead: the columns
-//! are written from the sorted buffer by one thread while the calling thread forms the nodes,
-//! without checkpoints (the unit is the whole spill and merge).
+//! are written from the sorted buffer by one thread while the nodes are formed on all
+//! threads, in pieces that each hold whole nodes of a coarse level, without checkpoints (the
+//! unit is the whole spill and merge).
 //!
 //! Sums follow `octree::build`'s rule: a finest node sums its points in order, a coarser
 //! node its children in key order (the cascade below closes a child before its parent).
@@ -17,6 +18,8 @@ use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 use std::path::PathBuf;
 use std::sync::mpsc;
+
+use rayon::prelude::*;
 
 use crate::error::{Error, Result};
 use crate::ingest::files::{Appender, RecordReader};
@@ -120,9 +123,20 @@ pub(crate) fn run(ctx: &mut Context<'_>) -> Result<()> {
 
 /// Records split into column bytes at a time by `run_in_memory`.
 const MEMORY_BATCH: usize = 1 << 16;
+/// `run_in_memory` builds the nodes at this level and below piece by piece in parallel.
+const SPLIT_LEVEL: u8 = 5;
+/// Points per piece of `run_in_memory` (pieces end where a node of `SPLIT_LEVEL` ends).
+const PIECE_POINTS: usize = 1 << 18;
 
 /// Writes the point columns and the per-level sample files of `records`, the whole cloud
 /// sorted by key. It does not touch the manifest; the caller records the unit.
+///
+/// The nodes are built in pieces of the records that end where a node of level
+/// `SPLIT_LEVEL` (or the finest, if coarser) ends, so every node at that level and below
+/// lies in one piece and is built there, on all threads, by the same cascade as the
+/// streaming merge; the pieces' nodes are appended to the sample files in order, and the
+/// coarser levels are built from the split level's nodes in key order, one thread. The sums
+/// are therefore added in the same order as a sequential merge: the same bits.
 pub(crate) fn run_in_memory(ctx: &Context<'_>, records: &[PointRecord]) -> Result<()> {
     let depth = usize::from(ctx.depth);
     let fresh = MergeCheckpoint {
@@ -135,16 +149,26 @@ pub(crate) fn run_in_memory(ctx: &Context<'_>, records: &[PointRecord]) -> Resul
     let dir = ctx.job.partial_store();
     let bar = crate::progress::bar(records.len() as u64, "merge");
     let colors = ctx.colors;
+    let split = ctx.depth.min(SPLIT_LEVEL);
+    let shift = 3 * u32::from(ctx.depth - split);
+    let bounds = piece_bounds(records, shift);
+    let wave = rayon::current_num_threads().max(1);
     let (columns, nodes) = std::thread::scope(|scope| {
         let writer = scope.spawn(|| write_all_columns(&dir, records, colors));
-        let nodes = records
-            .iter()
-            .enumerate()
-            .try_for_each(|(index, r)| {
-                if index % (1 << 16) == 0 {
-                    bar.set_position(index as u64);
+        let nodes = bounds
+            .windows(2)
+            .collect::<Vec<_>>()
+            .chunks(wave)
+            .try_for_each(|pieces| {
+                let built: Vec<Vec<Vec<NodeRecord>>> = pieces
+                    .par_iter()
+                    .map(|w| piece_nodes(&records[w[0]..w[1]], w[0] as u64, ctx.depth, split))
+                    .collect();
+                for levels in built {
+                    cascade.append_piece(split, &levels)?;
                 }
-                cascade.push(index as u64, r)
+                bar.set_position(pieces.last().map_or(0, |w| w[1]) as u64);
+                Ok(())
             })
             .and_then(|()| cascade.finish());
         let columns = writer.join().unwrap_or_else(|_| {
@@ -159,9 +183,81 @@ pub(crate) fn run_in_memory(ctx: &Context<'_>, records: &[PointRecord]) -> Resul
     columns.and(nodes)
 }
 
+/// Where the pieces of `records` start and end: about `PIECE_POINTS` apart, each end where
+/// the key's bits above `shift` change (or at the end).
+fn piece_bounds(records: &[PointRecord], shift: u32) -> Vec<usize> {
+    let mut bounds = vec![0];
+    let mut end = 0;
+    while end < records.len() {
+        end = (end + PIECE_POINTS).min(records.len());
+        while end < records.len() && records[end].key >> shift == records[end - 1].key >> shift {
+            end += 1;
+        }
+        bounds.push(end);
+    }
+    bounds
+}
+
+/// The nodes of levels `split ..= depth` of one piece (whole nodes of level `split`), whose
+/// first point is `first`: per level from `split`, in key order.
+fn piece_nodes(records: &[PointRecord], first: u64, depth: u8, split: u8) -> Vec<Vec<NodeRecord>> {
+    let levels = usize::from(depth - split) + 1;
+    let mut piece = PieceCascade {
+        split: usize::from(split),
+        open: vec![None; levels],
+        nodes: vec![Vec::new(); levels],
+    };
+    for (i, r) in records.iter().enumerate() {
+        piece.push(first + i as u64, r);
+    }
+    for d in (usize::from(split)..=usize::from(depth)).rev() {
+        if piece.open[d - piece.split].is_some() {
+            piece.close(d);
+        }
+    }
+    piece.nodes
+}
+
+/// `Cascade` for the levels `split ..` of one piece, into memory.
+struct PieceCascade {
+    split: usize,
+    open: Vec<Option<NodeRecord>>,
+    nodes: Vec<Vec<NodeRecord>>,
+}
+
+impl PieceCascade {
+    fn push(&mut self, index: u64, r: &PointRecord) {
+        let d = self.open.len() - 1;
+        if self.open[d].is_some_and(|n| n.key.0 != r.key) {
+            self.close(d + self.split);
+        }
+        let node = self.open[d].get_or_insert_with(|| empty_node(NodeKey(r.key), index));
+        add_point(node, r);
+    }
+
+    /// Closes level `d`'s open node into its parent (down to `split`, which is only kept).
+    fn close(&mut self, d: usize) {
+        let l = d - self.split;
+        let Some(node) = self.open[l].take() else {
+            return;
+        };
+        self.nodes[l].push(node);
+        if l > 0 {
+            let parent_key = node.key.parent();
+            if self.open[l - 1].is_some_and(|p| p.key != parent_key) {
+                self.close(d - 1);
+            }
+            let parent =
+                self.open[l - 1].get_or_insert_with(|| empty_node(parent_key, node.point_start));
+            add_child(parent, &node);
+        }
+    }
+}
+
 /// Writes the point columns of `records` (with colours if asked) into `dir`, from scratch.
 fn write_all_columns(dir: &std::path::Path, records: &[PointRecord], colors: bool) -> Result<()> {
     let mut files = ColumnFiles::open(dir, 0, colors, 0)?;
+    files.preallocate(records.len() as u64)?;
     let mut bytes = ColumnBytes::default();
     for batch in records.chunks(MEMORY_BATCH) {
         files.write(batch, &mut bytes)?;
@@ -200,6 +296,17 @@ impl ColumnFiles {
                 None
             },
         })
+    }
+
+    /// Allocates the columns' bytes for `points` points up front (a from-scratch write of
+    /// exactly that many).
+    fn preallocate(&mut self, points: u64) -> Result<()> {
+        for (file, size) in self.columns.iter_mut().zip([8, 12, 12, 2]) {
+            file.preallocate(points * size)?;
+        }
+        self.colors
+            .as_mut()
+            .map_or(Ok(()), |file| file.preallocate(points * 3))
     }
 
     /// Splits `batch` into the columns' bytes and appends them.
@@ -384,6 +491,12 @@ impl Cascade {
             .expect("close is called on an open node");
         self.writers[d].write(bytemuck::bytes_of(&node))?;
         self.counts[d] += 1;
+        self.add_to_parent(d, &node)
+    }
+
+    /// Adds level `d`'s closed `node` to its parent (closing the parent first if the node
+    /// belongs to another one).
+    fn add_to_parent(&mut self, d: usize, node: &NodeRecord) -> Result<()> {
         if d > 0 {
             let parent_key = node.key.parent();
             if self.open[d - 1].is_some_and(|p| p.key != parent_key) {
@@ -391,7 +504,21 @@ impl Cascade {
             }
             let parent =
                 self.open[d - 1].get_or_insert_with(|| empty_node(parent_key, node.point_start));
-            add_child(parent, &node);
+            add_child(parent, node);
+        }
+        Ok(())
+    }
+
+    /// Appends a piece's nodes of levels `split ..` (`levels[l]` at level `split + l`), built
+    /// by `piece_nodes`, and adds its nodes of level `split` to their parents in order.
+    fn append_piece(&mut self, split: u8, levels: &[Vec<NodeRecord>]) -> Result<()> {
+        let split = usize::from(split);
+        for (l, nodes) in levels.iter().enumerate() {
+            self.writers[split + l].write(bytemuck::cast_slice(nodes))?;
+            self.counts[split + l] += nodes.len() as u64;
+        }
+        for node in levels.first().into_iter().flatten() {
+            self.add_to_parent(split, node)?;
         }
         Ok(())
     }

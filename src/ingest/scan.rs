@@ -3,6 +3,7 @@
 //! frame mapping the cloud into the unit cube with PoissonRecon's 1.1 margin.
 
 use glam::DVec3;
+use rayon::prelude::*;
 
 use crate::core::{Aabb, PointChunk};
 use crate::error::{Error, Result};
@@ -10,6 +11,9 @@ use crate::ingest::{Context, READ_CHUNK};
 use crate::io::PointSource;
 use crate::job::manifest::InputScan;
 use crate::octree::build::{is_valid_point, Frame};
+
+/// Fewest points per task of a chunk's scan.
+const SCAN_PIECE: usize = 4096;
 
 /// The cube is the bounding box's largest edge times this, centred on the box.
 pub const SCALE_MARGIN: f64 = 1.1;
@@ -44,14 +48,31 @@ pub fn scan_source(source: &mut dyn PointSource, progress: &dyn Fn(u64)) -> Resu
     };
     while source.read_chunk(&mut chunk, READ_CHUNK)? > 0 {
         scan.points += chunk.len() as u64;
-        for (&p, &n) in chunk.positions.iter().zip(&chunk.normals) {
-            if !p.is_finite() {
-                scan.bad_positions += 1;
-            } else if !is_valid_point(p, n) {
-                scan.bad_normals += 1;
-            } else {
-                scan.bounds.include(p);
-            }
+        // The chunk is scanned in fixed pieces on all threads and the pieces combined in
+        // order, so the result (down to the sign of a zero bound) is the same whatever the
+        // thread count.
+        let pieces: Vec<(u64, u64, Aabb)> = chunk
+            .positions
+            .par_chunks(SCAN_PIECE)
+            .zip(chunk.normals.par_chunks(SCAN_PIECE))
+            .map(|(positions, normals)| {
+                let (mut bad_positions, mut bad_normals, mut bounds) = (0, 0, Aabb::EMPTY);
+                for (&p, &n) in positions.iter().zip(normals) {
+                    if !p.is_finite() {
+                        bad_positions += 1;
+                    } else if !is_valid_point(p, n) {
+                        bad_normals += 1;
+                    } else {
+                        bounds.include(p);
+                    }
+                }
+                (bad_positions, bad_normals, bounds)
+            })
+            .collect();
+        for (bad_positions, bad_normals, bounds) in pieces {
+            scan.bad_positions += bad_positions;
+            scan.bad_normals += bad_normals;
+            scan.bounds.union(&bounds);
         }
         progress(chunk.len() as u64);
     }
