@@ -13,8 +13,11 @@
 # (CARGO_TARGET_DIR honoured); TMPDIR picks the work folder (a 50M-point PLY is 1.2 GB, the
 # job as much again; both are removed after each size). Columns: points, wall s, CPU s,
 # M points/s (wall), M points/s per CPU second, peak RssAnon (sampled), VmHWM, runs, nodes
-# at the finest depth. Note the machine's load average with the figures: wall times on a
-# shared machine stretch with it, CPU seconds much less.
+# at the finest depth, then user and system CPU seconds (from /usr/bin/time), the wall
+# seconds of the passes (scan, spill = read + sort + in-memory merge, merge, levels) and
+# sync = wall - passes (mostly the final fsync). KEEP_INPUT=1 keeps the generated PLY files
+# in the work folder for a next run (WORK=DIR names it). Note the machine's load average
+# with the figures: wall times on a shared machine stretch with it, CPU seconds much less.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 target="${CARGO_TARGET_DIR:-target}"
@@ -27,33 +30,43 @@ extra=()
 [ "${SYNC:-1}" = 0 ] && extra+=(--no-sync)
 sizes=("$@")
 [ ${#sizes[@]} -gt 0 ] || sizes=(1000000 10000000)
-work="$(mktemp -d "${TMPDIR:-/tmp}/bench-ingest.XXXXXX")"
-trap 'rm -rf "$work"' EXIT
+if [ -n "${WORK:-}" ]; then
+  work="$WORK"; mkdir -p "$work"
+else
+  work="$(mktemp -d "${TMPDIR:-/tmp}/bench-ingest.XXXXXX")"
+  [ "${KEEP_INPUT:-0}" = 1 ] || trap 'rm -rf "$work"' EXIT
+fi
 echo "# source $source_kind, depth $depth, ${extra[*]:-default budget}, load average: $(cut -d' ' -f1-3 /proc/loadavg)"
-printf '%12s %8s %8s %10s %10s %10s %10s %6s %12s\n' points wall_s cpu_s Mpts_per_s Mpts_cpu_s peak_anon vm_hwm runs finest_nodes
+printf '%12s %8s %8s %10s %10s %10s %10s %6s %12s %6s %6s  %s\n' points wall_s cpu_s Mpts_per_s Mpts_cpu_s peak_anon vm_hwm runs finest_nodes user sys 'scan/spill/merge/levels/sync'
 [ -n "${CSV:-}" ] && echo "points,source,depth,wall_s,cpu_s,mpts_per_s,peak_rss_anon,vm_hwm,runs,finest_nodes" > "$CSV"
 for n in "${sizes[@]}"; do
   job="$work/job-$n"
   if [ "$source_kind" = ply ]; then
     input="$work/sphere-$n.ply"
-    "$bin" sample sphere -n "$n" -o "$input" > /dev/null 2>&1
+    [ -s "$input" ] || "$bin" sample sphere -n "$n" -o "$input" > /dev/null 2>&1
     cat "$input" > /dev/null
   else
     input="synthetic:sphere:$n"
   fi
-  "$bin" ingest "$input" --job "$job" --depth "$depth" --normals keep "${extra[@]}" --quiet 2>/dev/null
-  python3 - "$job/stats.json" "$n" "$source_kind" "$depth" "${CSV:-}" <<'PY'
+  rm -rf "$job"
+  /usr/bin/time -f '%U %S' -o "$work/time-$n" "$bin" ingest "$input" --job "$job" --depth "$depth" --normals keep "${extra[@]}" --quiet 2>/dev/null
+  python3 - "$job/stats.json" "$n" "$source_kind" "$depth" "${CSV:-}" "$work/time-$n" <<'PY'
 import json, sys
 s = json.load(open(sys.argv[1]))["ingest"]
 n, kind, depth, csv = int(sys.argv[2]), sys.argv[3], sys.argv[4], sys.argv[5]
+user, system = (float(x) for x in open(sys.argv[6]).read().split()[-2:])
+p = s["pass_seconds"]
+passes = [p["scan"], p["spill"], p["merge"], p["levels"]]
+passes.append(max(0.0, s["wall_seconds"] - sum(passes)))
+split = "/".join(f"{x:.2f}" for x in passes)
 rate = n / s["wall_seconds"] / 1e6
 cpu_rate = n / s["cpu_seconds"] / 1e6
 mib = lambda b: f"{b / 2**20:.1f}M"
-print(f'{n:12d} {s["wall_seconds"]:8.2f} {s["cpu_seconds"]:8.2f} {rate:10.2f} {cpu_rate:10.2f} {mib(s["peak_rss_anon"]):>10} {mib(s["vm_hwm"]):>10} {s["runs"]:6d} {s["nodes_per_level"][-1]:12d}')
+print(f'{n:12d} {s["wall_seconds"]:8.2f} {s["cpu_seconds"]:8.2f} {rate:10.2f} {cpu_rate:10.2f} {mib(s["peak_rss_anon"]):>10} {mib(s["vm_hwm"]):>10} {s["runs"]:6d} {s["nodes_per_level"][-1]:12d} {user:6.2f} {system:6.2f}  {split}')
 if csv:
     with open(csv, "a") as f:
         f.write(f'{n},{kind},{depth},{s["wall_seconds"]},{s["cpu_seconds"]},{rate},{s["peak_rss_anon"]},{s["vm_hwm"]},{s["runs"]},{s["nodes_per_level"][-1]}\n')
 PY
   rm -rf "$job"
-  [ "$source_kind" = ply ] && rm -f "$input"
+  if [ "$source_kind" = ply ] && [ "${KEEP_INPUT:-0}" != 1 ]; then rm -f "$input"; fi
 done
