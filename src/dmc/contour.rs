@@ -37,7 +37,7 @@ use glam::DVec3;
 
 use serde::{Deserialize, Serialize};
 
-use super::dual_grid::{leaf_order_key, DualCell, Leaf};
+use super::dual_grid::{leaf_order_key, DualCell, HaloLeaves, Leaf, LeafNode};
 use super::{ExtractOptions, ImplicitField};
 use crate::grid::cube_tables::{CENTRE, EDGE_CORNERS};
 use crate::grid::cubes::{cell_triangles, crossing, FaceRule};
@@ -79,16 +79,20 @@ fn leaf_holds(leaf: Leaf, p: DVec3) -> bool {
 
 /// The field at `p` on the dual edge between `a` and `b`: through whichever leaf holds it,
 /// else by a plain evaluation.
+/// `nodes` are the leaves' nodes (`LeafNode`) when known.
 fn value_on_edge<F: ImplicitField + ?Sized>(
     field: &F,
     store: &OctreeStore,
-    a: Leaf,
-    b: Leaf,
+    [a, b]: [Leaf; 2],
+    nodes: [Option<LeafNode>; 2],
     p: DVec3,
 ) -> f64 {
-    for leaf in [a, b] {
+    for (leaf, node) in [(a, nodes[0]), (b, nodes[1])] {
         if leaf_holds(leaf, p) {
-            return value_in_leaf(field, store, leaf, p);
+            return match node {
+                Some(n) => field.value_in_node(n.depth, n.index, p),
+                None => value_in_leaf(field, store, leaf, p),
+            };
         }
     }
     field.value(p)
@@ -159,8 +163,50 @@ pub struct CellContourer<'f, F: ImplicitField + ?Sized> {
     /// Give vertices the colours of nearby samples (when the store has colours).
     colors: bool,
     values: HashMap<Leaf, f64>,
-    /// Edge vertices made so far (a vertex is asked for by every triangle that uses it).
-    edge_vertices: RefCell<HashMap<VertexId, ChunkVertex>>,
+    /// The current chunk's leaves (`begin_chunk`), their nodes and their oriented values
+    /// (NaN until evaluated).
+    halo: HaloLeaves,
+    halo_values: Vec<f64>,
+    /// Edge vertices made so far (a vertex is asked for by every triangle that uses it), and
+    /// whether a kept triangle has used it yet.
+    edge_vertices: RefCell<HashMap<VertexId, (ChunkVertex, bool), IdHash>>,
+}
+
+/// A hasher for ids that are already well spread (Morton keys and small tags): a multiply
+/// and a fold, instead of SipHash. Only lookups use it, never an iteration order.
+#[derive(Clone, Copy, Default)]
+pub struct IdHash;
+
+impl std::hash::BuildHasher for IdHash {
+    type Hasher = IdHasher;
+    fn build_hasher(&self) -> IdHasher {
+        IdHasher(0)
+    }
+}
+
+/// The hasher of [`IdHash`].
+#[derive(Clone, Copy, Default)]
+pub struct IdHasher(u64);
+
+impl std::hash::Hasher for IdHasher {
+    fn finish(&self) -> u64 {
+        let h = (self.0 ^ (self.0 >> 29)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        h ^ (h >> 32)
+    }
+    fn write(&mut self, bytes: &[u8]) {
+        for chunk in bytes.chunks(8) {
+            let mut word = [0u8; 8];
+            word[..chunk.len()].copy_from_slice(chunk);
+            self.write_u64(u64::from_le_bytes(word));
+        }
+    }
+    fn write_u64(&mut self, i: u64) {
+        self.0 = (self.0.rotate_left(23) ^ i).wrapping_mul(0x9e37_79b9_7f4a_7c15);
+    }
+    fn write_u128(&mut self, i: u128) {
+        self.write_u64(i as u64);
+        self.write_u64((i >> 64) as u64);
+    }
 }
 
 impl<'f, F: ImplicitField + ?Sized> CellContourer<'f, F> {
@@ -182,7 +228,9 @@ impl<'f, F: ImplicitField + ?Sized> CellContourer<'f, F> {
             normals,
             colors: false,
             values: HashMap::new(),
-            edge_vertices: RefCell::new(HashMap::new()),
+            halo: HaloLeaves::default(),
+            halo_values: Vec::new(),
+            edge_vertices: RefCell::new(HashMap::default()),
         }
     }
 
@@ -208,9 +256,70 @@ impl<'f, F: ImplicitField + ?Sized> CellContourer<'f, F> {
             .or_insert_with(|| sign * (leaf_value(field, store, leaf) - iso))
     }
 
+    /// Starts a chunk whose cells are made of `halo`'s leaves (see
+    /// `DualGrid::for_each_indexed_halo_cell`), for [`CellContourer::contour_indexed`].
+    pub fn begin_chunk(&mut self, halo: &HaloLeaves) {
+        self.halo.clone_from(halo);
+        self.halo_values.clear();
+        self.halo_values.resize(halo.leaves.len(), f64::NAN);
+    }
+
+    /// The oriented value at the leaf of index `i` in the chunk's table.
+    fn halo_value(&mut self, i: usize) -> f64 {
+        let v = self.halo_values[i];
+        if !v.is_nan() {
+            return v;
+        }
+        let (leaf, node) = (self.halo.leaves[i], self.halo.nodes[i]);
+        let value = self.field.value_at_cell_centre(
+            leaf.depth,
+            leaf.key.coords(),
+            node.depth,
+            node.index,
+            leaf.centre(),
+        );
+        let v = self.sign * (value - self.iso);
+        self.halo_values[i] = v;
+        v
+    }
+
     /// Contours `cell`, appending its triangles and vertices to `out`.
     pub fn contour(&mut self, cell: &DualCell, out: &mut CellTriangles) {
         let values: [f64; 8] = std::array::from_fn(|c| self.value(cell.leaves[c]));
+        self.contour_values(cell, &values, &[None; 8], out);
+    }
+
+    /// [`CellContourer::contour`] for a cell of the chunk begun by `begin_chunk`, its leaves
+    /// given by their indices in the chunk's table (`u32::MAX`: not in it).
+    pub fn contour_indexed(
+        &mut self,
+        cell: &DualCell,
+        indices: &[u32; 8],
+        out: &mut CellTriangles,
+    ) {
+        let n = self.halo.leaves.len();
+        let values: [f64; 8] = std::array::from_fn(|c| {
+            let i = indices[c] as usize;
+            if i < n {
+                self.halo_value(i)
+            } else {
+                self.value(cell.leaves[c])
+            }
+        });
+        let nodes: [Option<LeafNode>; 8] =
+            std::array::from_fn(|c| self.halo.nodes.get(indices[c] as usize).copied());
+        self.contour_values(cell, &values, &nodes, out);
+    }
+
+    /// Contours `cell` given the oriented values at its leaves (and their nodes, when known).
+    fn contour_values(
+        &mut self,
+        cell: &DualCell,
+        values: &[f64; 8],
+        nodes: &[Option<LeafNode>; 8],
+        out: &mut CellTriangles,
+    ) {
+        let values = *values;
         if values.iter().any(|v| !v.is_finite()) {
             return;
         }
@@ -229,23 +338,23 @@ impl<'f, F: ImplicitField + ?Sized> CellContourer<'f, F> {
             let (la, lb) = (cell.leaves[usize::from(a)], cell.leaves[usize::from(b)]);
             (la != lb).then(|| {
                 self.edge_vertex(
-                    la,
-                    lb,
+                    [la, lb],
+                    [nodes[usize::from(a)], nodes[usize::from(b)]],
                     values[usize::from(a)],
                     values[usize::from(b)],
                     usize::from(edge) / 4,
                 )
             })
         };
-        let mut centre: Option<ChunkVertex> = None;
+        let mut centre: Option<(ChunkVertex, bool)> = None;
         for tri in triangles {
             let mut corners = [None; 3];
             for (slot, &edge) in corners.iter_mut().zip(tri) {
                 *slot = if edge == CENTRE {
                     if centre.is_none() {
-                        centre = self.centre_vertex(cell, owner, owner_octant, &values);
+                        centre = self.centre_vertex(cell, nodes, owner, owner_octant, &values);
                     }
-                    centre
+                    centre.map(|(v, _)| v)
                 } else {
                     edge_vertex(edge)
                 };
@@ -263,18 +372,40 @@ impl<'f, F: ImplicitField + ?Sized> CellContourer<'f, F> {
             };
             rank += 1;
             out.triangles.push((key, [v0.id, v1.id, v2.id]));
-            out.vertices.extend([v0, v1, v2]);
+            // Each vertex once per chunk: edge vertices when a kept triangle first uses
+            // them, the cell's private vertex at its first use.
+            for v in [v0, v1, v2] {
+                if let Some((c, used)) = centre.as_mut().filter(|(c, _)| c.id == v.id) {
+                    if !*used {
+                        *used = true;
+                        out.vertices.push(*c);
+                    }
+                } else if let Some((_, used)) = self.edge_vertices.borrow_mut().get_mut(&v.id) {
+                    if !*used {
+                        *used = true;
+                        out.vertices.push(v);
+                    }
+                }
+            }
         }
     }
 
-    /// The vertex on the dual edge from `lower` to `upper` along `axis`.
-    fn edge_vertex(&self, lower: Leaf, upper: Leaf, va: f64, vb: f64, axis: usize) -> ChunkVertex {
+    /// The vertex on the dual edge from `lower` to `upper` along `axis` (their nodes in
+    /// `nodes`, when known).
+    fn edge_vertex(
+        &self,
+        [lower, upper]: [Leaf; 2],
+        nodes: [Option<LeafNode>; 2],
+        va: f64,
+        vb: f64,
+        axis: usize,
+    ) -> ChunkVertex {
         let id = edge_id(lower, upper, axis, self.finest);
-        if let Some(v) = self.edge_vertices.borrow().get(&id) {
+        if let Some((v, _)) = self.edge_vertices.borrow().get(&id) {
             return *v;
         }
         let (ca, cb) = (lower.centre(), upper.centre());
-        let position = ca + (cb - ca) * self.refined_crossing(lower, upper, va, vb);
+        let position = ca + (cb - ca) * self.refined_crossing([lower, upper], nodes, va, vb);
         let vertex = ChunkVertex {
             id,
             position,
@@ -282,7 +413,7 @@ impl<'f, F: ImplicitField + ?Sized> CellContourer<'f, F> {
             density: 0.5 * (self.density(lower) + self.density(upper)),
             color: self.edge_color(lower, upper),
         };
-        self.edge_vertices.borrow_mut().insert(id, vertex);
+        self.edge_vertices.borrow_mut().insert(id, (vertex, false));
         vertex
     }
 
@@ -290,14 +421,21 @@ impl<'f, F: ImplicitField + ?Sized> CellContourer<'f, F> {
     /// signs), as a fraction of the edge: the linear crossing, then `REFINE_STEPS` steps of
     /// the Illinois variant of regula falsi on the field itself, since χ is not linear
     /// between leaf centres. A function of the edge alone, so every chunk agrees.
-    fn refined_crossing(&self, lower: Leaf, upper: Leaf, va: f64, vb: f64) -> f64 {
+    fn refined_crossing(
+        &self,
+        [lower, upper]: [Leaf; 2],
+        nodes: [Option<LeafNode>; 2],
+        va: f64,
+        vb: f64,
+    ) -> f64 {
         let (ca, cb) = (lower.centre(), upper.centre());
         let (mut t0, mut f0, mut t1, mut f1) = (0.0, va, 1.0, vb);
         let mut t = crossing(va, vb, 0.0);
         let mut last_side = 0i8;
         for _ in 0..REFINE_STEPS {
             let p = ca + (cb - ca) * t;
-            let f = self.sign * (value_on_edge(self.field, self.store, lower, upper, p) - self.iso);
+            let value = value_on_edge(self.field, self.store, [lower, upper], nodes, p);
+            let f = self.sign * (value - self.iso);
             if !f.is_finite() || f == 0.0 {
                 break;
             }
@@ -325,13 +463,15 @@ impl<'f, F: ImplicitField + ?Sized> CellContourer<'f, F> {
 
     /// The private vertex of a cell: the mean of its crossings. `owner` is the order key of
     /// the cell's owner leaf, the leaf of octant `owner_octant`.
+    /// Returned with a flag, `false`: not yet in the chunk's vertices.
     fn centre_vertex(
         &self,
         cell: &DualCell,
+        nodes: &[Option<LeafNode>; 8],
         owner: u64,
         owner_octant: usize,
         values: &[f64; 8],
-    ) -> Option<ChunkVertex> {
+    ) -> Option<(ChunkVertex, bool)> {
         let mut sum = DVec3::ZERO;
         let mut density = 0.0;
         let mut color = [0.0f64; 3];
@@ -340,7 +480,8 @@ impl<'f, F: ImplicitField + ?Sized> CellContourer<'f, F> {
             let (a, b) = (usize::from(*a), usize::from(*b));
             let (la, lb) = (cell.leaves[a], cell.leaves[b]);
             if la != lb && (values[a] >= 0.0) != (values[b] >= 0.0) {
-                let v = self.edge_vertex(la, lb, values[a], values[b], e / 4);
+                let v =
+                    self.edge_vertex([la, lb], [nodes[a], nodes[b]], values[a], values[b], e / 4);
                 sum += v.position;
                 density += v.density;
                 for (c, v) in color.iter_mut().zip(v.color) {
@@ -351,14 +492,15 @@ impl<'f, F: ImplicitField + ?Sized> CellContourer<'f, F> {
         }
         (count > 0.0).then(|| {
             let position = sum / count;
-            ChunkVertex {
+            let vertex = ChunkVertex {
                 // The point is the owner's corner on the side opposite its octant.
                 id: (u128::from(owner) << 16) | 0xFF00 | (!owner_octant & 7) as u128,
                 position,
                 normal: self.normal_at(position),
                 density: density / count,
                 color: color.map(|c| (c / count).round() as u8),
-            }
+            };
+            (vertex, false)
         })
     }
 

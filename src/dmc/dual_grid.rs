@@ -76,6 +76,16 @@ impl Leaf {
     }
 }
 
+/// The store node a leaf's points are evaluated through: the leaf itself when it is a node of
+/// the store, else (a virtual leaf) its parent.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct LeafNode {
+    /// Depth of the node.
+    pub depth: u8,
+    /// Its index in the store's level array.
+    pub index: u32,
+}
+
 /// One dual cell: the octree vertex it is dual to and the leaves of its eight octants.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct DualCell {
@@ -184,18 +194,36 @@ impl<'g, 'a> LeafLookup<'g, 'a> {
         x + self.dims[0] * (y + self.dims[1] * z)
     }
 
-    fn leaf_at(&self, cell: [u32; 3]) -> Leaf {
+    /// The leaf holding `cell` and its index in `leaves` (`u32::MAX` if it is not there,
+    /// which a cell around the box never hits).
+    fn leaf_at(&self, cell: [u32; 3]) -> (Leaf, u32) {
         let covered = !self.table.is_empty()
             && (0..3).all(|a| {
                 cell[a] >= self.origin[a] && ((cell[a] - self.origin[a]) as usize) < self.dims[a]
             });
         if covered {
-            if let Some(&leaf) = self.leaves.get(self.table[self.slot(cell)] as usize) {
-                return leaf;
+            let index = self.table[self.slot(cell)];
+            if let Some(&leaf) = self.leaves.get(index as usize) {
+                return (leaf, index);
             }
         }
-        self.grid.leaf_at(cell)
+        let leaf = self.grid.leaf_at(cell);
+        let index = self
+            .leaves
+            .binary_search(&leaf)
+            .map_or(u32::MAX, |i| i as u32);
+        (leaf, index)
     }
+}
+
+/// The leaves a chunk's halo cells are made of, by depth then key, and the node each one's
+/// points are evaluated through (see [`DualGrid::for_each_indexed_halo_cell`]).
+#[derive(Clone, Debug, Default)]
+pub struct HaloLeaves {
+    /// The leaves.
+    pub leaves: Vec<Leaf>,
+    /// The node of each leaf.
+    pub nodes: Vec<LeafNode>,
 }
 
 /// Leaf queries over an opened store.
@@ -362,13 +390,14 @@ impl<'a> DualGrid<'a> {
 
     /// The eight leaves around `point`, corner `corner` of `leaf`, when `leaf` owns the cell
     /// there; `None` (after looking up only the lower octants) when another leaf does.
+    /// With the index of each in `lookup.leaves` (`leaf` is at `index`).
     fn leaves_around_if_owner(
         &self,
         lookup: &LeafLookup<'_, 'a>,
-        leaf: Leaf,
+        (leaf, index): (Leaf, u32),
         corner: usize,
         point: [u32; 3],
-    ) -> Option<[Leaf; 8]> {
+    ) -> Option<([Leaf; 8], [u32; 8])> {
         // The leaf lies in the octant on the other side of each axis from its corner.
         let own_octant = !corner & 7;
         let at = |c: usize| {
@@ -376,27 +405,37 @@ impl<'a> DualGrid<'a> {
             lookup.leaf_at(cell)
         };
         let mut leaves = [leaf; 8];
-        for (c, slot) in leaves.iter_mut().enumerate().take(own_octant) {
-            *slot = at(c);
-            if self.is_corner_of(*slot, c, point) {
+        let mut indices = [index; 8];
+        for c in 0..own_octant {
+            (leaves[c], indices[c]) = at(c);
+            if self.is_corner_of(leaves[c], c, point) {
                 return None;
             }
         }
-        for (c, slot) in leaves.iter_mut().enumerate().skip(own_octant + 1) {
-            *slot = at(c);
+        for c in own_octant + 1..8 {
+            (leaves[c], indices[c]) = at(c);
         }
-        Some(leaves)
+        Some((leaves, indices))
     }
 
     /// The leaves (real and virtual) whose closed boxes touch the closed box `lo..=hi` of the
     /// finest lattice, by depth then key.
     pub fn leaves_touching(&self, lo: [u32; 3], hi: [u32; 3]) -> Vec<Leaf> {
-        let mut leaves = Vec::new();
-        if self.present(0, 0) {
-            self.collect_touching(0, NodeKey(0), lo, hi, &mut leaves);
+        self.leaf_nodes_touching(lo, hi).0
+    }
+
+    /// [`DualGrid::leaves_touching`], with the node each leaf is evaluated through.
+    fn leaf_nodes_touching(&self, lo: [u32; 3], hi: [u32; 3]) -> (Vec<Leaf>, Vec<LeafNode>) {
+        let mut found = Vec::new();
+        if let Some(root) = self.store.find(0, NodeKey(0)) {
+            let root = LeafNode {
+                depth: 0,
+                index: root as u32,
+            };
+            self.collect_touching(root, NodeKey(0), lo, hi, &mut found);
         }
-        leaves.sort_unstable();
-        leaves
+        found.sort_unstable_by_key(|&(leaf, _)| leaf);
+        found.into_iter().unzip()
     }
 
     fn touches(&self, leaf: Leaf, lo: [u32; 3], hi: [u32; 3]) -> bool {
@@ -405,33 +444,58 @@ impl<'a> DualGrid<'a> {
         (0..3).all(|axis| min[axis] <= hi[axis] && min[axis] + span >= lo[axis])
     }
 
-    /// Descends from the present node `(depth, key)`, which touches the box.
+    /// Descends from the present node `node` (key `key`), which touches the box.
     fn collect_touching(
         &self,
-        depth: u8,
+        node: LeafNode,
         key: NodeKey,
         lo: [u32; 3],
         hi: [u32; 3],
-        out: &mut Vec<Leaf>,
+        out: &mut Vec<(Leaf, LeafNode)>,
     ) {
-        if !self.has_child(depth, key.0) {
-            out.push(Leaf { depth, key });
+        let depth = node.depth;
+        let (first, children) = self.children_of(depth, key.0);
+        if children.is_empty() {
+            out.push((Leaf { depth, key }, node));
             return;
         }
+        let mut next = 0;
         for octant in 0..8 {
             let child = Leaf {
                 depth: depth + 1,
                 key: key.child(octant),
             };
+            // Children are sorted by key, so by octant.
+            let present = children.get(next).is_some_and(|n| n.key == child.key);
+            let index = first + next;
+            if present {
+                next += 1;
+            }
             if !self.touches(child, lo, hi) {
                 continue;
             }
-            if self.present(child.depth, child.key.0) {
-                self.collect_touching(child.depth, child.key, lo, hi, out);
+            if present {
+                let child_node = LeafNode {
+                    depth: child.depth,
+                    index: index as u32,
+                };
+                self.collect_touching(child_node, child.key, lo, hi, out);
             } else {
-                out.push(child);
+                out.push((child, node));
             }
         }
+    }
+
+    /// The present children of the present node `(depth, key)`: the index of the first in
+    /// the level below and their run there (empty at the finest depth).
+    fn children_of(&self, depth: u8, key: u64) -> (usize, &'a [crate::octree::store::NodeRecord]) {
+        if depth >= self.finest {
+            return (0, &[]);
+        }
+        let level = self.store.level(depth + 1);
+        let a = level.partition_point(|n| n.key.0 < key << 3);
+        let b = a + level[a..].partition_point(|n| n.key.0 >> 3 == key);
+        (a, &level[a..b])
     }
 
     /// The dual cells that have a leaf of chunk `chunk` among their eight, each with its
@@ -451,6 +515,27 @@ impl<'a> DualGrid<'a> {
         chunk: u64,
         mut visit: impl FnMut(&DualCell, Leaf),
     ) {
+        self.for_each_indexed_halo_cell(
+            chunk_depth,
+            chunk,
+            |_| {},
+            |cell, owner, _| {
+                visit(cell, owner);
+            },
+        );
+    }
+
+    /// [`DualGrid::for_each_halo_cell`], with the chunk's leaf table: `begin` first gets the
+    /// leaves the cells are made of (by depth then key) and the node each is evaluated
+    /// through; `visit` then gets each cell with the index of each of its eight leaves in
+    /// that table.
+    pub fn for_each_indexed_halo_cell(
+        &self,
+        chunk_depth: u8,
+        chunk: u64,
+        begin: impl FnOnce(&HaloLeaves),
+        mut visit: impl FnMut(&DualCell, Leaf, &[u32; 8]),
+    ) {
         let chunk_depth = chunk_depth.min(self.finest);
         let own = self.chunk_leaves(chunk_depth, chunk);
         let Some(first) = own.first() else {
@@ -468,12 +553,33 @@ impl<'a> DualGrid<'a> {
         }
         let extent = 1u32 << self.finest;
         let inside = |p: [u32; 3]| (0..3).all(|a| lo[a] <= p[a] && p[a] <= hi[a]);
-        let in_chunk = |leaf: Leaf| {
-            chunk_of_order_key(leaf_order_key(leaf, self.finest), chunk_depth, self.finest) == chunk
+        let (touching, nodes) = self.leaf_nodes_touching(lo, hi);
+        let in_chunk: Vec<bool> = touching
+            .iter()
+            .map(|&leaf| {
+                chunk_of_order_key(leaf_order_key(leaf, self.finest), chunk_depth, self.finest)
+                    == chunk
+            })
+            .collect();
+        let halo = HaloLeaves {
+            leaves: touching,
+            nodes,
         };
-        let touching = self.leaves_touching(lo, hi);
-        let lookup = LeafLookup::new(self, &touching, lo, hi);
-        for &leaf in &touching {
+        let lookup = LeafLookup::new(self, &halo.leaves, lo, hi);
+        begin(&halo);
+        let in_chunk = |c: usize, leaves: &[Leaf; 8], indices: &[u32; 8]| {
+            in_chunk
+                .get(indices[c] as usize)
+                .copied()
+                .unwrap_or_else(|| {
+                    chunk_of_order_key(
+                        leaf_order_key(leaves[c], self.finest),
+                        chunk_depth,
+                        self.finest,
+                    ) == chunk
+                })
+        };
+        for (index, &leaf) in halo.leaves.iter().enumerate() {
             let min = leaf.min_corner(self.finest);
             let span = leaf.span(self.finest);
             for corner in 0..8usize {
@@ -482,11 +588,13 @@ impl<'a> DualGrid<'a> {
                 if !inside(point) || point.iter().any(|&p| p == 0 || p >= extent) {
                     continue;
                 }
-                let Some(leaves) = self.leaves_around_if_owner(&lookup, leaf, corner, point) else {
+                let Some((leaves, indices)) =
+                    self.leaves_around_if_owner(&lookup, (leaf, index as u32), corner, point)
+                else {
                     continue;
                 };
-                if leaves.iter().any(|&l| in_chunk(l)) {
-                    visit(&DualCell { point, leaves }, leaf);
+                if (0..8).any(|c| in_chunk(c, &leaves, &indices)) {
+                    visit(&DualCell { point, leaves }, leaf, &indices);
                 }
             }
         }

@@ -38,7 +38,7 @@ pub use stream::{assemble, contour_part, AssemblyReport, ChunkLayout, ChunkPart}
 
 /// The name of the per-vertex density property.
 pub const DENSITY: &str = "density";
-pub use dual_grid::{DualCell, DualGrid, Leaf};
+pub use dual_grid::{DualCell, DualGrid, HaloLeaves, Leaf, LeafNode};
 
 use glam::DVec3;
 
@@ -57,6 +57,20 @@ pub trait ImplicitField: Sync {
     fn value_in_node(&self, depth: u8, node: u32, p: DVec3) -> f64 {
         let _ = (depth, node);
         self.value(p)
+    }
+    /// The value at `centre`, the centre of the cell `coords` of depth `cell_depth`, which
+    /// lies inside node `node` of level `depth ≤ cell_depth`: what extraction asks at every
+    /// leaf. Must return exactly `value(centre)`.
+    fn value_at_cell_centre(
+        &self,
+        cell_depth: u8,
+        coords: [u32; 3],
+        depth: u8,
+        node: u32,
+        centre: DVec3,
+    ) -> f64 {
+        let _ = (cell_depth, coords);
+        self.value_in_node(depth, node, centre)
     }
 }
 
@@ -111,5 +125,15 @@ impl ImplicitField for crate::poisson::Solution {
     }
     fn value_in_node(&self, depth: u8, node: u32, p: DVec3) -> f64 {
         crate::poisson::Solution::value_in_node(self, depth, node, p.to_array())
+    }
+    fn value_at_cell_centre(
+        &self,
+        cell_depth: u8,
+        coords: [u32; 3],
+        depth: u8,
+        node: u32,
+        _centre: DVec3,
+    ) -> f64 {
+        crate::poisson::Solution::value_at_cell_centre(self, cell_depth, coords, depth, node)
     }
 }

@@ -153,11 +153,19 @@ pub fn contour_part<F: ImplicitField + ?Sized>(
     split: bool,
 ) -> ChunkPart {
     let layout = ChunkLayout::new(options.chunk_depth, grid.finest());
-    let mut contourer = CellContourer::for_options(field, grid.store(), options);
+    let contourer = CellContourer::for_options(field, grid.store(), options);
     let mut out = CellTriangles::default();
-    grid.for_each_halo_cell(layout.chunk_depth, chunk, |cell, _| {
-        contourer.contour(cell, &mut out);
-    });
+    let contourer = std::cell::RefCell::new(contourer);
+    grid.for_each_indexed_halo_cell(
+        layout.chunk_depth,
+        chunk,
+        |halo| contourer.borrow_mut().begin_chunk(halo),
+        |cell, _, indices| {
+            contourer
+                .borrow_mut()
+                .contour_indexed(cell, indices, &mut out)
+        },
+    );
     let CellTriangles {
         mut triangles,
         mut vertices,

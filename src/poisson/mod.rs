@@ -34,6 +34,7 @@ pub mod bspline;
 mod density;
 pub mod elements;
 mod evaluate;
+mod fast_eval;
 mod multigrid;
 pub mod params;
 pub mod storage;

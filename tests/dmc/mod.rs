@@ -440,3 +440,52 @@ fn trimming_a_half_sampled_sphere_keeps_the_sampled_half_as_an_open_manifold() {
     );
     assert_eq!(back.faces.len(), mesh.faces.len());
 }
+
+/// `Solution::value_at_cell_centre` (the tables of `poisson::fast_eval`) against
+/// `value_in_node` and `value` at every node's centre and at the centres of every absent child
+/// of a node with children (virtual leaves, evaluated through the parent), for both degrees
+/// and all boundaries: the same bits.
+#[test]
+fn centre_values_are_value_in_node_bit_for_bit() {
+    use octosurf::poisson::{self, Boundary, Degree, PoissonParams};
+    let field = ShapeField::new("torus", 0.36);
+    let (_dir, store) = store_of(&field.samples(6000, 3), 6);
+    for (degree, boundary) in [
+        (Degree::Quadratic, Boundary::Neumann),
+        (Degree::Quadratic, Boundary::Dirichlet),
+        (Degree::Linear, Boundary::Free),
+    ] {
+        let params = PoissonParams {
+            degree,
+            boundary,
+            ..PoissonParams::default()
+        };
+        let solution = poisson::solve(&store, &params).expect("solves");
+        let mut checked = 0usize;
+        for depth in 0..=store.depth() {
+            for (i, node) in store.level(depth).iter().enumerate() {
+                let mut cells = vec![(depth, node.key)];
+                if depth < store.depth() {
+                    cells.extend((0..8).map(|o| node.key.child(o)).filter_map(|k| {
+                        store.find(depth + 1, k).is_none().then_some((depth + 1, k))
+                    }));
+                }
+                for (cell_depth, key) in cells {
+                    let coords = key.coords();
+                    let size = 0.5f64.powi(i32::from(cell_depth));
+                    let p = coords.map(|c| (f64::from(c) + 0.5) * size);
+                    let fast = solution.value_at_cell_centre(cell_depth, coords, depth, i as u32);
+                    let slow = solution.value_in_node(depth, i as u32, p);
+                    assert_eq!(
+                        fast.to_bits(),
+                        slow.to_bits(),
+                        "{degree:?}/{boundary:?}: cell {coords:?} of depth {cell_depth} in node {i} of depth {depth}: {fast} vs {slow}"
+                    );
+                    assert_eq!(fast.to_bits(), solution.value(p).to_bits());
+                    checked += 1;
+                }
+            }
+        }
+        assert!(checked > 10_000, "only {checked} centres");
+    }
+}
