@@ -432,7 +432,8 @@ impl<'a> DualGrid<'a> {
                 depth: 0,
                 index: root as u32,
             };
-            self.collect_touching(root, NodeKey(0), lo, hi, &mut found);
+            let mut hints = [0usize; crate::octree::MAX_DEPTH as usize + 2];
+            self.collect_touching(root, NodeKey(0), lo, hi, &mut hints, &mut found);
         }
         found.sort_unstable_by_key(|&(leaf, _)| leaf);
         found.into_iter().unzip()
@@ -451,10 +452,14 @@ impl<'a> DualGrid<'a> {
         key: NodeKey,
         lo: [u32; 3],
         hi: [u32; 3],
+        hints: &mut [usize],
         out: &mut Vec<(Leaf, LeafNode)>,
     ) {
         let depth = node.depth;
-        let (first, children) = self.children_of(depth, key.0);
+        // The descent meets each level's nodes in increasing key order, so each search of
+        // a level starts where the previous one ended.
+        let (first, children) = self.children_of(depth, key.0, hints[usize::from(depth) + 1]);
+        hints[usize::from(depth) + 1] = first + children.len();
         if children.is_empty() {
             out.push((Leaf { depth, key }, node));
             return;
@@ -479,7 +484,7 @@ impl<'a> DualGrid<'a> {
                     depth: child.depth,
                     index: index as u32,
                 };
-                self.collect_touching(child_node, child.key, lo, hi, out);
+                self.collect_touching(child_node, child.key, lo, hi, hints, out);
             } else {
                 out.push((child, node));
             }
@@ -487,14 +492,41 @@ impl<'a> DualGrid<'a> {
     }
 
     /// The present children of the present node `(depth, key)`: the index of the first in
-    /// the level below and their run there (empty at the finest depth).
-    fn children_of(&self, depth: u8, key: u64) -> (usize, &'a [crate::octree::store::NodeRecord]) {
+    /// the level below and their run there (empty at the finest depth). `from`, an index of
+    /// the level below, is a guess at or before the children: searched onward by doubling
+    /// steps when right, the whole level when not.
+    fn children_of(
+        &self,
+        depth: u8,
+        key: u64,
+        from: usize,
+    ) -> (usize, &'a [crate::octree::store::NodeRecord]) {
         if depth >= self.finest {
             return (0, &[]);
         }
         let level = self.store.level(depth + 1);
-        let a = level.partition_point(|n| n.key.0 < key << 3);
-        let b = a + level[a..].partition_point(|n| n.key.0 >> 3 == key);
+        let target = key << 3;
+        let from = from.min(level.len());
+        let a = if from > 0 && level[from - 1].key.0 >= target {
+            level.partition_point(|n| n.key.0 < target)
+        } else {
+            // Everything before `lo` is below the target; the first child is in `lo..=hi`.
+            let (mut lo, mut step) = (from, 1);
+            let hi = loop {
+                let hi = (lo + step).min(level.len());
+                if hi == level.len() || level[hi].key.0 >= target {
+                    break hi;
+                }
+                lo = hi;
+                step *= 2;
+            };
+            lo + level[lo..hi].partition_point(|n| n.key.0 < target)
+        };
+        let b = a + level[a..]
+            .iter()
+            .take(8)
+            .take_while(|n| n.key.0 >> 3 == key)
+            .count();
         (a, &level[a..b])
     }
 

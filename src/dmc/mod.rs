@@ -124,7 +124,7 @@ impl ImplicitField for crate::poisson::Solution {
         DVec3::from_array(crate::poisson::Solution::gradient(self, p.to_array()))
     }
     fn value_in_node(&self, depth: u8, node: u32, p: DVec3) -> f64 {
-        crate::poisson::Solution::value_in_node(self, depth, node, p.to_array())
+        crate::poisson::Solution::value_in_node_fast(self, depth, node, p.to_array())
     }
     fn value_at_cell_centre(
         &self,

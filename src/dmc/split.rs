@@ -33,11 +33,13 @@ pub struct VertexFans {
 /// indices into `triangles`, whose order decides which fan is first; the faces around a
 /// wanted vertex must all be in `triangles` (others may be missing).
 pub fn vertex_fans(triangles: &[[u32; 3]], wanted: impl Fn(u32) -> bool) -> Vec<VertexFans> {
-    let mut directed: Vec<(u32, u32, u32)> = Vec::with_capacity(triangles.len() * 3);
+    // Directed edges `(from, to, face, corner)`, sorted; `edge_of[3·face + corner]` is the
+    // sorted position of the edge leaving that corner.
+    let mut directed: Vec<(u32, u32, u32, u8)> = Vec::with_capacity(triangles.len() * 3);
     let mut corners: Vec<(u32, u32)> = Vec::with_capacity(triangles.len() * 3);
     for (f, t) in triangles.iter().enumerate() {
         for i in 0..3 {
-            directed.push((t[i], t[(i + 1) % 3], f as u32));
+            directed.push((t[i], t[(i + 1) % 3], f as u32, i as u8));
             if wanted(t[i]) {
                 corners.push((t[i], f as u32));
             }
@@ -45,16 +47,31 @@ pub fn vertex_fans(triangles: &[[u32; 3]], wanted: impl Fn(u32) -> bool) -> Vec<
     }
     directed.sort_unstable();
     corners.sort_unstable();
-    let run = |a: u32, b: u32| -> &[(u32, u32, u32)] {
-        let lo = directed.partition_point(|e| (e.0, e.1) < (a, b));
-        let hi = directed.partition_point(|e| (e.0, e.1) <= (a, b));
-        &directed[lo..hi]
-    };
-    // The face across the edge `a → b` of a face, when that edge is manifold (one face each
-    // way); non-manifold edges cut the fans.
-    let across = |a: u32, b: u32| -> Option<u32> {
-        let (forward, backward) = (run(a, b), run(b, a));
-        (forward.len() == 1 && backward.len() == 1).then(|| backward[0].2)
+    let mut edge_of = vec![0u32; triangles.len() * 3];
+    for (e, &(_, _, f, i)) in directed.iter().enumerate() {
+        edge_of[3 * f as usize + usize::from(i)] = e as u32;
+    }
+    // The face across each directed edge `a → b` when that edge is manifold (one face each
+    // way, `NO_FACE` otherwise); non-manifold edges cut the fans. Found once per run of
+    // equal edges.
+    const NO_FACE: u32 = u32::MAX;
+    let mut twin = vec![NO_FACE; directed.len()];
+    let mut start = 0;
+    while start < directed.len() {
+        let (a, b) = (directed[start].0, directed[start].1);
+        let end = start + directed[start..].partition_point(|e| (e.0, e.1) == (a, b));
+        if end - start == 1 {
+            let lo = directed.partition_point(|e| (e.0, e.1) < (b, a));
+            let hi = lo + directed[lo..].partition_point(|e| (e.0, e.1) == (b, a));
+            if hi - lo == 1 {
+                twin[start] = directed[lo].2;
+            }
+        }
+        start = end;
+    }
+    let across = |face: u32, corner: usize| -> Option<u32> {
+        let t = twin[edge_of[3 * face as usize + corner] as usize];
+        (t != NO_FACE).then_some(t)
     };
     let mut result = Vec::new();
     let mut start = 0;
@@ -80,10 +97,12 @@ pub fn vertex_fans(triangles: &[[u32; 3]], wanted: impl Fn(u32) -> bool) -> Vec<
                     let Some(i) = t.iter().position(|&v| v == u) else {
                         break;
                     };
+                    // Forward: the edge `u → t[i+1]` leaves corner `i`; backward: the edge
+                    // `t[i+2] → u` leaves corner `i + 2`.
                     let next = if forward {
-                        across(u, t[(i + 1) % 3])
+                        across(current, i)
                     } else {
-                        across(t[(i + 2) % 3], u)
+                        across(current, (i + 2) % 3)
                     };
                     match next {
                         Some(g) if g != faces[first] => current = g,

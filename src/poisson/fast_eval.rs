@@ -11,7 +11,7 @@
 
 use std::sync::OnceLock;
 
-use crate::poisson::bspline::{cardinal, Degree};
+use crate::poisson::bspline::{cardinal, Basis1d, Boundary, Degree};
 use crate::poisson::evaluate::Solution;
 use crate::poisson::tree::{Ring27, NONE};
 
@@ -56,6 +56,74 @@ impl CentreTable {
     }
 }
 
+/// Coarse levels (`≤ COARSE_LEVELS`) touch the faces nearly everywhere, so their 1-D values
+/// at every cell centre of depth `≤ MAX_COARSE_CELL_DEPTH` are tabulated with
+/// `Basis1d::eval` itself (mirror terms included).
+const COARSE_LEVELS: u8 = 3;
+const MAX_COARSE_CELL_DEPTH: u8 = 12;
+
+/// `values[level][cell_depth][coordinate]`: the 1-D values of the level's functions
+/// `cell − 1 ..= cell + 1` (zero outside the level) at the centre of that cell.
+struct CoarseTable {
+    values: Vec<Vec<Vec<[f64; 3]>>>,
+}
+
+impl CoarseTable {
+    fn new(basis: &Basis1d) -> CoarseTable {
+        let values = (0..=COARSE_LEVELS)
+            .map(|l| {
+                let n = 1i64 << l;
+                (0..=MAX_COARSE_CELL_DEPTH)
+                    .map(|cd| {
+                        if cd < l {
+                            return Vec::new();
+                        }
+                        let scale = 0.5f64.powi(i32::from(cd));
+                        (0..1u32 << cd)
+                            .map(|c| {
+                                let x = (f64::from(c) + 0.5) * scale;
+                                let cell = i64::from(c >> (cd - l));
+                                std::array::from_fn(|o| {
+                                    let i = cell + o as i64 - 1;
+                                    if (0..n).contains(&i) {
+                                        basis.eval(l, i, x).0
+                                    } else {
+                                        0.0
+                                    }
+                                })
+                            })
+                            .collect()
+                    })
+                    .collect()
+            })
+            .collect();
+        CoarseTable { values }
+    }
+
+    fn get(&self, level: u8, cell_depth: u8, coordinate: u32) -> Option<&[f64; 3]> {
+        self.values
+            .get(usize::from(level))?
+            .get(usize::from(cell_depth))?
+            .get(coordinate as usize)
+    }
+
+    /// The table of `basis` (built once per degree and boundary; `None` for none other).
+    fn of(basis: &Basis1d) -> Option<&'static CoarseTable> {
+        static TABLES: [OnceLock<CoarseTable>; 6] = [const { OnceLock::new() }; 6];
+        let degree = match basis.degree {
+            Degree::Linear => 0,
+            Degree::Quadratic => 1,
+        };
+        let boundary = match basis.boundary {
+            Boundary::Neumann => 0,
+            Boundary::Dirichlet => 1,
+            Boundary::Free => 2,
+        };
+        let slot = TABLES.get(3 * degree + boundary)?;
+        Some(slot.get_or_init(|| CoarseTable::new(basis)))
+    }
+}
+
 impl Solution {
     /// χ at the centre of the cell `coords` of depth `cell_depth`, a point inside node `node`
     /// of level `depth ≤ cell_depth` (its store index): exactly
@@ -76,6 +144,7 @@ impl Solution {
         );
         let basis = self.elements.basis();
         let table = CentreTable::of(basis.degree);
+        let coarse = CoarseTable::of(basis);
         let scale = 0.5f64.powi(i32::from(cell_depth));
         let p = coords.map(|c| (f64::from(c) + 0.5) * scale);
         let mut chain = [0u32; 33];
@@ -93,12 +162,18 @@ impl Solution {
             let size = 1i64 << d;
             let axis: [[f64; 3]; 3] = std::array::from_fn(|a| {
                 let cell = i64::from(coords[a] >> k);
-                let interior = k <= MAX_TABLE_SPAN && cell >= 1 && cell + 1 < size - 1;
-                if interior
-                    && !basis.touches_boundary(d, cell - 1)
-                    && !basis.touches_boundary(d, cell + 1)
-                {
+                // Functions `cell − 1 ..= cell + 1` all away from the faces: with supports of
+                // radius ≤ 3/2 cells only a level's first and last functions touch one.
+                let interior = k <= MAX_TABLE_SPAN && cell >= 2 && cell + 3 <= size;
+                debug_assert!(
+                    !interior
+                        || !(basis.touches_boundary(d, cell - 1)
+                            || basis.touches_boundary(d, cell + 1))
+                );
+                if interior {
                     *table.get(k, coords[a] & ((1u32 << k) - 1))
+                } else if let Some(values) = coarse.and_then(|t| t.get(d, cell_depth, coords[a])) {
+                    *values
                 } else {
                     std::array::from_fn(|o| {
                         let i = cell + o as i64 - 1;
@@ -112,8 +187,67 @@ impl Solution {
             });
             add_ring(&self.coefficients[usize::from(d)], ring, &axis, &mut value);
         }
-        // Finer levels whose functions reach the point (neighbours' children), as
-        // `value_in_node` walks them.
+        self.add_finer_levels(depth, node, p, &mut value);
+        value
+    }
+
+    /// χ at any point `p` inside node `node` of level `depth`: exactly
+    /// [`Solution::value_in_node`], with the interior B-splines evaluated inline.
+    ///
+    /// # Panics
+    /// When `depth` is deeper than the tree or `node` is not a node of it.
+    pub fn value_in_node_fast(&self, depth: u8, node: u32, p: [f64; 3]) -> f64 {
+        let mut chain = [0u32; 33];
+        let mut n = node;
+        for d in (0..=depth).rev() {
+            chain[usize::from(d)] = n;
+            if d > 0 {
+                n = self.tree.level(d).parent[n as usize];
+            }
+        }
+        let mut value = 0.0;
+        for d in 0..=depth {
+            let ring = &self.tree.level(d).ring[chain[usize::from(d)] as usize];
+            let axis = self.axis_values(d, p);
+            add_ring(&self.coefficients[usize::from(d)], ring, &axis, &mut value);
+        }
+        self.add_finer_levels(depth, node, p, &mut value);
+        value
+    }
+
+    /// The 1-D values at `p` of level `d`'s functions `cell − 1 ..= cell + 1` per axis
+    /// (`cell` the level's cell holding `p`, as `value_in_node` finds it), with
+    /// `Basis1d::eval`'s arithmetic: the same bits.
+    fn axis_values(&self, d: u8, p: [f64; 3]) -> [[f64; 3]; 3] {
+        let basis = self.elements.basis();
+        let size = (1u64 << d) as f64;
+        let n = 1i64 << d;
+        std::array::from_fn(|a| {
+            let cell = (p[a] * size).floor().clamp(0.0, size - 1.0) as i64;
+            if cell >= 2 && cell + 3 <= n {
+                // Interior functions: `eval` is the cardinal B-spline at `n·x − (i + ½)`.
+                let nx = size * p[a];
+                std::array::from_fn(|o| {
+                    let i = cell + o as i64 - 1;
+                    cardinal(basis.degree, nx - (i as f64 + 0.5)).0
+                })
+            } else {
+                std::array::from_fn(|o| {
+                    let i = cell + o as i64 - 1;
+                    if (0..n).contains(&i) {
+                        basis.eval(d, i, p[a]).0
+                    } else {
+                        0.0
+                    }
+                })
+            }
+        })
+    }
+
+    /// Adds the levels finer than `depth` whose functions reach `p` (neighbours' children),
+    /// as `value_in_node` walks them: rings derived from the parent's, stopping at the first
+    /// empty one.
+    fn add_finer_levels(&self, depth: u8, node: u32, p: [f64; 3], value: &mut f64) {
         let mut ring: Ring27 = self.tree.level(depth).ring[node as usize];
         for d in depth + 1..=self.tree.depth() {
             let size = (1u64 << d) as f64;
@@ -124,15 +258,9 @@ impl Solution {
             if ring.iter().all(|&q| q == NONE) {
                 break;
             }
-            let values = self.elements.ring_values_only(d, cell.map(|c| c as u32), p);
-            let x = &self.coefficients[usize::from(d)];
-            for (&q, b) in ring.iter().zip(values) {
-                if q != NONE {
-                    value += x[q as usize] * b;
-                }
-            }
+            let axis = self.axis_values(d, p);
+            add_ring(&self.coefficients[usize::from(d)], &ring, &axis, value);
         }
-        value
     }
 }
 

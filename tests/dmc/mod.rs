@@ -444,7 +444,8 @@ fn trimming_a_half_sampled_sphere_keeps_the_sampled_half_as_an_open_manifold() {
 /// `Solution::value_at_cell_centre` (the tables of `poisson::fast_eval`) against
 /// `value_in_node` and `value` at every node's centre and at the centres of every absent child
 /// of a node with children (virtual leaves, evaluated through the parent), for both degrees
-/// and all boundaries: the same bits.
+/// and all boundaries: the same bits; and `value_in_node_fast` against `value_in_node` at
+/// points around those centres.
 #[test]
 fn centre_values_are_value_in_node_bit_for_bit() {
     use octosurf::poisson::{self, Boundary, Degree, PoissonParams};
@@ -482,6 +483,19 @@ fn centre_values_are_value_in_node_bit_for_bit() {
                         "{degree:?}/{boundary:?}: cell {coords:?} of depth {cell_depth} in node {i} of depth {depth}: {fast} vs {slow}"
                     );
                     assert_eq!(fast.to_bits(), solution.value(p).to_bits());
+                    // Any point of the node, as the crossings' refinement asks.
+                    let q = p.map(|c| c + 0.3 * size * (c * 97.0).sin());
+                    let inside = (0..3).all(|a| {
+                        let lo = f64::from(node.key.coords()[a]) * 0.5f64.powi(i32::from(depth));
+                        q[a] >= lo && q[a] < lo + 0.5f64.powi(i32::from(depth))
+                    });
+                    if inside {
+                        assert_eq!(
+                            solution.value_in_node_fast(depth, i as u32, q).to_bits(),
+                            solution.value_in_node(depth, i as u32, q).to_bits(),
+                            "{degree:?}/{boundary:?}: {q:?} in node {i} of depth {depth}"
+                        );
+                    }
                     checked += 1;
                 }
             }
