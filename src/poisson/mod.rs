@@ -9,17 +9,19 @@
 //!
 //! Files: `bspline` (1-D splines and exact integral tables), `elements` (3-D tensor
 //! products), `tree` (topology and neighbour rings), `density` (splatting depths, area
-//! weights, the normal field, screening samples), `system` (rows, constraints, coarse-level
-//! correction), `multigrid` (CG and block-coloured Gauss–Seidel), `evaluate` (the solution),
+//! weights, the normal field, screening samples), `system` (rows of the coarse levels,
+//! constraints, coarse-level correction), `multigrid` (CG over stored rows), `relax`
+//! (matrix-free block Gauss–Seidel on the fine levels), `evaluate` (the solution),
+//! `fast_eval` (χ at cell centres for extraction), `scratch` (where per-node arrays live),
 //! `storage` (the job's `solve/` folder: per-level results and the resumable driver).
 //!
-//! Out of core only in part: a level's matrix rows may live in a memory-mapped scratch file
-//! (see `storage`; off-diagonal values in f32 on the Gauss–Seidel levels, 8 bytes an entry),
-//! but the per-node vectors (topology rings, constraints, coefficients, the splatted field)
-//! of all levels are in memory, about 170 bytes a node, so the anonymous memory grows with
-//! the tree and is not bounded by `--memory` yet. Gauss–Seidel walks each level in Z-order
-//! blocks (see `multigrid`), the unit a slab-wise walk would stream. Finished levels are
-//! saved to the job and a killed solve resumes from them.
+//! Out of core: under a memory budget every per-node array of at least 1/64 of it
+//! (topology, neighbour rings, splatted field, constraints, coefficients, screening samples,
+//! each level's work arrays) is a memory-mapped scratch file in `JOB/solve/scratch/`, so the
+//! anonymous memory stays small however large the tree, and the kernel pages the files in
+//! and out as the solver walks them in Z-order (levels, then 8×8×8-cell blocks). Fine levels
+//! store no matrix at all (`relax`); only the coarse CG levels assemble rows. Finished levels
+//! are saved to the job and a killed solve resumes from them.
 //!
 //! Measured (see `tools/runs/`): at depth 8 the zero set of χ − iso lies within a mean of
 //! 0.008 and a max of 0.06 finest cells of the true sphere and torus.

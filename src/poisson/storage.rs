@@ -8,10 +8,9 @@
 //! After each level its coefficients are written (temporary name, then rename) and only then
 //! is `state.json` replaced, so a killed solve restarts at the level it was in; a state whose
 //! parameters or store fingerprint differ from the current ones is ignored (the solve starts
-//! over). Matrix rows of levels too large for the memory budget live in memory-mapped scratch
-//! files (`rows-DD.cols`, `rows-DD.vals`, removed after the level). This module does not
-//! decide what is solved (that is `PoissonSolver`); it does not yet walk levels in Z-order
-//! slabs, and per-node vectors (constraints, coefficients, topology) stay in memory.
+//! over). Under a memory budget the solver's big per-node arrays are scratch files in
+//! `DIR/solve/scratch/` (see `scratch`), removed when the solve or the extraction that made
+//! them ends. This module does not decide what is solved (that is `PoissonSolver`).
 
 use std::path::{Path, PathBuf};
 
