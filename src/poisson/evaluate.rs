@@ -72,14 +72,7 @@ impl Solution {
     /// # Panics
     /// When `depth` is deeper than the tree or `node` is not a node of it.
     pub fn value_in_node(&self, depth: u8, node: u32, p: [f64; 3]) -> f64 {
-        let mut chain = [0u32; 33];
-        let mut n = node;
-        for d in (0..=depth).rev() {
-            chain[usize::from(d)] = n;
-            if d > 0 {
-                n = self.tree.level(d).parent[n as usize];
-            }
-        }
+        let chain = self.tree.ancestor_chain(depth, node);
         let mut value = 0.0;
         let mut ring: Ring27 = [NONE; 27];
         for d in 0..=self.tree.depth() {

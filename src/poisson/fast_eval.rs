@@ -147,14 +147,7 @@ impl Solution {
         let coarse = CoarseTable::of(basis);
         let scale = 0.5f64.powi(i32::from(cell_depth));
         let p = coords.map(|c| (f64::from(c) + 0.5) * scale);
-        let mut chain = [0u32; 33];
-        let mut n = node;
-        for d in (0..=depth).rev() {
-            chain[usize::from(d)] = n;
-            if d > 0 {
-                n = self.tree.level(d).parent[n as usize];
-            }
-        }
+        let chain = self.tree.ancestor_chain(depth, node);
         let mut value = 0.0;
         for d in 0..=depth {
             let ring = &self.tree.level(d).ring[chain[usize::from(d)] as usize];
@@ -197,14 +190,7 @@ impl Solution {
     /// # Panics
     /// When `depth` is deeper than the tree or `node` is not a node of it.
     pub fn value_in_node_fast(&self, depth: u8, node: u32, p: [f64; 3]) -> f64 {
-        let mut chain = [0u32; 33];
-        let mut n = node;
-        for d in (0..=depth).rev() {
-            chain[usize::from(d)] = n;
-            if d > 0 {
-                n = self.tree.level(d).parent[n as usize];
-            }
-        }
+        let chain = self.tree.ancestor_chain(depth, node);
         let mut value = 0.0;
         for d in 0..=depth {
             let ring = &self.tree.level(d).ring[chain[usize::from(d)] as usize];

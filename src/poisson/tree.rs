@@ -156,6 +156,20 @@ impl Hierarchy {
         node
     }
 
+    /// Node `n` of level `depth` and its ancestors: entry `d` is the ancestor at depth `d`
+    /// (entries past `depth` are unused).
+    pub(crate) fn ancestor_chain(&self, depth: u8, n: u32) -> [u32; 33] {
+        let mut chain = [0u32; 33];
+        let mut node = n;
+        for d in (0..=depth).rev() {
+            chain[usize::from(d)] = node;
+            if d > 0 {
+                node = self.levels[usize::from(d)].parent[node as usize];
+            }
+        }
+        chain
+    }
+
     /// The ring of radius `radius` (1 or 2) at `depth` around cell `cell` (which need not be a
     /// node), given the 3×3×3 ring around the cell's parent at `depth − 1`.
     pub(crate) fn ring_from_parent(
