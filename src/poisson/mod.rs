@@ -280,8 +280,9 @@ impl PoissonSolver {
         let start = Instant::now();
         let mut clock = PhaseClock::default();
         let alpha = self.alpha(d);
-        let mut rhs = self.scratch.zeroed(self.tree.len(d), "rhs")?;
-        rhs.copy_from_slice(&self.constraints[usize::from(d)]);
+        // The level's constraints are used once, here: take them as the right-hand side.
+        let empty = self.scratch.zeroed(0, "constraints")?;
+        let mut rhs = std::mem::replace(&mut self.constraints[usize::from(d)], empty);
         let rings =
             system::sample_rings(&self.tree, &self.elements, &self.screen, d, &self.scratch)?;
         system::correct_for_coarser(

@@ -26,6 +26,7 @@ use crate::poisson::density::ScreenSample;
 use crate::poisson::elements::Elements;
 use crate::poisson::multigrid::dot;
 use crate::poisson::scratch::{MappedVec, Scratch};
+use crate::poisson::system::offset125;
 use crate::poisson::tree::{Hierarchy, NONE};
 
 /// Radius of the same-level couplings, in cells (degree 2; degree 1 uses part of it).
@@ -459,12 +460,6 @@ fn as_atomic(v: &mut [u64]) -> &[AtomicU64] {
     // above, its alignment here; the exclusive borrow of `v` is held for the lifetime of the
     // result, so every access to the words goes through the atomics.
     unsafe { &*(v as *mut [u64] as *const [AtomicU64]) }
-}
-
-/// Offset of slot `slot` in a 5×5×5 ring.
-fn offset125(slot: usize) -> [i64; 3] {
-    let s = slot as i64;
-    [s % 5 - 2, (s / 5) % 5 - 2, s / 25 - 2]
 }
 
 #[cfg(test)]

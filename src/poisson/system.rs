@@ -183,7 +183,7 @@ pub(crate) fn screening_weight(point_weight: f64, depth: u8, area: f64, total_we
 }
 
 /// Offset of slot `slot` in a 5×5×5 ring.
-fn offset125(slot: usize) -> [i64; 3] {
+pub(crate) fn offset125(slot: usize) -> [i64; 3] {
     let s = slot as i64;
     [s % 5 - 2, (s / 5) % 5 - 2, s / 25 - 2]
 }
