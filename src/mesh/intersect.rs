@@ -355,14 +355,10 @@ fn coplanar_vertex_overlap(v: DVec3, a1: DVec3, a2: DVec3, b1: DVec3, b2: DVec3)
     let [v, a1, a2, b1, b2] = [v, a1, a2, b1, b2].map(|p| c2(p, axis));
     // The wedge of one contains an edge of the other near v, or opposite edges cross.
     let inside = |p: Coord<f64>, t: [Coord<f64>; 3]| {
-        let s = [
-            orient2(t[0], t[1], p),
-            orient2(t[1], t[2], p),
-            orient2(t[2], t[0], p),
-        ];
-        // Strictly inside the wedge at t[0] and not just the shared vertex.
-        let wedge = (s[0] > 0 && s[2] > 0) || (s[0] < 0 && s[2] < 0);
-        wedge && (s[1] != 0 || s[0] != 0)
+        // The wedge at t[0] is the side of both of its edges that the triangle is on; the
+        // opposite cone (both signs flipped) lies outside it.
+        let turn = orient2(t[0], t[1], t[2]);
+        turn != 0 && orient2(t[0], t[1], p) == turn && orient2(t[2], t[0], p) == turn
     };
     inside(b1, [v, a1, a2])
         || inside(b2, [v, a1, a2])
@@ -511,6 +507,40 @@ mod tests {
             &[&[0, 1, 2], &[0, 3, 4]],
         );
         assert_eq!(self_intersections(&pierced).pairs, 1);
+    }
+
+    #[test]
+    fn coplanar_triangles_sharing_a_vertex_count_only_when_their_wedges_overlap() {
+        // Two flat triangles meeting at the origin, opening in opposite directions (the
+        // pattern of flat marching-cubes triangles in one plane): apart, in either winding.
+        let positions = [
+            [0.0, 0.0, 0.0],
+            [-1.0, -1.2, 0.0],
+            [-1.3, -0.5, 0.0],
+            [1.3, -0.4, 0.0],
+            [0.1, 0.1, 0.0],
+        ];
+        for faces in [
+            [[0u32, 1, 2], [3, 4, 0]],
+            [[0, 2, 1], [3, 4, 0]],
+            [[0, 1, 2], [4, 3, 0]],
+            [[0, 2, 1], [4, 3, 0]],
+        ] {
+            let m = mesh(&positions, &[&faces[0], &faces[1]]);
+            assert_eq!(self_intersections(&m).pairs, 0, "{faces:?}");
+        }
+        // The second one turned into the first one's wedge: they overlap beyond the vertex.
+        let overlapping = [
+            [0.0, 0.0, 0.0],
+            [-1.0, -1.2, 0.0],
+            [-1.3, -0.5, 0.0],
+            [-1.3, -0.9, 0.0],
+            [-0.2, -2.0, 0.0],
+        ];
+        for faces in [[[0u32, 1, 2], [0, 3, 4]], [[0, 2, 1], [0, 4, 3]]] {
+            let m = mesh(&overlapping, &[&faces[0], &faces[1]]);
+            assert_eq!(self_intersections(&m).pairs, 1, "{faces:?}");
+        }
     }
 
     #[test]
