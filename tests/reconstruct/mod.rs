@@ -12,6 +12,10 @@ use octosurf::octree::store::OctreeStore;
 use octosurf::sample::Shape;
 
 fn reconstruct(job: &Path, out: &Path, extra: &[&str]) -> Command {
+    reconstruct_at(6, job, out, extra)
+}
+
+fn reconstruct_at(depth: u8, job: &Path, out: &Path, extra: &[&str]) -> Command {
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_octosurf"));
     cmd.arg("--quiet")
         .arg("reconstruct")
@@ -19,7 +23,8 @@ fn reconstruct(job: &Path, out: &Path, extra: &[&str]) -> Command {
         .arg(out)
         .arg("--job")
         .arg(job)
-        .args(["--depth", "6"])
+        .arg("--depth")
+        .arg(depth.to_string())
         .args(extra);
     cmd
 }
@@ -289,11 +294,13 @@ fn solver_options_reach_the_solve() {
 }
 
 /// `octosurf sample SHAPE` with `--noise` (fraction of the box diagonal) into `path`.
-fn sample_cloud(shape: &str, points: usize, noise: f64, path: &Path) {
+fn sample_cloud(shape: &str, points: usize, noise: f64, seed: u64, path: &Path) {
     succeed(
         Command::new(env!("CARGO_BIN_EXE_octosurf"))
-            .args(["--quiet", "sample", shape, "--seed", "7", "-n"])
+            .args(["--quiet", "sample", shape, "-n"])
             .arg(points.to_string())
+            .arg("--seed")
+            .arg(seed.to_string())
             .arg("--noise")
             .arg(noise.to_string())
             .arg("-o")
@@ -306,25 +313,28 @@ fn sample_cloud(shape: &str, points: usize, noise: f64, path: &Path) {
 /// self-intersections (exact predicates), and near the true surface.
 #[test]
 fn clean_and_noisy_torus_and_double_torus_give_closed_embedded_meshes_of_their_genus() {
-    // Bounds in finest cells at depth 6, about 2-4x the measured means (torus 0.005 clean,
-    // 0.023 noisy; double torus 0.016 clean, 0.019 noisy; noise σ is about 0.17 cells).
+    // Bounds in finest cells, about 2-4x the measured means. Depth 6, 40k points: torus
+    // 0.005 clean, 0.023 noisy; double torus 0.016 clean, 0.019 noisy (noise σ is about 0.17
+    // cells). Depth 7, 100k points, seed 3: the cloud whose flat triangles in one plane of
+    // leaf centres once looked self-intersecting (σ about 0.33 cells).
     let cases = [
-        ("torus", 1, 0.0, 0.04),
-        ("torus", 1, 0.002, 0.08),
-        ("double-torus", 2, 0.0, 0.04),
-        ("double-torus", 2, 0.002, 0.08),
+        ("torus", 1, 0.0, 6, 40_000, 7, 0.04),
+        ("torus", 1, 0.002, 6, 40_000, 7, 0.08),
+        ("double-torus", 2, 0.0, 6, 40_000, 7, 0.04),
+        ("double-torus", 2, 0.002, 6, 40_000, 7, 0.08),
+        ("double-torus", 2, 0.002, 7, 100_000, 3, 0.12),
     ];
-    for (shape, genus, noise, bound) in cases {
+    for (shape, genus, noise, depth, points, seed, bound) in cases {
         let dir = tempfile::tempdir().expect("tempdir");
         let cloud = dir.path().join("cloud.ply");
         let job = dir.path().join("job");
         let out = dir.path().join("mesh.ply");
-        sample_cloud(shape, 40_000, noise, &cloud);
-        let mut cmd = reconstruct(&job, &out, &[]);
+        sample_cloud(shape, points, noise, seed, &cloud);
+        let mut cmd = reconstruct_at(depth, &job, &out, &[]);
         cmd.arg(&cloud);
         succeed(&mut cmd);
         let mesh = octosurf::io::read_mesh(&out).expect("read the output");
-        let what = format!("{shape}, noise {noise}");
+        let what = format!("{shape}, noise {noise}, depth {depth}");
         let report = check(&mesh);
         assert!(
             report.watertight && report.oriented && report.nonmanifold_vertices == 0,
