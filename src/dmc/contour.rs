@@ -509,7 +509,7 @@ impl<'f, F: ImplicitField + ?Sized> CellContourer<'f, F> {
         let count = self
             .store
             .find(leaf.depth, leaf.key)
-            .map_or(0, |i| self.store.level(leaf.depth)[i].point_count);
+            .map_or(0, |i| self.store.record(leaf.depth, i).point_count);
         count as f64 / 8f64.powi(i32::from(self.finest - leaf.depth))
     }
 
@@ -529,7 +529,7 @@ impl<'f, F: ImplicitField + ?Sized> CellContourer<'f, F> {
                 let Some(i) = self.store.find(leaf.depth, leaf.key) else {
                     continue;
                 };
-                let record = &self.store.level(leaf.depth)[i];
+                let record = self.store.record(leaf.depth, i);
                 let start = (record.point_start as usize).min(colors.len());
                 let end = (start + record.point_count as usize).min(colors.len());
                 for c in &colors[start..end] {

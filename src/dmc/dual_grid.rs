@@ -260,9 +260,9 @@ impl<'a> DualGrid<'a> {
         if depth >= self.finest {
             return false;
         }
-        let children = self.store.level(depth + 1);
-        let first = children.partition_point(|n| n.key.0 < key << 3);
-        children.get(first).is_some_and(|n| n.key.0 >> 3 == key)
+        let children = self.store.level_keys(depth + 1);
+        let first = children.partition_point(|n| n.0 < key << 3);
+        children.get(first).is_some_and(|n| n.0 >> 3 == key)
     }
 
     /// The leaf holding the finest-depth cell `cell` (each coordinate below `2^D`).
@@ -306,10 +306,10 @@ impl<'a> DualGrid<'a> {
         }
     }
 
-    fn level_run(&self, depth: u8, lo: u64, hi: u64) -> &'a [crate::octree::store::NodeRecord] {
-        let level = self.store.level(depth);
-        let a = level.partition_point(|n| n.key.0 < lo);
-        let b = level.partition_point(|n| n.key.0 < hi);
+    fn level_run(&self, depth: u8, lo: u64, hi: u64) -> &'a [NodeKey] {
+        let level = self.store.level_keys(depth);
+        let a = level.partition_point(|n| n.0 < lo);
+        let b = level.partition_point(|n| n.0 < hi);
         &level[a..b]
     }
 
@@ -322,12 +322,9 @@ impl<'a> DualGrid<'a> {
             let Some((lo, hi)) = Self::chunk_range(depth, chunk_depth, chunk) else {
                 continue;
             };
-            for node in self.level_run(depth, lo, hi) {
-                if !self.has_child(depth, node.key.0) {
-                    leaves.push(Leaf {
-                        depth,
-                        key: node.key,
-                    });
+            for &key in self.level_run(depth, lo, hi) {
+                if !self.has_child(depth, key.0) {
+                    leaves.push(Leaf { depth, key });
                 }
             }
             if depth == 0 {
@@ -335,11 +332,11 @@ impl<'a> DualGrid<'a> {
             }
             let mut virtual_leaves = Vec::new();
             for parent in self.level_run(depth - 1, lo >> 3, ((hi - 1) >> 3) + 1) {
-                if !self.has_child(depth - 1, parent.key.0) {
+                if !self.has_child(depth - 1, parent.0) {
                     continue;
                 }
                 for octant in 0..8 {
-                    let key = parent.key.child(octant);
+                    let key = parent.child(octant);
                     if (lo..hi).contains(&key.0) && !self.present(depth, key.0) {
                         virtual_leaves.push(Leaf { depth, key });
                     }
@@ -471,7 +468,7 @@ impl<'a> DualGrid<'a> {
                 key: key.child(octant),
             };
             // Children are sorted by key, so by octant.
-            let present = children.get(next).is_some_and(|n| n.key == child.key);
+            let present = children.get(next).is_some_and(|&n| n == child.key);
             let index = first + next;
             if present {
                 next += 1;
@@ -495,37 +492,32 @@ impl<'a> DualGrid<'a> {
     /// the level below and their run there (empty at the finest depth). `from`, an index of
     /// the level below, is a guess at or before the children: searched onward by doubling
     /// steps when right, the whole level when not.
-    fn children_of(
-        &self,
-        depth: u8,
-        key: u64,
-        from: usize,
-    ) -> (usize, &'a [crate::octree::store::NodeRecord]) {
+    fn children_of(&self, depth: u8, key: u64, from: usize) -> (usize, &'a [NodeKey]) {
         if depth >= self.finest {
             return (0, &[]);
         }
-        let level = self.store.level(depth + 1);
+        let level = self.store.level_keys(depth + 1);
         let target = key << 3;
         let from = from.min(level.len());
-        let a = if from > 0 && level[from - 1].key.0 >= target {
-            level.partition_point(|n| n.key.0 < target)
+        let a = if from > 0 && level[from - 1].0 >= target {
+            level.partition_point(|n| n.0 < target)
         } else {
             // Everything before `lo` is below the target; the first child is in `lo..=hi`.
             let (mut lo, mut step) = (from, 1);
             let hi = loop {
                 let hi = (lo + step).min(level.len());
-                if hi == level.len() || level[hi].key.0 >= target {
+                if hi == level.len() || level[hi].0 >= target {
                     break hi;
                 }
                 lo = hi;
                 step *= 2;
             };
-            lo + level[lo..hi].partition_point(|n| n.key.0 < target)
+            lo + level[lo..hi].partition_point(|n| n.0 < target)
         };
         let b = a + level[a..]
             .iter()
             .take(8)
-            .take_while(|n| n.key.0 >> 3 == key)
+            .take_while(|n| n.0 >> 3 == key)
             .count();
         (a, &level[a..b])
     }

@@ -23,20 +23,21 @@
 
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::OnceLock;
 
 use rayon::prelude::*;
 
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::ingest::files::{
-    start_writeback, write_atomic, MappedRecords, PositionedFile, RecordReader,
+    start_writeback, write_atomic, MappedRecords, PartFile, PositionedFile, RecordReader,
 };
 use crate::ingest::merge::samples_name;
 use crate::ingest::sort::radix_sort_by_key;
 use crate::ingest::Context;
-use crate::octree::build::empty_node;
 use crate::octree::store::{files, NodeRecord};
+use crate::octree::writer::RankBuilder;
 use crate::octree::NodeKey;
 
 /// Bytes per item held in memory (the item and its sort scratch).
@@ -49,8 +50,8 @@ const ITEMS_PER_GROUP: usize = 27;
 const MIN_WINDOW: usize = 1024;
 /// Slots of each piece's cache of recent items (a power of two, as bits).
 const CACHE_BITS: u32 = 14;
-/// Node size in bytes.
-const NODE_BYTES: u64 = std::mem::size_of::<NodeRecord>() as u64;
+/// Key size in bytes.
+const KEY_BYTES: u64 = 8;
 
 /// Writes every level not written yet, finest first, each on all threads with the whole
 /// budget, recording each when it is complete.
@@ -90,7 +91,9 @@ pub(crate) fn run(ctx: &mut Context<'_>) -> Result<()> {
     }
     for d in todo {
         write_level(ctx, d, ctx.memory)?;
-        writeback(&files::level(d));
+        for name in [files::level_keys(d), files::level_rank(d), files::level(d)] {
+            writeback(&name);
+        }
         ctx.manifest.ingest.levels_done[usize::from(d)] = true;
         ctx.unit_done()?;
         bar.inc(1);
@@ -99,19 +102,49 @@ pub(crate) fn run(ctx: &mut Context<'_>) -> Result<()> {
     Ok(())
 }
 
-/// Builds and writes level `d`.
+/// Builds and writes level `d`: its key and rank files, then its record file, which is the
+/// merge's sample file of the level renamed into the store (the same records, already in
+/// key order), last, so that a level whose record file is in place is complete.
 fn write_level(ctx: &Context<'_>, d: u8, memory: u64) -> Result<()> {
     let samples_path = ctx.job.work().join(samples_name(d));
-    let mapped = MappedRecords::<NodeRecord>::open(&samples_path)?;
-    let samples = mapped.records();
-    let total_points: u64 = ctx.manifest.ingest.spill.runs.iter().sum();
-    let out = PositionedFile::create(&ctx.job.partial_store().join(files::level(d)))?;
-    if d == 0 {
-        let mut nodes = Nodes::new(samples, 0, total_points);
-        nodes.push_key(0);
-        out.write_at(0, &nodes.buffer)?;
-        return out.finish();
+    let store = ctx.job.partial_store();
+    {
+        let mapped = MappedRecords::<NodeRecord>::open(&samples_path)?;
+        let samples = mapped.records();
+        let keys = PositionedFile::create(&store.join(files::level_keys(d)))?;
+        let occupied = if d == 0 {
+            let mut nodes = Nodes::new(samples, 0);
+            nodes.push_key(0);
+            keys.write_at(0, &nodes.keys)?;
+            write_rank(&store, d, &[nodes.occupancy(0)])?
+        } else {
+            close_level(ctx, d, memory, samples, &keys, &store)?
+        };
+        if occupied != samples.len() as u64 {
+            return Err(Error::format(
+                &samples_path,
+                format!(
+                    "level {d}: {} nodes with points, but the closure found {occupied} of them",
+                    samples.len()
+                ),
+            ));
+        }
+        keys.finish()?;
     }
+    let target = store.join(files::level(d));
+    std::fs::rename(&samples_path, &target).map_err(|e| Error::io(&target, e))
+}
+
+/// The closure of level `d > 0`: writes its keys into `keys` and its rank file; returns the
+/// number of nodes it found holding points.
+fn close_level(
+    ctx: &Context<'_>,
+    d: u8,
+    memory: u64,
+    samples: &[NodeRecord],
+    keys: &PositionedFile,
+    store: &Path,
+) -> Result<u64> {
     let capacity = (memory / 2 / BYTES_PER_ITEM).max(1 << 12) as usize;
     let mut items = Items::new(ctx, d, capacity, samples.len());
     let mut start = 0;
@@ -129,20 +162,43 @@ fn write_level(ctx: &Context<'_>, d: u8, memory: u64) -> Result<()> {
         start = end;
     }
     match &mut items.finish()? {
-        Merged::Memory(items) => write_in_parallel(&out, items, samples, total_points)?,
+        Merged::Memory(items) => {
+            let bits = write_in_parallel(keys, items, samples)?;
+            write_rank(store, d, &bits)
+        }
         runs => {
-            let mut nodes = Nodes::new(samples, 0, total_points);
+            let mut nodes = Nodes::new(samples, 0);
+            let mut ranks = RankBuilder::default();
+            let rank_path = store.join(files::level_rank(d));
+            let mut rank = PartFile::create(&rank_path)?;
             let mut offset = 0;
             while let Some(item) = runs.next_item()? {
                 nodes.push_item(item);
-                if nodes.buffer.len() >= WRITE_BLOCK {
-                    offset = nodes.write(&out, offset)?;
+                if nodes.keys.len() >= WRITE_BLOCK {
+                    offset = nodes.write(keys, offset, &mut ranks)?;
+                    rank.write(&ranks.take_blocks())?;
                 }
             }
-            nodes.write(&out, offset)?;
+            nodes.write(keys, offset, &mut ranks)?;
+            rank.write(&ranks.finish())?;
+            rank.finish()?;
+            Ok(ranks.occupied())
         }
     }
-    out.finish()
+}
+
+/// Writes the rank file of level `d` from its occupancy words (bit `i` of word `w` for node
+/// `64 w + i`); returns the number of nodes with points.
+fn write_rank(store: &Path, d: u8, words: &[u64]) -> Result<u64> {
+    let mut ranks = RankBuilder::default();
+    for &w in words {
+        ranks.push_block(w);
+    }
+    let blocks = ranks.take_blocks();
+    let mut rank = PartFile::create(&store.join(files::level_rank(d)))?;
+    rank.write(&blocks)?;
+    rank.finish()?;
+    Ok(ranks.occupied())
 }
 
 /// The first index at or after `end` that starts a new parent (or the end of `samples`).
@@ -156,16 +212,17 @@ fn group_end(samples: &[NodeRecord], mut end: usize) -> usize {
     end
 }
 
-/// Writes the nodes of `items` (sorted, joined) into `out`, a piece of items per task at the
-/// offset given by the nodes of the pieces before it.
+/// Writes the keys of `items` (sorted, joined) into `out`, a piece of items per task at the
+/// offset given by the nodes of the pieces before it; returns the level's occupancy words
+/// (see `write_rank`), which each piece sets for its own nodes (OR-ing the words it shares
+/// with its neighbours, so they do not depend on the order the pieces run in).
 fn write_in_parallel(
     out: &PositionedFile,
     items: &[u64],
     samples: &[NodeRecord],
-    total_points: u64,
-) -> Result<()> {
+) -> Result<Vec<u64>> {
     if items.is_empty() {
-        return Ok(());
+        return Ok(Vec::new());
     }
     let pieces = 4 * rayon::current_num_threads().max(1);
     let piece_len = items.len().div_ceil(pieces).max(1 << 12);
@@ -178,48 +235,58 @@ fn write_in_parallel(
                 .sum()
         })
         .collect();
-    let offsets: Vec<u64> = counts
+    let firsts: Vec<u64> = counts
         .iter()
         .scan(0u64, |before, &n| {
             let at = *before;
             *before += n;
-            Some(at * NODE_BYTES)
+            Some(at)
         })
         .collect();
-    out.preallocate(counts.iter().sum::<u64>() * NODE_BYTES)?;
+    let total: u64 = counts.iter().sum();
+    out.preallocate(total * KEY_BYTES)?;
+    let words: Vec<AtomicU64> = (0..total.div_ceil(64)).map(|_| AtomicU64::new(0)).collect();
     items
         .par_chunks(piece_len)
-        .zip(offsets)
-        .try_for_each(|(piece, mut offset)| {
+        .zip(firsts)
+        .try_for_each(|(piece, first_node)| {
             let first = (piece[0] >> 8) << 3;
             let next = samples.partition_point(|s| s.key.0 < first);
-            let mut nodes = Nodes::new(samples, next, total_points);
+            let mut nodes = Nodes::new(samples, next);
+            let mut node = first_node;
             for &item in piece {
                 nodes.push_item(item);
-                if nodes.buffer.len() >= WRITE_BLOCK {
-                    offset = nodes.write(out, offset)?;
+                if nodes.keys.len() >= WRITE_BLOCK {
+                    nodes.write_keys(out, node)?;
+                    nodes.set_bits(&words, node);
+                    node += nodes.keys.len() as u64;
+                    nodes.clear();
                 }
             }
-            nodes.write(out, offset).map(|_| ())
-        })
+            nodes.write_keys(out, node)?;
+            nodes.set_bits(&words, node);
+            Ok::<(), crate::error::Error>(())
+        })?;
+    Ok(words.into_iter().map(AtomicU64::into_inner).collect())
 }
 
-/// Turns keys into nodes: the sample with that key, or an empty node placed where its
-/// points would be.
+/// Turns keys into nodes: buffers the keys, and which of them hold points (the sample with
+/// that key exists), walking the samples alongside.
 struct Nodes<'a> {
     samples: &'a [NodeRecord],
     next: usize,
-    total_points: u64,
-    buffer: Vec<NodeRecord>,
+    keys: Vec<u64>,
+    /// Indices in `keys` of the nodes holding points.
+    held: Vec<u32>,
 }
 
 impl<'a> Nodes<'a> {
-    fn new(samples: &'a [NodeRecord], next: usize, total_points: u64) -> Nodes<'a> {
+    fn new(samples: &'a [NodeRecord], next: usize) -> Nodes<'a> {
         Nodes {
             samples,
             next,
-            total_points,
-            buffer: Vec::with_capacity(WRITE_BLOCK + 8),
+            keys: Vec::with_capacity(WRITE_BLOCK + 8),
+            held: Vec::with_capacity(WRITE_BLOCK + 8),
         }
     }
 
@@ -227,12 +294,10 @@ impl<'a> Nodes<'a> {
         while self.samples.get(self.next).is_some_and(|s| s.key.0 < key) {
             self.next += 1;
         }
-        let node = match self.samples.get(self.next) {
-            Some(s) if s.key.0 == key => *s,
-            Some(s) => empty_node(NodeKey(key), s.point_start),
-            None => empty_node(NodeKey(key), self.total_points),
-        };
-        self.buffer.push(node);
+        if self.samples.get(self.next).is_some_and(|s| s.key.0 == key) {
+            self.held.push(self.keys.len() as u32);
+        }
+        self.keys.push(key);
     }
 
     /// Pushes the children in `item`'s mask, in key order.
@@ -246,11 +311,52 @@ impl<'a> Nodes<'a> {
         }
     }
 
-    /// Writes the buffered nodes at byte `offset`; returns the offset after them.
-    fn write(&mut self, out: &PositionedFile, offset: u64) -> Result<u64> {
-        out.write_at(offset, &self.buffer)?;
-        let next = offset + self.buffer.len() as u64 * NODE_BYTES;
-        self.buffer.clear();
+    /// The occupancy of the buffered nodes as one word, the first being node `first`
+    /// of a block (only for at most 64 nodes).
+    fn occupancy(&self, first: u32) -> u64 {
+        self.held.iter().fold(0, |w, &i| w | 1 << (first + i))
+    }
+
+    /// Writes the buffered keys as nodes `first ..` of the key file.
+    fn write_keys(&self, out: &PositionedFile, first: u64) -> Result<()> {
+        out.write_at(first * KEY_BYTES, &self.keys)
+    }
+
+    /// Sets the occupancy bits of the buffered nodes, nodes `first ..` of the level.
+    fn set_bits(&self, words: &[AtomicU64], first: u64) {
+        let mut word = 0u64;
+        let mut at = first / 64;
+        for &i in &self.held {
+            let node = first + u64::from(i);
+            if node / 64 != at {
+                if word != 0 {
+                    words[at as usize].fetch_or(word, Ordering::Relaxed);
+                }
+                word = 0;
+                at = node / 64;
+            }
+            word |= 1 << (node % 64);
+        }
+        if word != 0 {
+            words[at as usize].fetch_or(word, Ordering::Relaxed);
+        }
+    }
+
+    fn clear(&mut self) {
+        self.keys.clear();
+        self.held.clear();
+    }
+
+    /// Writes the buffered keys at node `first` and their occupancy into `ranks` (nodes in
+    /// order); returns the node after them.
+    fn write(&mut self, out: &PositionedFile, first: u64, ranks: &mut RankBuilder) -> Result<u64> {
+        self.write_keys(out, first)?;
+        let mut held = self.held.iter().peekable();
+        for i in 0..self.keys.len() as u32 {
+            ranks.push(held.next_if_eq(&&i).is_some());
+        }
+        let next = first + self.keys.len() as u64;
+        self.clear();
         Ok(next)
     }
 }
@@ -452,12 +558,18 @@ fn piece_items(samples: &[NodeRecord], d: u8) -> Vec<u64> {
         };
         let [px, py, pz] = parent.coords();
         let (sx, sy, sz) = (axis(px, 0), axis(py, 1), axis(pz, 2));
-        for (t, &mask) in neighbour_masks()[usize::from(set)].iter().enumerate() {
-            if mask == 0 {
-                continue;
-            }
-            if let (Some(x), Some(y), Some(z)) = (sx[t % 3], sy[(t / 3) % 3], sz[t / 9]) {
-                push(&mut items, x | y | z, mask);
+        let masks = &neighbour_masks()[usize::from(set)];
+        // Neighbour `ox + 3 oy + 9 oz`, in that (ascending) order.
+        for (oz, z) in sz.iter().enumerate() {
+            let Some(z) = z else { continue };
+            for (oy, y) in sy.iter().enumerate() {
+                let Some(y) = y else { continue };
+                let row = &masks[3 * oy + 9 * oz..][..3];
+                for (&mask, x) in row.iter().zip(&sx) {
+                    if let (true, Some(x)) = (mask != 0, x) {
+                        push(&mut items, x | y | z, mask);
+                    }
+                }
             }
         }
     }
@@ -522,6 +634,7 @@ impl Drop for Merged {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::octree::build::empty_node;
     use proptest::prelude::*;
     use std::collections::BTreeSet;
 
@@ -555,11 +668,11 @@ mod tests {
             let mut items = piece_items(&samples[..c], depth);
             items.extend(piece_items(&samples[c..], depth));
             sort_and_join(&mut items, &mut Vec::new(), depth);
-            let mut nodes = Nodes::new(&samples, 0, 0);
+            let mut nodes = Nodes::new(&samples, 0);
             for &item in &items {
                 nodes.push_item(item);
             }
-            let got: Vec<u64> = nodes.buffer.iter().map(|n| n.key.0).collect();
+            let got: Vec<u64> = nodes.keys.clone();
             prop_assert_eq!(got, expected.into_iter().collect::<Vec<_>>());
         }
     }

@@ -431,14 +431,18 @@ fn finish_store(ctx: &Context<'_>) -> Result<Vec<u64>> {
         } else {
             partial.clone()
         };
+    let records_of = |name: String, size: u64| {
+        let path = source.join(name);
+        std::fs::metadata(&path)
+            .map(|m| m.len() / size)
+            .map_err(|e| Error::io(&path, e))
+    };
     let node_size = std::mem::size_of::<crate::octree::NodeRecord>() as u64;
     let counts = (0..=ctx.depth)
-        .map(|d| {
-            let path = source.join(store_files::level(d));
-            std::fs::metadata(&path)
-                .map(|m| m.len() / node_size)
-                .map_err(|e| Error::io(&path, e))
-        })
+        .map(|d| records_of(store_files::level_keys(d), 8))
+        .collect::<Result<Vec<_>>>()?;
+    let occupied = (0..=ctx.depth)
+        .map(|d| records_of(store_files::level(d), node_size))
         .collect::<Result<Vec<_>>>()?;
     if source == store {
         return Ok(counts);
@@ -448,6 +452,7 @@ fn finish_store(ctx: &Context<'_>) -> Result<Vec<u64>> {
         ctx.depth,
         points,
         counts.clone(),
+        occupied,
         &ctx.frame(),
         ctx.weighted,
     );

@@ -469,13 +469,20 @@ fn validate_level(store: &OctreeStore, d: u8) -> std::result::Result<(), String>
     let keys = store.keys();
     let n = store.point_count();
     let cells = 1u128 << (3 * u32::from(d));
-    if d == 0 && (level.len() != 1 || level[0].key != NodeKey(0)) {
+    if d == 0 && (level.len() != 1 || level.keys()[0] != NodeKey(0)) {
         return Err("level 0 is not the root alone".into());
+    }
+    if let Some(i) = level.occupied().iter().position(|r| r.point_count == 0) {
+        return Err(format!("level {d} record {i}: a record without points"));
     }
     let mut covered = 0u64;
     for (i, node) in level.iter().enumerate() {
+        let node = &node;
         let here = format!("level {d} node {i} (key {})", node.key.0);
-        if i > 0 && level[i - 1].key >= node.key {
+        if node.key != level.keys()[i] {
+            return Err(format!("{here}: its record holds key {}", node.key.0));
+        }
+        if i > 0 && level.keys()[i - 1] >= node.key {
             return Err(format!("{here}: keys not strictly ascending"));
         }
         if u128::from(node.key.0) >= cells {
@@ -521,7 +528,7 @@ fn validate_level(store: &OctreeStore, d: u8) -> std::result::Result<(), String>
             }
             let needed = d == 0
                 || neighbours(node.key, d)
-                    .any(|k| store.find(d, k).is_some_and(|j| level[j].point_count > 0));
+                    .any(|k| store.find(d, k).is_some_and(|j| level.slot(j).is_some()));
             if !needed {
                 return Err(format!(
                     "{here}: neither holds points nor neighbours a node that does"
@@ -561,7 +568,7 @@ fn check_sums(store: &OctreeStore, d: u8, node: &NodeRecord) -> std::result::Res
     } else {
         for octant in 0..8 {
             if let Some(j) = store.find(d + 1, node.key.child(octant)) {
-                add_child(&mut expected, &store.level(d + 1)[j]);
+                add_child(&mut expected, &store.record(d + 1, j));
             }
         }
     }
@@ -593,6 +600,7 @@ pub fn header_for(
     depth: u8,
     point_count: u64,
     level_counts: Vec<u64>,
+    occupied_counts: Vec<u64>,
     frame: &Frame,
     weighted: bool,
 ) -> StoreHeader {
@@ -602,6 +610,7 @@ pub fn header_for(
         depth,
         point_count,
         level_counts,
+        occupied_counts,
         origin: frame.origin,
         scale: frame.scale,
         input_bounds: frame.input_bounds,
@@ -704,7 +713,7 @@ mod tests {
         assert_eq!(store.point_count(), pts.len() as u64);
         assert_eq!(store.header().origin, frame.origin);
         assert_eq!(store.level(0).len(), 1);
-        assert_eq!(store.level(0)[0].point_count, pts.len() as u64);
+        assert_eq!(store.record(0, 0).point_count, pts.len() as u64);
         // Ties keep input order: the duplicate of point 0 (source 7) follows it.
         let first = store
             .keys()
@@ -723,6 +732,65 @@ mod tests {
             let held = store.level(d).iter().filter(|n| n.point_count > 0).count();
             assert_eq!(held, cells.len(), "level {d}");
         }
+    }
+
+    /// The slim levels read back as the full records the reference builds (neighbour-only
+    /// nodes as zero records placed where their points would be), by every accessor.
+    #[test]
+    fn slim_levels_read_back_as_the_full_records() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let pts = cloud(3000);
+        write_store(dir.path(), &pts, 6, &Frame::identity()).expect("write");
+        let store = OctreeStore::open(dir.path()).expect("open");
+        let mut records: Vec<PointRecord> = pts
+            .iter()
+            .map(|&(p, n, s)| PointRecord::new(p, n, s, 6))
+            .collect();
+        records.sort_by_key(|r| r.key);
+        let full = reference_levels(&records, 6, false);
+        let mut empty = 0;
+        for (d, expected) in full.iter().enumerate() {
+            let level = store.level(d as u8);
+            assert_eq!(level.len(), expected.len(), "level {d}");
+            assert_eq!(level.iter().collect::<Vec<_>>(), *expected, "level {d}");
+            for (i, want) in expected.iter().enumerate() {
+                assert_eq!(level.record(i), *want, "level {d} node {i}");
+                assert_eq!(store.find(d as u8, want.key), Some(i));
+                assert_eq!(level.slot(i).is_some(), want.point_count > 0);
+                empty += usize::from(want.point_count == 0);
+            }
+            let occupied: Vec<(usize, NodeRecord)> =
+                level.occupied_nodes().map(|(i, r)| (i, *r)).collect();
+            let want: Vec<(usize, NodeRecord)> = expected
+                .iter()
+                .enumerate()
+                .filter(|(_, r)| r.point_count > 0)
+                .map(|(i, r)| (i, *r))
+                .collect();
+            assert_eq!(occupied, want, "level {d}");
+            for (slot, &(i, _)) in want.iter().enumerate() {
+                assert_eq!(level.node_of_slot(slot), i, "level {d} slot {slot}");
+            }
+        }
+        assert!(empty > 1000, "the cloud has neighbour-only nodes ({empty})");
+    }
+
+    /// A store of format 2 (full 80-byte records for every node) is refused with the
+    /// message that says what to do.
+    #[test]
+    fn a_format_two_store_is_refused() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        write_store(dir.path(), &cloud(100), 3, &Frame::identity()).expect("write");
+        let path = dir.path().join(crate::octree::store::files::HEADER);
+        let mut bytes = std::fs::read(&path).expect("read");
+        // The magic's 8 bytes, then the version as a one-byte varint.
+        assert_eq!(bytes[8], STORE_VERSION as u8);
+        bytes[8] = 2;
+        std::fs::write(&path, &bytes).expect("write");
+        let err = OctreeStore::open(dir.path()).err().expect("refused");
+        let text = err.to_string();
+        assert!(text.contains("format version 2"), "{text}");
+        assert!(text.contains("re-run ingest with --force"), "{text}");
     }
 
     #[test]
@@ -747,26 +815,44 @@ mod tests {
 
     #[test]
     fn validator_rejects_a_broken_store() {
+        use crate::octree::store::{files, RankBlock};
         let dir = tempfile::tempdir().expect("tempdir");
         write_store(dir.path(), &cloud(300), 4, &Frame::identity()).expect("write");
         // Drop the last node of level 4: a neighbour or a node with points goes missing.
-        let path = dir.path().join(crate::octree::store::files::level(4));
-        let mut bytes = std::fs::read(&path).expect("read");
-        let len = bytes.len() - std::mem::size_of::<NodeRecord>();
-        bytes.truncate(len);
-        std::fs::write(&path, &bytes).expect("write");
+        let (keys, records, occupancy) = {
+            let store = OctreeStore::open(dir.path()).expect("open");
+            let level = store.level(4);
+            let occupancy: Vec<bool> = (0..level.len()).map(|i| level.slot(i).is_some()).collect();
+            (level.keys().to_vec(), level.occupied().to_vec(), occupancy)
+        };
+        let path = dir.path().join(files::level_keys(4));
+        std::fs::write(&path, bytemuck::cast_slice(&keys[..keys.len() - 1])).expect("write");
         assert!(
             OctreeStore::open(dir.path()).is_err(),
             "size mismatch is caught at open"
         );
-        // Rewrite the header to match the files, so the validator has to find it.
-        let counts = (0..=4u8)
-            .map(|d| {
-                let p = dir.path().join(crate::octree::store::files::level(d));
-                std::fs::metadata(p).expect("meta").len() / 80
-            })
-            .collect();
-        let header = header_for(4, 301, counts, &Frame::identity(), false);
+        // Rewrite the rank, records and header to match, so the validator has to find it.
+        let kept = &occupancy[..occupancy.len() - 1];
+        let mut ranks = crate::octree::writer::RankBuilder::default();
+        kept.iter().for_each(|&o| ranks.push(o));
+        let blocks: Vec<RankBlock> = ranks.finish();
+        let occupied = kept.iter().filter(|&&o| o).count();
+        std::fs::write(
+            dir.path().join(files::level_rank(4)),
+            bytemuck::cast_slice(&blocks),
+        )
+        .expect("write");
+        std::fs::write(
+            dir.path().join(files::level(4)),
+            bytemuck::cast_slice(&records[..occupied]),
+        )
+        .expect("write");
+        let old = OctreeStore::open_header(dir.path()).expect("header");
+        let mut levels = old.level_counts.clone();
+        let mut occupied_counts = old.occupied_counts.clone();
+        levels[4] -= 1;
+        occupied_counts[4] = occupied as u64;
+        let header = header_for(4, 301, levels, occupied_counts, &Frame::identity(), false);
         crate::octree::writer::write_header(dir.path(), &header).expect("header");
         let store = OctreeStore::open(dir.path()).expect("open");
         assert!(validate(&store).is_err());

@@ -11,7 +11,20 @@
 //! | `points.nrm`      | `[f32; 3]` normal (see below)  | same                               |
 //! | `points.src`      | `u16` index of the input file  | same                               |
 //! | `points.rgb`      | `[u8; 3]` RGB colour, optional | same                               |
-//! | `level-DD.nodes`  | [`NodeRecord`] (80 bytes)      | ascending key at depth `DD`        |
+//! | `level-DD.keys`   | [`NodeKey`] (`u64`), every node | ascending key at depth `DD`       |
+//! | `level-DD.nodes`  | [`NodeRecord`] (80 bytes), only the nodes with points | ascending key |
+//! | `level-DD.rank`   | [`RankBlock`] (16 bytes) per 64 nodes of `.keys` | node index / 64 |
+//!
+//! Format 3 (slim levels): most nodes of a level are *neighbour-only*, present for the 3×3×3
+//! closure but holding no point (a 1M-point torus at depth 10 has about 9M finest nodes, one
+//! in nine with points). Such a node is its key alone: 8 bytes in `level-DD.keys` and two
+//! bits in `level-DD.rank`, instead of an 80-byte record. `level-DD.rank` says which nodes
+//! hold points: block `b` covers nodes `64 b .. 64 b + 64`, bit `i` of its `bits` set when
+//! node `64 b + i` has a record, `before` the number of records of the blocks before it, so
+//! node `i`'s record (if any) is `level-DD.nodes[before + popcount(bits below i)]`, O(1).
+//! A node without a record reads as a zero record ([`LevelView::record`]) with its key and
+//! `point_start` the start of the next node with points (the point count past the last),
+//! which is exactly the record format 2 stored for it, so readers see the same values.
 //!
 //! `points.rgb` is present only when at least one input had colours (PLY `red green blue`,
 //! PCD `rgb`, LAS colours); points of inputs without colours then hold the neutral grey
@@ -35,7 +48,8 @@
 //! # Invariants
 //! - Level `d` holds every node that contains a sample, plus every node of the 3×3×3
 //!   neighbourhood (at the same depth, inside the unit cube) of such a node, so a degree-2
-//!   B-spline basis finds all its neighbours; neighbour-only nodes have `point_count == 0`.
+//!   B-spline basis finds all its neighbours; neighbour-only nodes have no record (read as
+//!   `point_count == 0`), and every record has `point_count > 0`.
 //! - The parent of every node at level `d > 0` is present at level `d − 1`.
 //! - Level 0 is the root alone; level `D = header.depth` is the finest.
 //! - Positions are in the unit cube `[0, 1)³`; `StoreHeader::to_input` maps them back (f64).
@@ -55,8 +69,9 @@ use crate::octree::key::NodeKey;
 /// Magic bytes at the start of `header.bin`'s payload.
 pub const STORE_MAGIC: [u8; 8] = *b"OCTSTORE";
 /// Version of this layout; bumped on any change to the files above.
-/// Version 2 added `StoreHeader::weighted_normals`.
-pub const STORE_VERSION: u32 = 2;
+/// Version 2 added `StoreHeader::weighted_normals`; version 3 the slim levels (`.keys`,
+/// `.rank`, records only for nodes with points, `StoreHeader::occupied_counts`).
+pub const STORE_VERSION: u32 = 3;
 
 /// What the store holds and how to map it back to the input's coordinates.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -69,6 +84,8 @@ pub struct StoreHeader {
     pub point_count: u64,
     /// Nodes per level, index = depth.
     pub level_counts: Vec<u64>,
+    /// Nodes holding points (records in `level-DD.nodes`) per level, index = depth.
+    pub occupied_counts: Vec<u64>,
     /// Unit-cube coordinates `u` map to input coordinates as `origin + u * scale`.
     pub origin: [f64; 3],
     pub scale: f64,
@@ -119,9 +136,189 @@ pub mod files {
     /// Optional: present only when some input had colours.
     pub const COLORS: &str = "points.rgb";
 
-    /// The node file of level `depth`.
+    /// The record file of level `depth` (nodes holding points).
     pub fn level(depth: u8) -> String {
         format!("level-{depth:02}.nodes")
+    }
+
+    /// The key file of level `depth` (every node).
+    pub fn level_keys(depth: u8) -> String {
+        format!("level-{depth:02}.keys")
+    }
+
+    /// The rank file of level `depth` (which nodes have a record).
+    pub fn level_rank(depth: u8) -> String {
+        format!("level-{depth:02}.rank")
+    }
+}
+
+/// Which of 64 consecutive nodes of a level hold points, and how many records come before.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
+#[repr(C)]
+pub struct RankBlock {
+    /// Bit `i` set: node `64 b + i` has a record.
+    pub bits: u64,
+    /// Records of all blocks before this one.
+    pub before: u64,
+}
+
+/// Nodes per [`RankBlock`].
+pub const RANK_BLOCK_NODES: usize = 64;
+
+/// The rank blocks of a level of `nodes` nodes.
+pub fn rank_blocks(nodes: u64) -> u64 {
+    nodes.div_ceil(RANK_BLOCK_NODES as u64)
+}
+
+/// One level of a store: every node's key, the records of the nodes with points, and the
+/// rank blocks that join them (see the module docs). Cheap to copy.
+#[derive(Clone, Copy, Debug)]
+pub struct LevelView<'a> {
+    keys: &'a [NodeKey],
+    records: &'a [NodeRecord],
+    rank: &'a [RankBlock],
+    points: u64,
+}
+
+impl<'a> LevelView<'a> {
+    /// A view of slices laid out as the files are (`points`: the store's point count, the
+    /// `point_start` of a node without a record past the last one).
+    pub fn new(
+        keys: &'a [NodeKey],
+        records: &'a [NodeRecord],
+        rank: &'a [RankBlock],
+        points: u64,
+    ) -> LevelView<'a> {
+        LevelView {
+            keys,
+            records,
+            rank,
+            points,
+        }
+    }
+
+    /// Number of nodes.
+    pub fn len(&self) -> usize {
+        self.keys.len()
+    }
+
+    /// True for a level without nodes.
+    pub fn is_empty(&self) -> bool {
+        self.keys.is_empty()
+    }
+
+    /// Keys of all nodes, ascending.
+    pub fn keys(&self) -> &'a [NodeKey] {
+        self.keys
+    }
+
+    /// Records of the nodes holding points, ascending.
+    pub fn occupied(&self) -> &'a [NodeRecord] {
+        self.records
+    }
+
+    /// The rank blocks.
+    pub fn rank(&self) -> &'a [RankBlock] {
+        self.rank
+    }
+
+    /// Index in [`LevelView::occupied`] of node `node`'s record, `None` for a node without
+    /// points (or past the level).
+    pub fn slot(&self, node: usize) -> Option<usize> {
+        let block = self.rank.get(node / RANK_BLOCK_NODES)?;
+        let bit = 1u64 << (node % RANK_BLOCK_NODES);
+        (block.bits & bit != 0)
+            .then(|| (block.before + u64::from((block.bits & (bit - 1)).count_ones())) as usize)
+    }
+
+    /// Index in [`LevelView::occupied`] of the first record at or after node `node`.
+    fn next_slot(&self, node: usize) -> usize {
+        self.rank
+            .get(node / RANK_BLOCK_NODES)
+            .map_or(self.records.len(), |block| {
+                let below = (1u64 << (node % RANK_BLOCK_NODES)) - 1;
+                (block.before + u64::from((block.bits & below).count_ones())) as usize
+            })
+    }
+
+    /// The record of node `node`: its stored record, or for a node without points a zero
+    /// record with its key placed where its points would be (the format-2 record).
+    ///
+    /// # Panics
+    /// When `node` is past the level (as slice indexing does).
+    pub fn record(&self, node: usize) -> NodeRecord {
+        let key = self.keys[node];
+        match self.slot(node) {
+            Some(s) => self.records[s],
+            None => self.empty_record(key, self.next_slot(node)),
+        }
+    }
+
+    fn empty_record(&self, key: NodeKey, next: usize) -> NodeRecord {
+        NodeRecord {
+            key,
+            point_start: self
+                .records
+                .get(next)
+                .map_or(self.points, |r| r.point_start),
+            ..NodeRecord::default()
+        }
+    }
+
+    /// The nodes holding points, as (node index, record), ascending.
+    pub fn occupied_nodes(&self) -> impl Iterator<Item = (usize, &'a NodeRecord)> + 'a {
+        let records = self.records;
+        let mut slot = 0usize;
+        self.rank.iter().enumerate().flat_map(move |(b, block)| {
+            let mut bits = block.bits;
+            let start = slot;
+            slot += bits.count_ones() as usize;
+            let mut s = start;
+            std::iter::from_fn(move || {
+                if bits == 0 {
+                    return None;
+                }
+                let i = bits.trailing_zeros() as usize;
+                bits &= bits - 1;
+                let r = &records[s];
+                s += 1;
+                Some((b * RANK_BLOCK_NODES + i, r))
+            })
+        })
+    }
+
+    /// Node index of the record in slot `slot` of [`LevelView::occupied`] (binary search on
+    /// the rank blocks).
+    ///
+    /// # Panics
+    /// When `slot` is past the records.
+    pub fn node_of_slot(&self, slot: usize) -> usize {
+        assert!(slot < self.records.len(), "slot {slot} past the records");
+        let b = self.rank.partition_point(|r| r.before <= slot as u64) - 1;
+        let mut bits = self.rank[b].bits;
+        for _ in 0..(slot as u64 - self.rank[b].before) {
+            bits &= bits - 1;
+        }
+        b * RANK_BLOCK_NODES + bits.trailing_zeros() as usize
+    }
+
+    /// Every node's record in order (see [`LevelView::record`]), without a search per node.
+    pub fn iter(&self) -> impl Iterator<Item = NodeRecord> + 'a {
+        let view = *self;
+        let mut next = 0usize;
+        self.keys.iter().enumerate().map(move |(i, &key)| {
+            if view.slot(i).is_some() {
+                next += 1;
+                view.records[next - 1]
+            } else {
+                view.empty_record(key, next)
+            }
+        })
+    }
+
+    /// Index of the node with `key`, by binary search.
+    pub fn find(&self, key: NodeKey) -> Option<usize> {
+        self.keys.binary_search(&key).ok()
     }
 }
 
@@ -134,16 +331,22 @@ pub struct OctreeStore {
     normals: Column,
     sources: Column,
     colors: Option<Column>,
-    levels: Vec<Column>,
+    levels: Vec<LevelColumns>,
+}
+
+/// The three files of one level.
+struct LevelColumns {
+    keys: Column,
+    records: Column,
+    rank: Column,
 }
 
 impl OctreeStore {
-    /// Opens the store in `dir` (a job's `octree/` folder).
+    /// Reads and checks `header.bin` of the store in `dir` alone.
     ///
     /// # Errors
-    /// `Error::Io` for a missing file, `Error::Format` for a bad header or a file whose size
-    /// does not match the header's counts.
-    pub fn open(dir: &Path) -> Result<OctreeStore> {
+    /// As [`OctreeStore::open`] for the header.
+    pub fn open_header(dir: &Path) -> Result<StoreHeader> {
         let header_path = dir.join(files::HEADER);
         let bytes = std::fs::read(&header_path).map_err(|e| Error::io(&header_path, e))?;
         let version = header_version(&bytes);
@@ -168,6 +371,17 @@ impl OctreeStore {
                 ),
             ));
         }
+        Ok(header)
+    }
+
+    /// Opens the store in `dir` (a job's `octree/` folder).
+    ///
+    /// # Errors
+    /// `Error::Io` for a missing file, `Error::Format` for a bad header or a file whose size
+    /// does not match the header's counts.
+    pub fn open(dir: &Path) -> Result<OctreeStore> {
+        let header = Self::open_header(dir)?;
+        let header_path = dir.join(files::HEADER);
         let n = header.point_count;
         let keys = Column::open(&dir.join(files::KEYS), n, 8)?;
         let positions = Column::open(&dir.join(files::POSITIONS), n, 12)?;
@@ -181,16 +395,31 @@ impl OctreeStore {
         };
         let levels = (0..=header.depth)
             .map(|d| {
-                let count = header
-                    .level_counts
-                    .get(usize::from(d))
-                    .copied()
-                    .unwrap_or(0);
-                Column::open(
-                    &dir.join(files::level(d)),
-                    count,
-                    std::mem::size_of::<NodeRecord>(),
-                )
+                let count = |counts: &[u64]| counts.get(usize::from(d)).copied().unwrap_or(0);
+                let nodes = count(&header.level_counts);
+                let occupied = count(&header.occupied_counts);
+                if occupied > nodes {
+                    return Err(Error::format(
+                        &header_path,
+                        format!("level {d}: {occupied} nodes with points of {nodes} nodes"),
+                    ));
+                }
+                let level = LevelColumns {
+                    keys: Column::open(&dir.join(files::level_keys(d)), nodes, 8)?,
+                    records: Column::open(
+                        &dir.join(files::level(d)),
+                        occupied,
+                        std::mem::size_of::<NodeRecord>(),
+                    )?,
+                    rank: Column::open(
+                        &dir.join(files::level_rank(d)),
+                        rank_blocks(nodes),
+                        std::mem::size_of::<RankBlock>(),
+                    )?,
+                };
+                check_rank(level.rank.records(), nodes, occupied)
+                    .map_err(|m| Error::format(dir.join(files::level_rank(d)), m))?;
+                Ok(level)
             })
             .collect::<Result<Vec<_>>>()?;
         Ok(OctreeStore {
@@ -225,17 +454,45 @@ impl OctreeStore {
         self.header.point_count
     }
 
-    /// The nodes of level `depth`, sorted by key (empty past the finest level).
-    pub fn level(&self, depth: u8) -> &[NodeRecord] {
+    /// Level `depth`: its keys, records and rank (empty past the finest level).
+    pub fn level(&self, depth: u8) -> LevelView<'_> {
+        match self.levels.get(usize::from(depth)) {
+            Some(l) => LevelView::new(
+                l.keys.records(),
+                l.records.records(),
+                l.rank.records(),
+                self.header.point_count,
+            ),
+            None => LevelView::new(&[], &[], &[], self.header.point_count),
+        }
+    }
+
+    /// The keys of all nodes of level `depth`, ascending (empty past the finest level).
+    pub fn level_keys(&self, depth: u8) -> &[NodeKey] {
         self.levels
             .get(usize::from(depth))
-            .map(Column::records)
-            .unwrap_or(&[])
+            .map_or(&[], |l| l.keys.records())
+    }
+
+    /// The record of node `index` of level `depth` (a zero record with its key for a node
+    /// without points, see [`LevelView::record`]).
+    ///
+    /// # Panics
+    /// When `index` is past the level.
+    pub fn record(&self, depth: u8, index: usize) -> NodeRecord {
+        self.level(depth).record(index)
+    }
+
+    /// The records of the nodes of level `depth` that hold points, ascending.
+    pub fn occupied(&self, depth: u8) -> &[NodeRecord] {
+        self.levels
+            .get(usize::from(depth))
+            .map_or(&[], |l| l.records.records())
     }
 
     /// Index of the node with `key` at `depth`, by binary search.
     pub fn find(&self, depth: u8, key: NodeKey) -> Option<usize> {
-        self.level(depth).binary_search_by_key(&key, |n| n.key).ok()
+        self.level_keys(depth).binary_search(&key).ok()
     }
 
     /// Depth-`D` Morton keys of all points.
@@ -269,6 +526,35 @@ impl OctreeStore {
     pub fn colors(&self) -> Option<&[[u8; 3]]> {
         self.colors.as_ref().map(Column::records)
     }
+}
+
+/// Checks that rank blocks agree with a level of `nodes` nodes and `occupied` records (no
+/// bit past the last node, every `before` the running count, `occupied` in all), so that a
+/// record lookup through them stays inside the record file.
+fn check_rank(rank: &[RankBlock], nodes: u64, occupied: u64) -> std::result::Result<(), String> {
+    let mut before = 0u64;
+    for (b, block) in rank.iter().enumerate() {
+        if block.before != before {
+            return Err(format!(
+                "rank block {b} counts {} records before it, the blocks before hold {before}",
+                block.before
+            ));
+        }
+        let first = (b * RANK_BLOCK_NODES) as u64;
+        let valid = nodes - first;
+        if valid < RANK_BLOCK_NODES as u64 && block.bits >> valid != 0 {
+            return Err(format!(
+                "rank block {b} marks a node past the {nodes} nodes"
+            ));
+        }
+        before += u64::from(block.bits.count_ones());
+    }
+    if before != occupied {
+        return Err(format!(
+            "the rank blocks mark {before} nodes with points, the header says {occupied}"
+        ));
+    }
+    Ok(())
 }
 
 /// The format version of a store header's bytes, read before decoding the rest (whose

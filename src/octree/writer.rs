@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use crate::error::Result;
 use crate::io::atomic::AtomicFile;
 use crate::octree::build::{header_for, Frame, PointRecord};
-use crate::octree::store::{files, NodeRecord, StoreHeader};
+use crate::octree::store::{files, NodeRecord, RankBlock, StoreHeader, RANK_BLOCK_NODES};
 
 /// A store being written into a folder.
 pub struct StoreWriter {
@@ -22,8 +22,81 @@ pub struct StoreWriter {
     normals: AtomicFile,
     sources: AtomicFile,
     colors: Option<AtomicFile>,
-    levels: Vec<(AtomicFile, u64)>,
+    levels: Vec<LevelWriter>,
     weighted: bool,
+}
+
+/// The three files of one level being written (see `store.rs`).
+struct LevelWriter {
+    keys: AtomicFile,
+    records: AtomicFile,
+    rank: AtomicFile,
+    ranks: RankBuilder,
+}
+
+/// Builds a level's rank blocks from its nodes' occupancy, in node order.
+#[derive(Debug, Default)]
+pub struct RankBuilder {
+    nodes: u64,
+    occupied: u64,
+    bits: u64,
+    full: Vec<RankBlock>,
+}
+
+impl RankBuilder {
+    /// Appends one node, with a record (`true`) or without.
+    pub fn push(&mut self, occupied: bool) {
+        let i = (self.nodes % RANK_BLOCK_NODES as u64) as u32;
+        if occupied {
+            self.bits |= 1 << i;
+        }
+        self.nodes += 1;
+        if i as usize == RANK_BLOCK_NODES - 1 {
+            self.close_block();
+        }
+    }
+
+    /// Appends 64 nodes at once (bit `i` of `bits` for node `i`); the nodes pushed so far
+    /// must be a multiple of 64.
+    pub fn push_block(&mut self, bits: u64) {
+        debug_assert_eq!(self.nodes % RANK_BLOCK_NODES as u64, 0);
+        self.bits = bits;
+        self.nodes += RANK_BLOCK_NODES as u64;
+        self.close_block();
+    }
+
+    fn close_block(&mut self) {
+        let before = self.occupied;
+        self.occupied += u64::from(self.bits.count_ones());
+        self.full.push(RankBlock {
+            bits: self.bits,
+            before,
+        });
+        self.bits = 0;
+    }
+
+    /// Nodes pushed.
+    pub fn nodes(&self) -> u64 {
+        self.nodes
+    }
+
+    /// Nodes with a record pushed (in closed blocks only until `finish`).
+    pub fn occupied(&self) -> u64 {
+        self.occupied
+    }
+
+    /// Takes the blocks closed so far (to write them out).
+    pub fn take_blocks(&mut self) -> Vec<RankBlock> {
+        std::mem::take(&mut self.full)
+    }
+
+    /// Closes the last, partial block; returns the remaining blocks.
+    pub fn finish(&mut self) -> Vec<RankBlock> {
+        if self.nodes % RANK_BLOCK_NODES as u64 != 0 {
+            self.close_block();
+        }
+        self.take_blocks()
+    }
 }
 
 impl StoreWriter {
@@ -43,7 +116,14 @@ impl StoreWriter {
     pub fn create_with_colors(dir: &Path, depth: u8, colors: bool) -> Result<StoreWriter> {
         let file = |name: &str| AtomicFile::create(&dir.join(name));
         let levels = (0..=depth)
-            .map(|d| Ok((AtomicFile::create(&dir.join(files::level(d)))?, 0)))
+            .map(|d| {
+                Ok(LevelWriter {
+                    keys: file(&files::level_keys(d))?,
+                    records: file(&files::level(d))?,
+                    rank: file(&files::level_rank(d))?,
+                    ranks: RankBuilder::default(),
+                })
+            })
             .collect::<Result<Vec<_>>>()?;
         Ok(StoreWriter {
             dir: dir.to_path_buf(),
@@ -99,15 +179,26 @@ impl StoreWriter {
         Ok(())
     }
 
-    /// Appends nodes (already in key order) to level `depth`.
+    /// Appends nodes (already in key order) to level `depth`: every key to the key file,
+    /// the records of nodes holding points to the record file, and their rank.
     ///
     /// # Errors
     /// `Error::Io` on a failed write.
     pub fn push_nodes(&mut self, depth: u8, nodes: &[NodeRecord]) -> Result<()> {
-        let (file, count) = &mut self.levels[usize::from(depth)];
-        file.write_all(bytemuck::cast_slice(nodes))?;
-        *count += nodes.len() as u64;
-        Ok(())
+        let level = &mut self.levels[usize::from(depth)];
+        let keys: Vec<u64> = nodes.iter().map(|n| n.key.0).collect();
+        level.keys.write_all(bytemuck::cast_slice(&keys))?;
+        let occupied: Vec<NodeRecord> = nodes
+            .iter()
+            .filter(|n| n.point_count > 0)
+            .copied()
+            .collect();
+        level.records.write_all(bytemuck::cast_slice(&occupied))?;
+        for n in nodes {
+            level.ranks.push(n.point_count > 0);
+        }
+        let blocks = level.ranks.take_blocks();
+        level.rank.write_all(bytemuck::cast_slice(&blocks))
     }
 
     /// Commits every file, then writes the header; returns it.
@@ -116,17 +207,30 @@ impl StoreWriter {
     /// `Error::Io` when a file cannot be synced or renamed.
     pub fn finish(self, frame: &Frame) -> Result<StoreHeader> {
         let mut level_counts = Vec::with_capacity(self.levels.len());
+        let mut occupied_counts = Vec::with_capacity(self.levels.len());
         for file in [self.keys, self.positions, self.normals, self.sources] {
             file.commit()?;
         }
         if let Some(file) = self.colors {
             file.commit()?;
         }
-        for (file, count) in self.levels {
-            file.commit()?;
-            level_counts.push(count);
+        for mut level in self.levels {
+            let blocks = level.ranks.finish();
+            level.rank.write_all(bytemuck::cast_slice(&blocks))?;
+            level_counts.push(level.ranks.nodes());
+            occupied_counts.push(level.ranks.occupied());
+            for file in [level.keys, level.records, level.rank] {
+                file.commit()?;
+            }
         }
-        let header = header_for(self.depth, self.points, level_counts, frame, self.weighted);
+        let header = header_for(
+            self.depth,
+            self.points,
+            level_counts,
+            occupied_counts,
+            frame,
+            self.weighted,
+        );
         write_header(&self.dir, &header)?;
         Ok(header)
     }

@@ -35,6 +35,7 @@
 //! - Kazhdan, Hoppe 2013, §4 (screening samples, weight normalisation).
 
 use crate::error::{Error, Result};
+use crate::octree::store::LevelView;
 use crate::octree::NodeRecord;
 use crate::poisson::elements::Elements;
 use crate::poisson::scratch::{MappedVec, Scratch};
@@ -73,13 +74,13 @@ pub(crate) struct ScreenSamples {
     pub total_weight: f64,
 }
 
-fn level_records<'a>(input: &'a TreeInput<'_>, depth: u8) -> &'a [NodeRecord] {
+fn level_records<'a>(input: &TreeInput<'a>, depth: u8) -> LevelView<'a> {
     input.levels[usize::from(depth)]
 }
 
 /// Sample range of a node, checked against the point columns.
 fn point_range(input: &TreeInput<'_>, depth: u8, index: usize) -> Result<std::ops::Range<usize>> {
-    let r = &level_records(input, depth)[index];
+    let r = level_records(input, depth).record(index);
     let start = usize::try_from(r.point_start).unwrap_or(usize::MAX);
     let count = usize::try_from(r.point_count).unwrap_or(usize::MAX);
     let end = start.saturating_add(count);
@@ -109,10 +110,7 @@ pub(crate) fn splat_normals(
     let finest = level_records(input, depth);
     let counts = smoothed_counts(tree, elements, input, samples_per_node, scratch)?;
     let kappa = plane_kernel_integral(elements);
-    for (leaf, record) in finest.iter().enumerate() {
-        if record.point_count == 0 {
-            continue;
-        }
+    for (leaf, record) in finest.occupied_nodes() {
         let range = point_range(input, depth, leaf)?;
         let (e, node) = splat_depth(tree, input, depth, leaf as u32, samples_per_node);
         let w = (-f64::from(e)).exp2();
@@ -182,21 +180,16 @@ fn smoothed_counts(
     let depth = tree.depth();
     let finest = level_records(input, depth);
     let mut used = vec![false; usize::from(depth) + 1];
-    for (leaf, record) in finest.iter().enumerate() {
-        if record.point_count > 0 {
-            let (e, _) = splat_depth(tree, input, depth, leaf as u32, samples_per_node);
-            used[usize::from(kernel_depth(e))] = true;
-        }
+    for (leaf, _) in finest.occupied_nodes() {
+        let (e, _) = splat_depth(tree, input, depth, leaf as u32, samples_per_node);
+        used[usize::from(kernel_depth(e))] = true;
     }
     let mut counts = (0..=depth)
         .map(|d| {
             scratch.zeroed::<f64>(if used[usize::from(d)] { tree.len(d) } else { 0 }, "counts")
         })
         .collect::<Result<Vec<_>>>()?;
-    for (leaf, record) in finest.iter().enumerate() {
-        if record.point_count == 0 {
-            continue;
-        }
+    for (leaf, record) in finest.occupied_nodes() {
         let range = point_range(input, depth, leaf)?;
         let chain = tree.ancestor_chain(depth, leaf as u32);
         let weight = mean_weight(record);
@@ -262,7 +255,7 @@ fn splat_depth(
 ) -> (u8, u32) {
     let mut d = depth;
     let mut node = leaf;
-    while d > 0 && level_records(input, d)[node as usize].weight_sum < samples_per_node {
+    while d > 0 && level_records(input, d).record(node as usize).weight_sum < samples_per_node {
         node = tree.level(d).parent[node as usize];
         d -= 1;
     }
@@ -279,11 +272,11 @@ pub(crate) fn screen_samples(
     let mut index_of = Vec::new();
     for d in 0..=tree.depth() {
         let records = level_records(input, d);
-        let occupied = records.iter().filter(|r| r.point_count > 0).count();
+        let occupied = records.occupied().len();
         let mut level: MappedVec<ScreenSample> =
             scratch.collect(occupied, std::iter::empty(), "samples")?;
         let mut index = scratch.filled(records.len(), NONE, "sample-index")?;
-        for (i, r) in records.iter().enumerate() {
+        for (i, r) in records.occupied_nodes() {
             if r.point_count == 0 || r.weight_sum.is_nan() || r.weight_sum <= 0.0 {
                 continue;
             }
@@ -363,8 +356,7 @@ mod tests {
             write_store(dir.path(), &sphere(n, r, warp), 7, &Frame::identity()).expect("store");
             let store = OctreeStore::open(dir.path()).expect("opens");
             let input = TreeInput::from_store(&store);
-            let levels: Vec<_> = input.levels.to_vec();
-            let tree = Hierarchy::build(&levels).expect("tree");
+            let tree = Hierarchy::build(&input.level_keys()).expect("tree");
             let basis = Basis1d {
                 degree: Degree::Quadratic,
                 boundary: Boundary::Neumann,

@@ -55,17 +55,18 @@ pub use storage::{load_solution, load_solution_within, solve_job, SolveDir, Solv
 pub use tree::Hierarchy;
 
 use crate::error::{Error, Result};
-use crate::octree::{NodeRecord, OctreeStore};
+use crate::octree::store::LevelView;
+use crate::octree::{NodeKey, OctreeStore};
 use crate::poisson::bspline::Basis1d;
 use crate::poisson::density::{ScreenSamples, Splat};
 use crate::poisson::elements::Elements;
 use crate::poisson::scratch::MappedVec;
 
-/// The solver's input: the node arrays of every level (index = depth, sorted by key) and the
+/// The solver's input: the nodes of every level (index = depth, sorted by key) and the
 /// point columns they index, as the octree store holds them.
 #[derive(Clone, Debug)]
 pub struct TreeInput<'a> {
-    pub levels: Vec<&'a [NodeRecord]>,
+    pub levels: Vec<LevelView<'a>>,
     pub positions: &'a [[f32; 3]],
     pub normals: &'a [[f32; 3]],
 }
@@ -78,6 +79,11 @@ impl<'a> TreeInput<'a> {
             positions: store.positions(),
             normals: store.normals(),
         }
+    }
+
+    /// The keys of every level (what the hierarchy is built from).
+    pub fn level_keys(&self) -> Vec<&'a [NodeKey]> {
+        self.levels.iter().map(LevelView::keys).collect()
     }
 }
 
@@ -138,7 +144,7 @@ impl PoissonSolver {
     ) -> Result<PoissonSolver> {
         params.validate()?;
         let mut clock = PhaseClock::default();
-        let tree = Hierarchy::build_in(&input.levels, &scratch)?;
+        let tree = Hierarchy::build_in(&input.level_keys(), &scratch)?;
         clock.lap("hierarchy");
         let basis = Basis1d {
             degree: params.degree,
@@ -422,10 +428,12 @@ pub(crate) fn iso_value(solution: &Solution, input: &TreeInput<'_>) -> f64 {
     let depth = solution.tree.depth();
     let finest = input.levels[usize::from(depth)];
     let sums: Vec<(f64, f64)> = finest
+        .occupied()
         .par_iter()
         .enumerate()
         .filter(|(_, r)| r.point_count > 0 && r.weight_sum > 0.0)
-        .map(|(leaf, r)| {
+        .map(|(slot, r)| {
+            let leaf = finest.node_of_slot(slot);
             let start = r.point_start as usize;
             let end = (start + r.point_count as usize).min(input.positions.len());
             let w = r.weight_sum / r.point_count as f64;

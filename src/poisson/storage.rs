@@ -253,7 +253,7 @@ pub fn load_solution_within(job: &Path, memory: Option<u64>) -> Result<Solution>
     }
     let input = TreeInput::from_store(&store);
     let scratch = scratch_for(&dir, memory)?;
-    let tree = super::Hierarchy::build_in(&input.levels, &scratch)?;
+    let tree = super::Hierarchy::build_in(&input.level_keys(), &scratch)?;
     let basis = super::bspline::Basis1d {
         degree: state.params.degree,
         boundary: state.params.boundary,

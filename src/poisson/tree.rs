@@ -5,10 +5,10 @@
 //! Neighbourhoods are derived from the parent's: a cell's neighbours at offsets up to ±2 are
 //! children of the parent's 3×3×3 neighbours, which is how 5×5×5 rings (degree-2 overlaps)
 //! and rings around cells that are not in the tree (point evaluation) are found. This module
-//! reads `NodeRecord` slices; it does not open files and knows nothing of B-splines.
+//! reads the levels' key slices; it does not open files and knows nothing of B-splines.
 
 use crate::error::{Error, Result};
-use crate::octree::{NodeKey, NodeRecord};
+use crate::octree::NodeKey;
 use crate::poisson::scratch::{MappedVec, Scratch};
 
 /// Marks a neighbour slot with no node.
@@ -55,7 +55,7 @@ impl Hierarchy {
     /// # Errors
     /// `Error::InvalidArgument` when the arrays break the store's invariants: level 0 not the
     /// root alone, keys not strictly ascending, a node without a parent.
-    pub fn build(levels: &[&[NodeRecord]]) -> Result<Hierarchy> {
+    pub fn build(levels: &[&[NodeKey]]) -> Result<Hierarchy> {
         Hierarchy::build_in(levels, &Scratch::in_memory())
     }
 
@@ -63,8 +63,8 @@ impl Hierarchy {
     ///
     /// # Errors
     /// As [`Hierarchy::build`], and `Error::Io` from the scratch files.
-    pub fn build_in(levels: &[&[NodeRecord]], scratch: &Scratch) -> Result<Hierarchy> {
-        if levels.is_empty() || levels[0].len() != 1 || levels[0][0].key != NodeKey(0) {
+    pub fn build_in(levels: &[&[NodeKey]], scratch: &Scratch) -> Result<Hierarchy> {
+        if levels.is_empty() || levels[0].len() != 1 || levels[0][0] != NodeKey(0) {
             return Err(Error::InvalidArgument(
                 "octree level 0 must hold the root alone".into(),
             ));
@@ -77,9 +77,9 @@ impl Hierarchy {
             )));
         }
         let mut built: Vec<Level> = Vec::with_capacity(levels.len());
-        for (d, records) in levels.iter().enumerate() {
-            let n = records.len();
-            let keys = scratch.collect(n, records.iter().map(|r| r.key), "keys")?;
+        for (d, level_keys) in levels.iter().enumerate() {
+            let n = level_keys.len();
+            let keys = scratch.collect(n, level_keys.iter().copied(), "keys")?;
             if let Some(i) = keys.windows(2).position(|w| w[0] >= w[1]) {
                 return Err(Error::InvalidArgument(format!(
                     "octree level {d}: node {} key {} does not follow key {}",
@@ -341,31 +341,25 @@ mod tests {
     use super::*;
 
     /// Levels holding `finest` (keys at `depth`) and all their ancestors.
-    fn levels_of(finest: &[NodeKey], depth: u8) -> Vec<Vec<NodeRecord>> {
+    fn levels_of(finest: &[NodeKey], depth: u8) -> Vec<Vec<NodeKey>> {
         let mut levels = vec![Vec::new(); usize::from(depth) + 1];
         for d in 0..=depth {
             let mut keys: Vec<NodeKey> = finest.iter().map(|k| k.ancestor(depth - d)).collect();
             keys.sort();
             keys.dedup();
-            levels[usize::from(d)] = keys
-                .into_iter()
-                .map(|key| NodeRecord {
-                    key,
-                    ..NodeRecord::default()
-                })
-                .collect();
+            levels[usize::from(d)] = keys;
         }
         levels
     }
 
-    fn find(levels: &[Vec<NodeRecord>], d: u8, c: [i64; 3]) -> u32 {
+    fn find(levels: &[Vec<NodeKey>], d: u8, c: [i64; 3]) -> u32 {
         let size = 1i64 << d;
         if c.iter().any(|&v| !(0..size).contains(&v)) {
             return NONE;
         }
         let key = NodeKey::from_coords(c[0] as u32, c[1] as u32, c[2] as u32);
         levels[usize::from(d)]
-            .binary_search_by_key(&key, |r| r.key)
+            .binary_search(&key)
             .map_or(NONE, |i| i as u32)
     }
 
@@ -382,7 +376,7 @@ mod tests {
             })
             .collect();
         let levels = levels_of(&finest, depth);
-        let slices: Vec<&[NodeRecord]> = levels.iter().map(Vec::as_slice).collect();
+        let slices: Vec<&[NodeKey]> = levels.iter().map(Vec::as_slice).collect();
         let tree = Hierarchy::build(&slices).expect("valid tree");
         for d in 1..=depth {
             for n in 0..tree.len(d) as u32 {
@@ -426,11 +420,11 @@ mod tests {
         let levels = levels_of(&[NodeKey(5), NodeKey(9)], 2);
         let mut orphan = levels.clone();
         orphan[1].remove(0);
-        let slices: Vec<&[NodeRecord]> = orphan.iter().map(Vec::as_slice).collect();
+        let slices: Vec<&[NodeKey]> = orphan.iter().map(Vec::as_slice).collect();
         assert!(Hierarchy::build(&slices).is_err());
         let mut unsorted = levels;
         unsorted[2].reverse();
-        let slices: Vec<&[NodeRecord]> = unsorted.iter().map(Vec::as_slice).collect();
+        let slices: Vec<&[NodeKey]> = unsorted.iter().map(Vec::as_slice).collect();
         assert!(Hierarchy::build(&slices).is_err());
     }
 }

@@ -155,7 +155,7 @@ fn weights_all_one_give_the_store_and_solve_bytes_of_no_weights() {
     let one = OctreeStore::open(&jobs[0].join("octree")).expect("open");
     build::validate(&half).expect("valid weighted store");
     assert!(half.weighted_normals() && !one.weighted_normals());
-    let root = half.level(0)[0];
+    let root = half.record(0, 0);
     assert!((root.weight_sum - 3000.0).abs() < 1e-3, "{root:?}");
 }
 
