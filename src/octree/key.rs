@@ -87,9 +87,18 @@ impl NodeKey {
     /// clamped into `[0, 1)`).
     pub fn of_point(p: [f64; 3], depth: u8) -> NodeKey {
         let size = (1u64 << depth) as f64;
+        // `floor` then clamp into `[0, size − 1]`, without `floor` (a libm call on the
+        // baseline x86-64 target, 40% of ingest's keying): on `[0, size − 1)` truncation is
+        // the floor, and below 0 or NaN both give 0, at or above `size − 1` both `size − 1`.
         let cell = |c: f64| -> u32 {
-            let scaled = (c * size).floor();
-            scaled.clamp(0.0, size - 1.0) as u32
+            let scaled = c * size;
+            if scaled >= size - 1.0 {
+                (size - 1.0) as u32
+            } else if scaled >= 0.0 {
+                scaled as u32
+            } else {
+                0
+            }
         };
         NodeKey::from_coords(cell(p[0]), cell(p[1]), cell(p[2]))
     }
@@ -138,6 +147,18 @@ mod tests {
             let key = NodeKey::from_coords(x, y, z);
             prop_assert_eq!(key.0, naive(x, y, z));
             prop_assert_eq!(key.coords(), [x, y, z]);
+        }
+
+        /// The cell of a point is the clamped floor of its scaled coordinates, for any
+        /// `f64` (negative, past 1, NaN, infinite).
+        #[test]
+        fn points_map_to_the_clamped_floor(
+            c in prop_oneof![-0.5f64..1.5, any::<f64>()],
+            depth in 0u8..=21,
+        ) {
+            let size = (1u64 << depth) as f64;
+            let want = (c * size).floor().clamp(0.0, size - 1.0) as u32;
+            prop_assert_eq!(NodeKey::of_point([c, 0.0, 0.0], depth).coords()[0], want);
         }
 
         #[test]
