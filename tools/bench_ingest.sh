@@ -15,7 +15,8 @@
 # M points/s (wall), M points/s per CPU second, peak RssAnon (sampled), VmHWM, runs, nodes
 # at the finest depth, then user and system CPU seconds (from /usr/bin/time), the wall
 # seconds of the passes (scan, spill = read + sort + in-memory merge, merge, levels) and
-# sync = wall - passes (mostly the final fsync). KEEP_INPUT=1 keeps the generated PLY files
+# sync = wall - passes (mostly the final fsync), and the store's size on disk (MB, `du -sm
+# JOB/octree`). KEEP_INPUT=1 keeps the generated PLY files
 # in the work folder for a next run (WORK=DIR names it). Note the machine's load average
 # with the figures: wall times on a shared machine stretch with it, CPU seconds much less.
 set -euo pipefail
@@ -37,7 +38,7 @@ else
   [ "${KEEP_INPUT:-0}" = 1 ] || trap 'rm -rf "$work"' EXIT
 fi
 echo "# source $source_kind, depth $depth, ${extra[*]:-default budget}, load average: $(cut -d' ' -f1-3 /proc/loadavg)"
-printf '%12s %8s %8s %10s %10s %10s %10s %6s %12s %6s %6s  %s\n' points wall_s cpu_s Mpts_per_s Mpts_cpu_s peak_anon vm_hwm runs finest_nodes user sys 'scan/spill/merge/levels/sync'
+printf '%12s %8s %8s %10s %10s %10s %10s %6s %12s %6s %6s  %-30s %s\n' points wall_s cpu_s Mpts_per_s Mpts_cpu_s peak_anon vm_hwm runs finest_nodes user sys 'scan/spill/merge/levels/sync' store_mb
 [ -n "${CSV:-}" ] && echo "points,source,depth,wall_s,cpu_s,mpts_per_s,peak_rss_anon,vm_hwm,runs,finest_nodes" > "$CSV"
 for n in "${sizes[@]}"; do
   job="$work/job-$n"
@@ -50,7 +51,8 @@ for n in "${sizes[@]}"; do
   fi
   rm -rf "$job"
   /usr/bin/time -f '%U %S' -o "$work/time-$n" "$bin" ingest "$input" --job "$job" --depth "$depth" --normals keep "${extra[@]}" --quiet 2>/dev/null
-  python3 - "$job/stats.json" "$n" "$source_kind" "$depth" "${CSV:-}" "$work/time-$n" <<'PY'
+  store_mb="$(du -sm "$job/octree" | cut -f1)"
+  python3 - "$job/stats.json" "$n" "$source_kind" "$depth" "${CSV:-}" "$work/time-$n" "$store_mb" <<'PY'
 import json, sys
 s = json.load(open(sys.argv[1]))["ingest"]
 n, kind, depth, csv = int(sys.argv[2]), sys.argv[3], sys.argv[4], sys.argv[5]
@@ -62,7 +64,7 @@ split = "/".join(f"{x:.2f}" for x in passes)
 rate = n / s["wall_seconds"] / 1e6
 cpu_rate = n / s["cpu_seconds"] / 1e6
 mib = lambda b: f"{b / 2**20:.1f}M"
-print(f'{n:12d} {s["wall_seconds"]:8.2f} {s["cpu_seconds"]:8.2f} {rate:10.2f} {cpu_rate:10.2f} {mib(s["peak_rss_anon"]):>10} {mib(s["vm_hwm"]):>10} {s["runs"]:6d} {s["nodes_per_level"][-1]:12d} {user:6.2f} {system:6.2f}  {split}')
+print(f'{n:12d} {s["wall_seconds"]:8.2f} {s["cpu_seconds"]:8.2f} {rate:10.2f} {cpu_rate:10.2f} {mib(s["peak_rss_anon"]):>10} {mib(s["vm_hwm"]):>10} {s["runs"]:6d} {s["nodes_per_level"][-1]:12d} {user:6.2f} {system:6.2f}  {split:30s} {sys.argv[7]}')
 if csv:
     with open(csv, "a") as f:
         f.write(f'{n},{kind},{depth},{s["wall_seconds"]},{s["cpu_seconds"]},{rate},{s["peak_rss_anon"]},{s["vm_hwm"]},{s["runs"]},{s["nodes_per_level"][-1]}\n')
