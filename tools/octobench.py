@@ -458,8 +458,12 @@ def commit_description():
 def write_results(name, command_line, body, machine, directory=None):
     """Writes `benches/results/<date>-<name>.md` (date, `machine` as described by
     `machine_description()` when the run started, commit, command, body); returns its path.
+    A `name` with a directory in it (`--results /tmp/run`) writes `/tmp/<date>-run.md`.
     Written to a temporary name and renamed."""
     directory = directory or os.path.join(REPO, "benches", "results")
+    if os.sep in name:
+        # A path, not a name (`--results /tmp/run`): write there, as `<path>.md`.
+        directory, name = os.path.split(os.path.abspath(name))
     os.makedirs(directory, exist_ok=True)
     date = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d")
     path = os.path.join(directory, f"{date}-{name}.md")
