@@ -148,6 +148,10 @@ struct LeafLookup<'g, 'a> {
     origin: [u32; 3],
     dims: [usize; 3],
     table: Vec<u32>,
+    /// Slot offset of the cell of octant `c` from the cell of octant 0 around a point.
+    octant_offsets: [usize; 8],
+    /// Each leaf's minimal corner and edge length on the finest lattice.
+    boxes: Vec<([u32; 3], u32)>,
 }
 
 impl<'g, 'a> LeafLookup<'g, 'a> {
@@ -159,20 +163,26 @@ impl<'g, 'a> LeafLookup<'g, 'a> {
         let end: [u32; 3] = std::array::from_fn(|a| (hi[a] + 1).min(extent));
         let dims: [usize; 3] = std::array::from_fn(|a| (end[a] - origin[a]) as usize);
         let volume = dims.iter().product::<usize>();
+        let boxes = leaves
+            .iter()
+            .map(|leaf| (leaf.min_corner(grid.finest), leaf.span(grid.finest)))
+            .collect();
         let mut lookup = LeafLookup {
             grid,
             leaves,
             origin,
             dims,
             table: Vec::new(),
+            octant_offsets: std::array::from_fn(|c| {
+                (c & 1) + dims[0] * ((c >> 1) & 1) + dims[0] * dims[1] * (c >> 2)
+            }),
+            boxes,
         };
         if volume > DENSE_LOOKUP_CELLS || leaves.len() >= u32::MAX as usize {
             return lookup;
         }
         lookup.table = vec![u32::MAX; volume];
-        for (index, leaf) in leaves.iter().enumerate() {
-            let min = leaf.min_corner(grid.finest);
-            let span = leaf.span(grid.finest);
+        for (index, &(min, span)) in lookup.boxes.iter().enumerate() {
             let from: [u32; 3] = std::array::from_fn(|a| min[a].max(origin[a]));
             let to: [u32; 3] = std::array::from_fn(|a| (min[a] + span).min(end[a]));
             if (0..3).any(|a| from[a] >= to[a]) {
@@ -192,6 +202,46 @@ impl<'g, 'a> LeafLookup<'g, 'a> {
     fn slot(&self, cell: [u32; 3]) -> usize {
         let [x, y, z] = std::array::from_fn(|a| (cell[a] - self.origin[a]) as usize);
         x + self.dims[0] * (y + self.dims[1] * z)
+    }
+
+    /// The table slot of the cell of octant 0 around `point` (the cell `point − 1`), when
+    /// the table covers the eight cells around it.
+    fn base_slot(&self, point: [u32; 3]) -> Option<usize> {
+        if self.table.is_empty() {
+            return None;
+        }
+        let mut base = 0;
+        let mut stride = 1;
+        for a in 0..3 {
+            let lo = point[a].checked_sub(1)?.checked_sub(self.origin[a])? as usize;
+            if lo + 1 >= self.dims[a] {
+                return None;
+            }
+            base += lo * stride;
+            stride *= self.dims[a];
+        }
+        Some(base)
+    }
+
+    /// The index in `leaves` of the leaf of octant `c` around the point of `base_slot`
+    /// `base` (`None` if it is not there, which a cell around the box never hits).
+    fn index_at(&self, base: usize, c: usize) -> Option<u32> {
+        let i = self.table[base + self.octant_offsets[c]];
+        ((i as usize) < self.leaves.len()).then_some(i)
+    }
+
+    /// True when `point` is a corner of the leaf of index `i`, the leaf of octant `c`
+    /// around it (as `is_corner_of`).
+    fn is_corner_of(&self, i: u32, c: usize, point: [u32; 3]) -> bool {
+        let (min, span) = self.boxes[i as usize];
+        (0..3).all(|axis| {
+            let expected = if (c >> axis) & 1 == 1 {
+                min[axis]
+            } else {
+                min[axis] + span
+            };
+            point[axis] == expected
+        })
     }
 
     /// The leaf holding `cell` and its index in `leaves` (`u32::MAX` if it is not there,
@@ -351,6 +401,29 @@ impl<'a> DualGrid<'a> {
         leaves
     }
 
+    /// The closed box `lo..=hi` (finest lattice) of the leaves of chunk `chunk` of depth
+    /// `chunk_depth` (already clamped), `None` when it has none: the chunk's cube when its
+    /// node is present or a virtual leaf, the cube of the larger leaf starting at its minimal
+    /// corner if there is one (a chunk then holds that leaf alone), else no leaf. The box of
+    /// [`DualGrid::chunk_leaves`], without listing them.
+    pub fn chunk_box(&self, chunk_depth: u8, chunk: u64) -> Option<([u32; 3], [u32; 3])> {
+        let chunk = Leaf {
+            depth: chunk_depth,
+            key: NodeKey(chunk),
+        };
+        let min = chunk.min_corner(self.finest);
+        let leaf = self.leaf_at(min);
+        let cube = if leaf.depth >= chunk_depth {
+            chunk
+        } else if leaf.min_corner(self.finest) == min {
+            leaf
+        } else {
+            return None;
+        };
+        let span = cube.span(self.finest);
+        Some((min, min.map(|m| m + span)))
+    }
+
     /// The eight leaves around the lattice point `point` (every coordinate in `1..2^D`).
     pub fn leaves_around(&self, point: [u32; 3]) -> [Leaf; 8] {
         std::array::from_fn(|c| {
@@ -400,6 +473,26 @@ impl<'a> DualGrid<'a> {
     ) -> Option<([Leaf; 8], [u32; 8])> {
         // The leaf lies in the octant on the other side of each axis from its corner.
         let own_octant = !corner & 7;
+        // The dense table's fast path: reads at fixed offsets, the lower octants first (in a
+        // uniform region the leaf of octant 0 owns the point, so most corners are turned
+        // down after one read).
+        if let Some(base) = lookup.base_slot(point) {
+            let mut indices = [index; 8];
+            let mut complete = true;
+            for (c, slot) in indices.iter_mut().enumerate() {
+                let Some(i) = lookup.index_at(base, c) else {
+                    complete = false;
+                    break;
+                };
+                if c < own_octant && lookup.is_corner_of(i, c, point) {
+                    return None;
+                }
+                *slot = i;
+            }
+            if complete {
+                return Some((indices.map(|i| lookup.leaves[i as usize]), indices));
+            }
+        }
         let at = |c: usize| {
             let cell = std::array::from_fn(|axis| point[axis] - 1 + ((c as u32 >> axis) & 1));
             lookup.leaf_at(cell)
@@ -569,20 +662,9 @@ impl<'a> DualGrid<'a> {
         mut visit: impl FnMut(&DualCell, Leaf, &[u32; 8]),
     ) {
         let chunk_depth = chunk_depth.min(self.finest);
-        let own = self.chunk_leaves(chunk_depth, chunk);
-        let Some(first) = own.first() else {
+        let Some((lo, hi)) = self.chunk_box(chunk_depth, chunk) else {
             return;
         };
-        let mut lo = first.min_corner(self.finest);
-        let mut hi = lo;
-        for leaf in &own {
-            let min = leaf.min_corner(self.finest);
-            let span = leaf.span(self.finest);
-            for axis in 0..3 {
-                lo[axis] = lo[axis].min(min[axis]);
-                hi[axis] = hi[axis].max(min[axis] + span);
-            }
-        }
         let extent = 1u32 << self.finest;
         let inside = |p: [u32; 3]| (0..3).all(|a| lo[a] <= p[a] && p[a] <= hi[a]);
         let (touching, nodes) = self.leaf_nodes_touching(lo, hi);

@@ -505,3 +505,48 @@ fn centre_values_are_value_in_node_bit_for_bit() {
         assert!(checked > 10_000, "only {checked} centres");
     }
 }
+
+/// `DualGrid::chunk_box` is the box of `DualGrid::chunk_leaves` (or `None` when there are
+/// none) for every chunk of random adaptive octrees at every chunk depth.
+#[test]
+fn chunk_boxes_bound_the_chunk_leaves() {
+    use octosurf::dmc::DualGrid;
+    let mut rng = Rng::new(99);
+    let mut boxes = 0;
+    for _ in 0..40 {
+        let depth = 2 + (rng.next_u64() % 4) as u8;
+        let count = 1 + (rng.next_u64() % 30) as usize;
+        let points: Vec<_> = (0..count)
+            .map(|_| {
+                let p = DVec3::new(rng.uniform(), rng.uniform(), rng.uniform());
+                (p, DVec3::Z, 0u16)
+            })
+            .collect();
+        let (_dir, store) = store_of(&points, depth);
+        let grid = DualGrid::new(&store);
+        for chunk_depth in 0..=depth.min(3) {
+            for chunk in 0..grid.chunk_count(chunk_depth) {
+                let leaves = grid.chunk_leaves(chunk_depth, chunk);
+                let expected = leaves.first().map(|first| {
+                    let mut lo = first.min_corner(depth);
+                    let mut hi = lo;
+                    for leaf in &leaves {
+                        let (min, span) = (leaf.min_corner(depth), leaf.span(depth));
+                        for a in 0..3 {
+                            lo[a] = lo[a].min(min[a]);
+                            hi[a] = hi[a].max(min[a] + span);
+                        }
+                    }
+                    (lo, hi)
+                });
+                assert_eq!(
+                    grid.chunk_box(chunk_depth, chunk),
+                    expected,
+                    "depth {depth}, chunk {chunk} of depth {chunk_depth}"
+                );
+                boxes += usize::from(expected.is_some());
+            }
+        }
+    }
+    assert!(boxes > 500, "only {boxes} non-empty chunks");
+}
