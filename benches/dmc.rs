@@ -1,8 +1,9 @@
 //! Benchmark of dual marching cubes: one extraction chunk (the chunk of depth 2 with the most
 //! triangles) without and with its halo (`contour_part`, the unit of the streamed extraction),
 //! and the whole extraction, on the octree of 30 000 samples of a torus at depth 7 with its
-//! exact signed distance. The triangle count is printed so that times convert to
-//! triangles per second.
+//! exact signed distance, and the busiest chunk again of the screened Poisson solution of
+//! those samples (the field `octosurf extract` contours). The triangle counts are printed so
+//! that times convert to triangles per second.
 //!
 //! Run with `cargo bench --bench dmc`.
 
@@ -74,6 +75,29 @@ fn bench(c: &mut Criterion) {
     c.bench_function("dmc/whole torus at depth 7", |b| {
         b.iter(|| extract(&store, &field, &options).map(|m| m.faces.len()))
     });
+    // The same chunk of the screened Poisson χ of those samples: what `octosurf extract`
+    // contours (leaf values through `poisson::fast_eval::CentreEvaluator`).
+    let solution = octosurf::poisson::solve(&store, &octosurf::poisson::PoissonParams::default())
+        .expect("solve");
+    let chi = ExtractOptions {
+        iso: solution.iso_value(),
+        inside_below: false,
+        ..options
+    };
+    let chi_triangles = contour_part(&grid, &solution, &chi, busiest, true)
+        .faces
+        .len();
+    println!("busiest chunk of the Poisson solution: {chi_triangles} triangles");
+    c.bench_function(
+        "dmc/one chunk with its halo of the Poisson solution (depth 2 of a depth-7 torus)",
+        |b| {
+            b.iter(|| {
+                contour_part(&grid, &solution, &chi, busiest, true)
+                    .faces
+                    .len()
+            })
+        },
+    );
 }
 
 criterion_group! {

@@ -38,7 +38,7 @@ use glam::DVec3;
 use serde::{Deserialize, Serialize};
 
 use super::dual_grid::{leaf_order_key, DualCell, HaloLeaves, Leaf, LeafNode};
-use super::{ExtractOptions, ImplicitField};
+use super::{ExtractOptions, FieldEvaluator, ImplicitField};
 use crate::grid::cube_tables::{CENTRE, EDGE_CORNERS};
 use crate::grid::cubes::{cell_triangles, crossing, FaceRule};
 use crate::octree::build::NO_COLOR;
@@ -46,18 +46,30 @@ use crate::octree::key::NodeKey;
 use crate::octree::store::OctreeStore;
 
 /// The field at a leaf's centre, through the node holding it: the leaf itself when it is a
-/// node of the store, else its parent (a virtual leaf is an absent child).
-fn leaf_value<F: ImplicitField + ?Sized>(field: &F, store: &OctreeStore, leaf: Leaf) -> f64 {
-    value_in_leaf(field, store, leaf, leaf.centre())
+/// node of the store, else its parent (a virtual leaf is an absent child). The value
+/// `ImplicitField::values_at_leaf_centres` gives, as for a chunk's leaves.
+fn leaf_value(field: &mut dyn FieldEvaluator, store: &OctreeStore, leaf: Leaf) -> f64 {
+    let node = match store.find(leaf.depth, leaf.key) {
+        Some(i) => Some((leaf.depth, i)),
+        None if leaf.depth > 0 => store
+            .find(leaf.depth - 1, leaf.key.parent())
+            .map(|i| (leaf.depth - 1, i)),
+        None => None,
+    };
+    let Some((depth, index)) = node else {
+        return field.value(leaf.centre());
+    };
+    let node = LeafNode {
+        depth,
+        index: index as u32,
+    };
+    let mut out = Vec::with_capacity(1);
+    field.values_at_leaf_centres(&[leaf], &[node], &mut out);
+    out[0]
 }
 
 /// The field at `p`, a point inside `leaf`, through the node holding it (see `leaf_value`).
-fn value_in_leaf<F: ImplicitField + ?Sized>(
-    field: &F,
-    store: &OctreeStore,
-    leaf: Leaf,
-    p: DVec3,
-) -> f64 {
+fn value_in_leaf(field: &mut dyn FieldEvaluator, store: &OctreeStore, leaf: Leaf, p: DVec3) -> f64 {
     if let Some(i) = store.find(leaf.depth, leaf.key) {
         return field.value_in_node(leaf.depth, i as u32, p);
     }
@@ -80,8 +92,8 @@ fn leaf_holds(leaf: Leaf, p: DVec3) -> bool {
 /// The field at `p` on the dual edge between `a` and `b`: through whichever leaf holds it,
 /// else by a plain evaluation.
 /// `nodes` are the leaves' nodes (`LeafNode`) when known.
-fn value_on_edge<F: ImplicitField + ?Sized>(
-    field: &F,
+fn value_on_edge(
+    field: &mut dyn FieldEvaluator,
     store: &OctreeStore,
     [a, b]: [Leaf; 2],
     nodes: [Option<LeafNode>; 2],
@@ -107,7 +119,14 @@ fn parent(leaf: Leaf) -> Option<Leaf> {
 }
 
 /// Regula-falsi steps refining each crossing on the field (see `refined_crossing`).
-pub const REFINE_STEPS: usize = 2;
+///
+/// Measured on 1M-point tori (mean distance of the vertices to the true torus, in bounding
+/// box diagonals; `tools/surface_error.py`): at depth 9, 0 steps 1.493e-5, 1 step 1.107e-5,
+/// 2 steps 1.115e-5, 3 and 4 steps 1.115e-5 (converged); at depth 7 (200k points) 5.72e-5,
+/// 3.95e-5, 4.00e-5, 4.00e-5. One step gets all the accuracy refinement can give (the
+/// converged root of χ is no closer to the true surface), at half the evaluations of two;
+/// none is 35-45% worse.
+pub const REFINE_STEPS: usize = 1;
 
 /// A global vertex id (see the module docs).
 pub type VertexId = u128;
@@ -162,9 +181,10 @@ pub struct CellContourer<'f, F: ImplicitField + ?Sized> {
     normals: bool,
     /// Give vertices the colours of nearby samples (when the store has colours).
     colors: bool,
+    /// The field's evaluator (its caches), for this contourer's thread.
+    evaluator: RefCell<Box<dyn FieldEvaluator + 'f>>,
     values: HashMap<Leaf, f64>,
-    /// The current chunk's leaves (`begin_chunk`), their nodes and their oriented values
-    /// (NaN until evaluated).
+    /// The current chunk's leaves (`begin_chunk`), their nodes and their oriented values.
     halo: HaloLeaves,
     halo_values: Vec<f64>,
     /// Edge vertices made so far (a vertex is asked for by every triangle that uses it), and
@@ -227,6 +247,7 @@ impl<'f, F: ImplicitField + ?Sized> CellContourer<'f, F> {
             iso,
             normals,
             colors: false,
+            evaluator: RefCell::new(field.evaluator()),
             values: HashMap::new(),
             halo: HaloLeaves::default(),
             halo_values: Vec::new(),
@@ -249,38 +270,35 @@ impl<'f, F: ImplicitField + ?Sized> CellContourer<'f, F> {
 
     /// The oriented value at a leaf (positive outside).
     fn value(&mut self, leaf: Leaf) -> f64 {
-        let (field, store, sign, iso) = (self.field, self.store, self.sign, self.iso);
+        let (store, sign, iso) = (self.store, self.sign, self.iso);
+        let evaluator = self.evaluator.get_mut();
         *self
             .values
             .entry(leaf)
-            .or_insert_with(|| sign * (leaf_value(field, store, leaf) - iso))
+            .or_insert_with(|| sign * (leaf_value(&mut **evaluator, store, leaf) - iso))
     }
 
     /// Starts a chunk whose cells are made of `halo`'s leaves (see
     /// `DualGrid::for_each_indexed_halo_cell`), for [`CellContourer::contour_indexed`].
+    /// Evaluates the field at all of them at once (nearly every one is a corner of a cell
+    /// the chunk contours).
     pub fn begin_chunk(&mut self, halo: &HaloLeaves) {
         self.halo.clone_from(halo);
         self.halo_values.clear();
-        self.halo_values.resize(halo.leaves.len(), f64::NAN);
+        self.evaluator.get_mut().values_at_leaf_centres(
+            &halo.leaves,
+            &halo.nodes,
+            &mut self.halo_values,
+        );
+        let (sign, iso) = (self.sign, self.iso);
+        for v in &mut self.halo_values {
+            *v = sign * (*v - iso);
+        }
     }
 
     /// The oriented value at the leaf of index `i` in the chunk's table.
-    fn halo_value(&mut self, i: usize) -> f64 {
-        let v = self.halo_values[i];
-        if !v.is_nan() {
-            return v;
-        }
-        let (leaf, node) = (self.halo.leaves[i], self.halo.nodes[i]);
-        let value = self.field.value_at_cell_centre(
-            leaf.depth,
-            leaf.key.coords(),
-            node.depth,
-            node.index,
-            leaf.centre(),
-        );
-        let v = self.sign * (value - self.iso);
-        self.halo_values[i] = v;
-        v
+    fn halo_value(&self, i: usize) -> f64 {
+        self.halo_values[i]
     }
 
     /// Contours `cell`, appending its triangles and vertices to `out`.
@@ -434,7 +452,13 @@ impl<'f, F: ImplicitField + ?Sized> CellContourer<'f, F> {
         let mut last_side = 0i8;
         for _ in 0..REFINE_STEPS {
             let p = ca + (cb - ca) * t;
-            let value = value_on_edge(self.field, self.store, [lower, upper], nodes, p);
+            let value = value_on_edge(
+                &mut **self.evaluator.borrow_mut(),
+                self.store,
+                [lower, upper],
+                nodes,
+                p,
+            );
             let f = self.sign * (value - self.iso);
             if !f.is_finite() || f == 0.0 {
                 break;

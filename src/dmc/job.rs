@@ -40,8 +40,9 @@ use crate::error::{Error, Result};
 use crate::io::atomic::AtomicFile;
 
 /// Version of the files above, bumped whenever chunk contents change for the same options
-/// (2: crossings refined on the field; 3: vertex colours).
-const STATE_VERSION: u32 = 3;
+/// (2: crossings refined on the field; 3: vertex colours; 4: one refinement step instead
+/// of two, leaf values with the coarse levels as one polynomial per node).
+const STATE_VERSION: u32 = 4;
 
 /// First bytes of a chunk file.
 const PART_MAGIC: [u8; 8] = *b"OSDMCPT1";

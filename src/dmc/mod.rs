@@ -19,7 +19,7 @@
 //! otherwise (an indicator function χ, larger inside) where it is at or above; either way
 //! faces wind counter-clockwise seen from outside and normals point outward. Dual vertices are
 //! the leaf centres; a crossing starts linear along its dual edge, as in the paper, and is
-//! refined by two regula-falsi steps on the field (`contour::REFINE_STEPS`). The surface
+//! refined by one regula-falsi step on the field (`contour::REFINE_STEPS`). The surface
 //! is closed wherever it does not reach the leaves touching the unit cube's boundary (dual
 //! cells exist only around interior octree vertices).
 //!
@@ -74,6 +74,48 @@ pub trait ImplicitField: Sync {
     ) -> f64 {
         let _ = (cell_depth, coords);
         self.value_in_node(depth, node, centre)
+    }
+    /// An evaluator of the field for one thread (see [`FieldEvaluator`]); by default the
+    /// methods above, one value at a time.
+    fn evaluator(&self) -> Box<dyn FieldEvaluator + '_> {
+        Box::new(PlainEvaluator(self))
+    }
+}
+
+/// What extraction asks a field, through an object one thread owns, so that a field may
+/// keep state between questions (caches of its coarse levels). Every answer must depend on
+/// the question alone (not on earlier questions), so every chunk sees the same value for a
+/// shared leaf or edge; it may differ from `ImplicitField::value` by rounding.
+pub trait FieldEvaluator {
+    /// The values at the centres of `leaves`, each inside its node in `nodes` (the same
+    /// length), appended to `out`: a chunk's leaves at once.
+    fn values_at_leaf_centres(&mut self, leaves: &[Leaf], nodes: &[LeafNode], out: &mut Vec<f64>);
+    /// The value at `p`, inside node `node` (store index) of level `depth`.
+    fn value_in_node(&mut self, depth: u8, node: u32, p: DVec3) -> f64;
+    /// The value at `p`.
+    fn value(&mut self, p: DVec3) -> f64;
+}
+
+/// The default evaluator: `ImplicitField`'s own methods.
+struct PlainEvaluator<'f, F: ImplicitField + ?Sized>(&'f F);
+
+impl<F: ImplicitField + ?Sized> FieldEvaluator for PlainEvaluator<'_, F> {
+    fn values_at_leaf_centres(&mut self, leaves: &[Leaf], nodes: &[LeafNode], out: &mut Vec<f64>) {
+        out.extend(leaves.iter().zip(nodes).map(|(leaf, node)| {
+            self.0.value_at_cell_centre(
+                leaf.depth,
+                leaf.key.coords(),
+                node.depth,
+                node.index,
+                leaf.centre(),
+            )
+        }));
+    }
+    fn value_in_node(&mut self, depth: u8, node: u32, p: DVec3) -> f64 {
+        self.0.value_in_node(depth, node, p)
+    }
+    fn value(&mut self, p: DVec3) -> f64 {
+        self.0.value(p)
     }
 }
 
@@ -138,5 +180,10 @@ impl ImplicitField for crate::poisson::Solution {
         _centre: DVec3,
     ) -> f64 {
         crate::poisson::Solution::value_at_cell_centre(self, cell_depth, coords, depth, node)
+    }
+    /// `poisson::fast_eval::CentreEvaluator` (the coarse levels as one polynomial per node;
+    /// it implements [`FieldEvaluator`] there).
+    fn evaluator(&self) -> Box<dyn FieldEvaluator + '_> {
+        Box::new(self.centre_evaluator())
     }
 }

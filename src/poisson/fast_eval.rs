@@ -11,6 +11,9 @@
 
 use std::sync::OnceLock;
 
+use glam::DVec3;
+
+use crate::dmc::{FieldEvaluator, Leaf, LeafNode};
 use crate::poisson::bspline::{cardinal, Basis1d, Boundary, Degree};
 use crate::poisson::evaluate::Solution;
 use crate::poisson::tree::{Ring27, NONE};
@@ -142,39 +145,53 @@ impl Solution {
             depth <= cell_depth,
             "node depth {depth} below the cell's {cell_depth}"
         );
-        let basis = self.elements.basis();
-        let table = CentreTable::of(basis.degree);
-        let coarse = CoarseTable::of(basis);
-        let scale = 0.5f64.powi(i32::from(cell_depth));
-        let p = coords.map(|c| (f64::from(c) + 0.5) * scale);
+        let p = cell_centre(cell_depth, coords);
         let chain = self.tree.ancestor_chain(depth, node);
         let mut value = 0.0;
         for d in 0..=depth {
-            let ring = &self.tree.level(d).ring[chain[usize::from(d)] as usize];
-            let k = cell_depth - d;
-            let size = 1i64 << d;
-            let axis: [[f64; 3]; 3] = std::array::from_fn(|a| {
-                let cell = i64::from(coords[a] >> k);
-                // Functions `cell − 1 ..= cell + 1` all away from the faces: with supports of
-                // radius ≤ 3/2 cells only a level's first and last functions touch one.
-                let interior = k <= MAX_TABLE_SPAN && cell >= 2 && cell + 3 <= size;
-                debug_assert!(
-                    !interior
-                        || !(basis.touches_boundary(d, cell - 1)
-                            || basis.touches_boundary(d, cell + 1))
-                );
-                if interior {
-                    *table.get(k, coords[a] & ((1u32 << k) - 1))
-                } else if let Some(values) = coarse.and_then(|t| t.get(d, cell_depth, coords[a])) {
-                    *values
-                } else {
-                    evaluated_axis(basis, d, cell, p[a])
-                }
-            });
-            add_ring(&self.coefficients[usize::from(d)], ring, &axis, &mut value);
+            self.add_level_at_centre(d, chain[usize::from(d)], cell_depth, coords, &mut value);
         }
         self.add_finer_levels(depth, node, p, &mut value);
         value
+    }
+
+    /// Adds level `d`'s functions around node `node` of that level at the centre of the cell
+    /// `coords` of depth `cell_depth ≥ d`, which the node holds (`value_at_cell_centre`'s
+    /// terms for that level, in its order).
+    fn add_level_at_centre(
+        &self,
+        d: u8,
+        node: u32,
+        cell_depth: u8,
+        coords: [u32; 3],
+        value: &mut f64,
+    ) {
+        let basis = self.elements.basis();
+        let table = CentreTable::of(basis.degree);
+        let coarse = CoarseTable::of(basis);
+        let ring = &self.tree.level(d).ring[node as usize];
+        let k = cell_depth - d;
+        let size = 1i64 << d;
+        let axis: [[f64; 3]; 3] = std::array::from_fn(|a| {
+            let cell = i64::from(coords[a] >> k);
+            // Functions `cell − 1 ..= cell + 1` all away from the faces: with supports of
+            // radius ≤ 3/2 cells only a level's first and last functions touch one.
+            let interior = k <= MAX_TABLE_SPAN && cell >= 2 && cell + 3 <= size;
+            debug_assert!(
+                !interior
+                    || !(basis.touches_boundary(d, cell - 1)
+                        || basis.touches_boundary(d, cell + 1))
+            );
+            if interior {
+                *table.get(k, coords[a] & ((1u32 << k) - 1))
+            } else if let Some(values) = coarse.and_then(|t| t.get(d, cell_depth, coords[a])) {
+                *values
+            } else {
+                let scale = 0.5f64.powi(i32::from(cell_depth));
+                evaluated_axis(basis, d, cell, (f64::from(coords[a]) + 0.5) * scale)
+            }
+        });
+        add_ring(&self.coefficients[usize::from(d)], ring, &axis, value);
     }
 
     /// χ at any point `p` inside node `node` of level `depth`: exactly
@@ -222,17 +239,70 @@ impl Solution {
     fn add_finer_levels(&self, depth: u8, node: u32, p: [f64; 3], value: &mut f64) {
         let mut ring: Ring27 = self.tree.level(depth).ring[node as usize];
         for d in depth + 1..=self.tree.depth() {
+            // No node of the ring has a child: the next ring is empty (the common case, a
+            // leaf among leaves), known without deriving it.
+            let above = self.tree.level(d - 1);
+            if ring
+                .iter()
+                .all(|&q| q == NONE || above.child_mask[q as usize] == 0)
+            {
+                break;
+            }
             let size = (1u64 << d) as f64;
             let cell = p.map(|c| (c * size).floor().clamp(0.0, size - 1.0) as i64);
-            let parent_ring = ring;
-            self.tree
-                .ring_from_parent(d, cell, &parent_ring, 1, &mut ring);
+            ring = self.finer_ring(d, cell, &ring);
             if ring.iter().all(|&q| q == NONE) {
                 break;
             }
             let axis = self.axis_values(d, p);
             add_ring(&self.coefficients[usize::from(d)], &ring, &axis, value);
         }
+    }
+}
+
+/// The centre of the cell `coords` of depth `cell_depth` (exact: short dyadics).
+fn cell_centre(cell_depth: u8, coords: [u32; 3]) -> [f64; 3] {
+    let scale = 0.5f64.powi(i32::from(cell_depth));
+    coords.map(|c| (f64::from(c) + 0.5) * scale)
+}
+
+impl Solution {
+    /// The 3×3×3 ring at level `d ≥ 1` around `cell` (which need not be a node) from the
+    /// ring around its parent cell: `Hierarchy::ring_from_parent` of radius 1, with each
+    /// axis's three offsets resolved once (the parent-ring offset and octant bit of each).
+    fn finer_ring(&self, d: u8, cell: [i64; 3], parent_ring: &Ring27) -> Ring27 {
+        let above = self.tree.level(d - 1);
+        let size = 1i64 << d;
+        // Per axis and offset: (parent-ring offset, octant bit), or None outside the cube.
+        let axis: [[Option<(usize, u8)>; 3]; 3] = std::array::from_fn(|a| {
+            std::array::from_fn(|o| {
+                let t = cell[a] + o as i64 - 1;
+                (0..size)
+                    .contains(&t)
+                    .then(|| (((t >> 1) - (cell[a] >> 1) + 1) as usize, (t & 1) as u8))
+            })
+        });
+        let mut ring = [NONE; 27];
+        let mut slot = 0;
+        for z in &axis[2] {
+            for y in &axis[1] {
+                for x in &axis[0] {
+                    if let (Some((px, bx)), Some((py, by)), Some((pz, bz))) = (x, y, z) {
+                        let q = parent_ring[px + 3 * py + 9 * pz];
+                        if q != NONE {
+                            let octant = bx | (by << 1) | (bz << 2);
+                            let mask = above.child_mask[q as usize];
+                            if mask & (1 << octant) != 0 {
+                                let before = (mask & ((1u8 << octant) - 1)).count_ones();
+                                ring[slot] = above.first_child[q as usize] + before;
+                            }
+                        }
+                    }
+                    slot += 1;
+                }
+            }
+        }
+        ring
     }
 }
 
@@ -265,4 +335,258 @@ fn evaluated_axis(basis: &Basis1d, d: u8, cell: i64, x: f64) -> [f64; 3] {
             0.0
         }
     })
+}
+
+/// A triquadratic in a cell's local coordinates `(u, v, w) ∈ [0, 1]³`: entry
+/// `kx + 3·ky + 9·kz` is the coefficient of `u^kx · v^ky · w^kz`.
+type Triquadratic = [f64; 27];
+
+/// Slots per level of [`CentreEvaluator`]'s cache (direct-mapped by node index).
+const POLY_CACHE_SLOTS: usize = 256;
+
+/// χ at many cell centres, with the coarse levels summed once per node as a polynomial.
+///
+/// With quadratic B-splines every function is one quadratic per axis inside each cell of
+/// its level (the knots are the cell faces, the mirror terms reflect faces onto faces), so
+/// the sum of the levels `0..=l` inside a node of level `l` is one triquadratic. It is built
+/// from the parent's (restricted to the child's octant) plus the node's own level, and
+/// cached per node; a cell's centre then costs one Horner evaluation of its node's
+/// parent's polynomial, the node's own level term by term and the finer levels as
+/// [`Solution::value_at_cell_centre`] adds them. A node's polynomial depends on the node
+/// alone (always built the same way from the root down), never on the cache's state, so
+/// a cell's value is the same whoever asks and in whatever order. It is not
+/// `value_in_node`'s sum bit for bit (the order of the terms differs), but equal to it within
+/// a few ulps of the terms' magnitudes (tested). Linear B-splines (knots at cell centres)
+/// are evaluated by `value_at_cell_centre`.
+pub struct CentreEvaluator<'s> {
+    solution: &'s Solution,
+    /// `cache[level][node % POLY_CACHE_SLOTS]`: a node and its polynomial (`NONE`: empty).
+    cache: Vec<Vec<(u32, Triquadratic)>>,
+}
+
+impl Solution {
+    /// An evaluator of χ at cell centres (see [`CentreEvaluator`]); one per thread.
+    pub fn centre_evaluator(&self) -> CentreEvaluator<'_> {
+        CentreEvaluator {
+            solution: self,
+            cache: Vec::new(),
+        }
+    }
+}
+
+impl CentreEvaluator<'_> {
+    /// χ at the centre of the cell `coords` of depth `cell_depth`, a point inside node
+    /// `node` of level `depth ≤ cell_depth` (see the type's docs for the bits).
+    ///
+    /// # Panics
+    /// When `depth` is deeper than `cell_depth` or the tree, or `node` is not a node of it.
+    pub fn value(&mut self, cell_depth: u8, coords: [u32; 3], depth: u8, node: u32) -> f64 {
+        let solution = self.solution;
+        if depth == 0 || solution.elements.basis().degree != Degree::Quadratic {
+            return solution.value_at_cell_centre(cell_depth, coords, depth, node);
+        }
+        assert!(
+            depth <= cell_depth,
+            "node depth {depth} below the cell's {cell_depth}"
+        );
+        let parent = solution.tree.level(depth).parent[node as usize];
+        let poly = self.polynomial(depth - 1, parent);
+        // Local coordinates of the centre in the parent's cell: short dyadics, exact.
+        let k = cell_depth - (depth - 1);
+        let scale = 0.5f64.powi(i32::from(k));
+        let uvw = coords.map(|c| (f64::from(c & ((1u32 << k) - 1)) + 0.5) * scale);
+        let mut value = horner(&poly, uvw);
+        solution.add_level_at_centre(depth, node, cell_depth, coords, &mut value);
+        solution.add_finer_levels(depth, node, cell_centre(cell_depth, coords), &mut value);
+        value
+    }
+
+    /// χ at any point `p` inside node `node` of level `depth`, as [`CentreEvaluator::value`]
+    /// sums it (the parent's polynomial, the node's level, the finer levels): within
+    /// rounding of [`Solution::value_in_node`].
+    ///
+    /// # Panics
+    /// When `depth` is deeper than the tree or `node` is not a node of it.
+    pub fn value_at(&mut self, depth: u8, node: u32, p: [f64; 3]) -> f64 {
+        let solution = self.solution;
+        if depth == 0 || solution.elements.basis().degree != Degree::Quadratic {
+            return solution.value_in_node_fast(depth, node, p);
+        }
+        let parent = solution.tree.level(depth).parent[node as usize];
+        let poly = self.polynomial(depth - 1, parent);
+        let size = (1u64 << (depth - 1)) as f64;
+        let cell = solution.tree.level(depth - 1).coords[parent as usize];
+        let uvw: [f64; 3] = std::array::from_fn(|a| p[a] * size - f64::from(cell[a]));
+        let mut value = horner(&poly, uvw);
+        let ring = &solution.tree.level(depth).ring[node as usize];
+        let axis = solution.axis_values(depth, p);
+        add_ring(
+            &solution.coefficients[usize::from(depth)],
+            ring,
+            &axis,
+            &mut value,
+        );
+        solution.add_finer_levels(depth, node, p, &mut value);
+        value
+    }
+
+    /// The sum of levels `0..=level` inside node `node` of `level` (see the type's docs).
+    fn polynomial(&mut self, level: u8, node: u32) -> Triquadratic {
+        let solution = self.solution;
+        if self.cache.len() <= usize::from(level) {
+            self.cache.resize(
+                usize::from(level) + 1,
+                vec![(NONE, [0.0; 27]); POLY_CACHE_SLOTS],
+            );
+        }
+        let slot = node as usize % POLY_CACHE_SLOTS;
+        let cached = &self.cache[usize::from(level)][slot];
+        if cached.0 == node {
+            return cached.1;
+        }
+        let own = solution.level_polynomial(level, node);
+        let poly = if level == 0 {
+            own
+        } else {
+            let parent = solution.tree.level(level).parent[node as usize];
+            let octant = solution.tree.level(level).coords[node as usize].map(|c| c & 1);
+            let mut poly = restrict(self.polynomial(level - 1, parent), octant);
+            for (p, o) in poly.iter_mut().zip(own) {
+                *p += o;
+            }
+            poly
+        };
+        self.cache[usize::from(level)][slot] = (node, poly);
+        poly
+    }
+}
+
+impl Solution {
+    /// Level `d`'s functions around node `node` of that level, as a triquadratic in the
+    /// node's cell (quadratic B-splines only).
+    fn level_polynomial(&self, d: u8, node: u32) -> Triquadratic {
+        let level = self.tree.level(d);
+        let ring = &level.ring[node as usize];
+        let x = &self.coefficients[usize::from(d)];
+        let cell = level.coords[node as usize];
+        let basis = self.elements.basis();
+        // Per axis, the quadratic of function `cell − 1 + o` in the cell.
+        let rows: [[[f64; 3]; 3]; 3] = std::array::from_fn(|a| axis_quadratics(basis, d, cell[a]));
+        let coefficient = |slot: usize| {
+            let q = ring[slot];
+            if q == NONE {
+                0.0
+            } else {
+                x[q as usize]
+            }
+        };
+        // Contract the 3×3×3 coefficients with the rows, axis by axis.
+        let mut t1 = [0.0; 27];
+        for oz in 0..3 {
+            for oy in 0..3 {
+                for ox in 0..3 {
+                    let c = coefficient(ox + 3 * oy + 9 * oz);
+                    if c == 0.0 {
+                        continue;
+                    }
+                    for (kx, r) in rows[0][ox].iter().enumerate() {
+                        t1[kx + 3 * oy + 9 * oz] += c * r;
+                    }
+                }
+            }
+        }
+        let mut t2 = [0.0; 27];
+        for oz in 0..3 {
+            for oy in 0..3 {
+                for ky in 0..3 {
+                    let r = rows[1][oy][ky];
+                    for kx in 0..3 {
+                        t2[kx + 3 * ky + 9 * oz] += t1[kx + 3 * oy + 9 * oz] * r;
+                    }
+                }
+            }
+        }
+        let mut poly = [0.0; 27];
+        for oz in 0..3 {
+            for kz in 0..3 {
+                let r = rows[2][oz][kz];
+                for j in 0..9 {
+                    poly[j + 9 * kz] += t2[j + 9 * oz] * r;
+                }
+            }
+        }
+        poly
+    }
+}
+
+/// The quadratics `[a0, a1, a2]` (`a0 + a1·u + a2·u²`, `u` local in the cell) of level `d`'s
+/// functions `cell − 1 ..= cell + 1` inside the cell `cell` (zero outside the level).
+fn axis_quadratics(basis: &Basis1d, d: u8, cell: u32) -> [[f64; 3]; 3] {
+    let n = 1i64 << d;
+    let cell = i64::from(cell);
+    std::array::from_fn(|o| {
+        let i = cell + o as i64 - 1;
+        if !(0..n).contains(&i) {
+            return [0.0; 3];
+        }
+        if !basis.touches_boundary(d, i) {
+            // The cardinal quadratic B-spline's three pieces.
+            return [[0.5, -1.0, 0.5], [0.5, 1.0, -1.0], [0.0, 0.0, 0.5]][o];
+        }
+        // A boundary function (mirror terms): its quadratic through three samples.
+        let scale = 0.5f64.powi(i32::from(d));
+        let at = |t: f64| basis.eval(d, i, (cell as f64 + t) * scale).0;
+        let (f0, fh, f1) = (at(0.0), at(0.5), at(1.0));
+        [f0, 4.0 * fh - 3.0 * f0 - f1, 2.0 * (f0 + f1) - 4.0 * fh]
+    })
+}
+
+/// `poly` (in a parent cell) in the local coordinates of its child of octant `octant` (per
+/// axis 0 or 1): `u_parent = (octant + u) / 2`.
+fn restrict(mut poly: Triquadratic, octant: [u32; 3]) -> Triquadratic {
+    for (a, &bit) in octant.iter().enumerate() {
+        let stride = [1, 3, 9][a];
+        for base in 0..27 {
+            if (base / stride) % 3 != 0 {
+                continue;
+            }
+            let (c0, c1, c2) = (poly[base], poly[base + stride], poly[base + 2 * stride]);
+            if bit == 0 {
+                poly[base + stride] = 0.5 * c1;
+                poly[base + 2 * stride] = 0.25 * c2;
+            } else {
+                poly[base] = c0 + 0.5 * c1 + 0.25 * c2;
+                poly[base + stride] = 0.5 * c1 + 0.5 * c2;
+                poly[base + 2 * stride] = 0.25 * c2;
+            }
+        }
+    }
+    poly
+}
+
+/// The triquadratic at `(u, v, w)`.
+fn horner(poly: &Triquadratic, [u, v, w]: [f64; 3]) -> f64 {
+    let along_x = |j: usize| poly[j] + u * (poly[j + 1] + u * poly[j + 2]);
+    let along_y = |kz: usize| {
+        let q = |ky: usize| along_x(3 * ky + 9 * kz);
+        q(0) + v * (q(1) + v * q(2))
+    };
+    along_y(0) + w * (along_y(1) + w * along_y(2))
+}
+
+/// What extraction asks (`dmc::ImplicitField::evaluator` of a `Solution`).
+impl FieldEvaluator for CentreEvaluator<'_> {
+    fn values_at_leaf_centres(&mut self, leaves: &[Leaf], nodes: &[LeafNode], out: &mut Vec<f64>) {
+        out.extend(
+            leaves.iter().zip(nodes).map(|(leaf, node)| {
+                self.value(leaf.depth, leaf.key.coords(), node.depth, node.index)
+            }),
+        );
+    }
+    fn value_in_node(&mut self, depth: u8, node: u32, p: DVec3) -> f64 {
+        self.value_at(depth, node, p.to_array())
+    }
+    fn value(&mut self, p: DVec3) -> f64 {
+        self.solution.value(p.to_array())
+    }
 }

@@ -506,6 +506,63 @@ fn centre_values_are_value_in_node_bit_for_bit() {
     }
 }
 
+/// `CentreEvaluator` (the coarse levels as one polynomial per node) against `value_in_node`
+/// at every node's centre and every virtual leaf's, for both degrees and all boundaries:
+/// equal within rounding; and the same bits whatever the order of the questions (a cell's
+/// value depends on the cell alone, so every chunk agrees on a shared leaf).
+#[test]
+fn centre_evaluator_is_value_in_node_within_rounding_in_any_order() {
+    use octosurf::poisson::{self, Boundary, Degree, PoissonParams};
+    let field = ShapeField::new("torus", 0.36);
+    let (_dir, store) = store_of(&field.samples(6000, 3), 6);
+    for (degree, boundary) in [
+        (Degree::Quadratic, Boundary::Neumann),
+        (Degree::Quadratic, Boundary::Dirichlet),
+        (Degree::Quadratic, Boundary::Free),
+        (Degree::Linear, Boundary::Free),
+    ] {
+        let params = PoissonParams {
+            degree,
+            boundary,
+            ..PoissonParams::default()
+        };
+        let solution = poisson::solve(&store, &params).expect("solves");
+        let mut cells = Vec::new();
+        for depth in 0..=store.depth() {
+            for (i, node) in store.level(depth).iter().enumerate() {
+                cells.push((depth, node.key.coords(), depth, i as u32));
+                if depth < store.depth() {
+                    for o in 0..8 {
+                        let k = node.key.child(o);
+                        if store.find(depth + 1, k).is_none() {
+                            cells.push((depth + 1, k.coords(), depth, i as u32));
+                        }
+                    }
+                }
+            }
+        }
+        let mut forward = solution.centre_evaluator();
+        let values: Vec<f64> = cells
+            .iter()
+            .map(|&(cd, c, d, n)| forward.value(cd, c, d, n))
+            .collect();
+        let mut backward = solution.centre_evaluator();
+        let mut worst = 0.0f64;
+        for (&(cd, c, d, n), &v) in cells.iter().zip(&values).rev() {
+            assert_eq!(backward.value(cd, c, d, n).to_bits(), v.to_bits());
+            let p = c.map(|x| (f64::from(x) + 0.5) * 0.5f64.powi(i32::from(cd)));
+            let exact = solution.value_in_node(d, n, p);
+            worst = worst.max((v - exact).abs());
+            assert!(
+                (v - exact).abs() <= 1e-12 * exact.abs().max(1.0),
+                "{degree:?}/{boundary:?}: cell {c:?} of depth {cd} in node {n} of depth {d}: {v} vs {exact}"
+            );
+        }
+        assert!(cells.len() > 10_000, "only {} centres", cells.len());
+        println!("{degree:?}/{boundary:?}: largest difference {worst:e}");
+    }
+}
+
 /// `DualGrid::chunk_box` is the box of `DualGrid::chunk_leaves` (or `None` when there are
 /// none) for every chunk of random adaptive octrees at every chunk depth.
 #[test]
