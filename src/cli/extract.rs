@@ -20,6 +20,7 @@ use octosurf::io::{create_sink, WriteOptions};
 use octosurf::memory;
 use octosurf::octree::store::OctreeStore;
 use octosurf::poisson::{load_solution_within, Solution, SolveDir};
+use octosurf::progress;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -68,6 +69,11 @@ pub struct Args {
     /// With --task: the number of tasks N.
     #[arg(long, value_name = "N", requires = "task")]
     pub tasks: Option<u64>,
+    /// With --task: run the component tasks of --trim / --min-component (chunks K mod N)
+    /// instead of the contouring tasks; every chunk must be contoured first (a second
+    /// array job after the first), and a last run without --task assembles.
+    #[arg(long, requires = "task")]
+    pub component_tasks: bool,
 }
 
 /// The default of `--min-component`: the bubbles of the bunny scan at depth 10 are single-leaf
@@ -87,14 +93,16 @@ pub struct Extras {
     pub memory: Option<u64>,
 }
 
-/// A solved job, ready to extract from.
+/// A solved job, ready to extract from (`solution` is `None` when it was not loaded).
 struct Solved {
-    solution: Solution,
+    solution: Option<Solution>,
     store: OctreeStore,
     dir: ExtractDir,
 }
 
-fn open_solved(job: &Path, chunk_depth: u8, extras: &Extras) -> anyhow::Result<Solved> {
+/// Opens a solved job's extraction; with `load`, loads the solution (contouring needs it,
+/// the component tasks and the assembly do not).
+fn open_solved(job: &Path, chunk_depth: u8, extras: &Extras, load: bool) -> anyhow::Result<Solved> {
     let solve_dir = SolveDir::in_job(job);
     let state = solve_dir.load_state().with_context(|| {
         format!(
@@ -114,10 +122,23 @@ fn open_solved(job: &Path, chunk_depth: u8, extras: &Extras) -> anyhow::Result<S
     }
     let state_bytes = std::fs::read(solve_dir.state_path())
         .with_context(|| format!("reading {}", solve_dir.state_path().display()))?;
-    let solution = load_solution_within(job, extras.memory)?;
+    let solution = if load {
+        Some(load_solution_within(job, extras.memory)?)
+    } else {
+        None
+    };
+    let iso = match (&solution, state.iso_bits) {
+        (Some(solution), _) => solution.iso_value(),
+        (None, Some(bits)) => f64::from_bits(bits),
+        (None, None) => anyhow::bail!(
+            "{}: the solve state has no iso-value; run `octosurf solve --job {}` again",
+            solve_dir.state_path().display(),
+            job.display()
+        ),
+    };
     let store = OctreeStore::open(&job.join("octree"))?;
     let options = ExtractOptions {
-        iso: solution.iso_value(),
+        iso,
         inside_below: false,
         chunk_depth,
         normals: extras.normals,
@@ -141,8 +162,11 @@ fn open_solved(job: &Path, chunk_depth: u8, extras: &Extras) -> anyhow::Result<S
 
 /// Contours the chunks `select` accepts that are not saved yet.
 fn run_chunks(solved: &Solved, select: impl Fn(u64) -> bool + Sync) -> anyhow::Result<()> {
+    let Some(solution) = &solved.solution else {
+        anyhow::bail!("contouring needs the solution, which was not loaded");
+    };
     let grid = DualGrid::new(&solved.store);
-    let report = solved.dir.run_chunks(&grid, &solved.solution, select)?;
+    let report = solved.dir.run_chunks(&grid, solution, select)?;
     if report.damaged > 0 {
         eprintln!(
             "octosurf: {} damaged chunk files in {} were recomputed",
@@ -150,7 +174,7 @@ fn run_chunks(solved: &Solved, select: impl Fn(u64) -> bool + Sync) -> anyhow::R
             solved.dir.root().display()
         );
     }
-    if octosurf::progress::enabled() {
+    if progress::enabled() {
         eprintln!(
             "octosurf: {} chunks contoured, {} already done",
             report.contoured, report.reused
@@ -170,10 +194,15 @@ pub fn extract_job_to(
     output: &Path,
     write: &WriteOptions,
 ) -> anyhow::Result<(u64, u64, u64, u64)> {
-    let solved = open_solved(job, chunk_depth, &extras)?;
+    let solved = open_solved(job, chunk_depth, &extras, true)?;
     let loaded = memory::status().rss_anon;
     let sampler = memory::PeakSampler::start(Duration::from_millis(10));
     run_chunks(&solved, |_| true)?;
+    // The chunk files hold everything the rest needs: free the solution for the parts.
+    let solved = Solved {
+        solution: None,
+        ..solved
+    };
     let header = solved.store.header();
     let map = |p| header.to_input(p);
     let mut sink;
@@ -188,9 +217,12 @@ pub fn extract_job_to(
                 .with_context(|| format!("writing {}", output.display()))?
         }
         Some(trim) => {
-            let components = solved.dir.components(trim.threshold)?;
+            let components = solved
+                .dir
+                .components(trim.threshold)?
+                .with_part_cache(part_cache_bytes(&extras));
             let tasks = components.run_tasks(&map, |_| true)?;
-            if octosurf::progress::enabled() {
+            if progress::enabled() {
                 eprintln!(
                     "octosurf: {} chunks' components found, {} already done",
                     tasks.contoured, tasks.reused
@@ -225,6 +257,14 @@ pub fn extract_job_to(
                 clean.graph_nodes,
                 clean.graph_links
             );
+            if let Some(stats) = components.cache_stats().filter(|_| progress::enabled()) {
+                eprintln!(
+                    "octosurf: chunk parts decoded {} times, {} reads from memory (at most {})",
+                    stats.decoded,
+                    stats.hits,
+                    memory::format_size(stats.peak_bytes)
+                );
+            }
             report
         }
     };
@@ -232,6 +272,12 @@ pub fn extract_job_to(
         .with_context(|| format!("writing {}", output.display()))?;
     report_splits(&report);
     Ok((report.vertices, report.triangles, loaded, sampler.finish()))
+}
+
+/// The decoded chunk parts the component tasks and their assembly may hold: a quarter of
+/// the memory budget (the solution is freed before them), 256 MiB without one.
+fn part_cache_bytes(extras: &Extras) -> u64 {
+    extras.memory.map_or(256 << 20, |budget| budget / 4)
 }
 
 fn report_splits(report: &AssemblyReport) {
@@ -266,7 +312,31 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         if tasks == 0 || task >= tasks {
             anyhow::bail!("--task {task} --tasks {tasks}: K must be below N");
         }
-        let solved = open_solved(&args.job, args.chunk_depth, &extras)?;
+        if args.component_tasks {
+            let Some(trim) = &extras.trim else {
+                anyhow::bail!(
+                    "--component-tasks: there are no component tasks without --trim or \
+                     --min-component above 0"
+                );
+            };
+            let solved = open_solved(&args.job, args.chunk_depth, &extras, false)?;
+            let header = solved.store.header();
+            let map = |p| header.to_input(p);
+            let components = solved
+                .dir
+                .components(trim.threshold)?
+                .with_part_cache(part_cache_bytes(&extras));
+            let report = components.run_tasks(&map, |k| k % tasks == task)?;
+            eprintln!(
+                "octosurf: component task {task} of {tasks} done in {:.2} s ({} chunks, {} \
+                 already done)",
+                start.elapsed().as_secs_f64(),
+                report.contoured,
+                report.reused
+            );
+            return Ok(ExitCode::SUCCESS);
+        }
+        let solved = open_solved(&args.job, args.chunk_depth, &extras, true)?;
         run_chunks(&solved, |k| k % tasks == task)?;
         eprintln!(
             "octosurf: task {task} of {tasks} done in {:.2} s",

@@ -303,6 +303,111 @@ pub struct ComponentsDir<'d> {
     extract: &'d ExtractDir,
     root: PathBuf,
     state: ComponentsState,
+    /// Decoded chunk parts shared by the tasks and the assembly (`with_part_cache`).
+    cache: Option<Arc<PartCache<'d>>>,
+}
+
+/// Decoded chunk parts kept in memory up to a byte budget, the least recently used dropped
+/// first, in front of the chunk files: a component task reads its chunk's part and its 26
+/// neighbours', so without it each part is read, checked and decoded up to 27 times, and
+/// again by the assembly. Tasks run in chunk order on each thread, so the neighbours they
+/// share are the recent ones. Holding a part here never changes what is read.
+pub struct PartCache<'d> {
+    source: &'d ExtractDir,
+    budget: u64,
+    state: std::sync::Mutex<CacheState>,
+}
+
+#[derive(Default)]
+struct CacheState {
+    /// Chunk → (part, its size in bytes, last use).
+    parts: std::collections::HashMap<u64, (Arc<ChunkPart>, u64, u64)>,
+    bytes: u64,
+    clock: u64,
+    stats: CacheStats,
+}
+
+/// What a [`PartCache`] did.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct CacheStats {
+    /// Parts read from their files and decoded.
+    pub decoded: u64,
+    /// Parts found in memory.
+    pub hits: u64,
+    /// Most bytes held at once.
+    pub peak_bytes: u64,
+}
+
+impl std::fmt::Debug for PartCache<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("PartCache")
+            .field("budget", &self.budget)
+            .finish_non_exhaustive()
+    }
+}
+
+impl<'d> PartCache<'d> {
+    /// A cache of at most `budget` bytes of decoded parts of `source`.
+    pub fn new(source: &'d ExtractDir, budget: u64) -> PartCache<'d> {
+        PartCache {
+            source,
+            budget,
+            state: std::sync::Mutex::default(),
+        }
+    }
+
+    /// What the cache did so far.
+    pub fn stats(&self) -> CacheStats {
+        self.lock().stats
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, CacheState> {
+        // A panic elsewhere cannot leave the map inconsistent (every update is one step).
+        self.state.lock().unwrap_or_else(|e| e.into_inner())
+    }
+}
+
+impl PartSource for PartCache<'_> {
+    fn chunk_count(&self) -> u64 {
+        self.source.chunk_count()
+    }
+    fn vertex_count(&self, k: u64) -> Result<u64> {
+        self.source.vertex_count(k)
+    }
+    fn load(&self, k: u64) -> Result<Arc<ChunkPart>> {
+        {
+            let mut state = self.lock();
+            state.clock += 1;
+            let now = state.clock;
+            if let Some(entry) = state.parts.get_mut(&k) {
+                entry.2 = now;
+                let part = Arc::clone(&entry.0);
+                state.stats.hits += 1;
+                return Ok(part);
+            }
+        }
+        // Decoded without the lock (two threads may both decode a part: same result).
+        let part = self.source.load(k)?;
+        let bytes = part.heap_bytes();
+        let mut state = self.lock();
+        state.stats.decoded += 1;
+        if bytes > self.budget || state.parts.contains_key(&k) {
+            return Ok(part);
+        }
+        while state.bytes + bytes > self.budget {
+            let Some((&oldest, _)) = state.parts.iter().min_by_key(|(_, e)| e.2) else {
+                break;
+            };
+            if let Some((_, size, _)) = state.parts.remove(&oldest) {
+                state.bytes -= size;
+            }
+        }
+        let now = state.clock;
+        state.parts.insert(k, (Arc::clone(&part), bytes, now));
+        state.bytes += bytes;
+        state.stats.peak_bytes = state.stats.peak_bytes.max(state.bytes);
+        Ok(part)
+    }
 }
 
 impl ExtractDir {
@@ -323,6 +428,7 @@ impl ExtractDir {
                 extract: self.state.clone(),
                 threshold,
             },
+            cache: None,
         };
         let path = dir.state_path();
         // Compared as text, as the extract state (floats).
@@ -343,7 +449,27 @@ impl ExtractDir {
     }
 }
 
-impl ComponentsDir<'_> {
+impl<'d> ComponentsDir<'d> {
+    /// Reads the chunk parts through a [`PartCache`] of `bytes` (none when 0), shared by the
+    /// component tasks and the assembly.
+    pub fn with_part_cache(mut self, bytes: u64) -> ComponentsDir<'d> {
+        self.cache = (bytes > 0).then(|| Arc::new(PartCache::new(self.extract, bytes)));
+        self
+    }
+
+    /// What the part cache did (`None` without one).
+    pub fn cache_stats(&self) -> Option<CacheStats> {
+        self.cache.as_ref().map(|c| c.stats())
+    }
+
+    /// Where the chunk parts are read: the cache when there is one, else the files.
+    fn parts(&self) -> &(dyn PartSource + Sync + 'd) {
+        match &self.cache {
+            Some(cache) => &**cache,
+            None => self.extract,
+        }
+    }
+
     /// The folder.
     pub fn root(&self) -> &Path {
         &self.root
@@ -415,7 +541,7 @@ impl ComponentsDir<'_> {
                         ..TaskReport::default()
                     });
                 }
-                let c = chunk_components(self.extract, layout, k, self.state.threshold, map)?;
+                let c = chunk_components(self.parts(), layout, k, self.state.threshold, map)?;
                 self.save(&c)?;
                 Ok(TaskReport {
                     contoured: 1,
@@ -451,7 +577,7 @@ impl ComponentsDir<'_> {
         let mut options = self.extract.state.options;
         options.density = density && options.density;
         let schema = super::stream::output_schema(&options);
-        let triangles = assemble_trimmed(self.extract, self, &plan, layout, &schema, map, out)?;
+        let triangles = assemble_trimmed(self.parts(), self, &plan, layout, &schema, map, out)?;
         Ok((
             plan.report,
             AssemblyReport {

@@ -110,6 +110,22 @@ impl ChunkPart {
         self.copies.iter().map(|&c| u64::from(c)).sum()
     }
 
+    /// Bytes of memory the part's columns hold (their lengths, not capacities).
+    pub fn heap_bytes(&self) -> u64 {
+        use std::mem::size_of_val;
+        let bytes = size_of_val(&self.ids[..])
+            + size_of_val(&self.first[..])
+            + size_of_val(&self.copies[..])
+            + size_of_val(&self.positions[..])
+            + size_of_val(&self.normals[..])
+            + size_of_val(&self.densities[..])
+            + size_of_val(&self.colors[..])
+            + size_of_val(&self.faces[..])
+            + size_of_val(&self.face_keys[..])
+            + size_of_val(&self.moved[..]);
+        (bytes + std::mem::size_of::<ChunkPart>()) as u64
+    }
+
     /// Number of vertices added by splitting.
     pub fn split_vertices(&self) -> u64 {
         self.copies.iter().map(|&c| u64::from(c) - 1).sum()

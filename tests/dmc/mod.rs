@@ -330,6 +330,95 @@ fn cli_extract_after_ingest_and_solve_gives_a_closed_sphere() {
     assert!(std::fs::read(&out).expect("read") == std::fs::read(&again).expect("read"));
 }
 
+/// A cluster run: contouring tasks `K mod 2`, then component tasks `K mod 2`
+/// (`--component-tasks`, which need no solution), then the assembly, gives the bytes of one
+/// plain run; a component task before the chunks are contoured fails naming a chunk file.
+#[test]
+fn cli_contour_and_component_tasks_then_assembly_equal_one_run() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let job = dir.path().join("job");
+    let job_arg = job.to_str().expect("utf-8 path");
+    let run = |args: &[&str]| crate::common::octosurf(args);
+    let ok = |args: &[&str]| {
+        let out = run(args);
+        assert!(
+            out.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    };
+    ok(&[
+        "ingest",
+        "synthetic:sphere:20000",
+        "--job",
+        job_arg,
+        "--depth",
+        "6",
+    ]);
+    ok(&["solve", "--job", job_arg]);
+    let trim = ["--trim", "0.5", "--chunk-depth", "2"];
+    let task = |k: &str, components: bool| {
+        let mut args = vec!["extract", "--job", job_arg, "--task", k, "--tasks", "2"];
+        args.extend(trim);
+        if components {
+            args.push("--component-tasks");
+        }
+        args.into_iter().map(String::from).collect::<Vec<_>>()
+    };
+    let early = run(&task("0", true)
+        .iter()
+        .map(String::as_str)
+        .collect::<Vec<_>>());
+    assert!(
+        !early.status.success(),
+        "a component task ran before the chunks"
+    );
+    let stderr = String::from_utf8_lossy(&early.stderr);
+    assert!(stderr.contains(".part"), "{stderr}");
+    for components in [false, true] {
+        for k in ["0", "1"] {
+            ok(&task(k, components)
+                .iter()
+                .map(String::as_str)
+                .collect::<Vec<_>>());
+        }
+    }
+    let comp_dir = job.join("extract").join("components");
+    let comp_files = std::fs::read_dir(&comp_dir)
+        .expect("components folder")
+        .filter(|e| {
+            e.as_ref()
+                .is_ok_and(|e| e.file_name().to_string_lossy().ends_with(".comp"))
+        })
+        .count();
+    assert_eq!(comp_files, 64, "one component file per chunk");
+    let tasks_out = dir.path().join("tasks.ply");
+    let mut args = vec![
+        "extract",
+        "--job",
+        job_arg,
+        "-o",
+        tasks_out.to_str().expect("utf-8"),
+    ];
+    args.extend(trim);
+    ok(&args);
+    std::fs::remove_dir_all(job.join("extract")).expect("remove extract");
+    let plain_out = dir.path().join("plain.ply");
+    let mut args = vec![
+        "extract",
+        "--job",
+        job_arg,
+        "-o",
+        plain_out.to_str().expect("utf-8"),
+    ];
+    args.extend(trim);
+    ok(&args);
+    assert!(
+        std::fs::read(&tasks_out).expect("read") == std::fs::read(&plain_out).expect("read"),
+        "the task-by-task run differs from the plain one"
+    );
+}
+
 #[test]
 fn cli_reconstruct_without_input_meshes_the_builtin_scan_and_resumes_identically() {
     let dir = tempfile::tempdir().expect("tempdir");

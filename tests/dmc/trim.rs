@@ -8,7 +8,7 @@ use std::path::Path;
 
 use glam::DVec3;
 use octosurf::dmc::components::CleanReport;
-use octosurf::dmc::job::{ExtractDir, ExtractState};
+use octosurf::dmc::job::{CacheStats, ExtractDir, ExtractState};
 use octosurf::dmc::stream::output_schema;
 use octosurf::dmc::trim::{trim, TrimOptions};
 use octosurf::dmc::{extract, DualGrid, ExtractOptions, ImplicitField};
@@ -30,10 +30,24 @@ fn chunked_bytes<F: ImplicitField>(
     trim: &TrimOptions,
     select: &(dyn Fn(u64) -> bool + Sync),
 ) -> octosurf::Result<(Vec<u8>, CleanReport)> {
+    chunked_bytes_cached(job, store, field, opts, trim, select, 0).map(|(b, r, _)| (b, r))
+}
+
+/// [`chunked_bytes`] with the chunk parts read through a cache of `cache` bytes (none when
+/// 0), and what the cache did.
+fn chunked_bytes_cached<F: ImplicitField>(
+    job: &Path,
+    store: &OctreeStore,
+    field: &F,
+    opts: &ExtractOptions,
+    trim: &TrimOptions,
+    select: &(dyn Fn(u64) -> bool + Sync),
+    cache: u64,
+) -> octosurf::Result<(Vec<u8>, CleanReport, Option<CacheStats>)> {
     let state = ExtractState::new(opts, store.depth(), 42);
     let dir = ExtractDir::prepare(job, state)?;
     dir.run_chunks(&DualGrid::new(store), field, |_| true)?;
-    let components = dir.components(trim.threshold)?;
+    let components = dir.components(trim.threshold)?.with_part_cache(cache);
     components.run_tasks(&|p| p, select)?;
     let out_dir = tempfile::tempdir().expect("tempdir");
     let path = out_dir.path().join("trimmed.ply");
@@ -46,7 +60,52 @@ fn chunked_bytes<F: ImplicitField>(
         &mut sink,
     )?;
     sink.finish()?;
-    Ok((std::fs::read(&path).expect("read"), report))
+    Ok((
+        std::fs::read(&path).expect("read"),
+        report,
+        components.cache_stats(),
+    ))
+}
+
+/// The part cache changes how often the chunk parts are decoded, never the output: the same
+/// bytes without a cache, with one that holds a few parts (evicting) and with one that holds
+/// them all; the last decodes each part once (one thread), where the component tasks and
+/// the assembly without it decode each up to 27 times.
+#[test]
+fn the_part_cache_gives_the_same_bytes_and_decodes_each_part_once() {
+    let (field, _dir, store) = ragged_sphere();
+    let opts = ExtractOptions {
+        density: true,
+        ..options(2)
+    };
+    let t = TrimOptions {
+        threshold: Some(1.0),
+        min_island: 0.01,
+        min_component: 0.0,
+    };
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .expect("pool");
+    let run = |cache: u64| {
+        let job = tempfile::tempdir().expect("tempdir");
+        pool.install(|| {
+            chunked_bytes_cached(job.path(), &store, &field, &opts, &t, &|_| true, cache)
+        })
+        .expect("chunked trim")
+    };
+    let (plain, _, none) = run(0);
+    assert_eq!(none, None);
+    let (small_bytes, _, small) = run(64 << 10);
+    let (all_bytes, _, all) = run(1 << 30);
+    assert!(small_bytes == plain, "a small cache changed the bytes");
+    assert!(all_bytes == plain, "a large cache changed the bytes");
+    let (small, all) = (small.expect("stats"), all.expect("stats"));
+    let chunks = 1u64 << (3 * 2);
+    assert!(all.decoded <= chunks, "{all:?}");
+    assert!(all.hits > 4 * all.decoded, "{all:?}");
+    assert!(small.decoded > all.decoded, "{small:?} against {all:?}");
+    assert!(small.peak_bytes <= 64 << 10, "{small:?}");
 }
 
 /// The upper half of a sphere sampled densely, the lower half by a sparse scatter: the trim
