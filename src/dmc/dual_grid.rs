@@ -212,13 +212,13 @@ impl<'g, 'a> LeafLookup<'g, 'a> {
         }
         let mut base = 0;
         let mut stride = 1;
-        for a in 0..3 {
-            let lo = point[a].checked_sub(1)?.checked_sub(self.origin[a])? as usize;
-            if lo + 1 >= self.dims[a] {
+        for ((&p, &origin), &dim) in point.iter().zip(&self.origin).zip(&self.dims) {
+            let lo = p.checked_sub(1)?.checked_sub(origin)? as usize;
+            if lo + 1 >= dim {
                 return None;
             }
             base += lo * stride;
-            stride *= self.dims[a];
+            stride *= dim;
         }
         Some(base)
     }

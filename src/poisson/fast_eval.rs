@@ -484,12 +484,12 @@ impl Solution {
         let mut t1 = [0.0; 27];
         for oz in 0..3 {
             for oy in 0..3 {
-                for ox in 0..3 {
+                for (ox, row) in rows[0].iter().enumerate() {
                     let c = coefficient(ox + 3 * oy + 9 * oz);
                     if c == 0.0 {
                         continue;
                     }
-                    for (kx, r) in rows[0][ox].iter().enumerate() {
+                    for (kx, r) in row.iter().enumerate() {
                         t1[kx + 3 * oy + 9 * oz] += c * r;
                     }
                 }
