@@ -330,6 +330,95 @@ fn cli_extract_after_ingest_and_solve_gives_a_closed_sphere() {
     assert!(std::fs::read(&out).expect("read") == std::fs::read(&again).expect("read"));
 }
 
+/// A cluster run: contouring tasks `K mod 2`, then component tasks `K mod 2`
+/// (`--component-tasks`, which need no solution), then the assembly, gives the bytes of one
+/// plain run; a component task before the chunks are contoured fails naming a chunk file.
+#[test]
+fn cli_contour_and_component_tasks_then_assembly_equal_one_run() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let job = dir.path().join("job");
+    let job_arg = job.to_str().expect("utf-8 path");
+    let run = |args: &[&str]| crate::common::octosurf(args);
+    let ok = |args: &[&str]| {
+        let out = run(args);
+        assert!(
+            out.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    };
+    ok(&[
+        "ingest",
+        "synthetic:sphere:20000",
+        "--job",
+        job_arg,
+        "--depth",
+        "6",
+    ]);
+    ok(&["solve", "--job", job_arg]);
+    let trim = ["--trim", "0.5", "--chunk-depth", "2"];
+    let task = |k: &str, components: bool| {
+        let mut args = vec!["extract", "--job", job_arg, "--task", k, "--tasks", "2"];
+        args.extend(trim);
+        if components {
+            args.push("--component-tasks");
+        }
+        args.into_iter().map(String::from).collect::<Vec<_>>()
+    };
+    let early = run(&task("0", true)
+        .iter()
+        .map(String::as_str)
+        .collect::<Vec<_>>());
+    assert!(
+        !early.status.success(),
+        "a component task ran before the chunks"
+    );
+    let stderr = String::from_utf8_lossy(&early.stderr);
+    assert!(stderr.contains(".part"), "{stderr}");
+    for components in [false, true] {
+        for k in ["0", "1"] {
+            ok(&task(k, components)
+                .iter()
+                .map(String::as_str)
+                .collect::<Vec<_>>());
+        }
+    }
+    let comp_dir = job.join("extract").join("components");
+    let comp_files = std::fs::read_dir(&comp_dir)
+        .expect("components folder")
+        .filter(|e| {
+            e.as_ref()
+                .is_ok_and(|e| e.file_name().to_string_lossy().ends_with(".comp"))
+        })
+        .count();
+    assert_eq!(comp_files, 64, "one component file per chunk");
+    let tasks_out = dir.path().join("tasks.ply");
+    let mut args = vec![
+        "extract",
+        "--job",
+        job_arg,
+        "-o",
+        tasks_out.to_str().expect("utf-8"),
+    ];
+    args.extend(trim);
+    ok(&args);
+    std::fs::remove_dir_all(job.join("extract")).expect("remove extract");
+    let plain_out = dir.path().join("plain.ply");
+    let mut args = vec![
+        "extract",
+        "--job",
+        job_arg,
+        "-o",
+        plain_out.to_str().expect("utf-8"),
+    ];
+    args.extend(trim);
+    ok(&args);
+    assert!(
+        std::fs::read(&tasks_out).expect("read") == std::fs::read(&plain_out).expect("read"),
+        "the task-by-task run differs from the plain one"
+    );
+}
+
 #[test]
 fn cli_reconstruct_without_input_meshes_the_builtin_scan_and_resumes_identically() {
     let dir = tempfile::tempdir().expect("tempdir");
@@ -504,4 +593,106 @@ fn centre_values_are_value_in_node_bit_for_bit() {
         }
         assert!(checked > 10_000, "only {checked} centres");
     }
+}
+
+/// `CentreEvaluator` (the coarse levels as one polynomial per node) against `value_in_node`
+/// at every node's centre and every virtual leaf's, for both degrees and all boundaries:
+/// equal within rounding; and the same bits whatever the order of the questions (a cell's
+/// value depends on the cell alone, so every chunk agrees on a shared leaf).
+#[test]
+fn centre_evaluator_is_value_in_node_within_rounding_in_any_order() {
+    use octosurf::poisson::{self, Boundary, Degree, PoissonParams};
+    let field = ShapeField::new("torus", 0.36);
+    let (_dir, store) = store_of(&field.samples(6000, 3), 6);
+    for (degree, boundary) in [
+        (Degree::Quadratic, Boundary::Neumann),
+        (Degree::Quadratic, Boundary::Dirichlet),
+        (Degree::Quadratic, Boundary::Free),
+        (Degree::Linear, Boundary::Free),
+    ] {
+        let params = PoissonParams {
+            degree,
+            boundary,
+            ..PoissonParams::default()
+        };
+        let solution = poisson::solve(&store, &params).expect("solves");
+        let mut cells = Vec::new();
+        for depth in 0..=store.depth() {
+            for (i, node) in store.level(depth).iter().enumerate() {
+                cells.push((depth, node.key.coords(), depth, i as u32));
+                if depth < store.depth() {
+                    for o in 0..8 {
+                        let k = node.key.child(o);
+                        if store.find(depth + 1, k).is_none() {
+                            cells.push((depth + 1, k.coords(), depth, i as u32));
+                        }
+                    }
+                }
+            }
+        }
+        let mut forward = solution.centre_evaluator();
+        let values: Vec<f64> = cells
+            .iter()
+            .map(|&(cd, c, d, n)| forward.value(cd, c, d, n))
+            .collect();
+        let mut backward = solution.centre_evaluator();
+        let mut worst = 0.0f64;
+        for (&(cd, c, d, n), &v) in cells.iter().zip(&values).rev() {
+            assert_eq!(backward.value(cd, c, d, n).to_bits(), v.to_bits());
+            let p = c.map(|x| (f64::from(x) + 0.5) * 0.5f64.powi(i32::from(cd)));
+            let exact = solution.value_in_node(d, n, p);
+            worst = worst.max((v - exact).abs());
+            assert!(
+                (v - exact).abs() <= 1e-12 * exact.abs().max(1.0),
+                "{degree:?}/{boundary:?}: cell {c:?} of depth {cd} in node {n} of depth {d}: {v} vs {exact}"
+            );
+        }
+        assert!(cells.len() > 10_000, "only {} centres", cells.len());
+        println!("{degree:?}/{boundary:?}: largest difference {worst:e}");
+    }
+}
+
+/// `DualGrid::chunk_box` is the box of `DualGrid::chunk_leaves` (or `None` when there are
+/// none) for every chunk of random adaptive octrees at every chunk depth.
+#[test]
+fn chunk_boxes_bound_the_chunk_leaves() {
+    use octosurf::dmc::DualGrid;
+    let mut rng = Rng::new(99);
+    let mut boxes = 0;
+    for _ in 0..40 {
+        let depth = 2 + (rng.next_u64() % 4) as u8;
+        let count = 1 + (rng.next_u64() % 30) as usize;
+        let points: Vec<_> = (0..count)
+            .map(|_| {
+                let p = DVec3::new(rng.uniform(), rng.uniform(), rng.uniform());
+                (p, DVec3::Z, 0u16)
+            })
+            .collect();
+        let (_dir, store) = store_of(&points, depth);
+        let grid = DualGrid::new(&store);
+        for chunk_depth in 0..=depth.min(3) {
+            for chunk in 0..grid.chunk_count(chunk_depth) {
+                let leaves = grid.chunk_leaves(chunk_depth, chunk);
+                let expected = leaves.first().map(|first| {
+                    let mut lo = first.min_corner(depth);
+                    let mut hi = lo;
+                    for leaf in &leaves {
+                        let (min, span) = (leaf.min_corner(depth), leaf.span(depth));
+                        for a in 0..3 {
+                            lo[a] = lo[a].min(min[a]);
+                            hi[a] = hi[a].max(min[a] + span);
+                        }
+                    }
+                    (lo, hi)
+                });
+                assert_eq!(
+                    grid.chunk_box(chunk_depth, chunk),
+                    expected,
+                    "depth {depth}, chunk {chunk} of depth {chunk_depth}"
+                );
+                boxes += usize::from(expected.is_some());
+            }
+        }
+    }
+    assert!(boxes > 500, "only {boxes} non-empty chunks");
 }
