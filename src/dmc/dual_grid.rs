@@ -111,8 +111,13 @@ impl DualCell {
 
 /// True when `point` is a corner of `leaf`, the leaf of octant `c` around it.
 fn is_corner_of(leaf: Leaf, c: usize, point: [u32; 3], finest: u8) -> bool {
-    let min = leaf.min_corner(finest);
-    let span = leaf.span(finest);
+    is_box_corner(leaf.min_corner(finest), leaf.span(finest), c, point)
+}
+
+/// True when the box (`min`, `span` on the finest lattice) lying in octant `c` around `point`
+/// has `point` as a corner: its low side on the axes where `c` is on the `+` side, its high
+/// side on the others.
+fn is_box_corner(min: [u32; 3], span: u32, c: usize, point: [u32; 3]) -> bool {
     (0..3).all(|axis| {
         let expected = if (c >> axis) & 1 == 1 {
             min[axis]
@@ -234,14 +239,7 @@ impl<'g, 'a> LeafLookup<'g, 'a> {
     /// around it (as `is_corner_of`).
     fn is_corner_of(&self, i: u32, c: usize, point: [u32; 3]) -> bool {
         let (min, span) = self.boxes[i as usize];
-        (0..3).all(|axis| {
-            let expected = if (c >> axis) & 1 == 1 {
-                min[axis]
-            } else {
-                min[axis] + span
-            };
-            point[axis] == expected
-        })
+        is_box_corner(min, span, c, point)
     }
 
     /// The leaf holding `cell` and its index in `leaves` (`u32::MAX` if it is not there,
