@@ -142,7 +142,10 @@ fn run_job(args: &Args) -> anyhow::Result<ExitCode> {
     }
     println!("depth:     {}", summary.depth);
     for (d, n) in summary.nodes_per_level.iter().enumerate() {
-        println!("level {d:2}:  {n} nodes");
+        match summary.occupied_per_level.get(d) {
+            Some(o) => println!("level {d:2}:  {n} nodes, {o} with points"),
+            None => println!("level {d:2}:  {n} nodes"),
+        }
     }
     for (stage, state) in &summary.stages {
         println!("stage:     {stage}: {state}");

@@ -45,6 +45,8 @@ pub struct JobSummary {
     pub scale: Option<f64>,
     /// Nodes per level, once the store exists.
     pub nodes_per_level: Vec<u64>,
+    /// Of those, the nodes holding points (the others are the 3×3×3 closure's neighbours).
+    pub occupied_per_level: Vec<u64>,
     /// Stage name to state ("not started", "done", or what is in progress).
     pub stages: std::collections::BTreeMap<String, String>,
     /// Bytes of all files under the job folder.
@@ -106,6 +108,7 @@ pub fn describe(dir: &Path) -> Result<JobSummary> {
         origin: None,
         scale: None,
         nodes_per_level: Vec::new(),
+        occupied_per_level: Vec::new(),
         stages: [("ingest".to_string(), ingest_state(&m.ingest))].into(),
         disk_bytes: disk_use(dir),
     };
@@ -115,6 +118,7 @@ pub fn describe(dir: &Path) -> Result<JobSummary> {
         summary.points = Some(h.point_count);
         summary.weighted = Some(h.weighted_normals);
         summary.nodes_per_level = h.level_counts.clone();
+        summary.occupied_per_level = h.occupied_counts.clone();
         if !h.input_bounds.is_empty() {
             summary.bounds_min = Some(h.input_bounds.min.to_array());
             summary.bounds_max = Some(h.input_bounds.max.to_array());

@@ -516,10 +516,16 @@ fn info_describes_a_job() {
         "synthetic:sphere:300000:bad=1000"
     );
     assert_eq!(info["nodes_per_level"][8], store.level(8).len() as u64);
+    assert_eq!(
+        info["occupied_per_level"][8],
+        store.level(8).occupied().len() as u64
+    );
+    assert!(store.level(8).occupied().len() < store.level(8).len());
     assert_eq!(info["stages"]["ingest"], "done");
     assert!(info["disk_bytes"].as_u64().expect("disk") > store.point_count() * 34);
     let text = octosurf(&["info", job_arg]);
     assert!(String::from_utf8_lossy(&text.stdout).contains("points:"));
+    assert!(String::from_utf8_lossy(&text.stdout).contains("with points"));
 }
 
 /// A binary little-endian PLY with float x y z nx ny nz (a private writer, so this test does
