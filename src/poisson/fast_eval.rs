@@ -75,7 +75,6 @@ impl CoarseTable {
     fn new(basis: &Basis1d) -> CoarseTable {
         let values = (0..=COARSE_LEVELS)
             .map(|l| {
-                let n = 1i64 << l;
                 (0..=MAX_COARSE_CELL_DEPTH)
                     .map(|cd| {
                         if cd < l {
@@ -85,15 +84,7 @@ impl CoarseTable {
                         (0..1u32 << cd)
                             .map(|c| {
                                 let x = (f64::from(c) + 0.5) * scale;
-                                let cell = i64::from(c >> (cd - l));
-                                std::array::from_fn(|o| {
-                                    let i = cell + o as i64 - 1;
-                                    if (0..n).contains(&i) {
-                                        basis.eval(l, i, x).0
-                                    } else {
-                                        0.0
-                                    }
-                                })
+                                evaluated_axis(basis, l, i64::from(c >> (cd - l)), x)
                             })
                             .collect()
                     })
