@@ -90,7 +90,7 @@ pub(crate) fn conjugate_gradients(
 #[cfg(test)]
 /// Level of a block below its nodes' level: blocks are the subtrees of the ancestors
 /// `BLOCK_SPAN` levels up, `2^BLOCK_SPAN` cells on a side.
-const BLOCK_SPAN: u8 = 3;
+const BLOCK_SPAN: u8 = 4;
 
 #[cfg(test)]
 /// The Gauss–Seidel walk of one level: blocks of nodes (each a contiguous range of the

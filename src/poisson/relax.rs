@@ -33,7 +33,7 @@ use crate::poisson::tree::{Hierarchy, NONE};
 const REACH: i64 = 2;
 
 /// Level of a block below its nodes' level (as `multigrid::BLOCK_SPAN`).
-const BLOCK_SPAN: u8 = 3;
+const BLOCK_SPAN: u8 = 4;
 
 /// One level's operator `L + α S`, applied without stored rows.
 pub(crate) struct LevelOperator<'a> {
@@ -44,9 +44,9 @@ pub(crate) struct LevelOperator<'a> {
     samples: &'a [ScreenSample],
     index_of: &'a [u32],
     rings: &'a [[f64; 27]],
-    /// Nonzero off-diagonal entries of the interior stencil: the offset's step in a block's
-    /// grid and the value.
-    stencil: Vec<(isize, f64)>,
+    /// The interior stencil's off-diagonal entries as rows along x: each row's step in a
+    /// block's grid (to offset −2 in x) and its five values (the centre's is zero).
+    stencil: Vec<(isize, [f64; 5])>,
     /// Steps in a block's grid to the 27 cells around a node (x fastest).
     near: [isize; 27],
     /// The interior stencil's diagonal.
@@ -67,6 +67,9 @@ struct Block {
 /// The level's blocks by colour.
 struct LevelBlocks {
     colours: Vec<Vec<Block>>,
+    /// Every block's ancestor key with its node range, in key order: the halo lookups search
+    /// this (one entry per block) instead of the level's keys.
+    ranges: Vec<(u64, u32, u32)>,
     /// Depth of the blocks' ancestor cells (`depth − span`).
     span: u8,
     single: bool,
@@ -86,16 +89,19 @@ impl LevelBlocks {
                     origin: [0; 3],
                     side: size,
                 }]],
+                ranges: Vec::new(),
                 span,
                 single: true,
             };
         }
         let mut colours = vec![Vec::new(); 8];
+        let mut ranges = Vec::new();
         let shift = 3 * u32::from(span);
         let mut first = 0;
         while first < keys.len() {
             let block_key = keys[first].0 >> shift;
             let end = first + keys[first..].partition_point(|k| k.0 >> shift == block_key);
+            ranges.push((block_key, first as u32, end as u32));
             let b = coords[first].map(|v| i64::from(v >> span));
             let colour = ((b[0] & 1) | (b[1] & 1) << 1 | (b[2] & 1) << 2) as usize;
             colours[colour].push(Block {
@@ -108,9 +114,58 @@ impl LevelBlocks {
         }
         LevelBlocks {
             colours,
+            ranges,
             span,
             single: false,
         }
+    }
+
+    /// The node range of the block with ancestor key `key` (empty when there is none).
+    fn range_of(&self, key: u64) -> std::ops::Range<usize> {
+        match self.ranges.binary_search_by_key(&key, |r| r.0) {
+            Ok(i) => self.ranges[i].1 as usize..self.ranges[i].2 as usize,
+            Err(_) => 0..0,
+        }
+    }
+
+    /// Calls `f` with the node ranges of `block` and of the (up to 26) blocks around it at
+    /// `depth` (the whole level, of `len` nodes, when the level is one block).
+    fn for_halo_ranges(
+        &self,
+        depth: u8,
+        block: &Block,
+        len: usize,
+        mut f: impl FnMut(std::ops::Range<usize>),
+    ) {
+        if self.single {
+            f(0..len);
+            return;
+        }
+        let blocks_per_side = 1i64 << (depth - self.span);
+        let b = block.origin.map(|v| v / block.side);
+        for oz in -1..=1 {
+            for oy in -1..=1 {
+                for ox in -1..=1 {
+                    let nb = [b[0] + ox, b[1] + oy, b[2] + oz];
+                    if nb.iter().any(|&v| !(0..blocks_per_side).contains(&v)) {
+                        continue;
+                    }
+                    if [ox, oy, oz] == [0, 0, 0] {
+                        f(block.first..block.end);
+                    } else {
+                        let key = NodeKey::from_coords(nb[0] as u32, nb[1] as u32, nb[2] as u32).0;
+                        f(self.range_of(key));
+                    }
+                }
+            }
+        }
+    }
+
+    /// Every block in key order (for passes without colours).
+    fn in_key_order(&self) -> Vec<Block> {
+        let mut all: Vec<Block> = self.colours.iter().flatten().copied().collect();
+        all.sort_unstable_by_key(|b| b.first);
+        all
     }
 }
 
@@ -171,7 +226,7 @@ impl<'a> LevelOperator<'a> {
         // invariant there); for tiny levels no node is interior and it is unused.
         let centre = [size / 2; 3];
         let window = elements.window(depth, centre, depth, centre);
-        let mut stencil = Vec::new();
+        let mut rows = [[0.0; 5]; 25];
         let mut stencil_diag = 0.0;
         for slot in 0..125 {
             let o = offset125(slot);
@@ -182,17 +237,19 @@ impl<'a> LevelOperator<'a> {
             let v = window.stiffness(o);
             if o == [0, 0, 0] {
                 stencil_diag = v;
-            } else if v != 0.0 {
-                stencil.push((slot, v));
+            } else {
+                rows[(o[1] + 2 + 5 * (o[2] + 2)) as usize][(o[0] + 2) as usize] = v;
             }
         }
         let level = tree.level(depth);
         let blocks = LevelBlocks::new(&level.keys, &level.coords, depth);
         let side = blocks.colours[0].first().map_or(1, |b| b.side) + 2 * REACH;
         let step = |o: [i64; 3]| (o[0] + side * (o[1] + side * o[2])) as isize;
-        let stencil = stencil
-            .into_iter()
-            .map(|(slot, v)| (step(offset125(slot)), v))
+        let stencil = rows
+            .iter()
+            .enumerate()
+            .filter(|(_, row)| row.iter().any(|&v| v != 0.0))
+            .map(|(r, row)| (step([-2, r as i64 % 5 - 2, r as i64 / 5 - 2]), *row))
             .collect();
         let near = std::array::from_fn(|slot| {
             let s = slot as i64;
@@ -240,7 +297,7 @@ impl<'a> LevelOperator<'a> {
         grid.sample.resize(n, NONE);
         let lo = grid.origin;
         let hi = grid.origin.map(|v| v + grid.side);
-        let mut place = |range: std::ops::Range<usize>| {
+        let place = |range: std::ops::Range<usize>| {
             for i in range {
                 let c = level.coords[i].map(i64::from);
                 if (0..3).all(|a| lo[a] <= c[a] && c[a] < hi[a]) {
@@ -251,34 +308,8 @@ impl<'a> LevelOperator<'a> {
                 }
             }
         };
-        if self.blocks.single {
-            place(0..level.keys.len());
-            return;
-        }
-        let span = self.blocks.span;
-        let blocks_per_side = 1i64 << (self.depth - span);
-        let b = block.origin.map(|v| v / block.side);
-        let shift = 3 * u32::from(span);
-        for oz in -1..=1 {
-            for oy in -1..=1 {
-                for ox in -1..=1 {
-                    let nb = [b[0] + ox, b[1] + oy, b[2] + oz];
-                    if nb.iter().any(|&v| !(0..blocks_per_side).contains(&v)) {
-                        continue;
-                    }
-                    let range = if [ox, oy, oz] == [0, 0, 0] {
-                        block.first..block.end
-                    } else {
-                        let key = NodeKey::from_coords(nb[0] as u32, nb[1] as u32, nb[2] as u32).0;
-                        let start = level.keys.partition_point(|k| k.0 >> shift < key);
-                        let end =
-                            start + level.keys[start..].partition_point(|k| k.0 >> shift == key);
-                        start..end
-                    };
-                    place(range);
-                }
-            }
-        }
+        self.blocks
+            .for_halo_ranges(self.depth, block, level.keys.len(), place);
     }
 
     /// Row `n` of the operator split as (off-diagonal part times `x`, diagonal), with the
@@ -299,8 +330,11 @@ impl<'a> LevelOperator<'a> {
         if self.interior(c) {
             diag = self.stencil_diag;
             // Cells without a node hold zero.
-            for &(step, a) in &self.stencil {
-                off += a * grid.x[(base + step) as usize];
+            for &(step, row) in &self.stencil {
+                let at = (base + step) as usize;
+                let x = &grid.x[at..at + 5];
+                off +=
+                    row[0] * x[0] + row[1] * x[1] + row[2] * x[2] + row[3] * x[3] + row[4] * x[4];
             }
         } else {
             let window = self.elements.window(self.depth, c, self.depth, c);
@@ -428,6 +462,97 @@ impl<'a> LevelOperator<'a> {
         }
         dot(&r, &r).sqrt()
     }
+}
+
+/// Adds to `b` (the constraints of `depth`) the part from the field splatted at the same
+/// depth: `b_n −= Σ_q v_q · ∫ B_q ∇B_n`. Walked block by block through a dense grid of the
+/// field (block and halo), with one precomputed stencil for interior nodes; blocks are
+/// independent, so they run in parallel and the sums do not depend on the thread count.
+pub(crate) fn add_same_level_divergence(
+    tree: &Hierarchy,
+    elements: &Elements,
+    depth: u8,
+    field: &[[f64; 3]],
+    b: &mut [f64],
+) {
+    let level = tree.level(depth);
+    let blocks = LevelBlocks::new(&level.keys, &level.coords, depth);
+    let all = blocks.in_key_order();
+    let side = all.first().map_or(1, |b| b.side) + 2 * REACH;
+    let size = 1u32 << depth;
+    let centre = [size / 2; 3];
+    let window = elements.window(depth, centre, depth, centre);
+    let step = |o: [i64; 3]| (o[0] + side * (o[1] + side * o[2])) as isize;
+    let mut stencil = Vec::new();
+    for slot in 0..125 {
+        let o = offset125(slot);
+        if (0..3).all(|a| window.lo[a] <= o[a] && o[a] <= window.hi[a]) {
+            let g = window.derivative_value(o);
+            if g != [0.0; 3] {
+                stencil.push((step(o), g));
+            }
+        }
+    }
+    let interior = |c: [u32; 3]| {
+        c.iter()
+            .all(|&v| v >= 3 && u64::from(v) + 4 <= u64::from(size))
+    };
+    // Each block's constraints are its own contiguous range of `b`.
+    let mut pieces = Vec::with_capacity(all.len());
+    let mut rest = b;
+    let mut at = 0;
+    for block in &all {
+        let (_, tail) = rest.split_at_mut(block.first - at);
+        let (mine, tail) = tail.split_at_mut(block.end - block.first);
+        pieces.push((*block, mine));
+        rest = tail;
+        at = block.end;
+    }
+    pieces
+        .into_par_iter()
+        .for_each_init(Vec::new, |grid: &mut Vec<[f64; 3]>, (block, out)| {
+            let origin = block.origin.map(|v| v - REACH);
+            let side = block.side + 2 * REACH;
+            grid.clear();
+            grid.resize((side * side * side) as usize, [0.0; 3]);
+            let index = |c: [i64; 3]| {
+                (c[0] - origin[0] + side * ((c[1] - origin[1]) + side * (c[2] - origin[2])))
+                    as usize
+            };
+            blocks.for_halo_ranges(depth, &block, level.keys.len(), |range| {
+                for i in range {
+                    let c = level.coords[i].map(i64::from);
+                    if (0..3).all(|a| origin[a] <= c[a] && c[a] < origin[a] + side) {
+                        grid[index(c)] = field[i];
+                    }
+                }
+            });
+            for (n, b) in (block.first..block.end).zip(out.iter_mut()) {
+                let c = level.coords[n];
+                let base = index(c.map(i64::from)) as isize;
+                let mut total = 0.0;
+                if interior(c) {
+                    for &(step, g) in &stencil {
+                        let v = grid[(base + step) as usize];
+                        total += v[0] * g[0] + v[1] * g[1] + v[2] * g[2];
+                    }
+                } else {
+                    let window = elements.window(depth, c, depth, c);
+                    for oz in window.lo[2]..=window.hi[2] {
+                        for oy in window.lo[1]..=window.hi[1] {
+                            for ox in window.lo[0]..=window.hi[0] {
+                                let o = [ox, oy, oz];
+                                let g = window.derivative_value(o);
+                                let v =
+                                    grid[(base + (ox + side * (oy + side * oz)) as isize) as usize];
+                                total += v[0] * g[0] + v[1] * g[1] + v[2] * g[2];
+                            }
+                        }
+                    }
+                }
+                *b -= total;
+            }
+        });
 }
 
 /// Calls `f(sample, B_n(sample))` for every screening sample in the 27 cells around node

@@ -19,6 +19,7 @@ use crate::poisson::scratch::{MappedVec, Scratch};
 
 use crate::poisson::density::{ScreenSamples, Splat};
 use crate::poisson::elements::{Elements, Window};
+use crate::poisson::relax;
 use crate::poisson::tree::{ring_slot, Hierarchy, NONE};
 
 /// Rows of nodes processed per parallel batch (bounds the temporary ring storage).
@@ -313,6 +314,15 @@ pub(crate) fn divergence(
             }
         }
     });
+    let near_field: Vec<Vec<bool>> = (0..depth)
+        .map(|e| {
+            if used(e) {
+                field_near(tree, e, &splat.field[usize::from(e)])
+            } else {
+                Vec::new()
+            }
+        })
+        .collect();
     // Field nodes at depth e ≤ d: pull into each constraint node from the ring around its
     // ancestor at e (in parallel over the constraint nodes).
     for (d, target) in rhs.iter_mut().enumerate() {
@@ -322,12 +332,17 @@ pub(crate) fn divergence(
             || RingCache::new(tree),
             |cache, (n, b)| {
                 let mut total = 0.0;
-                for e in 0..=d {
+                let chain = tree.ancestor_chain(d, n as u32);
+                // The same depth's field is added by blocks below.
+                for e in 0..d {
                     if !used(e) {
                         continue;
                     }
                     let field = &splat.field[usize::from(e)];
-                    let a = tree.ancestor(d, n as u32, e);
+                    let a = chain[usize::from(e)];
+                    if !near_field[usize::from(e)][a as usize] {
+                        continue;
+                    }
                     let window = elements.window(d, coords[n], e, tree.level(e).coords[a as usize]);
                     for_window(tree, cache, e, a, &window, |offset, q| {
                         let v = field[q as usize];
@@ -340,8 +355,34 @@ pub(crate) fn divergence(
                 *b += total;
             },
         );
+        if used(d) {
+            relax::add_same_level_divergence(
+                tree,
+                elements,
+                d,
+                &splat.field[usize::from(d)],
+                target,
+            );
+        }
     }
     Ok(rhs)
+}
+
+/// Per node of `depth`, whether a node of its 5×5×5 ring has a nonzero splatted field (the
+/// pull in [`divergence`] skips the others: their windows add nothing).
+fn field_near(tree: &Hierarchy, depth: u8, field: &[[f64; 3]]) -> Vec<bool> {
+    let mut near = vec![false; tree.len(depth)];
+    let mut cache = RingCache::new(tree);
+    for (q, v) in field.iter().enumerate() {
+        if *v != [0.0; 3] {
+            for &n in cache.ring(tree, depth, q as u32) {
+                if n != NONE {
+                    near[n as usize] = true;
+                }
+            }
+        }
+    }
+    near
 }
 
 /// Values at each screening sample of `depth` of the 27 nodes around its node.
@@ -466,8 +507,9 @@ pub(crate) fn coarser_value(
     p: [f64; 3],
 ) -> f64 {
     let mut total = 0.0;
+    let chain = tree.ancestor_chain(depth, node);
     for c in 0..depth {
-        let a = tree.ancestor(depth, node, c);
+        let a = chain[usize::from(c)];
         let level = tree.level(c);
         let x = &solution[usize::from(c)];
         let (values, _) = elements.ring_values(c, level.coords[a as usize], p);
@@ -511,9 +553,10 @@ pub(crate) fn correct_for_coarser(
         || RingCache::new(tree),
         |cache, (n, b)| {
             let cn = level.coords[n];
+            let chain = tree.ancestor_chain(depth, n as u32);
             let mut stiff = 0.0;
             for c in 0..depth {
-                let a = tree.ancestor(depth, n as u32, c);
+                let a = chain[usize::from(c)];
                 let x = &solution[usize::from(c)];
                 let window = elements.window(depth, cn, c, tree.level(c).coords[a as usize]);
                 for_window(tree, cache, c, a, &window, |offset, q| {
