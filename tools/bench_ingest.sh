@@ -9,7 +9,8 @@
 #   tools/bench_ingest.sh [SIZES...]            default sizes: 1000000 10000000
 #   DEPTH=8 MEMORY=3G SYNC=0 CSV=out.csv tools/bench_ingest.sh 1000000 50000000
 #
-# SYNC=0 passes --no-sync (no fsync of the finished store). Needs a release build
+# BIN=PATH runs another build (e.g. main's, for an interleaved A/B on the same load and the
+# same inputs: KEEP_INPUT=1 WORK=DIR). SYNC=0 passes --no-sync (no fsync of the finished store). Needs a release build
 # (CARGO_TARGET_DIR honoured); TMPDIR picks the work folder (a 50M-point PLY is 1.2 GB, the
 # job as much again; both are removed after each size). Columns: points, wall s, CPU s,
 # M points/s (wall), M points/s per CPU second, peak RssAnon (sampled), VmHWM, runs, nodes
@@ -22,8 +23,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 target="${CARGO_TARGET_DIR:-target}"
-bin="$target/release/octosurf"
-[ -x "$bin" ] || { echo "build first: cargo build --release" >&2; exit 1; }
+bin="${BIN:-$target/release/octosurf}"
+[ -x "$bin" ] || { echo "build first: cargo build --release (or name a binary with BIN=)" >&2; exit 1; }
 depth="${DEPTH:-10}"
 source_kind="${SOURCE:-ply}"
 extra=()
@@ -37,7 +38,7 @@ else
   work="$(mktemp -d "${TMPDIR:-/tmp}/bench-ingest.XXXXXX")"
   [ "${KEEP_INPUT:-0}" = 1 ] || trap 'rm -rf "$work"' EXIT
 fi
-echo "# source $source_kind, depth $depth, ${extra[*]:-default budget}, load average: $(cut -d' ' -f1-3 /proc/loadavg)"
+echo "# $bin: source $source_kind, depth $depth, ${extra[*]:-default budget}, load average: $(cut -d' ' -f1-3 /proc/loadavg)"
 printf '%12s %8s %8s %10s %10s %10s %10s %6s %12s %6s %6s  %-30s %s\n' points wall_s cpu_s Mpts_per_s Mpts_cpu_s peak_anon vm_hwm runs finest_nodes user sys 'scan/spill/merge/levels/sync' store_mb
 [ -n "${CSV:-}" ] && echo "points,source,depth,wall_s,cpu_s,mpts_per_s,peak_rss_anon,vm_hwm,runs,finest_nodes" > "$CSV"
 for n in "${sizes[@]}"; do

@@ -43,6 +43,12 @@ pub trait Inputs: Sync {
     /// # Errors
     /// Whatever opening the source fails with (missing file, bad header).
     fn open(&self, index: usize) -> Result<Box<dyn PointSource>>;
+
+    /// The file input `index` is read from, when it is one (its bytes may then be read
+    /// directly, e.g. memory-mapped, instead of through `open`).
+    fn path(&self, _index: usize) -> Option<PathBuf> {
+        None
+    }
 }
 
 /// Inputs given on the command line: file paths, or `synthetic:` names.
@@ -83,6 +89,13 @@ impl Inputs for FileInputs {
         match self.synthetic(index) {
             Some(s) => Ok(Box::new(s?)),
             None => crate::io::open_points(&self.paths[index]),
+        }
+    }
+
+    fn path(&self, index: usize) -> Option<PathBuf> {
+        match self.synthetic(index) {
+            Some(_) => None,
+            None => Some(self.paths[index].clone()),
         }
     }
 }

@@ -22,6 +22,7 @@
 pub mod closure;
 pub mod files;
 pub mod inputs;
+mod mapped;
 pub mod merge;
 pub mod scan;
 pub mod sort;

@@ -9,6 +9,11 @@
 //! every piece scatters its items into its own disjoint slots. The result is the one stable
 //! order, whatever the thread count.
 //!
+//! `bucket_sort_by_key` goes through memory once instead of once per digit: a stable scatter
+//! on the top `BUCKET_BITS` bits of the keys, then every bucket, small enough to stay in
+//! cache, sorted on its remaining bits on one thread (`sort_buckets`, buckets in parallel).
+//! The spill sorts with it; `spill`'s mapped path scatters into the buckets itself.
+//!
 //! It sorts slices it is given; choosing run sizes is the caller's business.
 
 use rayon::prelude::*;
@@ -27,14 +32,14 @@ fn digit_bits(bits: u32) -> u32 {
 
 /// A raw pointer to the scratch buffer that the pieces of one pass write through.
 #[derive(Clone, Copy)]
-struct ScatterTarget<T>(*mut T);
+pub(crate) struct ScatterTarget<T>(pub(crate) *mut T);
 
 impl<T> ScatterTarget<T> {
     /// Writes `item` into slot `slot`.
     ///
     /// # Safety
     /// `slot` lies inside the buffer, and no other thread writes or reads it meanwhile.
-    unsafe fn write(self, slot: usize, item: T) {
+    pub(crate) unsafe fn write(self, slot: usize, item: T) {
         // SAFETY: guaranteed by the caller.
         unsafe { self.0.add(slot).write(item) }
     }
@@ -130,6 +135,166 @@ fn scatter<T: Copy + Send + Sync>(
         });
 }
 
+/// Key bits the first pass of `bucket_sort_by_key` buckets on (the top ones): 4096 buckets,
+/// whose write streams stay in the L2 cache while one pass scatters into them.
+pub const BUCKET_BITS: u32 = 12;
+/// Fewest items for which `bucket_sort_by_key` buckets first (fewer are sorted directly).
+const BUCKET_MIN: usize = 1 << 15;
+
+/// How `bucket_sort_by_key` splits keys of `bits` bits: the number of top bits bucketed on,
+/// and the shift that brings them down (the low bits sorted within each bucket).
+pub fn bucket_split(bits: u32) -> (u32, u32) {
+    let top = bits.min(BUCKET_BITS);
+    (top, bits - top)
+}
+
+/// Where each piece's items of each bucket start: bucket by bucket, piece by piece (so a
+/// stable scatter keeps the pieces' order inside each bucket); and where each bucket starts
+/// (one more entry: the total).
+pub fn bucket_offsets(counts: &[Vec<usize>], buckets: usize) -> (Vec<Vec<usize>>, Vec<usize>) {
+    let mut offsets = vec![vec![0usize; buckets]; counts.len()];
+    let mut starts = Vec::with_capacity(buckets + 1);
+    let mut total = 0;
+    for b in 0..buckets {
+        starts.push(total);
+        for (piece, c) in counts.iter().enumerate() {
+            offsets[piece][b] = total;
+            total += c[b];
+        }
+    }
+    starts.push(total);
+    (offsets, starts)
+}
+
+/// Sorts `items` by `key` like `radix_sort_by_key`, stably on the low `bits` bits, with one
+/// pass through memory instead of one per digit: a parallel stable scatter into scratch by
+/// the top `BUCKET_BITS` bits, then every bucket (small enough to stay in cache) sorted on
+/// its remaining bits by `sort_buckets`. The result is the one stable order.
+/// `scratch` is reused between calls.
+pub fn bucket_sort_by_key<T: Copy + Send + Sync>(
+    items: &mut Vec<T>,
+    scratch: &mut Vec<T>,
+    bits: u32,
+    key: impl Fn(&T) -> u64 + Sync,
+) {
+    let n = items.len();
+    let (top, shift) = bucket_split(bits);
+    if n < BUCKET_MIN || shift == 0 {
+        return radix_sort_by_key(items, scratch, bits, key);
+    }
+    scratch.clear();
+    scratch.resize(n, items[0]);
+    let buckets = 1usize << top;
+    let mask = buckets as u64 - 1;
+    let bucket_of = |item: &T| ((key(item) >> shift) & mask) as usize;
+    let piece_len = n.div_ceil(rayon::current_num_threads().max(1));
+    let counts: Vec<Vec<usize>> = items
+        .par_chunks(piece_len)
+        .map(|piece| {
+            let mut c = vec![0usize; buckets];
+            for item in piece {
+                c[bucket_of(item)] += 1;
+            }
+            c
+        })
+        .collect();
+    let (offsets, starts) = bucket_offsets(&counts, buckets);
+    scatter(items, scratch, piece_len, offsets, &bucket_of);
+    std::mem::swap(items, scratch);
+    sort_buckets(items, &starts, shift, &key);
+}
+
+/// Sorts each bucket `items[starts[b]..starts[b + 1]]` stably on the low `bits` bits of its
+/// keys, buckets in parallel, each on one thread with a scratch buffer of its own (reused
+/// from bucket to bucket). Each bucket's order is the one stable order, whatever the thread.
+pub fn sort_buckets<T: Copy + Send + Sync>(
+    items: &mut [T],
+    starts: &[usize],
+    bits: u32,
+    key: &(impl Fn(&T) -> u64 + Sync),
+) {
+    let mut slices = Vec::with_capacity(starts.len().saturating_sub(1));
+    let mut rest = items;
+    for w in starts.windows(2) {
+        let (bucket, tail) = std::mem::take(&mut rest).split_at_mut(w[1] - w[0]);
+        if bucket.len() > 1 {
+            slices.push(bucket);
+        }
+        rest = tail;
+    }
+    slices
+        .into_par_iter()
+        .with_min_len(8)
+        .for_each_init(Vec::new, |scratch, bucket| {
+            lsd_sort(bucket, scratch, bits, key);
+        });
+}
+
+/// A one-thread stable LSD radix sort of `items` on the low `bits` bits of `key`, digits as
+/// `radix_sort_by_key` chooses them, skipping digits every item shares.
+fn lsd_sort<T: Copy>(items: &mut [T], scratch: &mut Vec<T>, bits: u32, key: &impl Fn(&T) -> u64) {
+    let n = items.len();
+    if n < 2 {
+        return;
+    }
+    if n <= 32 {
+        // Insertion sort: stable, and cheaper than counting for a handful of items.
+        let low = if bits >= 64 {
+            u64::MAX
+        } else {
+            (1u64 << bits) - 1
+        };
+        for i in 1..n {
+            let item = items[i];
+            let k = key(&item) & low;
+            let mut j = i;
+            while j > 0 && key(&items[j - 1]) & low > k {
+                items[j] = items[j - 1];
+                j -= 1;
+            }
+            items[j] = item;
+        }
+        return;
+    }
+    scratch.clear();
+    scratch.resize(n, items[0]);
+    let digit = digit_bits(bits);
+    let radix = 1usize << digit;
+    let mask = radix as u64 - 1;
+    let mut counts = vec![0usize; radix];
+    let mut in_scratch = false;
+    let mut shift = 0;
+    while shift < bits {
+        let (from, to): (&mut [T], &mut [T]) = if in_scratch {
+            (&mut scratch[..], &mut *items)
+        } else {
+            (&mut *items, &mut scratch[..])
+        };
+        counts.iter_mut().for_each(|c| *c = 0);
+        for item in from.iter() {
+            counts[((key(item) >> shift) & mask) as usize] += 1;
+        }
+        if !counts.contains(&n) {
+            let mut total = 0;
+            for c in counts.iter_mut() {
+                let here = *c;
+                *c = total;
+                total += here;
+            }
+            for item in from.iter() {
+                let slot = &mut counts[((key(item) >> shift) & mask) as usize];
+                to[*slot] = *item;
+                *slot += 1;
+            }
+            in_scratch = !in_scratch;
+        }
+        shift += digit;
+    }
+    if in_scratch {
+        items.copy_from_slice(scratch);
+    }
+}
+
 /// Sorts and deduplicates `keys` (using `scratch`), looking at the low `bits` bits.
 pub fn sort_unique(keys: &mut Vec<u64>, scratch: &mut Vec<u64>, bits: u32) {
     radix_sort_by_key(keys, scratch, bits, |&k| k);
@@ -161,6 +326,30 @@ mod tests {
         expected.sort_by_key(|p| p.0);
         radix_sort_by_key(&mut items, &mut Vec::new(), 24, |p| p.0);
         assert_eq!(items, expected);
+    }
+
+    #[test]
+    fn the_bucket_sort_equals_the_standard_stable_sort_for_every_key_width() {
+        for bits in [13u32, 24, 30, 48] {
+            let mask = (1u64 << bits) - 1;
+            let mut items: Vec<(u64, u32)> = (0..100_000u32)
+                .map(|i| {
+                    let spread = u64::from(i).wrapping_mul(0x9e37_79b9_7f4a_7c15) >> 11;
+                    // A third of the keys crowd into one top bucket, some repeat exactly.
+                    let key = match i % 3 {
+                        0 => spread & (mask >> 12),
+                        1 => (spread >> 5) & 0xff,
+                        _ => spread,
+                    };
+                    (key & mask, i)
+                })
+                .collect();
+            let mut expected = items.clone();
+            expected.sort_by_key(|p| p.0);
+            let mut scratch = Vec::new();
+            bucket_sort_by_key(&mut items, &mut scratch, bits, |p| p.0);
+            assert_eq!(items, expected, "{bits} bits");
+        }
     }
 
     #[test]

@@ -10,7 +10,9 @@
 //! sort's scratch), no run is written: the points are sorted in memory and merged straight
 //! from there (`merge::run_in_memory`), and the spill and the merge complete as one unit.
 //! A run killed in that unit starts again from the scans, the last unit completed; the
-//! bytes are the same either way, as the budget never decides the outputs.
+//! bytes are the same either way, as the budget never decides the outputs. Binary PLY
+//! inputs are then keyed and bucketed straight from their memory-mapped bytes (`mapped`),
+//! one record per point in memory instead of two; other inputs go through their sources.
 
 use std::sync::mpsc;
 
@@ -20,7 +22,8 @@ use rayon::prelude::*;
 use crate::core::PointChunk;
 use crate::error::{Error, Result};
 use crate::ingest::files::write_atomic;
-use crate::ingest::sort::radix_sort_by_key;
+use crate::ingest::mapped::{sort_mapped, MappedPly};
+use crate::ingest::sort::bucket_sort_by_key;
 use crate::ingest::weights::column_of;
 use crate::ingest::{merge, Context, READ_CHUNK};
 use crate::io::PointSource;
@@ -85,7 +88,7 @@ pub(crate) fn run(ctx: &mut Context<'_>) -> Result<()> {
         let worker = scope.spawn(move || {
             let mut scratch = Vec::new();
             for (k, mut job) in job_rx.into_iter().enumerate() {
-                radix_sort_by_key(&mut job.records, &mut scratch, bits, |r| r.key);
+                bucket_sort_by_key(&mut job.records, &mut scratch, bits, |r| r.key);
                 let path = work.join(run_name(first_run + k));
                 let written = write_atomic(&path, bytemuck::cast_slice(&job.records)).map(|()| {
                     let len = job.records.len() as u64;
@@ -136,36 +139,18 @@ fn fits_in_memory(ctx: &Context<'_>) -> Option<usize> {
 }
 
 /// Reads every input into one buffer, sorts it and merges it without writing runs; records
-/// the spill and the merge as done together.
+/// the spill and the merge as done together. Binary PLY inputs are decoded and bucketed
+/// straight from their mapped bytes (`mapped`), others read through their sources.
 fn sort_in_memory(ctx: &mut Context<'_>, kept: usize) -> Result<()> {
     let frame = ctx.frame();
     let depth = ctx.depth;
     let total: u64 = ctx.scans().iter().map(|s| s.points).sum();
     let bar = crate::progress::bar(total, "read");
-    let mut records: Vec<PointRecord> = Vec::with_capacity(kept);
-    let mut chunk = PointChunk::default();
-    for input in 0..ctx.inputs.len() {
-        let mut source = ctx.inputs.open(input)?;
-        let name = ctx.inputs.name(input);
-        while source.read_chunk(&mut chunk, READ_CHUNK)? > 0 {
-            let weights = column_of(&chunk, ctx.weight_columns[input], &name)?;
-            extend_records(&mut records, &chunk, weights, &frame, input as u16, depth);
-            bar.inc(chunk.len() as u64);
-        }
-    }
+    let records = match mapped_inputs(ctx)? {
+        Some(maps) => sort_mapped(&maps, &frame, depth, kept, ctx.job.root(), &|n| bar.inc(n))?,
+        None => read_and_sort(ctx, kept, &bar)?,
+    };
     bar.finish_and_clear();
-    if records.len() != kept {
-        return Err(Error::Job {
-            path: ctx.job.root().to_path_buf(),
-            message: format!(
-                "the inputs now hold {} valid points, not the {kept} their scan counted; were they changed during the ingest?",
-                records.len()
-            ),
-        });
-    }
-    let mut scratch = Vec::new();
-    radix_sort_by_key(&mut records, &mut scratch, 3 * u32::from(depth), |r| r.key);
-    drop(scratch);
     merge::run_in_memory(ctx, &records)?;
     let state = &mut ctx.manifest.ingest;
     state.spill.runs = if records.is_empty() {
@@ -179,6 +164,58 @@ fn sort_in_memory(ctx: &mut Context<'_>, kept: usize) -> Result<()> {
     state.merge.checkpoint = None;
     state.merge.done = true;
     ctx.unit_done()
+}
+
+/// The inputs mapped for `mapped::sort_mapped`, when every one of them can be: binary PLY
+/// files, none with a weight property, in a store without colours.
+fn mapped_inputs(ctx: &Context<'_>) -> Result<Option<Vec<MappedPly>>> {
+    if ctx.colors || ctx.weight_columns.iter().any(Option::is_some) {
+        return Ok(None);
+    }
+    let mut maps = Vec::with_capacity(ctx.inputs.len());
+    for input in 0..ctx.inputs.len() {
+        let Some(path) = ctx.inputs.path(input) else {
+            return Ok(None);
+        };
+        match MappedPly::open(&path)? {
+            Some(map) => maps.push(map),
+            None => return Ok(None),
+        }
+    }
+    Ok(Some(maps))
+}
+
+/// Reads every input through its source into one buffer and sorts it.
+fn read_and_sort(
+    ctx: &Context<'_>,
+    kept: usize,
+    bar: &indicatif::ProgressBar,
+) -> Result<Vec<PointRecord>> {
+    let frame = ctx.frame();
+    let depth = ctx.depth;
+    let mut records: Vec<PointRecord> = Vec::with_capacity(kept);
+    let mut chunk = PointChunk::default();
+    for input in 0..ctx.inputs.len() {
+        let mut source = ctx.inputs.open(input)?;
+        let name = ctx.inputs.name(input);
+        while source.read_chunk(&mut chunk, READ_CHUNK)? > 0 {
+            let weights = column_of(&chunk, ctx.weight_columns[input], &name)?;
+            extend_records(&mut records, &chunk, weights, &frame, input as u16, depth);
+            bar.inc(chunk.len() as u64);
+        }
+    }
+    if records.len() != kept {
+        return Err(Error::Job {
+            path: ctx.job.root().to_path_buf(),
+            message: format!(
+                "the inputs now hold {} valid points, not the {kept} their scan counted; were they changed during the ingest?",
+                records.len()
+            ),
+        });
+    }
+    let mut scratch = Vec::new();
+    bucket_sort_by_key(&mut records, &mut scratch, 3 * u32::from(depth), |r| r.key);
+    Ok(records)
 }
 
 /// Appends the stored records of `chunk`'s valid points (in parallel, in order), with

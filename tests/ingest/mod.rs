@@ -851,3 +851,86 @@ fn solving_a_missing_job_names_the_folder_and_what_to_do() {
         "a failed solve must not create the folder"
     );
 }
+
+/// A binary little-endian PLY whose vertex records start with a `uchar tag` (so the
+/// coordinates sit at odd offsets), then `x y z nx ny nz` as `float` or, when `double`, as
+/// `double`, after a `face` element of zero instances placed before the vertices.
+fn write_tagged_ply(path: &Path, points: &[(DVec3, DVec3)], double: bool) {
+    let ty = if double { "double" } else { "float" };
+    let mut bytes = format!(
+        "ply\nformat binary_little_endian 1.0\nelement face 0\nproperty list uchar int vertex_indices\nelement vertex {}\nproperty uchar tag\nproperty {ty} x\nproperty {ty} y\nproperty {ty} z\nproperty {ty} nx\nproperty {ty} ny\nproperty {ty} nz\nend_header\n",
+        points.len()
+    )
+    .into_bytes();
+    for (i, (p, n)) in points.iter().enumerate() {
+        bytes.push(i as u8);
+        for c in p.to_array().iter().chain(&n.to_array()) {
+            if double {
+                bytes.extend_from_slice(&c.to_le_bytes());
+            } else {
+                bytes.extend_from_slice(&(*c as f32).to_le_bytes());
+            }
+        }
+    }
+    std::fs::write(path, bytes).expect("write ply");
+}
+
+#[test]
+fn mapped_binary_ply_inputs_give_the_bytes_of_the_reader_path_and_the_reference() {
+    // Two inputs (float and double), with invalid points, large enough that the in-memory
+    // path buckets and sorts them from the mapped files; the small budget reads them through
+    // the PLY reader into spilled runs.
+    let dir = tempfile::tempdir().expect("tempdir");
+    let sizes = [30_000u64, 12_000];
+    let mut clouds = Vec::new();
+    for (i, &n) in sizes.iter().enumerate() {
+        let s = SyntheticSphere::new(n, 97);
+        let mut pts: Vec<(DVec3, DVec3)> = (0..n).map(|k| s.point(k)).collect();
+        // Duplicated points (equal keys from both inputs and within one) keep input order.
+        pts[10] = pts[11];
+        pts[n as usize - 1] = SyntheticSphere::new(sizes[0], 97).point(5);
+        let path = dir.path().join(format!("in-{i}.ply"));
+        write_tagged_ply(&path, &pts, i == 1);
+        let stored: Vec<(DVec3, DVec3)> = if i == 1 {
+            pts
+        } else {
+            let f = |v: DVec3| v.as_vec3().as_dvec3();
+            pts.iter().map(|&(p, n)| (f(p), f(n))).collect()
+        };
+        clouds.push((path, stored));
+    }
+    let inputs = ingest::FileInputs::new(clouds.iter().map(|c| c.0.clone()).collect());
+    let roomy = dir.path().join("roomy");
+    let Outcome::Built(report) =
+        ingest::ingest(&roomy, &inputs, &roomy_params(8), &often()).expect("ingest")
+    else {
+        panic!("a new job is built");
+    };
+    assert_eq!(report.runs, 1, "sorted in memory");
+    let dropped = sizes.iter().map(|n| n / 97).sum::<u64>();
+    assert_eq!(report.points_kept, sizes.iter().sum::<u64>() - dropped);
+    let tight = dir.path().join("tight");
+    let Outcome::Built(tight_report) =
+        ingest::ingest(&tight, &inputs, &small_params(8), &often()).expect("ingest")
+    else {
+        panic!("a new job is built");
+    };
+    assert!(tight_report.runs > 1, "the small budget spills runs");
+    assert_same_store(&roomy.join("octree"), &tight.join("octree"));
+    let store = OctreeStore::open(&roomy.join("octree")).expect("open");
+    build::validate(&store).expect("valid store");
+    let frame = frame_of(&store);
+    let points: Vec<(DVec3, DVec3, u16)> = clouds
+        .iter()
+        .enumerate()
+        .flat_map(|(i, c)| {
+            c.1.iter()
+                .filter(|(p, n)| build::is_valid_point(*p, *n))
+                .map(move |&(p, n)| (p, n, i as u16))
+        })
+        .map(|(p, n, i)| (frame.to_unit(p), n, i))
+        .collect();
+    let reference = dir.path().join("reference");
+    build::write_store(&reference, &points, 8, &frame).expect("reference");
+    assert_same_store(&roomy.join("octree"), &reference);
+}
