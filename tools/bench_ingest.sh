@@ -15,7 +15,8 @@
 # job as much again; both are removed after each size). Columns: points, wall s, CPU s,
 # M points/s (wall), M points/s per CPU second, peak RssAnon (sampled), VmHWM, runs, nodes
 # at the finest depth, then user and system CPU seconds (from /usr/bin/time), the wall
-# seconds of the passes (scan, spill = read + sort + in-memory merge, merge, levels) and
+# seconds of the passes (scan, spill = read + sort + in-memory merge, merge, levels; for an
+# in-memory spill its read + sort part follows in brackets) and
 # sync = wall - passes (mostly the final fsync), and the store's size on disk (MB, `du -sm
 # JOB/octree`). KEEP_INPUT=1 keeps the generated PLY files
 # in the work folder for a next run (WORK=DIR names it). Note the machine's load average
@@ -62,6 +63,8 @@ p = s["pass_seconds"]
 passes = [p["scan"], p["spill"], p["merge"], p["levels"]]
 passes.append(max(0.0, s["wall_seconds"] - sum(passes)))
 split = "/".join(f"{x:.2f}" for x in passes)
+if p.get("spill_sort"):
+    split += f' (sort {p["spill_sort"]:.2f})'
 rate = n / s["wall_seconds"] / 1e6
 cpu_rate = n / s["cpu_seconds"] / 1e6
 mib = lambda b: f"{b / 2**20:.1f}M"

@@ -204,8 +204,8 @@ pub(crate) fn sort_mapped(
         .par_iter()
         .map(|piece| {
             let mut c = vec![0usize; buckets];
-            for_each_record(&inputs[piece.input], piece, frame, depth, |r| {
-                c[((r.key >> shift) & mask) as usize] += 1
+            for_each_key(&inputs[piece.input], piece, frame, depth, |key| {
+                c[((key >> shift) & mask) as usize] += 1
             });
             c
         })
@@ -260,6 +260,20 @@ pub(crate) fn sort_mapped(
     unsafe { records.set_len(total) };
     sort_buckets(&mut records, &starts, shift, &|r: &PointRecord| r.key);
     Ok(records)
+}
+
+/// Calls `f` with the key of every valid point of `piece`, in order: `for_each_record`'s
+/// keys, without the work on the normals that the key does not depend on.
+#[inline(always)]
+fn for_each_key(m: &MappedPly, piece: &Piece, frame: &Frame, depth: u8, mut f: impl FnMut(u64)) {
+    for record in m.records(piece.from, piece.to).chunks_exact(m.stride) {
+        let p = m.position.read(record);
+        let n = m.normal.read(record);
+        if is_valid_point(p, n) {
+            // The key depends on the position alone (`PointRecord::new`).
+            f(PointRecord::new(frame.to_unit(p), DVec3::X, 0, depth).key);
+        }
+    }
 }
 
 /// Calls `f` with the record of every valid point of `piece`, in order.

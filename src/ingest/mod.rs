@@ -129,6 +129,9 @@ pub struct PassSeconds {
     pub scan: f64,
     /// Pass 2: sorted runs.
     pub spill: f64,
+    /// Of `spill`, for a cloud sorted in memory: reading, keying and sorting it (the rest
+    /// is its merge into the columns and nodes); 0 when runs were spilled.
+    pub spill_sort: f64,
     /// Pass 3: point columns and per-level samples.
     pub merge: f64,
     /// Pass 4: level files with their neighbour closure.
@@ -167,6 +170,8 @@ pub(crate) struct Context<'a> {
     pub weight_properties: Vec<Option<String>>,
     /// The store is weighted (known once every input is scanned).
     pub weighted: bool,
+    /// Wall seconds the in-memory spill took to read and sort the cloud (see `PassSeconds`).
+    pub sort_seconds: f64,
     units: u64,
     started: Instant,
     cpu_at_start: f64,
@@ -317,6 +322,7 @@ pub fn ingest(
         weight_columns,
         weight_properties,
         weighted: false,
+        sort_seconds: 0.0,
         units: 0,
         started: Instant::now(),
         cpu_at_start: memory::cpu_seconds(),
@@ -324,7 +330,7 @@ pub fn ingest(
         base_cpu: manifest.ingest.cpu_seconds,
         manifest,
     };
-    let passes = PassSeconds {
+    let mut passes = PassSeconds {
         scan: timed(|| scan::run(&mut ctx))?,
         spill: timed(|| {
             ctx.weighted = ctx.scans_weighted();
@@ -332,7 +338,9 @@ pub fn ingest(
         })?,
         merge: timed(|| merge::run(&mut ctx))?,
         levels: timed(|| closure::run(&mut ctx))?,
+        spill_sort: 0.0,
     };
+    passes.spill_sort = ctx.sort_seconds;
     let counts = finish_store(&ctx)?;
     let peak = sampler.finish().max(ctx.manifest.ingest.peak_rss_anon);
     ctx.manifest.ingest.peak_rss_anon = peak;

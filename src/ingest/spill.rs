@@ -146,10 +146,12 @@ fn sort_in_memory(ctx: &mut Context<'_>, kept: usize) -> Result<()> {
     let depth = ctx.depth;
     let total: u64 = ctx.scans().iter().map(|s| s.points).sum();
     let bar = crate::progress::bar(total, "read");
+    let start = std::time::Instant::now();
     let records = match mapped_inputs(ctx)? {
         Some(maps) => sort_mapped(&maps, &frame, depth, kept, ctx.job.root(), &|n| bar.inc(n))?,
         None => read_and_sort(ctx, kept, &bar)?,
     };
+    ctx.sort_seconds = start.elapsed().as_secs_f64();
     bar.finish_and_clear();
     merge::run_in_memory(ctx, &records)?;
     let state = &mut ctx.manifest.ingest;
