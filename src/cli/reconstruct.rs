@@ -349,6 +349,7 @@ fn run_poisson(args: &Args) -> anyhow::Result<ExitCode> {
     let counts = serde_json::json!({
         "levels": levels,
         "levels_resumed": resumed,
+        "phase_seconds": solution.phase_seconds(),
         "iso_value": solution.iso_value(),
     });
     drop(solution);
