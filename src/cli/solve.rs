@@ -51,6 +51,10 @@ pub struct SolverArgs {
     /// Samples per node when choosing each sample's splatting depth.
     #[arg(long, default_value_t = 1.5, value_name = "S", help_heading = "Solver")]
     pub samples_per_node: f64,
+    /// Passes over the Gauss–Seidel levels after the cascade, each level re-solved with all
+    /// others fixed (0: the plain cascade).
+    #[arg(long, default_value_t = 2, value_name = "N", help_heading = "Solver")]
+    pub refine_passes: u32,
     /// Boundary condition on the faces of the unit cube.
     #[arg(long, value_enum, default_value_t = BoundaryArg::Neumann, help_heading = "Solver")]
     pub boundary: BoundaryArg,
@@ -74,6 +78,7 @@ impl SolverArgs {
             iters: self.iters,
             full_depth: self.full_depth,
             samples_per_node: self.samples_per_node,
+            refine_passes: self.refine_passes,
             ..PoissonParams::default()
         }
     }

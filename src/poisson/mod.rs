@@ -15,6 +15,11 @@
 //! `fast_eval` (χ at cell centres for extraction), `scratch` (where per-node arrays live),
 //! `storage` (the job's `solve/` folder: per-level results and the resumable driver).
 //!
+//! After the cascade, `--refine-passes` (2) passes of block Gauss–Seidel over the levels
+//! above `full_depth` re-solve each with all others fixed ([`PoissonSolver::refine`]): the
+//! cascade alone leaves the coarser levels' cell terraces in the zero set where the surface
+//! is parallel to a grid plane.
+//!
 //! Out of core: under a memory budget every per-node array of at least 1/64 of it
 //! (topology, neighbour rings, splatted field, constraints, coefficients, screening samples,
 //! each level's work arrays) is a memory-mapped scratch file in `JOB/solve/scratch/`, so the
@@ -105,6 +110,7 @@ pub fn solve_input(input: &TreeInput<'_>, params: &PoissonParams) -> Result<Solu
     while solver.next_level().is_some() {
         solver.solve_next_level()?;
     }
+    solver.refine()?;
     Ok(solver.finish(input))
 }
 
@@ -286,9 +292,18 @@ impl PoissonSolver {
         let start = Instant::now();
         let mut clock = PhaseClock::default();
         let alpha = self.alpha(d);
-        // The level's constraints are used once, here: take them as the right-hand side.
-        let empty = self.scratch.zeroed(0, "constraints")?;
-        let mut rhs = std::mem::replace(&mut self.constraints[usize::from(d)], empty);
+        // Without refinement passes the level's constraints are used once, here: take them
+        // as the right-hand side. The passes re-solve the levels above `full_depth` and need
+        // them again.
+        let mut rhs = if self.params.refine_passes > 0 && d > self.params.full_depth {
+            let kept = &self.constraints[usize::from(d)];
+            let mut copy: MappedVec<f64> = self.scratch.zeroed(kept.len(), "constraints")?;
+            copy.copy_from_slice(kept);
+            copy
+        } else {
+            let empty = self.scratch.zeroed(0, "constraints")?;
+            std::mem::replace(&mut self.constraints[usize::from(d)], empty)
+        };
         let rings =
             system::sample_rings(&self.tree, &self.elements, &self.screen, d, &self.scratch)?;
         system::correct_for_coarser(
@@ -362,6 +377,114 @@ impl PoissonSolver {
         };
         self.reports.push(report.clone());
         Ok(report)
+    }
+
+    /// The levels the refinement passes re-solve: those above `full_depth` (relaxed by
+    /// Gauss–Seidel), when there are passes.
+    pub fn refined_levels(&self) -> std::ops::RangeInclusive<u8> {
+        if self.params.refine_passes == 0 {
+            #[allow(clippy::reversed_empty_ranges)]
+            return 1..=0;
+        }
+        (self.params.full_depth + 1)..=self.tree.depth()
+    }
+
+    /// The refinement passes (`--refine-passes`), once every level is solved: each pass
+    /// re-solves the levels above `full_depth`, coarse to fine, each with every other level
+    /// fixed (its constraints corrected for the coarser *and* the finer levels' solution, then
+    /// `iters` Gauss–Seidel sweeps from its current coefficients): block Gauss–Seidel over
+    /// the levels. The cascade alone leaves each level's fit to the coarser levels' terraces:
+    /// on a clean sphere at depth 8 the zero set sits up to 0.05 cells in or out with the
+    /// parity of the finest cell within its parent where the surface is parallel to a grid
+    /// plane; two passes cut that patch's error 2.9e-5 → 1.4e-5 (see
+    /// `benches/results/2026-12-17-refine-passes.md`).
+    ///
+    /// # Errors
+    /// `Error::InvalidArgument` when some level is not solved yet; `Error::Io` from scratch
+    /// files.
+    pub fn refine(&mut self) -> Result<()> {
+        if self.next_level().is_some() {
+            return Err(Error::InvalidArgument(
+                "the refinement passes need every level solved".into(),
+            ));
+        }
+        if self.refined_levels().is_empty() {
+            return Ok(());
+        }
+        let start = Instant::now();
+        for _ in 0..self.params.refine_passes {
+            for l in self.refined_levels() {
+                self.resolve_level(l)?;
+            }
+        }
+        self.setup_seconds
+            .push(("refine", start.elapsed().as_secs_f64()));
+        Ok(())
+    }
+
+    /// Replaces the coefficients of refined level `depth` with saved ones (resuming a solve
+    /// whose refinement passes were finished).
+    ///
+    /// # Errors
+    /// `Error::InvalidArgument` when `depth` is not a refined level or the length is not its
+    /// node count.
+    pub(crate) fn restore_refined_level(
+        &mut self,
+        depth: u8,
+        coefficients: MappedVec<f64>,
+    ) -> Result<()> {
+        if !self.refined_levels().contains(&depth) || coefficients.len() != self.tree.len(depth) {
+            return Err(Error::InvalidArgument(format!(
+                "level {depth}: {} saved refined coefficients do not fit",
+                coefficients.len()
+            )));
+        }
+        self.solution[usize::from(depth)] = coefficients;
+        Ok(())
+    }
+
+    /// Re-solves level `l` (above `full_depth`) with every other level fixed.
+    fn resolve_level(&mut self, l: u8) -> Result<()> {
+        let kept = &self.constraints[usize::from(l)];
+        let mut rhs: MappedVec<f64> = self.scratch.zeroed(kept.len(), "constraints")?;
+        rhs.copy_from_slice(kept);
+        let alpha = self.alpha(l);
+        let rings =
+            system::sample_rings(&self.tree, &self.elements, &self.screen, l, &self.scratch)?;
+        system::correct_for_coarser(
+            &self.tree,
+            &self.elements,
+            &self.screen,
+            &rings,
+            alpha,
+            l,
+            &self.solution,
+            &mut rhs,
+        );
+        system::correct_for_finer(
+            &self.tree,
+            &self.elements,
+            &self.screen,
+            &rings,
+            alpha,
+            l,
+            &self.solution,
+            &mut rhs,
+        );
+        let empty = self.scratch.zeroed(0, "coefficients")?;
+        let mut x = std::mem::replace(&mut self.solution[usize::from(l)], empty);
+        let operator = relax::LevelOperator::new(
+            &self.tree,
+            &self.elements,
+            l,
+            alpha,
+            &self.screen.samples[usize::from(l)],
+            &self.screen.index_of[usize::from(l)],
+            &rings,
+        );
+        let relaxed = operator.gauss_seidel(&rhs, &mut x, self.params.iters, &self.scratch);
+        self.solution[usize::from(l)] = x;
+        relaxed.map(|_| ())
     }
 
     /// The solution so far (levels not yet solved contribute nothing), with its iso-value

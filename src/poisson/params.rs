@@ -28,6 +28,10 @@ pub struct PoissonParams {
     pub cg_tolerance: f64,
     /// Upper bound on conjugate-gradient iterations per level.
     pub cg_max_iters: u32,
+    /// Passes over the Gauss–Seidel levels after the cascade, each level re-solved with
+    /// every other level fixed (`--refine-passes`, 2; 0 is the plain cascade).
+    #[serde(default)]
+    pub refine_passes: u32,
 }
 
 impl Default for PoissonParams {
@@ -41,6 +45,7 @@ impl Default for PoissonParams {
             samples_per_node: 1.5,
             cg_tolerance: 1e-10,
             cg_max_iters: 2000,
+            refine_passes: 2,
         }
     }
 }

@@ -3,7 +3,12 @@
 //! ```text
 //! DIR/solve/state.json      params, store fingerprint, levels finished, their reports
 //! DIR/solve/level-DD.coef   little-endian f64 coefficients of level DD, store order
+//! DIR/solve/refined-DD.coef the same after the refinement passes (levels above full depth)
 //! ```
+//!
+//! The refinement passes (`PoissonSolver::refine`) are one unit after the last level: their
+//! levels are written as `refined-DD.coef` and only then does the state say `refined`; a
+//! solve killed during them redoes them from the cascade's levels (the same bytes).
 //!
 //! After each level its coefficients are written (temporary name, then rename) and only then
 //! is `state.json` replaced, so a killed solve restarts at the level it was in; a state whose
@@ -23,7 +28,7 @@ use crate::poisson::scratch::{MappedVec, Scratch};
 use crate::poisson::{LevelReport, PoissonParams, PoissonSolver, Solution, TreeInput};
 
 /// Version of the files above.
-const STATE_VERSION: u32 = 1;
+const STATE_VERSION: u32 = 2;
 
 /// What `state.json` records.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -39,6 +44,9 @@ pub struct SolveState {
     /// The iso-value's bits (`f64::to_bits`, exact through JSON) once every level is solved.
     #[serde(default)]
     pub iso_bits: Option<u64>,
+    /// True once the refinement passes' levels are saved (`refined-DD.coef`).
+    #[serde(default)]
+    pub refined: bool,
 }
 
 /// The solve's folder inside a job.
@@ -70,6 +78,11 @@ impl SolveDir {
         self.root.join(format!("level-{depth:02}.coef"))
     }
 
+    /// The coefficient file of `depth` after the refinement passes.
+    pub fn refined_path(&self, depth: u8) -> PathBuf {
+        self.root.join(format!("refined-{depth:02}.coef"))
+    }
+
     /// The saved state, if there is a readable one.
     pub fn load_state(&self) -> Option<SolveState> {
         let bytes = std::fs::read(self.state_path()).ok()?;
@@ -94,7 +107,12 @@ impl SolveDir {
     /// # Errors
     /// `Error::Io` when the file cannot be written.
     pub fn save_level(&self, depth: u8, coefficients: &[f64]) -> Result<()> {
-        let mut file = AtomicFile::create(&self.level_path(depth))?;
+        self.save_coefficients(&self.level_path(depth), coefficients)
+    }
+
+    /// Writes the coefficients of `path` atomically.
+    fn save_coefficients(&self, path: &Path, coefficients: &[f64]) -> Result<()> {
+        let mut file = AtomicFile::create(path)?;
         for chunk in coefficients.chunks(1 << 16) {
             let bytes: Vec<u8> = chunk.iter().flat_map(|c| c.to_le_bytes()).collect();
             file.write_all(&bytes)?;
@@ -122,8 +140,19 @@ impl SolveDir {
         count: usize,
         scratch: &Scratch,
     ) -> Result<MappedVec<f64>> {
+        self.load_coefficients(&self.level_path(depth), depth, count, scratch)
+    }
+
+    /// Reads the `count` coefficients of level `depth` from `path`.
+    fn load_coefficients(
+        &self,
+        path: &Path,
+        depth: u8,
+        count: usize,
+        scratch: &Scratch,
+    ) -> Result<MappedVec<f64>> {
         use std::io::Read;
-        let path = self.level_path(depth);
+        let path = path.to_path_buf();
         let mut file = std::fs::File::open(&path).map_err(|e| Error::io(&path, e))?;
         let len = file.metadata().map_err(|e| Error::io(&path, e))?.len();
         if len != count as u64 * 8 {
@@ -175,9 +204,14 @@ pub fn solve_job(
         levels_done: 0,
         reports: Vec::new(),
         iso_bits: None,
+        refined: false,
     };
+    // True when a resumable earlier run finished every level and the refinement passes.
+    let mut was_refined = false;
     if let Some(saved) = dir.load_state() {
         if resumable(&saved, &state) {
+            was_refined =
+                saved.refined && usize::from(saved.levels_done) == state.level_counts.len();
             for (d, report) in saved
                 .reports
                 .iter()
@@ -203,6 +237,30 @@ pub fn solve_job(
         state.reports.push(report.clone());
         dir.save_state(&state)?;
         on_level(&report, false);
+    }
+    let refined = solver.refined_levels();
+    if !refined.is_empty() {
+        if was_refined {
+            for d in refined {
+                let c = dir.load_coefficients(
+                    &dir.refined_path(d),
+                    d,
+                    solver.tree().len(d),
+                    solver.scratch(),
+                )?;
+                solver.restore_refined_level(d, c)?;
+            }
+        } else {
+            solver.refine()?;
+            for d in refined {
+                let c = solver
+                    .level_solution(d)
+                    .expect("a refined level has coefficients");
+                dir.save_coefficients(&dir.refined_path(d), c)?;
+            }
+        }
+        state.refined = true;
+        dir.save_state(&state)?;
     }
     let solution = solver.finish(&input);
     let iso_bits = Some(solution.iso_value().to_bits());
@@ -259,8 +317,18 @@ pub fn load_solution_within(job: &Path, memory: Option<u64>) -> Result<Solution>
         boundary: state.params.boundary,
     };
     let elements = super::elements::Elements::new(basis, tree.depth());
+    let refined = state.params.refine_passes > 0 && state.params.full_depth < tree.depth();
+    if refined && !state.refined {
+        return Err(unfinished("the solve's refinement passes are not finished"));
+    }
     let coefficients = (0..=tree.depth())
-        .map(|d| dir.load_level_in(d, tree.len(d), &scratch))
+        .map(|d| {
+            if refined && d > state.params.full_depth {
+                dir.load_coefficients(&dir.refined_path(d), d, tree.len(d), &scratch)
+            } else {
+                dir.load_level_in(d, tree.len(d), &scratch)
+            }
+        })
         .collect::<Result<Vec<_>>>()?;
     let mut solution = Solution {
         tree,

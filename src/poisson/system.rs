@@ -539,3 +539,86 @@ pub(crate) fn correct_for_coarser(
         },
     );
 }
+
+/// χ of the levels finer than `depth` at `p`, a point inside node `node` of `depth`.
+pub(crate) fn finer_value(
+    tree: &Hierarchy,
+    elements: &Elements,
+    solution: &[MappedVec<f64>],
+    depth: u8,
+    node: u32,
+    p: [f64; 3],
+) -> f64 {
+    let mut total = 0.0;
+    let mut ring: crate::poisson::tree::Ring27 = tree.level(depth).ring[node as usize];
+    for f in (depth + 1)..=tree.depth() {
+        let size = (1u64 << f) as f64;
+        let cell = p.map(|c| (c * size).floor().clamp(0.0, size - 1.0) as i64);
+        let parent_ring = ring;
+        tree.ring_from_parent(f, cell, &parent_ring, 1, &mut ring);
+        if ring.iter().all(|&q| q == NONE) {
+            break;
+        }
+        let x = &solution[usize::from(f)];
+        let values = elements.ring_values_only(f, cell.map(|c| c as u32), p);
+        for (&q, b) in ring.iter().zip(values) {
+            if q != NONE && b != 0.0 {
+                total += x[q as usize] * b;
+            }
+        }
+    }
+    total
+}
+
+/// Subtracts from `rhs` (the constraints of `depth`) what the finer levels' solution
+/// accounts for: `Σ_{f>d} (L + α_d S_d)_{d,f} x_f` (the screening with level `depth`'s own
+/// samples and weight).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn correct_for_finer(
+    tree: &Hierarchy,
+    elements: &Elements,
+    screen: &ScreenSamples,
+    rings: &[[f64; 27]],
+    alpha: f64,
+    depth: u8,
+    solution: &[MappedVec<f64>],
+    rhs: &mut [f64],
+) {
+    let d = depth;
+    let mut cache = RingCache::new(tree);
+    for f in (d + 1)..=tree.depth() {
+        let level = tree.level(f);
+        for (q, &xq) in solution[usize::from(f)].iter().enumerate() {
+            if xq == 0.0 {
+                continue;
+            }
+            let a = tree.ancestor(f, q as u32, d);
+            let window = elements.window(f, level.coords[q], d, tree.level(d).coords[a as usize]);
+            for_window(tree, &mut cache, d, a, &window, |offset, n| {
+                rhs[n as usize] -= xq * window.stiffness(offset);
+            });
+        }
+    }
+    if alpha > 0.0 {
+        let samples = &screen.samples[usize::from(d)];
+        let fine: Vec<f64> = samples
+            .par_iter()
+            .map(|s| finer_value(tree, elements, solution, d, s.node, s.position))
+            .collect();
+        let index = &screen.index_of[usize::from(d)];
+        let level = tree.level(d);
+        rhs.par_iter_mut().enumerate().for_each(|(n, b)| {
+            let mut screening = 0.0;
+            for (slot_k, &k) in level.ring[n].iter().enumerate() {
+                if k == NONE || index[k as usize] == NONE {
+                    continue;
+                }
+                let s = index[k as usize] as usize;
+                let ok = offset27(slot_k);
+                let bn = rings[s][ring_slot([-ok[0], -ok[1], -ok[2]], 1)];
+                screening += samples[s].weight * bn * fine[s];
+            }
+            *b -= alpha * screening;
+        });
+    }
+}

@@ -635,3 +635,99 @@ fn a_solve_under_a_small_budget_stays_under_it_with_the_same_coefficients() {
         .count();
     assert_eq!(left, 0, "scratch files are removed after the solve");
 }
+
+/// The refinement passes (block Gauss–Seidel over the levels after the cascade) bring the
+/// zero set closer to a clean sphere, most where the surface is nearly parallel to a grid
+/// plane (there the cascade leaves terraces of the coarser levels' cells).
+#[test]
+fn refinement_passes_bring_the_zero_set_closer_to_a_clean_sphere() {
+    let points = sphere(120_000, 0.3, 31);
+    let (_dir, store) = store_of(&points, 7);
+    let probe = sphere(6000, 0.3, 32);
+    let axis_aligned: Vec<(DVec3, DVec3)> = probe
+        .iter()
+        .copied()
+        .filter(|(_, n)| n.abs().max_element() > 0.95)
+        .collect();
+    let solve = |passes: u32| {
+        poisson::solve(
+            &store,
+            &PoissonParams {
+                refine_passes: passes,
+                ..PoissonParams::default()
+            },
+        )
+        .expect("solves")
+    };
+    let (plain, refined) = (solve(0), solve(2));
+    let (all0, all2) = (
+        mean_distance_to(&plain, &probe),
+        mean_distance_to(&refined, &probe),
+    );
+    let (axis0, axis2) = (
+        mean_distance_to(&plain, &axis_aligned),
+        mean_distance_to(&refined, &axis_aligned),
+    );
+    eprintln!(
+        "sphere depth 7: mean {all0:.4} -> {all2:.4} cells, axis-aligned patches {axis0:.4} -> \
+         {axis2:.4} ({} probes)",
+        axis_aligned.len()
+    );
+    assert!(all2 < 0.95 * all0, "all probes: {all0} -> {all2}");
+    assert!(
+        axis2 < 0.8 * axis0,
+        "axis-aligned probes: {axis0} -> {axis2}"
+    );
+}
+
+/// A solve killed during its refinement passes (every level saved, the passes' files partly
+/// written) redoes them from the cascade's levels and gives the same bytes; the loaded
+/// solution is the refined one.
+#[test]
+fn a_solve_killed_during_its_refinement_passes_resumes_with_identical_results() {
+    let job = tempfile::tempdir().expect("temp dir");
+    let tagged: Vec<(DVec3, DVec3, u16)> = sphere(6000, 0.3, 8)
+        .into_iter()
+        .map(|(p, n)| (p, n, 0))
+        .collect();
+    write_store(&job.path().join("octree"), &tagged, 5, &Frame::identity()).expect("store");
+    let params = PoissonParams {
+        full_depth: 3,
+        ..PoissonParams::default()
+    };
+    let first = poisson::solve_job(job.path(), &params, None, |_, _| {}).expect("solves");
+    let dir = poisson::SolveDir::in_job(job.path());
+    let mut state = dir.load_state().expect("state saved");
+    assert!(state.refined);
+    state.refined = false;
+    dir.save_state(&state).expect("state rewritten");
+    let len = std::fs::metadata(dir.refined_path(4))
+        .expect("refined level 4")
+        .len();
+    std::fs::write(dir.refined_path(4), vec![0u8; len as usize]).expect("overwritten");
+    assert!(
+        poisson::load_solution(job.path()).is_err(),
+        "an unfinished refinement is not loaded"
+    );
+    let mut restored = Vec::new();
+    let second = poisson::solve_job(job.path(), &params, None, |r, was_restored| {
+        restored.push((r.depth, was_restored));
+    })
+    .expect("resumes");
+    assert!(restored.iter().all(|&(_, was)| was), "{restored:?}");
+    let loaded = poisson::load_solution(job.path()).expect("loads");
+    for d in 0..=5 {
+        assert_eq!(first.coefficients(d), second.coefficients(d), "level {d}");
+        assert_eq!(
+            first.coefficients(d),
+            loaded.coefficients(d),
+            "loaded level {d}"
+        );
+    }
+    assert_eq!(first.iso_value().to_bits(), loaded.iso_value().to_bits());
+    // The refined levels differ from the cascade's saved ones.
+    let cascade = dir
+        .load_level(5, first.coefficients(5).len())
+        .expect("level 5");
+    assert_ne!(cascade, first.coefficients(5));
+}
