@@ -28,6 +28,11 @@ pub struct PoissonParams {
     pub cg_tolerance: f64,
     /// Upper bound on conjugate-gradient iterations per level.
     pub cg_max_iters: u32,
+    /// Passes over the Gauss–Seidel levels after the cascade, each level re-solved with
+    /// every other level fixed (`--refine-passes`, default 0: the plain cascade the issue
+    /// specifies; 2 is more accurate, at about 2.5× the solve time).
+    #[serde(default)]
+    pub refine_passes: u32,
 }
 
 impl Default for PoissonParams {
@@ -41,6 +46,7 @@ impl Default for PoissonParams {
             samples_per_node: 1.5,
             cg_tolerance: 1e-10,
             cg_max_iters: 2000,
+            refine_passes: 0,
         }
     }
 }
