@@ -464,18 +464,22 @@ impl<'a> LevelOperator<'a> {
     }
 }
 
-/// Adds to `b` (the constraints of `depth`) the part from the field splatted at the same
-/// depth: `b_n −= Σ_q v_q · ∫ B_q ∇B_n`. Walked block by block through a dense grid of the
-/// field (block and halo), with one precomputed stencil for interior nodes; blocks are
-/// independent, so they run in parallel and the sums do not depend on the thread count.
-pub(crate) fn add_same_level_divergence(
+/// Adds to `b` (the constraints of `depth`) the parts from the field splatted at the same
+/// depth (`same`) and at the parent depth (`parent`): `b_n −= Σ_q v_q · ∫ B_q ∇B_n`. Walked
+/// block by block through dense grids of the fields (block and halo; the parents' cells
+/// under the block and a halo), with precomputed stencils for interior nodes (one, and one per
+/// child position for the parents); blocks are independent, so they run in parallel and the
+/// sums do not depend on the thread count.
+pub(crate) fn add_near_divergence(
     tree: &Hierarchy,
     elements: &Elements,
     depth: u8,
-    field: &[[f64; 3]],
+    same: Option<&[[f64; 3]]>,
+    parent: Option<&[[f64; 3]]>,
     b: &mut [f64],
 ) {
     let level = tree.level(depth);
+    let from_parent = parent.and_then(|field| ParentField::new(tree, elements, depth, field));
     let blocks = LevelBlocks::new(&level.keys, &level.coords, depth);
     let all = blocks.in_key_order();
     let side = all.first().map_or(1, |b| b.side) + 2 * REACH;
@@ -508,9 +512,15 @@ pub(crate) fn add_same_level_divergence(
         rest = tail;
         at = block.end;
     }
-    pieces
-        .into_par_iter()
-        .for_each_init(Vec::new, |grid: &mut Vec<[f64; 3]>, (block, out)| {
+    pieces.into_par_iter().for_each_init(
+        || (Vec::new(), Vec::new()),
+        |(grid, parent_grid): &mut (Vec<[f64; 3]>, Vec<[f64; 3]>), (block, out)| {
+            if let Some(from_parent) = &from_parent {
+                from_parent.add(tree, elements, &block, parent_grid, out);
+            }
+            let Some(field) = same else {
+                return;
+            };
             let origin = block.origin.map(|v| v - REACH);
             let side = block.side + 2 * REACH;
             grid.clear();
@@ -552,7 +562,147 @@ pub(crate) fn add_same_level_divergence(
                 }
                 *b -= total;
             }
+        },
+    );
+}
+
+/// The parent depth's field for [`add_near_divergence`]: its nodes' key ranges per cell
+/// of the blocks' ancestor depth, and the interior stencils per child position.
+struct ParentField<'a> {
+    field: &'a [[f64; 3]],
+    depth: u8,
+    /// (ancestor key, first, end) of the parent level's nodes under each cell at the
+    /// blocks' ancestor depth, in key order; empty when the level is one block.
+    ranges: Vec<(u64, u32, u32)>,
+    shift: u32,
+    /// Per child position (x + 2y + 4z of the node's cell parities), the parent offsets
+    /// −2..=2 and the integrals, for a parent cell at least 3 cells from the faces.
+    stencils: [Vec<([i64; 3], [f64; 3])>; 8],
+}
+
+impl<'a> ParentField<'a> {
+    fn new(
+        tree: &Hierarchy,
+        elements: &Elements,
+        depth: u8,
+        field: &'a [[f64; 3]],
+    ) -> Option<ParentField<'a>> {
+        if depth == 0 {
+            return None;
+        }
+        let parent = tree.level(depth - 1);
+        let span = BLOCK_SPAN.min(depth.saturating_sub(1));
+        // The node level's blocks are `2^span` cells, their parents' `2^(span−1)`.
+        let shift = 3 * u32::from(span.saturating_sub(1));
+        let mut ranges = Vec::new();
+        let mut first = 0;
+        while first < parent.keys.len() {
+            let key = parent.keys[first].0 >> shift;
+            let end = first + parent.keys[first..].partition_point(|k| k.0 >> shift == key);
+            ranges.push((key, first as u32, end as u32));
+            first = end;
+        }
+        let psize = 1u32 << (depth - 1);
+        let pc = [psize / 2; 3];
+        let stencils = std::array::from_fn(|p| {
+            let c = [0, 1, 2].map(|a| 2 * pc[a] + ((p >> a) & 1) as u32);
+            let window = elements.window(depth, c, depth - 1, pc);
+            let mut list = Vec::new();
+            for slot in 0..125 {
+                let o = offset125(slot);
+                if (0..3).all(|a| window.lo[a] <= o[a] && o[a] <= window.hi[a]) {
+                    let g = window.derivative_value(o);
+                    if g != [0.0; 3] {
+                        list.push((o, g));
+                    }
+                }
+            }
+            list
         });
+        Some(ParentField {
+            field,
+            depth,
+            ranges,
+            shift,
+            stencils,
+        })
+    }
+
+    /// Subtracts the parent field's part from `out`, the constraints of `block`'s nodes.
+    fn add(
+        &self,
+        tree: &Hierarchy,
+        elements: &Elements,
+        block: &Block,
+        grid: &mut Vec<[f64; 3]>,
+        out: &mut [f64],
+    ) {
+        let level = tree.level(self.depth);
+        let parent = tree.level(self.depth - 1);
+        let origin = block.origin.map(|v| v / 2 - REACH);
+        let side = (block.side / 2).max(1) + 2 * REACH;
+        grid.clear();
+        grid.resize((side * side * side) as usize, [0.0; 3]);
+        let index = |c: [i64; 3]| {
+            (c[0] - origin[0] + side * ((c[1] - origin[1]) + side * (c[2] - origin[2]))) as usize
+        };
+        let mut place = |range: std::ops::Range<usize>| {
+            for i in range {
+                let c = parent.coords[i].map(i64::from);
+                if (0..3).all(|a| origin[a] <= c[a] && c[a] < origin[a] + side) {
+                    grid[index(c)] = self.field[i];
+                }
+            }
+        };
+        let cell_side = (block.side / 2).max(1);
+        if self.shift == 0 {
+            // The node level is one block: its parents are the whole parent level.
+            place(0..parent.keys.len());
+        } else {
+            let cells_per_side = (1i64 << (self.depth - 1)) / cell_side;
+            let b = block.origin.map(|v| v / 2 / cell_side);
+            for oz in -1..=1 {
+                for oy in -1..=1 {
+                    for ox in -1..=1 {
+                        let nb = [b[0] + ox, b[1] + oy, b[2] + oz];
+                        if nb.iter().any(|&v| !(0..cells_per_side).contains(&v)) {
+                            continue;
+                        }
+                        let key = NodeKey::from_coords(nb[0] as u32, nb[1] as u32, nb[2] as u32).0;
+                        if let Ok(i) = self.ranges.binary_search_by_key(&key, |r| r.0) {
+                            place(self.ranges[i].1 as usize..self.ranges[i].2 as usize);
+                        }
+                    }
+                }
+            }
+        }
+        let psize = 1u64 << (self.depth - 1);
+        for (n, b) in (block.first..block.end).zip(out.iter_mut()) {
+            let c = level.coords[n];
+            let pc = c.map(|v| v >> 1);
+            let base = pc.map(i64::from);
+            let mut total = 0.0;
+            if pc.iter().all(|&v| v >= 3 && u64::from(v) + 4 <= psize) {
+                let p = (c[0] & 1 | (c[1] & 1) << 1 | (c[2] & 1) << 2) as usize;
+                for &(o, g) in &self.stencils[p] {
+                    let v = grid[index([base[0] + o[0], base[1] + o[1], base[2] + o[2]])];
+                    total += v[0] * g[0] + v[1] * g[1] + v[2] * g[2];
+                }
+            } else {
+                let window = elements.window(self.depth, c, self.depth - 1, pc);
+                for oz in window.lo[2]..=window.hi[2] {
+                    for oy in window.lo[1]..=window.hi[1] {
+                        for ox in window.lo[0]..=window.hi[0] {
+                            let g = window.derivative_value([ox, oy, oz]);
+                            let v = grid[index([base[0] + ox, base[1] + oy, base[2] + oz])];
+                            total += v[0] * g[0] + v[1] * g[1] + v[2] * g[2];
+                        }
+                    }
+                }
+            }
+            *b -= total;
+        }
+    }
 }
 
 /// Calls `f(sample, B_n(sample))` for every screening sample in the 27 cells around node
@@ -609,6 +759,58 @@ mod tests {
                 (DVec3::splat(0.5) + 0.3 * d, d, 0)
             })
             .collect()
+    }
+
+    /// The divergence constraints (same-depth and parent-depth parts by dense block grids,
+    /// the rest by windows) equal a brute-force sum of `−v_q · ∫ B_q ∇B_n` over every pair of
+    /// field and constraint nodes, at every level.
+    #[test]
+    fn divergence_constraints_match_a_brute_force_sum_over_all_node_pairs() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        write_store(dir.path(), &sphere(2500), 5, &Frame::identity()).expect("store");
+        let store = OctreeStore::open(dir.path()).expect("opens");
+        let input = TreeInput::from_store(&store);
+        let solver = PoissonSolver::new(&input, &PoissonParams::default()).expect("solver");
+        let tree = &solver.tree;
+        let fields: Vec<(u8, [u32; 3], [f64; 3])> = (0..=tree.depth())
+            .flat_map(|e| {
+                let level = tree.level(e);
+                solver.splat.field[usize::from(e)]
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, v)| **v != [0.0; 3])
+                    .map(move |(q, v)| (e, level.coords[q], *v))
+                    .collect::<Vec<_>>()
+            })
+            .collect();
+        let levels_with_field = fields
+            .iter()
+            .map(|f| f.0)
+            .collect::<std::collections::BTreeSet<_>>();
+        assert!(
+            levels_with_field.len() >= 2,
+            "the field spans several depths: {levels_with_field:?}"
+        );
+        for d in 0..=tree.depth() {
+            let level = tree.level(d);
+            let b = &solver.constraints[usize::from(d)];
+            let mut scale = 0.0f64;
+            let mut worst = 0.0f64;
+            for (n, &cn) in level.coords.iter().enumerate() {
+                let mut reference = 0.0;
+                for &(e, cq, v) in &fields {
+                    let g = solver.elements.value_gradient_pairing(e, cq, d, cn);
+                    reference -= v[0] * g[0] + v[1] * g[1] + v[2] * g[2];
+                }
+                scale = scale.max(reference.abs());
+                worst = worst.max((reference - b[n]).abs());
+            }
+            assert!(scale > 0.0 || d == 0, "level {d} has constraints");
+            assert!(
+                worst <= 1e-12 * scale.max(1e-300),
+                "level {d}: off by {worst} (scale {scale})"
+            );
+        }
     }
 
     /// The matrix-free sweeps give what sweeps over the assembled rows (f64) give, in the

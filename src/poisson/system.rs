@@ -333,8 +333,8 @@ pub(crate) fn divergence(
             |cache, (n, b)| {
                 let mut total = 0.0;
                 let chain = tree.ancestor_chain(d, n as u32);
-                // The same depth's field is added by blocks below.
-                for e in 0..d {
+                // The same and the parent depth's fields are added by blocks below.
+                for e in 0..d.saturating_sub(1) {
                     if !used(e) {
                         continue;
                     }
@@ -355,15 +355,9 @@ pub(crate) fn divergence(
                 *b += total;
             },
         );
-        if used(d) {
-            relax::add_same_level_divergence(
-                tree,
-                elements,
-                d,
-                &splat.field[usize::from(d)],
-                target,
-            );
-        }
+        let same = used(d).then(|| &splat.field[usize::from(d)][..]);
+        let parent = (d > 0 && used(d - 1)).then(|| &splat.field[usize::from(d - 1)][..]);
+        relax::add_near_divergence(tree, elements, d, same, parent, target);
     }
     Ok(rhs)
 }
