@@ -465,21 +465,26 @@ impl<'a> LevelOperator<'a> {
 }
 
 /// Adds to `b` (the constraints of `depth`) the parts from the field splatted at the same
-/// depth (`same`) and at the parent depth (`parent`): `b_n −= Σ_q v_q · ∫ B_q ∇B_n`. Walked
-/// block by block through dense grids of the fields (block and halo; the parents' cells
-/// under the block and a halo), with precomputed stencils for interior nodes (one, and one per
-/// child position for the parents); blocks are independent, so they run in parallel and the
-/// sums do not depend on the thread count.
+/// depth (`same`) and at the depths `k` levels above (`ancestors`, `k` in
+/// `1..=dense_ancestor_depths(depth)`; others are ignored): `b_n −= Σ_q v_q · ∫ B_q ∇B_n`.
+/// Walked block by block through dense grids of the fields (block and halo; the ancestors'
+/// cells under the block and a halo), with precomputed stencils for interior nodes (one, and
+/// one per position inside the ancestor); blocks are independent, so they run in parallel and
+/// the sums do not depend on the thread count.
 pub(crate) fn add_near_divergence(
     tree: &Hierarchy,
     elements: &Elements,
     depth: u8,
     same: Option<&[[f64; 3]]>,
-    parent: Option<&[[f64; 3]]>,
+    ancestors: &[(u8, &[[f64; 3]])],
     b: &mut [f64],
 ) {
     let level = tree.level(depth);
-    let from_parent = parent.and_then(|field| ParentField::new(tree, elements, depth, field));
+    let from_above: Vec<AncestorField<'_>> = ancestors
+        .iter()
+        .filter(|(k, _)| (1..=dense_ancestor_depths(depth)).contains(k))
+        .map(|&(k, field)| AncestorField::new(tree, elements, depth, k, field))
+        .collect();
     let blocks = LevelBlocks::new(&level.keys, &level.coords, depth);
     let all = blocks.in_key_order();
     let side = all.first().map_or(1, |b| b.side) + 2 * REACH;
@@ -515,8 +520,8 @@ pub(crate) fn add_near_divergence(
     pieces.into_par_iter().for_each_init(
         || (Vec::new(), Vec::new()),
         |(grid, parent_grid): &mut (Vec<[f64; 3]>, Vec<[f64; 3]>), (block, out)| {
-            if let Some(from_parent) = &from_parent {
-                from_parent.add(tree, elements, &block, parent_grid, out);
+            for above in &from_above {
+                above.add(tree, elements, &block, parent_grid, out);
             }
             let Some(field) = same else {
                 return;
@@ -566,69 +571,96 @@ pub(crate) fn add_near_divergence(
     );
 }
 
-/// The parent depth's field for [`add_near_divergence`]: its nodes' key ranges per cell
-/// of the blocks' ancestor depth, and the interior stencils per child position.
-struct ParentField<'a> {
-    field: &'a [[f64; 3]],
-    depth: u8,
-    /// (ancestor key, first, end) of the parent level's nodes under each cell at the
-    /// blocks' ancestor depth, in key order; empty when the level is one block.
-    ranges: Vec<(u64, u32, u32)>,
-    shift: u32,
-    /// Per child position (x + 2y + 4z of the node's cell parities), the parent offsets
-    /// −2..=2 and the integrals, for a parent cell at least 3 cells from the faces.
-    stencils: [Vec<([i64; 3], [f64; 3])>; 8],
+/// Deepest level difference whose field [`add_near_divergence`] pulls through dense grids.
+pub(crate) const DENSE_ANCESTORS: u8 = 3;
+
+/// How many depths above `depth` (1 ..= this) [`add_near_divergence`] pulls from: the
+/// ancestors' cells under a block must be whole cells of the blocks' ancestor depth.
+pub(crate) fn dense_ancestor_depths(depth: u8) -> u8 {
+    let span = BLOCK_SPAN.min(depth.saturating_sub(1));
+    let single = (1i64 << span) <= REACH;
+    if single {
+        depth.min(DENSE_ANCESTORS)
+    } else {
+        span.min(DENSE_ANCESTORS).min(depth)
+    }
 }
 
-impl<'a> ParentField<'a> {
+/// The field of the depth `k` levels above the blocks' for [`add_near_divergence`]: its
+/// nodes' key ranges per cell of the blocks' ancestor depth, and the interior stencils per
+/// position of a node inside its ancestor.
+struct AncestorField<'a> {
+    field: &'a [[f64; 3]],
+    depth: u8,
+    k: u8,
+    single: bool,
+    /// (cell key, first, end) of the ancestor level's nodes under each cell of the blocks'
+    /// ancestor depth, in key order.
+    ranges: Vec<(u64, u32, u32)>,
+    /// Per position of a node in its ancestor (x + 2^k·y + 4^k·z of `c mod 2^k`), the
+    /// ancestor-depth offsets −2..=2 and the integrals, for an ancestor cell at least 3 cells
+    /// from the faces.
+    stencils: Vec<Vec<([i64; 3], [f64; 3])>>,
+}
+
+impl<'a> AncestorField<'a> {
     fn new(
         tree: &Hierarchy,
         elements: &Elements,
         depth: u8,
+        k: u8,
         field: &'a [[f64; 3]],
-    ) -> Option<ParentField<'a>> {
-        if depth == 0 {
-            return None;
-        }
-        let parent = tree.level(depth - 1);
+    ) -> AncestorField<'a> {
+        let up = tree.level(depth - k);
         let span = BLOCK_SPAN.min(depth.saturating_sub(1));
-        // The node level's blocks are `2^span` cells, their parents' `2^(span−1)`.
-        let shift = 3 * u32::from(span.saturating_sub(1));
+        let single = (1i64 << span) <= REACH;
+        let shift = 3 * u32::from(span.saturating_sub(k));
         let mut ranges = Vec::new();
-        let mut first = 0;
-        while first < parent.keys.len() {
-            let key = parent.keys[first].0 >> shift;
-            let end = first + parent.keys[first..].partition_point(|k| k.0 >> shift == key);
-            ranges.push((key, first as u32, end as u32));
-            first = end;
+        if !single {
+            let mut first = 0;
+            while first < up.keys.len() {
+                let key = up.keys[first].0 >> shift;
+                let end = first + up.keys[first..].partition_point(|q| q.0 >> shift == key);
+                ranges.push((key, first as u32, end as u32));
+                first = end;
+            }
         }
-        let psize = 1u32 << (depth - 1);
-        let pc = [psize / 2; 3];
-        let stencils = std::array::from_fn(|p| {
-            let c = [0, 1, 2].map(|a| 2 * pc[a] + ((p >> a) & 1) as u32);
-            let window = elements.window(depth, c, depth - 1, pc);
-            let mut list = Vec::new();
-            for slot in 0..125 {
-                let o = offset125(slot);
-                if (0..3).all(|a| window.lo[a] <= o[a] && o[a] <= window.hi[a]) {
-                    let g = window.derivative_value(o);
-                    if g != [0.0; 3] {
-                        list.push((o, g));
+        let usize_ = 1u32 << (depth - k);
+        let pc = [usize_ / 2; 3];
+        let per_axis = 1u32 << k;
+        let stencils = (0..per_axis * per_axis * per_axis)
+            .map(|p| {
+                let r = [
+                    p % per_axis,
+                    (p / per_axis) % per_axis,
+                    p / (per_axis * per_axis),
+                ];
+                let c = [0, 1, 2].map(|a| pc[a] * per_axis + r[a]);
+                let window = elements.window(depth, c, depth - k, pc);
+                let mut list = Vec::new();
+                for slot in 0..125 {
+                    let o = offset125(slot);
+                    if (0..3).all(|a| window.lo[a] <= o[a] && o[a] <= window.hi[a]) {
+                        let g = window.derivative_value(o);
+                        if g != [0.0; 3] {
+                            list.push((o, g));
+                        }
                     }
                 }
-            }
-            list
-        });
-        Some(ParentField {
+                list
+            })
+            .collect();
+        AncestorField {
             field,
             depth,
+            k,
+            single,
             ranges,
-            shift,
             stencils,
-        })
+        }
     }
 
-    /// Subtracts the parent field's part from `out`, the constraints of `block`'s nodes.
+    /// Subtracts this field's part from `out`, the constraints of `block`'s nodes.
     fn add(
         &self,
         tree: &Hierarchy,
@@ -637,10 +669,14 @@ impl<'a> ParentField<'a> {
         grid: &mut Vec<[f64; 3]>,
         out: &mut [f64],
     ) {
+        let k = self.k;
+        let up_depth = self.depth - k;
         let level = tree.level(self.depth);
-        let parent = tree.level(self.depth - 1);
-        let origin = block.origin.map(|v| v / 2 - REACH);
-        let side = (block.side / 2).max(1) + 2 * REACH;
+        let up = tree.level(up_depth);
+        // The ancestors' cells under the block, and a halo of 2.
+        let cell_side = (block.side >> k).max(1);
+        let origin = block.origin.map(|v| (v >> k) - REACH);
+        let side = cell_side + 2 * REACH;
         grid.clear();
         grid.resize((side * side * side) as usize, [0.0; 3]);
         let index = |c: [i64; 3]| {
@@ -648,19 +684,17 @@ impl<'a> ParentField<'a> {
         };
         let mut place = |range: std::ops::Range<usize>| {
             for i in range {
-                let c = parent.coords[i].map(i64::from);
+                let c = up.coords[i].map(i64::from);
                 if (0..3).all(|a| origin[a] <= c[a] && c[a] < origin[a] + side) {
                     grid[index(c)] = self.field[i];
                 }
             }
         };
-        let cell_side = (block.side / 2).max(1);
-        if self.shift == 0 {
-            // The node level is one block: its parents are the whole parent level.
-            place(0..parent.keys.len());
+        if self.single {
+            place(0..up.keys.len());
         } else {
-            let cells_per_side = (1i64 << (self.depth - 1)) / cell_side;
-            let b = block.origin.map(|v| v / 2 / cell_side);
+            let cells_per_side = (1i64 << up_depth) / cell_side;
+            let b = block.origin.map(|v| v / block.side);
             for oz in -1..=1 {
                 for oy in -1..=1 {
                     for ox in -1..=1 {
@@ -676,20 +710,23 @@ impl<'a> ParentField<'a> {
                 }
             }
         }
-        let psize = 1u64 << (self.depth - 1);
+        let up_size = 1u64 << up_depth;
+        let per_axis = 1u32 << k;
+        let mask = per_axis - 1;
         for (n, b) in (block.first..block.end).zip(out.iter_mut()) {
             let c = level.coords[n];
-            let pc = c.map(|v| v >> 1);
+            let pc = c.map(|v| v >> k);
             let base = pc.map(i64::from);
             let mut total = 0.0;
-            if pc.iter().all(|&v| v >= 3 && u64::from(v) + 4 <= psize) {
-                let p = (c[0] & 1 | (c[1] & 1) << 1 | (c[2] & 1) << 2) as usize;
+            if pc.iter().all(|&v| v >= 3 && u64::from(v) + 4 <= up_size) {
+                let r = c.map(|v| v & mask);
+                let p = (r[0] + per_axis * (r[1] + per_axis * r[2])) as usize;
                 for &(o, g) in &self.stencils[p] {
                     let v = grid[index([base[0] + o[0], base[1] + o[1], base[2] + o[2]])];
                     total += v[0] * g[0] + v[1] * g[1] + v[2] * g[2];
                 }
             } else {
-                let window = elements.window(self.depth, c, self.depth - 1, pc);
+                let window = elements.window(self.depth, c, up_depth, pc);
                 for oz in window.lo[2]..=window.hi[2] {
                     for oy in window.lo[1]..=window.hi[1] {
                         for ox in window.lo[0]..=window.hi[0] {

@@ -333,8 +333,8 @@ pub(crate) fn divergence(
             |cache, (n, b)| {
                 let mut total = 0.0;
                 let chain = tree.ancestor_chain(d, n as u32);
-                // The same and the parent depth's fields are added by blocks below.
-                for e in 0..d.saturating_sub(1) {
+                // The same depth's and the few above it are added by blocks below.
+                for e in 0..d - relax::dense_ancestor_depths(d) {
                     if !used(e) {
                         continue;
                     }
@@ -356,8 +356,11 @@ pub(crate) fn divergence(
             },
         );
         let same = used(d).then(|| &splat.field[usize::from(d)][..]);
-        let parent = (d > 0 && used(d - 1)).then(|| &splat.field[usize::from(d - 1)][..]);
-        relax::add_near_divergence(tree, elements, d, same, parent, target);
+        let ancestors: Vec<(u8, &[[f64; 3]])> = (1..=relax::dense_ancestor_depths(d))
+            .filter(|&k| used(d - k))
+            .map(|k| (k, &splat.field[usize::from(d - k)][..]))
+            .collect();
+        relax::add_near_divergence(tree, elements, d, same, &ancestors, target);
     }
     Ok(rhs)
 }
