@@ -23,7 +23,7 @@ use rayon::prelude::*;
 use crate::error::Result;
 use crate::octree::NodeKey;
 use crate::poisson::density::ScreenSample;
-use crate::poisson::elements::Elements;
+use crate::poisson::elements::{Elements, Window};
 use crate::poisson::multigrid::dot;
 use crate::poisson::scratch::{MappedVec, Scratch};
 use crate::poisson::system::offset125;
@@ -480,7 +480,7 @@ pub(crate) fn add_near_divergence(
     b: &mut [f64],
 ) {
     let level = tree.level(depth);
-    let from_above: Vec<AncestorField<'_>> = ancestors
+    let from_above: Vec<AncestorField<'_, [f64; 3]>> = ancestors
         .iter()
         .filter(|(k, _)| (1..=dense_ancestor_depths(depth)).contains(k))
         .map(|&(k, field)| AncestorField::new(tree, elements, depth, k, field))
@@ -506,18 +506,7 @@ pub(crate) fn add_near_divergence(
         c.iter()
             .all(|&v| v >= 3 && u64::from(v) + 4 <= u64::from(size))
     };
-    // Each block's constraints are its own contiguous range of `b`.
-    let mut pieces = Vec::with_capacity(all.len());
-    let mut rest = b;
-    let mut at = 0;
-    for block in &all {
-        let (_, tail) = rest.split_at_mut(block.first - at);
-        let (mine, tail) = tail.split_at_mut(block.end - block.first);
-        pieces.push((*block, mine));
-        rest = tail;
-        at = block.end;
-    }
-    pieces.into_par_iter().for_each_init(
+    block_pieces(&all, b).into_par_iter().for_each_init(
         || (Vec::new(), Vec::new()),
         |(grid, parent_grid): &mut (Vec<[f64; 3]>, Vec<[f64; 3]>), (block, out)| {
             for above in &from_above {
@@ -571,6 +560,53 @@ pub(crate) fn add_near_divergence(
     );
 }
 
+/// Each block (in key order, covering the level) with its own contiguous range of `b`.
+fn block_pieces<'b>(all: &[Block], b: &'b mut [f64]) -> Vec<(Block, &'b mut [f64])> {
+    let mut pieces = Vec::with_capacity(all.len());
+    let mut rest = b;
+    let mut at = 0;
+    for block in all {
+        let (_, tail) = rest.split_at_mut(block.first - at);
+        let (mine, tail) = tail.split_at_mut(block.end - block.first);
+        pieces.push((*block, mine));
+        rest = tail;
+        at = block.end;
+    }
+    pieces
+}
+
+/// Subtracts from `rhs` (the constraints of `depth`) the stiffness coupling to the
+/// coefficients of the depths `k` levels above (`ancestors`, `k` in
+/// `1..=dense_ancestor_depths(depth)`; others are ignored): `b_n −= Σ_q x_q ∫ ∇B_n·∇B_q`,
+/// block by block through dense grids of the ancestors' coefficients, as
+/// [`add_near_divergence`] does for the field.
+pub(crate) fn subtract_near_coarser_stiffness(
+    tree: &Hierarchy,
+    elements: &Elements,
+    depth: u8,
+    ancestors: &[(u8, &[f64])],
+    rhs: &mut [f64],
+) {
+    let level = tree.level(depth);
+    let from_above: Vec<AncestorField<'_, f64>> = ancestors
+        .iter()
+        .filter(|(k, _)| (1..=dense_ancestor_depths(depth)).contains(k))
+        .map(|&(k, x)| AncestorField::new(tree, elements, depth, k, x))
+        .collect();
+    if from_above.is_empty() {
+        return;
+    }
+    let blocks = LevelBlocks::new(&level.keys, &level.coords, depth);
+    let all = blocks.in_key_order();
+    block_pieces(&all, rhs)
+        .into_par_iter()
+        .for_each_init(Vec::new, |grid, (block, out)| {
+            for above in &from_above {
+                above.add(tree, elements, &block, grid, out);
+            }
+        });
+}
+
 /// Deepest level difference whose field [`add_near_divergence`] pulls through dense grids.
 pub(crate) const DENSE_ANCESTORS: u8 = 3;
 
@@ -589,8 +625,8 @@ pub(crate) fn dense_ancestor_depths(depth: u8) -> u8 {
 /// The field of the depth `k` levels above the blocks' for [`add_near_divergence`]: its
 /// nodes' key ranges per cell of the blocks' ancestor depth, and the interior stencils per
 /// position of a node inside its ancestor.
-struct AncestorField<'a> {
-    field: &'a [[f64; 3]],
+struct AncestorField<'a, V: Pairing> {
+    field: &'a [V],
     depth: u8,
     k: u8,
     single: bool,
@@ -600,17 +636,54 @@ struct AncestorField<'a> {
     /// Per position of a node in its ancestor (x + 2^k·y + 4^k·z of `c mod 2^k`), the
     /// ancestor-depth offsets −2..=2 and the integrals, for an ancestor cell at least 3 cells
     /// from the faces.
-    stencils: Vec<Vec<([i64; 3], [f64; 3])>>,
+    stencils: Vec<Vec<([i64; 3], V::Coefficient)>>,
 }
 
-impl<'a> AncestorField<'a> {
+/// What an ancestor grid holds and how a node's row pairs with it: the splatted field with
+/// `∫ B_q ∇B_n` (divergence), or coefficients with `∫ ∇B_n·∇B_q` (coarser-level correction).
+pub(crate) trait Pairing: Copy + Default + Send + Sync {
+    type Coefficient: Copy + Send + Sync;
+    fn coefficient(window: &Window, offset: [i64; 3]) -> Self::Coefficient;
+    fn is_zero(c: &Self::Coefficient) -> bool;
+    fn dot(self, c: Self::Coefficient) -> f64;
+}
+
+impl Pairing for [f64; 3] {
+    type Coefficient = [f64; 3];
+    fn coefficient(window: &Window, offset: [i64; 3]) -> [f64; 3] {
+        window.derivative_value(offset)
+    }
+    fn is_zero(c: &[f64; 3]) -> bool {
+        *c == [0.0; 3]
+    }
+    #[inline]
+    fn dot(self, g: [f64; 3]) -> f64 {
+        self[0] * g[0] + self[1] * g[1] + self[2] * g[2]
+    }
+}
+
+impl Pairing for f64 {
+    type Coefficient = f64;
+    fn coefficient(window: &Window, offset: [i64; 3]) -> f64 {
+        window.stiffness(offset)
+    }
+    fn is_zero(c: &f64) -> bool {
+        *c == 0.0
+    }
+    #[inline]
+    fn dot(self, g: f64) -> f64 {
+        self * g
+    }
+}
+
+impl<'a, V: Pairing> AncestorField<'a, V> {
     fn new(
         tree: &Hierarchy,
         elements: &Elements,
         depth: u8,
         k: u8,
-        field: &'a [[f64; 3]],
-    ) -> AncestorField<'a> {
+        field: &'a [V],
+    ) -> AncestorField<'a, V> {
         let up = tree.level(depth - k);
         let span = BLOCK_SPAN.min(depth.saturating_sub(1));
         let single = (1i64 << span) <= REACH;
@@ -641,8 +714,8 @@ impl<'a> AncestorField<'a> {
                 for slot in 0..125 {
                     let o = offset125(slot);
                     if (0..3).all(|a| window.lo[a] <= o[a] && o[a] <= window.hi[a]) {
-                        let g = window.derivative_value(o);
-                        if g != [0.0; 3] {
+                        let g = V::coefficient(&window, o);
+                        if !V::is_zero(&g) {
                             list.push((o, g));
                         }
                     }
@@ -666,7 +739,7 @@ impl<'a> AncestorField<'a> {
         tree: &Hierarchy,
         elements: &Elements,
         block: &Block,
-        grid: &mut Vec<[f64; 3]>,
+        grid: &mut Vec<V>,
         out: &mut [f64],
     ) {
         let k = self.k;
@@ -678,7 +751,7 @@ impl<'a> AncestorField<'a> {
         let origin = block.origin.map(|v| (v >> k) - REACH);
         let side = cell_side + 2 * REACH;
         grid.clear();
-        grid.resize((side * side * side) as usize, [0.0; 3]);
+        grid.resize((side * side * side) as usize, V::default());
         let index = |c: [i64; 3]| {
             (c[0] - origin[0] + side * ((c[1] - origin[1]) + side * (c[2] - origin[2]))) as usize
         };
@@ -722,17 +795,15 @@ impl<'a> AncestorField<'a> {
                 let r = c.map(|v| v & mask);
                 let p = (r[0] + per_axis * (r[1] + per_axis * r[2])) as usize;
                 for &(o, g) in &self.stencils[p] {
-                    let v = grid[index([base[0] + o[0], base[1] + o[1], base[2] + o[2]])];
-                    total += v[0] * g[0] + v[1] * g[1] + v[2] * g[2];
+                    total += grid[index([base[0] + o[0], base[1] + o[1], base[2] + o[2]])].dot(g);
                 }
             } else {
                 let window = elements.window(self.depth, c, up_depth, pc);
                 for oz in window.lo[2]..=window.hi[2] {
                     for oy in window.lo[1]..=window.hi[1] {
                         for ox in window.lo[0]..=window.hi[0] {
-                            let g = window.derivative_value([ox, oy, oz]);
-                            let v = grid[index([base[0] + ox, base[1] + oy, base[2] + oz])];
-                            total += v[0] * g[0] + v[1] * g[1] + v[2] * g[2];
+                            let g = V::coefficient(&window, [ox, oy, oz]);
+                            total += grid[index([base[0] + ox, base[1] + oy, base[2] + oz])].dot(g);
                         }
                     }
                 }
@@ -845,6 +916,65 @@ mod tests {
             assert!(scale > 0.0 || d == 0, "level {d} has constraints");
             assert!(
                 worst <= 1e-12 * scale.max(1e-300),
+                "level {d}: off by {worst} (scale {scale})"
+            );
+        }
+    }
+
+    /// The correction of a level's constraints for the coarser levels' coefficients (the
+    /// depths right above by dense block grids, the rest by windows) equals a brute-force sum
+    /// of `x_q ∫ ∇B_n·∇B_q` over every pair of nodes, at every level.
+    #[test]
+    fn coarser_correction_matches_a_brute_force_sum_over_all_node_pairs() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        write_store(dir.path(), &sphere(2500), 5, &Frame::identity()).expect("store");
+        let store = OctreeStore::open(dir.path()).expect("opens");
+        let input = TreeInput::from_store(&store);
+        let solver = PoissonSolver::new(&input, &PoissonParams::default()).expect("solver");
+        let tree = &solver.tree;
+        let scratch = Scratch::in_memory();
+        // Fixed pseudo-random coefficients on every level.
+        let solution: Vec<crate::poisson::scratch::MappedVec<f64>> = (0..=tree.depth())
+            .map(|d| {
+                let mut x = scratch.zeroed(tree.len(d), "coefficients").expect("zeroed");
+                for (i, v) in x.iter_mut().enumerate() {
+                    let h = (i as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ u64::from(d);
+                    *v = (h >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
+                }
+                x
+            })
+            .collect();
+        for d in 1..=tree.depth() {
+            let rings = system::sample_rings(tree, &solver.elements, &solver.screen, d, &scratch)
+                .expect("rings");
+            let mut rhs = vec![0.0; tree.len(d)];
+            system::correct_for_coarser(
+                tree,
+                &solver.elements,
+                &solver.screen,
+                &rings,
+                0.0,
+                d,
+                &solution,
+                &mut rhs,
+            );
+            let level = tree.level(d);
+            let (mut scale, mut worst) = (0.0f64, 0.0f64);
+            for (n, &cn) in level.coords.iter().enumerate() {
+                let mut reference = 0.0;
+                for c in 0..d {
+                    let coarse = tree.level(c);
+                    for (q, &cq) in coarse.coords.iter().enumerate() {
+                        reference -=
+                            solution[usize::from(c)][q] * solver.elements.stiffness(d, cn, c, cq);
+                    }
+                }
+                scale = scale.max(reference.abs());
+                worst = worst.max((reference - rhs[n]).abs());
+            }
+            assert!(scale > 0.0, "level {d} is coupled to the coarser ones");
+            assert!(
+                worst <= 1e-12 * scale,
                 "level {d}: off by {worst} (scale {scale})"
             );
         }

@@ -552,7 +552,8 @@ pub(crate) fn correct_for_coarser(
             let cn = level.coords[n];
             let chain = tree.ancestor_chain(depth, n as u32);
             let mut stiff = 0.0;
-            for c in 0..depth {
+            // The few depths right above are subtracted by blocks below.
+            for c in 0..depth - relax::dense_ancestor_depths(depth) {
                 let a = chain[usize::from(c)];
                 let x = &solution[usize::from(c)];
                 let window = elements.window(depth, cn, c, tree.level(c).coords[a as usize]);
@@ -578,6 +579,10 @@ pub(crate) fn correct_for_coarser(
             *b -= stiff + alpha * screening;
         },
     );
+    let near: Vec<(u8, &[f64])> = (1..=relax::dense_ancestor_depths(depth))
+        .map(|k| (k, &solution[usize::from(depth - k)][..]))
+        .collect();
+    relax::subtract_near_coarser_stiffness(tree, elements, depth, &near, rhs);
 }
 
 /// χ of the levels finer than `depth` at `p`, a point inside node `node` of `depth`.
