@@ -95,13 +95,9 @@ impl LevelBlocks {
             };
         }
         let mut colours = vec![Vec::new(); 8];
-        let mut ranges = Vec::new();
-        let shift = 3 * u32::from(span);
-        let mut first = 0;
-        while first < keys.len() {
-            let block_key = keys[first].0 >> shift;
-            let end = first + keys[first..].partition_point(|k| k.0 >> shift == block_key);
-            ranges.push((block_key, first as u32, end as u32));
+        let ranges = prefix_ranges(keys, 3 * u32::from(span));
+        for &(_, first, end) in &ranges {
+            let (first, end) = (first as usize, end as usize);
             let b = coords[first].map(|v| i64::from(v >> span));
             let colour = ((b[0] & 1) | (b[1] & 1) << 1 | (b[2] & 1) << 2) as usize;
             colours[colour].push(Block {
@@ -110,7 +106,6 @@ impl LevelBlocks {
                 origin: b.map(|v| v * side),
                 side,
             });
-            first = end;
         }
         LevelBlocks {
             colours,
@@ -464,102 +459,6 @@ impl<'a> LevelOperator<'a> {
     }
 }
 
-/// Adds to `b` (the constraints of `depth`) the parts from the field splatted at the same
-/// depth (`same`) and at the depths `k` levels above (`ancestors`, `k` in
-/// `1..=dense_ancestor_depths(depth)`; others are ignored): `b_n −= Σ_q v_q · ∫ B_q ∇B_n`.
-/// Walked block by block through dense grids of the fields (block and halo; the ancestors'
-/// cells under the block and a halo), with precomputed stencils for interior nodes (one, and
-/// one per position inside the ancestor); blocks are independent, so they run in parallel and
-/// the sums do not depend on the thread count.
-pub(crate) fn add_near_divergence(
-    tree: &Hierarchy,
-    elements: &Elements,
-    depth: u8,
-    same: Option<&[[f64; 3]]>,
-    ancestors: &[(u8, &[[f64; 3]])],
-    b: &mut [f64],
-) {
-    let level = tree.level(depth);
-    let from_above: Vec<AncestorField<'_, [f64; 3]>> = ancestors
-        .iter()
-        .filter(|(k, _)| (1..=dense_ancestor_depths(depth)).contains(k))
-        .map(|&(k, field)| AncestorField::new(tree, elements, depth, k, field))
-        .collect();
-    let blocks = LevelBlocks::new(&level.keys, &level.coords, depth);
-    let all = blocks.in_key_order();
-    let side = all.first().map_or(1, |b| b.side) + 2 * REACH;
-    let size = 1u32 << depth;
-    let centre = [size / 2; 3];
-    let window = elements.window(depth, centre, depth, centre);
-    let step = |o: [i64; 3]| (o[0] + side * (o[1] + side * o[2])) as isize;
-    let mut stencil = Vec::new();
-    for slot in 0..125 {
-        let o = offset125(slot);
-        if (0..3).all(|a| window.lo[a] <= o[a] && o[a] <= window.hi[a]) {
-            let g = window.derivative_value(o);
-            if g != [0.0; 3] {
-                stencil.push((step(o), g));
-            }
-        }
-    }
-    let interior = |c: [u32; 3]| {
-        c.iter()
-            .all(|&v| v >= 3 && u64::from(v) + 4 <= u64::from(size))
-    };
-    block_pieces(&all, b).into_par_iter().for_each_init(
-        || (Vec::new(), Vec::new()),
-        |(grid, parent_grid): &mut (Vec<[f64; 3]>, Vec<[f64; 3]>), (block, out)| {
-            for above in &from_above {
-                above.add(tree, elements, &block, parent_grid, out);
-            }
-            let Some(field) = same else {
-                return;
-            };
-            let origin = block.origin.map(|v| v - REACH);
-            let side = block.side + 2 * REACH;
-            grid.clear();
-            grid.resize((side * side * side) as usize, [0.0; 3]);
-            let index = |c: [i64; 3]| {
-                (c[0] - origin[0] + side * ((c[1] - origin[1]) + side * (c[2] - origin[2])))
-                    as usize
-            };
-            blocks.for_halo_ranges(depth, &block, level.keys.len(), |range| {
-                for i in range {
-                    let c = level.coords[i].map(i64::from);
-                    if (0..3).all(|a| origin[a] <= c[a] && c[a] < origin[a] + side) {
-                        grid[index(c)] = field[i];
-                    }
-                }
-            });
-            for (n, b) in (block.first..block.end).zip(out.iter_mut()) {
-                let c = level.coords[n];
-                let base = index(c.map(i64::from)) as isize;
-                let mut total = 0.0;
-                if interior(c) {
-                    for &(step, g) in &stencil {
-                        let v = grid[(base + step) as usize];
-                        total += v[0] * g[0] + v[1] * g[1] + v[2] * g[2];
-                    }
-                } else {
-                    let window = elements.window(depth, c, depth, c);
-                    for oz in window.lo[2]..=window.hi[2] {
-                        for oy in window.lo[1]..=window.hi[1] {
-                            for ox in window.lo[0]..=window.hi[0] {
-                                let o = [ox, oy, oz];
-                                let g = window.derivative_value(o);
-                                let v =
-                                    grid[(base + (ox + side * (oy + side * oz)) as isize) as usize];
-                                total += v[0] * g[0] + v[1] * g[1] + v[2] * g[2];
-                            }
-                        }
-                    }
-                }
-                *b -= total;
-            }
-        },
-    );
-}
-
 /// Each block (in key order, covering the level) with its own contiguous range of `b`.
 fn block_pieces<'b>(all: &[Block], b: &'b mut [f64]) -> Vec<(Block, &'b mut [f64])> {
     let mut pieces = Vec::with_capacity(all.len());
@@ -575,42 +474,59 @@ fn block_pieces<'b>(all: &[Block], b: &'b mut [f64]) -> Vec<(Block, &'b mut [f64
     pieces
 }
 
-/// Subtracts from `rhs` (the constraints of `depth`) the stiffness coupling to the
-/// coefficients of the depths `k` levels above (`ancestors`, `k` in
-/// `1..=dense_ancestor_depths(depth)`; others are ignored): `b_n −= Σ_q x_q ∫ ∇B_n·∇B_q`,
-/// block by block through dense grids of the ancestors' coefficients, as
-/// [`add_near_divergence`] does for the field.
-pub(crate) fn subtract_near_coarser_stiffness(
+/// Subtracts from `out` (a value per node of `depth`: its constraints) the couplings to the
+/// values of the depths `k` levels above (`fields`, `(k, values)` with `k` in
+/// `0..=dense_ancestor_depths(depth)`, 0 being `depth` itself; others are ignored):
+/// `out_n −= Σ_q value_q · pairing(n, q)`, the field with `∫ B_q ∇B_n` (divergence) or the
+/// coefficients with `∫ ∇B_n·∇B_q` (correction for coarser levels). Walked block by block
+/// through dense grids of the values at the block's cells (and their ancestors') and a halo
+/// of 2, with precomputed stencils for interior nodes; blocks are independent, so they run
+/// in parallel and the sums do not depend on the thread count.
+pub(crate) fn subtract_near_couplings<V: Pairing>(
     tree: &Hierarchy,
     elements: &Elements,
     depth: u8,
-    ancestors: &[(u8, &[f64])],
-    rhs: &mut [f64],
+    fields: &[(u8, &[V])],
+    out: &mut [f64],
 ) {
     let level = tree.level(depth);
-    let from_above: Vec<AncestorField<'_, f64>> = ancestors
+    let near: Vec<AncestorField<'_, V>> = fields
         .iter()
-        .filter(|(k, _)| (1..=dense_ancestor_depths(depth)).contains(k))
-        .map(|&(k, x)| AncestorField::new(tree, elements, depth, k, x))
+        .filter(|(k, _)| *k <= dense_ancestor_depths(depth))
+        .map(|&(k, values)| AncestorField::new(tree, elements, depth, k, values))
         .collect();
-    if from_above.is_empty() {
+    if near.is_empty() {
         return;
     }
     let blocks = LevelBlocks::new(&level.keys, &level.coords, depth);
     let all = blocks.in_key_order();
-    block_pieces(&all, rhs)
+    block_pieces(&all, out)
         .into_par_iter()
         .for_each_init(Vec::new, |grid, (block, out)| {
-            for above in &from_above {
-                above.add(tree, elements, &block, grid, out);
+            for field in &near {
+                field.add(tree, elements, &block, grid, out);
             }
         });
 }
 
-/// Deepest level difference whose field [`add_near_divergence`] pulls through dense grids.
+/// Per run of `keys` sharing `key >> shift`: that prefix and the run's range, in key order.
+fn prefix_ranges(keys: &[NodeKey], shift: u32) -> Vec<(u64, u32, u32)> {
+    let mut ranges = Vec::new();
+    let mut first = 0;
+    while first < keys.len() {
+        let key = keys[first].0 >> shift;
+        let end = first + keys[first..].partition_point(|k| k.0 >> shift == key);
+        ranges.push((key, first as u32, end as u32));
+        first = end;
+    }
+    ranges
+}
+
+/// Deepest level difference whose values [`subtract_near_couplings`] reads through dense
+/// grids.
 pub(crate) const DENSE_ANCESTORS: u8 = 3;
 
-/// How many depths above `depth` (1 ..= this) [`add_near_divergence`] pulls from: the
+/// How many depths above `depth` (1 ..= this) [`subtract_near_couplings`] reads from: the
 /// ancestors' cells under a block must be whole cells of the blocks' ancestor depth.
 pub(crate) fn dense_ancestor_depths(depth: u8) -> u8 {
     let span = BLOCK_SPAN.min(depth.saturating_sub(1));
@@ -622,9 +538,9 @@ pub(crate) fn dense_ancestor_depths(depth: u8) -> u8 {
     }
 }
 
-/// The field of the depth `k` levels above the blocks' for [`add_near_divergence`]: its
-/// nodes' key ranges per cell of the blocks' ancestor depth, and the interior stencils per
-/// position of a node inside its ancestor.
+/// The values of the depth `k` levels above the blocks' (0: the blocks' own) for
+/// [`subtract_near_couplings`]: their nodes' key ranges per cell of the blocks' ancestor
+/// depth, and the interior stencils per position of a node inside its ancestor.
 struct AncestorField<'a, V: Pairing> {
     field: &'a [V],
     depth: u8,
@@ -633,10 +549,10 @@ struct AncestorField<'a, V: Pairing> {
     /// (cell key, first, end) of the ancestor level's nodes under each cell of the blocks'
     /// ancestor depth, in key order.
     ranges: Vec<(u64, u32, u32)>,
-    /// Per position of a node in its ancestor (x + 2^k·y + 4^k·z of `c mod 2^k`), the
-    /// ancestor-depth offsets −2..=2 and the integrals, for an ancestor cell at least 3 cells
-    /// from the faces.
-    stencils: Vec<Vec<([i64; 3], V::Coefficient)>>,
+    /// Per position of a node in its ancestor (x + 2^k·y + 4^k·z of `c mod 2^k`), the steps
+    /// in a block's grid to the ancestor-depth offsets −2..=2 and the integrals, for an
+    /// ancestor cell at least 3 cells from the faces.
+    stencils: Vec<Vec<(isize, V::Coefficient)>>,
 }
 
 /// What an ancestor grid holds and how a node's row pairs with it: the splatted field with
@@ -687,19 +603,16 @@ impl<'a, V: Pairing> AncestorField<'a, V> {
         let up = tree.level(depth - k);
         let span = BLOCK_SPAN.min(depth.saturating_sub(1));
         let single = (1i64 << span) <= REACH;
-        let shift = 3 * u32::from(span.saturating_sub(k));
-        let mut ranges = Vec::new();
-        if !single {
-            let mut first = 0;
-            while first < up.keys.len() {
-                let key = up.keys[first].0 >> shift;
-                let end = first + up.keys[first..].partition_point(|q| q.0 >> shift == key);
-                ranges.push((key, first as u32, end as u32));
-                first = end;
-            }
-        }
-        let usize_ = 1u32 << (depth - k);
-        let pc = [usize_ / 2; 3];
+        let ranges = if single {
+            Vec::new()
+        } else {
+            prefix_ranges(&up.keys, 3 * u32::from(span - k))
+        };
+        // The grid of a block: its ancestors' cells and the halo.
+        let block_side = 1i64 << if single { depth } else { span };
+        let side = (block_side >> k) + 2 * REACH;
+        let up_size = 1u32 << (depth - k);
+        let pc = [up_size / 2; 3];
         let per_axis = 1u32 << k;
         let stencils = (0..per_axis * per_axis * per_axis)
             .map(|p| {
@@ -716,7 +629,7 @@ impl<'a, V: Pairing> AncestorField<'a, V> {
                     if (0..3).all(|a| window.lo[a] <= o[a] && o[a] <= window.hi[a]) {
                         let g = V::coefficient(&window, o);
                         if !V::is_zero(&g) {
-                            list.push((o, g));
+                            list.push(((o[0] + side * (o[1] + side * o[2])) as isize, g));
                         }
                     }
                 }
@@ -746,8 +659,8 @@ impl<'a, V: Pairing> AncestorField<'a, V> {
         let up_depth = self.depth - k;
         let level = tree.level(self.depth);
         let up = tree.level(up_depth);
-        // The ancestors' cells under the block, and a halo of 2.
-        let cell_side = (block.side >> k).max(1);
+        // The ancestors' cells under the block, and a halo of 2 (the stencils' grid).
+        let cell_side = block.side >> k;
         let origin = block.origin.map(|v| (v >> k) - REACH);
         let side = cell_side + 2 * REACH;
         grid.clear();
@@ -794,8 +707,9 @@ impl<'a, V: Pairing> AncestorField<'a, V> {
             if pc.iter().all(|&v| v >= 3 && u64::from(v) + 4 <= up_size) {
                 let r = c.map(|v| v & mask);
                 let p = (r[0] + per_axis * (r[1] + per_axis * r[2])) as usize;
-                for &(o, g) in &self.stencils[p] {
-                    total += grid[index([base[0] + o[0], base[1] + o[1], base[2] + o[2]])].dot(g);
+                let at = index(base) as isize;
+                for &(step, g) in &self.stencils[p] {
+                    total += grid[(at + step) as usize].dot(g);
                 }
             } else {
                 let window = elements.window(self.depth, c, up_depth, pc);

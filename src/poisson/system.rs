@@ -355,12 +355,11 @@ pub(crate) fn divergence(
                 *b += total;
             },
         );
-        let same = used(d).then(|| &splat.field[usize::from(d)][..]);
-        let ancestors: Vec<(u8, &[[f64; 3]])> = (1..=relax::dense_ancestor_depths(d))
+        let near: Vec<(u8, &[[f64; 3]])> = (0..=relax::dense_ancestor_depths(d))
             .filter(|&k| used(d - k))
             .map(|k| (k, &splat.field[usize::from(d - k)][..]))
             .collect();
-        relax::add_near_divergence(tree, elements, d, same, &ancestors, target);
+        relax::subtract_near_couplings(tree, elements, d, &near, target);
     }
     Ok(rhs)
 }
@@ -582,7 +581,7 @@ pub(crate) fn correct_for_coarser(
     let near: Vec<(u8, &[f64])> = (1..=relax::dense_ancestor_depths(depth))
         .map(|k| (k, &solution[usize::from(depth - k)][..]))
         .collect();
-    relax::subtract_near_coarser_stiffness(tree, elements, depth, &near, rhs);
+    relax::subtract_near_couplings(tree, elements, depth, &near, rhs);
 }
 
 /// χ of the levels finer than `depth` at `p`, a point inside node `node` of `depth`.
