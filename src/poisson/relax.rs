@@ -13,8 +13,13 @@
 //! block colouring's separation, so the result is that of the sequential sweep in (colour,
 //! block, node) order, whatever the thread count.
 //!
-//! Memory: the level's vectors (`x`, `b`, per-sample values) plus a 12³ grid per thread;
+//! Memory: the level's vectors (`x`, `b`, per-sample values) plus a 20³ grid per thread;
 //! nothing grows with the number of couplings.
+//!
+//! The same blocks also serve the constraints (`subtract_near_couplings`, with
+//! `AncestorField` and its `Pairing`s, after the operator): a level's couplings to the
+//! splatted field, or to the coarser coefficients, at its own depth and the few above it,
+//! summed over dense grids of each block's cells and their ancestors.
 
 use std::sync::atomic::{AtomicU64, Ordering};
 
