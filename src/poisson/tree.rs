@@ -276,20 +276,63 @@ fn compute_rings(built: &[Level], depth: u8, scratch: &Scratch) -> Result<Mapped
         rings[0] = ring;
         return Ok(rings);
     }
+    // Siblings share the 4×4×4 cells around their parent's children: that window is found
+    // once per parent (children are stored by parent), each child's ring copied out of it.
     rings
         .par_chunks_mut(4096)
         .enumerate()
         .for_each(|(chunk, out)| {
             let first = chunk * 4096;
+            let mut window = [NONE; 64];
+            let mut window_parent = NONE;
             for (i, ring) in out.iter_mut().enumerate() {
                 let c = level.coords[first + i];
                 let p = level.parent[first + i];
-                let parent_ring = &built[usize::from(depth) - 1].ring[p as usize];
-                let cell = [i64::from(c[0]), i64::from(c[1]), i64::from(c[2])];
-                ring_around(built, depth, cell, parent_ring, 1, ([-1; 3], [1; 3]), ring);
+                if p != window_parent {
+                    let parent_ring = &built[usize::from(depth) - 1].ring[p as usize];
+                    let parent_cell = c.map(|v| i64::from(v >> 1));
+                    children_window(built, depth, parent_cell, parent_ring, &mut window);
+                    window_parent = p;
+                }
+                let o = c.map(|v| (v & 1) as usize);
+                for (slot, entry) in ring.iter_mut().enumerate() {
+                    let (dx, dy, dz) = (slot % 3, (slot / 3) % 3, slot / 9);
+                    *entry = window[(o[0] + dx) + 4 * (o[1] + dy) + 16 * (o[2] + dz)];
+                }
             }
         });
     Ok(rings)
+}
+
+/// The nodes at `depth` of the 4×4×4 cells `2·parent_cell − 1 ..= 2·parent_cell + 2` (x
+/// fastest; `NONE` where there is none), from the ring around the parent.
+fn children_window(
+    levels: &[Level],
+    depth: u8,
+    parent_cell: [i64; 3],
+    parent_ring: &Ring27,
+    out: &mut [u32; 64],
+) {
+    let size = 1i64 << depth;
+    let above = &levels[usize::from(depth) - 1];
+    for (w, entry) in out.iter_mut().enumerate() {
+        let t = [w % 4, (w / 4) % 4, w / 16].map(|v| v as i64);
+        let t = [0, 1, 2].map(|a| 2 * parent_cell[a] - 1 + t[a]);
+        *entry = NONE;
+        if t.iter().all(|&c| (0..size).contains(&c)) {
+            let po = [0, 1, 2].map(|a| (t[a] >> 1) - parent_cell[a]);
+            let q = parent_ring[ring_slot(po, 1)];
+            if q != NONE {
+                let q = q as usize;
+                let octant = ((t[0] & 1) | ((t[1] & 1) << 1) | ((t[2] & 1) << 2)) as u8;
+                let mask = above.child_mask[q];
+                if mask & (1 << octant) != 0 {
+                    let before = (mask & ((1u8 << octant) - 1)).count_ones();
+                    *entry = above.first_child[q] + before;
+                }
+            }
+        }
+    }
 }
 
 /// The ring of radius `radius` at `depth` around `cell` from the ring around its parent;
