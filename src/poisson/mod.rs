@@ -44,6 +44,7 @@ mod evaluate;
 mod fast_eval;
 mod multigrid;
 pub mod params;
+mod prolong;
 mod relax;
 pub mod scratch;
 pub mod storage;

@@ -899,6 +899,57 @@ mod tests {
         }
     }
 
+    /// The coarser levels' χ at every screening sample is the same read through the dense
+    /// grid of the levels above (as the correction does) as summed level by level.
+    #[test]
+    fn coarser_values_through_the_dense_grid_match_level_by_level_sums() {
+        use crate::poisson::prolong::{DenseCoarse, MAX_DENSE_DEPTH};
+        let dir = tempfile::tempdir().expect("temp dir");
+        write_store(dir.path(), &sphere(2500), 6, &Frame::identity()).expect("store");
+        let store = OctreeStore::open(dir.path()).expect("opens");
+        let input = TreeInput::from_store(&store);
+        let solver = PoissonSolver::new(&input, &PoissonParams::default()).expect("solver");
+        let tree = &solver.tree;
+        let scratch = Scratch::in_memory();
+        let solution: Vec<crate::poisson::scratch::MappedVec<f64>> = (0..=tree.depth())
+            .map(|d| {
+                let mut x = scratch.zeroed(tree.len(d), "coefficients").expect("zeroed");
+                for (i, v) in x.iter_mut().enumerate() {
+                    let h = (i as u64 + 7).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ u64::from(d);
+                    *v = (h >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
+                }
+                x
+            })
+            .collect();
+        let mut compared = 0;
+        for d in 2..=tree.depth() {
+            for top in 0..d.min(MAX_DENSE_DEPTH + 1) {
+                let basis = solver.elements.basis();
+                let grid = DenseCoarse::new(tree, basis, &solution, top).expect("nested basis");
+                for s in solver.screen.samples[usize::from(d)].iter() {
+                    let (node, p) = (s.node, s.position);
+                    let by_levels =
+                        system::coarser_value(tree, &solver.elements, &solution, None, d, node, p);
+                    let by_grid = system::coarser_value(
+                        tree,
+                        &solver.elements,
+                        &solution,
+                        Some(&grid),
+                        d,
+                        node,
+                        p,
+                    );
+                    assert!(
+                        (by_levels - by_grid).abs() <= 1e-12 * (1.0 + by_levels.abs()),
+                        "depth {d}, grid at {top}: {by_levels} vs {by_grid}"
+                    );
+                    compared += 1;
+                }
+            }
+        }
+        assert!(compared > 1000, "only {compared} samples compared");
+    }
+
     /// The matrix-free sweeps give what sweeps over the assembled rows (f64) give, in the
     /// same block order, on every Gauss–Seidel level, with and without screening; so the
     /// stencil, the boundary windows, the halo grids and the running sample values are right.

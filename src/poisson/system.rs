@@ -19,6 +19,7 @@ use crate::poisson::scratch::{MappedVec, Scratch};
 
 use crate::poisson::density::{ScreenSamples, Splat};
 use crate::poisson::elements::{Elements, Window};
+use crate::poisson::prolong::{DenseCoarse, MAX_DENSE_DEPTH};
 use crate::poisson::relax;
 use crate::poisson::tree::{ring_slot, Hierarchy, NONE};
 
@@ -300,12 +301,18 @@ pub(crate) fn divergence(
                 continue;
             }
             let level = tree.level(e);
+            // Siblings (stored together) share their ancestors.
+            let (mut last_parent, mut a) = (NONE, NONE);
             for (q, v) in splat.field[usize::from(e)].iter().enumerate() {
                 if *v == [0.0; 3] {
                     continue;
                 }
                 let cq = level.coords[q];
-                let a = tree.ancestor(e, q as u32, d);
+                let parent = level.parent[q];
+                if parent != last_parent {
+                    a = tree.ancestor(e - 1, parent, d);
+                    last_parent = parent;
+                }
                 let window = elements.window(e, cq, d, tree.level(d).coords[a as usize]);
                 for_window(tree, &mut cache, d, a, &window, |offset, n| {
                     let g = window.value_derivative(offset);
@@ -328,16 +335,21 @@ pub(crate) fn divergence(
     for (d, target) in rhs.iter_mut().enumerate() {
         let d = d as u8;
         let coords = &tree.level(d).coords;
-        target.par_iter_mut().enumerate().for_each_init(
+        // The same depth's and the few above it are added by blocks below.
+        let far: Vec<u8> = (0..d - relax::dense_ancestor_depths(d))
+            .filter(|&e| used(e))
+            .collect();
+        let pulled: &mut [f64] = if far.is_empty() {
+            &mut []
+        } else {
+            &mut target[..]
+        };
+        pulled.par_iter_mut().enumerate().for_each_init(
             || RingCache::new(tree),
             |cache, (n, b)| {
                 let mut total = 0.0;
                 let chain = tree.ancestor_chain(d, n as u32);
-                // The same depth's and the few above it are added by blocks below.
-                for e in 0..d - relax::dense_ancestor_depths(d) {
-                    if !used(e) {
-                        continue;
-                    }
+                for &e in &far {
                     let field = &splat.field[usize::from(e)];
                     let a = chain[usize::from(e)];
                     if !near_field[usize::from(e)][a as usize] {
@@ -492,19 +504,35 @@ fn dense_row(
     (ring, vals)
 }
 
-/// The value at `p` of the solution of all levels above `depth`, given the node holding `p`
-/// at `depth`.
+/// χ of the levels coarser than `depth` at `p`, a point inside node `node` of `depth`; the
+/// levels down to `grid`'s depth (when there is one) read from `grid`.
 pub(crate) fn coarser_value(
     tree: &Hierarchy,
     elements: &Elements,
     solution: &[MappedVec<f64>],
+    grid: Option<&DenseCoarse>,
     depth: u8,
     node: u32,
     p: [f64; 3],
 ) -> f64 {
     let mut total = 0.0;
     let chain = tree.ancestor_chain(depth, node);
-    for c in 0..depth {
+    let mut first = 0;
+    if let Some(g) = grid {
+        let gd = g.depth();
+        let level = tree.level(gd);
+        let ca = level.coords[chain[usize::from(gd)] as usize];
+        let (values, _) = elements.ring_values(gd, ca, p);
+        let centre = ca.map(i64::from);
+        for (slot, b) in values.iter().enumerate() {
+            if *b != 0.0 {
+                let o = offset27(slot);
+                total += g.get([centre[0] + o[0], centre[1] + o[1], centre[2] + o[2]]) * b;
+            }
+        }
+        first = gd + 1;
+    }
+    for c in first..depth {
         let a = chain[usize::from(c)];
         let level = tree.level(c);
         let x = &solution[usize::from(c)];
@@ -536,10 +564,27 @@ pub(crate) fn correct_for_coarser(
     }
     let level = tree.level(depth);
     let samples = &screen.samples[usize::from(depth)];
+    // The far levels `0..far_end` (the near ones are subtracted by blocks below); those down
+    // to the grid's depth in one window of the dense grid, the rest level by level.
+    let far_end = depth - relax::dense_ancestor_depths(depth);
+    let grid = far_end.checked_sub(1).and_then(|top| {
+        DenseCoarse::new(tree, elements.basis(), solution, top.min(MAX_DENSE_DEPTH))
+    });
+    let loop_start = grid.as_ref().map_or(0, |g| g.depth() + 1);
     let coarse_at_samples: Vec<f64> = if alpha > 0.0 {
         samples
             .par_iter()
-            .map(|s| coarser_value(tree, elements, solution, depth, s.node, s.position))
+            .map(|s| {
+                coarser_value(
+                    tree,
+                    elements,
+                    solution,
+                    grid.as_ref(),
+                    depth,
+                    s.node,
+                    s.position,
+                )
+            })
             .collect()
     } else {
         Vec::new()
@@ -549,19 +594,37 @@ pub(crate) fn correct_for_coarser(
         || RingCache::new(tree),
         |cache, (n, b)| {
             let cn = level.coords[n];
-            let chain = tree.ancestor_chain(depth, n as u32);
             let mut stiff = 0.0;
-            // The few depths right above are subtracted by blocks below.
-            for c in 0..depth - relax::dense_ancestor_depths(depth) {
-                let a = chain[usize::from(c)];
-                let x = &solution[usize::from(c)];
-                let window = elements.window(depth, cn, c, tree.level(c).coords[a as usize]);
-                for_window(tree, cache, c, a, &window, |offset, q| {
-                    let xq = x[q as usize];
-                    if xq != 0.0 {
-                        stiff += xq * window.stiffness(offset);
+            if let Some(g) = &grid {
+                let gd = g.depth();
+                let ca = cn.map(|v| v >> (depth - gd));
+                let window = elements.window(depth, cn, gd, ca);
+                let centre = ca.map(i64::from);
+                for oz in window.lo[2]..=window.hi[2] {
+                    for oy in window.lo[1]..=window.hi[1] {
+                        for ox in window.lo[0]..=window.hi[0] {
+                            let cell = [centre[0] + ox, centre[1] + oy, centre[2] + oz];
+                            let xq = g.get(cell);
+                            if xq != 0.0 {
+                                stiff += xq * window.stiffness([ox, oy, oz]);
+                            }
+                        }
                     }
-                });
+                }
+            }
+            if loop_start < far_end {
+                let chain = tree.ancestor_chain(depth, n as u32);
+                for c in loop_start..far_end {
+                    let a = chain[usize::from(c)];
+                    let x = &solution[usize::from(c)];
+                    let window = elements.window(depth, cn, c, tree.level(c).coords[a as usize]);
+                    for_window(tree, cache, c, a, &window, |offset, q| {
+                        let xq = x[q as usize];
+                        if xq != 0.0 {
+                            stiff += xq * window.stiffness(offset);
+                        }
+                    });
+                }
             }
             let mut screening = 0.0;
             if alpha > 0.0 {
