@@ -569,7 +569,7 @@ impl<'d> ComponentsDir<'d> {
         min_island: f64,
         min_component: f64,
         density: bool,
-        map: &dyn Fn(DVec3) -> DVec3,
+        map: &(dyn Fn(DVec3) -> DVec3 + Sync),
         out: &mut dyn MeshOut,
     ) -> Result<(CleanReport, AssemblyReport)> {
         let layout = self.extract.state.layout();
@@ -644,7 +644,11 @@ fn state_text<T: Serialize>(path: &Path, state: &T) -> Result<Vec<u8>> {
         .map_err(|e| Error::format(path, format!("cannot encode the state: {e}")))
 }
 
-/// Writes `magic`, `count`, the body's length, a checksum and the body, atomically.
+/// Writes `magic`, `count`, the body's length, a checksum and the body, atomically. Not
+/// synced to the disk: every reader checks the file ([`split_checked_file`] and the decoded
+/// body's fit) and the tasks make a damaged file again, so a power loss costs a redone task,
+/// never a wrong mesh; an fsync per chunk file cost about 1 s of a 1M-point depth-10 run
+/// (1,295 files).
 fn write_checked(path: &Path, magic: [u8; 8], count: u64, body: &[u8]) -> Result<()> {
     let mut file = AtomicFile::create(path)?;
     file.write_all(&magic)?;
@@ -652,7 +656,7 @@ fn write_checked(path: &Path, magic: [u8; 8], count: u64, body: &[u8]) -> Result
     file.write_all(&(body.len() as u64).to_le_bytes())?;
     file.write_all(&checksum(count, body).to_le_bytes())?;
     file.write_all(body)?;
-    file.commit()
+    file.commit_unsynced()
 }
 
 fn u64_at(bytes: &[u8], at: usize) -> u64 {

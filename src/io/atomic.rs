@@ -68,7 +68,21 @@ impl AtomicFile {
     ///
     /// # Errors
     /// `Error::Io` when flushing, syncing or renaming fails; the target is then unchanged.
-    pub fn commit(mut self) -> Result<()> {
+    pub fn commit(self) -> Result<()> {
+        self.finish(true)
+    }
+
+    /// Flushes and renames the file into place without syncing it to the disk: a killed
+    /// process cannot leave it partial, but a power loss may. Only for files that are checked
+    /// (e.g. by a checksum) whenever they are read and made again when damaged.
+    ///
+    /// # Errors
+    /// `Error::Io` when flushing or renaming fails; the target is then unchanged.
+    pub fn commit_unsynced(self) -> Result<()> {
+        self.finish(false)
+    }
+
+    fn finish(mut self, sync: bool) -> Result<()> {
         let writer = self
             .writer
             .take()
@@ -76,7 +90,9 @@ impl AtomicFile {
         let file = writer
             .into_inner()
             .map_err(|e| Error::io(&self.temp, e.into_error()))?;
-        file.sync_all().map_err(|e| Error::io(&self.temp, e))?;
+        if sync {
+            file.sync_all().map_err(|e| Error::io(&self.temp, e))?;
+        }
         drop(file);
         fs::rename(&self.temp, &self.target).map_err(|e| Error::io(&self.target, e))?;
         Ok(())
