@@ -44,6 +44,7 @@
 //! mesh for a fixed chunk size except the graph, which grows with the chunk borders'
 //! length through the surface (links) and the number of chunk components.
 
+use std::collections::hash_map::Entry;
 use std::collections::HashMap;
 use std::sync::Arc;
 
@@ -280,10 +281,12 @@ impl Neighbourhood {
         };
         let part = self.parts.get(&owner).ok_or_else(missing)?;
         let rank = part.ids.binary_search(&id).map_err(|_| missing())?;
-        let slot = part.local_index(id, key).ok_or_else(missing)?;
-        Ok(((owner, slot), part, rank))
+        Ok(((owner, part.local_index_at(rank, id, key)), part, rank))
     }
 }
+
+/// Marks a vertex not numbered yet in [`chunk_components`].
+const NO_INDEX: u32 = u32::MAX;
 
 fn root(parent: &mut [u32], mut v: u32) -> u32 {
     while parent[v as usize] != v {
@@ -335,7 +338,9 @@ pub fn chunk_components(
             "chunk {k}: trimming needs densities, which the chunk files do not carry"
         )));
     }
-    // Output vertices met, numbered locally, with their mapped positions.
+    // Output vertices met, numbered locally in the order met, with their mapped positions;
+    // the chunk's own vertices (most of them) are found by slot, the others by hashing.
+    let mut own_index: Vec<u32> = vec![NO_INDEX; own.vertex_count() as usize];
     let mut index: HashMap<Slot, u32> = HashMap::new();
     let mut slots: Vec<Slot> = Vec::new();
     let mut positions: Vec<DVec3> = Vec::new();
@@ -347,11 +352,16 @@ pub fn chunk_components(
             if let Some(limit) = threshold {
                 dense &= part.densities.get(rank).is_some_and(|&d| d >= limit);
             }
-            *c = *index.entry(slot).or_insert_with(|| {
+            let entry = match own_index.get_mut(slot.1 as usize) {
+                Some(e) if slot.0 == k => e,
+                _ => index.entry(slot).or_insert(NO_INDEX),
+            };
+            if *entry == NO_INDEX {
                 slots.push(slot);
                 positions.push(map(part.positions[rank]));
-                (slots.len() - 1) as u32
-            });
+                *entry = (slots.len() - 1) as u32;
+            }
+            *c = *entry;
         }
         Ok(Resolved {
             key: *key,
@@ -724,36 +734,21 @@ fn push_vertex(
 /// # Errors
 /// The errors of the sources and of `out`.
 pub fn assemble_trimmed(
-    parts: &dyn PartSource,
-    source: &dyn ComponentSource,
+    parts: &(dyn PartSource + Sync),
+    source: &(dyn ComponentSource + Sync),
     plan: &TrimPlan,
     layout: ChunkLayout,
     schema: &PointSchema,
-    map: &dyn Fn(DVec3) -> DVec3,
+    map: &(dyn Fn(DVec3) -> DVec3 + Sync),
     out: &mut dyn MeshOut,
 ) -> Result<u64> {
     let n = parts.chunk_count();
-    let mut triangles = 0u64;
     let density = !schema.extras.is_empty();
-    for k in 0..n {
-        let part = parts.load(k)?;
-        let c = source.load_components(k)?;
-        if c.chunk != k
-            || c.face_node.len() != part.faces.len()
-            || c.vertex_node.len() as u64 != part.vertex_count()
-        {
-            return Err(Error::InvalidArgument(format!(
-                "chunk {k}: the components do not fit the chunk's part"
-            )));
-        }
-        let mut chunk = PointChunk::for_schema(schema);
-        for (slot, &node) in c.vertex_node.iter().enumerate() {
-            if plan.node_kept(k, node) {
-                push_vertex(&mut chunk, &part, slot as u32, map, density);
-            }
-        }
-        out.vertices(&chunk)?;
-    }
+    in_windows(
+        n,
+        |k| kept_vertices(parts, source, plan, schema, map, k),
+        |chunk| out.vertices(&chunk),
+    )?;
     for k in 0..n {
         if plan.splits[k as usize].is_empty() {
             continue;
@@ -768,7 +763,6 @@ pub fn assemble_trimmed(
         out.vertices(&chunk)?;
     }
     // Pinch copies by output vertex: index of its first copy and its moved faces.
-    type Copies<'p> = (u64, &'p [(FaceKey, u32)]);
     let mut copies: HashMap<Slot, Copies<'_>> = HashMap::new();
     for k in 0..n {
         let mut next = plan.copy_base[k as usize];
@@ -777,64 +771,135 @@ pub fn assemble_trimmed(
             next += u64::from(s.fans) - 1;
         }
     }
-    type Held = (Arc<ChunkPart>, Arc<Vec<u32>>);
+    let mut triangles = 0u64;
+    let faces_of = |k| kept_faces(parts, source, plan, layout, &copies, k);
+    in_windows(n, faces_of, |faces| {
+        triangles += faces.len() as u64;
+        out.faces(&faces)
+    })?;
+    Ok(triangles)
+}
+
+/// Pinch copies of an output vertex: the index of its first copy and its moved faces.
+type Copies<'p> = (u64, &'p [(FaceKey, u32)]);
+
+/// Chunks `0..n` made by `make` in parallel, a window of them at a time, handed to `write`
+/// in chunk order (the output does not depend on the thread count).
+fn in_windows<T: Send>(
+    n: u64,
+    make: impl Fn(u64) -> Result<T> + Sync,
+    mut write: impl FnMut(T) -> Result<()>,
+) -> Result<()> {
+    use rayon::prelude::*;
+    let window = 4 * rayon::current_num_threads().max(1) as u64;
+    let mut first = 0;
+    while first < n {
+        let last = (first + window).min(n);
+        let made: Vec<Result<T>> = (first..last).into_par_iter().map(&make).collect();
+        for item in made {
+            write(item?)?;
+        }
+        first = last;
+    }
+    Ok(())
+}
+
+/// The kept vertices of chunk `k`, in slot order.
+fn kept_vertices(
+    parts: &dyn PartSource,
+    source: &dyn ComponentSource,
+    plan: &TrimPlan,
+    schema: &PointSchema,
+    map: &dyn Fn(DVec3) -> DVec3,
+    k: u64,
+) -> Result<PointChunk> {
+    let part = parts.load(k)?;
+    let c = source.load_components(k)?;
+    if c.chunk != k
+        || c.face_node.len() != part.faces.len()
+        || c.vertex_node.len() as u64 != part.vertex_count()
+    {
+        return Err(Error::InvalidArgument(format!(
+            "chunk {k}: the components do not fit the chunk's part"
+        )));
+    }
+    let density = !schema.extras.is_empty();
+    let mut chunk = PointChunk::for_schema(schema);
+    for (slot, &node) in c.vertex_node.iter().enumerate() {
+        if plan.node_kept(k, node) {
+            push_vertex(&mut chunk, &part, slot as u32, map, density);
+        }
+    }
+    Ok(chunk)
+}
+
+/// The kept faces of chunk `k` with their output vertex indices.
+fn kept_faces(
+    parts: &dyn PartSource,
+    source: &dyn ComponentSource,
+    plan: &TrimPlan,
+    layout: ChunkLayout,
+    copies: &HashMap<Slot, Copies<'_>>,
+    k: u64,
+) -> Result<FaceList> {
+    type Held = (Arc<ChunkPart>, Vec<u32>);
+    let part = parts.load(k)?;
+    let c = source.load_components(k)?;
+    if c.face_node.len() != part.faces.len() {
+        return Err(Error::InvalidArgument(format!(
+            "chunk {k}: the components do not fit the chunk's part"
+        )));
+    }
+    let indices = kept_indices(plan, &c);
     let mut neighbours: HashMap<u64, Held> = HashMap::new();
-    for k in 0..n {
-        let part = parts.load(k)?;
-        let c = source.load_components(k)?;
-        let indices = Arc::new(kept_indices(plan, &c));
-        let mut faces = FaceList::new();
-        let mut used: Vec<u64> = Vec::new();
-        for ((triangle, key), &node) in part.faces.iter().zip(&part.face_keys).zip(&c.face_node) {
-            if !plan.node_kept(k, node) {
-                continue;
-            }
-            let mut corners = [0u32; 3];
-            for (slot, &id) in corners.iter_mut().zip(triangle) {
-                let owner = layout.chunk_of(vertex_owner_key(id));
-                if !used.contains(&owner) {
-                    used.push(owner);
-                }
-                let (holder, held_indices) = if owner == k {
-                    (Arc::clone(&part), Arc::clone(&indices))
-                } else {
-                    match neighbours.get(&owner) {
-                        Some((p, i)) => (Arc::clone(p), Arc::clone(i)),
-                        None => {
-                            let p = parts.load(owner)?;
-                            let i = Arc::new(kept_indices(plan, &*source.load_components(owner)?));
-                            neighbours.insert(owner, (Arc::clone(&p), Arc::clone(&i)));
-                            (p, i)
-                        }
+    let mut faces = FaceList::new();
+    for ((triangle, key), &node) in part.faces.iter().zip(&part.face_keys).zip(&c.face_node) {
+        if !plan.node_kept(k, node) {
+            continue;
+        }
+        let mut corners = [0u32; 3];
+        for (slot, &id) in corners.iter_mut().zip(triangle) {
+            let owner = layout.chunk_of(vertex_owner_key(id));
+            let (holder, held_indices): (&ChunkPart, &[u32]) = if owner == k {
+                (&part, &indices)
+            } else {
+                let (p, i) = match neighbours.entry(owner) {
+                    Entry::Occupied(held) => held.into_mut(),
+                    Entry::Vacant(slot) => {
+                        let p = parts.load(owner)?;
+                        let i = kept_indices(plan, &*source.load_components(owner)?);
+                        slot.insert((p, i))
                     }
                 };
-                let local = holder.local_index(id, key).ok_or_else(|| {
-                    Error::InvalidArgument(format!(
-                        "chunk {k}: a face uses vertex {id:#x}, which chunk {owner} does not list"
-                    ))
-                })?;
-                let copy = copies.get(&(owner, local)).and_then(|(first, moved)| {
+                (&**p, &i[..])
+            };
+            let local = holder.local_index(id, key).ok_or_else(|| {
+                Error::InvalidArgument(format!(
+                    "chunk {k}: a face uses vertex {id:#x}, which chunk {owner} does not list"
+                ))
+            })?;
+            let copy = if copies.is_empty() {
+                None
+            } else {
+                copies.get(&(owner, local)).and_then(|(first, moved)| {
                     moved
                         .binary_search_by(|m| m.0.cmp(key))
                         .ok()
                         .map(|i| first + u64::from(moved[i].1) - 1)
-                });
-                let index = match copy {
-                    Some(c) => c as u32,
-                    None => held_indices[local as usize],
-                };
-                if index == u32::MAX {
-                    return Err(Error::InvalidArgument(format!(
-                        "chunk {k}: a kept face uses vertex {id:#x}, which its chunk dropped"
-                    )));
-                }
-                *slot = index;
+                })
+            };
+            let index = match copy {
+                Some(c) => c as u32,
+                None => held_indices[local as usize],
+            };
+            if index == u32::MAX {
+                return Err(Error::InvalidArgument(format!(
+                    "chunk {k}: a kept face uses vertex {id:#x}, which its chunk dropped"
+                )));
             }
-            faces.push(&corners);
+            *slot = index;
         }
-        triangles += faces.len() as u64;
-        out.faces(&faces)?;
-        neighbours.retain(|owner, _| used.contains(owner));
+        faces.push(&corners);
     }
-    Ok(triangles)
+    Ok(faces)
 }

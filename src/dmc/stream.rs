@@ -135,6 +135,11 @@ impl ChunkPart {
     /// chunk owns `id`.
     pub fn local_index(&self, id: VertexId, key: &FaceKey) -> Option<u32> {
         let rank = self.ids.binary_search(&id).ok()?;
+        Some(self.local_index_at(rank, id, key))
+    }
+
+    /// As [`ChunkPart::local_index`], for the vertex at `rank` in `ids` (found already).
+    pub fn local_index_at(&self, rank: usize, id: VertexId, key: &FaceKey) -> u32 {
         let copy = if self.copies[rank] > 1 {
             self.moved
                 .binary_search_by(|m| (m.0, m.1).cmp(&(*key, id)))
@@ -142,7 +147,7 @@ impl ChunkPart {
         } else {
             0
         };
-        Some(self.first[rank] + copy)
+        self.first[rank] + copy
     }
 
     /// True when the columns agree in length with each other and with `options`.
