@@ -11,54 +11,84 @@
 //! full grid. Degree-1 elements (centred on cells, so not nested) and free boundaries have no
 //! such grid; the callers then sum level by level.
 //!
-//! This module owns the prolongation; it does not know the system or which levels are near.
+//! The divergence's pull from the field splatted at the far coarse depths goes through the
+//! same kind of grid, of vectors. This module owns the prolongation; it does not know the
+//! system or which levels are near.
 
 use crate::poisson::bspline::{Basis1d, Boundary, Degree};
 use crate::poisson::scratch::MappedVec;
 use crate::poisson::tree::Hierarchy;
 
-/// Deepest depth of a [`DenseCoarse`] grid (`128³` coefficients, 16 MiB).
+/// Deepest depth of a [`DenseCoarse`] grid of scalars (`128³` coefficients, 16 MiB).
 pub(crate) const MAX_DENSE_DEPTH: u8 = 7;
+/// Deepest depth of a [`DenseCoarse`] grid of vectors (`64³` of them, 6 MiB).
+pub(crate) const MAX_DENSE_VECTOR_DEPTH: u8 = 6;
 
-/// `Σ_{c ≤ depth} χ_c` as coefficients of every cell of `depth`.
-#[derive(Clone, Debug)]
-pub(crate) struct DenseCoarse {
-    depth: u8,
-    side: i64,
-    values: Vec<f64>,
+/// What a grid holds per cell: a coefficient (`f64`) or a vector of them (the field).
+pub(crate) trait Coefficient: bytemuck::Pod + PartialEq + Send + Sync {
+    const ZERO: Self;
+    /// `a·x + b·y`.
+    fn combine(a: f64, x: Self, b: f64, y: Self) -> Self;
 }
 
-impl DenseCoarse {
-    /// The levels `0..=depth` of `solution` summed into a grid at `depth`, or `None` when
-    /// the basis is not nested (degree 1, free boundary) or `depth` is past
-    /// [`MAX_DENSE_DEPTH`].
+impl Coefficient for f64 {
+    const ZERO: f64 = 0.0;
+    #[inline]
+    fn combine(a: f64, x: f64, b: f64, y: f64) -> f64 {
+        a * x + b * y
+    }
+}
+
+impl Coefficient for [f64; 3] {
+    const ZERO: [f64; 3] = [0.0; 3];
+    #[inline]
+    fn combine(a: f64, x: [f64; 3], b: f64, y: [f64; 3]) -> [f64; 3] {
+        [0, 1, 2].map(|i| a * x[i] + b * y[i])
+    }
+}
+
+/// `Σ_{c ≤ depth} f_c` (coefficients or field of every level) as values of every cell of
+/// `depth`.
+#[derive(Clone, Debug)]
+pub(crate) struct DenseCoarse<V = f64> {
+    depth: u8,
+    side: i64,
+    values: Vec<V>,
+}
+
+impl<V: Coefficient> DenseCoarse<V> {
+    /// The levels `0..=depth` of `levels` (per node of the tree, in its order; a missing or
+    /// empty level adds nothing) summed into a grid at `depth`, or `None` when the basis is
+    /// not nested (degree 1, free boundary).
     pub(crate) fn new(
         tree: &Hierarchy,
         basis: &Basis1d,
-        solution: &[MappedVec<f64>],
+        levels: &[MappedVec<V>],
         depth: u8,
-    ) -> Option<DenseCoarse> {
+    ) -> Option<DenseCoarse<V>> {
         let sign = match (basis.degree, basis.boundary) {
             (Degree::Quadratic, Boundary::Neumann) => 1.0,
             (Degree::Quadratic, Boundary::Dirichlet) => -1.0,
             _ => return None,
         };
-        if depth > MAX_DENSE_DEPTH || usize::from(depth) >= solution.len() {
+        if depth > tree.depth() {
             return None;
         }
         let mut grid = DenseCoarse {
             depth: 0,
             side: 1,
-            values: vec![0.0],
+            values: vec![V::ZERO],
         };
         for d in 0..=depth {
             if d > 0 {
                 grid = grid.refined(sign);
             }
-            let coords = &tree.level(d).coords;
-            for (c, &x) in coords.iter().zip(solution[usize::from(d)].iter()) {
+            let Some(x) = levels.get(usize::from(d)) else {
+                continue;
+            };
+            for (c, &v) in tree.level(d).coords.iter().zip(x.iter()) {
                 let at = grid.index(c.map(i64::from));
-                grid.values[at] += x;
+                grid.values[at] = V::combine(1.0, grid.values[at], 1.0, v);
             }
         }
         Some(grid)
@@ -69,24 +99,47 @@ impl DenseCoarse {
         self.depth
     }
 
-    /// The coefficient of cell `c` of the grid's depth (0 outside the cube).
+    /// The value of cell `c` of the grid's depth (zero outside the cube).
     #[inline]
-    pub(crate) fn get(&self, c: [i64; 3]) -> f64 {
+    pub(crate) fn get(&self, c: [i64; 3]) -> V {
         if c.iter().all(|&v| (0..self.side).contains(&v)) {
             self.values[self.index(c)]
         } else {
-            0.0
+            V::ZERO
         }
     }
 
-    fn index(&self, c: [i64; 3]) -> usize {
+    /// Per cell, whether a cell at offsets `−2..=2` (per axis) holds a nonzero value: the
+    /// cells whose 5×5×5 windows add nothing are the others.
+    pub(crate) fn nonzero_near(&self) -> Vec<bool> {
+        let n = self.side;
+        let mut near = vec![false; self.values.len()];
+        for (i, v) in self.values.iter().enumerate() {
+            if *v == V::ZERO {
+                continue;
+            }
+            let i = i as i64;
+            let c = [i % n, (i / n) % n, i / (n * n)];
+            for z in (c[2] - 2).max(0)..=(c[2] + 2).min(n - 1) {
+                for y in (c[1] - 2).max(0)..=(c[1] + 2).min(n - 1) {
+                    for x in (c[0] - 2).max(0)..=(c[0] + 2).min(n - 1) {
+                        near[self.index([x, y, z])] = true;
+                    }
+                }
+            }
+        }
+        near
+    }
+
+    /// Index of cell `c` (inside the cube) in the grid's arrays.
+    pub(crate) fn index(&self, c: [i64; 3]) -> usize {
         (c[0] + self.side * (c[1] + self.side * c[2])) as usize
     }
 
     /// The same function one depth finer (`sign`: the boundary's mirror sign), one axis at
     /// a time: fine `2i` takes `¾` of coarse `i` and `¼` of `i − 1`, fine `2i + 1` `¾` of `i`
     /// and `¼` of `i + 1`, a coarse neighbour past a face being the mirror of `i` itself.
-    fn refined(&self, sign: f64) -> DenseCoarse {
+    fn refined(&self, sign: f64) -> DenseCoarse<V> {
         let n = self.side as usize;
         let mut dims = [n, n, n];
         let mut values = self.values.clone();
@@ -104,18 +157,18 @@ impl DenseCoarse {
                         c[axis] = i;
                         let own = at(c);
                         let neighbour = if fine % 2 == 0 {
-                            (i > 0).then(|| i - 1)
+                            i.checked_sub(1)
                         } else {
                             (i + 1 < dims[axis]).then_some(i + 1)
                         };
-                        let other = match neighbour {
+                        let (weight, other) = match neighbour {
                             Some(j) => {
                                 c[axis] = j;
-                                at(c)
+                                (0.25, at(c))
                             }
-                            None => sign * own,
+                            None => (0.25 * sign, own),
                         };
-                        out.push(0.75 * own + 0.25 * other);
+                        out.push(V::combine(0.75, own, weight, other));
                     }
                 }
             }

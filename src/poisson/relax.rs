@@ -793,11 +793,36 @@ mod tests {
     /// field and constraint nodes, at every level.
     #[test]
     fn divergence_constraints_match_a_brute_force_sum_over_all_node_pairs() {
+        let levels = divergence_against_brute_force(5, &PoissonParams::default());
+        assert!(
+            levels.len() >= 2,
+            "the field spans several depths: {levels:?}"
+        );
+    }
+
+    /// As above with the field splatted coarse (many samples per node), so that levels
+    /// pull from fields four and more depths above them: through the dense grid of vectors.
+    #[test]
+    fn divergence_from_far_coarse_fields_matches_a_brute_force_sum() {
+        let params = PoissonParams {
+            samples_per_node: 150.0,
+            ..PoissonParams::default()
+        };
+        let levels = divergence_against_brute_force(6, &params);
+        assert!(
+            levels.first().is_some_and(|&e| e <= 2),
+            "a field four depths above the finest: {levels:?}"
+        );
+    }
+
+    /// Checks every level's constraints against the brute-force sum; returns the depths
+    /// that have field.
+    fn divergence_against_brute_force(depth: u8, params: &PoissonParams) -> Vec<u8> {
         let dir = tempfile::tempdir().expect("temp dir");
-        write_store(dir.path(), &sphere(2500), 5, &Frame::identity()).expect("store");
+        write_store(dir.path(), &sphere(2500), depth, &Frame::identity()).expect("store");
         let store = OctreeStore::open(dir.path()).expect("opens");
         let input = TreeInput::from_store(&store);
-        let solver = PoissonSolver::new(&input, &PoissonParams::default()).expect("solver");
+        let solver = PoissonSolver::new(&input, params).expect("solver");
         let tree = &solver.tree;
         let fields: Vec<(u8, [u32; 3], [f64; 3])> = (0..=tree.depth())
             .flat_map(|e| {
@@ -814,10 +839,6 @@ mod tests {
             .iter()
             .map(|f| f.0)
             .collect::<std::collections::BTreeSet<_>>();
-        assert!(
-            levels_with_field.len() >= 2,
-            "the field spans several depths: {levels_with_field:?}"
-        );
         for d in 0..=tree.depth() {
             let level = tree.level(d);
             let b = &solver.constraints[usize::from(d)];
@@ -838,6 +859,7 @@ mod tests {
                 "level {d}: off by {worst} (scale {scale})"
             );
         }
+        levels_with_field.into_iter().collect()
     }
 
     /// The correction of a level's constraints for the coarser levels' coefficients (the
