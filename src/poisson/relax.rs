@@ -862,6 +862,24 @@ mod tests {
         levels_with_field.into_iter().collect()
     }
 
+    /// Fixed pseudo-random coefficients in `[−½, ½)` on every level (`salt` varies them).
+    fn random_coefficients(
+        tree: &crate::poisson::Hierarchy,
+        scratch: &Scratch,
+        salt: u64,
+    ) -> Vec<crate::poisson::scratch::MappedVec<f64>> {
+        (0..=tree.depth())
+            .map(|d| {
+                let mut x = scratch.zeroed(tree.len(d), "coefficients").expect("zeroed");
+                for (i, v) in x.iter_mut().enumerate() {
+                    let h = (i as u64 + salt).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ u64::from(d);
+                    *v = (h >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
+                }
+                x
+            })
+            .collect()
+    }
+
     /// The correction of a level's constraints for the coarser levels' coefficients (the
     /// depths right above by dense block grids, the rest by windows) equals a brute-force sum
     /// of `x_q ∫ ∇B_n·∇B_q` over every pair of nodes, at every level.
@@ -874,17 +892,7 @@ mod tests {
         let solver = PoissonSolver::new(&input, &PoissonParams::default()).expect("solver");
         let tree = &solver.tree;
         let scratch = Scratch::in_memory();
-        // Fixed pseudo-random coefficients on every level.
-        let solution: Vec<crate::poisson::scratch::MappedVec<f64>> = (0..=tree.depth())
-            .map(|d| {
-                let mut x = scratch.zeroed(tree.len(d), "coefficients").expect("zeroed");
-                for (i, v) in x.iter_mut().enumerate() {
-                    let h = (i as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ u64::from(d);
-                    *v = (h >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
-                }
-                x
-            })
-            .collect();
+        let solution = random_coefficients(tree, &scratch, 1);
         for d in 1..=tree.depth() {
             let rings = system::sample_rings(tree, &solver.elements, &solver.screen, d, &scratch)
                 .expect("rings");
@@ -933,16 +941,7 @@ mod tests {
         let solver = PoissonSolver::new(&input, &PoissonParams::default()).expect("solver");
         let tree = &solver.tree;
         let scratch = Scratch::in_memory();
-        let solution: Vec<crate::poisson::scratch::MappedVec<f64>> = (0..=tree.depth())
-            .map(|d| {
-                let mut x = scratch.zeroed(tree.len(d), "coefficients").expect("zeroed");
-                for (i, v) in x.iter_mut().enumerate() {
-                    let h = (i as u64 + 7).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ u64::from(d);
-                    *v = (h >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
-                }
-                x
-            })
-            .collect();
+        let solution = random_coefficients(tree, &scratch, 7);
         let mut compared = 0;
         for d in 2..=tree.depth() {
             for top in 0..d.min(MAX_DENSE_DEPTH + 1) {

@@ -318,21 +318,35 @@ fn children_window(
     for (w, entry) in out.iter_mut().enumerate() {
         let t = [w % 4, (w / 4) % 4, w / 16].map(|v| v as i64);
         let t = [0, 1, 2].map(|a| 2 * parent_cell[a] - 1 + t[a]);
-        *entry = NONE;
-        if t.iter().all(|&c| (0..size).contains(&c)) {
-            let po = [0, 1, 2].map(|a| (t[a] >> 1) - parent_cell[a]);
-            let q = parent_ring[ring_slot(po, 1)];
-            if q != NONE {
-                let q = q as usize;
-                let octant = ((t[0] & 1) | ((t[1] & 1) << 1) | ((t[2] & 1) << 2)) as u8;
-                let mask = above.child_mask[q];
-                if mask & (1 << octant) != 0 {
-                    let before = (mask & ((1u8 << octant) - 1)).count_ones();
-                    *entry = above.first_child[q] + before;
-                }
-            }
-        }
+        *entry = cell_from_parent_ring(above, size, parent_cell, parent_ring, t);
     }
+}
+
+/// The node of cell `t` at the level below `above` (whose side is `size` cells), found
+/// through the 3×3×3 ring around `parent_cell` at `above`, or `NONE`.
+#[inline]
+fn cell_from_parent_ring(
+    above: &Level,
+    size: i64,
+    parent_cell: [i64; 3],
+    parent_ring: &Ring27,
+    t: [i64; 3],
+) -> u32 {
+    if !t.iter().all(|&c| (0..size).contains(&c)) {
+        return NONE;
+    }
+    let po = [0, 1, 2].map(|a| (t[a] >> 1) - parent_cell[a]);
+    let q = parent_ring[ring_slot(po, 1)];
+    if q == NONE {
+        return NONE;
+    }
+    let q = q as usize;
+    let octant = ((t[0] & 1) | ((t[1] & 1) << 1) | ((t[2] & 1) << 2)) as u8;
+    let mask = above.child_mask[q];
+    if mask & (1 << octant) == 0 {
+        return NONE;
+    }
+    above.first_child[q] + (mask & ((1u8 << octant) - 1)).count_ones()
 }
 
 /// The ring of radius `radius` at `depth` around `cell` from the ring around its parent;
@@ -356,24 +370,7 @@ fn ring_around(
                 let slot =
                     ((ox + radius) + side * (oy + radius) + side * side * (oz + radius)) as usize;
                 let t = [cell[0] + ox, cell[1] + oy, cell[2] + oz];
-                out[slot] = NONE;
-                if t.iter().all(|&c| (0..size).contains(&c)) {
-                    let po = [
-                        (t[0] >> 1) - parent[0],
-                        (t[1] >> 1) - parent[1],
-                        (t[2] >> 1) - parent[2],
-                    ];
-                    let q = parent_ring[ring_slot(po, 1)];
-                    if q != NONE {
-                        let q = q as usize;
-                        let octant = ((t[0] & 1) | ((t[1] & 1) << 1) | ((t[2] & 1) << 2)) as u8;
-                        let mask = above.child_mask[q];
-                        if mask & (1 << octant) != 0 {
-                            let before = (mask & ((1u8 << octant) - 1)).count_ones();
-                            out[slot] = above.first_child[q] + before;
-                        }
-                    }
-                }
+                out[slot] = cell_from_parent_ring(above, size, parent, parent_ring, t);
             }
         }
     }
