@@ -311,7 +311,14 @@ fn killing_fuse_at_random_moments_then_finishing_gives_the_same_bytes() {
         killed_mid_run > 0,
         "every run finished before its kill; make the job longer"
     );
-    assert!(!out.exists() || killed_mid_run < 4);
+    // A run killed after renaming its output into place, before it exited, counts as killed
+    // mid-run above; what it left must then be the whole output.
+    if out.exists() {
+        assert_eq!(
+            std::fs::read(&out).expect("output of a killed run"),
+            std::fs::read(&clean).expect("clean")
+        );
+    }
     let run = crate::common::octosurf(&args);
     let stderr = String::from_utf8_lossy(&run.stderr);
     assert!(run.status.success(), "{stderr}");
