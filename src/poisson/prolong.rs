@@ -16,6 +16,8 @@
 //! system or which levels are near.
 
 use crate::poisson::bspline::{Basis1d, Boundary, Degree};
+use crate::poisson::elements::Window;
+use crate::poisson::relax::Pairing;
 use crate::poisson::scratch::MappedVec;
 use crate::poisson::tree::Hierarchy;
 
@@ -23,29 +25,6 @@ use crate::poisson::tree::Hierarchy;
 pub(crate) const MAX_DENSE_DEPTH: u8 = 7;
 /// Deepest depth of a [`DenseCoarse`] grid of vectors (`64³` of them, 6 MiB).
 pub(crate) const MAX_DENSE_VECTOR_DEPTH: u8 = 6;
-
-/// What a grid holds per cell: a coefficient (`f64`) or a vector of them (the field).
-pub(crate) trait Coefficient: bytemuck::Pod + PartialEq + Send + Sync {
-    const ZERO: Self;
-    /// `a·x + b·y`.
-    fn combine(a: f64, x: Self, b: f64, y: Self) -> Self;
-}
-
-impl Coefficient for f64 {
-    const ZERO: f64 = 0.0;
-    #[inline]
-    fn combine(a: f64, x: f64, b: f64, y: f64) -> f64 {
-        a * x + b * y
-    }
-}
-
-impl Coefficient for [f64; 3] {
-    const ZERO: [f64; 3] = [0.0; 3];
-    #[inline]
-    fn combine(a: f64, x: [f64; 3], b: f64, y: [f64; 3]) -> [f64; 3] {
-        [0, 1, 2].map(|i| a * x[i] + b * y[i])
-    }
-}
 
 /// `Σ_{c ≤ depth} f_c` (coefficients or field of every level) as values of every cell of
 /// `depth`.
@@ -56,7 +35,7 @@ pub(crate) struct DenseCoarse<V = f64> {
     values: Vec<V>,
 }
 
-impl<V: Coefficient> DenseCoarse<V> {
+impl<V: Pairing> DenseCoarse<V> {
     /// The levels `0..=depth` of `levels` (per node of the tree, in its order; a missing or
     /// empty level adds nothing) summed into a grid at `depth`, or `None` when the basis is
     /// not nested (degree 1, free boundary).
@@ -66,18 +45,14 @@ impl<V: Coefficient> DenseCoarse<V> {
         levels: &[MappedVec<V>],
         depth: u8,
     ) -> Option<DenseCoarse<V>> {
-        let sign = match (basis.degree, basis.boundary) {
-            (Degree::Quadratic, Boundary::Neumann) => 1.0,
-            (Degree::Quadratic, Boundary::Dirichlet) => -1.0,
-            _ => return None,
-        };
+        let sign = mirror_sign(basis)?;
         if depth > tree.depth() {
             return None;
         }
         let mut grid = DenseCoarse {
             depth: 0,
             side: 1,
-            values: vec![V::ZERO],
+            values: vec![V::default()],
         };
         for d in 0..=depth {
             if d > 0 {
@@ -94,6 +69,11 @@ impl<V: Coefficient> DenseCoarse<V> {
         Some(grid)
     }
 
+    /// Whether `basis` is nested, so that [`DenseCoarse::new`] makes grids.
+    pub(crate) fn nested(basis: &Basis1d) -> bool {
+        mirror_sign(basis).is_some()
+    }
+
     /// Depth of the grid.
     pub(crate) fn depth(&self) -> u8 {
         self.depth
@@ -105,8 +85,27 @@ impl<V: Coefficient> DenseCoarse<V> {
         if c.iter().all(|&v| (0..self.side).contains(&v)) {
             self.values[self.index(c)]
         } else {
-            V::ZERO
+            V::default()
         }
+    }
+
+    /// `Σ_o f(centre + o) · pairing(o)` over the offsets of `window` (a window around cell
+    /// `centre` of the grid's depth): how much of a node's row the grid accounts for.
+    #[inline]
+    pub(crate) fn pair(&self, window: &Window, centre: [i64; 3]) -> f64 {
+        let mut total = 0.0;
+        for oz in window.lo[2]..=window.hi[2] {
+            for oy in window.lo[1]..=window.hi[1] {
+                for ox in window.lo[0]..=window.hi[0] {
+                    let o = [ox, oy, oz];
+                    let v = self.get([centre[0] + ox, centre[1] + oy, centre[2] + oz]);
+                    if v != V::default() {
+                        total += v.dot(V::coefficient(window, o));
+                    }
+                }
+            }
+        }
+        total
     }
 
     /// Per cell, whether a cell at offsets `−2..=2` (per axis) holds a nonzero value: the
@@ -115,7 +114,7 @@ impl<V: Coefficient> DenseCoarse<V> {
         let n = self.side;
         let mut near = vec![false; self.values.len()];
         for (i, v) in self.values.iter().enumerate() {
-            if *v == V::ZERO {
+            if *v == V::default() {
                 continue;
             }
             let i = i as i64;
@@ -180,6 +179,15 @@ impl<V: Coefficient> DenseCoarse<V> {
             side: self.side * 2,
             values,
         }
+    }
+}
+
+/// The mirror sign of a nested basis (degree 2 with Neumann or Dirichlet faces).
+fn mirror_sign(basis: &Basis1d) -> Option<f64> {
+    match (basis.degree, basis.boundary) {
+        (Degree::Quadratic, Boundary::Neumann) => Some(1.0),
+        (Degree::Quadratic, Boundary::Dirichlet) => Some(-1.0),
+        _ => None,
     }
 }
 

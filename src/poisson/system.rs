@@ -321,53 +321,45 @@ pub(crate) fn divergence(
             }
         }
     });
+    // Field nodes at depth e ≤ d: pull into each constraint node (in parallel over the
+    // constraint nodes). The near depths are added by blocks below; the far ones down to the
+    // grid's depth through one dense grid, the rest from the ring around the node's ancestor
+    // at e, only where that ring has field (`near_field`, made for those depths alone).
+    let nested = DenseCoarse::<[f64; 3]>::nested(elements.basis());
+    let first_looped = if nested {
+        MAX_DENSE_VECTOR_DEPTH + 1
+    } else {
+        0
+    };
     let near_field: Vec<Vec<bool>> = (0..depth)
         .map(|e| {
-            if used(e) {
+            if used(e) && e >= first_looped && e < depth - relax::dense_ancestor_depths(depth) {
                 field_near(tree, e, &splat.field[usize::from(e)])
             } else {
                 Vec::new()
             }
         })
         .collect();
-    // Field nodes at depth e ≤ d: pull into each constraint node from the ring around its
-    // ancestor at e (in parallel over the constraint nodes). `near_mask[n]` has bit e set
-    // when the ancestor at depth e of node n (of the current depth) has field around it, so
-    // the nodes far from every coarse field skip the pull without walking their ancestors.
-    let mut near_mask: Vec<u32> = Vec::new();
+    let mut grid: Option<(DenseCoarse<[f64; 3]>, Vec<bool>)> = None;
     for (d, target) in rhs.iter_mut().enumerate() {
         let d = d as u8;
-        let level = tree.level(d);
-        let coords = &level.coords;
-        let own = near_field.get(usize::from(d)).filter(|v| !v.is_empty());
-        let mask: Vec<u32> = (0..tree.len(d))
-            .into_par_iter()
-            .map(|n| {
-                let above = if d == 0 {
-                    0
-                } else {
-                    near_mask[level.parent[n] as usize]
-                };
-                above | own.map_or(0, |v| u32::from(v[n]) << d)
-            })
-            .collect();
-        // The same depth's and the few above it are added by blocks below; the far ones
-        // down to the grid's depth through one dense grid, the rest level by level.
+        let coords = &tree.level(d).coords;
         let far_end = d - relax::dense_ancestor_depths(d);
-        let grid = far_end
+        let top = far_end
             .checked_sub(1)
-            .filter(|_| (0..far_end).any(used))
-            .and_then(|top| {
-                let top = top.min(MAX_DENSE_VECTOR_DEPTH);
-                DenseCoarse::new(tree, elements.basis(), &splat.field, top)
-            })
-            .map(|g| {
-                let near = g.nonzero_near();
-                (g, near)
-            });
+            .filter(|_| nested && (0..far_end).any(used))
+            .map(|top| top.min(MAX_DENSE_VECTOR_DEPTH));
+        // Finer levels with the same top (past the cap) share the grid.
+        if grid.as_ref().map(|(g, _)| g.depth()) != top {
+            grid = top
+                .and_then(|top| DenseCoarse::new(tree, elements.basis(), &splat.field, top))
+                .map(|g| {
+                    let near = g.nonzero_near();
+                    (g, near)
+                });
+        }
         let loop_start = grid.as_ref().map_or(0, |(g, _)| g.depth() + 1);
         let far: Vec<u8> = (loop_start..far_end).filter(|&e| used(e)).collect();
-        let far_bits = far.iter().fold(0u32, |m, &e| m | (1 << e));
         let pulled: &mut [f64] = if far.is_empty() && grid.is_none() {
             &mut []
         } else {
@@ -376,52 +368,37 @@ pub(crate) fn divergence(
         pulled.par_iter_mut().enumerate().for_each_init(
             || RingCache::new(tree),
             |cache, (n, b)| {
+                let cn = coords[n];
                 let mut total = 0.0;
                 if let Some((g, near)) = &grid {
                     let gd = g.depth();
-                    let cn = coords[n];
-                    let centre = cn.map(|v| i64::from(v >> (d - gd)));
+                    let ca = cn.map(|v| v >> (d - gd));
+                    let centre = ca.map(i64::from);
                     if near[g.index(centre)] {
-                        let ca = cn.map(|v| v >> (d - gd));
-                        let window = elements.window(d, cn, gd, ca);
-                        for oz in window.lo[2]..=window.hi[2] {
-                            for oy in window.lo[1]..=window.hi[1] {
-                                for ox in window.lo[0]..=window.hi[0] {
-                                    let o = [ox, oy, oz];
-                                    let v = g.get([0, 1, 2].map(|a| centre[a] + o[a]));
-                                    if v != [0.0; 3] {
-                                        let w = window.derivative_value(o);
-                                        total -= v[0] * w[0] + v[1] * w[1] + v[2] * w[2];
-                                    }
-                                }
+                        total -= g.pair(&elements.window(d, cn, gd, ca), centre);
+                    }
+                }
+                if !far.is_empty() {
+                    let chain = tree.ancestor_chain(d, n as u32);
+                    for &e in &far {
+                        let field = &splat.field[usize::from(e)];
+                        let a = chain[usize::from(e)];
+                        if !near_field[usize::from(e)][a as usize] {
+                            continue;
+                        }
+                        let window = elements.window(d, cn, e, tree.level(e).coords[a as usize]);
+                        for_window(tree, cache, e, a, &window, |offset, q| {
+                            let v = field[q as usize];
+                            if v != [0.0; 3] {
+                                let g = window.derivative_value(offset);
+                                total -= v[0] * g[0] + v[1] * g[1] + v[2] * g[2];
                             }
-                        }
+                        });
                     }
-                }
-                if mask[n] & far_bits == 0 {
-                    *b += total;
-                    return;
-                }
-                let chain = tree.ancestor_chain(d, n as u32);
-                for &e in &far {
-                    if mask[n] & (1 << e) == 0 {
-                        continue;
-                    }
-                    let field = &splat.field[usize::from(e)];
-                    let a = chain[usize::from(e)];
-                    let window = elements.window(d, coords[n], e, tree.level(e).coords[a as usize]);
-                    for_window(tree, cache, e, a, &window, |offset, q| {
-                        let v = field[q as usize];
-                        if v != [0.0; 3] {
-                            let g = window.derivative_value(offset);
-                            total -= v[0] * g[0] + v[1] * g[1] + v[2] * g[2];
-                        }
-                    });
                 }
                 *b += total;
             },
         );
-        near_mask = mask;
         let near: Vec<(u8, &[[f64; 3]])> = (0..=relax::dense_ancestor_depths(d))
             .filter(|&k| used(d - k))
             .map(|k| (k, &splat.field[usize::from(d - k)][..]))
@@ -653,19 +630,7 @@ pub(crate) fn correct_for_coarser(
             if let Some(g) = &grid {
                 let gd = g.depth();
                 let ca = cn.map(|v| v >> (depth - gd));
-                let window = elements.window(depth, cn, gd, ca);
-                let centre = ca.map(i64::from);
-                for oz in window.lo[2]..=window.hi[2] {
-                    for oy in window.lo[1]..=window.hi[1] {
-                        for ox in window.lo[0]..=window.hi[0] {
-                            let cell = [centre[0] + ox, centre[1] + oy, centre[2] + oz];
-                            let xq = g.get(cell);
-                            if xq != 0.0 {
-                                stiff += xq * window.stiffness([ox, oy, oz]);
-                            }
-                        }
-                    }
-                }
+                stiff += g.pair(&elements.window(depth, cn, gd, ca), ca.map(i64::from));
             }
             if loop_start < far_end {
                 let chain = tree.ancestor_chain(depth, n as u32);
