@@ -1,0 +1,279 @@
+//! Tests of the matrix-free relaxation and of the constraint sums it shares with
+//! `system`: brute-force sums over every pair of nodes, and sweeps against assembled rows.
+
+use glam::DVec3;
+
+use crate::octree::build::{write_store, Frame};
+use crate::octree::OctreeStore;
+use crate::poisson::multigrid::{self, Blocks};
+use crate::poisson::system::{self, Precision, RowLayout};
+use crate::poisson::{PoissonParams, PoissonSolver, Scratch, TreeInput};
+
+/// A solver (hierarchy, splat, constraints) over the octree of `sphere(points)` at `depth`.
+fn sphere_solver(points: usize, depth: u8, params: &PoissonParams) -> PoissonSolver {
+    let dir = tempfile::tempdir().expect("temp dir");
+    write_store(dir.path(), &sphere(points), depth, &Frame::identity()).expect("store");
+    let store = OctreeStore::open(dir.path()).expect("opens");
+    let input = TreeInput::from_store(&store);
+    PoissonSolver::new(&input, params).expect("solver")
+}
+
+/// Points on a sphere of radius 0.3 with outward normals (a fixed spiral, no RNG).
+fn sphere(n: usize) -> Vec<(DVec3, DVec3, u16)> {
+    let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
+    (0..n)
+        .map(|i| {
+            let z = 1.0 - 2.0 * (i as f64 + 0.5) / n as f64;
+            let r = (1.0 - z * z).sqrt();
+            let t = golden * i as f64;
+            let d = DVec3::new(r * t.cos(), r * t.sin(), z);
+            (DVec3::splat(0.5) + 0.3 * d, d, 0)
+        })
+        .collect()
+}
+
+/// The divergence constraints (same-depth and parent-depth parts by dense block grids,
+/// the rest by windows) equal a brute-force sum of `−v_q · ∫ B_q ∇B_n` over every pair of
+/// field and constraint nodes, at every level.
+#[test]
+fn divergence_constraints_match_a_brute_force_sum_over_all_node_pairs() {
+    let levels = divergence_against_brute_force(5, &PoissonParams::default());
+    assert!(
+        levels.len() >= 2,
+        "the field spans several depths: {levels:?}"
+    );
+}
+
+/// As above with the field splatted coarse (many samples per node), so that levels
+/// pull from fields four and more depths above them: through the dense grid of vectors.
+#[test]
+fn divergence_from_far_coarse_fields_matches_a_brute_force_sum() {
+    let params = PoissonParams {
+        samples_per_node: 150.0,
+        ..PoissonParams::default()
+    };
+    let levels = divergence_against_brute_force(6, &params);
+    assert!(
+        levels.first().is_some_and(|&e| e <= 2),
+        "a field four depths above the finest: {levels:?}"
+    );
+}
+
+/// Checks every level's constraints against the brute-force sum; returns the depths
+/// that have field.
+fn divergence_against_brute_force(depth: u8, params: &PoissonParams) -> Vec<u8> {
+    let solver = sphere_solver(2500, depth, params);
+    let tree = &solver.tree;
+    let fields: Vec<(u8, [u32; 3], [f64; 3])> = (0..=tree.depth())
+        .flat_map(|e| {
+            let level = tree.level(e);
+            solver.splat.field[usize::from(e)]
+                .iter()
+                .enumerate()
+                .filter(|(_, v)| **v != [0.0; 3])
+                .map(move |(q, v)| (e, level.coords[q], *v))
+                .collect::<Vec<_>>()
+        })
+        .collect();
+    let levels_with_field = fields
+        .iter()
+        .map(|f| f.0)
+        .collect::<std::collections::BTreeSet<_>>();
+    for d in 0..=tree.depth() {
+        let level = tree.level(d);
+        let b = &solver.constraints[usize::from(d)];
+        let mut scale = 0.0f64;
+        let mut worst = 0.0f64;
+        for (n, &cn) in level.coords.iter().enumerate() {
+            let mut reference = 0.0;
+            for &(e, cq, v) in &fields {
+                let g = solver.elements.value_gradient_pairing(e, cq, d, cn);
+                reference -= v[0] * g[0] + v[1] * g[1] + v[2] * g[2];
+            }
+            scale = scale.max(reference.abs());
+            worst = worst.max((reference - b[n]).abs());
+        }
+        assert!(scale > 0.0 || d == 0, "level {d} has constraints");
+        assert!(
+            worst <= 1e-12 * scale.max(1e-300),
+            "level {d}: off by {worst} (scale {scale})"
+        );
+    }
+    levels_with_field.into_iter().collect()
+}
+
+/// Fixed pseudo-random coefficients in `[−½, ½)` on every level (`salt` varies them).
+fn random_coefficients(
+    tree: &crate::poisson::Hierarchy,
+    scratch: &Scratch,
+    salt: u64,
+) -> Vec<crate::poisson::scratch::MappedVec<f64>> {
+    (0..=tree.depth())
+        .map(|d| {
+            let mut x = scratch.zeroed(tree.len(d), "coefficients").expect("zeroed");
+            for (i, v) in x.iter_mut().enumerate() {
+                let h = (i as u64 + salt).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ u64::from(d);
+                *v = (h >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
+            }
+            x
+        })
+        .collect()
+}
+
+/// The correction of a level's constraints for the coarser levels' coefficients (the
+/// depths right above by dense block grids, the rest by windows) equals a brute-force sum
+/// of `x_q ∫ ∇B_n·∇B_q` over every pair of nodes, at every level.
+#[test]
+fn coarser_correction_matches_a_brute_force_sum_over_all_node_pairs() {
+    let solver = sphere_solver(2500, 5, &PoissonParams::default());
+    let tree = &solver.tree;
+    let scratch = Scratch::in_memory();
+    let solution = random_coefficients(tree, &scratch, 1);
+    for d in 1..=tree.depth() {
+        let rings = system::sample_rings(tree, &solver.elements, &solver.screen, d, &scratch)
+            .expect("rings");
+        let mut rhs = vec![0.0; tree.len(d)];
+        system::correct_for_coarser(
+            tree,
+            &solver.elements,
+            &solver.screen,
+            &rings,
+            0.0,
+            d,
+            &solution,
+            &mut rhs,
+        );
+        let level = tree.level(d);
+        let (mut scale, mut worst) = (0.0f64, 0.0f64);
+        for (n, &cn) in level.coords.iter().enumerate() {
+            let mut reference = 0.0;
+            for c in 0..d {
+                let coarse = tree.level(c);
+                for (q, &cq) in coarse.coords.iter().enumerate() {
+                    reference -=
+                        solution[usize::from(c)][q] * solver.elements.stiffness(d, cn, c, cq);
+                }
+            }
+            scale = scale.max(reference.abs());
+            worst = worst.max((reference - rhs[n]).abs());
+        }
+        assert!(scale > 0.0, "level {d} is coupled to the coarser ones");
+        assert!(
+            worst <= 1e-12 * scale,
+            "level {d}: off by {worst} (scale {scale})"
+        );
+    }
+}
+
+/// The coarser levels' χ at every screening sample is the same read through the dense
+/// grid of the levels above (as the correction does) as summed level by level.
+#[test]
+fn coarser_values_through_the_dense_grid_match_level_by_level_sums() {
+    use crate::poisson::prolong::{DenseCoarse, MAX_DENSE_DEPTH};
+    let solver = sphere_solver(2500, 6, &PoissonParams::default());
+    let tree = &solver.tree;
+    let scratch = Scratch::in_memory();
+    let solution = random_coefficients(tree, &scratch, 7);
+    let mut compared = 0;
+    for d in 2..=tree.depth() {
+        for top in 0..d.min(MAX_DENSE_DEPTH + 1) {
+            let basis = solver.elements.basis();
+            let grid = DenseCoarse::new(tree, basis, &solution, top).expect("nested basis");
+            for s in solver.screen.samples[usize::from(d)].iter() {
+                let (node, p) = (s.node, s.position);
+                let by_levels =
+                    system::coarser_value(tree, &solver.elements, &solution, None, d, node, p);
+                let by_grid = system::coarser_value(
+                    tree,
+                    &solver.elements,
+                    &solution,
+                    Some(&grid),
+                    d,
+                    node,
+                    p,
+                );
+                assert!(
+                    (by_levels - by_grid).abs() <= 1e-12 * (1.0 + by_levels.abs()),
+                    "depth {d}, grid at {top}: {by_levels} vs {by_grid}"
+                );
+                compared += 1;
+            }
+        }
+    }
+    assert!(compared > 1000, "only {compared} samples compared");
+}
+
+/// The matrix-free sweeps give what sweeps over the assembled rows (f64) give, in the
+/// same block order, on every Gauss–Seidel level, with and without screening; so the
+/// stencil, the boundary windows, the halo grids and the running sample values are right.
+#[test]
+fn matrix_free_sweeps_match_sweeps_over_assembled_rows() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    write_store(dir.path(), &sphere(6000), 6, &Frame::identity()).expect("store");
+    let store = OctreeStore::open(dir.path()).expect("opens");
+    let input = TreeInput::from_store(&store);
+    let files = tempfile::tempdir().expect("scratch dir");
+    for point_weight in [0.0, 4.0] {
+        let params = PoissonParams {
+            point_weight,
+            ..PoissonParams::default()
+        };
+        // With screening, every array in scratch files (threshold 0).
+        let scratch = if point_weight > 0.0 {
+            Scratch::files(files.path(), 0).expect("scratch")
+        } else {
+            Scratch::in_memory()
+        };
+        let solver = PoissonSolver::new_in(&input, &params, scratch.clone()).expect("solver");
+        for d in 2..=6u8 {
+            let alpha = solver.alpha(d);
+            let rings =
+                system::sample_rings(&solver.tree, &solver.elements, &solver.screen, d, &scratch)
+                    .expect("rings");
+            let rows = system::assemble(
+                &solver.tree,
+                &solver.elements,
+                &solver.screen,
+                &rings,
+                alpha,
+                d,
+                RowLayout {
+                    scratch: None,
+                    precision: Precision::Double,
+                },
+            )
+            .expect("rows");
+            let b = &solver.constraints[usize::from(d)];
+            let op = super::LevelOperator::new(
+                &solver.tree,
+                &solver.elements,
+                d,
+                alpha,
+                &solver.screen.samples[usize::from(d)],
+                &solver.screen.index_of[usize::from(d)],
+                &rings,
+            );
+            let mut free = vec![0.0; b.len()];
+            let chi = op.gauss_seidel(b, &mut free, 3, &scratch).expect("sweeps");
+            let blocks = Blocks::new(&solver.tree.level(d).coords, d, &rows);
+            let mut stored = vec![0.0; b.len()];
+            multigrid::gauss_seidel(&rows, b, &mut stored, &blocks, 3);
+            let scale = stored.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            assert!(scale > 0.0, "level {d} has a non-trivial solution");
+            let diff = free
+                .iter()
+                .zip(&stored)
+                .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+            assert!(
+                diff <= 1e-9 * scale,
+                "level {d}, α {point_weight}: matrix-free differs by {diff} (scale {scale})"
+            );
+            let r_free = op.residual_norm(b, &free, &chi);
+            let r_stored = multigrid::residual_norm(&rows, &stored, b);
+            assert!(
+                (r_free - r_stored).abs() <= 1e-6 * r_stored.max(1e-300),
+                "level {d}: residual {r_free} vs {r_stored}"
+            );
+        }
+    }
+}
