@@ -7,10 +7,12 @@
 #   SOURCE=synthetic       `synthetic:sphere:N`, generated in memory (no file parsing).
 #
 #   tools/bench_ingest.sh [SIZES...]            default sizes: 1000000 10000000
-#   DEPTH=8 MEMORY=3G SYNC=0 CSV=out.csv tools/bench_ingest.sh 1000000 50000000
+#   DEPTH=8 MEMORY=3G SYNC=now CSV=out.csv tools/bench_ingest.sh 1000000 50000000
 #
 # BIN=PATH runs another build (e.g. main's, for an interleaved A/B on the same load and the
-# same inputs: KEEP_INPUT=1 WORK=DIR). SYNC=0 passes --no-sync (no fsync of the finished store). Needs a release build
+# same inputs: KEEP_INPUT=1 WORK=DIR). SYNC=now|later|never passes --sync (default later: the
+# store is renamed into place unflushed and the solve flushes it; now: fsync before the ingest
+# returns; SYNC=0 is never, for older binaries' --no-sync). Needs a release build
 # (CARGO_TARGET_DIR honoured); TMPDIR picks the work folder (a 50M-point PLY is 1.2 GB, the
 # job as much again; both are removed after each size). Columns: points, wall s, CPU s,
 # M points/s (wall), M points/s per CPU second, peak RssAnon (sampled), VmHWM, runs, nodes
@@ -30,7 +32,11 @@ depth="${DEPTH:-10}"
 source_kind="${SOURCE:-ply}"
 extra=()
 [ -n "${MEMORY:-}" ] && extra+=(--memory "$MEMORY")
-[ "${SYNC:-1}" = 0 ] && extra+=(--no-sync)
+case "${SYNC:-}" in
+  '') ;;
+  0) extra+=(--no-sync) ;;
+  *) extra+=(--sync "$SYNC") ;;
+esac
 sizes=("$@")
 [ ${#sizes[@]} -gt 0 ] || sizes=(1000000 10000000)
 if [ -n "${WORK:-}" ]; then

@@ -150,6 +150,9 @@ fn run_job(args: &Args) -> anyhow::Result<ExitCode> {
     for (stage, state) in &summary.stages {
         println!("stage:     {stage}: {state}");
     }
+    if let Some(flush) = &summary.store_flush {
+        println!("store:     {flush}");
+    }
     println!(
         "disk:      {}",
         octosurf::memory::format_size(summary.disk_bytes)

@@ -9,6 +9,7 @@ use std::path::Path;
 use octosurf::ingest::{self, Confidence, Control, FileInputs, IngestParams, Outcome};
 use octosurf::memory;
 use octosurf::normals::{self, NormalParams, NormalsMode};
+use octosurf::octree::flush::SyncPolicy;
 
 /// `--normals`: what to do with inputs' normals before ingest (shared with `reconstruct`).
 #[derive(Debug, clap::Args)]
@@ -120,9 +121,14 @@ pub struct Args {
     /// Memory budget, e.g. 512M or 4G (default: a quarter of RAM).
     #[arg(long, value_name = "SIZE", help_heading = "Resources")]
     pub memory: Option<String>,
-    /// Do not fsync the finished store before publishing it: faster on a slow disk, still
-    /// safe against a kill, but a power loss may leave a store that looks complete and is not.
-    #[arg(long, help_heading = "Resources")]
+    /// When the finished store is flushed to disk: `later` (the solve flushes it in the
+    /// background; if the machine restarts first, the store is rebuilt), `now` (before ingest
+    /// returns: slower, durable at once) or `never` (left to the kernel; a restart still
+    /// means a rebuild).
+    #[arg(long, value_name = "WHEN", default_value = "later", value_parser = SyncPolicy::parse, help_heading = "Resources")]
+    pub sync: SyncPolicy,
+    /// The same as --sync never (kept for scripts).
+    #[arg(long, help_heading = "Resources", conflicts_with = "sync")]
     pub no_sync: bool,
     #[command(flatten)]
     pub normals: NormalsArgs,
@@ -144,7 +150,11 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         .prepare(&args.inputs, &args.job, memory, args.force)?;
     let inputs = FileInputs::new(paths);
     let control = Control {
-        skip_sync: args.no_sync,
+        sync: if args.no_sync {
+            SyncPolicy::Never
+        } else {
+            args.sync
+        },
         ..Control::default()
     };
     match ingest::ingest(&args.job, &inputs, &params, &control)? {
@@ -155,6 +165,9 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             );
         }
         Outcome::Built(r) => {
+            if let Some(why) = &r.rebuilt_after_restart {
+                eprintln!("octosurf: started the ingest over, since {why}");
+            }
             let rate = r.points_in as f64 / r.wall_seconds.max(1e-9);
             eprintln!(
                 "octosurf: ingested {} points ({} dropped: {} bad positions, {} zero normals, {} zero weights) into {} at depth {}",

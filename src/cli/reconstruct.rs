@@ -19,6 +19,7 @@ use octosurf::ingest::{self, Control, FileInputs, IngestParams};
 use octosurf::io::{open_points, write_mesh, WriteOptions, DEFAULT_CHUNK};
 use octosurf::memory;
 use octosurf::normals;
+use octosurf::octree::flush::SyncPolicy;
 use octosurf::poisson::{solve_job, PoissonParams};
 
 use super::stages::{set_stats_entry, StageMeter, StageStats};
@@ -317,7 +318,21 @@ fn run_poisson(args: &Args) -> anyhow::Result<ExitCode> {
         force: false,
         confidence: args.input_normals.confidence.clone(),
     };
-    let outcome = ingest::ingest(&job, &FileInputs::new(inputs), &params, &Control::default())?;
+    // A temporary job is removed on success: flushing its store would only cost time.
+    let control = Control {
+        sync: if temporary.is_some() {
+            SyncPolicy::Never
+        } else {
+            SyncPolicy::Later
+        },
+        ..Control::default()
+    };
+    let outcome = ingest::ingest(&job, &FileInputs::new(inputs), &params, &control)?;
+    if let ingest::Outcome::Built(report) = &outcome {
+        if let Some(why) = &report.rebuilt_after_restart {
+            eprintln!("octosurf: started the ingest over, since {why}");
+        }
+    }
     let counts = match &outcome {
         ingest::Outcome::Built(report) => serde_json::json!({
             "points": report.points_kept,

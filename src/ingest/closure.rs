@@ -72,7 +72,7 @@ pub(crate) fn run(ctx: &mut Context<'_>) -> Result<()> {
     let bar = crate::progress::bar(u64::from(ctx.depth) + 1, "levels");
     bar.set_position((usize::from(ctx.depth) + 1 - todo.len()) as u64);
     let store = ctx.job.partial_store();
-    let sync = !ctx.control.skip_sync;
+    let sync = ctx.control.sync == crate::octree::flush::SyncPolicy::Now;
     let writeback = |name: &str| {
         if sync {
             start_writeback(&store.join(name));

@@ -3,9 +3,9 @@
 //!
 //! These files are scratch or parts of a store still being assembled in `octree.partial/`;
 //! they are not synced as they are written (a killed process leaves them in the page cache,
-//! which is all a resumed run needs; after a power loss, rerun with `--force`). The finished
-//! store is synced once, file by file and then its folder, before it is renamed into place
-//! (`sync_folder`, `sync_dir`).
+//! which is all a resumed run needs; a restart of the machine is recognised by the boot
+//! marker of `work/`, and the ingest then starts over). When the finished store reaches the
+//! disk is `octree::flush`'s business.
 
 use std::fs::{File, OpenOptions};
 use std::io::{BufWriter, Read, Seek, SeekFrom, Write};
@@ -16,29 +16,10 @@ use bytemuck::Pod;
 use crate::error::{Error, Result};
 use crate::io::atomic::temp_path_for;
 
-/// Flushes every file of `dir` (in parallel, so the disk sees them queued together) and then
-/// the folder itself to stable storage.
-///
-/// # Errors
-/// `Error::Io` when the folder cannot be listed or a file cannot be synced.
-pub fn sync_folder(dir: &Path) -> Result<()> {
-    use rayon::prelude::*;
-    let paths = std::fs::read_dir(dir)
-        .map_err(|e| Error::io(dir, e))?
-        .map(|entry| entry.map(|e| e.path()).map_err(|e| Error::io(dir, e)))
-        .collect::<Result<Vec<_>>>()?;
-    paths.par_iter().try_for_each(|path| {
-        File::open(path)
-            .and_then(|f| f.sync_all())
-            .map_err(|e| Error::io(path, e))
-    })?;
-    sync_dir(dir)
-}
-
 /// Asks the kernel to start writing `path`'s dirty pages to the disk now, without waiting
 /// (`sync_file_range(SYNC_FILE_RANGE_WRITE)`), so that the disk works while later passes
-/// compute and the final `sync_folder` finds less to wait for. Only a hint: failures are
-/// ignored, and nothing is promised until `sync_folder`.
+/// compute and the final `flush::sync_folder` finds less to wait for. Only a hint: failures are
+/// ignored, and nothing is promised until `flush::sync_folder`.
 pub fn start_writeback(path: &Path) {
     use std::os::unix::io::AsRawFd;
     if let Ok(file) = File::open(path) {
@@ -48,16 +29,6 @@ pub fn start_writeback(path: &Path) {
             libc::sync_file_range(file.as_raw_fd(), 0, 0, libc::SYNC_FILE_RANGE_WRITE);
         }
     }
-}
-
-/// Flushes a folder's entries (names created or renamed in it) to stable storage.
-///
-/// # Errors
-/// `Error::Io` when the folder cannot be opened or synced.
-pub fn sync_dir(dir: &Path) -> Result<()> {
-    File::open(dir)
-        .and_then(|f| f.sync_all())
-        .map_err(|e| Error::io(dir, e))
 }
 
 /// Writes `bytes` to `path` through a temporary name.

@@ -39,6 +39,7 @@ use crate::job::manifest::InputScan;
 use crate::job::{IngestState, JobDir, JobOptions, Manifest};
 use crate::memory::{self, PeakSampler};
 use crate::octree::build::{check_depth, Frame};
+use crate::octree::flush::{self, FlushState, SyncPolicy};
 use crate::octree::store::files as store_files;
 use crate::octree::writer::header_bytes;
 
@@ -82,9 +83,8 @@ pub struct Control {
     pub stop_after_units: Option<u64>,
     /// Merge checkpoint interval in points (default `merge::CHECKPOINT_POINTS`).
     pub merge_checkpoint_points: Option<u64>,
-    /// Do not fsync the store before publishing it (faster on a slow disk; a `kill -9` is
-    /// still safe, but after a power loss the store may look complete and not be).
-    pub skip_sync: bool,
+    /// When the finished store is flushed to stable storage (see `octree::flush`).
+    pub sync: SyncPolicy,
 }
 
 /// What an ingest did, also written to `DIR/stats.json` under `"ingest"`.
@@ -120,6 +120,10 @@ pub struct IngestReport {
     pub memory_budget: u64,
     /// Wall seconds of each pass in the last run (0 for a pass done by an earlier run).
     pub pass_seconds: PassSeconds,
+    /// Set when this run threw away the job's earlier ingest work because the machine
+    /// restarted before it reached the disk (why, in words); it then started over.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rebuilt_after_restart: Option<String>,
 }
 
 /// Wall seconds per pass.
@@ -149,7 +153,7 @@ fn timed(f: impl FnOnce() -> Result<()>) -> Result<f64> {
 #[derive(Clone, Debug, PartialEq)]
 pub enum Outcome {
     /// The store was built (or its build finished) by this call.
-    Built(IngestReport),
+    Built(Box<IngestReport>),
     /// The job was already complete with these inputs and options; nothing was done.
     AlreadyDone,
 }
@@ -185,7 +189,7 @@ impl Context<'_> {
         self.manifest.ingest.wall_seconds = self.base_wall + self.started.elapsed().as_secs_f64();
         self.manifest.ingest.cpu_seconds =
             self.base_cpu + memory::cpu_seconds() - self.cpu_at_start;
-        if self.manifest.ingest.finished && !self.control.skip_sync {
+        if self.manifest.ingest.finished && self.control.sync == SyncPolicy::Now {
             self.manifest.save_synced(&self.job.manifest())?;
         } else {
             self.manifest.save(&self.job.manifest())?;
@@ -283,7 +287,8 @@ pub fn ingest(
     if params.force || never_started(&job)? {
         job.clear()?;
     }
-    let manifest = if job.exists() {
+    let mut restarted = None;
+    if job.exists() {
         let m = Manifest::load(&job.manifest())?;
         if let Some(difference) = differences(&m, &options, &identities) {
             return Err(Error::Job {
@@ -291,10 +296,15 @@ pub fn ingest(
                 message: format!("{difference}; use --force to start over"),
             });
         }
-        if m.ingest.finished {
-            return Ok(Outcome::AlreadyDone);
+        restarted = lost_in_restart(&job, &m);
+        match &restarted {
+            Some(_) => job.clear()?,
+            None if m.ingest.finished => return Ok(Outcome::AlreadyDone),
+            None => {}
         }
-        m
+    }
+    let manifest = if job.exists() {
+        Manifest::load(&job.manifest())?
     } else {
         refuse_foreign_folder(dir)?;
         let m = Manifest {
@@ -311,6 +321,7 @@ pub fn ingest(
     };
     job.create()?;
     job.remove_stale_temporaries()?;
+    mark_unflushed(&job, control.sync)?;
     let sampler = PeakSampler::start(Duration::from_millis(5));
     let mut ctx = Context {
         job,
@@ -347,13 +358,51 @@ pub fn ingest(
     ctx.manifest.ingest.finished = true;
     let mut report = report(&ctx, counts, peak);
     report.pass_seconds = passes;
+    report.rebuilt_after_restart = restarted;
     report.wall_seconds = ctx.base_wall + ctx.started.elapsed().as_secs_f64();
     report.cpu_seconds = ctx.base_cpu + memory::cpu_seconds() - ctx.cpu_at_start;
     write_stats(&ctx.job, &report)?;
     let work = ctx.job.work();
     std::fs::remove_dir_all(&work).map_err(|e| Error::io(&work, e))?;
     ctx.unit_done()?;
-    Ok(Outcome::Built(report))
+    Ok(Outcome::Built(Box::new(report)))
+}
+
+/// Why the job's ingest work cannot be trusted after a restart of the machine, if it cannot:
+/// a finished store that was never flushed, or unfinished work (unflushed by design) written
+/// before the restart. `None` when the work can be used.
+fn lost_in_restart(job: &JobDir, m: &Manifest) -> Option<String> {
+    let dir = if m.ingest.finished {
+        job.store()
+    } else {
+        job.work()
+    };
+    if m.ingest.finished && !dir.join(store_files::HEADER).is_file() {
+        // The manifest reached the disk and the store's rename did not (nothing orders them
+        // unless --sync now), or the store was removed by hand.
+        return Some(format!("{}: the finished store is missing", dir.display()));
+    }
+    match flush::state(&dir) {
+        FlushState::Stale { reason } => Some(format!("{}: {reason}", dir.display())),
+        FlushState::Flushed | FlushState::Pending { .. } => None,
+    }
+}
+
+/// Marks this run's work, and the store it builds unless `policy` is `Now`, as written in
+/// this boot (flushed markers, written before the big files: see `octree::flush`), so that a
+/// run after a restart of the machine knows to start over.
+fn mark_unflushed(job: &JobDir, policy: SyncPolicy) -> Result<()> {
+    flush::write_marker(&job.work(), SyncPolicy::Later)?;
+    let partial = job.partial_store();
+    if policy == SyncPolicy::Now {
+        let marker = partial.join(flush::MARKER);
+        if marker.exists() {
+            std::fs::remove_file(&marker).map_err(|e| Error::io(&marker, e))?;
+        }
+        Ok(())
+    } else {
+        flush::write_marker(&partial, policy).map(|_| ())
+    }
 }
 
 /// True when the folder holds an ingest manifest whose first unit never completed (a run
@@ -467,15 +516,17 @@ fn finish_store(ctx: &Context<'_>) -> Result<Vec<u64>> {
     );
     let header_path = partial.join(store_files::HEADER);
     files::write_atomic(&header_path, &header_bytes(&header, &header_path)?)?;
-    if !ctx.control.skip_sync {
-        files::sync_folder(&partial)?;
+    let policy = ctx.control.sync;
+    let marked = partial.join(flush::MARKER).is_file();
+    if policy == SyncPolicy::Now || (policy == SyncPolicy::Later && !marked) {
+        flush::flush(&partial)?;
     }
     if store.exists() {
         std::fs::remove_dir_all(&store).map_err(|e| Error::io(&store, e))?;
     }
     std::fs::rename(&partial, &store).map_err(|e| Error::io(&store, e))?;
-    if !ctx.control.skip_sync {
-        files::sync_dir(ctx.job.root())?;
+    if policy == SyncPolicy::Now {
+        flush::sync_dir(ctx.job.root())?;
     }
     Ok(counts)
 }
@@ -498,6 +549,7 @@ fn report(ctx: &Context<'_>, nodes_per_level: Vec<u64>, peak: u64) -> IngestRepo
         vm_hwm: memory::status().vm_hwm,
         memory_budget: ctx.memory,
         pass_seconds: PassSeconds::default(),
+        rebuilt_after_restart: None,
     }
 }
 

@@ -10,6 +10,7 @@ use serde::Serialize;
 use crate::error::{Error, Result};
 use crate::job::manifest::{IngestState, Manifest};
 use crate::job::JobDir;
+use crate::octree::flush::FlushState;
 use crate::octree::OctreeStore;
 
 /// What `octosurf info DIR` prints.
@@ -51,6 +52,8 @@ pub struct JobSummary {
     pub stages: std::collections::BTreeMap<String, String>,
     /// Bytes of all files under the job folder.
     pub disk_bytes: u64,
+    /// Whether the finished store is on stable storage yet (see `octree::flush`).
+    pub store_flush: Option<String>,
 }
 
 /// One input of a job.
@@ -111,8 +114,28 @@ pub fn describe(dir: &Path) -> Result<JobSummary> {
         occupied_per_level: Vec::new(),
         stages: [("ingest".to_string(), ingest_state(&m.ingest))].into(),
         disk_bytes: disk_use(dir),
+        store_flush: None,
     };
+    let flush_state = crate::octree::flush::state(&job.store());
     if m.ingest.finished {
+        summary.store_flush = Some(
+            match &flush_state {
+                FlushState::Flushed => "flushed",
+                FlushState::Pending { flush_wanted: true } => "pending (the solve flushes it)",
+                FlushState::Pending {
+                    flush_wanted: false,
+                } => "left to the kernel (--sync never)",
+                FlushState::Stale { .. } => "lost in a restart",
+            }
+            .to_string(),
+        );
+        if let FlushState::Stale { reason } = &flush_state {
+            summary.stages.insert(
+                "ingest".to_string(),
+                format!("lost in a restart ({reason}): run ingest again to rebuild the store"),
+            );
+            return Ok(summary);
+        }
         let store = OctreeStore::open(&job.store())?;
         let h = store.header();
         summary.points = Some(h.point_count);

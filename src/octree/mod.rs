@@ -5,6 +5,7 @@
 //! in (that is `ingest`) nor what is computed over the nodes (that is `poisson`).
 
 pub mod build;
+pub mod flush;
 pub mod key;
 pub mod store;
 pub mod writer;

@@ -378,8 +378,12 @@ impl OctreeStore {
     ///
     /// # Errors
     /// `Error::Io` for a missing file, `Error::Format` for a bad header or a file whose size
-    /// does not match the header's counts.
+    /// does not match the header's counts, `Error::Job` for a store that never reached the
+    /// disk before the machine restarted (see [`super::flush`]).
     pub fn open(dir: &Path) -> Result<OctreeStore> {
+        if let super::flush::FlushState::Stale { reason } = super::flush::state(dir) {
+            return Err(super::flush::stale_error(dir, &reason));
+        }
         let header = Self::open_header(dir)?;
         let header_path = dir.join(files::HEADER);
         let n = header.point_count;

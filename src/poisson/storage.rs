@@ -23,6 +23,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::io::atomic::AtomicFile;
+use crate::octree::flush::BackgroundFlush;
 use crate::octree::OctreeStore;
 use crate::poisson::scratch::{MappedVec, Scratch};
 use crate::poisson::{LevelReport, PoissonParams, PoissonSolver, Solution, TreeInput};
@@ -177,11 +178,12 @@ impl SolveDir {
 /// Solves the store of job `job`, resuming from the levels a previous run saved, saving each
 /// level as it is finished; `on_level` sees each level's report (fresh or restored, flagged).
 /// With a `memory` budget, a level whose rows would exceed half of it keeps them in a
-/// memory-mapped scratch file in `DIR/solve/` instead of anonymous memory.
+/// memory-mapped scratch file in `DIR/solve/` instead of anonymous memory. A store that
+/// ingest left unflushed is flushed on a background thread meanwhile.
 ///
 /// # Errors
-/// `Error::Io`/`Error::Format` from the store or the solve files, and the errors of
-/// [`crate::poisson::solve`].
+/// `Error::Io`/`Error::Format` from the store or the solve files, `Error::Job` for a store
+/// lost in a restart, and the errors of [`crate::poisson::solve`].
 pub fn solve_job(
     job: &Path,
     params: &PoissonParams,
@@ -189,6 +191,9 @@ pub fn solve_job(
     mut on_level: impl FnMut(&LevelReport, bool),
 ) -> Result<Solution> {
     let store = OctreeStore::open(&job.join("octree"))?;
+    // An ingest that left its store unflushed leaves the flush to this stage: the disk is idle
+    // while the solver computes (see `octree::flush`).
+    let store_flush = BackgroundFlush::start(&job.join("octree"))?;
     let dir = SolveDir::in_job(job);
     std::fs::create_dir_all(dir.root()).map_err(|e| Error::io(dir.root(), e))?;
     let input = TreeInput::from_store(&store);
@@ -268,6 +273,7 @@ pub fn solve_job(
         state.iso_bits = iso_bits;
         dir.save_state(&state)?;
     }
+    store_flush.finish()?;
     Ok(solution)
 }
 

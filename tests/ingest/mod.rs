@@ -14,10 +14,17 @@ use octosurf::octree::OctreeStore;
 
 use crate::common::octosurf;
 
-/// Every file of a store folder, by name, with its bytes.
+mod restart;
+
+/// Every file of a store folder, by name, with its bytes; not the marker of a store that is
+/// not yet flushed to disk (`octree::flush`), which says where the store is, not what.
 fn store_bytes(dir: &Path) -> Vec<(String, Vec<u8>)> {
     let mut out: Vec<(String, Vec<u8>)> = std::fs::read_dir(dir)
         .expect("store folder")
+        .filter(|e| {
+            e.as_ref()
+                .map_or(true, |e| e.file_name() != octosurf::octree::flush::MARKER)
+        })
         .map(|e| {
             let e = e.expect("entry");
             (

@@ -1,0 +1,341 @@
+//! When a finished octree store reaches stable storage: now, later (in the background of the
+//! next stage), or never, and how a store that never got there is recognised after the
+//! machine restarts.
+//!
+//! Ingest writes the store through the page cache. Flushing it (`fsync`) before the ingest
+//! returns costs as much as the rest of the ingest on a large cloud (1.1 s of 2.8 s at 10M
+//! points) and protects only against a power loss or a kernel crash: a killed process loses
+//! nothing the kernel already has. So by default ([`SyncPolicy::Later`]) the store is renamed
+//! into place unflushed with a small, flushed marker file, `unflushed`, naming the boot and
+//! the host it was written on; the next stage (the solve) flushes it on a background thread
+//! while it computes and then removes the marker.
+//!
+//! [`state`] reads the marker. A store whose marker names another boot of *this* host may
+//! have lost pages in the restart: it is [`FlushState::Stale`], every stage refuses it, and
+//! ingest rebuilds it (the store is a deterministic function of the inputs, so the stages
+//! after it stay valid). A marker from another host is trusted: that host's pages can only
+//! have reached this one through a shared file system, which had them when they were
+//! written. Without a boot id (not Linux) nothing can be told apart, so `Later` flushes at
+//! once like [`SyncPolicy::Now`].
+
+use std::fs::File;
+use std::io::Write;
+use std::path::Path;
+use std::thread::JoinHandle;
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+
+/// The marker file's name inside the store folder.
+pub const MARKER: &str = "unflushed";
+
+/// When ingest's finished store is flushed to stable storage.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub enum SyncPolicy {
+    /// Before the ingest returns (every file, then the folder).
+    Now,
+    /// By the next stage, in the background (the default; see the module docs).
+    #[default]
+    Later,
+    /// Never by octosurf: the kernel writes the pages back in its own time (for a job that
+    /// is thrown away after the run). A restart before that still makes the store stale.
+    Never,
+}
+
+impl SyncPolicy {
+    /// Parses `now`, `later` or `never`.
+    ///
+    /// # Errors
+    /// A message naming the accepted words.
+    pub fn parse(text: &str) -> std::result::Result<SyncPolicy, String> {
+        match text {
+            "now" => Ok(SyncPolicy::Now),
+            "later" => Ok(SyncPolicy::Later),
+            "never" => Ok(SyncPolicy::Never),
+            other => Err(format!("{other:?}: expected now, later or never")),
+        }
+    }
+}
+
+/// What a store's marker says.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum FlushState {
+    /// No marker: the store is on stable storage (or was made by a test, not by ingest).
+    Flushed,
+    /// Unflushed, written in this boot or on another host: safe to read. `flush_wanted` is
+    /// false for [`SyncPolicy::Never`].
+    Pending {
+        /// A later stage should flush it.
+        flush_wanted: bool,
+    },
+    /// Unflushed and written before this host restarted: pages may be missing.
+    Stale {
+        /// Why, in words, for the error message.
+        reason: String,
+    },
+}
+
+/// This boot's identity: the kernel's boot id and the host name (`None` off Linux).
+pub fn boot_identity() -> Option<(String, String)> {
+    let read = |path: &str| {
+        std::fs::read_to_string(path)
+            .ok()
+            .map(|s| s.trim().to_string())
+            .filter(|s| !s.is_empty())
+    };
+    Some((
+        read("/proc/sys/kernel/random/boot_id")?,
+        read("/proc/sys/kernel/hostname")?,
+    ))
+}
+
+/// Writes and flushes the marker into the store folder `dir` (before it is renamed into
+/// place). Returns false, writing nothing, when there is no boot identity: the caller must
+/// then flush the store itself.
+///
+/// # Errors
+/// `Error::Io` when the marker cannot be written or flushed.
+pub fn write_marker(dir: &Path, policy: SyncPolicy) -> Result<bool> {
+    let Some((boot, host)) = boot_identity() else {
+        return Ok(false);
+    };
+    let path = dir.join(MARKER);
+    let flush = if policy == SyncPolicy::Never {
+        "never"
+    } else {
+        "later"
+    };
+    let text = format!("octosurf unflushed store\nboot {boot}\nhost {host}\nflush {flush}\n");
+    File::create(&path)
+        .and_then(|mut f| {
+            f.write_all(text.as_bytes())?;
+            f.sync_all()
+        })
+        .map_err(|e| Error::io(&path, e))?;
+    sync_dir(dir)?;
+    Ok(true)
+}
+
+/// Reads the marker of the store folder `dir`.
+pub fn state(dir: &Path) -> FlushState {
+    let path = dir.join(MARKER);
+    let Ok(text) = std::fs::read_to_string(&path) else {
+        return if path.exists() {
+            FlushState::Stale {
+                reason: format!("{} cannot be read", path.display()),
+            }
+        } else {
+            FlushState::Flushed
+        };
+    };
+    state_from_marker(&text, boot_identity())
+}
+
+/// [`state`] for a marker's text, judged from the boot identity `now`.
+fn state_from_marker(text: &str, now: Option<(String, String)>) -> FlushState {
+    let field = |name: &str| {
+        text.lines()
+            .find_map(|line| line.strip_prefix(name)?.strip_prefix(' '))
+            .map(str::trim)
+    };
+    let (Some(boot), Some(host), Some(flush)) = (field("boot"), field("host"), field("flush"))
+    else {
+        return FlushState::Stale {
+            reason: "its unflushed-store marker is damaged".into(),
+        };
+    };
+    let pending = FlushState::Pending {
+        flush_wanted: flush != "never",
+    };
+    match now {
+        Some((now_boot, now_host)) if now_host == host && now_boot != boot => FlushState::Stale {
+            reason: format!(
+                "it was written before {host} restarted (boot {boot}) and never flushed to disk, \
+                 so some of it may be lost"
+            ),
+        },
+        _ => pending,
+    }
+}
+
+/// The error every stage gives for a stale store.
+pub fn stale_error(dir: &Path, reason: &str) -> Error {
+    Error::Job {
+        path: dir.to_path_buf(),
+        message: format!(
+            "the octree store cannot be trusted: {reason}; run `octosurf ingest` (or \
+             `reconstruct`) on the job again: it rebuilds the store with the same bytes"
+        ),
+    }
+}
+
+/// Flushes every file of the store folder `dir`, then removes its marker and flushes the
+/// folder. Safe to run while others read the store.
+///
+/// # Errors
+/// `Error::Io` when a file cannot be flushed or the marker removed.
+pub fn flush(dir: &Path) -> Result<()> {
+    sync_folder(dir)?;
+    let marker = dir.join(MARKER);
+    match std::fs::remove_file(&marker) {
+        Ok(()) => {}
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+        Err(e) => return Err(Error::io(&marker, e)),
+    }
+    sync_dir(dir)
+}
+
+/// A [`flush`] of a pending store on its own thread, started by a stage that reads the
+/// store for a while; [`BackgroundFlush::finish`] waits for it.
+pub struct BackgroundFlush {
+    thread: Option<JoinHandle<Result<()>>>,
+}
+
+impl BackgroundFlush {
+    /// Checks the store folder `dir`: refuses a stale store, starts flushing a pending one
+    /// that wants it, and does nothing for a flushed one.
+    ///
+    /// # Errors
+    /// `Error::Job` for a stale store.
+    pub fn start(dir: &Path) -> Result<BackgroundFlush> {
+        let thread = match state(dir) {
+            FlushState::Flushed
+            | FlushState::Pending {
+                flush_wanted: false,
+            } => None,
+            FlushState::Stale { reason } => return Err(stale_error(dir, &reason)),
+            FlushState::Pending { flush_wanted: true } => {
+                let dir = dir.to_path_buf();
+                Some(std::thread::spawn(move || flush(&dir)))
+            }
+        };
+        Ok(BackgroundFlush { thread })
+    }
+
+    /// Waits for the flush to end.
+    ///
+    /// # Errors
+    /// The flush's error.
+    pub fn finish(mut self) -> Result<()> {
+        match self.thread.take() {
+            Some(thread) => thread.join().unwrap_or_else(|_| {
+                Err(Error::Job {
+                    path: std::path::PathBuf::new(),
+                    message: "the store's background flush panicked".into(),
+                })
+            }),
+            None => Ok(()),
+        }
+    }
+}
+
+impl Drop for BackgroundFlush {
+    fn drop(&mut self) {
+        // A stage that fails still lets the flush end (it only helps), but ignores its result.
+        if let Some(thread) = self.thread.take() {
+            let _ = thread.join();
+        }
+    }
+}
+
+/// Flushes every file of `dir` (in parallel, so the disk sees them queued together) and then
+/// the folder itself to stable storage.
+///
+/// # Errors
+/// `Error::Io` when the folder cannot be listed or a file cannot be synced.
+pub fn sync_folder(dir: &Path) -> Result<()> {
+    use rayon::prelude::*;
+    let paths = std::fs::read_dir(dir)
+        .map_err(|e| Error::io(dir, e))?
+        .map(|entry| entry.map(|e| e.path()).map_err(|e| Error::io(dir, e)))
+        .collect::<Result<Vec<_>>>()?;
+    paths.par_iter().try_for_each(|path| {
+        File::open(path)
+            .and_then(|f| f.sync_all())
+            .map_err(|e| Error::io(path, e))
+    })?;
+    sync_dir(dir)
+}
+
+/// Flushes a folder's entries (names created or renamed in it) to stable storage.
+///
+/// # Errors
+/// `Error::Io` when the folder cannot be opened or synced.
+pub fn sync_dir(dir: &Path) -> Result<()> {
+    File::open(dir)
+        .and_then(|f| f.sync_all())
+        .map_err(|e| Error::io(dir, e))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn marker(boot: &str, host: &str, flush: &str) -> String {
+        format!("octosurf unflushed store\nboot {boot}\nhost {host}\nflush {flush}\n")
+    }
+
+    fn now() -> Option<(String, String)> {
+        Some(("b-now".into(), "node1".into()))
+    }
+
+    #[test]
+    fn a_marker_of_this_boot_is_pending_and_says_whether_to_flush() {
+        assert_eq!(
+            state_from_marker(&marker("b-now", "node1", "later"), now()),
+            FlushState::Pending { flush_wanted: true }
+        );
+        assert_eq!(
+            state_from_marker(&marker("b-now", "node1", "never"), now()),
+            FlushState::Pending {
+                flush_wanted: false
+            }
+        );
+    }
+
+    #[test]
+    fn a_marker_of_an_earlier_boot_of_this_host_is_stale() {
+        let state = state_from_marker(&marker("b-old", "node1", "later"), now());
+        assert!(matches!(state, FlushState::Stale { ref reason } if reason.contains("b-old")));
+        let never = state_from_marker(&marker("b-old", "node1", "never"), now());
+        assert!(matches!(never, FlushState::Stale { .. }));
+    }
+
+    #[test]
+    fn a_marker_of_another_host_is_trusted() {
+        assert_eq!(
+            state_from_marker(&marker("b-other", "node2", "later"), now()),
+            FlushState::Pending { flush_wanted: true }
+        );
+    }
+
+    #[test]
+    fn a_damaged_marker_is_stale() {
+        let state = state_from_marker("octosurf unflushed store\nboot", now());
+        assert!(matches!(state, FlushState::Stale { .. }));
+    }
+
+    #[test]
+    fn flushing_removes_the_marker_and_a_stale_store_is_refused() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        std::fs::write(dir.path().join("data"), b"bytes").expect("write");
+        if !write_marker(dir.path(), SyncPolicy::Later).expect("marker") {
+            eprintln!("skipped: no boot id on this system");
+            return;
+        }
+        assert_eq!(
+            state(dir.path()),
+            FlushState::Pending { flush_wanted: true }
+        );
+        BackgroundFlush::start(dir.path())
+            .expect("start")
+            .finish()
+            .expect("flush");
+        assert_eq!(state(dir.path()), FlushState::Flushed);
+        let (_, host) = boot_identity().expect("identity");
+        std::fs::write(dir.path().join(MARKER), marker("b-old", &host, "later")).expect("write");
+        let err = BackgroundFlush::start(dir.path()).err().expect("refused");
+        assert!(err.to_string().contains("restarted"), "{err}");
+    }
+}

@@ -1,0 +1,182 @@
+//! A store ingest left unflushed (`--sync later`, the default, or `never`): the solve flushes
+//! it; after a simulated restart of the machine (a marker naming another boot of this host)
+//! every stage refuses it and ingest rebuilds it with the same bytes, also from unfinished
+//! work; `--sync now` leaves nothing to flush.
+
+use std::path::Path;
+
+use octosurf::ingest::{self, Control, Outcome};
+use octosurf::octree::flush::{self, FlushState};
+
+use super::{assert_same_store, ingest_cli, often, small_params, spheres, store_bytes};
+use crate::common::octosurf;
+
+/// Rewrites the marker in `dir` as if written in an earlier boot of this host; false (the
+/// test then skips) when this system has no boot id.
+fn pretend_written_before_a_restart(dir: &Path) -> bool {
+    let Some((_, host)) = flush::boot_identity() else {
+        eprintln!("skipping: no boot id on this system");
+        return false;
+    };
+    let marker = dir.join(flush::MARKER);
+    assert!(marker.is_file(), "{} holds no marker", dir.display());
+    let text = format!(
+        "octosurf unflushed store\nboot 00000000-0000-0000-0000-000000000000\nhost {host}\nflush later\n"
+    );
+    std::fs::write(&marker, text).expect("write marker");
+    true
+}
+
+fn run_ok(cmd: &mut std::process::Command) -> String {
+    let out = cmd.output().expect("runs");
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(out.status.success(), "{stderr}");
+    stderr
+}
+
+fn info_json(job: &Path) -> serde_json::Value {
+    let out = octosurf(&["info", job.to_str().expect("utf-8"), "--json"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("json")
+}
+
+fn solve(job: &Path) -> std::process::Output {
+    octosurf(&["solve", "--job", job.to_str().expect("utf-8"), "--quiet"])
+}
+
+#[test]
+fn the_solve_flushes_a_store_ingest_left_unflushed() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let job = dir.path().join("job");
+    run_ok(&mut ingest_cli(&job, &[]));
+    let store = job.join("octree");
+    if flush::boot_identity().is_none() {
+        eprintln!("skipping: no boot id on this system");
+        return;
+    }
+    assert_eq!(
+        flush::state(&store),
+        FlushState::Pending { flush_wanted: true }
+    );
+    assert_eq!(
+        info_json(&job)["store_flush"],
+        "pending (the solve flushes it)"
+    );
+    let out = solve(&job);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(flush::state(&store), FlushState::Flushed);
+    assert_eq!(info_json(&job)["store_flush"], "flushed");
+}
+
+#[test]
+fn sync_now_leaves_nothing_to_flush_and_the_same_store() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let (later, now) = (dir.path().join("later"), dir.path().join("now"));
+    run_ok(&mut ingest_cli(&later, &[]));
+    run_ok(&mut ingest_cli(&now, &["--sync", "now"]));
+    assert_eq!(flush::state(&now.join("octree")), FlushState::Flushed);
+    assert_same_store(&later.join("octree"), &now.join("octree"));
+    let out = octosurf(&[
+        "ingest",
+        "synthetic:sphere:10",
+        "--job",
+        "x",
+        "--sync",
+        "soon",
+    ]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("now, later or never"));
+}
+
+#[test]
+fn a_store_unflushed_before_a_restart_is_refused_then_rebuilt_with_the_same_bytes() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let job = dir.path().join("job");
+    run_ok(&mut ingest_cli(&job, &[]));
+    let store = job.join("octree");
+    let before = store_bytes(&store);
+    if !pretend_written_before_a_restart(&store) {
+        return;
+    }
+    let out = solve(&job);
+    assert!(!out.status.success(), "a stale store must be refused");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("restarted") && stderr.contains("octree") && stderr.contains("ingest"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    let info = info_json(&job);
+    assert_eq!(info["store_flush"], "lost in a restart");
+    assert!(info["stages"]["ingest"]
+        .as_str()
+        .expect("state")
+        .starts_with("lost in a restart"));
+    let stderr = run_ok(&mut ingest_cli(&job, &[]));
+    assert!(stderr.contains("started the ingest over"), "{stderr}");
+    assert_eq!(store_bytes(&store), before);
+    let out = solve(&job);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+#[test]
+fn unfinished_work_from_before_a_restart_is_started_over() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let (whole, cut) = (dir.path().join("whole"), dir.path().join("cut"));
+    let params = small_params(6);
+    let inputs = spheres(&[20_000, 7_000]);
+    ingest::ingest(&whole, &inputs, &params, &often()).expect("whole run");
+    let stopped = Control {
+        stop_after_units: Some(4),
+        ..often()
+    };
+    assert!(ingest::ingest(&cut, &inputs, &params, &stopped).is_err());
+    if !pretend_written_before_a_restart(&cut.join("work")) {
+        return;
+    }
+    match ingest::ingest(&cut, &inputs, &params, &often()).expect("rerun") {
+        Outcome::Built(report) => {
+            let why = report.rebuilt_after_restart.expect("says it started over");
+            assert!(why.contains("restarted"), "{why}");
+        }
+        Outcome::AlreadyDone => panic!("the cut job was not finished"),
+    }
+    assert_same_store(&whole.join("octree"), &cut.join("octree"));
+}
+
+#[test]
+fn a_finished_job_whose_store_is_missing_is_rebuilt() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let (whole, gone) = (dir.path().join("whole"), dir.path().join("gone"));
+    let params = small_params(6);
+    let inputs = spheres(&[9_000]);
+    ingest::ingest(&whole, &inputs, &params, &often()).expect("whole run");
+    ingest::ingest(&gone, &inputs, &params, &often()).expect("second job");
+    std::fs::remove_dir_all(gone.join("octree")).expect("remove the store");
+    match ingest::ingest(&gone, &inputs, &params, &often()).expect("rerun") {
+        Outcome::Built(report) => {
+            assert!(report
+                .rebuilt_after_restart
+                .expect("why")
+                .contains("missing"));
+        }
+        Outcome::AlreadyDone => panic!("a missing store is not done"),
+    }
+    assert_same_store(&whole.join("octree"), &gone.join("octree"));
+    assert_eq!(
+        ingest::ingest(&gone, &inputs, &params, &often()).expect("third run"),
+        Outcome::AlreadyDone
+    );
+}
