@@ -30,9 +30,10 @@ pub struct Args {
     /// Output mesh, by extension (not with --task).
     #[arg(short, long, required_unless_present = "task")]
     pub output: Option<PathBuf>,
-    /// Depth of the parallel chunks (the output does not depend on it).
-    #[arg(long, default_value_t = 3, value_name = "C")]
-    pub chunk_depth: u8,
+    /// Depth of the parallel chunks (the output does not depend on it); default six depths
+    /// above the finest, at least 3 (chunks 64 finest cells wide).
+    #[arg(long, value_name = "C")]
+    pub chunk_depth: Option<u8>,
     /// Write per-vertex normals from ∇χ.
     #[arg(long)]
     pub normals: bool,
@@ -102,7 +103,12 @@ struct Solved {
 
 /// Opens a solved job's extraction; with `load`, loads the solution (contouring needs it,
 /// the component tasks and the assembly do not).
-fn open_solved(job: &Path, chunk_depth: u8, extras: &Extras, load: bool) -> anyhow::Result<Solved> {
+fn open_solved(
+    job: &Path,
+    chunk_depth: Option<u8>,
+    extras: &Extras,
+    load: bool,
+) -> anyhow::Result<Solved> {
     let solve_dir = SolveDir::in_job(job);
     let state = solve_dir.load_state().with_context(|| {
         format!(
@@ -140,7 +146,8 @@ fn open_solved(job: &Path, chunk_depth: u8, extras: &Extras, load: bool) -> anyh
     let options = ExtractOptions {
         iso,
         inside_below: false,
-        chunk_depth,
+        chunk_depth: chunk_depth
+            .unwrap_or_else(|| octosurf::dmc::default_chunk_depth(store.depth())),
         normals: extras.normals,
         density: extras.density || extras.trim.is_some_and(|t| t.threshold.is_some()),
         colors: extras.colors,
@@ -189,7 +196,7 @@ fn run_chunks(solved: &Solved, select: impl Fn(u64) -> bool + Sync) -> anyhow::R
 /// any chunk was contoured), and its peak while contouring and writing.
 pub fn extract_job_to(
     job: &Path,
-    chunk_depth: u8,
+    chunk_depth: Option<u8>,
     extras: Extras,
     output: &Path,
     write: &WriteOptions,

@@ -376,7 +376,7 @@ fn run_poisson(args: &Args) -> anyhow::Result<ExitCode> {
     let meter = StageMeter::start("extract");
     let (vertices, triangles, _, _) = super::extract::extract_job_to(
         &job,
-        3,
+        None,
         super::extract::Extras {
             normals: args.vertex_normals,
             colors: args.colors,

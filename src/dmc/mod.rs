@@ -41,6 +41,17 @@ pub use stream::{assemble, contour_part, AssemblyReport, ChunkLayout, ChunkPart}
 
 /// The name of the per-vertex density property.
 pub const DENSITY: &str = "density";
+
+/// The chunk depth used when none is asked for: chunks 64 finest cells wide (six depths above
+/// the finest), at least depth 3. A chunk's part, and the 27 a component task holds, then
+/// stay about the same size whatever the tree's depth: on a 1M-point torus at depth 10,
+/// chunk depth 4 rather than 3 took the extraction from 13.5–16.2 s to 11.8–12.8 s and its
+/// peak anonymous memory from 331–363 MiB to 218–228 MiB (`--memory 512M`; 213 → 93 MiB
+/// at `--memory 160M`); at depth 8 (the bunny) depth 3 is fastest (1.1–1.2 s, against
+/// 1.3 s at 2 and 1.6–1.8 s at 4). The output does not depend on it.
+pub fn default_chunk_depth(finest: u8) -> u8 {
+    finest.saturating_sub(6).max(3)
+}
 pub use dual_grid::{DualCell, DualGrid, HaloLeaves, Leaf, LeafNode};
 
 use glam::DVec3;

@@ -359,3 +359,39 @@ fn clean_and_noisy_torus_and_double_torus_give_closed_embedded_meshes_of_their_g
         assert!(mean < bound, "{what}: mean {mean} cells");
     }
 }
+
+/// At depth 10 the default chunks are depth 4 (`dmc::default_chunk_depth`), not the depth 3
+/// of shallower trees: the mesh must be the same bytes as with `--chunk-depth 3`, watertight
+/// and manifold.
+#[test]
+fn the_default_chunks_of_a_deep_tree_give_the_bytes_of_coarser_chunks() {
+    assert_eq!(octosurf::dmc::default_chunk_depth(10), 4);
+    let dir = tempfile::tempdir().expect("tempdir");
+    let cloud = dir.path().join("cloud.ply");
+    sample_cloud("sphere", 6000, 0.0, 3, &cloud);
+    let job = dir.path().join("job");
+    let default = dir.path().join("default.ply");
+    succeed(reconstruct_at(10, &job, &default, &[]).arg(&cloud));
+    let coarse = dir.path().join("coarse.ply");
+    succeed(
+        Command::new(env!("CARGO_BIN_EXE_octosurf"))
+            .args(["--quiet", "extract", "--chunk-depth", "3", "--job"])
+            .arg(&job)
+            .arg("-o")
+            .arg(&coarse),
+    );
+    let (a, b) = (
+        std::fs::read(&default).expect("default mesh"),
+        std::fs::read(&coarse).expect("coarse-chunk mesh"),
+    );
+    assert!(
+        a == b,
+        "the meshes differ ({} and {} bytes)",
+        a.len(),
+        b.len()
+    );
+    let mesh = octosurf::io::read_mesh(&default).expect("read");
+    let report = check(&mesh);
+    assert!(report.watertight && report.oriented, "{report:?}");
+    assert_eq!(report.components, 1, "{report:?}");
+}
