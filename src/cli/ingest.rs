@@ -123,8 +123,8 @@ pub struct Args {
     pub memory: Option<String>,
     /// When the finished store is flushed to disk: `later` (the solve flushes it in the
     /// background; if the machine restarts first, the store is rebuilt), `now` (before ingest
-    /// returns: slower, durable at once) or `never` (left to the kernel; a restart still
-    /// means a rebuild).
+    /// returns, also on a job ingested earlier: slower, durable at once) or `never` (left to
+    /// the kernel; a restart still means a rebuild).
     #[arg(long, value_name = "WHEN", default_value = "later", value_parser = SyncPolicy::parse, help_heading = "Resources")]
     pub sync: SyncPolicy,
     /// The same as --sync never (kept for scripts).

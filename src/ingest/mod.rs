@@ -299,7 +299,14 @@ pub fn ingest(
         restarted = lost_in_restart(&job, &m);
         match &restarted {
             Some(_) => job.clear()?,
-            None if m.ingest.finished => return Ok(Outcome::AlreadyDone),
+            None if m.ingest.finished => {
+                // Asked to be durable now: a store an earlier run left to be flushed later is.
+                let store = job.store();
+                if control.sync == SyncPolicy::Now && flush::state(&store) != FlushState::Flushed {
+                    flush::flush(&store)?;
+                }
+                return Ok(Outcome::AlreadyDone);
+            }
             None => {}
         }
     }

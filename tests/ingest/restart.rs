@@ -84,6 +84,13 @@ fn sync_now_leaves_nothing_to_flush_and_the_same_store() {
     run_ok(&mut ingest_cli(&now, &["--sync", "now"]));
     assert_eq!(flush::state(&now.join("octree")), FlushState::Flushed);
     assert_same_store(&later.join("octree"), &now.join("octree"));
+    // On a finished job, --sync now flushes what an earlier run left for later.
+    if flush::boot_identity().is_some() {
+        assert_ne!(flush::state(&later.join("octree")), FlushState::Flushed);
+        let stderr = run_ok(&mut ingest_cli(&later, &["--sync", "now"]));
+        assert!(stderr.contains("nothing to do"), "{stderr}");
+        assert_eq!(flush::state(&later.join("octree")), FlushState::Flushed);
+    }
     let out = octosurf(&[
         "ingest",
         "synthetic:sphere:10",
