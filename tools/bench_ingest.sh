@@ -8,6 +8,7 @@
 #
 #   tools/bench_ingest.sh [SIZES...]            default sizes: 1000000 10000000
 #   DEPTH=8 MEMORY=3G SYNC=now CSV=out.csv tools/bench_ingest.sh 1000000 50000000
+#   REPS=5 tools/bench_ingest.sh 10000000      # five runs per size and their median
 #
 # BIN=PATH runs another build (e.g. main's, for an interleaved A/B on the same load and the
 # same inputs: KEEP_INPUT=1 WORK=DIR). SYNC=now|later|never passes --sync (default later: the
@@ -57,10 +58,12 @@ for n in "${sizes[@]}"; do
   else
     input="synthetic:sphere:$n"
   fi
+  : > "$work/walls-$n"
+  for rep in $(seq "${REPS:-1}"); do
   rm -rf "$job"
   /usr/bin/time -f '%U %S' -o "$work/time-$n" "$bin" ingest "$input" --job "$job" --depth "$depth" --normals keep "${extra[@]}" --quiet 2>/dev/null
   store_mb="$(du -sm "$job/octree" | cut -f1)"
-  python3 - "$job/stats.json" "$n" "$source_kind" "$depth" "${CSV:-}" "$work/time-$n" "$store_mb" <<'PY'
+  python3 - "$job/stats.json" "$n" "$source_kind" "$depth" "${CSV:-}" "$work/time-$n" "$store_mb" "$work/walls-$n" <<'PY'
 import json, sys
 s = json.load(open(sys.argv[1]))["ingest"]
 n, kind, depth, csv = int(sys.argv[2]), sys.argv[3], sys.argv[4], sys.argv[5]
@@ -75,10 +78,21 @@ rate = n / s["wall_seconds"] / 1e6
 cpu_rate = n / s["cpu_seconds"] / 1e6
 mib = lambda b: f"{b / 2**20:.1f}M"
 print(f'{n:12d} {s["wall_seconds"]:8.2f} {s["cpu_seconds"]:8.2f} {rate:10.2f} {cpu_rate:10.2f} {mib(s["peak_rss_anon"]):>10} {mib(s["vm_hwm"]):>10} {s["runs"]:6d} {s["nodes_per_level"][-1]:12d} {user:6.2f} {system:6.2f}  {split:30s} {sys.argv[7]}')
+with open(sys.argv[8], "a") as f:
+    f.write(f'{s["wall_seconds"]}\n')
 if csv:
     with open(csv, "a") as f:
         f.write(f'{n},{kind},{depth},{s["wall_seconds"]},{s["cpu_seconds"]},{rate},{s["peak_rss_anon"]},{s["vm_hwm"]},{s["runs"]},{s["nodes_per_level"][-1]}\n')
 PY
   rm -rf "$job"
+  done
+  if [ "${REPS:-1}" -gt 1 ]; then
+    python3 - "$n" "$work/walls-$n" <<'PY'
+import statistics, sys
+n, walls = int(sys.argv[1]), [float(x) for x in open(sys.argv[2]).read().split()]
+m = statistics.median(walls)
+print(f'{n:12d} median of {len(walls)}: {m:.2f} s wall, {n / m / 1e6:.2f} M points/s (runs {", ".join(f"{w:.2f}" for w in walls)})')
+PY
+  fi
   if [ "$source_kind" = ply ] && [ "${KEEP_INPUT:-0}" != 1 ]; then rm -f "$input"; fi
 done
