@@ -527,6 +527,9 @@ fn finish_store(ctx: &Context<'_>) -> Result<Vec<u64>> {
     let marked = partial.join(flush::MARKER).is_file();
     if policy == SyncPolicy::Now || (policy == SyncPolicy::Later && !marked) {
         flush::flush(&partial)?;
+    } else if marked {
+        // So that a clean restart before the flush costs a read of the store, not a rebuild.
+        flush::write_checksums(&partial)?;
     }
     if store.exists() {
         std::fs::remove_dir_all(&store).map_err(|e| Error::io(&store, e))?;

@@ -10,13 +10,16 @@
 //! the host it was written on; the next stage (the solve) flushes it on a background thread
 //! while it computes and then removes the marker.
 //!
-//! [`state`] reads the marker. A store whose marker names another boot of *this* host may
-//! have lost pages in the restart: it is [`FlushState::Stale`], every stage refuses it, and
-//! ingest rebuilds it (the store is a deterministic function of the inputs, so the stages
-//! after it stay valid). A marker from another host is trusted: that host's pages can only
-//! have reached this one through a shared file system, which had them when they were
-//! written. Without a boot id (not Linux) nothing can be told apart, so `Later` flushes at
-//! once like [`SyncPolicy::Now`].
+//! Beside the marker ingest writes `checksums` (unflushed too): the length and CRC-32 of
+//! every file of the store, itself checksummed. [`state`] reads the marker. A store whose
+//! marker names another boot of *this* host may have lost pages in the restart (or the
+//! machine was shut down cleanly, and nothing was lost): its files are read once and checked
+//! against `checksums`; if they all match, the store is flushed and used; if not, it is
+//! [`FlushState::Stale`], every stage refuses it, and ingest rebuilds it (the store is a
+//! deterministic function of the inputs, so the stages after it stay valid). A marker from
+//! another host is trusted: that host's pages can only have reached this one through a
+//! shared file system, which had them when they were written. Without a boot id (not Linux)
+//! nothing can be told apart, so `Later` flushes at once like [`SyncPolicy::Now`].
 
 use std::fs::File;
 use std::io::Write;
@@ -29,6 +32,14 @@ use crate::error::{Error, Result};
 
 /// The marker file's name inside the store folder.
 pub const MARKER: &str = "unflushed";
+/// The file of the store's checksums, beside the marker.
+pub const CHECKSUMS: &str = "checksums";
+
+/// True for the files of a store folder that say where the store is (the marker and the
+/// checksums), not what it holds.
+pub fn is_bookkeeping(name: &str) -> bool {
+    name == MARKER || name == CHECKSUMS
+}
 
 /// When ingest's finished store is flushed to stable storage.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -117,7 +128,10 @@ pub fn write_marker(dir: &Path, policy: SyncPolicy) -> Result<bool> {
     Ok(true)
 }
 
-/// Reads the marker of the store folder `dir`.
+/// Reads the marker of the store folder `dir`. A marker from before a restart of this host
+/// makes the store's files be checked against their checksums: when they all match, the
+/// store is flushed now and is [`FlushState::Flushed`] (so only the first stage after the
+/// restart reads it all).
 pub fn state(dir: &Path) -> FlushState {
     let path = dir.join(MARKER);
     let Ok(text) = std::fs::read_to_string(&path) else {
@@ -129,7 +143,97 @@ pub fn state(dir: &Path) -> FlushState {
             FlushState::Flushed
         };
     };
-    state_from_marker(&text, boot_identity())
+    match state_from_marker(&text, boot_identity()) {
+        FlushState::Stale { reason } => match verify_checksums(dir) {
+            Ok(()) => match flush(dir) {
+                Ok(()) => FlushState::Flushed,
+                Err(_) => FlushState::Pending { flush_wanted: true },
+            },
+            Err(why) => FlushState::Stale {
+                reason: format!("{reason} ({why})"),
+            },
+        },
+        other => other,
+    }
+}
+
+/// Writes `checksums` into the store folder `dir` (unflushed, through a temporary name):
+/// per file but the bookkeeping ones, by name, its length and CRC-32, then a CRC-32 of
+/// those lines.
+///
+/// # Errors
+/// `Error::Io` when a file cannot be read or the checksums written.
+pub fn write_checksums(dir: &Path) -> Result<()> {
+    use rayon::prelude::*;
+    let mut names = std::fs::read_dir(dir)
+        .map_err(|e| Error::io(dir, e))?
+        .map(|entry| {
+            entry
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .map_err(|e| Error::io(dir, e))
+        })
+        .collect::<Result<Vec<_>>>()?;
+    names.retain(|name| !is_bookkeeping(name) && !name.starts_with('.'));
+    names.sort();
+    let lines = names
+        .par_iter()
+        .map(|name| {
+            let path = dir.join(name);
+            let (len, crc) = file_crc(&path).map_err(|e| Error::io(&path, e))?;
+            Ok(format!("{name} {len} {crc:08x}\n"))
+        })
+        .collect::<Result<Vec<_>>>()?
+        .concat();
+    let text = format!("{lines}end {:08x}\n", crc32fast::hash(lines.as_bytes()));
+    crate::ingest::files::write_atomic(&dir.join(CHECKSUMS), text.as_bytes())
+}
+
+/// Checks every file `checksums` lists in `dir`; says what does not match.
+fn verify_checksums(dir: &Path) -> std::result::Result<(), String> {
+    use rayon::prelude::*;
+    let text = std::fs::read_to_string(dir.join(CHECKSUMS))
+        .map_err(|e| format!("its checksums cannot be read: {e}"))?;
+    let (lines, end) = match text.rfind("end ") {
+        Some(at) => text.split_at(at),
+        None => return Err("its checksums are damaged".into()),
+    };
+    if end.trim_end() != format!("end {:08x}", crc32fast::hash(lines.as_bytes())) {
+        return Err("its checksums are damaged".into());
+    }
+    lines
+        .lines()
+        .collect::<Vec<_>>()
+        .par_iter()
+        .try_for_each(|line| {
+            let mut words = line.split(' ');
+            let (Some(name), Some(len), Some(crc)) = (words.next(), words.next(), words.next())
+            else {
+                return Err("its checksums are damaged".to_string());
+            };
+            let got = file_crc(&dir.join(name)).map_err(|e| format!("{name}: {e}"))?;
+            if format!("{} {:08x}", got.0, got.1) == format!("{len} {crc}") {
+                Ok(())
+            } else {
+                Err(format!("{name} does not match its checksum"))
+            }
+        })
+}
+
+/// Length and CRC-32 of a file.
+fn file_crc(path: &Path) -> std::io::Result<(u64, u32)> {
+    use std::io::Read;
+    let mut file = File::open(path)?;
+    let mut hasher = crc32fast::Hasher::new();
+    let mut buffer = vec![0u8; 1 << 20];
+    let mut len = 0u64;
+    loop {
+        let n = file.read(&mut buffer)?;
+        if n == 0 {
+            return Ok((len, hasher.finalize()));
+        }
+        hasher.update(&buffer[..n]);
+        len += n as u64;
+    }
 }
 
 /// [`state`] for a marker's text, judged from the boot identity `now`.
@@ -314,6 +418,37 @@ mod tests {
     fn a_damaged_marker_is_stale() {
         let state = state_from_marker("octosurf unflushed store\nboot", now());
         assert!(matches!(state, FlushState::Stale { .. }));
+    }
+
+    #[test]
+    fn after_a_restart_intact_files_are_kept_and_damaged_ones_refused() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        std::fs::write(dir.path().join("a.bin"), vec![7u8; 3000]).expect("write");
+        std::fs::write(dir.path().join("b.bin"), b"second").expect("write");
+        let Some((_, host)) = boot_identity() else {
+            eprintln!("skipped: no boot id on this system");
+            return;
+        };
+        write_checksums(dir.path()).expect("checksums");
+        let old = marker("b-old", &host, "later");
+        std::fs::write(dir.path().join(MARKER), &old).expect("marker");
+        assert_eq!(state(dir.path()), FlushState::Flushed);
+        assert!(!dir.path().join(MARKER).exists(), "verified and flushed");
+        std::fs::write(dir.path().join(MARKER), &old).expect("marker");
+        let mut bytes = std::fs::read(dir.path().join("a.bin")).expect("read");
+        bytes[1234] ^= 1;
+        std::fs::write(dir.path().join("a.bin"), bytes).expect("write");
+        let state = state(dir.path());
+        assert!(
+            matches!(state, FlushState::Stale { ref reason } if reason.contains("a.bin")),
+            "{state:?}"
+        );
+        std::fs::write(dir.path().join(CHECKSUMS), b"a.bin 3000 00000000\nend 0\n").expect("write");
+        let state = super::state(dir.path());
+        assert!(
+            matches!(state, FlushState::Stale { ref reason } if reason.contains("damaged")),
+            "{state:?}"
+        );
     }
 
     #[test]

@@ -16,14 +16,15 @@ use crate::common::octosurf;
 
 mod restart;
 
-/// Every file of a store folder, by name, with its bytes; not the marker of a store that is
-/// not yet flushed to disk (`octree::flush`), which says where the store is, not what.
+/// Every file of a store folder, by name, with its bytes; not the marker and checksums of a
+/// store not yet flushed to disk (`octree::flush`), which say where the store is, not what.
 fn store_bytes(dir: &Path) -> Vec<(String, Vec<u8>)> {
     let mut out: Vec<(String, Vec<u8>)> = std::fs::read_dir(dir)
         .expect("store folder")
         .filter(|e| {
-            e.as_ref()
-                .map_or(true, |e| e.file_name() != octosurf::octree::flush::MARKER)
+            e.as_ref().map_or(true, |e| {
+                !octosurf::octree::flush::is_bookkeeping(&e.file_name().to_string_lossy())
+            })
         })
         .map(|e| {
             let e = e.expect("entry");

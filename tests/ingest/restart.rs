@@ -1,7 +1,8 @@
 //! A store ingest left unflushed (`--sync later`, the default, or `never`): the solve flushes
 //! it; after a simulated restart of the machine (a marker naming another boot of this host)
-//! every stage refuses it and ingest rebuilds it with the same bytes, also from unfinished
-//! work; `--sync now` leaves nothing to flush.
+//! an intact store is checked against its checksums and kept, a damaged one is refused by
+//! every stage and rebuilt by ingest with the same bytes, and unfinished work is started
+//! over; `--sync now` leaves nothing to flush.
 
 use std::path::Path;
 
@@ -104,7 +105,7 @@ fn sync_now_leaves_nothing_to_flush_and_the_same_store() {
 }
 
 #[test]
-fn a_store_unflushed_before_a_restart_is_refused_then_rebuilt_with_the_same_bytes() {
+fn an_intact_store_unflushed_before_a_restart_is_checked_and_kept() {
     let dir = tempfile::tempdir().expect("tempdir");
     let job = dir.path().join("job");
     run_ok(&mut ingest_cli(&job, &[]));
@@ -113,11 +114,40 @@ fn a_store_unflushed_before_a_restart_is_refused_then_rebuilt_with_the_same_byte
     if !pretend_written_before_a_restart(&store) {
         return;
     }
+    // A clean shutdown loses nothing: the files match their checksums and are used.
+    let out = solve(&job);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(flush::state(&store), FlushState::Flushed);
+    assert_eq!(store_bytes(&store), before);
+}
+
+#[test]
+fn a_store_damaged_before_a_restart_is_refused_then_rebuilt_with_the_same_bytes() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let job = dir.path().join("job");
+    run_ok(&mut ingest_cli(&job, &[]));
+    let store = job.join("octree");
+    let before = store_bytes(&store);
+    if !pretend_written_before_a_restart(&store) {
+        return;
+    }
+    // Pages lost in a crash read back as zeros.
+    let positions = store.join("points.pos");
+    let mut bytes = std::fs::read(&positions).expect("read");
+    bytes[4096..8192].fill(0);
+    std::fs::write(&positions, bytes).expect("write");
     let out = solve(&job);
     assert!(!out.status.success(), "a stale store must be refused");
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(
-        stderr.contains("restarted") && stderr.contains("octree") && stderr.contains("ingest"),
+        stderr.contains("restarted")
+            && stderr.contains("points.pos")
+            && stderr.contains("octree")
+            && stderr.contains("ingest"),
         "{stderr}"
     );
     assert!(!stderr.contains("panicked"), "{stderr}");

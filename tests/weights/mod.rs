@@ -80,8 +80,9 @@ impl Cloud {
 }
 
 /// Every file under `dir` (recursively, by relative path) with its bytes, leaving out
-/// `state.json` files (which hold timings), the solver's scratch folder and the marker of a
-/// store not yet flushed to disk (`octree::flush`: where the store is, not what).
+/// `state.json` files (which hold timings), the solver's scratch folder and the marker and
+/// checksums of a store not yet flushed to disk (`octree::flush`: where the store is, not
+/// what).
 fn tree_bytes(dir: &Path) -> Vec<(PathBuf, Vec<u8>)> {
     let mut out = Vec::new();
     let mut stack = vec![dir.to_path_buf()];
@@ -97,7 +98,7 @@ fn tree_bytes(dir: &Path) -> Vec<(PathBuf, Vec<u8>)> {
                 if name != "scratch" {
                     stack.push(path);
                 }
-            } else if name != "state.json" && name != octosurf::octree::flush::MARKER {
+            } else if name != "state.json" && !octosurf::octree::flush::is_bookkeeping(&name) {
                 let bytes = std::fs::read(&path).expect("read");
                 out.push((path.strip_prefix(dir).expect("inside").to_path_buf(), bytes));
             }
