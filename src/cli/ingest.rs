@@ -165,9 +165,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             );
         }
         Outcome::Built(r) => {
-            if let Some(why) = &r.rebuilt_after_restart {
-                eprintln!("octosurf: started the ingest over, since {why}");
-            }
+            say_if_started_over(&r);
             let rate = r.points_in as f64 / r.wall_seconds.max(1e-9);
             eprintln!(
                 "octosurf: ingested {} points ({} dropped: {} bad positions, {} zero normals, {} zero weights) into {} at depth {}",
@@ -221,5 +219,12 @@ pub fn describe_weights(r: &ingest::IngestReport) -> String {
                 names.join(", ")
             )
         }
+    }
+}
+
+/// Says so when the ingest threw away work the machine's restart may have damaged.
+pub fn say_if_started_over(report: &ingest::IngestReport) {
+    if let Some(why) = &report.rebuilt_after_restart {
+        eprintln!("octosurf: started the ingest over, since {why}");
     }
 }

@@ -329,9 +329,7 @@ fn run_poisson(args: &Args) -> anyhow::Result<ExitCode> {
     };
     let outcome = ingest::ingest(&job, &FileInputs::new(inputs), &params, &control)?;
     if let ingest::Outcome::Built(report) = &outcome {
-        if let Some(why) = &report.rebuilt_after_restart {
-            eprintln!("octosurf: started the ingest over, since {why}");
-        }
+        super::ingest::say_if_started_over(report);
     }
     let counts = match &outcome {
         ingest::Outcome::Built(report) => serde_json::json!({

@@ -42,6 +42,13 @@ pub use stream::{assemble, contour_part, AssemblyReport, ChunkLayout, ChunkPart}
 /// The name of the per-vertex density property.
 pub const DENSITY: &str = "density";
 
+pub use dual_grid::{DualCell, DualGrid, HaloLeaves, Leaf, LeafNode};
+
+use glam::DVec3;
+
+use crate::core::PolyMesh;
+use crate::octree::store::StoreHeader;
+
 /// The chunk depth used when none is asked for: chunks 64 finest cells wide (six depths above
 /// the finest), at least depth 3. A chunk's part, and the 27 a component task holds, then
 /// stay about the same size whatever the tree's depth: on a 1M-point torus at depth 10,
@@ -52,12 +59,6 @@ pub const DENSITY: &str = "density";
 pub fn default_chunk_depth(finest: u8) -> u8 {
     finest.saturating_sub(6).max(3)
 }
-pub use dual_grid::{DualCell, DualGrid, HaloLeaves, Leaf, LeafNode};
-
-use glam::DVec3;
-
-use crate::core::PolyMesh;
-use crate::octree::store::StoreHeader;
 
 /// A scalar field over the unit cube, evaluated from many threads.
 pub trait ImplicitField: Sync {

@@ -395,21 +395,16 @@ fn lost_in_restart(job: &JobDir, m: &Manifest) -> Option<String> {
     }
 }
 
-/// Marks this run's work, and the store it builds unless `policy` is `Now`, as written in
-/// this boot (flushed markers, written before the big files: see `octree::flush`), so that a
-/// run after a restart of the machine knows to start over.
+/// Marks this run's work, and the store it builds unless `policy` is `Now` (then flushed by
+/// `finish_store`, which removes a marker an earlier run left), as written in this boot
+/// (flushed markers, written before the big files: see `octree::flush`), so that a run
+/// after a restart of the machine knows to start over.
 fn mark_unflushed(job: &JobDir, policy: SyncPolicy) -> Result<()> {
     flush::write_marker(&job.work(), SyncPolicy::Later)?;
-    let partial = job.partial_store();
     if policy == SyncPolicy::Now {
-        let marker = partial.join(flush::MARKER);
-        if marker.exists() {
-            std::fs::remove_file(&marker).map_err(|e| Error::io(&marker, e))?;
-        }
-        Ok(())
-    } else {
-        flush::write_marker(&partial, policy).map(|_| ())
+        return Ok(());
     }
+    flush::write_marker(&job.partial_store(), policy)
 }
 
 /// True when the folder holds an ingest manifest whose first unit never completed (a run

@@ -116,8 +116,8 @@ pub fn describe(dir: &Path) -> Result<JobSummary> {
         disk_bytes: disk_use(dir),
         store_flush: None,
     };
-    let flush_state = crate::octree::flush::state(&job.store());
     if m.ingest.finished {
+        let flush_state = crate::octree::flush::state(&job.store());
         summary.store_flush = Some(
             match &flush_state {
                 FlushState::Flushed => "flushed",

@@ -22,13 +22,13 @@
 //! nothing can be told apart, so `Later` flushes at once like [`SyncPolicy::Now`].
 
 use std::fs::File;
-use std::io::Write;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::thread::JoinHandle;
 
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
+use crate::io::atomic::AtomicFile;
 
 /// The marker file's name inside the store folder.
 pub const MARKER: &str = "unflushed";
@@ -102,30 +102,26 @@ pub fn boot_identity() -> Option<(String, String)> {
 }
 
 /// Writes and flushes the marker into the store folder `dir` (before it is renamed into
-/// place). Returns false, writing nothing, when there is no boot identity: the caller must
-/// then flush the store itself.
+/// place). Writes nothing when there is no boot identity: a folder without a marker must
+/// then be flushed by its writer.
 ///
 /// # Errors
 /// `Error::Io` when the marker cannot be written or flushed.
-pub fn write_marker(dir: &Path, policy: SyncPolicy) -> Result<bool> {
+pub fn write_marker(dir: &Path, policy: SyncPolicy) -> Result<()> {
     let Some((boot, host)) = boot_identity() else {
-        return Ok(false);
+        return Ok(());
     };
-    let path = dir.join(MARKER);
     let flush = if policy == SyncPolicy::Never {
         "never"
     } else {
         "later"
     };
-    let text = format!("octosurf unflushed store\nboot {boot}\nhost {host}\nflush {flush}\n");
-    File::create(&path)
-        .and_then(|mut f| {
-            f.write_all(text.as_bytes())?;
-            f.sync_all()
-        })
-        .map_err(|e| Error::io(&path, e))?;
-    sync_dir(dir)?;
-    Ok(true)
+    let mut file = AtomicFile::create(&dir.join(MARKER))?;
+    file.write_all(
+        format!("octosurf unflushed store\nboot {boot}\nhost {host}\nflush {flush}\n").as_bytes(),
+    )?;
+    file.commit()?;
+    sync_dir(dir)
 }
 
 /// Reads the marker of the store folder `dir`. A marker from before a restart of this host
@@ -185,7 +181,10 @@ pub fn write_checksums(dir: &Path) -> Result<()> {
         .collect::<Result<Vec<_>>>()?
         .concat();
     let text = format!("{lines}end {:08x}\n", crc32fast::hash(lines.as_bytes()));
-    crate::ingest::files::write_atomic(&dir.join(CHECKSUMS), text.as_bytes())
+    let mut file = AtomicFile::create(&dir.join(CHECKSUMS))?;
+    file.write_all(text.as_bytes())?;
+    // Unsynced: read only after a restart, and then checked against its own CRC.
+    file.commit_unsynced()
 }
 
 /// Checks every file `checksums` lists in `dir`; says what does not match.
@@ -206,12 +205,15 @@ fn verify_checksums(dir: &Path) -> std::result::Result<(), String> {
         .par_iter()
         .try_for_each(|line| {
             let mut words = line.split(' ');
-            let (Some(name), Some(len), Some(crc)) = (words.next(), words.next(), words.next())
-            else {
+            let (Some(name), Some(Ok(len)), Some(Ok(crc))) = (
+                words.next(),
+                words.next().map(str::parse::<u64>),
+                words.next().map(|w| u32::from_str_radix(w, 16)),
+            ) else {
                 return Err("its checksums are damaged".to_string());
             };
             let got = file_crc(&dir.join(name)).map_err(|e| format!("{name}: {e}"))?;
-            if format!("{} {:08x}", got.0, got.1) == format!("{len} {crc}") {
+            if got == (len, crc) {
                 Ok(())
             } else {
                 Err(format!("{name} does not match its checksum"))
@@ -293,6 +295,7 @@ pub fn flush(dir: &Path) -> Result<()> {
 /// A [`flush`] of a pending store on its own thread, started by a stage that reads the
 /// store for a while; [`BackgroundFlush::finish`] waits for it.
 pub struct BackgroundFlush {
+    dir: PathBuf,
     thread: Option<JoinHandle<Result<()>>>,
 }
 
@@ -314,7 +317,10 @@ impl BackgroundFlush {
                 Some(std::thread::spawn(move || flush(&dir)))
             }
         };
-        Ok(BackgroundFlush { thread })
+        Ok(BackgroundFlush {
+            dir: dir.to_path_buf(),
+            thread,
+        })
     }
 
     /// Waits for the flush to end.
@@ -325,7 +331,7 @@ impl BackgroundFlush {
         match self.thread.take() {
             Some(thread) => thread.join().unwrap_or_else(|_| {
                 Err(Error::Job {
-                    path: std::path::PathBuf::new(),
+                    path: self.dir.clone(),
                     message: "the store's background flush panicked".into(),
                 })
             }),
@@ -455,10 +461,11 @@ mod tests {
     fn flushing_removes_the_marker_and_a_stale_store_is_refused() {
         let dir = tempfile::tempdir().expect("tempdir");
         std::fs::write(dir.path().join("data"), b"bytes").expect("write");
-        if !write_marker(dir.path(), SyncPolicy::Later).expect("marker") {
+        if boot_identity().is_none() {
             eprintln!("skipped: no boot id on this system");
             return;
         }
+        write_marker(dir.path(), SyncPolicy::Later).expect("marker");
         assert_eq!(
             state(dir.path()),
             FlushState::Pending { flush_wanted: true }

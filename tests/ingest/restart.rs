@@ -4,7 +4,7 @@
 //! every stage and rebuilt by ingest with the same bytes, and unfinished work is started
 //! over; `--sync now` leaves nothing to flush.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use octosurf::ingest::{self, Control, Outcome};
 use octosurf::octree::flush::{self, FlushState};
@@ -26,6 +26,31 @@ fn pretend_written_before_a_restart(dir: &Path) -> bool {
     );
     std::fs::write(&marker, text).expect("write marker");
     true
+}
+
+/// A job ingested with the defaults whose store then looks written before a restart: its
+/// folder (kept alive by the first), the job, the store and the store's bytes; `None` (the
+/// test then skips) without a boot id.
+fn ingested_then_restarted() -> Option<(tempfile::TempDir, PathBuf, PathBuf, StoreBytes)> {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let job = dir.path().join("job");
+    run_ok(&mut ingest_cli(&job, &[]));
+    let store = job.join("octree");
+    let before = store_bytes(&store);
+    pretend_written_before_a_restart(&store).then_some((dir, job, store, before))
+}
+
+/// What `store_bytes` returns.
+type StoreBytes = Vec<(String, Vec<u8>)>;
+
+/// Solves the job, which must succeed.
+fn solve_ok(job: &Path) {
+    let out = solve(job);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
 }
 
 fn run_ok(cmd: &mut std::process::Command) -> String {
@@ -67,12 +92,7 @@ fn the_solve_flushes_a_store_ingest_left_unflushed() {
         info_json(&job)["store_flush"],
         "pending (the solve flushes it)"
     );
-    let out = solve(&job);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    solve_ok(&job);
     assert_eq!(flush::state(&store), FlushState::Flushed);
     assert_eq!(info_json(&job)["store_flush"], "flushed");
 }
@@ -106,35 +126,20 @@ fn sync_now_leaves_nothing_to_flush_and_the_same_store() {
 
 #[test]
 fn an_intact_store_unflushed_before_a_restart_is_checked_and_kept() {
-    let dir = tempfile::tempdir().expect("tempdir");
-    let job = dir.path().join("job");
-    run_ok(&mut ingest_cli(&job, &[]));
-    let store = job.join("octree");
-    let before = store_bytes(&store);
-    if !pretend_written_before_a_restart(&store) {
+    let Some((_dir, job, store, before)) = ingested_then_restarted() else {
         return;
-    }
+    };
     // A clean shutdown loses nothing: the files match their checksums and are used.
-    let out = solve(&job);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    solve_ok(&job);
     assert_eq!(flush::state(&store), FlushState::Flushed);
     assert_eq!(store_bytes(&store), before);
 }
 
 #[test]
 fn a_store_damaged_before_a_restart_is_refused_then_rebuilt_with_the_same_bytes() {
-    let dir = tempfile::tempdir().expect("tempdir");
-    let job = dir.path().join("job");
-    run_ok(&mut ingest_cli(&job, &[]));
-    let store = job.join("octree");
-    let before = store_bytes(&store);
-    if !pretend_written_before_a_restart(&store) {
+    let Some((_dir, job, store, before)) = ingested_then_restarted() else {
         return;
-    }
+    };
     // Pages lost in a crash read back as zeros.
     let positions = store.join("points.pos");
     let mut bytes = std::fs::read(&positions).expect("read");
@@ -160,12 +165,7 @@ fn a_store_damaged_before_a_restart_is_refused_then_rebuilt_with_the_same_bytes(
     let stderr = run_ok(&mut ingest_cli(&job, &[]));
     assert!(stderr.contains("started the ingest over"), "{stderr}");
     assert_eq!(store_bytes(&store), before);
-    let out = solve(&job);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    solve_ok(&job);
 }
 
 #[test]
