@@ -1,11 +1,13 @@
 //! Pass 4: one unit per level, the level file: the level's nodes holding points (from the
-//! merge's sample file) plus every node of their 3×3×3 neighbourhoods, sorted by key.
+//! merge's sample file), every node of their 3×3×3 neighbourhoods, and the siblings of all
+//! of these (a level is sibling-complete: see `octree::store`), sorted by key.
 //!
 //! Neighbourhoods are generated per parent: the children holding points of one parent form
 //! an 8-bit mask, whose dilation by one cell is a 4×4×4 block (a 64-bit mask, by table)
 //! around the parent's two-by-two children. The block falls on the parent and its 26
 //! neighbours, so it is handed out as up to 27 *items*, each a neighbour parent's key with
-//! the 8-bit mask of its children in the block (`key << 8 | mask`, by a second table). Items
+//! the 8-bit mask of its children that are nodes (`key << 8 | mask`, by a second table):
+//! all eight of a parent the block reaches. Items
 //! are gathered up to the memory budget, radix-sorted by key, and items of the same parent
 //! joined by OR-ing their masks; the level's nodes are the set bits of the joined items, in
 //! key order (the children of a parent are consecutive keys). Items are an eighth of a
@@ -388,7 +390,8 @@ fn dilation_table() -> &'static [u64; 256] {
 }
 
 /// For each 8-bit set of children, the masks of the children of the parent and its 26
-/// neighbours (index `(ox + 1) + 3 (oy + 1) + 9 (oz + 1)`) that the set's dilation covers.
+/// neighbours (index `(ox + 1) + 3 (oy + 1) + 9 (oz + 1)`) that are nodes: all eight of a
+/// parent the set's dilation reaches (levels are sibling-complete), none of the others.
 fn neighbour_masks() -> &'static [[u8; ITEMS_PER_GROUP]; 256] {
     static TABLE: OnceLock<[[u8; ITEMS_PER_GROUP]; 256]> = OnceLock::new();
     TABLE.get_or_init(|| {
@@ -404,6 +407,9 @@ fn neighbour_masks() -> &'static [[u8; ITEMS_PER_GROUP]; 256] {
                 let (oy, by) = CELL[(b >> 2) & 3];
                 let (oz, bz) = CELL[b >> 4];
                 masks[ox + 3 * oy + 9 * oz] |= 1 << (bx | (by << 1) | (bz << 2));
+            }
+            for mask in masks.iter_mut().filter(|m| **m != 0) {
+                *mask = u8::MAX;
             }
         }
         table
@@ -641,7 +647,8 @@ mod tests {
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(128))]
         /// The items of any set of samples, gathered in two pieces, sorted and joined, give
-        /// exactly the 3×3×3 neighbourhoods of the samples (inside the cube), in key order.
+        /// exactly the 3×3×3 neighbourhoods of the samples (inside the cube) and their
+        /// siblings, in key order.
         #[test]
         fn joined_items_are_exactly_the_neighbourhoods(
             depth in 1u8..7,
@@ -658,7 +665,7 @@ mod tests {
                     for dy in -1..=1 {
                         for dx in -1..=1 {
                             if let Some(n) = NodeKey(k).offset(depth, dx, dy, dz) {
-                                expected.insert(n.0);
+                                expected.extend((n.0 & !7)..(n.0 | 7) + 1);
                             }
                         }
                     }

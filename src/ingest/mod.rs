@@ -5,9 +5,10 @@
 //! complete (see `crate::job`): (1) `scan` each input (counts, invalid points, bounds);
 //! (2) `spill` normalised, keyed points as sorted runs sized from the budget; (3) `merge` the
 //! runs into the point columns and the per-level nodes holding points, with checkpoints;
-//! (4) `closure`: each level with the 3×3×3 neighbourhoods of its nodes. Then the header is
-//! written and `octree.partial/` renamed to `octree/`. A killed run continues from its last
-//! unit and produces the same bytes; the result equals `octree::build::write_store`'s.
+//! (4) `closure`: each level with the 3×3×3 neighbourhoods of its nodes and their siblings.
+//! Then the header is written and `octree.partial/` renamed to `octree/`. A killed run
+//! continues from its last unit and produces the same bytes; the result equals
+//! `octree::build::write_store`'s.
 //!
 //! Weights: each point may carry a sample weight (`--confidence`, see `weights`); when some
 //! kept point weighs other than 1 the store is weighted (normals `n̂ · w`, node weight sums
@@ -40,7 +41,7 @@ use crate::job::{IngestState, JobDir, JobOptions, Manifest};
 use crate::memory::{self, PeakSampler};
 use crate::octree::build::{check_depth, Frame};
 use crate::octree::flush::{self, FlushState, SyncPolicy};
-use crate::octree::store::files as store_files;
+use crate::octree::store::{files as store_files, outdated_version, STORE_VERSION};
 use crate::octree::writer::header_bytes;
 
 pub use crate::job::manifest::Confidence;
@@ -120,8 +121,9 @@ pub struct IngestReport {
     pub memory_budget: u64,
     /// Wall seconds of each pass in the last run (0 for a pass done by an earlier run).
     pub pass_seconds: PassSeconds,
-    /// Set when this run threw away the job's earlier ingest work because the machine
-    /// restarted before it reached the disk (why, in words); it then started over.
+    /// Set when this run threw away the job's earlier ingest work (why, in words) and started
+    /// over: the machine restarted before the work reached the disk, or the finished store
+    /// is of an older format than this build writes.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub rebuilt_after_restart: Option<String>,
 }
@@ -375,9 +377,10 @@ pub fn ingest(
     Ok(Outcome::Built(Box::new(report)))
 }
 
-/// Why the job's ingest work cannot be trusted after a restart of the machine, if it cannot:
-/// a finished store that was never flushed, or unfinished work (unflushed by design) written
-/// before the restart. `None` when the work can be used.
+/// Why the job's ingest work cannot be used, if it cannot: after a restart of the machine, a
+/// finished store that was never flushed, or unfinished work (unflushed by design) written
+/// before the restart; a finished store that is missing or of an older format. `None` when
+/// the work can be used.
 fn lost_in_restart(job: &JobDir, m: &Manifest) -> Option<String> {
     let dir = if m.ingest.finished {
         job.store()
@@ -388,6 +391,13 @@ fn lost_in_restart(job: &JobDir, m: &Manifest) -> Option<String> {
         // The manifest reached the disk and the store's rename did not (nothing orders them
         // unless --sync now), or the store was removed by hand.
         return Some(format!("{}: the finished store is missing", dir.display()));
+    }
+    if let Some(version) = m.ingest.finished.then(|| outdated_version(&dir)).flatten() {
+        // The store is a function of the inputs and options, so a new build remakes it.
+        return Some(format!(
+            "{}: the store is of format version {version}, this build writes version {STORE_VERSION}",
+            dir.display()
+        ));
     }
     match flush::state(&dir) {
         FlushState::Stale { reason } => Some(format!("{}: {reason}", dir.display())),

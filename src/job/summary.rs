@@ -46,7 +46,7 @@ pub struct JobSummary {
     pub scale: Option<f64>,
     /// Nodes per level, once the store exists.
     pub nodes_per_level: Vec<u64>,
-    /// Of those, the nodes holding points (the others are the 3×3×3 closure's neighbours).
+    /// Of those, the nodes holding points (the others are the closure's: see `octree::store`).
     pub occupied_per_level: Vec<u64>,
     /// Stage name to state ("not started", "done", or what is in progress).
     pub stages: std::collections::BTreeMap<String, String>,

@@ -348,21 +348,16 @@ fn parent_samples(children: &[NodeRecord]) -> Vec<NodeRecord> {
     nodes
 }
 
-/// The level made of `samples` plus their 3×3×3 neighbourhoods (level 0: always the root).
+/// The level made of `samples`, their 3×3×3 neighbourhoods and the siblings of all of
+/// these (level 0: always the root).
 fn close_level(samples: &[NodeRecord], depth: u8, total_points: u64) -> Vec<NodeRecord> {
     let mut keys: BTreeSet<NodeKey> = BTreeSet::new();
     if depth == 0 {
         keys.insert(NodeKey(0));
     }
     for s in samples {
-        for dz in -1..=1 {
-            for dy in -1..=1 {
-                for dx in -1..=1 {
-                    if let Some(k) = s.key.offset(depth, dx, dy, dz) {
-                        keys.insert(k);
-                    }
-                }
-            }
+        for k in neighbours(s.key, depth) {
+            keys.extend(siblings(k, depth));
         }
     }
     let mut out = Vec::with_capacity(keys.len());
@@ -391,8 +386,9 @@ pub fn empty_node(key: NodeKey, point_start: u64) -> NodeRecord {
 
 /// Checks every invariant of the store layout (see `store.rs`): header, sorted columns,
 /// keys matching positions, unit normals, level 0 the root alone, sorted levels whose point
-/// ranges partition the points, counts and sums adding up, parents present, the 3×3×3
-/// neighbourhood of every node with points present, and no node that is neither.
+/// ranges partition the points, counts and sums adding up, parents and siblings present, the
+/// 3×3×3 neighbourhood of every node with points present, and no node that is neither such a
+/// neighbour nor a sibling of one.
 ///
 /// # Errors
 /// `Error::Format` naming the store folder and the first broken invariant.
@@ -526,17 +522,21 @@ fn validate_level(store: &OctreeStore, d: u8) -> std::result::Result<(), String>
             {
                 return Err(format!("{here}: empty node with non-zero sums"));
             }
-            let needed = d == 0
-                || neighbours(node.key, d)
-                    .any(|k| store.find(d, k).is_some_and(|j| level.slot(j).is_some()));
+            let holds_points =
+                |k: NodeKey| store.find(d, k).is_some_and(|j| level.slot(j).is_some());
+            let needed =
+                d == 0 || siblings(node.key, d).any(|s| neighbours(s, d).any(holds_points));
             if !needed {
                 return Err(format!(
-                    "{here}: neither holds points nor neighbours a node that does"
+                    "{here}: neither holds points nor is a sibling of a node neighbouring one that does"
                 ));
             }
         }
         if d > 0 && store.find(d - 1, node.key.parent()).is_none() {
             return Err(format!("{here}: parent missing"));
+        }
+        if let Some(s) = siblings(node.key, d).find(|&s| store.find(d, s).is_none()) {
+            return Err(format!("{here}: sibling {} missing", s.0));
         }
     }
     if covered != n {
@@ -587,6 +587,12 @@ fn check_sums(store: &OctreeStore, d: u8, node: &NodeRecord) -> std::result::Res
         return Err("sums differ from its children's or points'".into());
     }
     Ok(())
+}
+
+/// The children of `key`'s parent at depth `d` (itself included; the root alone at 0).
+fn siblings(key: NodeKey, d: u8) -> impl Iterator<Item = NodeKey> {
+    let (first, count) = if d == 0 { (0, 1) } else { (key.0 & !7, 8) };
+    (first..first + count).map(NodeKey)
 }
 
 /// The in-cube 3×3×3 neighbourhood of `key` at depth `d` (itself included).
@@ -790,7 +796,7 @@ mod tests {
         let err = OctreeStore::open(dir.path()).err().expect("refused");
         let text = err.to_string();
         assert!(text.contains("format version 2"), "{text}");
-        assert!(text.contains("re-run ingest with --force"), "{text}");
+        assert!(text.contains("run ingest (or reconstruct) again"), "{text}");
     }
 
     #[test]

@@ -15,8 +15,8 @@
 //! | `level-DD.nodes`  | [`NodeRecord`] (80 bytes), only the nodes with points | ascending key |
 //! | `level-DD.rank`   | [`RankBlock`] (16 bytes) per 64 nodes of `.keys` | node index / 64 |
 //!
-//! Format 3 (slim levels): most nodes of a level are *neighbour-only*, present for the 3×3×3
-//! closure but holding no point (a 1M-point torus at depth 10 has about 9M finest nodes, one
+//! Format 3 (slim levels): most nodes of a level are *neighbour-only*, present for the
+//! closure (see the invariants) but holding no point (a 1M-point torus at depth 10 has about 9M finest nodes, one
 //! in nine with points). Such a node is its key alone: 8 bytes in `level-DD.keys` and two
 //! bits in `level-DD.rank`, instead of an 80-byte record. `level-DD.rank` says which nodes
 //! hold points: block `b` covers nodes `64 b .. 64 b + 64`, bit `i` of its `bits` set when
@@ -48,8 +48,15 @@
 //! # Invariants
 //! - Level `d` holds every node that contains a sample, plus every node of the 3×3×3
 //!   neighbourhood (at the same depth, inside the unit cube) of such a node, so a degree-2
-//!   B-spline basis finds all its neighbours; neighbour-only nodes have no record (read as
-//!   `point_count == 0`), and every record has `point_count > 0`.
+//!   B-spline basis finds all its neighbours, plus the siblings of all of these: a parent
+//!   has all eight children or none (format 4). Nodes holding no point have no record (read
+//!   as `point_count == 0`), and every record has `point_count > 0`.
+//! - Why siblings: the finest levels' band of nodes around the surface is where the
+//!   cascadic solver corrects what the coarser levels got wrong, and a band one node wide
+//!   on each side is too thin for it. The complete children widen it to one or two nodes
+//!   and cut the mean surface error of a 1M-point torus at depth 10 from 9.8e-6 to 6.3e-6
+//!   of the diagonal, for about 40% more finest nodes
+//!   (`benches/results/2026-12-23-sibling-complete-levels.md`).
 //! - The parent of every node at level `d > 0` is present at level `d − 1`.
 //! - Level 0 is the root alone; level `D = header.depth` is the finest.
 //! - Positions are in the unit cube `[0, 1)³`; `StoreHeader::to_input` maps them back (f64).
@@ -70,8 +77,9 @@ use crate::octree::key::NodeKey;
 pub const STORE_MAGIC: [u8; 8] = *b"OCTSTORE";
 /// Version of this layout; bumped on any change to the files above.
 /// Version 2 added `StoreHeader::weighted_normals`; version 3 the slim levels (`.keys`,
-/// `.rank`, records only for nodes with points, `StoreHeader::occupied_counts`).
-pub const STORE_VERSION: u32 = 3;
+/// `.rank`, records only for nodes with points, `StoreHeader::occupied_counts`); version 4
+/// sibling-complete levels (same files, more nodes: see the invariants).
+pub const STORE_VERSION: u32 = 4;
 
 /// What the store holds and how to map it back to the input's coordinates.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -354,7 +362,7 @@ impl OctreeStore {
             return Err(Error::format(
                 &header_path,
                 format!(
-                    "an octree store of format version {}, this build reads version {STORE_VERSION}: re-run ingest with --force",
+                    "an octree store of format version {}, this build reads version {STORE_VERSION}: run ingest (or reconstruct) again to rebuild it",
                     version.unwrap_or(0)
                 ),
             ));
@@ -559,6 +567,14 @@ fn check_rank(rank: &[RankBlock], nodes: u64, occupied: u64) -> std::result::Res
         ));
     }
     Ok(())
+}
+
+/// The format version of the store in `dir` when it is not the one this build reads
+/// (`Some(0)` for a header that does not say); `None` when it is, or there is no header.
+pub fn outdated_version(dir: &Path) -> Option<u32> {
+    let bytes = std::fs::read(dir.join(files::HEADER)).ok()?;
+    let version = header_version(&bytes).unwrap_or(0);
+    (version != STORE_VERSION).then_some(version)
 }
 
 /// The format version of a store header's bytes, read before decoding the rest (whose

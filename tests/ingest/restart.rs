@@ -2,7 +2,8 @@
 //! it; after a simulated restart of the machine (a marker naming another boot of this host)
 //! an intact store is checked against its checksums and kept, a damaged one is refused by
 //! every stage and rebuilt by ingest with the same bytes, and unfinished work is started
-//! over; `--sync now` leaves nothing to flush.
+//! over; `--sync now` leaves nothing to flush. A store of an older format is refused and
+//! rebuilt the same way.
 
 use std::path::{Path, PathBuf};
 
@@ -216,4 +217,38 @@ fn a_finished_job_whose_store_is_missing_is_rebuilt() {
         ingest::ingest(&gone, &inputs, &params, &often()).expect("third run"),
         Outcome::AlreadyDone
     );
+}
+
+#[test]
+fn a_finished_job_whose_store_is_of_an_older_format_is_refused_then_rebuilt() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let (whole, old) = (dir.path().join("whole"), dir.path().join("old"));
+    let params = small_params(6);
+    let inputs = spheres(&[9_000]);
+    ingest::ingest(&whole, &inputs, &params, &often()).expect("whole run");
+    ingest::ingest(&old, &inputs, &params, &often()).expect("second job");
+    // The magic's 8 bytes, then the format version as a one-byte varint.
+    let header = old.join("octree").join("header.bin");
+    let mut bytes = std::fs::read(&header).expect("read");
+    bytes[8] -= 1;
+    std::fs::write(&header, bytes).expect("write");
+    let out = solve(&old);
+    assert!(!out.status.success(), "an older store must be refused");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("header.bin")
+            && stderr.contains("format version")
+            && stderr.contains("ingest"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    match ingest::ingest(&old, &inputs, &params, &often()).expect("rerun") {
+        Outcome::Built(report) => {
+            let why = report.rebuilt_after_restart.expect("says it started over");
+            assert!(why.contains("format version"), "{why}");
+        }
+        Outcome::AlreadyDone => panic!("a store of an older format is not done"),
+    }
+    assert_same_store(&whole.join("octree"), &old.join("octree"));
+    solve_ok(&old);
 }

@@ -636,19 +636,51 @@ fn a_solve_under_a_small_budget_stays_under_it_with_the_same_coefficients() {
     assert_eq!(left, 0, "scratch files are removed after the solve");
 }
 
-/// The refinement passes (block Gauss–Seidel over the levels after the cascade) bring the
-/// zero set closer to a clean sphere, most where the surface is nearly parallel to a grid
-/// plane (there the cascade leaves terraces of the coarser levels' cells).
-#[test]
-fn refinement_passes_bring_the_zero_set_closer_to_a_clean_sphere() {
-    let points = sphere(120_000, 0.3, 31);
-    let (_dir, store) = store_of(&points, 7);
+/// Points with their normals.
+type Probes = Vec<(DVec3, DVec3)>;
+
+/// Probes of a clean sphere, and those of them where the surface is nearly parallel to a
+/// grid plane.
+fn sphere_probes() -> (Probes, Probes) {
     let probe = sphere(6000, 0.3, 32);
-    let axis_aligned: Vec<(DVec3, DVec3)> = probe
+    let axis_aligned = probe
         .iter()
         .copied()
         .filter(|(_, n)| n.abs().max_element() > 0.95)
         .collect();
+    (probe, axis_aligned)
+}
+
+/// Where the surface is nearly parallel to a grid plane the cascade, which fixes each coarse
+/// level before the finer ones, used to leave terraces of the coarser levels' cells (about
+/// 0.05 finest cells), three times the error elsewhere: the finest levels' band of nodes,
+/// one node each side of the samples' nodes, was too thin to correct them. With
+/// sibling-complete levels (`octree::store`) those patches are no worse than the rest.
+#[test]
+fn the_cascade_leaves_no_terraces_where_the_surface_is_parallel_to_a_grid_plane() {
+    let points = sphere(120_000, 0.3, 31);
+    let (_dir, store) = store_of(&points, 7);
+    let (probe, axis_aligned) = sphere_probes();
+    let solution = poisson::solve(&store, &PoissonParams::default()).expect("solves");
+    let (all, axis) = (
+        mean_distance_to(&solution, &probe),
+        mean_distance_to(&solution, &axis_aligned),
+    );
+    eprintln!(
+        "sphere depth 7: mean {all:.4} cells, axis-aligned patches {axis:.4} ({} probes)",
+        axis_aligned.len()
+    );
+    assert!(axis < all, "axis-aligned probes {axis} against all {all}");
+    assert!(all < 0.01, "mean {all} cells");
+}
+
+/// The refinement passes (block Gauss–Seidel over the levels after the cascade) bring the
+/// zero set of a clean sphere closer, everywhere and on the axis-aligned patches.
+#[test]
+fn refinement_passes_bring_the_zero_set_closer_to_a_clean_sphere() {
+    let points = sphere(120_000, 0.3, 31);
+    let (_dir, store) = store_of(&points, 7);
+    let (probe, axis_aligned) = sphere_probes();
     let solve = |passes: u32| {
         poisson::solve(
             &store,
@@ -673,11 +705,8 @@ fn refinement_passes_bring_the_zero_set_closer_to_a_clean_sphere() {
          {axis2:.4} ({} probes)",
         axis_aligned.len()
     );
-    assert!(all2 < 0.95 * all0, "all probes: {all0} -> {all2}");
-    assert!(
-        axis2 < 0.8 * axis0,
-        "axis-aligned probes: {axis0} -> {axis2}"
-    );
+    assert!(all2 < all0, "all probes: {all0} -> {all2}");
+    assert!(axis2 < axis0, "axis-aligned probes: {axis0} -> {axis2}");
 }
 
 /// A solve killed during its refinement passes (every level saved, the passes' files partly
