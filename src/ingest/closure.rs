@@ -1,14 +1,13 @@
 //! Pass 4: one unit per level, the level file: the level's nodes holding points (from the
-//! merge's sample file), every node of their 3×3×3 neighbourhoods, and the siblings of all
-//! of these (a level is sibling-complete: see `octree::store`), sorted by key.
+//! merge's sample file), every node of their neighbourhoods (3×3×3 on the two finest
+//! levels, 5×5×5 above: `octree::store::closure_radius`), and the siblings of all of these
+//! (a level is sibling-complete: see `octree::store`), sorted by key.
 //!
 //! Neighbourhoods are generated per parent: the children holding points of one parent form
-//! an 8-bit mask, whose dilation by one cell is a 4×4×4 block (a 64-bit mask, by table)
-//! around the parent's two-by-two children. The block falls on the parent and its 26
-//! neighbours, so it is handed out as up to 27 *items*, each a neighbour parent's key with
-//! the 8-bit mask of its children that are nodes (`key << 8 | mask`, by a second table):
-//! all eight of a parent the block reaches. Items
-//! are gathered up to the memory budget, radix-sorted by key, and items of the same parent
+//! an 8-bit mask, whose neighbourhoods fall on the parent and its 26 neighbours, so they are
+//! handed out as up to 27 *items*, each a neighbour parent's key with the 8-bit mask of its
+//! children that are nodes (`key << 8 | mask`, by table): all eight of a parent the
+//! neighbourhoods reach. Items are gathered up to the memory budget, radix-sorted by key, and items of the same parent
 //! joined by OR-ing their masks; the level's nodes are the set bits of the joined items, in
 //! key order (the children of a parent are consecutive keys). Items are an eighth of a
 //! level's nodes in number or fewer, and repeats among neighbouring parents are joined as
@@ -38,7 +37,7 @@ use crate::ingest::files::{
 use crate::ingest::merge::samples_name;
 use crate::ingest::sort::radix_sort_by_key;
 use crate::ingest::Context;
-use crate::octree::store::{files, NodeRecord};
+use crate::octree::store::{closure_radius, files, NodeRecord};
 use crate::octree::writer::RankBuilder;
 use crate::octree::NodeKey;
 
@@ -363,63 +362,44 @@ impl<'a> Nodes<'a> {
     }
 }
 
-/// The 4×4×4 dilation masks of each child octant (bit `x + 4y + 16z`, local cells 0..4
-/// around the parent's children at 1..3), and of every 8-bit set of children.
-fn dilation_table() -> &'static [u64; 256] {
-    static TABLE: OnceLock<[u64; 256]> = OnceLock::new();
-    TABLE.get_or_init(|| {
-        let mut single = [0u64; 8];
-        for (octant, mask) in single.iter_mut().enumerate() {
-            let c = [octant & 1, (octant >> 1) & 1, (octant >> 2) & 1];
-            for z in 0..3 {
-                for y in 0..3 {
-                    for x in 0..3 {
-                        *mask |= 1 << ((c[0] + x) + 4 * (c[1] + y) + 16 * (c[2] + z));
+/// For each 8-bit set of children, the masks of the children of the parent and its 26
+/// neighbours (index `(ox + 1) + 3 (oy + 1) + 9 (oz + 1)`) that are nodes when the set's
+/// children take their neighbourhoods of `radius` (1 or 2): all eight of a parent the
+/// neighbourhoods reach (levels are sibling-complete), none of the others.
+fn neighbour_masks(radius: u8) -> &'static [[u8; ITEMS_PER_GROUP]; 256] {
+    static TABLES: OnceLock<[[[u8; ITEMS_PER_GROUP]; 256]; 2]> = OnceLock::new();
+    let tables = TABLES.get_or_init(|| [masks_of_radius(1), masks_of_radius(2)]);
+    &tables[usize::from(radius.clamp(1, 2) - 1)]
+}
+
+fn masks_of_radius(radius: i32) -> [[u8; ITEMS_PER_GROUP]; 256] {
+    let mut table = [[0u8; ITEMS_PER_GROUP]; 256];
+    for (set, masks) in table.iter_mut().enumerate() {
+        for octant in (0..8).filter(|o| set & (1 << o) != 0) {
+            // Per axis, the neighbour parents (offset + 1) the child's cells c − r ..= c + r
+            // fall in, the child at c ∈ {0, 1} of its parent.
+            let reach = |bit: i32| {
+                let c = (octant >> bit) & 1;
+                (c - radius).div_euclid(2) + 1..=(c + radius).div_euclid(2) + 1
+            };
+            for oz in reach(2) {
+                for oy in reach(1) {
+                    for ox in reach(0) {
+                        masks[(ox + 3 * oy + 9 * oz) as usize] = u8::MAX;
                     }
                 }
             }
         }
-        let mut table = [0u64; 256];
-        for (set, mask) in table.iter_mut().enumerate() {
-            *mask = (0..8)
-                .filter(|o| set & (1 << o) != 0)
-                .fold(0, |m, o| m | single[o]);
-        }
-        table
-    })
-}
-
-/// For each 8-bit set of children, the masks of the children of the parent and its 26
-/// neighbours (index `(ox + 1) + 3 (oy + 1) + 9 (oz + 1)`) that are nodes: all eight of a
-/// parent the set's dilation reaches (levels are sibling-complete), none of the others.
-fn neighbour_masks() -> &'static [[u8; ITEMS_PER_GROUP]; 256] {
-    static TABLE: OnceLock<[[u8; ITEMS_PER_GROUP]; 256]> = OnceLock::new();
-    TABLE.get_or_init(|| {
-        // Local cell 0..4 along an axis: (neighbour offset + 1, child bit in that parent).
-        const CELL: [(usize, u8); 4] = [(0, 1), (1, 0), (1, 1), (2, 0)];
-        let mut table = [[0u8; ITEMS_PER_GROUP]; 256];
-        for (set, masks) in table.iter_mut().enumerate() {
-            let mut bits = dilation_table()[set];
-            while bits != 0 {
-                let b = bits.trailing_zeros() as usize;
-                bits &= bits - 1;
-                let (ox, bx) = CELL[b & 3];
-                let (oy, by) = CELL[(b >> 2) & 3];
-                let (oz, bz) = CELL[b >> 4];
-                masks[ox + 3 * oy + 9 * oz] |= 1 << (bx | (by << 1) | (bz << 2));
-            }
-            for mask in masks.iter_mut().filter(|m| **m != 0) {
-                *mask = u8::MAX;
-            }
-        }
-        table
-    })
+    }
+    table
 }
 
 /// Items gathered in memory and spilled as sorted, joined runs.
 struct Items {
     dir: PathBuf,
     depth: u8,
+    /// The neighbourhood radius of the level (`octree::store::closure_radius`).
+    radius: u8,
     capacity: usize,
     items: Vec<u64>,
     scratch: Vec<u64>,
@@ -431,6 +411,7 @@ impl Items {
         Items {
             dir: ctx.job.work(),
             depth,
+            radius: closure_radius(depth, ctx.depth),
             capacity,
             items: Vec::with_capacity(capacity.min(samples.saturating_mul(ITEMS_PER_GROUP))),
             scratch: Vec::new(),
@@ -450,10 +431,10 @@ impl Items {
             }
             bounds.push(group_end(samples, (last + piece_len).min(samples.len())));
         }
-        let depth = self.depth;
+        let (depth, radius) = (self.depth, self.radius);
         let parts: Vec<Vec<u64>> = bounds
             .par_windows(2)
-            .map(|w| piece_items(&samples[w[0]..w[1]], depth))
+            .map(|w| piece_items(&samples[w[0]..w[1]], depth, radius))
             .collect();
         for part in parts {
             self.items.extend_from_slice(&part);
@@ -528,7 +509,7 @@ fn sort_and_join(items: &mut Vec<u64>, scratch: &mut Vec<u64>, depth: u8) {
 }
 
 /// The items of one piece of samples (whole parent groups), repeats joined through a cache.
-fn piece_items(samples: &[NodeRecord], d: u8) -> Vec<u64> {
+fn piece_items(samples: &[NodeRecord], d: u8, radius: u8) -> Vec<u64> {
     let mut items = Vec::with_capacity(samples.len() * 4);
     let mut cache = vec![(0u64, 0usize); 1 << CACHE_BITS];
     let size = 1u32 << (d - 1);
@@ -564,7 +545,7 @@ fn piece_items(samples: &[NodeRecord], d: u8) -> Vec<u64> {
         };
         let [px, py, pz] = parent.coords();
         let (sx, sy, sz) = (axis(px, 0), axis(py, 1), axis(pz, 2));
-        let masks = &neighbour_masks()[usize::from(set)];
+        let masks = &neighbour_masks(radius)[usize::from(set)];
         // Neighbour `ox + 3 oy + 9 oz`, in that (ascending) order.
         for (oz, z) in sz.iter().enumerate() {
             let Some(z) = z else { continue };
@@ -647,11 +628,12 @@ mod tests {
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(128))]
         /// The items of any set of samples, gathered in two pieces, sorted and joined, give
-        /// exactly the 3×3×3 neighbourhoods of the samples (inside the cube) and their
-        /// siblings, in key order.
+        /// exactly the neighbourhoods of either radius of the samples (inside the cube) and
+        /// their siblings, in key order.
         #[test]
         fn joined_items_are_exactly_the_neighbourhoods(
             depth in 1u8..7,
+            radius in 1u8..=2,
             raw in proptest::collection::vec(any::<u64>(), 1..300),
             cut in 0usize..300,
         ) {
@@ -660,10 +642,11 @@ mod tests {
             let samples: Vec<NodeRecord> =
                 keys.iter().map(|&k| empty_node(NodeKey(k), 0)).collect();
             let mut expected = BTreeSet::new();
+            let r = i32::from(radius);
             for &k in &keys {
-                for dz in -1..=1 {
-                    for dy in -1..=1 {
-                        for dx in -1..=1 {
+                for dz in -r..=r {
+                    for dy in -r..=r {
+                        for dx in -r..=r {
                             if let Some(n) = NodeKey(k).offset(depth, dx, dy, dz) {
                                 expected.extend((n.0 & !7)..(n.0 | 7) + 1);
                             }
@@ -672,8 +655,8 @@ mod tests {
                 }
             }
             let c = group_end(&samples, cut.min(samples.len()));
-            let mut items = piece_items(&samples[..c], depth);
-            items.extend(piece_items(&samples[c..], depth));
+            let mut items = piece_items(&samples[..c], depth, radius);
+            items.extend(piece_items(&samples[c..], depth, radius));
             sort_and_join(&mut items, &mut Vec::new(), depth);
             let mut nodes = Nodes::new(&samples, 0);
             for &item in &items {

@@ -5,7 +5,7 @@
 //! complete (see `crate::job`): (1) `scan` each input (counts, invalid points, bounds);
 //! (2) `spill` normalised, keyed points as sorted runs sized from the budget; (3) `merge` the
 //! runs into the point columns and the per-level nodes holding points, with checkpoints;
-//! (4) `closure`: each level with the 3×3×3 neighbourhoods of its nodes and their siblings.
+//! (4) `closure`: each level with the neighbourhoods of its nodes and their siblings.
 //! Then the header is written and `octree.partial/` renamed to `octree/`. A killed run
 //! continues from its last unit and produces the same bytes; the result equals
 //! `octree::build::write_store`'s.

@@ -22,11 +22,13 @@ use glam::DVec3;
 use crate::core::Aabb;
 use crate::error::{Error, Result};
 use crate::octree::key::{NodeKey, MAX_DEPTH};
-use crate::octree::store::{NodeRecord, OctreeStore, StoreHeader, STORE_MAGIC, STORE_VERSION};
+use crate::octree::store::{
+    closure_radius, NodeRecord, OctreeStore, StoreHeader, STORE_MAGIC, STORE_VERSION,
+};
 use crate::octree::writer::StoreWriter;
 
 /// The deepest store `write_store` and the ingest build (levels need 3 bits per depth in a
-/// `u64` key, and the 3×3×3 closure must stay affordable).
+/// `u64` key, and the closure must stay affordable).
 pub const MAX_BUILD_DEPTH: u8 = 16;
 
 /// How unit-cube coordinates map back to the input: what a store header records besides
@@ -290,7 +292,7 @@ fn reference_levels(records: &[PointRecord], depth: u8, weighted: bool) -> Vec<V
     samples
         .iter()
         .enumerate()
-        .map(|(d, s)| close_level(s, d as u8, records.len() as u64))
+        .map(|(d, s)| close_level(s, d as u8, depth, records.len() as u64))
         .collect()
 }
 
@@ -348,15 +350,21 @@ fn parent_samples(children: &[NodeRecord]) -> Vec<NodeRecord> {
     nodes
 }
 
-/// The level made of `samples`, their 3×3×3 neighbourhoods and the siblings of all of
-/// these (level 0: always the root).
-fn close_level(samples: &[NodeRecord], depth: u8, total_points: u64) -> Vec<NodeRecord> {
+/// The level made of `samples`, their neighbourhoods (`store::closure_radius` below
+/// `finest`) and the siblings of all of these (level 0: always the root).
+fn close_level(
+    samples: &[NodeRecord],
+    depth: u8,
+    finest: u8,
+    total_points: u64,
+) -> Vec<NodeRecord> {
+    let radius = closure_radius(depth, finest);
     let mut keys: BTreeSet<NodeKey> = BTreeSet::new();
     if depth == 0 {
         keys.insert(NodeKey(0));
     }
     for s in samples {
-        for k in neighbours(s.key, depth) {
+        for k in neighbours(s.key, depth, radius) {
             keys.extend(siblings(k, depth));
         }
     }
@@ -387,8 +395,8 @@ pub fn empty_node(key: NodeKey, point_start: u64) -> NodeRecord {
 /// Checks every invariant of the store layout (see `store.rs`): header, sorted columns,
 /// keys matching positions, unit normals, level 0 the root alone, sorted levels whose point
 /// ranges partition the points, counts and sums adding up, parents and siblings present, the
-/// 3×3×3 neighbourhood of every node with points present, and no node that is neither such a
-/// neighbour nor a sibling of one.
+/// neighbourhood (`store::closure_radius`) of every node with points present, and no node
+/// that is neither such a neighbour nor a sibling of one.
 ///
 /// # Errors
 /// `Error::Format` naming the store folder and the first broken invariant.
@@ -462,6 +470,7 @@ fn validate_points(store: &OctreeStore) -> std::result::Result<(), String> {
 
 fn validate_level(store: &OctreeStore, d: u8) -> std::result::Result<(), String> {
     let level = store.level(d);
+    let radius = closure_radius(d, store.depth());
     let keys = store.keys();
     let n = store.point_count();
     let cells = 1u128 << (3 * u32::from(d));
@@ -504,7 +513,7 @@ fn validate_level(store: &OctreeStore, d: u8) -> std::result::Result<(), String>
             }
             covered = end;
             check_sums(store, d, node).map_err(|m| format!("{here}: {m}"))?;
-            for k in neighbours(node.key, d) {
+            for k in neighbours(node.key, d, radius) {
                 if store.find(d, k).is_none() {
                     return Err(format!("{here}: neighbour {} missing", k.0));
                 }
@@ -525,7 +534,7 @@ fn validate_level(store: &OctreeStore, d: u8) -> std::result::Result<(), String>
             let holds_points =
                 |k: NodeKey| store.find(d, k).is_some_and(|j| level.slot(j).is_some());
             let needed =
-                d == 0 || siblings(node.key, d).any(|s| neighbours(s, d).any(holds_points));
+                d == 0 || siblings(node.key, d).any(|s| neighbours(s, d, radius).any(holds_points));
             if !needed {
                 return Err(format!(
                     "{here}: neither holds points nor is a sibling of a node neighbouring one that does"
@@ -595,9 +604,19 @@ fn siblings(key: NodeKey, d: u8) -> impl Iterator<Item = NodeKey> {
     (first..first + count).map(NodeKey)
 }
 
-/// The in-cube 3×3×3 neighbourhood of `key` at depth `d` (itself included).
-fn neighbours(key: NodeKey, d: u8) -> impl Iterator<Item = NodeKey> {
-    (0..27).filter_map(move |i| key.offset(d, i % 3 - 1, (i / 3) % 3 - 1, i / 9 - 1))
+/// The in-cube neighbourhood of `radius` (3×3×3 for 1) of `key` at depth `d` (itself
+/// included).
+fn neighbours(key: NodeKey, d: u8, radius: u8) -> impl Iterator<Item = NodeKey> {
+    let r = i32::from(radius);
+    let side = 2 * r + 1;
+    (0..side * side * side).filter_map(move |i| {
+        key.offset(
+            d,
+            i % side - r,
+            (i / side) % side - r,
+            i / (side * side) - r,
+        )
+    })
 }
 
 /// The header a store of these counts and this frame gets (`weighted`: its normals carry

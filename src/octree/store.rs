@@ -46,16 +46,20 @@
 //! spatial Z-order slab of a level is a contiguous run of its node array.
 //!
 //! # Invariants
-//! - Level `d` holds every node that contains a sample, plus every node of the 3×3×3
-//!   neighbourhood (at the same depth, inside the unit cube) of such a node, so a degree-2
-//!   B-spline basis finds all its neighbours, plus the siblings of all of these: a parent
-//!   has all eight children or none (format 4). Nodes holding no point have no record (read
-//!   as `point_count == 0`), and every record has `point_count > 0`.
-//! - Why siblings: the finest levels' band of nodes around the surface is where the
-//!   cascadic solver corrects what the coarser levels got wrong, and a band one node wide
-//!   on each side is too thin for it. The complete children widen it to one or two nodes
-//!   and cut the mean surface error of a 1M-point torus at depth 10 from 9.8e-6 to 6.3e-6
-//!   of the diagonal, for about 40% more finest nodes
+//! - Level `d` holds every node that contains a sample, plus every node of the
+//!   neighbourhood (at the same depth, inside the unit cube) of such a node: 3×3×3 on the
+//!   two finest levels, so a degree-2 B-spline basis finds all its neighbours, and 5×5×5 on
+//!   the coarser ones ([`closure_radius`]); plus the siblings of all of these: a parent has
+//!   all eight children or none (format 4). Nodes holding no point have no record (read as
+//!   `point_count == 0`), and every record has `point_count > 0`.
+//! - Why the wider band (format 4): the band of nodes around the surface is where the
+//!   cascadic solver corrects what the coarser levels got wrong, and a band one node wide on
+//!   each side of the samples' nodes is too thin for it (it left terraces of the coarser
+//!   cells where the surface is parallel to a grid plane). The siblings widen the finest
+//!   levels' band to one or two nodes, the 5×5×5 neighbourhoods the coarser levels' to two
+//!   or three. On a 1M-point torus at depth 10 the mean surface error falls from 9.8e-6 to
+//!   6.1e-6 of the diagonal, for about 40% more finest nodes; a 5×5×5 neighbourhood on the
+//!   finest levels too is better still on the clean torus but worse on the bunny scan
 //!   (`benches/results/2026-12-23-sibling-complete-levels.md`).
 //! - The parent of every node at level `d > 0` is present at level `d − 1`.
 //! - Level 0 is the root alone; level `D = header.depth` is the finest.
@@ -78,8 +82,20 @@ pub const STORE_MAGIC: [u8; 8] = *b"OCTSTORE";
 /// Version of this layout; bumped on any change to the files above.
 /// Version 2 added `StoreHeader::weighted_normals`; version 3 the slim levels (`.keys`,
 /// `.rank`, records only for nodes with points, `StoreHeader::occupied_counts`); version 4
-/// sibling-complete levels (same files, more nodes: see the invariants).
+/// sibling-complete levels with 5×5×5 neighbourhoods above the two finest (same files, more
+/// nodes: see the invariants).
 pub const STORE_VERSION: u32 = 4;
+
+/// The radius, in nodes, of the neighbourhood that level `d` of a store of finest depth
+/// `finest` holds around each of its nodes with points (before their siblings are added):
+/// 1 (3×3×3) on the two finest levels, 2 (5×5×5) on the coarser ones (see the invariants).
+pub fn closure_radius(d: u8, finest: u8) -> u8 {
+    if u16::from(d) + 2 <= u16::from(finest) {
+        2
+    } else {
+        1
+    }
+}
 
 /// What the store holds and how to map it back to the input's coordinates.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
