@@ -36,6 +36,7 @@ use std::time::{Duration, Instant};
 use serde::Serialize;
 
 use crate::error::{Error, Result};
+use crate::io::atomic::AtomicFile;
 use crate::job::manifest::InputScan;
 use crate::job::{IngestState, JobDir, JobOptions, Manifest};
 use crate::memory::{self, PeakSampler};
@@ -379,8 +380,8 @@ pub fn ingest(
 
 /// Why the job's ingest work cannot be used, if it cannot: after a restart of the machine, a
 /// finished store that was never flushed, or unfinished work (unflushed by design) written
-/// before the restart; a finished store that is missing or of an older format. `None` when
-/// the work can be used.
+/// before the restart; a finished store that is missing or of an older format; unfinished
+/// work of a build that writes another store format. `None` when the work can be used.
 fn lost_in_restart(job: &JobDir, m: &Manifest) -> Option<String> {
     let dir = if m.ingest.finished {
         job.store()
@@ -399,18 +400,37 @@ fn lost_in_restart(job: &JobDir, m: &Manifest) -> Option<String> {
             dir.display()
         ));
     }
-    match flush::state(&dir) {
-        FlushState::Stale { reason } => Some(format!("{}: {reason}", dir.display())),
-        FlushState::Flushed | FlushState::Pending { .. } => None,
+    if let FlushState::Stale { reason } = flush::state(&dir) {
+        return Some(format!("{}: {reason}", dir.display()));
     }
+    let format = std::fs::read_to_string(dir.join(WORK_FORMAT)).unwrap_or_default();
+    if !m.ingest.finished && dir.is_dir() && format != work_format_line() {
+        // Levels a build of another format wrote would not match the ones this build adds.
+        return Some(format!(
+            "{}: the unfinished work is not for store format {STORE_VERSION}, which this build writes",
+            dir.display()
+        ));
+    }
+    None
 }
 
-/// Marks this run's work, and the store it builds unless `policy` is `Now` (then flushed by
-/// `finish_store`, which removes a marker an earlier run left), as written in this boot
+/// The file in `work/` naming the store format the unfinished work is for.
+const WORK_FORMAT: &str = "store-format";
+
+fn work_format_line() -> String {
+    format!("octosurf store format {STORE_VERSION}\n")
+}
+
+/// Marks this run's work as for this build's store format, and marks it, and the store it
+/// builds unless `policy` is `Now` (then flushed by `finish_store`, which removes a marker
+/// an earlier run left), as written in this boot
 /// (flushed markers, written before the big files: see `octree::flush`), so that a run
 /// after a restart of the machine knows to start over.
 fn mark_unflushed(job: &JobDir, policy: SyncPolicy) -> Result<()> {
     flush::write_marker(&job.work(), SyncPolicy::Later)?;
+    let mut format = AtomicFile::create(&job.work().join(WORK_FORMAT))?;
+    format.write_all(work_format_line().as_bytes())?;
+    format.commit_unsynced()?;
     if policy == SyncPolicy::Now {
         return Ok(());
     }

@@ -252,3 +252,29 @@ fn a_finished_job_whose_store_is_of_an_older_format_is_refused_then_rebuilt() {
     assert_same_store(&whole.join("octree"), &old.join("octree"));
     solve_ok(&old);
 }
+
+#[test]
+fn unfinished_work_of_another_store_format_is_started_over() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let (whole, cut) = (dir.path().join("whole"), dir.path().join("cut"));
+    let params = small_params(6);
+    let inputs = spheres(&[20_000, 7_000]);
+    ingest::ingest(&whole, &inputs, &params, &often()).expect("whole run");
+    let stopped = Control {
+        stop_after_units: Some(4),
+        ..often()
+    };
+    assert!(ingest::ingest(&cut, &inputs, &params, &stopped).is_err());
+    // What a build of an older format leaves: work without a note of the format.
+    let note = cut.join("work").join("store-format");
+    assert!(note.is_file(), "the work names its store format");
+    std::fs::remove_file(&note).expect("remove");
+    match ingest::ingest(&cut, &inputs, &params, &often()).expect("rerun") {
+        Outcome::Built(report) => {
+            let why = report.rebuilt_after_restart.expect("says it started over");
+            assert!(why.contains("store format"), "{why}");
+        }
+        Outcome::AlreadyDone => panic!("the cut job was not finished"),
+    }
+    assert_same_store(&whole.join("octree"), &cut.join("octree"));
+}
