@@ -136,6 +136,16 @@ pub fn describe(dir: &Path) -> Result<JobSummary> {
             );
             return Ok(summary);
         }
+        if let Some(version) = crate::octree::store::outdated_version(&job.store()) {
+            summary.stages.insert(
+                "ingest".to_string(),
+                format!(
+                    "done by an older build (store format {version}; this build reads {}): run ingest again to rebuild the store",
+                    crate::octree::store::STORE_VERSION
+                ),
+            );
+            return Ok(summary);
+        }
         let store = OctreeStore::open(&job.store())?;
         let h = store.header();
         summary.points = Some(h.point_count);

@@ -242,6 +242,9 @@ fn a_finished_job_whose_store_is_of_an_older_format_is_refused_then_rebuilt() {
         "{stderr}"
     );
     assert!(!stderr.contains("panicked"), "{stderr}");
+    let info = info_json(&old);
+    let state = info["stages"]["ingest"].as_str().expect("state");
+    assert!(state.starts_with("done by an older build"), "{state}");
     match ingest::ingest(&old, &inputs, &params, &often()).expect("rerun") {
         Outcome::Built(report) => {
             let why = report.rebuilt_after_restart.expect("says it started over");
