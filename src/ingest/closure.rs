@@ -7,11 +7,11 @@
 //! an 8-bit mask, whose neighbourhoods fall on the parent and its 26 neighbours, so they are
 //! handed out as up to 27 *items*, each a neighbour parent's key with the 8-bit mask of its
 //! children that are nodes (`key << 8 | mask`, by table): all eight of a parent the
-//! neighbourhoods reach. Items are gathered up to the memory budget, radix-sorted by key, and items of the same parent
-//! joined by OR-ing their masks; the level's nodes are the set bits of the joined items, in
-//! key order (the children of a parent are consecutive keys). Items are an eighth of a
-//! level's nodes in number or fewer, and repeats among neighbouring parents are joined as
-//! they are made, through a small cache.
+//! neighbourhoods reach. Items are gathered up to the memory budget, radix-sorted by key,
+//! and items of the same parent joined by OR-ing their masks; the level's nodes are the set
+//! bits of the joined items, in key order (the children of a parent are consecutive keys).
+//! Joined items are an eighth of a level's nodes in number, and repeats among neighbouring
+//! parents are joined as they are made, through a small cache.
 //!
 //! The samples are read through a memory map, cut into pieces at parent borders and
 //! gathered on all threads; a level whose items fit the budget is written by all threads at

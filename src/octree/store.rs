@@ -17,8 +17,9 @@
 //!
 //! Format 3 (slim levels): most nodes of a level are *neighbour-only*, present for the
 //! closure (see the invariants) but holding no point (a 1M-point sphere at depth 10 has
-//! about 13M finest nodes in format 4, one in sixteen with points). Such a node is its key alone: 8 bytes in `level-DD.keys` and two
-//! bits in `level-DD.rank`, instead of an 80-byte record. `level-DD.rank` says which nodes
+//! about 13M finest nodes in format 4, one in sixteen with points). Such a node is its key
+//! alone: 8 bytes in `level-DD.keys` and two bits in `level-DD.rank`, instead of an 80-byte
+//! record. `level-DD.rank` says which nodes
 //! hold points: block `b` covers nodes `64 b .. 64 b + 64`, bit `i` of its `bits` set when
 //! node `64 b + i` has a record, `before` the number of records of the blocks before it, so
 //! node `i`'s record (if any) is `level-DD.nodes[before + popcount(bits below i)]`, O(1).
