@@ -182,8 +182,80 @@ impl<V: Pairing> DenseCoarse<V> {
     }
 }
 
+impl DenseCoarse<f64> {
+    /// Zeros on every cell of `depth` (at most [`MAX_DENSE_DEPTH`]).
+    pub(crate) fn zeros(depth: u8) -> DenseCoarse<f64> {
+        debug_assert!(depth <= MAX_DENSE_DEPTH);
+        let side = 1i64 << depth;
+        DenseCoarse {
+            depth,
+            side,
+            values: vec![0.0; (side * side * side) as usize],
+        }
+    }
+
+    /// Adds `v` to cell `c` (ignored outside the cube).
+    #[inline]
+    pub(crate) fn add(&mut self, c: [i64; 3], v: f64) {
+        if c.iter().all(|&x| (0..self.side).contains(&x)) {
+            let at = self.index(c);
+            self.values[at] += v;
+        }
+    }
+
+    /// The transpose of [`DenseCoarse::refined`], one depth coarser: given a linear
+    /// functional's values on every function of this depth, its values on every function of
+    /// the coarser depth (each coarse function is `¼, ¾, ¾, ¼` of the fine ones under and
+    /// beside it, per axis). Per axis, coarse `i` takes `¾` of fine `2i` and `2i + 1` and `¼`
+    /// of fine `2i − 1` and `2i + 2`, a fine function past a face being the mirror (`sign`)
+    /// of the first one inside.
+    pub(crate) fn restricted(&self, sign: f64) -> DenseCoarse<f64> {
+        debug_assert!(self.depth > 0);
+        let mut dims = [self.side as usize; 3];
+        let mut values = self.values.clone();
+        for axis in 0..3 {
+            let mut out_dims = dims;
+            out_dims[axis] /= 2;
+            let n = out_dims[axis];
+            let mut out = Vec::with_capacity(out_dims.iter().product());
+            let at = |c: [usize; 3]| values[c[0] + dims[0] * (c[1] + dims[1] * c[2])];
+            for z in 0..out_dims[2] {
+                for y in 0..out_dims[1] {
+                    for x in 0..out_dims[0] {
+                        let mut c = [x, y, z];
+                        let i = c[axis];
+                        let mut fine = |j: usize| {
+                            c[axis] = j;
+                            at(c)
+                        };
+                        let mut total = 0.75 * (fine(2 * i) + fine(2 * i + 1));
+                        total += if i > 0 {
+                            0.25 * fine(2 * i - 1)
+                        } else {
+                            0.25 * sign * fine(0)
+                        };
+                        total += if i + 1 < n {
+                            0.25 * fine(2 * i + 2)
+                        } else {
+                            0.25 * sign * fine(2 * i + 1)
+                        };
+                        out.push(total);
+                    }
+                }
+            }
+            values = out;
+            dims = out_dims;
+        }
+        DenseCoarse {
+            depth: self.depth - 1,
+            side: self.side / 2,
+            values,
+        }
+    }
+}
+
 /// The mirror sign of a nested basis (degree 2 with Neumann or Dirichlet faces).
-fn mirror_sign(basis: &Basis1d) -> Option<f64> {
+pub(crate) fn mirror_sign(basis: &Basis1d) -> Option<f64> {
     match (basis.degree, basis.boundary) {
         (Degree::Quadratic, Boundary::Neumann) => Some(1.0),
         (Degree::Quadratic, Boundary::Dirichlet) => Some(-1.0),
@@ -262,6 +334,37 @@ mod tests {
                 assert!(
                     (prolonged - exact).abs() <= 1e-12 * (1.0 + exact.abs()),
                     "{boundary:?} at {p:?}: {prolonged} vs {exact}"
+                );
+            }
+        }
+    }
+
+    /// `restricted` is the transpose of `refined`: `⟨R c, f⟩ = ⟨c, Rᵀ f⟩` for random coarse
+    /// coefficients `c` and fine values `f`, with both mirror signs.
+    #[test]
+    fn restriction_is_the_transpose_of_refinement() {
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut random = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        for sign in [1.0, -1.0] {
+            for depth in 1..=3u8 {
+                let mut coarse = DenseCoarse::zeros(depth - 1);
+                coarse.values.iter_mut().for_each(|v| *v = random());
+                let mut fine = DenseCoarse::zeros(depth);
+                fine.values.iter_mut().for_each(|v| *v = random());
+                let refined = coarse.refined(sign);
+                let restricted = fine.restricted(sign);
+                assert_eq!(restricted.depth(), depth - 1);
+                let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+                let left = dot(&refined.values, &fine.values);
+                let right = dot(&coarse.values, &restricted.values);
+                assert!(
+                    (left - right).abs() <= 1e-12 * (1.0 + left.abs()),
+                    "sign {sign}, depth {depth}: {left} vs {right}"
                 );
             }
         }

@@ -290,37 +290,56 @@ pub(crate) fn divergence(
             .copied()
             .unwrap_or(true)
     };
-    // Field nodes at depth e, constraint nodes at coarser depths d < e: push from each field
-    // node into the ring around its ancestor at d (few nodes overlap). Each target level is
-    // its own task, its entries summed in (e, field node) order, as a sequential push would.
-    rhs.par_iter_mut().enumerate().for_each(|(d, target)| {
-        let d = d as u8;
-        let mut cache = RingCache::new(tree);
-        for e in (d + 1)..=depth {
-            if !used(e) {
-                continue;
-            }
-            let level = tree.level(e);
-            // Siblings (stored together) share their ancestors.
-            let (mut last_parent, mut a) = (NONE, NONE);
-            for (q, v) in splat.field[usize::from(e)].iter().enumerate() {
-                if *v == [0.0; 3] {
-                    continue;
+    // Field nodes at depth e, constraint nodes at coarser depths d < e. With a nested basis,
+    // the fields finer than the far grid's depth `g` are pushed once into the full grid of
+    // depth g and restricted from it to each coarser target (`far_pushed`); the other pairs
+    // push from each field node into the ring around its ancestor at d (few nodes overlap).
+    // Each target level is its own task, its entries summed in (e, field node) order, as a
+    // sequential push would, and the far grid's part is added last.
+    let far_depth = far_push_depth(elements.basis(), depth, &used);
+    let (far, ()) = rayon::join(
+        || far_depth.and_then(|g| far_pushed(tree, elements, splat, g, &used)),
+        || {
+            rhs.par_iter_mut().enumerate().for_each(|(d, target)| {
+                let d = d as u8;
+                let last = match far_depth {
+                    Some(g) if d <= g => g,
+                    _ => depth,
+                };
+                let mut cache = RingCache::new(tree);
+                for e in (d + 1)..=last {
+                    if !used(e) {
+                        continue;
+                    }
+                    let level = tree.level(e);
+                    // Siblings (stored together) share their ancestors.
+                    let (mut last_parent, mut a) = (NONE, NONE);
+                    for (q, v) in splat.field[usize::from(e)].iter().enumerate() {
+                        if *v == [0.0; 3] {
+                            continue;
+                        }
+                        let cq = level.coords[q];
+                        let parent = level.parent[q];
+                        if parent != last_parent {
+                            a = tree.ancestor(e - 1, parent, d);
+                            last_parent = parent;
+                        }
+                        let window = elements.window(e, cq, d, tree.level(d).coords[a as usize]);
+                        for_window(tree, &mut cache, d, a, &window, |offset, n| {
+                            let g = window.value_derivative(offset);
+                            target[n as usize] -= v[0] * g[0] + v[1] * g[1] + v[2] * g[2];
+                        });
+                    }
                 }
-                let cq = level.coords[q];
-                let parent = level.parent[q];
-                if parent != last_parent {
-                    a = tree.ancestor(e - 1, parent, d);
-                    last_parent = parent;
-                }
-                let window = elements.window(e, cq, d, tree.level(d).coords[a as usize]);
-                for_window(tree, &mut cache, d, a, &window, |offset, n| {
-                    let g = window.value_derivative(offset);
-                    target[n as usize] -= v[0] * g[0] + v[1] * g[1] + v[2] * g[2];
-                });
-            }
+            })
+        },
+    );
+    for (grid, target) in far.iter().flatten().zip(rhs.iter_mut()) {
+        let d = grid.depth();
+        for (b, c) in target.iter_mut().zip(tree.level(d).coords.iter()) {
+            *b -= grid.get(c.map(i64::from));
         }
-    });
+    }
     // Field nodes at depth e ≤ d: pull into each constraint node (in parallel over the
     // constraint nodes). The near depths are added by blocks below; the far ones down to the
     // grid's depth through one dense grid, the rest from the ring around the node's ancestor
@@ -406,6 +425,66 @@ pub(crate) fn divergence(
         relax::subtract_near_couplings(tree, elements, d, &near, target);
     }
     Ok(rhs)
+}
+
+/// Depth of the far grid of [`divergence`]'s push: the deepest depth, at most
+/// `MAX_DENSE_DEPTH` and two above the finest, below which some level has field; `None`
+/// when the basis is not nested (its functions are not sums of finer ones).
+fn far_push_depth(
+    basis: &crate::poisson::bspline::Basis1d,
+    depth: u8,
+    used: &impl Fn(u8) -> bool,
+) -> Option<u8> {
+    crate::poisson::prolong::mirror_sign(basis)?;
+    let g = MAX_DENSE_DEPTH.min(depth.checked_sub(2)?);
+    (g >= 1 && ((g + 1)..=depth).any(used)).then_some(g)
+}
+
+/// The pairings `Σ_q v_q · ∫ B_q ∇B_m` of the field of every depth finer than `g` with
+/// every function `m` of every depth `0..=g`, index `d` holding depth `d`: pushed once into
+/// the full grid of depth `g`, then restricted level by level (each coarse function is a
+/// sum of finer ones, so the pairings restrict exactly). Functions outside the tree get
+/// values too; the restriction needs them. `None` when the basis is not nested.
+fn far_pushed(
+    tree: &Hierarchy,
+    elements: &Elements,
+    splat: &Splat,
+    g: u8,
+    used: &impl Fn(u8) -> bool,
+) -> Option<Vec<DenseCoarse<f64>>> {
+    let sign = crate::poisson::prolong::mirror_sign(elements.basis())?;
+    let mut grid = DenseCoarse::zeros(g);
+    for e in (g + 1)..=tree.depth() {
+        if !used(e) {
+            continue;
+        }
+        let level = tree.level(e);
+        for (q, v) in splat.field[usize::from(e)].iter().enumerate() {
+            if *v == [0.0; 3] {
+                continue;
+            }
+            let cq = level.coords[q];
+            let ca = cq.map(|x| x >> (e - g));
+            let window = elements.window(e, cq, g, ca);
+            let base = ca.map(i64::from);
+            for oz in window.lo[2]..=window.hi[2] {
+                for oy in window.lo[1]..=window.hi[1] {
+                    for ox in window.lo[0]..=window.hi[0] {
+                        let d = window.value_derivative([ox, oy, oz]);
+                        let at = [base[0] + ox, base[1] + oy, base[2] + oz];
+                        grid.add(at, v[0] * d[0] + v[1] * d[1] + v[2] * d[2]);
+                    }
+                }
+            }
+        }
+    }
+    let mut grids = vec![grid];
+    while let Some(finer) = grids.last().filter(|grid| grid.depth() > 0) {
+        let coarser = finer.restricted(sign);
+        grids.push(coarser);
+    }
+    grids.reverse();
+    Some(grids)
 }
 
 /// Per node of `depth`, whether a node of its 5×5×5 ring has a nonzero splatted field (the

@@ -59,6 +59,21 @@ fn divergence_from_far_coarse_fields_matches_a_brute_force_sum() {
     );
 }
 
+/// As the first, with Dirichlet faces (the mirrored functions change sign): the coarse
+/// levels' functions reach the faces, so their pairings restrict through the mirrors.
+#[test]
+fn divergence_with_dirichlet_faces_matches_a_brute_force_sum() {
+    let params = PoissonParams {
+        boundary: crate::poisson::Boundary::Dirichlet,
+        ..PoissonParams::default()
+    };
+    let levels = divergence_against_brute_force(5, &params);
+    assert!(
+        levels.len() >= 2,
+        "the field spans several depths: {levels:?}"
+    );
+}
+
 /// Checks every level's constraints against the brute-force sum; returns the depths
 /// that have field.
 fn divergence_against_brute_force(depth: u8, params: &PoissonParams) -> Vec<u8> {
@@ -79,24 +94,37 @@ fn divergence_against_brute_force(depth: u8, params: &PoissonParams) -> Vec<u8> 
         .iter()
         .map(|f| f.0)
         .collect::<std::collections::BTreeSet<_>>();
+    // Per level, the largest difference and the largest sum of the terms' sizes. The far
+    // levels' constraints are restricted from finer pairings, whose sizes bound their
+    // rounding: on a closed surface the terms cancel at the coarse levels (the Neumann
+    // depth-0 function is constant, its constraint zero), so each level is held to the
+    // largest size at it and below it.
+    let mut errors = Vec::new();
     for d in 0..=tree.depth() {
         let level = tree.level(d);
         let b = &solver.constraints[usize::from(d)];
-        let mut scale = 0.0f64;
+        let mut size = 0.0f64;
         let mut worst = 0.0f64;
         for (n, &cn) in level.coords.iter().enumerate() {
-            let mut reference = 0.0;
+            let (mut reference, mut magnitude) = (0.0, 0.0f64);
             for &(e, cq, v) in &fields {
                 let g = solver.elements.value_gradient_pairing(e, cq, d, cn);
-                reference -= v[0] * g[0] + v[1] * g[1] + v[2] * g[2];
+                let term = v[0] * g[0] + v[1] * g[1] + v[2] * g[2];
+                reference -= term;
+                magnitude += term.abs();
             }
-            scale = scale.max(reference.abs());
+            size = size.max(magnitude);
             worst = worst.max((reference - b[n]).abs());
         }
-        assert!(scale > 0.0 || d == 0, "level {d} has constraints");
+        assert!(size > 0.0 || d == 0, "level {d} has constraints");
+        errors.push((d, worst, size));
+    }
+    let mut scale = 0.0f64;
+    for &(d, worst, size) in errors.iter().rev() {
+        scale = scale.max(size);
         assert!(
-            worst <= 1e-12 * scale.max(1e-300),
-            "level {d}: off by {worst} (scale {scale})"
+            worst <= 1e-12 * scale,
+            "level {d}: off by {worst} (terms up to {size}, finer levels' up to {scale})"
         );
     }
     levels_with_field.into_iter().collect()
