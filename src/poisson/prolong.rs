@@ -12,8 +12,10 @@
 //! such grid; the callers then sum level by level.
 //!
 //! The divergence's pull from the field splatted at the far coarse depths goes through the
-//! same kind of grid, of vectors. This module owns the prolongation; it does not know the
-//! system or which levels are near.
+//! same kind of grid, of vectors. Its push from the fine fields to the coarse levels goes the
+//! other way, through the transpose: pairings with every function of one depth, restricted
+//! to the coarser depths ([`DenseCoarse::restricted`]). This module owns the prolongation
+//! and the restriction; it does not know the system or which levels are near.
 
 use crate::poisson::bspline::{Basis1d, Boundary, Degree};
 use crate::poisson::elements::Window;
