@@ -29,7 +29,6 @@ use crate::error::Result;
 use crate::octree::NodeKey;
 use crate::poisson::density::ScreenSample;
 use crate::poisson::elements::{Elements, Window};
-use crate::poisson::multigrid::dot;
 use crate::poisson::scratch::{MappedVec, Scratch};
 use crate::poisson::system::offset125;
 use crate::poisson::tree::{Hierarchy, NONE};
@@ -270,11 +269,6 @@ impl<'a> LevelOperator<'a> {
         }
     }
 
-    /// Number of unknowns.
-    pub(crate) fn len(&self) -> usize {
-        self.tree.len(self.depth)
-    }
-
     /// True when cell `c` is far enough from the faces for the interior stencil (the same
     /// test `Elements::window` uses for its cache).
     fn interior(&self, c: [u32; 3]) -> bool {
@@ -434,12 +428,13 @@ impl<'a> LevelOperator<'a> {
             });
     }
 
-    /// `‖b − A x‖₂`, with `chi` the values at the samples for this `x`.
+    /// `‖b − A x‖₂`, with `chi` the values at the samples for this `x`: each block's sum of
+    /// squares, summed in key order (no per-node array: at the finest levels it would be
+    /// the largest allocation of the solve).
     pub(crate) fn residual_norm(&self, b: &[f64], x: &[f64], chi: &[f64]) -> f64 {
         let read_x = |j: usize| x[j];
         let read_chi = |s: usize| chi[s];
-        let mut r = vec![0.0; self.len()];
-        let pieces: Vec<(usize, Vec<f64>)> = self
+        let mut sums: Vec<(usize, f64)> = self
             .blocks
             .colours
             .iter()
@@ -448,19 +443,18 @@ impl<'a> LevelOperator<'a> {
             .par_iter()
             .map_init(LocalGrid::new, |grid, block| {
                 self.fill_grid(block, grid, &read_x);
-                let values = (block.first..block.end)
+                let squares = (block.first..block.end)
                     .map(|n| {
                         let (off, diag) = self.row_parts(n, grid, &read_chi);
-                        b[n] - off - diag * x[n]
+                        let r = b[n] - off - diag * x[n];
+                        r * r
                     })
-                    .collect();
-                (block.first, values)
+                    .sum::<f64>();
+                (block.first, squares)
             })
             .collect();
-        for (first, values) in pieces {
-            r[first..first + values.len()].copy_from_slice(&values);
-        }
-        dot(&r, &r).sqrt()
+        sums.sort_unstable_by_key(|&(first, _)| first);
+        sums.iter().map(|&(_, squares)| squares).sum::<f64>().sqrt()
     }
 }
 
