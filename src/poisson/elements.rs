@@ -8,6 +8,36 @@
 
 use crate::poisson::bspline::{Basis1d, IntegralTables};
 
+/// The values at one point of the 27 functions of a depth around the point's cell (offsets
+/// −1..=1, x fastest), kept as their three per-axis factors: a third of the bytes of the 27
+/// products, which [`RingFactors::value`] forms in the order `Elements::ring_values` does,
+/// so the bits are the same.
+#[derive(Clone, Copy, Debug, Default, bytemuck::Pod, bytemuck::Zeroable)]
+#[repr(C)]
+pub(crate) struct RingFactors {
+    axis: [[f64; 3]; 3],
+}
+
+/// Per slot of a 27-ring, its offset index (0..3) along each axis.
+const SLOT_AXES: [[usize; 3]; 27] = {
+    let mut t = [[0; 3]; 27];
+    let mut slot = 0;
+    while slot < 27 {
+        t[slot] = [slot % 3, (slot / 3) % 3, slot / 9];
+        slot += 1;
+    }
+    t
+};
+
+impl RingFactors {
+    /// The value of the function at ring slot `slot`.
+    #[inline]
+    pub(crate) fn value(&self, slot: usize) -> f64 {
+        let [x, y, z] = SLOT_AXES[slot];
+        self.axis[0][x] * self.axis[1][y] * self.axis[2][z]
+    }
+}
+
 /// The 3-D elements of one degree and boundary.
 #[derive(Clone, Debug)]
 pub struct Elements {
@@ -173,29 +203,25 @@ impl Elements {
     /// Values at `p` of the 27 nodes at `depth` around cell `centre` (as
     /// [`Elements::ring_values`], without the gradients).
     pub fn ring_values_only(&self, depth: u8, centre: [u32; 3], p: [f64; 3]) -> [f64; 27] {
+        let factors = self.ring_factors(depth, centre, p);
+        std::array::from_fn(|slot| factors.value(slot))
+    }
+
+    /// The per-axis factors of [`Elements::ring_values_only`]: the values at `p` of the
+    /// three functions per axis around cell `centre` at `depth`.
+    pub(crate) fn ring_factors(&self, depth: u8, centre: [u32; 3], p: [f64; 3]) -> RingFactors {
         let b = self.basis();
         let size = 1i64 << depth;
-        let mut axis_vals = [[0.0; 3]; 3];
-        for axis in 0..3 {
+        let mut axis = [[0.0; 3]; 3];
+        for (a, values) in axis.iter_mut().enumerate() {
             for o in -1..=1i64 {
-                let i = i64::from(centre[axis]) + o;
+                let i = i64::from(centre[a]) + o;
                 if (0..size).contains(&i) {
-                    axis_vals[axis][(o + 1) as usize] = b.eval(depth, i, p[axis]).0;
+                    values[(o + 1) as usize] = b.eval(depth, i, p[a]).0;
                 }
             }
         }
-        let mut values = [0.0; 27];
-        let mut slot = 0;
-        // Multiplied in the order `ring_values` uses, so both give the same bits.
-        for z in axis_vals[2] {
-            for y in axis_vals[1] {
-                for x in axis_vals[0] {
-                    values[slot] = x * y * z;
-                    slot += 1;
-                }
-            }
-        }
-        values
+        RingFactors { axis }
     }
 
     /// Elements for trees up to `max_depth`.
@@ -418,6 +444,31 @@ mod tests {
                         }
                     }
                 }
+            }
+        }
+    }
+
+    /// The screening samples keep per-axis factors; the values they give must be the bits
+    /// of the 27 products `ring_values` forms (with its gradients), near faces too.
+    #[test]
+    fn ring_factors_give_the_bits_of_ring_values() {
+        for boundary in [Boundary::Neumann, Boundary::Dirichlet] {
+            let basis = Basis1d {
+                degree: Degree::Quadratic,
+                boundary,
+            };
+            let el = Elements::new(basis, 5);
+            for (depth, centre, p) in [
+                (5u8, [12u32, 13, 14], [0.39, 0.42, 0.46]),
+                (5, [0, 31, 17], [0.01, 0.99, 0.55]),
+                (3, [7, 0, 4], [0.93, 0.07, 0.51]),
+            ] {
+                let (values, _) = el.ring_values(depth, centre, p);
+                let factors = el.ring_factors(depth, centre, p);
+                for (slot, v) in values.iter().enumerate() {
+                    assert_eq!(factors.value(slot).to_bits(), v.to_bits(), "slot {slot}");
+                }
+                assert!(values.iter().any(|&v| v != 0.0));
             }
         }
     }

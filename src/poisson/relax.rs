@@ -28,7 +28,7 @@ use rayon::prelude::*;
 use crate::error::Result;
 use crate::octree::NodeKey;
 use crate::poisson::density::ScreenSample;
-use crate::poisson::elements::{Elements, Window};
+use crate::poisson::elements::{Elements, RingFactors, Window};
 use crate::poisson::scratch::{MappedVec, Scratch};
 use crate::poisson::system::offset125;
 use crate::poisson::tree::{Hierarchy, NONE};
@@ -47,7 +47,7 @@ pub(crate) struct LevelOperator<'a> {
     alpha: f64,
     samples: &'a [ScreenSample],
     index_of: &'a [u32],
-    rings: &'a [[f64; 27]],
+    rings: &'a [RingFactors],
     /// The interior stencil's off-diagonal entries as rows along x: each row's step in a
     /// block's grid (to offset −2 in x) and its five values (the centre's is zero).
     stencil: Vec<(isize, [f64; 5])>,
@@ -218,7 +218,7 @@ impl<'a> LevelOperator<'a> {
         alpha: f64,
         samples: &'a [ScreenSample],
         index_of: &'a [u32],
-        rings: &'a [[f64; 27]],
+        rings: &'a [RingFactors],
     ) -> LevelOperator<'a> {
         let size = 1u32 << depth;
         // Any interior cell gives the interior stencil (the integrals are translation
@@ -420,9 +420,9 @@ impl<'a> LevelOperator<'a> {
             .zip(self.samples.par_iter().zip(self.rings.par_iter()))
             .for_each(|(v, (s, values))| {
                 *v = 0.0;
-                for (&q, &bq) in level.ring[s.node as usize].iter().zip(values) {
+                for (slot, &q) in level.ring[s.node as usize].iter().enumerate() {
                     if q != NONE {
-                        *v += bq * x[q as usize];
+                        *v += values.value(slot) * x[q as usize];
                     }
                 }
             });
@@ -752,7 +752,7 @@ fn for_samples_near(
             continue;
         }
         // n sits at the opposite offset from the sample's node k.
-        let bn = op.rings[s as usize][26 - slot];
+        let bn = op.rings[s as usize].value(26 - slot);
         if bn != 0.0 {
             f(s as usize, bn);
         }

@@ -18,7 +18,7 @@ use crate::error::Result;
 use crate::poisson::scratch::{MappedVec, Scratch};
 
 use crate::poisson::density::{ScreenSamples, Splat};
-use crate::poisson::elements::{Elements, Window};
+use crate::poisson::elements::{Elements, RingFactors, Window};
 use crate::poisson::prolong::{DenseCoarse, MAX_DENSE_DEPTH, MAX_DENSE_VECTOR_DEPTH};
 use crate::poisson::relax;
 use crate::poisson::tree::{ring_slot, Hierarchy, NONE};
@@ -511,7 +511,7 @@ pub(crate) fn sample_rings(
     screen: &ScreenSamples,
     depth: u8,
     scratch: &Scratch,
-) -> Result<MappedVec<[f64; 27]>> {
+) -> Result<MappedVec<RingFactors>> {
     let coords = &tree.level(depth).coords;
     let samples = &screen.samples[usize::from(depth)];
     let mut rings = scratch.zeroed(samples.len(), "sample-rings")?;
@@ -519,7 +519,7 @@ pub(crate) fn sample_rings(
         .par_iter_mut()
         .zip(samples.par_iter())
         .for_each(|(r, s)| {
-            *r = elements.ring_values_only(depth, coords[s.node as usize], s.position);
+            *r = elements.ring_factors(depth, coords[s.node as usize], s.position);
         });
     Ok(rings)
 }
@@ -537,7 +537,7 @@ pub(crate) fn assemble(
     tree: &Hierarchy,
     elements: &Elements,
     screen: &ScreenSamples,
-    rings: &[[f64; 27]],
+    rings: &[RingFactors],
     alpha: f64,
     depth: u8,
     layout: RowLayout<'_>,
@@ -571,7 +571,7 @@ fn dense_row(
     tree: &Hierarchy,
     elements: &Elements,
     screen: &ScreenSamples,
-    rings: &[[f64; 27]],
+    rings: &[RingFactors],
     alpha: f64,
     depth: u8,
     n: u32,
@@ -597,18 +597,18 @@ fn dense_row(
             let s = index[k as usize] as usize;
             let ok = offset27(slot_k);
             let values = &rings[s];
-            let bn = values[ring_slot([-ok[0], -ok[1], -ok[2]], 1)];
+            let bn = values.value(ring_slot([-ok[0], -ok[1], -ok[2]], 1));
             if bn == 0.0 {
                 continue;
             }
             let scale = alpha * samples[s].weight * bn;
             for (slot_q, &q) in level.ring[k as usize].iter().enumerate() {
-                if q == NONE || values[slot_q] == 0.0 {
+                if q == NONE || values.value(slot_q) == 0.0 {
                     continue;
                 }
                 let oq = offset27(slot_q);
                 let offset = [ok[0] + oq[0], ok[1] + oq[1], ok[2] + oq[2]];
-                vals[ring_slot(offset, 2)] += scale * values[slot_q];
+                vals[ring_slot(offset, 2)] += scale * values.value(slot_q);
             }
         }
     }
@@ -664,7 +664,7 @@ pub(crate) fn correct_for_coarser(
     tree: &Hierarchy,
     elements: &Elements,
     screen: &ScreenSamples,
-    rings: &[[f64; 27]],
+    rings: &[RingFactors],
     alpha: f64,
     depth: u8,
     solution: &[MappedVec<f64>],
@@ -733,7 +733,7 @@ pub(crate) fn correct_for_coarser(
                     }
                     let s = index[k as usize] as usize;
                     let ok = offset27(slot_k);
-                    let bn = rings[s][ring_slot([-ok[0], -ok[1], -ok[2]], 1)];
+                    let bn = rings[s].value(ring_slot([-ok[0], -ok[1], -ok[2]], 1));
                     screening += samples[s].weight * bn * coarse_at_samples[s];
                 }
             }
@@ -784,7 +784,7 @@ pub(crate) fn correct_for_finer(
     tree: &Hierarchy,
     elements: &Elements,
     screen: &ScreenSamples,
-    rings: &[[f64; 27]],
+    rings: &[RingFactors],
     alpha: f64,
     depth: u8,
     solution: &[MappedVec<f64>],
@@ -821,7 +821,7 @@ pub(crate) fn correct_for_finer(
                 }
                 let s = index[k as usize] as usize;
                 let ok = offset27(slot_k);
-                let bn = rings[s][ring_slot([-ok[0], -ok[1], -ok[2]], 1)];
+                let bn = rings[s].value(ring_slot([-ok[0], -ok[1], -ok[2]], 1));
                 screening += samples[s].weight * bn * fine[s];
             }
             *b -= alpha * screening;
