@@ -504,7 +504,8 @@ fn field_near(tree: &Hierarchy, depth: u8, field: &[[f64; 3]]) -> Vec<bool> {
     near
 }
 
-/// Values at each screening sample of `depth` of the 27 nodes around its node.
+/// Values at each screening sample of `depth` of the 27 nodes around its node, as per-axis
+/// factors ([`RingFactors`]).
 pub(crate) fn sample_rings(
     tree: &Hierarchy,
     elements: &Elements,
