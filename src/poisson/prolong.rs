@@ -141,41 +141,26 @@ impl<V: Pairing> DenseCoarse<V> {
     /// a time: fine `2i` takes `¾` of coarse `i` and `¼` of `i − 1`, fine `2i + 1` `¾` of `i`
     /// and `¼` of `i + 1`, a coarse neighbour past a face being the mirror of `i` itself.
     fn refined(&self, sign: f64) -> DenseCoarse<V> {
-        let n = self.side as usize;
-        let mut dims = [n, n, n];
-        let mut values = self.values.clone();
-        for axis in 0..3 {
-            let mut out_dims = dims;
-            out_dims[axis] *= 2;
-            let mut out = Vec::with_capacity(out_dims.iter().product());
-            let at = |c: [usize; 3]| values[c[0] + dims[0] * (c[1] + dims[1] * c[2])];
-            for z in 0..out_dims[2] {
-                for y in 0..out_dims[1] {
-                    for x in 0..out_dims[0] {
-                        let mut c = [x, y, z];
-                        let fine = c[axis];
-                        let i = fine / 2;
-                        c[axis] = i;
-                        let own = at(c);
-                        let neighbour = if fine % 2 == 0 {
-                            i.checked_sub(1)
-                        } else {
-                            (i + 1 < dims[axis]).then_some(i + 1)
-                        };
-                        let (weight, other) = match neighbour {
-                            Some(j) => {
-                                c[axis] = j;
-                                (0.25, at(c))
-                            }
-                            None => (0.25 * sign, own),
-                        };
-                        out.push(V::combine(0.75, own, weight, other));
-                    }
-                }
-            }
-            values = out;
-            dims = out_dims;
-        }
+        let values = axis_passes(
+            &self.values,
+            self.side as usize,
+            |n| 2 * n,
+            |input, axis, c, n| {
+                let fine = c[axis];
+                let i = fine / 2;
+                let own = input.at(axis, c, i);
+                let neighbour = if fine % 2 == 0 {
+                    i.checked_sub(1)
+                } else {
+                    (i + 1 < n).then_some(i + 1)
+                };
+                let (weight, other) = match neighbour {
+                    Some(j) => (0.25, input.at(axis, c, j)),
+                    None => (0.25 * sign, own),
+                };
+                V::combine(0.75, own, weight, other)
+            },
+        );
         DenseCoarse {
             depth: self.depth + 1,
             side: self.side * 2,
@@ -213,47 +198,80 @@ impl DenseCoarse<f64> {
     /// of the first one inside.
     pub(crate) fn restricted(&self, sign: f64) -> DenseCoarse<f64> {
         debug_assert!(self.depth > 0);
-        let mut dims = [self.side as usize; 3];
-        let mut values = self.values.clone();
-        for axis in 0..3 {
-            let mut out_dims = dims;
-            out_dims[axis] /= 2;
-            let n = out_dims[axis];
-            let mut out = Vec::with_capacity(out_dims.iter().product());
-            let at = |c: [usize; 3]| values[c[0] + dims[0] * (c[1] + dims[1] * c[2])];
-            for z in 0..out_dims[2] {
-                for y in 0..out_dims[1] {
-                    for x in 0..out_dims[0] {
-                        let mut c = [x, y, z];
-                        let i = c[axis];
-                        let mut fine = |j: usize| {
-                            c[axis] = j;
-                            at(c)
-                        };
-                        let mut total = 0.75 * (fine(2 * i) + fine(2 * i + 1));
-                        total += if i > 0 {
-                            0.25 * fine(2 * i - 1)
-                        } else {
-                            0.25 * sign * fine(0)
-                        };
-                        total += if i + 1 < n {
-                            0.25 * fine(2 * i + 2)
-                        } else {
-                            0.25 * sign * fine(2 * i + 1)
-                        };
-                        out.push(total);
-                    }
-                }
-            }
-            values = out;
-            dims = out_dims;
-        }
+        let values = axis_passes(
+            &self.values,
+            self.side as usize,
+            |n| n / 2,
+            |input, axis, c, n| {
+                let i = c[axis];
+                let fine = |j: usize| input.at(axis, c, j);
+                let mut total = 0.75 * (fine(2 * i) + fine(2 * i + 1));
+                total += if i > 0 {
+                    0.25 * fine(2 * i - 1)
+                } else {
+                    0.25 * sign * fine(0)
+                };
+                total += if i + 1 < n / 2 {
+                    0.25 * fine(2 * i + 2)
+                } else {
+                    0.25 * sign * fine(2 * i + 1)
+                };
+                total
+            },
+        );
         DenseCoarse {
             depth: self.depth - 1,
             side: self.side / 2,
             values,
         }
     }
+}
+
+/// One pass's input in [`axis_passes`]: a grid of `dims` cells, x fastest.
+struct PassInput<'a, T> {
+    values: &'a [T],
+    dims: [usize; 3],
+}
+
+impl<T: Copy> PassInput<'_, T> {
+    /// The value at `c` with its `axis` coordinate replaced by `j`.
+    #[inline]
+    fn at(&self, axis: usize, mut c: [usize; 3], j: usize) -> T {
+        c[axis] = j;
+        self.values[c[0] + self.dims[0] * (c[1] + self.dims[1] * c[2])]
+    }
+}
+
+/// Three separable passes over a cubic grid of side `side` (x fastest), one per axis: the
+/// output of each pass has `resize(n)` cells along that axis (`n` its input length), cell
+/// `c` made by `cell(input, axis, c, n)`.
+fn axis_passes<T: Copy>(
+    values: &[T],
+    side: usize,
+    resize: impl Fn(usize) -> usize,
+    cell: impl Fn(&PassInput<'_, T>, usize, [usize; 3], usize) -> T,
+) -> Vec<T> {
+    let mut dims = [side; 3];
+    let mut values = values.to_vec();
+    for axis in 0..3 {
+        let mut out_dims = dims;
+        out_dims[axis] = resize(dims[axis]);
+        let mut out = Vec::with_capacity(out_dims.iter().product());
+        let input = PassInput {
+            values: &values,
+            dims,
+        };
+        for z in 0..out_dims[2] {
+            for y in 0..out_dims[1] {
+                for x in 0..out_dims[0] {
+                    out.push(cell(&input, axis, [x, y, z], dims[axis]));
+                }
+            }
+        }
+        values = out;
+        dims = out_dims;
+    }
+    values
 }
 
 /// The mirror sign of a nested basis (degree 2 with Neumann or Dirichlet faces).
