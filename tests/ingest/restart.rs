@@ -7,7 +7,7 @@
 
 use std::path::{Path, PathBuf};
 
-use octosurf::ingest::{self, Control, Outcome};
+use octosurf::ingest::{self, Control, IngestParams, Outcome};
 use octosurf::octree::flush::{self, FlushState};
 
 use super::{assert_same_store, ingest_cli, often, small_params, spheres, store_bytes};
@@ -169,29 +169,59 @@ fn a_store_damaged_before_a_restart_is_refused_then_rebuilt_with_the_same_bytes(
     solve_ok(&job);
 }
 
+/// An uninterrupted ingest of two spheres beside the same ingest stopped after four units.
+struct CutIngest {
+    _dir: tempfile::TempDir,
+    whole: PathBuf,
+    cut: PathBuf,
+    params: IngestParams,
+}
+
+/// The spheres of [`CutIngest`].
+const CUT_SPHERES: [u64; 2] = [20_000, 7_000];
+
+impl CutIngest {
+    fn new() -> CutIngest {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let (whole, cut) = (dir.path().join("whole"), dir.path().join("cut"));
+        let params = small_params(6);
+        let inputs = spheres(&CUT_SPHERES);
+        ingest::ingest(&whole, &inputs, &params, &often()).expect("whole run");
+        let stopped = Control {
+            stop_after_units: Some(4),
+            ..often()
+        };
+        assert!(ingest::ingest(&cut, &inputs, &params, &stopped).is_err());
+        CutIngest {
+            _dir: dir,
+            whole,
+            cut,
+            params,
+        }
+    }
+
+    /// Reruns the cut ingest: it must start over, saying why (`because`), and give the
+    /// uninterrupted run's store.
+    fn finishes_started_over(&self, because: &str) {
+        let inputs = spheres(&CUT_SPHERES);
+        match ingest::ingest(&self.cut, &inputs, &self.params, &often()).expect("rerun") {
+            Outcome::Built(report) => {
+                let why = report.rebuilt_after_restart.expect("says it started over");
+                assert!(why.contains(because), "{why}");
+            }
+            Outcome::AlreadyDone => panic!("the cut job was not finished"),
+        }
+        assert_same_store(&self.whole.join("octree"), &self.cut.join("octree"));
+    }
+}
+
 #[test]
 fn unfinished_work_from_before_a_restart_is_started_over() {
-    let dir = tempfile::tempdir().expect("tempdir");
-    let (whole, cut) = (dir.path().join("whole"), dir.path().join("cut"));
-    let params = small_params(6);
-    let inputs = spheres(&[20_000, 7_000]);
-    ingest::ingest(&whole, &inputs, &params, &often()).expect("whole run");
-    let stopped = Control {
-        stop_after_units: Some(4),
-        ..often()
-    };
-    assert!(ingest::ingest(&cut, &inputs, &params, &stopped).is_err());
-    if !pretend_written_before_a_restart(&cut.join("work")) {
+    let cut = CutIngest::new();
+    if !pretend_written_before_a_restart(&cut.cut.join("work")) {
         return;
     }
-    match ingest::ingest(&cut, &inputs, &params, &often()).expect("rerun") {
-        Outcome::Built(report) => {
-            let why = report.rebuilt_after_restart.expect("says it started over");
-            assert!(why.contains("restarted"), "{why}");
-        }
-        Outcome::AlreadyDone => panic!("the cut job was not finished"),
-    }
-    assert_same_store(&whole.join("octree"), &cut.join("octree"));
+    cut.finishes_started_over("restarted");
 }
 
 #[test]
@@ -258,26 +288,10 @@ fn a_finished_job_whose_store_is_of_an_older_format_is_refused_then_rebuilt() {
 
 #[test]
 fn unfinished_work_of_another_store_format_is_started_over() {
-    let dir = tempfile::tempdir().expect("tempdir");
-    let (whole, cut) = (dir.path().join("whole"), dir.path().join("cut"));
-    let params = small_params(6);
-    let inputs = spheres(&[20_000, 7_000]);
-    ingest::ingest(&whole, &inputs, &params, &often()).expect("whole run");
-    let stopped = Control {
-        stop_after_units: Some(4),
-        ..often()
-    };
-    assert!(ingest::ingest(&cut, &inputs, &params, &stopped).is_err());
+    let cut = CutIngest::new();
     // What a build of an older format leaves: work without a note of the format.
-    let note = cut.join("work").join("store-format");
+    let note = cut.cut.join("work").join("store-format");
     assert!(note.is_file(), "the work names its store format");
     std::fs::remove_file(&note).expect("remove");
-    match ingest::ingest(&cut, &inputs, &params, &often()).expect("rerun") {
-        Outcome::Built(report) => {
-            let why = report.rebuilt_after_restart.expect("says it started over");
-            assert!(why.contains("store format"), "{why}");
-        }
-        Outcome::AlreadyDone => panic!("the cut job was not finished"),
-    }
-    assert_same_store(&whole.join("octree"), &cut.join("octree"));
+    cut.finishes_started_over("store format");
 }
