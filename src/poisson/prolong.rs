@@ -302,6 +302,16 @@ mod tests {
         total
     }
 
+    /// Fixed pseudo-random numbers in `[−½, ½)` from `seed` (xorshift).
+    fn uniform(mut state: u64) -> impl FnMut() -> f64 {
+        move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        }
+    }
+
     fn full_tree(depth: u8) -> Hierarchy {
         let keys: Vec<Vec<NodeKey>> = (0..=depth)
             .map(|d| (0..1u64 << (3 * u32::from(d))).map(NodeKey).collect())
@@ -314,13 +324,7 @@ mod tests {
     fn the_grid_is_the_sum_of_the_levels_for_nested_bases() {
         let depth = 3;
         let tree = full_tree(depth);
-        let mut state = 0x9e37_79b9_7f4a_7c15u64;
-        let mut random = || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-        };
+        let mut random = uniform(0x9e37_79b9_7f4a_7c15u64);
         let levels: Vec<Vec<f64>> = (0..=depth)
             .map(|d| (0..tree.len(d)).map(|_| random()).collect())
             .collect();
@@ -363,13 +367,7 @@ mod tests {
     /// coefficients `c` and fine values `f`, with both mirror signs.
     #[test]
     fn restriction_is_the_transpose_of_refinement() {
-        let mut state = 0x2545_f491_4f6c_dd1du64;
-        let mut random = || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-        };
+        let mut random = uniform(0x2545_f491_4f6c_dd1du64);
         for sign in [1.0, -1.0] {
             for depth in 1..=3u8 {
                 let mut coarse = DenseCoarse::zeros(depth - 1);
