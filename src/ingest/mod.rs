@@ -299,7 +299,7 @@ pub fn ingest(
                 message: format!("{difference}; use --force to start over"),
             });
         }
-        restarted = lost_in_restart(&job, &m);
+        restarted = unusable_work(&job, &m);
         match &restarted {
             Some(_) => job.clear()?,
             None if m.ingest.finished => {
@@ -382,7 +382,7 @@ pub fn ingest(
 /// finished store that was never flushed, or unfinished work (unflushed by design) written
 /// before the restart; a finished store that is missing or of an older format; unfinished
 /// work of a build that writes another store format. `None` when the work can be used.
-fn lost_in_restart(job: &JobDir, m: &Manifest) -> Option<String> {
+fn unusable_work(job: &JobDir, m: &Manifest) -> Option<String> {
     let dir = if m.ingest.finished {
         job.store()
     } else {

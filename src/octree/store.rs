@@ -19,10 +19,10 @@
 //! closure (see the invariants) but holding no point (a 1M-point sphere at depth 10 has
 //! about 13M finest nodes in format 4, one in sixteen with points). Such a node is its key
 //! alone: 8 bytes in `level-DD.keys` and two bits in `level-DD.rank`, instead of an 80-byte
-//! record. `level-DD.rank` says which nodes
-//! hold points: block `b` covers nodes `64 b .. 64 b + 64`, bit `i` of its `bits` set when
-//! node `64 b + i` has a record, `before` the number of records of the blocks before it, so
-//! node `i`'s record (if any) is `level-DD.nodes[before + popcount(bits below i)]`, O(1).
+//! record. `level-DD.rank` says which nodes hold points: block `b` covers nodes
+//! `64 b .. 64 b + 64`, bit `i` of its `bits` set when node `64 b + i` has a record,
+//! `before` the number of records of the blocks before it, so node `i`'s record (if any)
+//! is `level-DD.nodes[before + popcount(bits below i)]`, O(1).
 //! A node without a record reads as a zero record ([`LevelView::record`]) with its key and
 //! `point_start` the start of the next node with points (the point count past the last),
 //! which is exactly the record format 2 stored for it, so readers see the same values.

@@ -296,9 +296,10 @@ pub(crate) fn divergence(
     // push from each field node into the ring around its ancestor at d (few nodes overlap).
     // Each target level is its own task, its entries summed in (e, field node) order, as a
     // sequential push would, and the far grid's part is added last.
-    let far_depth = far_push_depth(elements.basis(), depth, &used);
+    let far_grid = far_push_grid(elements.basis(), depth, &used);
+    let far_depth = far_grid.map(|(g, _)| g);
     let (far, ()) = rayon::join(
-        || far_depth.and_then(|g| far_pushed(tree, elements, splat, g, &used)),
+        || far_grid.map(|(g, sign)| far_pushed(tree, elements, splat, g, sign, &used)),
         || {
             rhs.par_iter_mut().enumerate().for_each(|(d, target)| {
                 let d = d as u8;
@@ -427,32 +428,33 @@ pub(crate) fn divergence(
     Ok(rhs)
 }
 
-/// Depth of the far grid of [`divergence`]'s push: the deepest depth, at most
-/// `MAX_DENSE_DEPTH` and two above the finest, below which some level has field; `None`
-/// when the basis is not nested (its functions are not sums of finer ones).
-fn far_push_depth(
+/// Depth of the far grid of [`divergence`]'s push, and the basis's mirror sign: the
+/// deepest depth, at most `MAX_DENSE_DEPTH` and two above the finest, below which some
+/// level has field; `None` when the basis is not nested (its functions are not sums of
+/// finer ones).
+fn far_push_grid(
     basis: &crate::poisson::bspline::Basis1d,
     depth: u8,
     used: &impl Fn(u8) -> bool,
-) -> Option<u8> {
-    crate::poisson::prolong::mirror_sign(basis)?;
+) -> Option<(u8, f64)> {
+    let sign = crate::poisson::prolong::mirror_sign(basis)?;
     let g = MAX_DENSE_DEPTH.min(depth.checked_sub(2)?);
-    (g >= 1 && ((g + 1)..=depth).any(used)).then_some(g)
+    (g >= 1 && ((g + 1)..=depth).any(used)).then_some((g, sign))
 }
 
 /// The pairings `Σ_q v_q · ∫ B_q ∇B_m` of the field of every depth finer than `g` with
 /// every function `m` of every depth `0..=g`, index `d` holding depth `d`: pushed once into
 /// the full grid of depth `g`, then restricted level by level (each coarse function is a
 /// sum of finer ones, so the pairings restrict exactly). Functions outside the tree get
-/// values too; the restriction needs them. `None` when the basis is not nested.
+/// values too; the restriction needs them. `sign` is the basis's mirror sign.
 fn far_pushed(
     tree: &Hierarchy,
     elements: &Elements,
     splat: &Splat,
     g: u8,
+    sign: f64,
     used: &impl Fn(u8) -> bool,
-) -> Option<Vec<DenseCoarse<f64>>> {
-    let sign = crate::poisson::prolong::mirror_sign(elements.basis())?;
+) -> Vec<DenseCoarse<f64>> {
     let mut grid = DenseCoarse::zeros(g);
     for e in (g + 1)..=tree.depth() {
         if !used(e) {
@@ -484,7 +486,7 @@ fn far_pushed(
         grids.push(coarser);
     }
     grids.reverse();
-    Some(grids)
+    grids
 }
 
 /// Per node of `depth`, whether a node of its 5×5×5 ring has a nonzero splatted field (the
