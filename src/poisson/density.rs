@@ -16,13 +16,24 @@
 //! torus (depth 9). Sparse regions give each sample more weight and a coarser depth, dense
 //! regions less weight and the finest depth.
 //!
+//! The splatting depth is fractional and comes from the same smooth estimate
+//! ([`fractional_depth`]): the depth at which a node the surface crosses holds
+//! `--samples-per-node` of weight; a sample splats at the two depths around it, in shares.
+//! The kernel level `k` is two above the *count* depth, the deepest ancestor whose own
+//! `weight_sum` reaches `--samples-per-node`. Taking the depth from the node counts instead,
+//! as before 2026-12-24, let neighbouring samples splat one or two levels apart by the luck of
+//! the sampling; the smooth depth cut the mean error of the 1M torus at depth 10 by a quarter
+//! and of the bunny scan by 1–2% (`benches/results/2026-12-24-fractional-splat-depth.md`).
+//! Each sample splats from a position shifted (along its normal's axes) so that the field's
+//! profile across the surface has its median on the sample (`median.rs`).
+//!
 //! Sample weights (the store's weighted normals, PoissonRecon's `--confidence`): a stored
 //! normal is `w_s n̂_s` and a node's `weight_sum` is `Σ w_s`, so weights stand in for counts
 //! everywhere. A sample's area share is `w_s` times the area per unit weight, `κ w_k² / Σ_q m_q
 //! B_q(s)` with `m_q` summing weights (the splat uses the stored normal, which carries `w_s`;
-//! the counts use each finest node's mean weight); the splatting depth is the
-//! deepest ancestor whose `weight_sum` reaches `--samples-per-node`, so a lone low-weight
-//! outlier splats coarse, where better samples outweigh it; screening samples weigh their
+//! the counts use each finest node's mean weight); the splatting depth compares the
+//! expected weight of a node with `--samples-per-node`, so a lone low-weight outlier (large
+//! area per unit weight) splats coarse, where better samples outweigh it; screening samples weigh their
 //! node's `weight_sum`. In the splat and the screening, weights matter relative to their
 //! neighbours' (a region where all samples weigh `c` splats the same field as with weight
 //! 1); only the splatting depth compares absolute weight sums with `--samples-per-node`,
@@ -38,6 +49,7 @@ use crate::error::{Error, Result};
 use crate::octree::store::LevelView;
 use crate::octree::NodeRecord;
 use crate::poisson::elements::Elements;
+use crate::poisson::median;
 use crate::poisson::scratch::{MappedVec, Scratch};
 use crate::poisson::tree::{Hierarchy, NONE};
 use crate::poisson::TreeInput;
@@ -110,12 +122,10 @@ pub(crate) fn splat_normals(
     let finest = level_records(input, depth);
     let counts = smoothed_counts(tree, elements, input, samples_per_node, scratch)?;
     let kappa = plane_kernel_integral(elements);
+    let degree = elements.basis().degree;
     for (leaf, record) in finest.occupied_nodes() {
         let range = point_range(input, depth, leaf)?;
         let (e, node) = splat_depth(tree, input, depth, leaf as u32, samples_per_node);
-        let w = (-f64::from(e)).exp2();
-        let ring = &tree.level(e).ring[node as usize];
-        let coords = &tree.level(e).coords;
         let k = kernel_depth(e);
         let wk = (-f64::from(k)).exp2();
         let k_node = tree.ancestor(e, node, k);
@@ -140,19 +150,30 @@ pub(crate) fn splat_normals(
                 .sum();
             // Area per unit of weight: the stored normal carries the sample's weight.
             let per_sample = wk * wk * kappa / local.max(f64::MIN_POSITIVE);
-            let values = elements.ring_values_only(e, coords[node as usize], p);
-            let scale = per_sample / (w * w * w);
-            for (&q, b) in ring.iter().zip(values) {
-                if q != NONE && b != 0.0 {
-                    let b = b * scale;
-                    let v = &mut field[usize::from(e)][q as usize];
-                    for a in 0..3 {
-                        v[a] += b * n[a];
+            let (lower, upper_share) = fractional_depth(depth, per_sample, n, samples_per_node);
+            for (d, share) in [(lower, 1.0 - upper_share), (lower + 1, upper_share)] {
+                if share <= 0.0 || d > depth {
+                    continue;
+                }
+                let node = tree.ancestor(depth, leaf as u32, d);
+                let level = tree.level(d);
+                let from = median::splat_position(degree, d, p, n);
+                let values = elements.ring_values_only(d, level.coords[node as usize], from);
+                let w = (-f64::from(d)).exp2();
+                let scale = share * per_sample / (w * w * w);
+                let field = &mut field[usize::from(d)];
+                for (&q, b) in level.ring[node as usize].iter().zip(values) {
+                    if q != NONE && b != 0.0 {
+                        let b = b * scale;
+                        let v = &mut field[q as usize];
+                        for a in 0..3 {
+                            v[a] += b * n[a];
+                        }
                     }
                 }
+                histogram[usize::from(d)] += 1;
             }
             area += per_sample * weight;
-            histogram[usize::from(e)] += 1;
         }
     }
     let level_used = histogram.iter().map(|&h| h > 0).collect();
@@ -243,7 +264,44 @@ fn mean_weight(record: &NodeRecord) -> f64 {
     }
 }
 
-/// The deepest ancestor (depth, index) of finest node `leaf` holding at least
+/// A sample's splatting depth, fractional, as `(lower, upper_share)`: the sample splats
+/// `1 − upper_share` of itself at depth `lower` and the rest one level finer (Kazhdan,
+/// Bolitho & Hoppe 2006, §4.3). It is the depth at which a node the surface crosses holds
+/// `samples_per_node` of sample weight: at the finest depth `D` (cell width `w`) that weight
+/// is `w² / (NODE_AREA_FACTOR · |n̂|₁ · a)`, `a` the sample's area per unit weight (from the
+/// kernel density estimate) and `w² / |n̂|₁` the mean area of a plane of normal `n̂` inside
+/// a cell it crosses; each level up holds four times as much. Unlike a node's own count,
+/// which jumps by the random fluctuations of the sampling from node to node, this estimate
+/// is smooth, so neighbouring samples splat alike.
+pub(crate) fn fractional_depth(
+    finest: u8,
+    area_per_weight: f64,
+    normal: [f64; 3],
+    samples_per_node: f64,
+) -> (u8, f64) {
+    let norm = normal.iter().map(|c| c * c).sum::<f64>().sqrt();
+    let l1 = if norm > 0.0 {
+        normal.iter().map(|c| c.abs()).sum::<f64>() / norm
+    } else {
+        1.0
+    };
+    let w = (-f64::from(finest)).exp2();
+    let at_finest = w * w / (NODE_AREA_FACTOR * l1 * area_per_weight);
+    if at_finest.is_nan() || at_finest >= samples_per_node {
+        return (finest, 0.0);
+    }
+    let depth = (f64::from(finest) - (samples_per_node / at_finest).log2() / 2.0).max(0.0);
+    let lower = (depth.floor() as u8).min(finest);
+    (lower, (depth - f64::from(lower)).clamp(0.0, 1.0))
+}
+
+/// How many times `w² / |n̂|₁` (the mean area of a plane inside a cell it crosses) one
+/// node's worth of surface is taken to be in [`fractional_depth`]. Calibrated, not derived:
+/// 2 was best among 1, 1.3, 1.6, 1.8 and 2 on the 1M torus at depth 10 and on the bunny scan
+/// at depths 8–10 (`benches/results/2026-12-24-fractional-splat-depth.md`).
+const NODE_AREA_FACTOR: f64 = 2.0;
+
+/// The count depth: the deepest ancestor (depth, index) of finest node `leaf` holding at least
 /// `samples_per_node` of sample weight (in an unweighted store: samples; the root when none
 /// does).
 fn splat_depth(
@@ -347,6 +405,45 @@ mod tests {
     /// The samples' areas add up to the sphere's area, for uniform and for warped sampling:
     /// the kernel density estimate and its plane integral κ are calibrated, and a denser
     /// region gives each of its samples less area.
+    /// Dense samples splat at the finest depth; below the threshold the depth falls smoothly,
+    /// one level per fourfold sparser sampling; a surface parallel to a grid plane (fewer
+    /// cells per area) splats deeper than a diagonal one at the same density.
+    #[test]
+    fn the_splatting_depth_falls_smoothly_one_level_per_fourfold_sparser_sampling() {
+        use super::{fractional_depth, NODE_AREA_FACTOR};
+        let (finest, spn) = (8u8, 1.5);
+        let normal = [0.0, 0.6, 0.8];
+        let w2 = (-2.0 * f64::from(finest)).exp2();
+        let threshold = w2 / (NODE_AREA_FACTOR * 1.4 * spn);
+        assert_eq!(
+            fractional_depth(finest, 0.5 * threshold, normal, spn),
+            (finest, 0.0)
+        );
+        let mut last: Option<f64> = None;
+        for k in 0..40 {
+            let area = threshold * 4f64.powf(f64::from(k) / 8.0);
+            let (lower, share) = fractional_depth(finest, area, normal, spn);
+            assert!((0.0..1.0).contains(&share), "share {share}");
+            let depth = f64::from(lower) + share;
+            if let Some(previous) = last {
+                assert!(
+                    (previous - depth - 0.125).abs() < 1e-9,
+                    "{previous} -> {depth}"
+                );
+            }
+            last = Some(depth);
+        }
+        let at = |n: [f64; 3]| {
+            let (lower, share) = fractional_depth(finest, 4.0 * threshold, n, spn);
+            f64::from(lower) + share
+        };
+        let diagonal = [1.0, 1.0, 1.0];
+        let gap = at([0.0, 0.0, -2.0]) - at(diagonal);
+        assert!((gap - 3f64.sqrt().log2() / 2.0).abs() < 1e-9, "gap {gap}");
+        // Nothing splats above the root, however sparse.
+        assert_eq!(fractional_depth(finest, 1e30, normal, spn), (0, 0.0));
+    }
+
     #[test]
     fn sample_areas_add_up_to_the_surface_area() {
         let r = 0.3;

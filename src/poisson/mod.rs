@@ -9,16 +9,18 @@
 //!
 //! Files: `bspline` (1-D splines and exact integral tables), `elements` (3-D tensor
 //! products), `tree` (topology and neighbour rings), `density` (splatting depths, area
-//! weights, the normal field, screening samples), `system` (rows of the coarse levels,
+//! weights, the normal field, screening samples), `median` (where a sample splats from, so
+//! the field's profile has its median on it), `system` (rows of the coarse levels,
 //! constraints, coarse-level correction), `multigrid` (CG over stored rows), `relax`
 //! (matrix-free block Gauss–Seidel on the fine levels), `evaluate` (the solution),
 //! `fast_eval` (χ at cell centres for extraction), `scratch` (where per-node arrays live),
 //! `storage` (the job's `solve/` folder: per-level results and the resumable driver).
 //!
-//! After the cascade, `--refine-passes` (2) passes of block Gauss–Seidel over the levels
-//! above `full_depth` re-solve each with all others fixed ([`PoissonSolver::refine`]): the
-//! cascade alone leaves the coarser levels' cell terraces in the zero set where the surface
-//! is parallel to a grid plane.
+//! After the cascade, `--refine-passes N` (default 0) passes of block Gauss–Seidel over the
+//! levels above `full_depth` re-solve each with all others fixed ([`PoissonSolver::refine`]),
+//! for what the cascade leaves of the coarser levels' errors (small since the splat's median
+//! correction, `median.rs`, removed the terraces where the surface is parallel to a grid
+//! plane).
 //!
 //! Out of core: under a memory budget every per-node array of at least 1/64 of it
 //! (topology, neighbour rings, splatted field, constraints, coefficients, screening samples,
@@ -42,6 +44,7 @@ mod density;
 pub mod elements;
 mod evaluate;
 mod fast_eval;
+mod median;
 mod multigrid;
 pub mod params;
 mod prolong;

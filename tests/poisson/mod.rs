@@ -675,7 +675,9 @@ fn the_cascade_leaves_no_terraces_where_the_surface_is_parallel_to_a_grid_plane(
 }
 
 /// The refinement passes (block Gauss–Seidel over the levels after the cascade) bring the
-/// zero set of a clean sphere closer, everywhere and on the axis-aligned patches.
+/// zero set of a clean sphere closer, and the axis-aligned patches stay closer than the
+/// rest. (They used to be what the passes fixed; since the splat puts the median of the
+/// field's profile on the samples, the cascade alone leaves no terrace there.)
 #[test]
 fn refinement_passes_bring_the_zero_set_closer_to_a_clean_sphere() {
     let points = sphere(120_000, 0.3, 31);
@@ -701,12 +703,15 @@ fn refinement_passes_bring_the_zero_set_closer_to_a_clean_sphere() {
         mean_distance_to(&refined, &axis_aligned),
     );
     eprintln!(
-        "sphere depth 7: mean {all0:.4} -> {all2:.4} cells, axis-aligned patches {axis0:.4} -> \
-         {axis2:.4} ({} probes)",
+        "sphere depth 7: mean {all0:.6} -> {all2:.6} cells, axis-aligned patches {axis0:.6} -> \
+         {axis2:.6} ({} probes)",
         axis_aligned.len()
     );
     assert!(all2 < all0, "all probes: {all0} -> {all2}");
-    assert!(axis2 < axis0, "axis-aligned probes: {axis0} -> {axis2}");
+    assert!(
+        axis2 < all2,
+        "axis-aligned probes {axis2} against all {all2}"
+    );
 }
 
 /// A solve killed during its refinement passes (every level saved, the passes' files partly
