@@ -53,6 +53,7 @@ use crate::poisson::median;
 use crate::poisson::scratch::{MappedVec, Scratch};
 use crate::poisson::tree::{Hierarchy, NONE};
 use crate::poisson::TreeInput;
+use rayon::prelude::*;
 
 /// The splatted field and what the screening term needs.
 #[derive(Debug)]
@@ -105,7 +106,9 @@ fn point_range(input: &TreeInput<'_>, depth: u8, index: usize) -> Result<std::op
     Ok(start..end)
 }
 
-/// Splats every sample's normal at its depth.
+/// Splats every sample's normal at its depth. The samples' weights are computed on all
+/// threads, a batch of whole nodes at a time, and added into the field in sample order, so
+/// every sum runs in the same order whatever the thread count.
 pub(crate) fn splat_normals(
     tree: &Hierarchy,
     elements: &Elements,
@@ -121,59 +124,45 @@ pub(crate) fn splat_normals(
     let mut area = 0.0;
     let finest = level_records(input, depth);
     let counts = smoothed_counts(tree, elements, input, samples_per_node, scratch)?;
-    let kappa = plane_kernel_integral(elements);
-    let degree = elements.basis().degree;
-    for (leaf, record) in finest.occupied_nodes() {
-        let range = point_range(input, depth, leaf)?;
-        let (e, node) = splat_depth(tree, input, depth, leaf as u32, samples_per_node);
-        let k = kernel_depth(e);
-        let wk = (-f64::from(k)).exp2();
-        let k_node = tree.ancestor(e, node, k);
-        let k_ring = &tree.level(k).ring[k_node as usize];
-        let k_centre = tree.level(k).coords[k_node as usize];
-        let count = &counts[usize::from(k)];
-        let weight = mean_weight(record);
-        for s in range {
-            let p = input.positions[s].map(f64::from);
-            let n = input.normals[s].map(f64::from);
-            if !p.iter().chain(&n).all(|c| c.is_finite()) {
-                return Err(Error::InvalidArgument(format!(
-                    "sample {s} has a non-finite position or normal"
-                )));
-            }
-            let k_values = elements.ring_values_only(k, k_centre, p);
-            let local: f64 = k_ring
-                .iter()
-                .zip(k_values)
-                .filter(|(&q, _)| q != NONE)
-                .map(|(&q, b)| count[q as usize] * b)
-                .sum();
-            // Area per unit of weight: the stored normal carries the sample's weight.
-            let per_sample = wk * wk * kappa / local.max(f64::MIN_POSITIVE);
-            let (lower, upper_share) = fractional_depth(depth, per_sample, n, samples_per_node);
-            for (d, share) in [(lower, 1.0 - upper_share), (lower + 1, upper_share)] {
-                if share <= 0.0 || d > depth {
-                    continue;
-                }
-                let node = tree.ancestor(depth, leaf as u32, d);
-                let level = tree.level(d);
-                let from = median::splat_position(degree, d, p, n);
-                let values = elements.ring_values_only(d, level.coords[node as usize], from);
-                let w = (-f64::from(d)).exp2();
-                let scale = share * per_sample / (w * w * w);
-                let field = &mut field[usize::from(d)];
-                for (&q, b) in level.ring[node as usize].iter().zip(values) {
+    let splatter = Splatter {
+        tree,
+        elements,
+        input,
+        samples_per_node,
+        counts: &counts,
+        kappa: plane_kernel_integral(elements),
+    };
+    let mut batch: Vec<(usize, &NodeRecord)> = Vec::new();
+    let mut leaves = finest.occupied_nodes().peekable();
+    while leaves.peek().is_some() {
+        batch.clear();
+        let mut batch_samples = 0;
+        while batch_samples < SPLAT_BATCH {
+            let Some((leaf, record)) = leaves.next() else {
+                break;
+            };
+            batch_samples += point_range(input, depth, leaf)?.len();
+            batch.push((leaf, record));
+        }
+        let splats = batch
+            .par_iter()
+            .map(|&(leaf, record)| splatter.node(leaf, record))
+            .collect::<Result<Vec<_>>>()?;
+        for sample in splats.iter().flatten() {
+            for part in sample.parts.iter().flatten() {
+                let field = &mut field[usize::from(part.depth)];
+                let ring = &tree.level(part.depth).ring[part.node as usize];
+                for (&q, &b) in ring.iter().zip(&part.weights) {
                     if q != NONE && b != 0.0 {
-                        let b = b * scale;
                         let v = &mut field[q as usize];
                         for a in 0..3 {
-                            v[a] += b * n[a];
+                            v[a] += b * sample.normal[a];
                         }
                     }
                 }
-                histogram[usize::from(d)] += 1;
+                histogram[usize::from(part.depth)] += 1;
             }
-            area += per_sample * weight;
+            area += sample.area;
         }
     }
     let level_used = histogram.iter().map(|&h| h > 0).collect();
@@ -183,6 +172,98 @@ pub(crate) fn splat_normals(
         area,
         depth_histogram: histogram,
     })
+}
+
+/// Samples whose splat weights are computed together before they are added into the field.
+const SPLAT_BATCH: usize = 1 << 15;
+
+/// What one sample adds into the field: at up to two depths, its ring's weights (B-spline
+/// value times share times area over the cell volume), times its normal.
+struct SampleSplat {
+    parts: [Option<SplatPart>; 2],
+    normal: [f64; 3],
+    /// The sample's area share times its weight (summed into the surface area).
+    area: f64,
+}
+
+struct SplatPart {
+    depth: u8,
+    node: u32,
+    weights: [f64; 27],
+}
+
+/// The read-only inputs of the splat.
+struct Splatter<'a> {
+    tree: &'a Hierarchy,
+    elements: &'a Elements,
+    input: &'a TreeInput<'a>,
+    samples_per_node: f64,
+    counts: &'a [MappedVec<f64>],
+    kappa: f64,
+}
+
+impl Splatter<'_> {
+    /// The splats of the samples of finest node `leaf`, in order.
+    fn node(&self, leaf: usize, record: &NodeRecord) -> Result<Vec<SampleSplat>> {
+        let (tree, input) = (self.tree, self.input);
+        let depth = tree.depth();
+        let range = point_range(input, depth, leaf)?;
+        let (e, node) = splat_depth(tree, input, depth, leaf as u32, self.samples_per_node);
+        let k = kernel_depth(e);
+        let wk = (-f64::from(k)).exp2();
+        let k_node = tree.ancestor(e, node, k);
+        let k_ring = &tree.level(k).ring[k_node as usize];
+        let k_centre = tree.level(k).coords[k_node as usize];
+        let count = &self.counts[usize::from(k)];
+        let weight = mean_weight(record);
+        let degree = self.elements.basis().degree;
+        let mut out = Vec::with_capacity(range.len());
+        for s in range {
+            let p = input.positions[s].map(f64::from);
+            let n = input.normals[s].map(f64::from);
+            if !p.iter().chain(&n).all(|c| c.is_finite()) {
+                return Err(Error::InvalidArgument(format!(
+                    "sample {s} has a non-finite position or normal"
+                )));
+            }
+            let k_values = self.elements.ring_values_only(k, k_centre, p);
+            let local: f64 = k_ring
+                .iter()
+                .zip(k_values)
+                .filter(|(&q, _)| q != NONE)
+                .map(|(&q, b)| count[q as usize] * b)
+                .sum();
+            // Area per unit of weight: the stored normal carries the sample's weight.
+            let per_sample = wk * wk * self.kappa / local.max(f64::MIN_POSITIVE);
+            let (lower, upper_share) =
+                fractional_depth(depth, per_sample, n, self.samples_per_node);
+            let part = |d: u8, share: f64| {
+                if share <= 0.0 || d > depth {
+                    return None;
+                }
+                let node = tree.ancestor(depth, leaf as u32, d);
+                let from = median::splat_position(degree, d, p, n);
+                let centre = tree.level(d).coords[node as usize];
+                let w = (-f64::from(d)).exp2();
+                let scale = share * per_sample / (w * w * w);
+                let weights = self
+                    .elements
+                    .ring_values_only(d, centre, from)
+                    .map(|b| b * scale);
+                Some(SplatPart {
+                    depth: d,
+                    node,
+                    weights,
+                })
+            };
+            out.push(SampleSplat {
+                parts: [part(lower, 1.0 - upper_share), part(lower + 1, upper_share)],
+                normal: n,
+                area: per_sample * weight,
+            });
+        }
+        Ok(out)
+    }
 }
 
 /// Per kernel level (see `kernel_depth`) of some sample, every node's B-spline-weighted

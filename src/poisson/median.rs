@@ -196,6 +196,26 @@ mod tests {
         }
     }
 
+    /// The shift never carries a sample across a cell face (where it is zero), so the
+    /// splat's 3×3×3 ring still holds every function that is nonzero at the shifted point.
+    #[test]
+    fn the_shifted_position_stays_in_the_samples_cell() {
+        for degree in DEGREES {
+            assert!(median_shift(degree, 0.5).abs() < 1e-9);
+            for k in 0..1000 {
+                let t = k as f64 / 1000.0;
+                let u = t + median_shift(degree, t);
+                let crossed = if t < 0.5 {
+                    u > 0.5 + 1e-12
+                } else {
+                    u < 0.5 - 1e-12
+                };
+                assert!(!crossed, "{degree:?} t {t}: u {u}");
+                assert!((-0.5..1.5).contains(&u));
+            }
+        }
+    }
+
     #[test]
     fn only_the_normal_axes_move() {
         let p = [0.3141, 0.2718, 0.1618];
