@@ -53,6 +53,7 @@ use crate::poisson::median;
 use crate::poisson::scratch::{MappedVec, Scratch};
 use crate::poisson::tree::{Hierarchy, NONE};
 use crate::poisson::TreeInput;
+use crate::poisson::{prolong, system};
 use rayon::prelude::*;
 
 /// The splatted field and what the screening term needs.
@@ -122,7 +123,6 @@ pub(crate) fn splat_normals(
         .collect::<Result<Vec<MappedVec<[f64; 3]>>>>()?;
     let mut histogram = vec![0u64; usize::from(depth) + 1];
     let mut area = 0.0;
-    let finest = level_records(input, depth);
     let counts = smoothed_counts(tree, elements, input, samples_per_node, scratch)?;
     let splatter = Splatter {
         tree,
@@ -132,39 +132,28 @@ pub(crate) fn splat_normals(
         counts: &counts,
         kappa: plane_kernel_integral(elements),
     };
-    let mut batch: Vec<(usize, &NodeRecord)> = Vec::new();
-    let mut leaves = finest.occupied_nodes().peekable();
-    while leaves.peek().is_some() {
-        batch.clear();
-        let mut batch_samples = 0;
-        while batch_samples < SPLAT_BATCH {
-            let Some((leaf, record)) = leaves.next() else {
-                break;
-            };
-            batch_samples += point_range(input, depth, leaf)?.len();
-            batch.push((leaf, record));
-        }
-        let splats = batch
-            .par_iter()
-            .map(|&(leaf, record)| splatter.node(leaf, record))
-            .collect::<Result<Vec<_>>>()?;
-        for sample in splats.iter().flatten() {
+    in_batches(
+        input,
+        depth,
+        scratch,
+        1,
+        |leaf, record| splatter.node(leaf, record),
+        |sample: &SampleSplat| {
             for part in sample.parts.iter().flatten() {
                 let field = &mut field[usize::from(part.depth)];
                 let ring = &tree.level(part.depth).ring[part.node as usize];
                 for (&q, &b) in ring.iter().zip(&part.weights) {
                     if q != NONE && b != 0.0 {
-                        let v = &mut field[q as usize];
-                        for a in 0..3 {
-                            v[a] += b * sample.normal[a];
+                        for (v, n) in field[q as usize].iter_mut().zip(sample.normal) {
+                            *v += b * n;
                         }
                     }
                 }
                 histogram[usize::from(part.depth)] += 1;
             }
             area += sample.area;
-        }
-    }
+        },
+    )?;
     let level_used = histogram.iter().map(|&h| h > 0).collect();
     Ok(Splat {
         field,
@@ -174,8 +163,44 @@ pub(crate) fn splat_normals(
     })
 }
 
-/// Samples whose splat weights are computed together before they are added into the field.
+/// Most samples whose weights are computed together before they are added up (fewer when
+/// their weights would take more than the scratch's batch bytes).
 const SPLAT_BATCH: usize = 1 << 15;
+
+/// Runs `compute` on every occupied finest node, on all threads a batch of whole nodes at a
+/// time, and hands its items to `add` in node order: sums over samples run in the same order
+/// whatever the thread count.
+fn in_batches<T: Send>(
+    input: &TreeInput<'_>,
+    depth: u8,
+    scratch: &Scratch,
+    items_per_sample: usize,
+    compute: impl Fn(usize, &NodeRecord) -> Result<Vec<T>> + Sync,
+    mut add: impl FnMut(&T),
+) -> Result<()> {
+    let item_bytes = (std::mem::size_of::<T>() * items_per_sample.max(1)) as u64;
+    let batch_samples = (scratch.batch_bytes() / item_bytes).clamp(256, SPLAT_BATCH as u64);
+    let batch_samples = batch_samples as usize;
+    let mut batch: Vec<(usize, &NodeRecord)> = Vec::new();
+    let mut leaves = level_records(input, depth).occupied_nodes().peekable();
+    while leaves.peek().is_some() {
+        batch.clear();
+        let mut samples = 0;
+        while samples < batch_samples {
+            let Some((leaf, record)) = leaves.next() else {
+                break;
+            };
+            samples += point_range(input, depth, leaf)?.len();
+            batch.push((leaf, record));
+        }
+        let items = batch
+            .par_iter()
+            .map(|&(leaf, record)| compute(leaf, record))
+            .collect::<Result<Vec<_>>>()?;
+        items.iter().flatten().for_each(&mut add);
+    }
+    Ok(())
+}
 
 /// What one sample adds into the field: at up to two depths, its ring's weights (B-spline
 /// value times share times area over the cell volume), times its normal.
@@ -279,6 +304,18 @@ fn smoothed_counts(
     samples_per_node: f64,
     scratch: &Scratch,
 ) -> Result<Vec<MappedVec<f64>>> {
+    counts_with(tree, elements, input, samples_per_node, scratch, true)
+}
+
+/// [`smoothed_counts`], through the dense grid where the elements allow it and `use_grid`.
+fn counts_with(
+    tree: &Hierarchy,
+    elements: &Elements,
+    input: &TreeInput<'_>,
+    samples_per_node: f64,
+    scratch: &Scratch,
+    use_grid: bool,
+) -> Result<Vec<MappedVec<f64>>> {
     let depth = tree.depth();
     let finest = level_records(input, depth);
     let mut used = vec![false; usize::from(depth) + 1];
@@ -291,23 +328,74 @@ fn smoothed_counts(
             scratch.zeroed::<f64>(if used[usize::from(d)] { tree.len(d) } else { 0 }, "counts")
         })
         .collect::<Result<Vec<_>>>()?;
-    for (leaf, record) in finest.occupied_nodes() {
+    // With nested elements the used levels at or above depth `grid_depth` are not counted
+    // one by one: every sample is counted once on the full grid of that depth, which is then
+    // restricted to each of them (exact: coarse B-splines are sums of fine ones).
+    let deepest = used.iter().rposition(|&u| u).unwrap_or(0) as u8;
+    let grid_depth = prolong::mirror_sign(elements.basis())
+        .filter(|_| use_grid)
+        .map(|sign| (deepest.min(prolong::MAX_DENSE_DEPTH), sign))
+        .filter(|&(g, _)| used[..usize::from(g)].iter().any(|&u| u));
+    let mut grid = grid_depth.map(|(g, _)| prolong::DenseCoarse::zeros(g));
+    let counted: Vec<u8> = (0..=depth)
+        .filter(|&e| match grid_depth {
+            Some((g, _)) => e == g || (e > g && used[usize::from(e)]),
+            None => used[usize::from(e)],
+        })
+        .collect();
+    // Per node, per counted level, per sample: (level, ring owner, B-spline weights × weight).
+    let weights = |leaf: usize, record: &NodeRecord| -> Result<Vec<(u8, u32, [f64; 27])>> {
         let range = point_range(input, depth, leaf)?;
         let chain = tree.ancestor_chain(depth, leaf as u32);
         let weight = mean_weight(record);
-        for e in (0..=depth).filter(|&e| used[usize::from(e)]) {
-            let node = chain[usize::from(e)] as usize;
-            let level = tree.level(e);
-            let ring = &level.ring[node];
-            let count = &mut counts[usize::from(e)];
+        let mut out = Vec::with_capacity(counted.len() * range.len());
+        for &e in &counted {
+            let node = chain[usize::from(e)];
+            let centre = tree.level(e).coords[node as usize];
             for s in range.clone() {
                 let p = input.positions[s].map(f64::from);
-                let values = elements.ring_values_only(e, level.coords[node], p);
-                for (&q, b) in ring.iter().zip(values) {
-                    if q != NONE {
-                        count[q as usize] += b * weight;
+                let values = elements.ring_values_only(e, centre, p).map(|b| b * weight);
+                out.push((e, node, values));
+            }
+        }
+        Ok(out)
+    };
+    in_batches(
+        input,
+        depth,
+        scratch,
+        counted.len(),
+        weights,
+        |&(e, node, ref values)| {
+            if let (Some(grid), Some((g, _))) = (grid.as_mut(), grid_depth) {
+                if e == g {
+                    let centre = tree.level(e).coords[node as usize].map(i64::from);
+                    for (slot, &b) in values.iter().enumerate() {
+                        let o = system::offset27(slot);
+                        grid.add([centre[0] + o[0], centre[1] + o[1], centre[2] + o[2]], b);
                     }
+                    return;
                 }
+            }
+            let ring = &tree.level(e).ring[node as usize];
+            let count = &mut counts[usize::from(e)];
+            for (&q, b) in ring.iter().zip(values) {
+                if q != NONE {
+                    count[q as usize] += b;
+                }
+            }
+        },
+    )?;
+    if let (Some(mut grid), Some((g, sign))) = (grid, grid_depth) {
+        for d in (0..=g).rev() {
+            if used[usize::from(d)] {
+                let level = tree.level(d);
+                for (q, c) in counts[usize::from(d)].iter_mut().zip(level.coords.iter()) {
+                    *q = grid.get(c.map(i64::from));
+                }
+            }
+            if d > 0 && used[..usize::from(d)].iter().any(|&u| u) {
+                grid = grid.restricted(sign);
             }
         }
     }
@@ -483,9 +571,6 @@ mod tests {
             .collect()
     }
 
-    /// The samples' areas add up to the sphere's area, for uniform and for warped sampling:
-    /// the kernel density estimate and its plane integral κ are calibrated, and a denser
-    /// region gives each of its samples less area.
     /// Dense samples splat at the finest depth; below the threshold the depth falls smoothly,
     /// one level per fourfold sparser sampling; a surface parallel to a grid plane (fewer
     /// cells per area) splats deeper than a diagonal one at the same density.
@@ -525,6 +610,45 @@ mod tests {
         assert_eq!(fractional_depth(finest, 1e30, normal, spn), (0, 0.0));
     }
 
+    /// The counts of the levels at and above the dense grid's depth, restricted from the grid,
+    /// are the ones counted level by level, to rounding; the test's cloud makes samples use
+    /// kernel levels below the grid's depth.
+    #[test]
+    fn counts_restricted_from_the_grid_are_the_counts_of_every_level() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        write_store(dir.path(), &sphere(20_000, 0.3, 6.0), 8, &Frame::identity()).expect("store");
+        let store = OctreeStore::open(dir.path()).expect("opens");
+        let input = TreeInput::from_store(&store);
+        let tree = Hierarchy::build(&input.level_keys()).expect("tree");
+        for boundary in [Boundary::Neumann, Boundary::Dirichlet] {
+            let basis = Basis1d {
+                degree: Degree::Quadratic,
+                boundary,
+            };
+            let elements = Elements::new(basis, 8);
+            let scratch = Scratch::in_memory();
+            let grid =
+                super::counts_with(&tree, &elements, &input, 1.5, &scratch, true).expect("counts");
+            let direct =
+                super::counts_with(&tree, &elements, &input, 1.5, &scratch, false).expect("counts");
+            let used: Vec<usize> = (0..grid.len()).filter(|&d| !direct[d].is_empty()).collect();
+            assert!(used.len() >= 3, "levels counted: {used:?}");
+            for d in used {
+                let scale = direct[d].iter().fold(0.0f64, |m, &v| m.max(v.abs()));
+                assert!(scale > 0.0);
+                for (q, (&a, &b)) in grid[d].iter().zip(direct[d].iter()).enumerate() {
+                    assert!(
+                        (a - b).abs() <= 1e-12 * scale,
+                        "level {d} node {q}: {a} vs {b}"
+                    );
+                }
+            }
+        }
+    }
+
+    /// The samples' areas add up to the sphere's area, for uniform and for warped sampling:
+    /// the kernel density estimate and its plane integral κ are calibrated, and a denser
+    /// region gives each of its samples less area.
     #[test]
     fn sample_areas_add_up_to_the_surface_area() {
         let r = 0.3;

@@ -61,6 +61,15 @@ impl Scratch {
         self.dir.as_deref()
     }
 
+    /// The most bytes a pass should hold in anonymous memory for one batch of work: two
+    /// arrays' worth below the file threshold (no limit when everything is in memory).
+    pub(crate) fn batch_bytes(&self) -> u64 {
+        match self.dir {
+            Some(_) => 2 * self.threshold,
+            None => u64::MAX,
+        }
+    }
+
     /// The scratch folder when an array of `bytes` bytes belongs in a file.
     pub(crate) fn dir_for(&self, bytes: u64) -> Option<&Path> {
         self.dir.as_deref().filter(|_| bytes >= self.threshold)

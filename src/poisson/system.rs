@@ -191,7 +191,7 @@ pub(crate) fn offset125(slot: usize) -> [i64; 3] {
 }
 
 /// Offset of slot `slot` in a 3×3×3 ring.
-fn offset27(slot: usize) -> [i64; 3] {
+pub(crate) fn offset27(slot: usize) -> [i64; 3] {
     let s = slot as i64;
     [s % 3 - 1, (s / 3) % 3 - 1, s / 9 - 1]
 }
