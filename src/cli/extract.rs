@@ -101,13 +101,24 @@ struct Solved {
     dir: ExtractDir,
 }
 
-/// Opens a solved job's extraction; with `load`, loads the solution (contouring needs it,
+/// Where an extraction gets the solution from.
+pub enum SolutionSource {
+    /// Not needed (the component tasks and the assembly work from the chunk files).
+    None,
+    /// Loaded from the job's finished solve.
+    Load,
+    /// The one `solve_job` just returned for this job, in this process (`reconstruct`): the
+    /// same `Solution` a load would give, without building the hierarchy again.
+    Given(Box<Solution>),
+}
+
+/// Opens a solved job's extraction, with the solution from `source` (contouring needs it,
 /// the component tasks and the assembly do not).
 fn open_solved(
     job: &Path,
     chunk_depth: Option<u8>,
     extras: &Extras,
-    load: bool,
+    source: SolutionSource,
 ) -> anyhow::Result<Solved> {
     let solve_dir = SolveDir::in_job(job);
     let state = solve_dir.load_state().with_context(|| {
@@ -128,10 +139,10 @@ fn open_solved(
     }
     let state_bytes = std::fs::read(solve_dir.state_path())
         .with_context(|| format!("reading {}", solve_dir.state_path().display()))?;
-    let solution = if load {
-        Some(load_solution_within(job, extras.memory)?)
-    } else {
-        None
+    let solution = match source {
+        SolutionSource::None => None,
+        SolutionSource::Load => Some(load_solution_within(job, extras.memory)?),
+        SolutionSource::Given(solution) => Some(*solution),
     };
     let iso = match (&solution, state.iso_bits) {
         (Some(solution), _) => solution.iso_value(),
@@ -191,7 +202,8 @@ fn run_chunks(solved: &Solved, select: impl Fn(u64) -> bool + Sync) -> anyhow::R
 }
 
 /// Extracts the surface of a solved job into `output`, streamed chunk by chunk through the
-/// output's writer (with `extras.trim`, after the component tasks). Returns the vertex and
+/// output's writer (with `extras.trim`, after the component tasks), with the solution from
+/// `source` (`Load` or `Given`). Returns the vertex and
 /// triangle counts written, the anonymous memory in use once the solution was loaded (before
 /// any chunk was contoured), and its peak while contouring and writing.
 pub fn extract_job_to(
@@ -200,8 +212,9 @@ pub fn extract_job_to(
     extras: Extras,
     output: &Path,
     write: &WriteOptions,
+    source: SolutionSource,
 ) -> anyhow::Result<(u64, u64, u64, u64)> {
-    let solved = open_solved(job, chunk_depth, &extras, true)?;
+    let solved = open_solved(job, chunk_depth, &extras, source)?;
     let loaded = memory::status().rss_anon;
     let sampler = memory::PeakSampler::start(Duration::from_millis(10));
     run_chunks(&solved, |_| true)?;
@@ -326,7 +339,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
                      --min-component above 0"
                 );
             };
-            let solved = open_solved(&args.job, args.chunk_depth, &extras, false)?;
+            let solved = open_solved(&args.job, args.chunk_depth, &extras, SolutionSource::None)?;
             let header = solved.store.header();
             let map = |p| header.to_input(p);
             let components = solved
@@ -343,7 +356,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             );
             return Ok(ExitCode::SUCCESS);
         }
-        let solved = open_solved(&args.job, args.chunk_depth, &extras, true)?;
+        let solved = open_solved(&args.job, args.chunk_depth, &extras, SolutionSource::Load)?;
         run_chunks(&solved, |k| k % tasks == task)?;
         eprintln!(
             "octosurf: task {task} of {tasks} done in {:.2} s",
@@ -355,8 +368,14 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         anyhow::bail!("give -o OUT (or --task K --tasks N)");
     };
     let options = WriteOptions { ascii: args.ascii };
-    let (vertices, triangles, loaded, peak) =
-        extract_job_to(&args.job, args.chunk_depth, extras, output, &options)?;
+    let (vertices, triangles, loaded, peak) = extract_job_to(
+        &args.job,
+        args.chunk_depth,
+        extras,
+        output,
+        &options,
+        SolutionSource::Load,
+    )?;
     eprintln!(
         "octosurf: {vertices} vertices, {triangles} triangles to {} in {:.2} s",
         output.display(),

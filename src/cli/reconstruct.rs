@@ -365,7 +365,6 @@ fn run_poisson(args: &Args) -> anyhow::Result<ExitCode> {
         "phase_seconds": solution.phase_seconds(),
         "iso_value": solution.iso_value(),
     });
-    drop(solution);
     stages.push(meter.finish(resumed as usize == levels.len(), counts));
     record(&stages)?;
     stage_bar.inc(1);
@@ -384,6 +383,7 @@ fn run_poisson(args: &Args) -> anyhow::Result<ExitCode> {
         },
         &args.output,
         &WriteOptions { ascii: args.ascii },
+        super::extract::SolutionSource::Given(Box::new(solution)),
     )?;
     let counts = serde_json::json!({
         "vertices": vertices,
