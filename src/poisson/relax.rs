@@ -128,16 +128,16 @@ impl LevelBlocks {
     }
 
     /// Calls `f` with the node ranges of `block` and of the (up to 26) blocks around it at
-    /// `depth` (the whole level, of `len` nodes, when the level is one block).
+    /// `depth` (the whole level, of `keys.len()` nodes, when the level is one block).
     fn for_halo_ranges(
         &self,
         depth: u8,
         block: &Block,
-        len: usize,
+        keys: &[NodeKey],
         mut f: impl FnMut(std::ops::Range<usize>),
     ) {
         if self.single {
-            f(0..len);
+            f(0..keys.len());
             return;
         }
         let blocks_per_side = 1i64 << (depth - self.span);
@@ -165,6 +165,22 @@ impl LevelBlocks {
         let mut all: Vec<Block> = self.colours.iter().flatten().copied().collect();
         all.sort_unstable_by_key(|b| b.first);
         all
+    }
+}
+
+/// The screening samples in the 27 cells around one node, each with the node's basis
+/// function at it, in the order `for_samples_near` gives them.
+struct NearSamples {
+    items: [(u32, f64); 27],
+    len: usize,
+}
+
+impl NearSamples {
+    fn new() -> NearSamples {
+        NearSamples {
+            items: [(0, 0.0); 27],
+            len: 0,
+        }
     }
 }
 
@@ -303,18 +319,21 @@ impl<'a> LevelOperator<'a> {
             }
         };
         self.blocks
-            .for_halo_ranges(self.depth, block, level.keys.len(), place);
+            .for_halo_ranges(self.depth, block, &level.keys, place);
     }
 
     /// Row `n` of the operator split as (off-diagonal part times `x`, diagonal), with the
     /// screening read from the per-sample values `chi` (which include node `n`'s own
     /// contribution, removed here).
+    /// The screening samples near `n` with `B_n` at each are left in `near` (for the update
+    /// that follows, which needs the same list).
     #[inline]
     fn row_parts(
         &self,
         n: usize,
         grid: &LocalGrid,
         read_chi: &impl Fn(usize) -> f64,
+        near: &mut NearSamples,
     ) -> (f64, f64) {
         let level = self.tree.level(self.depth);
         let c = level.coords[n];
@@ -346,6 +365,7 @@ impl<'a> LevelOperator<'a> {
                 }
             }
         }
+        near.len = 0;
         if self.alpha > 0.0 {
             let xn = grid.x[base as usize];
             let (mut s_off, mut s_diag) = (0.0, 0.0);
@@ -353,6 +373,8 @@ impl<'a> LevelOperator<'a> {
                 let w = self.samples[s].weight * bn;
                 s_diag += w * bn;
                 s_off += w * (read_chi(s) - bn * xn);
+                near.items[near.len] = (s as u32, bn);
+                near.len += 1;
             });
             off += self.alpha * s_off;
             diag += self.alpha * s_diag;
@@ -385,8 +407,9 @@ impl<'a> LevelOperator<'a> {
                     .for_each_init(LocalGrid::new, |grid, block| {
                         self.fill_grid(block, grid, &read_x);
                         let coords = &self.tree.level(self.depth).coords;
+                        let mut near = NearSamples::new();
                         for n in block.first..block.end {
-                            let (off, diag) = self.row_parts(n, grid, &read_chi);
+                            let (off, diag) = self.row_parts(n, grid, &read_chi, &mut near);
                             if diag == 0.0 {
                                 continue;
                             }
@@ -395,12 +418,12 @@ impl<'a> LevelOperator<'a> {
                             let delta = new - grid.x[base];
                             grid.x[base] = new;
                             shared[n].store(new.to_bits(), Ordering::Relaxed);
-                            if self.alpha > 0.0 && delta != 0.0 {
-                                let base = base as isize;
-                                for_samples_near(self, grid, base, |s, bn| {
+                            if delta != 0.0 {
+                                for &(s, bn) in &near.items[..near.len] {
+                                    let s = s as usize;
                                     let v = read_chi(s) + delta * bn;
                                     chi[s].store(v.to_bits(), Ordering::Relaxed);
-                                });
+                                }
                             }
                         }
                     });
@@ -443,9 +466,10 @@ impl<'a> LevelOperator<'a> {
             .par_iter()
             .map_init(LocalGrid::new, |grid, block| {
                 self.fill_grid(block, grid, &read_x);
+                let mut near = NearSamples::new();
                 let squares = (block.first..block.end)
                     .map(|n| {
-                        let (off, diag) = self.row_parts(n, grid, &read_chi);
+                        let (off, diag) = self.row_parts(n, grid, &read_chi, &mut near);
                         let r = b[n] - off - diag * x[n];
                         r * r
                     })
