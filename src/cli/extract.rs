@@ -154,6 +154,11 @@ fn open_solved(
         ),
     };
     let store = OctreeStore::open(&job.join("octree"))?;
+    // Contouring looks the store and the solution up chunk by chunk, not in file order.
+    store.advise_random_access();
+    if let Some(solution) = &solution {
+        solution.advise_random_access();
+    }
     let options = ExtractOptions {
         iso,
         inside_below: false,

@@ -468,6 +468,23 @@ impl OctreeStore {
         &self.dir
     }
 
+    /// Advises the store's mapped files for reads in no order (`MADV_RANDOM`), as the
+    /// extraction's dual grid makes them (searches and lookups by key, chunk by chunk): when
+    /// the budget keeps only part of the store in memory, a read then brings in its page
+    /// instead of a readahead window around it. Passes that read the store in order should
+    /// not use it.
+    pub fn advise_random_access(&self) {
+        let columns = [&self.keys, &self.positions, &self.normals, &self.sources];
+        for column in columns.into_iter().chain(self.colors.as_ref()) {
+            column.advise_random();
+        }
+        for level in &self.levels {
+            level.keys.advise_random();
+            level.records.advise_random();
+            level.rank.advise_random();
+        }
+    }
+
     /// The header.
     pub fn header(&self) -> &StoreHeader {
         &self.header
@@ -634,6 +651,13 @@ impl Column {
 
     fn bytes(&self) -> &[u8] {
         self.map.as_deref().unwrap_or(&[])
+    }
+
+    fn advise_random(&self) {
+        if let Some(map) = &self.map {
+            // A hint: an error changes nothing but the speed.
+            let _ = map.advise(memmap2::Advice::Random);
+        }
     }
 
     /// The file as records (an empty file, whose byte slice may be unaligned, is no record;

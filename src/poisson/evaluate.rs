@@ -56,6 +56,18 @@ pub struct Solution {
 }
 
 impl Solution {
+    /// Prepares the solution's file-backed arrays for evaluation at points in no particular
+    /// order, as an extraction does (`MADV_RANDOM`): under a budget that keeps only part of
+    /// them in memory, a lookup then reads its page instead of a readahead window around it
+    /// (the 1M torus at depth 10 under a 325 MiB cap: 69 GB read back without, 3 GB with).
+    /// The solve itself sweeps its arrays in order and keeps the default.
+    pub fn advise_random_access(&self) {
+        self.tree.advise_random();
+        for c in &self.coefficients {
+            c.advise_random();
+        }
+    }
+
     /// χ at `p` (unit-cube coordinates); the same walk as [`Solution::value_gradient`]
     /// without the gradients.
     pub fn value(&self, p: [f64; 3]) -> f64 {

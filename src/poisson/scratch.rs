@@ -199,6 +199,17 @@ impl<T: bytemuck::Pod> MappedVec<T> {
         bytemuck::cast_slice_mut(&mut self.map[..bytes])
     }
 
+    /// Tells the kernel that the array's file pages will be read in no order (`MADV_RANDOM`:
+    /// a page fault reads the page, not a readahead window around it). For arrays a later
+    /// pass looks up here and there: when the budget keeps only part of the file in memory,
+    /// readahead would evict and re-read far more than the lookups need. Anonymous arrays
+    /// are left alone; the advice is a hint, so an error is ignored.
+    pub(crate) fn advise_random(&self) {
+        if self.file.is_some() {
+            let _ = self.map.advise(memmap2::Advice::Random);
+        }
+    }
+
     /// True when the records are in a scratch file.
     #[cfg(test)]
     pub(crate) fn on_disk(&self) -> bool {

@@ -119,6 +119,18 @@ impl Hierarchy {
         })
     }
 
+    /// Advises every level's arrays for lookups in no order (`MappedVec::advise_random`).
+    pub(crate) fn advise_random(&self) {
+        for level in &self.levels {
+            level.keys.advise_random();
+            level.coords.advise_random();
+            level.parent.advise_random();
+            level.first_child.advise_random();
+            level.child_mask.advise_random();
+            level.ring.advise_random();
+        }
+    }
+
     /// Finest depth.
     pub fn depth(&self) -> u8 {
         self.depth
