@@ -1,8 +1,11 @@
 //! Matrix-free block Gauss–Seidel for the fine levels: the rows of `L + α S` are never
 //! stored. Each sweep walks the level's Z-order blocks (the unit of `multigrid::Blocks`, 8
-//! colours, blocks of one colour relaxed in parallel); for each block it builds a small dense
-//! grid of the node indices in the block and a halo of 2 cells (from the Z-order ranges of the
-//! 27 surrounding blocks), so a node's 5×5×5 neighbours are array lookups.
+//! colours, blocks of one colour relaxed in parallel), row by row along z in a wavefront
+//! that gives the colour-by-colour result bit for bit while keeping only a few rows of the
+//! level's arrays in use (see `wavefront`; out of core this matters). For each block it
+//! builds a small dense grid of the node indices in the block and a halo of 2 cells (from the
+//! Z-order ranges of the 27 surrounding blocks), so a node's 5×5×5 neighbours are array
+//! lookups.
 //!
 //! Stiffness: interior nodes (at least 3 cells from the faces of the cube, where the 1-D
 //! integrals do not depend on the position) share one stencil per level; other nodes get
@@ -68,9 +71,12 @@ struct Block {
     side: i64,
 }
 
-/// The level's blocks by colour.
+/// The level's blocks by colour, and the order a sweep relaxes them in.
 struct LevelBlocks {
     colours: Vec<Vec<Block>>,
+    /// A sweep's phases, in order; the blocks of one phase (one colour, one row of blocks
+    /// along z) are relaxed in parallel. See `wavefront`.
+    schedule: Vec<Vec<Block>>,
     /// Every block's ancestor key with its node range, in key order: the halo lookups search
     /// this (one entry per block) instead of the level's keys.
     ranges: Vec<(u64, u32, u32)>,
@@ -86,13 +92,15 @@ impl LevelBlocks {
         if side <= REACH || coords.is_empty() {
             // Same-colour blocks would couple: relax the level as one block, in order.
             let size = 1i64 << depth;
+            let all = vec![Block {
+                first: 0,
+                end: coords.len(),
+                origin: [0; 3],
+                side: size,
+            }];
             return LevelBlocks {
-                colours: vec![vec![Block {
-                    first: 0,
-                    end: coords.len(),
-                    origin: [0; 3],
-                    side: size,
-                }]],
+                colours: vec![all.clone()],
+                schedule: vec![all],
                 ranges: Vec::new(),
                 span,
                 single: true,
@@ -111,7 +119,9 @@ impl LevelBlocks {
                 side,
             });
         }
+        let rows = (1usize << depth) >> span;
         LevelBlocks {
+            schedule: wavefront(&colours, rows),
             colours,
             ranges,
             span,
@@ -166,6 +176,48 @@ impl LevelBlocks {
         all.sort_unstable_by_key(|b| b.first);
         all
     }
+}
+
+/// The phases of a sweep over blocks in 8 colours (`colours[c]`, in key order; `rows` rows
+/// of blocks along z): the result, bit for bit, of relaxing colour 0 everywhere, then colour
+/// 1, and so on, in an order that walks the level along z once instead of once per colour.
+///
+/// Only neighbouring blocks interact (the couplings and the screening samples reach two
+/// cells, less than a block), and same-coloured blocks are never neighbours, so any order in
+/// which each block comes after its lower-coloured neighbours and before its higher-coloured
+/// ones gives the same values and the same order of additions into every shared sample.
+/// Colours 0–3 lie on even rows, 4–7 on odd rows, and neighbours are at most one row apart:
+/// even row 0 (colours 0, 1, 2, 3 in turn), even row 2, odd row 1 (colours 4–7), even row 4,
+/// odd row 3, ... is such an order. An out-of-core sweep then keeps about three rows of the
+/// level's arrays in memory instead of re-reading the whole level for each colour.
+fn wavefront(colours: &[Vec<Block>], rows: usize) -> Vec<Vec<Block>> {
+    let row_of = |b: &Block| (b.origin[2] / b.side) as usize;
+    // by_row[r][c]: the blocks of colour c on row r, in key order.
+    let mut by_row = vec![vec![Vec::new(); 8]; rows];
+    for (c, blocks) in colours.iter().enumerate() {
+        for b in blocks {
+            by_row[row_of(b)][c].push(*b);
+        }
+    }
+    let mut schedule = Vec::new();
+    let mut emit = |row: usize, colours: std::ops::Range<usize>| {
+        for c in colours {
+            let phase = std::mem::take(&mut by_row[row][c]);
+            if !phase.is_empty() {
+                schedule.push(phase);
+            }
+        }
+    };
+    for even in (0..rows).step_by(2) {
+        emit(even, 0..4);
+        if even >= 2 {
+            emit(even - 1, 4..8);
+        }
+    }
+    if rows >= 2 {
+        emit(rows - 1, 4..8);
+    }
+    schedule
 }
 
 /// The screening samples in the 27 cells around one node, each with the node's basis
@@ -401,8 +453,8 @@ impl<'a> LevelOperator<'a> {
         let read_x = |j: usize| f64::from_bits(shared[j].load(Ordering::Relaxed));
         let read_chi = |s: usize| f64::from_bits(chi[s].load(Ordering::Relaxed));
         for _ in 0..sweeps {
-            for colour in &self.blocks.colours {
-                colour
+            for phase in &self.blocks.schedule {
+                phase
                     .par_iter()
                     .for_each_init(LocalGrid::new, |grid, block| {
                         self.fill_grid(block, grid, &read_x);

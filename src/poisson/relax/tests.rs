@@ -305,3 +305,66 @@ fn matrix_free_sweeps_match_sweeps_over_assembled_rows() {
         }
     }
 }
+
+/// The sweep's wavefront order over a sparse set of blocks: each block once, each phase one
+/// colour on one row, and every pair of neighbouring blocks in colour order (what makes the
+/// result that of the colour-by-colour sweep).
+#[test]
+fn wavefront_relaxes_each_block_once_after_its_lower_coloured_neighbours() {
+    use super::{wavefront, Block};
+    let rows = 8i64;
+    let side = 4i64;
+    let mut state = 99u64;
+    let mut colours = vec![Vec::new(); 8];
+    for z in 0..rows {
+        for y in 0..rows {
+            for x in 0..rows {
+                state = state
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                if (state >> 33) % 3 == 0 {
+                    continue; // a sparse level: some blocks hold no node
+                }
+                let c = ((x & 1) | (y & 1) << 1 | (z & 1) << 2) as usize;
+                let first = colours.iter().map(Vec::len).sum::<usize>();
+                colours[c].push(Block {
+                    first,
+                    end: first + 1,
+                    origin: [x * side, y * side, z * side],
+                    side,
+                });
+            }
+        }
+    }
+    let schedule = wavefront(&colours, rows as usize);
+    let cell = |b: &Block| b.origin.map(|v| v / side);
+    let colour = |b: &Block| {
+        let c = cell(b);
+        ((c[0] & 1) | (c[1] & 1) << 1 | (c[2] & 1) << 2) as usize
+    };
+    let mut phase_of = std::collections::HashMap::new();
+    for (p, phase) in schedule.iter().enumerate() {
+        assert!(!phase.is_empty());
+        for b in phase {
+            assert_eq!(colour(b), colour(&phase[0]), "one colour per phase");
+            assert_eq!(cell(b)[2], cell(&phase[0])[2], "one row per phase");
+            assert!(phase_of.insert(cell(b), p).is_none(), "block twice");
+        }
+    }
+    let all: Vec<&Block> = colours.iter().flatten().collect();
+    assert_eq!(phase_of.len(), all.len(), "every block relaxed");
+    for a in &all {
+        for b in &all {
+            let (ca, cb) = (cell(a), cell(b));
+            let near = (0..3).all(|k| (ca[k] - cb[k]).abs() <= 1) && ca != cb;
+            if near && colour(a) < colour(b) {
+                assert!(
+                    phase_of[&ca] < phase_of[&cb],
+                    "block {ca:?} (colour {}) must come before {cb:?} (colour {})",
+                    colour(a),
+                    colour(b)
+                );
+            }
+        }
+    }
+}
