@@ -405,42 +405,52 @@ fn one_reconstruct_writes_the_bytes_of_ingest_solve_and_extract_run_apart() {
     let cloud = dir.path().join("torus.ply");
     sample_cloud("torus", 20_000, 0.0, 5, &cloud);
     let memory = ["--memory", "2M"];
-    let together = dir.path().join("together.ply");
-    let mut cmd = reconstruct_at(7, &dir.path().join("one"), &together, &memory);
-    succeed(cmd.arg(&cloud));
-    let job = dir.path().join("apart");
-    let apart = dir.path().join("apart.ply");
-    let stage = |args: &[&std::ffi::OsStr]| {
-        let mut cmd = Command::new(env!("CARGO_BIN_EXE_octosurf"));
-        succeed(cmd.arg("--quiet").args(args).args(memory));
-    };
-    stage(&[
-        "ingest".as_ref(),
-        cloud.as_os_str(),
-        "--job".as_ref(),
-        job.as_os_str(),
-        "--depth".as_ref(),
-        "7".as_ref(),
-    ]);
-    stage(&["solve".as_ref(), "--job".as_ref(), job.as_os_str()]);
-    let scratch = job.join("solve").join("scratch");
-    stage(&[
-        "extract".as_ref(),
-        "--job".as_ref(),
-        job.as_os_str(),
-        "-o".as_ref(),
-        apart.as_os_str(),
-    ]);
-    let (a, b) = (
-        std::fs::read(&together).expect("together"),
-        std::fs::read(&apart).expect("apart"),
-    );
-    assert!(a == b, "reconstruct and the three stages differ");
-    let mesh = octosurf::io::read_mesh(&together).expect("read the output");
-    let report = check(&mesh);
-    assert!(report.watertight && report.oriented, "{report:?}");
-    assert!(
-        scratch.is_dir(),
-        "the solve used no scratch folder under 2M"
-    );
+    // The default solve, and one whose fine levels are refined after the cascade.
+    for (name, solver) in [
+        ("plain", &[][..]),
+        ("refined", &["--refine-passes", "1"][..]),
+    ] {
+        let together = dir.path().join(format!("{name}-together.ply"));
+        let job = dir.path().join(format!("{name}-one"));
+        let mut cmd = reconstruct_at(7, &job, &together, &memory);
+        succeed(cmd.args(solver).arg(&cloud));
+        let job = dir.path().join(format!("{name}-apart"));
+        let apart = dir.path().join(format!("{name}-apart.ply"));
+        let stage = |args: &[&std::ffi::OsStr]| {
+            let mut cmd = Command::new(env!("CARGO_BIN_EXE_octosurf"));
+            succeed(cmd.arg("--quiet").args(args).args(memory));
+        };
+        stage(&[
+            "ingest".as_ref(),
+            cloud.as_os_str(),
+            "--job".as_ref(),
+            job.as_os_str(),
+            "--depth".as_ref(),
+            "7".as_ref(),
+        ]);
+        let mut solve: Vec<&std::ffi::OsStr> = vec!["solve".as_ref(), "--job".as_ref()];
+        solve.push(job.as_os_str());
+        solve.extend(solver.iter().map(|a| std::ffi::OsStr::new(*a)));
+        stage(&solve);
+        let scratch = job.join("solve").join("scratch");
+        stage(&[
+            "extract".as_ref(),
+            "--job".as_ref(),
+            job.as_os_str(),
+            "-o".as_ref(),
+            apart.as_os_str(),
+        ]);
+        let (a, b) = (
+            std::fs::read(&together).expect("together"),
+            std::fs::read(&apart).expect("apart"),
+        );
+        assert!(a == b, "{name}: reconstruct and the three stages differ");
+        let mesh = octosurf::io::read_mesh(&together).expect("read the output");
+        let report = check(&mesh);
+        assert!(report.watertight && report.oriented, "{name}: {report:?}");
+        assert!(
+            scratch.is_dir(),
+            "{name}: the solve used no scratch folder under 2M"
+        );
+    }
 }
