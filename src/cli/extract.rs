@@ -208,9 +208,9 @@ fn run_chunks(solved: &Solved, select: impl Fn(u64) -> bool + Sync) -> anyhow::R
 
 /// Extracts the surface of a solved job into `output`, streamed chunk by chunk through the
 /// output's writer (with `extras.trim`, after the component tasks), with the solution from
-/// `source` (`Load` or `Given`). Returns the vertex and
-/// triangle counts written, the anonymous memory in use once the solution was loaded (before
-/// any chunk was contoured), and its peak while contouring and writing.
+/// `source` (`Load` or `Given`). Returns the vertex and triangle counts written, the
+/// anonymous memory in use once the solution was loaded (before any chunk was contoured),
+/// and its peak while contouring and writing.
 pub fn extract_job_to(
     job: &Path,
     chunk_depth: Option<u8>,

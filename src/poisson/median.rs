@@ -24,7 +24,7 @@
 
 use std::sync::OnceLock;
 
-use crate::poisson::bspline::Degree;
+use crate::poisson::bspline::{cardinal, Degree};
 
 /// Table entries per cell (the shift is linearly interpolated between them).
 const TABLE_STEPS: usize = 512;
@@ -80,7 +80,7 @@ pub(crate) fn kernel_median(degree: Degree, u: f64) -> f64 {
     let below = |x: f64| -> f64 {
         (-4..=4)
             .map(f64::from)
-            .map(|i| spline(degree, u - i) * spline_integral(degree, x - i))
+            .map(|i| cardinal(degree, u - i).0 * spline_integral(degree, x - i))
             .sum::<f64>()
             - 0.5
     };
@@ -100,18 +100,7 @@ fn bisect(mut lo: f64, mut hi: f64, f: impl Fn(f64) -> f64) -> f64 {
     0.5 * (lo + hi)
 }
 
-/// The centred cardinal B-spline of `degree` (unit cells).
-fn spline(degree: Degree, x: f64) -> f64 {
-    let x = x.abs();
-    match degree {
-        Degree::Linear => (1.0 - x).max(0.0),
-        Degree::Quadratic if x < 0.5 => 0.75 - x * x,
-        Degree::Quadratic if x < 1.5 => 0.5 * (1.5 - x) * (1.5 - x),
-        Degree::Quadratic => 0.0,
-    }
-}
-
-/// `∫_{-∞}^{x}` of [`spline`].
+/// `∫_{-∞}^{x}` of the centred cardinal B-spline ([`cardinal`]).
 fn spline_integral(degree: Degree, x: f64) -> f64 {
     match degree {
         Degree::Linear if x < -1.0 => 0.0,
@@ -141,7 +130,7 @@ mod tests {
         let density = |x: f64| -> f64 {
             (-4..=4)
                 .map(f64::from)
-                .map(|i| spline(degree, u - i) * spline(degree, x - i))
+                .map(|i| cardinal(degree, u - i).0 * cardinal(degree, x - i).0)
                 .sum()
         };
         let mut acc = 0.0;

@@ -71,9 +71,8 @@ struct Block {
     side: i64,
 }
 
-/// The level's blocks by colour, and the order a sweep relaxes them in.
+/// The level's blocks, in the order a sweep relaxes them.
 struct LevelBlocks {
-    colours: Vec<Vec<Block>>,
     /// A sweep's phases, in order; the blocks of one phase (one colour, one row of blocks
     /// along z) are relaxed in parallel. See `wavefront`.
     schedule: Vec<Vec<Block>>,
@@ -92,15 +91,13 @@ impl LevelBlocks {
         if side <= REACH || coords.is_empty() {
             // Same-colour blocks would couple: relax the level as one block, in order.
             let size = 1i64 << depth;
-            let all = vec![Block {
-                first: 0,
-                end: coords.len(),
-                origin: [0; 3],
-                side: size,
-            }];
             return LevelBlocks {
-                colours: vec![all.clone()],
-                schedule: vec![all],
+                schedule: vec![vec![Block {
+                    first: 0,
+                    end: coords.len(),
+                    origin: [0; 3],
+                    side: size,
+                }]],
                 ranges: Vec::new(),
                 span,
                 single: true,
@@ -122,7 +119,6 @@ impl LevelBlocks {
         let rows = (1usize << depth) >> span;
         LevelBlocks {
             schedule: wavefront(&colours, rows),
-            colours,
             ranges,
             span,
             single: false,
@@ -138,16 +134,16 @@ impl LevelBlocks {
     }
 
     /// Calls `f` with the node ranges of `block` and of the (up to 26) blocks around it at
-    /// `depth` (the whole level, of `keys.len()` nodes, when the level is one block).
+    /// `depth` (the whole level, of `len` nodes, when the level is one block).
     fn for_halo_ranges(
         &self,
         depth: u8,
         block: &Block,
-        keys: &[NodeKey],
+        len: usize,
         mut f: impl FnMut(std::ops::Range<usize>),
     ) {
         if self.single {
-            f(0..keys.len());
+            f(0..len);
             return;
         }
         let blocks_per_side = 1i64 << (depth - self.span);
@@ -172,7 +168,7 @@ impl LevelBlocks {
 
     /// Every block in key order (for passes without colours).
     fn in_key_order(&self) -> Vec<Block> {
-        let mut all: Vec<Block> = self.colours.iter().flatten().copied().collect();
+        let mut all: Vec<Block> = self.schedule.iter().flatten().copied().collect();
         all.sort_unstable_by_key(|b| b.first);
         all
     }
@@ -310,7 +306,13 @@ impl<'a> LevelOperator<'a> {
         }
         let level = tree.level(depth);
         let blocks = LevelBlocks::new(&level.keys, &level.coords, depth);
-        let side = blocks.colours[0].first().map_or(1, |b| b.side) + 2 * REACH;
+        let side = blocks
+            .schedule
+            .iter()
+            .flatten()
+            .next()
+            .map_or(1, |b| b.side)
+            + 2 * REACH;
         let step = |o: [i64; 3]| (o[0] + side * (o[1] + side * o[2])) as isize;
         let stencil = rows
             .iter()
@@ -371,14 +373,13 @@ impl<'a> LevelOperator<'a> {
             }
         };
         self.blocks
-            .for_halo_ranges(self.depth, block, &level.keys, place);
+            .for_halo_ranges(self.depth, block, level.keys.len(), place);
     }
 
     /// Row `n` of the operator split as (off-diagonal part times `x`, diagonal), with the
     /// screening read from the per-sample values `chi` (which include node `n`'s own
-    /// contribution, removed here).
-    /// The screening samples near `n` with `B_n` at each are left in `near` (for the update
-    /// that follows, which needs the same list).
+    /// contribution, removed here). The screening samples near `n`, with `B_n` at each, are
+    /// left in `near` for the update that follows, which needs the same list.
     #[inline]
     fn row_parts(
         &self,
@@ -511,7 +512,7 @@ impl<'a> LevelOperator<'a> {
         let read_chi = |s: usize| chi[s];
         let mut sums: Vec<(usize, f64)> = self
             .blocks
-            .colours
+            .schedule
             .iter()
             .flatten()
             .collect::<Vec<_>>()
