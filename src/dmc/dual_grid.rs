@@ -308,9 +308,9 @@ impl<'a> DualGrid<'a> {
         if depth >= self.finest {
             return false;
         }
-        let children = self.store.level_keys(depth + 1);
-        let first = children.partition_point(|n| n.0 < key << 3);
-        children.get(first).is_some_and(|n| n.0 >> 3 == key)
+        self.store
+            .level_keys(depth + 1)
+            .has_children_of(NodeKey(key))
     }
 
     /// The leaf holding the finest-depth cell `cell` (each coordinate below `2^D`).
@@ -354,11 +354,12 @@ impl<'a> DualGrid<'a> {
         }
     }
 
-    fn level_run(&self, depth: u8, lo: u64, hi: u64) -> &'a [NodeKey] {
+    /// The keys at `depth` in `lo..hi`, ascending.
+    fn level_run(&self, depth: u8, lo: u64, hi: u64) -> impl Iterator<Item = NodeKey> + 'a {
         let level = self.store.level_keys(depth);
-        let a = level.partition_point(|n| n.0 < lo);
-        let b = level.partition_point(|n| n.0 < hi);
-        &level[a..b]
+        let a = level.lower_bound(NodeKey(lo));
+        let b = level.lower_bound(NodeKey(hi));
+        (a..b).map(move |i| level.at(i))
     }
 
     /// The leaves of chunk `chunk` at depth `chunk_depth` (see the module docs), real and
@@ -370,7 +371,7 @@ impl<'a> DualGrid<'a> {
             let Some((lo, hi)) = Self::chunk_range(depth, chunk_depth, chunk) else {
                 continue;
             };
-            for &key in self.level_run(depth, lo, hi) {
+            for key in self.level_run(depth, lo, hi) {
                 if !self.has_child(depth, key.0) {
                     leaves.push(Leaf { depth, key });
                 }
@@ -546,12 +547,13 @@ impl<'a> DualGrid<'a> {
         let depth = node.depth;
         // The descent meets each level's nodes in increasing key order, so each search of
         // a level starts where the previous one ended.
-        let (first, children) = self.children_of(depth, key.0, hints[usize::from(depth) + 1]);
-        hints[usize::from(depth) + 1] = first + children.len();
-        if children.is_empty() {
+        let (first, count) = self.children_of(depth, key.0, hints[usize::from(depth) + 1]);
+        hints[usize::from(depth) + 1] = first + count;
+        if count == 0 {
             out.push((Leaf { depth, key }, node));
             return;
         }
+        let below = self.store.level_keys(depth + 1);
         let mut next = 0;
         for octant in 0..8 {
             let child = Leaf {
@@ -559,7 +561,7 @@ impl<'a> DualGrid<'a> {
                 key: key.child(octant),
             };
             // Children are sorted by key, so by octant.
-            let present = children.get(next).is_some_and(|&n| n == child.key);
+            let present = next < count && below.at(first + next) == child.key;
             let index = first + next;
             if present {
                 next += 1;
@@ -580,37 +582,35 @@ impl<'a> DualGrid<'a> {
     }
 
     /// The present children of the present node `(depth, key)`: the index of the first in
-    /// the level below and their run there (empty at the finest depth). `from`, an index of
-    /// the level below, is a guess at or before the children: searched onward by doubling
-    /// steps when right, the whole level when not.
-    fn children_of(&self, depth: u8, key: u64, from: usize) -> (usize, &'a [NodeKey]) {
+    /// the level below and how many there are (none at the finest depth). `from`, an index
+    /// of the level below, is a guess at or before the children: searched onward by
+    /// doubling steps when right, the whole level when not.
+    fn children_of(&self, depth: u8, key: u64, from: usize) -> (usize, usize) {
         if depth >= self.finest {
-            return (0, &[]);
+            return (0, 0);
         }
         let level = self.store.level_keys(depth + 1);
-        let target = key << 3;
+        let target = NodeKey(key << 3);
         let from = from.min(level.len());
-        let a = if from > 0 && level[from - 1].0 >= target {
-            level.partition_point(|n| n.0 < target)
+        let a = if from > 0 && level.at(from - 1) >= target {
+            level.lower_bound(target)
         } else {
             // Everything before `lo` is below the target; the first child is in `lo..=hi`.
             let (mut lo, mut step) = (from, 1);
             let hi = loop {
                 let hi = (lo + step).min(level.len());
-                if hi == level.len() || level[hi].0 >= target {
+                if hi == level.len() || level.at(hi) >= target {
                     break hi;
                 }
                 lo = hi;
                 step *= 2;
             };
-            lo + level[lo..hi].partition_point(|n| n.0 < target)
+            level.lower_bound_in(target, lo, hi)
         };
-        let b = a + level[a..]
-            .iter()
-            .take(8)
-            .take_while(|n| n.0 >> 3 == key)
+        let count = (a..level.len().min(a + 8))
+            .take_while(|&i| level.at(i).0 >> 3 == key)
             .count();
-        (a, &level[a..b])
+        (a, count)
     }
 
     /// The dual cells that have a leaf of chunk `chunk` among their eight, each with its

@@ -1,31 +1,29 @@
-//! Pass 4: one unit per level, the level file: the level's nodes holding points (from the
-//! merge's sample file), every node of their neighbourhoods (3×3×3 on the two finest
-//! levels, 5×5×5 above: `octree::store::closure_radius`), and the siblings of all of these
-//! (a level is sibling-complete: see `octree::store`), sorted by key.
+//! Pass 4: one unit per level, the level's group and rank files: the level's nodes holding
+//! points (from the merge's sample file), every node of their neighbourhoods (3×3×3 on the
+//! two finest levels, 5×5×5 above: `octree::store::closure_radius`), and the siblings of
+//! all of these (a level is sibling-complete: see `octree::store`), as sibling groups in
+//! key order.
 //!
 //! Neighbourhoods are generated per parent: the children holding points of one parent form
 //! an 8-bit mask, whose neighbourhoods fall on the parent and its 26 neighbours, so they are
 //! handed out as up to 27 *items*, each a neighbour parent's key with the 8-bit mask of its
 //! children that are nodes (`key << 8 | mask`, by table): all eight of a parent the
 //! neighbourhoods reach. Items are gathered up to the memory budget, radix-sorted by key,
-//! and items of the same parent joined by OR-ing their masks; the level's nodes are the set
-//! bits of the joined items, in key order (the children of a parent are consecutive keys).
-//! Joined items are an eighth of a level's nodes in number, and repeats among neighbouring
-//! parents are joined as they are made, through a small cache.
+//! and items of the same parent joined by OR-ing their masks; each joined item is one
+//! sibling group of the level, whose parent key is what the group file holds. Repeats
+//! among neighbouring parents are joined as they are made, through a small cache.
 //!
 //! The samples are read through a memory map, cut into pieces at parent borders and
 //! gathered on all threads; a level whose items fit the budget is written by all threads at
-//! once, each piece of items at its own offset of the level file (the offsets are the
-//! running counts of their nodes), so the bytes do not depend on the thread count. Items
-//! over the budget are spilled as sorted, joined runs and merged from disk (joining across
-//! runs too), and the level is written by one thread. Memory: the items and their sort
-//! scratch (16 bytes per item) are sized from the budget; samples and level files are
-//! mapped or streamed.
+//! once, each piece of groups at its own offset of the group file (group `g` at byte
+//! `8 g`), so the bytes do not depend on the thread count. Items over the budget are
+//! spilled as sorted, joined runs and merged from disk (joining across runs too), and the
+//! level is written by one thread. Memory: the items and their sort scratch (16 bytes per
+//! item) are sized from the budget; samples and level files are mapped or streamed.
 
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::OnceLock;
 
 use rayon::prelude::*;
@@ -92,7 +90,11 @@ pub(crate) fn run(ctx: &mut Context<'_>) -> Result<()> {
     }
     for d in todo {
         write_level(ctx, d, ctx.memory)?;
-        for name in [files::level_keys(d), files::level_rank(d), files::level(d)] {
+        for name in [
+            files::level_groups(d),
+            files::level_rank(d),
+            files::level(d),
+        ] {
             writeback(&name);
         }
         ctx.manifest.ingest.levels_done[usize::from(d)] = true;
@@ -103,23 +105,21 @@ pub(crate) fn run(ctx: &mut Context<'_>) -> Result<()> {
     Ok(())
 }
 
-/// Builds and writes level `d`: its key and rank files, then its record file, which is the
-/// merge's sample file of the level renamed into the store (the same records, already in
-/// key order), last, so that a level whose record file is in place is complete.
+/// Builds and writes level `d`: its group and rank files, then its record file, which is
+/// the merge's sample file of the level renamed into the store (the same records, already
+/// in key order), last, so that a level whose record file is in place is complete.
 fn write_level(ctx: &Context<'_>, d: u8, memory: u64) -> Result<()> {
     let samples_path = ctx.job.work().join(samples_name(d));
     let store = ctx.job.partial_store();
     {
         let mapped = MappedRecords::<NodeRecord>::open(&samples_path)?;
         let samples = mapped.records();
-        let keys = PositionedFile::create(&store.join(files::level_keys(d)))?;
         let occupied = if d == 0 {
-            let mut nodes = Nodes::new(samples, 0);
-            nodes.push_key(0);
-            keys.write_at(0, &nodes.keys)?;
-            write_rank(&store, d, &[nodes.occupancy(0)])?
+            // The root alone, without a group file.
+            let root = u64::from(samples.first().is_some_and(|s| s.key.0 == 0));
+            write_rank(&store, d, &[root])?
         } else {
-            close_level(ctx, d, memory, samples, &keys, &store)?
+            close_level(ctx, d, memory, samples, &store)?
         };
         if occupied != samples.len() as u64 {
             return Err(Error::format(
@@ -130,20 +130,18 @@ fn write_level(ctx: &Context<'_>, d: u8, memory: u64) -> Result<()> {
                 ),
             ));
         }
-        keys.finish()?;
     }
     let target = store.join(files::level(d));
     std::fs::rename(&samples_path, &target).map_err(|e| Error::io(&target, e))
 }
 
-/// The closure of level `d > 0`: writes its keys into `keys` and its rank file; returns the
-/// number of nodes it found holding points.
+/// The closure of level `d > 0`: writes its group and rank files; returns the number of
+/// nodes it found holding points.
 fn close_level(
     ctx: &Context<'_>,
     d: u8,
     memory: u64,
     samples: &[NodeRecord],
-    keys: &PositionedFile,
     store: &Path,
 ) -> Result<u64> {
     let capacity = (memory / 2 / BYTES_PER_ITEM).max(1 << 12) as usize;
@@ -162,30 +160,33 @@ fn close_level(
         items.gather(&samples[start..end]);
         start = end;
     }
-    match &mut items.finish()? {
+    let groups = PositionedFile::create(&store.join(files::level_groups(d)))?;
+    let occupied = match &mut items.finish()? {
         Merged::Memory(items) => {
-            let bits = write_in_parallel(keys, items, samples)?;
-            write_rank(store, d, &bits)
+            let masks = write_in_parallel(&groups, items, samples)?;
+            write_rank(store, d, &occupancy_words(&masks))?
         }
         runs => {
-            let mut nodes = Nodes::new(samples, 0);
+            let mut buffer = Groups::new(samples, 0);
             let mut ranks = RankBuilder::default();
             let rank_path = store.join(files::level_rank(d));
             let mut rank = PartFile::create(&rank_path)?;
-            let mut offset = 0;
+            let mut first = 0;
             while let Some(item) = runs.next_item()? {
-                nodes.push_item(item);
-                if nodes.keys.len() >= WRITE_BLOCK {
-                    offset = nodes.write(keys, offset, &mut ranks)?;
+                buffer.push(item);
+                if buffer.parents.len() >= WRITE_BLOCK {
+                    first = buffer.write(&groups, first, &mut ranks)?;
                     rank.write(&ranks.take_blocks())?;
                 }
             }
-            nodes.write(keys, offset, &mut ranks)?;
+            buffer.write(&groups, first, &mut ranks)?;
             rank.write(&ranks.finish())?;
             rank.finish()?;
-            Ok(ranks.occupied())
+            ranks.occupied()
         }
-    }
+    };
+    groups.finish()?;
+    Ok(occupied)
 }
 
 /// Writes the rank file of level `d` from its occupancy words (bit `i` of word `w` for node
@@ -202,6 +203,19 @@ fn write_rank(store: &Path, d: u8, words: &[u64]) -> Result<u64> {
     Ok(ranks.occupied())
 }
 
+/// The occupancy words of a level from its groups' masks (group `g` is nodes `8 g ..
+/// 8 g + 8`, so eight groups make one word, the first in its low byte).
+fn occupancy_words(masks: &[u8]) -> Vec<u64> {
+    masks
+        .chunks(8)
+        .map(|m| {
+            let mut bytes = [0u8; 8];
+            bytes[..m.len()].copy_from_slice(m);
+            u64::from_le_bytes(bytes)
+        })
+        .collect()
+}
+
 /// The first index at or after `end` that starts a new parent (or the end of `samples`).
 fn group_end(samples: &[NodeRecord], mut end: usize) -> usize {
     while end > 0
@@ -213,150 +227,109 @@ fn group_end(samples: &[NodeRecord], mut end: usize) -> usize {
     end
 }
 
-/// Writes the keys of `items` (sorted, joined) into `out`, a piece of items per task at the
-/// offset given by the nodes of the pieces before it; returns the level's occupancy words
-/// (see `write_rank`), which each piece sets for its own nodes (OR-ing the words it shares
-/// with its neighbours, so they do not depend on the order the pieces run in).
+/// Writes the parents of `items` (sorted, joined: one sibling group each) into `out`, a
+/// piece of items per task at its own offset (group `g` at byte `8 g`), so the bytes do not
+/// depend on the thread count; returns each group's mask of children holding points.
 fn write_in_parallel(
     out: &PositionedFile,
     items: &[u64],
     samples: &[NodeRecord],
-) -> Result<Vec<u64>> {
+) -> Result<Vec<u8>> {
+    let mut masks = vec![0u8; items.len()];
     if items.is_empty() {
-        return Ok(Vec::new());
+        return Ok(masks);
     }
     let pieces = 4 * rayon::current_num_threads().max(1);
     let piece_len = items.len().div_ceil(pieces).max(1 << 12);
-    let counts: Vec<u64> = items
-        .par_chunks(piece_len)
-        .map(|piece| {
-            piece
-                .iter()
-                .map(|i| u64::from((i & 0xff).count_ones()))
-                .sum()
-        })
-        .collect();
-    let firsts: Vec<u64> = counts
-        .iter()
-        .scan(0u64, |before, &n| {
-            let at = *before;
-            *before += n;
-            Some(at)
-        })
-        .collect();
-    let total: u64 = counts.iter().sum();
-    out.preallocate(total * KEY_BYTES)?;
-    let words: Vec<AtomicU64> = (0..total.div_ceil(64)).map(|_| AtomicU64::new(0)).collect();
+    out.preallocate(items.len() as u64 * KEY_BYTES)?;
     items
         .par_chunks(piece_len)
-        .zip(firsts)
-        .try_for_each(|(piece, first_node)| {
+        .zip(masks.par_chunks_mut(piece_len))
+        .enumerate()
+        .try_for_each(|(p, (piece, piece_masks))| {
             let first = (piece[0] >> 8) << 3;
             let next = samples.partition_point(|s| s.key.0 < first);
-            let mut nodes = Nodes::new(samples, next);
-            let mut node = first_node;
+            let mut buffer = Groups::new(samples, next);
+            let mut group = (p * piece_len) as u64;
+            let mut done = 0;
             for &item in piece {
-                nodes.push_item(item);
-                if nodes.keys.len() >= WRITE_BLOCK {
-                    nodes.write_keys(out, node)?;
-                    nodes.set_bits(&words, node);
-                    node += nodes.keys.len() as u64;
-                    nodes.clear();
+                buffer.push(item);
+                if buffer.parents.len() >= WRITE_BLOCK {
+                    out.write_at(group * KEY_BYTES, &buffer.parents)?;
+                    let n = buffer.parents.len();
+                    piece_masks[done..done + n].copy_from_slice(&buffer.masks);
+                    group += n as u64;
+                    done += n;
+                    buffer.clear();
                 }
             }
-            nodes.write_keys(out, node)?;
-            nodes.set_bits(&words, node);
+            out.write_at(group * KEY_BYTES, &buffer.parents)?;
+            piece_masks[done..].copy_from_slice(&buffer.masks);
             Ok::<(), crate::error::Error>(())
         })?;
-    Ok(words.into_iter().map(AtomicU64::into_inner).collect())
+    Ok(masks)
 }
 
-/// Turns keys into nodes: buffers the keys, and which of them hold points (the sample with
-/// that key exists), walking the samples alongside.
-struct Nodes<'a> {
+/// Turns joined items into sibling groups: buffers each group's parent key and the mask of
+/// its children that hold points (a sample with that key exists), walking the samples
+/// alongside.
+struct Groups<'a> {
     samples: &'a [NodeRecord],
     next: usize,
-    keys: Vec<u64>,
-    /// Indices in `keys` of the nodes holding points.
-    held: Vec<u32>,
+    parents: Vec<u64>,
+    masks: Vec<u8>,
 }
 
-impl<'a> Nodes<'a> {
-    fn new(samples: &'a [NodeRecord], next: usize) -> Nodes<'a> {
-        Nodes {
+impl<'a> Groups<'a> {
+    fn new(samples: &'a [NodeRecord], next: usize) -> Groups<'a> {
+        Groups {
             samples,
             next,
-            keys: Vec::with_capacity(WRITE_BLOCK + 8),
-            held: Vec::with_capacity(WRITE_BLOCK + 8),
+            parents: Vec::with_capacity(WRITE_BLOCK),
+            masks: Vec::with_capacity(WRITE_BLOCK),
         }
     }
 
-    fn push_key(&mut self, key: u64) {
-        while self.samples.get(self.next).is_some_and(|s| s.key.0 < key) {
+    /// Pushes the group of `item` (all eight children of its parent: levels are
+    /// sibling-complete, so its mask is full).
+    fn push(&mut self, item: u64) {
+        debug_assert_eq!(item & 0xff, 0xff, "a partial sibling group");
+        let parent = item >> 8;
+        while self
+            .samples
+            .get(self.next)
+            .is_some_and(|s| s.key.0 >> 3 < parent)
+        {
             self.next += 1;
         }
-        if self.samples.get(self.next).is_some_and(|s| s.key.0 == key) {
-            self.held.push(self.keys.len() as u32);
+        let mut mask = 0u8;
+        while let Some(s) = self
+            .samples
+            .get(self.next)
+            .filter(|s| s.key.0 >> 3 == parent)
+        {
+            mask |= 1 << s.key.octant();
+            self.next += 1;
         }
-        self.keys.push(key);
-    }
-
-    /// Pushes the children in `item`'s mask, in key order.
-    fn push_item(&mut self, item: u64) {
-        let parent = item >> 8;
-        let mut mask = item & 0xff;
-        while mask != 0 {
-            let octant = u64::from(mask.trailing_zeros());
-            mask &= mask - 1;
-            self.push_key((parent << 3) | octant);
-        }
-    }
-
-    /// The occupancy of the buffered nodes as one word, the first being node `first`
-    /// of a block (only for at most 64 nodes).
-    fn occupancy(&self, first: u32) -> u64 {
-        self.held.iter().fold(0, |w, &i| w | 1 << (first + i))
-    }
-
-    /// Writes the buffered keys as nodes `first ..` of the key file.
-    fn write_keys(&self, out: &PositionedFile, first: u64) -> Result<()> {
-        out.write_at(first * KEY_BYTES, &self.keys)
-    }
-
-    /// Sets the occupancy bits of the buffered nodes, nodes `first ..` of the level.
-    fn set_bits(&self, words: &[AtomicU64], first: u64) {
-        let mut word = 0u64;
-        let mut at = first / 64;
-        for &i in &self.held {
-            let node = first + u64::from(i);
-            if node / 64 != at {
-                if word != 0 {
-                    words[at as usize].fetch_or(word, Ordering::Relaxed);
-                }
-                word = 0;
-                at = node / 64;
-            }
-            word |= 1 << (node % 64);
-        }
-        if word != 0 {
-            words[at as usize].fetch_or(word, Ordering::Relaxed);
-        }
+        self.parents.push(parent);
+        self.masks.push(mask);
     }
 
     fn clear(&mut self) {
-        self.keys.clear();
-        self.held.clear();
+        self.parents.clear();
+        self.masks.clear();
     }
 
-    /// Writes the buffered keys at node `first` and their occupancy into `ranks` (nodes in
-    /// order); returns the node after them.
+    /// Writes the buffered groups as groups `first ..` of the group file and their
+    /// occupancy into `ranks` (groups in order); returns the group after them.
     fn write(&mut self, out: &PositionedFile, first: u64, ranks: &mut RankBuilder) -> Result<u64> {
-        self.write_keys(out, first)?;
-        let mut held = self.held.iter().peekable();
-        for i in 0..self.keys.len() as u32 {
-            ranks.push(held.next_if_eq(&&i).is_some());
+        out.write_at(first * KEY_BYTES, &self.parents)?;
+        for &mask in &self.masks {
+            for octant in 0..8 {
+                ranks.push(mask & (1 << octant) != 0);
+            }
         }
-        let next = first + self.keys.len() as u64;
+        let next = first + self.parents.len() as u64;
         self.clear();
         Ok(next)
     }
@@ -658,12 +631,15 @@ mod tests {
             let mut items = piece_items(&samples[..c], depth, radius);
             items.extend(piece_items(&samples[c..], depth, radius));
             sort_and_join(&mut items, &mut Vec::new(), depth);
-            let mut nodes = Nodes::new(&samples, 0);
-            for &item in &items {
-                nodes.push_item(item);
-            }
-            let got: Vec<u64> = nodes.keys.clone();
+            let got: Vec<u64> = items
+                .iter()
+                .flat_map(|&item| {
+                    let mask = item & 0xff;
+                    (0..8u64).filter(move |o| mask & (1 << o) != 0).map(move |o| (item >> 8) << 3 | o)
+                })
+                .collect();
             prop_assert_eq!(got, expected.into_iter().collect::<Vec<_>>());
+            prop_assert!(items.iter().all(|&item| item & 0xff == 0xff), "whole sibling groups");
         }
     }
 }

@@ -528,8 +528,12 @@ fn finish_store(ctx: &Context<'_>) -> Result<Vec<u64>> {
             .map_err(|e| Error::io(&path, e))
     };
     let node_size = std::mem::size_of::<crate::octree::NodeRecord>() as u64;
+    // Level 0 is the root alone; below it every group of the group file is eight nodes.
     let counts = (0..=ctx.depth)
-        .map(|d| records_of(store_files::level_keys(d), 8))
+        .map(|d| match d {
+            0 => Ok(1),
+            _ => records_of(store_files::level_groups(d), 8).map(|groups| 8 * groups),
+        })
         .collect::<Result<Vec<_>>>()?;
     let occupied = (0..=ctx.depth)
         .map(|d| records_of(store_files::level(d), node_size))

@@ -474,7 +474,7 @@ fn validate_level(store: &OctreeStore, d: u8) -> std::result::Result<(), String>
     let keys = store.keys();
     let n = store.point_count();
     let cells = 1u128 << (3 * u32::from(d));
-    if d == 0 && (level.len() != 1 || level.keys()[0] != NodeKey(0)) {
+    if d == 0 && (level.len() != 1 || level.keys().at(0) != NodeKey(0)) {
         return Err("level 0 is not the root alone".into());
     }
     if let Some(i) = level.occupied().iter().position(|r| r.point_count == 0) {
@@ -484,10 +484,10 @@ fn validate_level(store: &OctreeStore, d: u8) -> std::result::Result<(), String>
     for (i, node) in level.iter().enumerate() {
         let node = &node;
         let here = format!("level {d} node {i} (key {})", node.key.0);
-        if node.key != level.keys()[i] {
+        if node.key != level.keys().at(i) {
             return Err(format!("{here}: its record holds key {}", node.key.0));
         }
-        if i > 0 && level.keys()[i - 1] >= node.key {
+        if i > 0 && level.keys().at(i - 1) >= node.key {
             return Err(format!("{here}: keys not strictly ascending"));
         }
         if u128::from(node.key.0) >= cells {
@@ -843,21 +843,23 @@ mod tests {
         use crate::octree::store::{files, RankBlock};
         let dir = tempfile::tempdir().expect("tempdir");
         write_store(dir.path(), &cloud(300), 4, &Frame::identity()).expect("write");
-        // Drop the last node of level 4: a neighbour or a node with points goes missing.
-        let (keys, records, occupancy) = {
+        // Drop the last sibling group of level 4: a neighbour or a node with points goes
+        // missing.
+        let (groups, records, occupancy) = {
             let store = OctreeStore::open(dir.path()).expect("open");
             let level = store.level(4);
             let occupancy: Vec<bool> = (0..level.len()).map(|i| level.slot(i).is_some()).collect();
-            (level.keys().to_vec(), level.occupied().to_vec(), occupancy)
+            let groups = level.keys().groups().expect("grouped keys").to_vec();
+            (groups, level.occupied().to_vec(), occupancy)
         };
-        let path = dir.path().join(files::level_keys(4));
-        std::fs::write(&path, bytemuck::cast_slice(&keys[..keys.len() - 1])).expect("write");
+        let path = dir.path().join(files::level_groups(4));
+        std::fs::write(&path, bytemuck::cast_slice(&groups[..groups.len() - 1])).expect("write");
         assert!(
             OctreeStore::open(dir.path()).is_err(),
             "size mismatch is caught at open"
         );
         // Rewrite the rank, records and header to match, so the validator has to find it.
-        let kept = &occupancy[..occupancy.len() - 1];
+        let kept = &occupancy[..occupancy.len() - 8];
         let mut ranks = crate::octree::writer::RankBuilder::default();
         kept.iter().for_each(|&o| ranks.push(o));
         let blocks: Vec<RankBlock> = ranks.finish();
@@ -875,7 +877,7 @@ mod tests {
         let old = OctreeStore::open_header(dir.path()).expect("header");
         let mut levels = old.level_counts.clone();
         let mut occupied_counts = old.occupied_counts.clone();
-        levels[4] -= 1;
+        levels[4] -= 8;
         occupied_counts[4] = occupied as u64;
         let header = header_for(4, 301, levels, occupied_counts, &Frame::identity(), false);
         crate::octree::writer::write_header(dir.path(), &header).expect("header");

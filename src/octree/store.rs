@@ -11,14 +11,22 @@
 //! | `points.nrm`      | `[f32; 3]` normal (see below)  | same                               |
 //! | `points.src`      | `u16` index of the input file  | same                               |
 //! | `points.rgb`      | `[u8; 3]` RGB colour, optional | same                               |
-//! | `level-DD.keys`   | [`NodeKey`] (`u64`), every node | ascending key at depth `DD`       |
+//! | `level-DD.groups` | [`NodeKey`] (`u64`) at depth `DD − 1`, one per 8 nodes | ascending (levels 1 ..= D) |
 //! | `level-DD.nodes`  | [`NodeRecord`] (80 bytes), only the nodes with points | ascending key |
-//! | `level-DD.rank`   | [`RankBlock`] (16 bytes) per 64 nodes of `.keys` | node index / 64 |
+//! | `level-DD.rank`   | [`RankBlock`] (16 bytes) per 64 nodes | node index / 64        |
+//!
+//! Format 5 (grouped keys): every level below the root is sibling-complete (a parent has
+//! all eight children or none, see the invariants), so a level is a list of *sibling
+//! groups*: `level-DD.groups` holds, ascending, the keys of the parents (nodes of level
+//! `DD − 1`) whose children are at level `DD`, and node `8 g + o` of the level is child `o`
+//! of group `g`'s parent ([`LevelKeys`]). Eight bytes per eight nodes instead of per node;
+//! a key is found by a binary search over the groups for its parent. Level 0, the root
+//! alone, has no group file.
 //!
 //! Format 3 (slim levels): most nodes of a level are *neighbour-only*, present for the
 //! closure (see the invariants) but holding no point (a 1M-point sphere at depth 10 has
-//! about 13M finest nodes in format 4, one in sixteen with points). Such a node is its key
-//! alone: 8 bytes in `level-DD.keys` and two bits in `level-DD.rank`, instead of an 80-byte
+//! about 13M finest nodes, one in sixteen with points). Such a node is its key alone (a
+//! bit of a sibling group) and two bits in `level-DD.rank`, instead of an 80-byte
 //! record. `level-DD.rank` says which nodes hold points: block `b` covers nodes
 //! `64 b .. 64 b + 64`, bit `i` of its `bits` set when node `64 b + i` has a record,
 //! `before` the number of records of the blocks before it, so node `i`'s record (if any)
@@ -84,8 +92,8 @@ pub const STORE_MAGIC: [u8; 8] = *b"OCTSTORE";
 /// Version 2 added `StoreHeader::weighted_normals`; version 3 the slim levels (`.keys`,
 /// `.rank`, records only for nodes with points, `StoreHeader::occupied_counts`); version 4
 /// sibling-complete levels with 5×5×5 neighbourhoods above the two finest (same files, more
-/// nodes: see the invariants).
-pub const STORE_VERSION: u32 = 4;
+/// nodes: see the invariants); version 5 the grouped keys (`.groups` for `.keys`).
+pub const STORE_VERSION: u32 = 5;
 
 /// The radius, in nodes, of the neighbourhood that level `d` of a store of finest depth
 /// `finest` holds around each of its nodes with points (before their siblings are added):
@@ -166,9 +174,9 @@ pub mod files {
         format!("level-{depth:02}.nodes")
     }
 
-    /// The key file of level `depth` (every node).
-    pub fn level_keys(depth: u8) -> String {
-        format!("level-{depth:02}.keys")
+    /// The sibling-group file of level `depth` (the parents of its nodes; none at depth 0).
+    pub fn level_groups(depth: u8) -> String {
+        format!("level-{depth:02}.groups")
     }
 
     /// The rank file of level `depth` (which nodes have a record).
@@ -195,11 +203,145 @@ pub fn rank_blocks(nodes: u64) -> u64 {
     nodes.div_ceil(RANK_BLOCK_NODES as u64)
 }
 
+/// Level 0's only key, the root's.
+static ROOT: [NodeKey; 1] = [NodeKey(0)];
+
+/// The keys of one level's nodes, ascending: listed one per node, or, as a store holds
+/// them, *grouped*: a list of parent keys, node `8 g + o` being child `o` of parent `g`
+/// (see the module docs). Cheap to copy.
+#[derive(Clone, Copy, Debug)]
+pub struct LevelKeys<'a> {
+    keys: &'a [NodeKey],
+    grouped: bool,
+}
+
+impl<'a> LevelKeys<'a> {
+    /// Keys listed one per node (strictly ascending).
+    pub fn listed(keys: &'a [NodeKey]) -> LevelKeys<'a> {
+        LevelKeys {
+            keys,
+            grouped: false,
+        }
+    }
+
+    /// The nodes of sibling groups: all eight children of each of `parents` (strictly
+    /// ascending keys one level up).
+    pub fn grouped(parents: &'a [NodeKey]) -> LevelKeys<'a> {
+        LevelKeys {
+            keys: parents,
+            grouped: true,
+        }
+    }
+
+    /// Level 0: the root alone.
+    pub fn root() -> LevelKeys<'static> {
+        LevelKeys::listed(&ROOT)
+    }
+
+    /// Number of nodes.
+    pub fn len(&self) -> usize {
+        if self.grouped {
+            self.keys.len() * 8
+        } else {
+            self.keys.len()
+        }
+    }
+
+    /// True for a level without nodes.
+    pub fn is_empty(&self) -> bool {
+        self.keys.is_empty()
+    }
+
+    /// The key of node `i`.
+    ///
+    /// # Panics
+    /// When `i` is past the level (as slice indexing does).
+    #[inline]
+    pub fn at(&self, i: usize) -> NodeKey {
+        if self.grouped {
+            self.keys[i / 8].child((i % 8) as u8)
+        } else {
+            self.keys[i]
+        }
+    }
+
+    /// The key of node `i`, `None` past the level.
+    #[inline]
+    pub fn get(&self, i: usize) -> Option<NodeKey> {
+        (i < self.len()).then(|| self.at(i))
+    }
+
+    /// The parent keys of the sibling groups (`None` for listed keys).
+    pub fn groups(&self) -> Option<&'a [NodeKey]> {
+        self.grouped.then_some(self.keys)
+    }
+
+    /// Every key in order.
+    pub fn iter(&self) -> impl ExactSizeIterator<Item = NodeKey> + Clone + 'a {
+        let keys = *self;
+        (0..keys.len()).map(move |i| keys.at(i))
+    }
+
+    /// The keys as a vector.
+    pub fn to_vec(&self) -> Vec<NodeKey> {
+        self.iter().collect()
+    }
+
+    /// Index of the first node whose key is not below `key` (the level's length when all
+    /// are), by binary search.
+    pub fn lower_bound(&self, key: NodeKey) -> usize {
+        if !self.grouped {
+            return self.keys.partition_point(|k| *k < key);
+        }
+        let parent = key.parent();
+        let g = self.keys.partition_point(|p| *p < parent);
+        if self.keys.get(g) == Some(&parent) {
+            8 * g + usize::from(key.octant())
+        } else {
+            8 * g
+        }
+    }
+
+    /// Index of the first node in `lo..hi` whose key is not below `key` (`hi` when all
+    /// are), by binary search over node indices.
+    pub fn lower_bound_in(&self, key: NodeKey, mut lo: usize, mut hi: usize) -> usize {
+        while lo < hi {
+            let mid = lo + (hi - lo) / 2;
+            if self.at(mid) < key {
+                lo = mid + 1;
+            } else {
+                hi = mid;
+            }
+        }
+        lo
+    }
+
+    /// Index of the node with `key`, by binary search.
+    pub fn find(&self, key: NodeKey) -> Option<usize> {
+        if self.grouped {
+            let g = self.keys.binary_search(&key.parent()).ok()?;
+            Some(8 * g + usize::from(key.octant()))
+        } else {
+            self.keys.binary_search(&key).ok()
+        }
+    }
+
+    /// True when some node of the level is a child of `parent` (a key one level up).
+    pub fn has_children_of(&self, parent: NodeKey) -> bool {
+        if self.grouped {
+            self.keys.binary_search(&parent).is_ok()
+        } else {
+            let first = self.keys.partition_point(|k| k.0 < parent.0 << 3);
+            self.keys.get(first).is_some_and(|k| k.parent() == parent)
+        }
+    }
+}
+
 /// One level of a store: every node's key, the records of the nodes with points, and the
 /// rank blocks that join them (see the module docs). Cheap to copy.
 #[derive(Clone, Copy, Debug)]
 pub struct LevelView<'a> {
-    keys: &'a [NodeKey],
+    keys: LevelKeys<'a>,
     records: &'a [NodeRecord],
     rank: &'a [RankBlock],
     points: u64,
@@ -209,7 +351,7 @@ impl<'a> LevelView<'a> {
     /// A view of slices laid out as the files are (`points`: the store's point count, the
     /// `point_start` of a node without a record past the last one).
     pub fn new(
-        keys: &'a [NodeKey],
+        keys: LevelKeys<'a>,
         records: &'a [NodeRecord],
         rank: &'a [RankBlock],
         points: u64,
@@ -233,7 +375,7 @@ impl<'a> LevelView<'a> {
     }
 
     /// Keys of all nodes, ascending.
-    pub fn keys(&self) -> &'a [NodeKey] {
+    pub fn keys(&self) -> LevelKeys<'a> {
         self.keys
     }
 
@@ -272,7 +414,7 @@ impl<'a> LevelView<'a> {
     /// # Panics
     /// When `node` is past the level (as slice indexing does).
     pub fn record(&self, node: usize) -> NodeRecord {
-        let key = self.keys[node];
+        let key = self.keys.at(node);
         match self.slot(node) {
             Some(s) => self.records[s],
             None => self.empty_record(key, self.next_slot(node)),
@@ -331,7 +473,7 @@ impl<'a> LevelView<'a> {
     pub fn iter(&self) -> impl Iterator<Item = NodeRecord> + 'a {
         let view = *self;
         let mut next = 0usize;
-        self.keys.iter().enumerate().map(move |(i, &key)| {
+        self.keys.iter().enumerate().map(move |(i, key)| {
             if view.slot(i).is_some() {
                 next += 1;
                 view.records[next - 1]
@@ -343,7 +485,7 @@ impl<'a> LevelView<'a> {
 
     /// Index of the node with `key`, by binary search.
     pub fn find(&self, key: NodeKey) -> Option<usize> {
-        self.keys.binary_search(&key).ok()
+        self.keys.find(key)
     }
 }
 
@@ -359,9 +501,9 @@ pub struct OctreeStore {
     levels: Vec<LevelColumns>,
 }
 
-/// The three files of one level.
+/// The three files of one level (no group file at level 0, the root alone).
 struct LevelColumns {
-    keys: Column,
+    groups: Option<Column>,
     records: Column,
     rank: Column,
 }
@@ -433,8 +575,29 @@ impl OctreeStore {
                         format!("level {d}: {occupied} nodes with points of {nodes} nodes"),
                     ));
                 }
+                let groups = if d == 0 {
+                    if nodes != 1 {
+                        return Err(Error::format(
+                            &header_path,
+                            format!("level 0 holds {nodes} nodes, not the root alone"),
+                        ));
+                    }
+                    None
+                } else {
+                    if nodes % 8 != 0 {
+                        return Err(Error::format(
+                            &header_path,
+                            format!("level {d}: {nodes} nodes, not whole sibling groups of 8"),
+                        ));
+                    }
+                    Some(Column::open(
+                        &dir.join(files::level_groups(d)),
+                        nodes / 8,
+                        8,
+                    )?)
+                };
                 let level = LevelColumns {
-                    keys: Column::open(&dir.join(files::level_keys(d)), nodes, 8)?,
+                    groups,
                     records: Column::open(
                         &dir.join(files::level(d)),
                         occupied,
@@ -479,7 +642,9 @@ impl OctreeStore {
             column.advise_random();
         }
         for level in &self.levels {
-            level.keys.advise_random();
+            if let Some(groups) = &level.groups {
+                groups.advise_random();
+            }
             level.records.advise_random();
             level.rank.advise_random();
         }
@@ -504,20 +669,27 @@ impl OctreeStore {
     pub fn level(&self, depth: u8) -> LevelView<'_> {
         match self.levels.get(usize::from(depth)) {
             Some(l) => LevelView::new(
-                l.keys.records(),
+                Self::keys_of(l),
                 l.records.records(),
                 l.rank.records(),
                 self.header.point_count,
             ),
-            None => LevelView::new(&[], &[], &[], self.header.point_count),
+            None => LevelView::new(LevelKeys::listed(&[]), &[], &[], self.header.point_count),
+        }
+    }
+
+    fn keys_of(level: &LevelColumns) -> LevelKeys<'_> {
+        match &level.groups {
+            Some(groups) => LevelKeys::grouped(groups.records()),
+            None => LevelKeys::root(),
         }
     }
 
     /// The keys of all nodes of level `depth`, ascending (empty past the finest level).
-    pub fn level_keys(&self, depth: u8) -> &[NodeKey] {
+    pub fn level_keys(&self, depth: u8) -> LevelKeys<'_> {
         self.levels
             .get(usize::from(depth))
-            .map_or(&[], |l| l.keys.records())
+            .map_or(LevelKeys::listed(&[]), Self::keys_of)
     }
 
     /// The record of node `index` of level `depth` (a zero record with its key for a node
@@ -538,7 +710,7 @@ impl OctreeStore {
 
     /// Index of the node with `key` at `depth`, by binary search.
     pub fn find(&self, depth: u8, key: NodeKey) -> Option<usize> {
-        self.level_keys(depth).binary_search(&key).ok()
+        self.level_keys(depth).find(key)
     }
 
     /// Depth-`D` Morton keys of all points.
@@ -664,5 +836,44 @@ impl Column {
     /// a map is page-aligned and its length was checked in `open`).
     fn records<T: Pod>(&self) -> &[T] {
         bytemuck::try_cast_slice(self.bytes()).unwrap_or(&[])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+    use std::collections::BTreeSet;
+
+    proptest! {
+        /// Grouped keys answer every query as the same keys listed one per node.
+        #[test]
+        fn grouped_keys_read_as_the_listed_keys(
+            raw in proptest::collection::btree_set(0u64..512, 0..60),
+            probes in proptest::collection::vec(0u64..4096, 1..40),
+        ) {
+            let parents: Vec<NodeKey> = raw.iter().map(|&k| NodeKey(k)).collect();
+            let listed: Vec<NodeKey> = parents.iter().flat_map(|p| (0..8).map(|o| p.child(o))).collect();
+            let grouped = LevelKeys::grouped(&parents);
+            let plain = LevelKeys::listed(&listed);
+            prop_assert_eq!(grouped.len(), listed.len());
+            prop_assert_eq!(grouped.to_vec(), listed.clone());
+            prop_assert_eq!(grouped.get(listed.len()), None);
+            let present: BTreeSet<u64> = listed.iter().map(|k| k.0).collect();
+            for &p in &probes {
+                let key = NodeKey(p);
+                prop_assert_eq!(grouped.find(key), plain.find(key));
+                prop_assert_eq!(grouped.find(key).is_some(), present.contains(&p));
+                prop_assert_eq!(grouped.lower_bound(key), plain.lower_bound(key));
+                prop_assert_eq!(grouped.lower_bound(key), listed.partition_point(|k| *k < key));
+                prop_assert_eq!(
+                    grouped.lower_bound_in(key, 0, grouped.len()),
+                    plain.lower_bound(key)
+                );
+                let parent = NodeKey(p >> 3);
+                prop_assert_eq!(grouped.has_children_of(parent), plain.has_children_of(parent));
+                prop_assert_eq!(grouped.has_children_of(parent), raw.contains(&parent.0));
+            }
+        }
     }
 }

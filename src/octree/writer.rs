@@ -26,9 +26,11 @@ pub struct StoreWriter {
     weighted: bool,
 }
 
-/// The three files of one level being written (see `store.rs`).
+/// The three files of one level being written (see `store.rs`; no group file at level 0).
 struct LevelWriter {
-    keys: AtomicFile,
+    groups: Option<AtomicFile>,
+    /// The parent key of the sibling group being pushed.
+    group: u64,
     records: AtomicFile,
     rank: AtomicFile,
     ranks: RankBuilder,
@@ -118,7 +120,12 @@ impl StoreWriter {
         let levels = (0..=depth)
             .map(|d| {
                 Ok(LevelWriter {
-                    keys: file(&files::level_keys(d))?,
+                    groups: if d == 0 {
+                        None
+                    } else {
+                        Some(file(&files::level_groups(d))?)
+                    },
+                    group: 0,
                     records: file(&files::level(d))?,
                     rank: file(&files::level_rank(d))?,
                     ranks: RankBuilder::default(),
@@ -179,15 +186,38 @@ impl StoreWriter {
         Ok(())
     }
 
-    /// Appends nodes (already in key order) to level `depth`: every key to the key file,
-    /// the records of nodes holding points to the record file, and their rank.
+    /// Appends nodes (already in key order) to level `depth`: the parent of each sibling
+    /// group to the group file, the records of nodes holding points to the record file, and
+    /// their rank.
     ///
     /// # Errors
-    /// `Error::Io` on a failed write.
+    /// `Error::Io` on a failed write; `Error::InvalidArgument` when the nodes are not whole
+    /// sibling groups in octant order (or, at level 0, the root alone).
     pub fn push_nodes(&mut self, depth: u8, nodes: &[NodeRecord]) -> Result<()> {
         let level = &mut self.levels[usize::from(depth)];
-        let keys: Vec<u64> = nodes.iter().map(|n| n.key.0).collect();
-        level.keys.write_all(bytemuck::cast_slice(&keys))?;
+        let mut parents: Vec<u64> = Vec::with_capacity(nodes.len() / 8 + 1);
+        for (i, n) in nodes.iter().enumerate() {
+            let index = level.ranks.nodes() + i as u64;
+            let in_group = match level.groups {
+                None => index == 0 && n.key.0 == 0,
+                Some(_) if u64::from(n.key.octant()) != index % 8 => false,
+                Some(_) if n.key.octant() == 0 => {
+                    level.group = n.key.parent().0;
+                    parents.push(level.group);
+                    true
+                }
+                Some(_) => n.key.parent().0 == level.group,
+            };
+            if !in_group {
+                return Err(crate::error::Error::InvalidArgument(format!(
+                    "level {depth} node {index} (key {}) breaks the sibling groups",
+                    n.key.0
+                )));
+            }
+        }
+        if let Some(groups) = &mut level.groups {
+            groups.write_all(bytemuck::cast_slice(&parents))?;
+        }
         let occupied: Vec<NodeRecord> = nodes
             .iter()
             .filter(|n| n.point_count > 0)
@@ -219,7 +249,13 @@ impl StoreWriter {
             level.rank.write_all(bytemuck::cast_slice(&blocks))?;
             level_counts.push(level.ranks.nodes());
             occupied_counts.push(level.ranks.occupied());
-            for file in [level.keys, level.records, level.rank] {
+            if level.ranks.nodes() % 8 != 0 && level.groups.is_some() {
+                return Err(crate::error::Error::InvalidArgument(format!(
+                    "level {} ends inside a sibling group",
+                    level_counts.len()
+                )));
+            }
+            for file in level.groups.into_iter().chain([level.records, level.rank]) {
                 file.commit()?;
             }
         }
@@ -281,4 +317,47 @@ pub fn write_header(dir: &Path, header: &StoreHeader) -> Result<()> {
 pub fn header_bytes(header: &StoreHeader, path: &Path) -> Result<Vec<u8>> {
     bincode::serde::encode_to_vec(header, bincode::config::standard())
         .map_err(|e| crate::error::Error::format(path, format!("cannot encode header: {e}")))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::octree::build::empty_node;
+    use crate::octree::NodeKey;
+
+    fn nodes(keys: &[u64]) -> Vec<NodeRecord> {
+        keys.iter().map(|&k| empty_node(NodeKey(k), 0)).collect()
+    }
+
+    /// The group file holds a level as whole sibling groups; a level that is not is refused
+    /// rather than written wrong.
+    #[test]
+    fn levels_that_are_not_whole_sibling_groups_are_refused() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let mut writer = StoreWriter::create(dir.path(), 2).expect("create");
+        assert!(
+            writer.push_nodes(0, &nodes(&[1])).is_err(),
+            "level 0 is the root"
+        );
+        writer.push_nodes(0, &nodes(&[0])).expect("the root");
+        // Octants out of order, and a group whose children have two parents.
+        assert!(writer.push_nodes(1, &nodes(&[1, 0])).is_err());
+        let mut writer = StoreWriter::create(dir.path(), 2).expect("create");
+        let mixed: Vec<u64> = (0..4).chain(12..16).collect();
+        assert!(writer.push_nodes(2, &nodes(&mixed)).is_err());
+        // A whole group in two calls is fine; stopping inside one is not.
+        let mut writer = StoreWriter::create(dir.path(), 2).expect("create");
+        writer.push_nodes(0, &nodes(&[0])).expect("root");
+        writer
+            .push_nodes(1, &nodes(&[0, 1, 2, 3]))
+            .expect("first half");
+        writer
+            .push_nodes(1, &nodes(&[4, 5, 6, 7]))
+            .expect("second half");
+        writer.push_nodes(2, &nodes(&[8, 9, 10])).expect("a part");
+        assert!(
+            writer.finish(&Frame::identity()).is_err(),
+            "level 2 ends inside a group"
+        );
+    }
 }

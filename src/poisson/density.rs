@@ -619,7 +619,8 @@ mod tests {
         write_store(dir.path(), &sphere(20_000, 0.3, 6.0), 8, &Frame::identity()).expect("store");
         let store = OctreeStore::open(dir.path()).expect("opens");
         let input = TreeInput::from_store(&store);
-        let tree = Hierarchy::build(&input.level_keys()).expect("tree");
+        let tree = Hierarchy::build_in(&input.level_keys(), &crate::poisson::Scratch::in_memory())
+            .expect("tree");
         for boundary in [Boundary::Neumann, Boundary::Dirichlet] {
             let basis = Basis1d {
                 degree: Degree::Quadratic,
@@ -658,7 +659,9 @@ mod tests {
             write_store(dir.path(), &sphere(n, r, warp), 7, &Frame::identity()).expect("store");
             let store = OctreeStore::open(dir.path()).expect("opens");
             let input = TreeInput::from_store(&store);
-            let tree = Hierarchy::build(&input.level_keys()).expect("tree");
+            let tree =
+                Hierarchy::build_in(&input.level_keys(), &crate::poisson::Scratch::in_memory())
+                    .expect("tree");
             let basis = Basis1d {
                 degree: Degree::Quadratic,
                 boundary: Boundary::Neumann,

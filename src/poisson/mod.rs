@@ -64,8 +64,8 @@ pub use storage::{load_solution, load_solution_within, solve_job, SolveDir, Solv
 pub use tree::Hierarchy;
 
 use crate::error::{Error, Result};
-use crate::octree::store::LevelView;
-use crate::octree::{NodeKey, OctreeStore};
+use crate::octree::store::{LevelKeys, LevelView};
+use crate::octree::OctreeStore;
 use crate::poisson::bspline::Basis1d;
 use crate::poisson::density::{ScreenSamples, Splat};
 use crate::poisson::elements::Elements;
@@ -91,7 +91,7 @@ impl<'a> TreeInput<'a> {
     }
 
     /// The keys of every level (what the hierarchy is built from).
-    pub fn level_keys(&self) -> Vec<&'a [NodeKey]> {
+    pub fn level_keys(&self) -> Vec<LevelKeys<'a>> {
         self.levels.iter().map(LevelView::keys).collect()
     }
 }

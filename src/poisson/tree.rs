@@ -8,6 +8,7 @@
 //! reads the levels' key slices; it does not open files and knows nothing of B-splines.
 
 use crate::error::{Error, Result};
+use crate::octree::store::LevelKeys;
 use crate::octree::NodeKey;
 use crate::poisson::scratch::{MappedVec, Scratch};
 
@@ -56,15 +57,16 @@ impl Hierarchy {
     /// `Error::InvalidArgument` when the arrays break the store's invariants: level 0 not the
     /// root alone, keys not strictly ascending, a node without a parent.
     pub fn build(levels: &[&[NodeKey]]) -> Result<Hierarchy> {
-        Hierarchy::build_in(levels, &Scratch::in_memory())
+        let levels: Vec<LevelKeys<'_>> = levels.iter().map(|k| LevelKeys::listed(k)).collect();
+        Hierarchy::build_in(&levels, &Scratch::in_memory())
     }
 
     /// As [`Hierarchy::build`], with the big arrays placed by `scratch`.
     ///
     /// # Errors
     /// As [`Hierarchy::build`], and `Error::Io` from the scratch files.
-    pub fn build_in(levels: &[&[NodeKey]], scratch: &Scratch) -> Result<Hierarchy> {
-        if levels.is_empty() || levels[0].len() != 1 || levels[0][0] != NodeKey(0) {
+    pub fn build_in(levels: &[LevelKeys<'_>], scratch: &Scratch) -> Result<Hierarchy> {
+        if levels.is_empty() || levels[0].len() != 1 || levels[0].at(0) != NodeKey(0) {
             return Err(Error::InvalidArgument(
                 "octree level 0 must hold the root alone".into(),
             ));
@@ -79,7 +81,7 @@ impl Hierarchy {
         let mut built: Vec<Level> = Vec::with_capacity(levels.len());
         for (d, level_keys) in levels.iter().enumerate() {
             let n = level_keys.len();
-            let keys = scratch.collect(n, level_keys.iter().copied(), "keys")?;
+            let keys = scratch.collect(n, level_keys.iter(), "keys")?;
             if let Some(i) = keys.windows(2).position(|w| w[0] >= w[1]) {
                 return Err(Error::InvalidArgument(format!(
                     "octree level {d}: node {} key {} does not follow key {}",
