@@ -9,7 +9,8 @@
 //! A cloud sorted in memory (see `spill`) is merged by `run_in_memory` instead: the columns
 //! are written from the sorted buffer by one thread while the nodes are formed on all
 //! threads, in pieces that each hold whole nodes of a coarse level, without checkpoints (the
-//! unit is the whole spill and merge).
+//! unit is the whole spill and merge). The pieces' nodes are counted first, so each piece
+//! writes its own at their final offsets of the sample files.
 //!
 //! Sums follow `octree::build`'s rule: a finest node sums its points in order, a coarser
 //! node its children in key order (the cascade below closes a child before its parent).
@@ -22,7 +23,7 @@ use std::sync::mpsc;
 use rayon::prelude::*;
 
 use crate::error::{Error, Result};
-use crate::ingest::files::{Appender, RecordReader};
+use crate::ingest::files::{Appender, PositionedFile, RecordReader};
 use crate::ingest::spill::run_name;
 use crate::ingest::Context;
 use crate::job::manifest::MergeCheckpoint;
@@ -126,7 +127,9 @@ const MEMORY_BATCH: usize = 1 << 16;
 /// `run_in_memory` builds the nodes at this level and below piece by piece in parallel.
 const SPLIT_LEVEL: u8 = 5;
 /// Points per piece of `run_in_memory` (pieces end where a node of `SPLIT_LEVEL` ends).
-const PIECE_POINTS: usize = 1 << 18;
+pub const PIECE_POINTS: usize = 1 << 16;
+/// Node records a piece buffers per level before writing them.
+const NODE_BLOCK: usize = 1 << 12;
 
 /// Writes the point columns and the per-level sample files of `records`, the whole cloud
 /// sorted by key. It does not touch the manifest; the caller records the unit.
@@ -134,51 +137,73 @@ const PIECE_POINTS: usize = 1 << 18;
 /// The nodes are built in pieces of the records that end where a node of level
 /// `SPLIT_LEVEL` (or the finest, if coarser) ends, so every node at that level and below
 /// lies in one piece and is built there, on all threads, by the same cascade as the
-/// streaming merge; the pieces' nodes are appended to the sample files in order, and the
-/// coarser levels are built from the split level's nodes in key order, one thread. The sums
-/// are therefore added in the same order as a sequential merge: the same bits.
+/// streaming merge. A first pass counts each piece's nodes per level, so each piece writes
+/// its nodes at their final offsets of the sample files, straight from a small buffer; the
+/// coarser levels are then built from the split level's nodes in key order, one thread.
+/// The sums are therefore added in the same order as a sequential merge: the same bits.
 pub(crate) fn run_in_memory(ctx: &Context<'_>, records: &[PointRecord]) -> Result<()> {
     let depth = usize::from(ctx.depth);
+    let split = ctx.depth.min(SPLIT_LEVEL);
     let fresh = MergeCheckpoint {
         points: 0,
         cursors: Vec::new(),
         samples: vec![0; depth + 1],
         open: vec![None; depth + 1],
     };
-    let mut cascade = Cascade::open(ctx, &fresh)?;
+    let mut cascade = Cascade::open_levels(ctx, &fresh, usize::from(split))?;
     let dir = ctx.job.partial_store();
     let bar = crate::progress::bar(records.len() as u64, "merge");
     let colors = ctx.colors;
-    let split = ctx.depth.min(SPLIT_LEVEL);
-    let shift = 3 * u32::from(ctx.depth - split);
-    let bounds = piece_bounds(records, shift);
-    let wave = rayon::current_num_threads().max(1);
+    let piece_points = ctx
+        .control
+        .merge_piece_points
+        .unwrap_or(PIECE_POINTS)
+        .max(1);
+    let bounds = piece_bounds(records, 3 * u32::from(ctx.depth - split), piece_points);
+    let pieces: Vec<&[usize]> = bounds.windows(2).collect();
     let (columns, nodes) = std::thread::scope(|scope| {
         let writer = scope.spawn(|| write_all_columns(&dir, records, colors));
-        let nodes = bounds
-            .windows(2)
-            .collect::<Vec<_>>()
-            .chunks(wave)
-            .try_for_each(|pieces| {
-                let built: Vec<Vec<Vec<NodeRecord>>> = pieces
-                    .par_iter()
-                    .map(|w| {
-                        piece_nodes(
-                            &records[w[0]..w[1]],
-                            w[0] as u64,
-                            ctx.depth,
-                            split,
-                            ctx.weighted,
-                        )
-                    })
-                    .collect();
-                for levels in built {
-                    cascade.append_piece(split, &levels)?;
-                }
-                bar.set_position(pieces.last().map_or(0, |w| w[1]) as u64);
-                Ok(())
-            })
-            .and_then(|()| cascade.finish());
+        let nodes = (|| {
+            let counts: Vec<Vec<u64>> = pieces
+                .par_iter()
+                .map(|w| piece_node_counts(&records[w[0]..w[1]], ctx.depth, split))
+                .collect();
+            let firsts = running_offsets(&counts);
+            let levels = usize::from(ctx.depth - split) + 1;
+            let outputs = (0..levels)
+                .map(|l| {
+                    let d = usize::from(split) + l;
+                    let file = PositionedFile::create(&ctx.job.work().join(samples_name(d as u8)))?;
+                    let total: u64 = counts.iter().map(|c| c[l]).sum();
+                    file.preallocate(total * NODE_BYTES)?;
+                    Ok(file)
+                })
+                .collect::<Result<Vec<_>>>()?;
+            let done = std::sync::atomic::AtomicU64::new(0);
+            let tops: Vec<Vec<NodeRecord>> = pieces
+                .par_iter()
+                .zip(&firsts)
+                .map(|(w, first)| {
+                    let mut piece =
+                        PieceCascade::new(ctx.depth, split, ctx.weighted, &outputs, first);
+                    for (i, r) in records[w[0]..w[1]].iter().enumerate() {
+                        piece.push(w[0] as u64 + i as u64, r)?;
+                    }
+                    let top = piece.finish()?;
+                    let n =
+                        done.fetch_add((w[1] - w[0]) as u64, std::sync::atomic::Ordering::Relaxed);
+                    bar.set_position(n + (w[1] - w[0]) as u64);
+                    Ok(top)
+                })
+                .collect::<Result<Vec<_>>>()?;
+            for file in outputs {
+                file.finish()?;
+            }
+            for node in tops.iter().flatten() {
+                cascade.add_to_parent(usize::from(split), node)?;
+            }
+            cascade.finish()
+        })();
         let columns = writer.join().unwrap_or_else(|_| {
             Err(Error::Job {
                 path: dir.clone(),
@@ -191,13 +216,16 @@ pub(crate) fn run_in_memory(ctx: &Context<'_>, records: &[PointRecord]) -> Resul
     columns.and(nodes)
 }
 
-/// Where the pieces of `records` start and end: about `PIECE_POINTS` apart, each end where
-/// the key's bits above `shift` change (or at the end).
-fn piece_bounds(records: &[PointRecord], shift: u32) -> Vec<usize> {
+/// Bytes per node record.
+const NODE_BYTES: u64 = std::mem::size_of::<NodeRecord>() as u64;
+
+/// Where the pieces of `records` start and end: about `points` apart, each end where the
+/// key's bits above `shift` change (or at the end).
+fn piece_bounds(records: &[PointRecord], shift: u32, points: usize) -> Vec<usize> {
     let mut bounds = vec![0];
     let mut end = 0;
     while end < records.len() {
-        end = (end + PIECE_POINTS).min(records.len());
+        end = (end + points).min(records.len());
         while end < records.len() && records[end].key >> shift == records[end - 1].key >> shift {
             end += 1;
         }
@@ -206,68 +234,136 @@ fn piece_bounds(records: &[PointRecord], shift: u32) -> Vec<usize> {
     bounds
 }
 
-/// The nodes of levels `split ..= depth` of one piece (whole nodes of level `split`), whose
-/// first point is `first`: per level from `split`, in key order.
-fn piece_nodes(
-    records: &[PointRecord],
-    first: u64,
-    depth: u8,
-    split: u8,
-    weighted: bool,
-) -> Vec<Vec<NodeRecord>> {
+/// The number of nodes of each level `split ..= depth` (index `d − split`) that the
+/// points of one piece (whole nodes of level `split`) fall in.
+fn piece_node_counts(records: &[PointRecord], depth: u8, split: u8) -> Vec<u64> {
     let levels = usize::from(depth - split) + 1;
-    let mut piece = PieceCascade {
-        split: usize::from(split),
-        weighted,
-        open: vec![None; levels],
-        nodes: vec![Vec::new(); levels],
-    };
-    for (i, r) in records.iter().enumerate() {
-        piece.push(first + i as u64, r);
-    }
-    for d in (usize::from(split)..=usize::from(depth)).rev() {
-        if piece.open[d - piece.split].is_some() {
-            piece.close(d);
+    let mut counts = vec![0u64; levels];
+    let mut previous: Option<u64> = None;
+    for r in records {
+        // The coarsest level whose node changes here, and every finer one, start a node.
+        let from = match previous {
+            None => 0,
+            Some(p) if p == r.key => levels,
+            Some(p) => {
+                let changed = (63 - (p ^ r.key).leading_zeros()) / 3;
+                levels - 1 - (changed as usize).min(levels - 1)
+            }
+        };
+        for c in &mut counts[from..] {
+            *c += 1;
         }
+        previous = Some(r.key);
     }
-    piece.nodes
+    counts
 }
 
-/// `Cascade` for the levels `split ..` of one piece, into memory.
-struct PieceCascade {
+/// For each piece, the index of its first node at each level: the nodes of the pieces
+/// before it.
+fn running_offsets(counts: &[Vec<u64>]) -> Vec<Vec<u64>> {
+    let mut before = vec![0u64; counts.first().map_or(0, Vec::len)];
+    counts
+        .iter()
+        .map(|c| {
+            let first = before.clone();
+            for (b, n) in before.iter_mut().zip(c) {
+                *b += n;
+            }
+            first
+        })
+        .collect()
+}
+
+/// `Cascade` for the levels `split ..` of one piece, writing each level's nodes at the
+/// piece's offsets of the sample files; keeps the nodes of level `split` for the levels
+/// above.
+struct PieceCascade<'f> {
     split: usize,
     /// The store is weighted (`build::point_weight`).
     weighted: bool,
     open: Vec<Option<NodeRecord>>,
-    nodes: Vec<Vec<NodeRecord>>,
+    buffers: Vec<Vec<NodeRecord>>,
+    outputs: &'f [PositionedFile],
+    /// Per level, the index in its sample file of the first buffered node.
+    next: Vec<u64>,
+    top: Vec<NodeRecord>,
 }
 
-impl PieceCascade {
-    fn push(&mut self, index: u64, r: &PointRecord) {
+impl<'f> PieceCascade<'f> {
+    fn new(
+        depth: u8,
+        split: u8,
+        weighted: bool,
+        outputs: &'f [PositionedFile],
+        first: &[u64],
+    ) -> PieceCascade<'f> {
+        let levels = usize::from(depth - split) + 1;
+        PieceCascade {
+            split: usize::from(split),
+            weighted,
+            open: vec![None; levels],
+            buffers: (0..levels)
+                .map(|_| Vec::with_capacity(NODE_BLOCK))
+                .collect(),
+            outputs,
+            next: first.to_vec(),
+            top: Vec::new(),
+        }
+    }
+
+    fn push(&mut self, index: u64, r: &PointRecord) -> Result<()> {
         let d = self.open.len() - 1;
         if self.open[d].is_some_and(|n| n.key.0 != r.key) {
-            self.close(d + self.split);
+            self.close(d + self.split)?;
         }
         let node = self.open[d].get_or_insert_with(|| empty_node(NodeKey(r.key), index));
         add_point(node, r, self.weighted);
+        Ok(())
     }
 
     /// Closes level `d`'s open node into its parent (down to `split`, which is only kept).
-    fn close(&mut self, d: usize) {
+    fn close(&mut self, d: usize) -> Result<()> {
         let l = d - self.split;
         let Some(node) = self.open[l].take() else {
-            return;
+            return Ok(());
         };
-        self.nodes[l].push(node);
+        self.buffers[l].push(node);
+        if self.buffers[l].len() == NODE_BLOCK {
+            self.write(l)?;
+        }
         if l > 0 {
             let parent_key = node.key.parent();
             if self.open[l - 1].is_some_and(|p| p.key != parent_key) {
-                self.close(d - 1);
+                self.close(d - 1)?;
             }
             let parent =
                 self.open[l - 1].get_or_insert_with(|| empty_node(parent_key, node.point_start));
             add_child(parent, &node);
+        } else {
+            self.top.push(node);
         }
+        Ok(())
+    }
+
+    /// Writes level `l`'s buffered nodes at their place.
+    fn write(&mut self, l: usize) -> Result<()> {
+        let buffer = &mut self.buffers[l];
+        self.outputs[l].write_at(self.next[l] * NODE_BYTES, buffer)?;
+        self.next[l] += buffer.len() as u64;
+        buffer.clear();
+        Ok(())
+    }
+
+    /// Closes the open nodes and writes what is buffered; returns the nodes of level
+    /// `split`.
+    fn finish(mut self) -> Result<Vec<NodeRecord>> {
+        for d in (self.split..self.split + self.open.len()).rev() {
+            self.close(d)?;
+        }
+        for l in 0..self.buffers.len() {
+            self.write(l)?;
+        }
+        Ok(self.top)
     }
 }
 
@@ -457,8 +553,19 @@ struct Cascade {
 
 impl Cascade {
     fn open(ctx: &Context<'_>, checkpoint: &MergeCheckpoint) -> Result<Cascade> {
+        Cascade::open_levels(ctx, checkpoint, usize::from(ctx.depth) + 1)
+    }
+
+    /// A cascade that writes the sample files of levels `0 .. levels` only (the nodes of
+    /// the finer levels come from elsewhere: `run_in_memory`).
+    fn open_levels(
+        ctx: &Context<'_>,
+        checkpoint: &MergeCheckpoint,
+        levels: usize,
+    ) -> Result<Cascade> {
         let depth = ctx.depth;
         let paths: Vec<PathBuf> = (0..=depth)
+            .take(levels)
             .map(|d| ctx.job.work().join(samples_name(d)))
             .collect();
         let size = std::mem::size_of::<NodeRecord>() as u64;
@@ -529,20 +636,6 @@ impl Cascade {
         Ok(())
     }
 
-    /// Appends a piece's nodes of levels `split ..` (`levels[l]` at level `split + l`), built
-    /// by `piece_nodes`, and adds its nodes of level `split` to their parents in order.
-    fn append_piece(&mut self, split: u8, levels: &[Vec<NodeRecord>]) -> Result<()> {
-        let split = usize::from(split);
-        for (l, nodes) in levels.iter().enumerate() {
-            self.writers[split + l].write(bytemuck::cast_slice(nodes))?;
-            self.counts[split + l] += nodes.len() as u64;
-        }
-        for node in levels.first().into_iter().flatten() {
-            self.add_to_parent(split, node)?;
-        }
-        Ok(())
-    }
-
     fn flush(&mut self) -> Result<()> {
         self.writers.iter_mut().try_for_each(Appender::flush)
     }
@@ -554,5 +647,36 @@ impl Cascade {
             }
         }
         self.flush()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        /// The counting pass finds, per level, exactly the nodes the points fall in.
+        #[test]
+        fn piece_node_counts_are_the_distinct_ancestors(
+            raw in proptest::collection::vec(0u64..1 << 21, 1..400),
+            depth in 1u8..8,
+            split_back in 0u8..8,
+        ) {
+            let split = depth.saturating_sub(split_back);
+            let mut keys: Vec<u64> = raw.iter().map(|k| k & ((1 << (3 * u32::from(depth))) - 1)).collect();
+            keys.sort_unstable();
+            let records: Vec<PointRecord> = keys
+                .iter()
+                .map(|&k| PointRecord { key: k, ..PointRecord::default() })
+                .collect();
+            let counts = piece_node_counts(&records, depth, split);
+            for (l, &count) in counts.iter().enumerate() {
+                let up = 3 * u32::from(depth - split - l as u8);
+                let mut nodes: Vec<u64> = keys.iter().map(|k| k >> up).collect();
+                nodes.dedup();
+                prop_assert_eq!(count, nodes.len() as u64, "level {}", usize::from(split) + l);
+            }
+        }
     }
 }

@@ -78,13 +78,16 @@ impl Default for IngestParams {
 }
 
 /// Hooks for tests and benchmarks: stop after some units as if killed, checkpoint the merge
-/// more often, skip the final fsync.
+/// more often or cut its in-memory pieces smaller, skip the final fsync.
 #[derive(Clone, Debug, Default)]
 pub struct Control {
     /// Fail with `Error::Job` right after this many units complete in this call.
     pub stop_after_units: Option<u64>,
     /// Merge checkpoint interval in points (default `merge::CHECKPOINT_POINTS`).
     pub merge_checkpoint_points: Option<u64>,
+    /// Points per piece of the in-memory merge (default `merge::PIECE_POINTS`; small
+    /// pieces let a test cloud cross many piece borders).
+    pub merge_piece_points: Option<usize>,
     /// When the finished store is flushed to stable storage (see `octree::flush`).
     pub sync: SyncPolicy,
 }

@@ -165,6 +165,15 @@ fn a_cloud_that_fits_the_budget_is_sorted_in_memory_with_the_same_bytes() {
     };
     assert!(tight_report.runs > 1, "the small budget spills runs");
     assert_same_store(&roomy.join("octree"), &tight.join("octree"));
+    // Pieces of a few hundred points: the in-memory merge writes every level from dozens
+    // of pieces at their counted offsets, with the same bytes.
+    let pieces = dir.path().join("pieces");
+    let small_pieces = Control {
+        merge_piece_points: Some(300),
+        ..often()
+    };
+    ingest::ingest(&pieces, &spheres(&sizes), &roomy_params(7), &small_pieces).expect("ingest");
+    assert_same_store(&roomy.join("octree"), &pieces.join("octree"));
     let store = OctreeStore::open(&roomy.join("octree")).expect("open");
     let reference = dir.path().join("reference");
     let frame = frame_of(&store);
@@ -925,6 +934,13 @@ fn mapped_binary_ply_inputs_give_the_bytes_of_the_reader_path_and_the_reference(
     };
     assert!(tight_report.runs > 1, "the small budget spills runs");
     assert_same_store(&roomy.join("octree"), &tight.join("octree"));
+    let pieces = dir.path().join("pieces");
+    let small_pieces = Control {
+        merge_piece_points: Some(1000),
+        ..often()
+    };
+    ingest::ingest(&pieces, &inputs, &roomy_params(8), &small_pieces).expect("ingest");
+    assert_same_store(&roomy.join("octree"), &pieces.join("octree"));
     let store = OctreeStore::open(&roomy.join("octree")).expect("open");
     build::validate(&store).expect("valid store");
     let frame = frame_of(&store);
