@@ -13,7 +13,13 @@
 //! sibling group of the level, whose parent key is what the group file holds. Repeats
 //! among neighbouring parents are joined as they are made, through a small cache.
 //!
-//! The samples are read through a memory map, cut into pieces at parent borders and
+//! A level whose parents' bitmap is small (at most 32 bytes per sample and, one bitmap
+//! per thread, a quarter of the budget: the finest levels of a dense cloud) skips the
+//! items: each thread sets the bits of the parents its piece reaches in its own bitmap
+//! over every parent key, and the ORed bitmaps, scanned in key order, are the joined
+//! items, with no sort (`dense_items`).
+//!
+//! Otherwise the samples are read through a memory map, cut into pieces at parent borders and
 //! gathered on all threads; a level whose items fit the budget is written by all threads at
 //! once, each piece of groups at its own offset of the group file (group `g` at byte
 //! `8 g`), so the bytes do not depend on the thread count. Items over the budget are
@@ -49,6 +55,8 @@ const ITEMS_PER_GROUP: usize = 27;
 const MIN_WINDOW: usize = 1024;
 /// Slots of each piece's cache of recent items (a power of two, as bits).
 const CACHE_BITS: u32 = 14;
+/// Bitmap bytes per sample up to which a level's closure is taken on a dense bitmap.
+const DENSE_BYTES_PER_SAMPLE: u64 = 32;
 /// Key size in bytes.
 const KEY_BYTES: u64 = 8;
 
@@ -144,6 +152,20 @@ fn close_level(
     samples: &[NodeRecord],
     store: &Path,
 ) -> Result<u64> {
+    let groups = PositionedFile::create(&store.join(files::level_groups(d)))?;
+    let radius = closure_radius(d, ctx.depth);
+    // A bitmap per thread, of at most four words per sample, all of them in a quarter of
+    // the budget: dense enough that setting and scanning them beats sorting the items.
+    let maps = rayon::current_num_threads().clamp(1, 8);
+    let dense_limit = (memory / 4 / maps as u64).min(DENSE_BYTES_PER_SAMPLE * samples.len() as u64);
+    if let Some(words) = dense_words(d, dense_limit) {
+        let pieces = maps.min(samples.len().div_ceil(1 << 12)).max(1);
+        let items = dense_items(samples, d, radius, words, pieces);
+        let masks = write_in_parallel(&groups, &items, samples)?;
+        let occupied = write_rank(store, d, &occupancy_words(&masks))?;
+        groups.finish()?;
+        return Ok(occupied);
+    }
     let capacity = (memory / 2 / BYTES_PER_ITEM).max(1 << 12) as usize;
     let mut items = Items::new(ctx, d, capacity, samples.len());
     let mut start = 0;
@@ -160,7 +182,6 @@ fn close_level(
         items.gather(&samples[start..end]);
         start = end;
     }
-    let groups = PositionedFile::create(&store.join(files::level_groups(d)))?;
     let occupied = match &mut items.finish()? {
         Merged::Memory(items) => {
             let masks = write_in_parallel(&groups, items, samples)?;
@@ -485,8 +506,7 @@ fn sort_and_join(items: &mut Vec<u64>, scratch: &mut Vec<u64>, depth: u8) {
 fn piece_items(samples: &[NodeRecord], d: u8, radius: u8) -> Vec<u64> {
     let mut items = Vec::with_capacity(samples.len() * 4);
     let mut cache = vec![(0u64, 0usize); 1 << CACHE_BITS];
-    let size = 1u32 << (d - 1);
-    let mut push = |items: &mut Vec<u64>, key: u64, mask: u8| {
+    for_each_reached_parent(samples, d, radius, |key, mask| {
         let slot = (key.wrapping_mul(0x9e37_79b9_7f4a_7c15) >> (64 - CACHE_BITS)) as usize;
         let (cached, index) = cache[slot];
         if cached == key + 1 {
@@ -495,7 +515,21 @@ fn piece_items(samples: &[NodeRecord], d: u8, radius: u8) -> Vec<u64> {
             cache[slot] = (key + 1, items.len());
             items.push((key << 8) | u64::from(mask));
         }
-    };
+    });
+    items
+}
+
+/// Calls `visit(parent key, mask)` for every parent (a key at depth `d − 1`) whose children
+/// the neighbourhoods of `radius` of `samples` (whole parent groups) reach, with the mask
+/// of its children that are nodes (all eight: levels are sibling-complete); a parent may
+/// come more than once.
+fn for_each_reached_parent(
+    samples: &[NodeRecord],
+    d: u8,
+    radius: u8,
+    mut visit: impl FnMut(u64, u8),
+) {
+    let size = 1u32 << (d - 1);
     let mut i = 0;
     while i < samples.len() {
         let parent = samples[i].key.parent();
@@ -527,13 +561,66 @@ fn piece_items(samples: &[NodeRecord], d: u8, radius: u8) -> Vec<u64> {
                 let row = &masks[3 * oy + 9 * oz..][..3];
                 for (&mask, x) in row.iter().zip(&sx) {
                     if let (true, Some(x)) = (mask != 0, x) {
-                        push(&mut items, x | y | z, mask);
+                        visit(x | y | z, mask);
                     }
                 }
             }
         }
     }
-    items
+}
+
+/// The words of a bitmap over every parent key of level `d` (bit `k` for key `k`), when it
+/// takes at most `memory` bytes.
+fn dense_words(d: u8, memory: u64) -> Option<usize> {
+    let parents = 1u64.checked_shl(3 * u32::from(d - 1))?;
+    let words = parents.div_ceil(64);
+    (words * 8 <= memory).then_some(words as usize)
+}
+
+/// The sorted, joined items of level `d` from bitmaps over every parent key (`words` each,
+/// see `dense_words`): the same items as gathering, sorting and joining them, without the
+/// sort, as a set bit is a reached parent and a bitmap's order is key order. Each of
+/// `maps` pieces of the samples sets its own bitmap with plain stores (cheaper than atomic
+/// ones on a shared map); the scan ORs them, on all threads.
+fn dense_items(samples: &[NodeRecord], d: u8, radius: u8, words: usize, maps: usize) -> Vec<u64> {
+    let piece_len = samples.len().div_ceil(maps.max(1)).max(1);
+    let mut bounds = vec![0];
+    while let Some(&last) = bounds.last() {
+        if last >= samples.len() {
+            break;
+        }
+        bounds.push(group_end(samples, (last + piece_len).min(samples.len())));
+    }
+    let bitmaps: Vec<Vec<u64>> = bounds
+        .par_windows(2)
+        .map(|w| {
+            let mut bitmap = vec![0u64; words];
+            for_each_reached_parent(&samples[w[0]..w[1]], d, radius, |key, mask| {
+                debug_assert_eq!(mask, u8::MAX);
+                bitmap[(key / 64) as usize] |= 1 << (key % 64);
+            });
+            bitmap
+        })
+        .collect();
+    let chunk = words
+        .div_ceil(4 * rayon::current_num_threads().max(1))
+        .max(1 << 10);
+    (0..words.div_ceil(chunk))
+        .into_par_iter()
+        .flat_map_iter(|c| {
+            let mut items = Vec::new();
+            for w in c * chunk..((c + 1) * chunk).min(words) {
+                let mut bits = bitmaps.iter().fold(0, |bits, map| bits | map[w]);
+                let base = (w * 64) as u64;
+                while bits != 0 {
+                    let key = base + u64::from(bits.trailing_zeros());
+                    bits &= bits - 1;
+                    items.push((key << 8) | 0xff);
+                }
+            }
+            items
+        })
+        .collect()
 }
 
 /// Sorted, joined items from memory or from runs on disk (removed when dropped).
@@ -640,6 +727,11 @@ mod tests {
                 .collect();
             prop_assert_eq!(got, expected.into_iter().collect::<Vec<_>>());
             prop_assert!(items.iter().all(|&item| item & 0xff == 0xff), "whole sibling groups");
+            // The bitmaps give the same items, however many pieces set them.
+            let words = dense_words(depth, u64::MAX).expect("a small level");
+            for maps in [1, 3] {
+                prop_assert_eq!(&dense_items(&samples, depth, radius, words, maps), &items);
+            }
         }
     }
 }
