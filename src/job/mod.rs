@@ -105,12 +105,17 @@ impl JobDir {
         Ok(())
     }
 
-    /// Removes everything the job made (for `--force`), keeping the folder itself.
+    /// Removes everything the job made (for `--force`), keeping the folder itself: the
+    /// store and its work, and the solve and extraction made from that store.
     ///
     /// # Errors
     /// `Error::Io` when something cannot be removed.
     pub fn clear(&self) -> Result<()> {
-        for dir in [self.work(), self.partial_store(), self.store()] {
+        let stages = [self.root.join("solve"), self.root.join("extract")];
+        for dir in [self.work(), self.partial_store(), self.store()]
+            .into_iter()
+            .chain(stages)
+        {
             if dir.exists() {
                 std::fs::remove_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
             }

@@ -958,3 +958,33 @@ fn mapped_binary_ply_inputs_give_the_bytes_of_the_reader_path_and_the_reference(
     build::write_store(&reference, &points, 8, &frame).expect("reference");
     assert_same_store(&roomy.join("octree"), &reference);
 }
+
+/// `--force` on a job that was solved and extracted starts over: the solve and the chunks
+/// made from the old store go with it (they used to make the folder look foreign).
+#[test]
+fn force_on_a_solved_and_extracted_job_starts_over() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let job = dir.path().join("job");
+    let job_arg = job.to_str().expect("utf-8 path");
+    let out_arg = dir.path().join("out.ply");
+    let run = |args: &[&str]| {
+        let out = octosurf(args);
+        assert!(
+            out.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    };
+    let ingest = |cloud: &str, extra: &[&str]| {
+        let args = ["ingest", cloud, "--job", job_arg, "--depth", "5"];
+        run(&[&args[..], extra].concat());
+    };
+    ingest("synthetic:sphere:3000", &[]);
+    run(&["solve", "--job", job_arg]);
+    run(&["extract", "--job", job_arg, "-o", out_arg.to_str().expect("utf-8")]);
+    assert!(job.join("solve").is_dir() && job.join("extract").is_dir());
+    ingest("synthetic:sphere:4000", &["--force"]);
+    assert!(!job.join("solve").exists() && !job.join("extract").exists());
+    let store = OctreeStore::open(&job.join("octree")).expect("open");
+    assert_eq!(store.point_count(), 4000);
+}
