@@ -31,6 +31,11 @@ pub struct Args {
     /// beyond half of it go to memory-mapped scratch files in DIR/solve/.
     #[arg(long, value_name = "SIZE", help_heading = "Resources")]
     pub memory: Option<String>,
+    /// Keep the octree's topology arrays in DIR/solve/hierarchy/ (about 140 bytes per node),
+    /// so that every later `extract` process, each `extract --task` of a cluster array job,
+    /// maps them instead of building them from the store again.
+    #[arg(long, help_heading = "Job")]
+    pub keep_hierarchy: bool,
 }
 
 /// The solver's options, shared by `solve` and `reconstruct`.
@@ -93,6 +98,8 @@ struct SolveStats {
     /// Wall seconds of the phases outside the levels (set-up, iso-value).
     phase_seconds: Vec<(String, f64)>,
     iso_value: f64,
+    /// Seconds to write the kept hierarchy (`--keep-hierarchy`).
+    keep_hierarchy_seconds: Option<f64>,
     wall_seconds: f64,
     cpu_seconds: f64,
     peak_anonymous_bytes: u64,
@@ -130,12 +137,27 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     })
     .with_context(|| format!("solving job {}", args.job.display()))?;
     bar.finish_and_clear();
+    let kept_seconds = if args.keep_hierarchy {
+        let kept_start = Instant::now();
+        let wrote = poisson::keep_hierarchy(job.root(), &solution)
+            .with_context(|| format!("keeping the hierarchy of job {}", args.job.display()))?;
+        let seconds = kept_start.elapsed().as_secs_f64();
+        eprintln!(
+            "hierarchy {} in {}",
+            if wrote { "kept" } else { "already kept" },
+            poisson::kept::kept_dir(job.root()).display()
+        );
+        Some(seconds)
+    } else {
+        None
+    };
     let stats = SolveStats {
         params,
         levels,
         levels_resumed: resumed,
         phase_seconds: solution.phase_seconds().to_vec(),
         iso_value: solution.iso_value(),
+        keep_hierarchy_seconds: kept_seconds,
         wall_seconds: start.elapsed().as_secs_f64(),
         cpu_seconds: memory::cpu_seconds() - cpu_start,
         peak_anonymous_bytes: sampler.finish(),

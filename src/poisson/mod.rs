@@ -44,6 +44,7 @@ mod density;
 pub mod elements;
 mod evaluate;
 mod fast_eval;
+pub mod kept;
 mod median;
 mod multigrid;
 pub mod params;
@@ -60,7 +61,9 @@ pub use bspline::{Boundary, Degree};
 pub use evaluate::{LevelReport, Solution};
 pub use params::PoissonParams;
 pub use scratch::Scratch;
-pub use storage::{load_solution, load_solution_within, solve_job, SolveDir, SolveState};
+pub use storage::{
+    keep_hierarchy, load_solution, load_solution_within, solve_job, SolveDir, SolveState,
+};
 pub use tree::Hierarchy;
 
 use crate::error::{Error, Result};

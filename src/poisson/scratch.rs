@@ -143,6 +143,8 @@ pub(crate) struct MappedVec<T: bytemuck::Pod> {
     len: usize,
     capacity: usize,
     file: Option<PathBuf>,
+    /// The file is a scratch file of ours, removed on drop (not one opened to read).
+    owned: bool,
     _records: std::marker::PhantomData<T>,
 }
 
@@ -172,8 +174,49 @@ impl<T: bytemuck::Pod> MappedVec<T> {
             len: 0,
             capacity,
             file,
+            owned: true,
             _records: std::marker::PhantomData,
         })
+    }
+
+    /// The `len` records of the existing file `path` (exactly that many bytes), mapped
+    /// copy-on-write from a read-only descriptor: several processes share its pages, and
+    /// the file is never written or removed through this array.
+    ///
+    /// # Errors
+    /// `Error::Io` when the file cannot be opened or mapped, `Error::Format` when its size
+    /// is not `len` records.
+    pub(crate) fn open_file(path: &Path, len: usize) -> Result<MappedVec<T>> {
+        let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+        let bytes = file.metadata().map_err(|e| Error::io(path, e))?.len();
+        let expected = (len * std::mem::size_of::<T>()) as u64;
+        if bytes != expected {
+            return Err(Error::format(
+                path,
+                format!("holds {bytes} bytes, {len} records need {expected}"),
+            ));
+        }
+        if len == 0 {
+            return MappedVec::new(0, None);
+        }
+        // SAFETY: the kept arrays are written once into a partial folder that is renamed
+        // into place when complete, and replaced only as a whole folder (never modified in
+        // place); a private map is not changed by our reads either way.
+        let map = unsafe { memmap2::MmapOptions::new().map_copy(&file) }
+            .map_err(|e| Error::io(path, e))?;
+        Ok(MappedVec {
+            map,
+            len,
+            capacity: len,
+            file: Some(path.to_path_buf()),
+            owned: false,
+            _records: std::marker::PhantomData,
+        })
+    }
+
+    /// The records' bytes.
+    pub(crate) fn as_bytes(&self) -> &[u8] {
+        &self.map[..self.len * std::mem::size_of::<T>()]
     }
 
     /// Appends a record.
@@ -241,7 +284,7 @@ impl<T: bytemuck::Pod> std::fmt::Debug for MappedVec<T> {
 
 impl<T: bytemuck::Pod> Drop for MappedVec<T> {
     fn drop(&mut self) {
-        if let Some(path) = &self.file {
+        if let Some(path) = self.file.as_ref().filter(|_| self.owned) {
             let _ = std::fs::remove_file(path);
         }
     }

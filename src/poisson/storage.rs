@@ -277,7 +277,18 @@ pub fn solve_job(
     Ok(solution)
 }
 
-/// Loads the finished solve of job `job` for evaluation (extraction): the hierarchy, the saved
+/// Keeps the hierarchy of `solution`, the finished solve of job `job`, in the job for later
+/// extractions (see `poisson::kept`); returns false when the job already keeps it.
+///
+/// # Errors
+/// `Error::Io` from the store or the kept files.
+pub fn keep_hierarchy(job: &Path, solution: &Solution) -> Result<bool> {
+    let store = OctreeStore::open(&job.join("octree"))?;
+    super::kept::keep(job, &store, &solution.tree)
+}
+
+/// Loads the finished solve of job `job` for evaluation (extraction): the hierarchy (mapped
+/// from the job when the solve kept it, else built from the store), the saved
 /// coefficients and the saved iso-value, without the solver's splatting, constraints or
 /// rows. Gives the same `Solution` as [`solve_job`] on a finished job.
 ///
@@ -317,7 +328,12 @@ pub fn load_solution_within(job: &Path, memory: Option<u64>) -> Result<Solution>
     }
     let input = TreeInput::from_store(&store);
     let scratch = scratch_for(&dir, memory)?;
-    let tree = super::Hierarchy::build_in(&input.level_keys(), &scratch)?;
+    // A tree the solve kept for this store is mapped; one that cannot be (a file lost or
+    // cut short) is built again, as without one.
+    let tree = match super::kept::open_kept(job, &store) {
+        Ok(Some(tree)) => tree,
+        Ok(None) | Err(_) => super::Hierarchy::build_in(&input.level_keys(), &scratch)?,
+    };
     let basis = super::bspline::Basis1d {
         degree: state.params.degree,
         boundary: state.params.boundary,

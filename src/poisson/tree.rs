@@ -121,6 +121,14 @@ impl Hierarchy {
         })
     }
 
+    /// A tree of already built levels (index = depth), as `kept::open_kept` maps them.
+    pub(crate) fn from_levels(levels: Vec<Level>) -> Hierarchy {
+        Hierarchy {
+            depth: levels.len().saturating_sub(1) as u8,
+            levels,
+        }
+    }
+
     /// Advises every level's arrays for lookups in no order (`MappedVec::advise_random`).
     pub(crate) fn advise_random(&self) {
         for level in &self.levels {

@@ -248,6 +248,84 @@ fn cli_tasks_in_separate_processes_then_assembly_equal_one_process_bytes() {
     assert_eq!(assert_closed_manifold(&mesh, "assembled sphere"), 0);
 }
 
+/// A solve that keeps its hierarchy (`solve --keep-hierarchy`) lets extraction tasks map it
+/// instead of building it: the same bytes as a plain extraction. A kept tree that no longer
+/// matches the store (the job was ingested again) or is damaged is not used.
+#[test]
+fn tasks_on_a_kept_hierarchy_give_the_same_bytes_and_a_stale_or_damaged_one_is_not_used() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let run = |args: &[&str]| {
+        let out = crate::common::octosurf(args);
+        assert!(
+            out.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8_lossy(&out.stderr).into_owned()
+    };
+    let extract_to = |job: &str, name: &str| {
+        let path = dir.path().join(name);
+        let out = path.to_str().expect("utf-8").to_owned();
+        run(&["extract", "--job", job, "-o", &out, "--chunk-depth", "2"]);
+        std::fs::read(&path).expect("read")
+    };
+    let job = dir.path().join("job");
+    let job_arg = job.to_str().expect("utf-8 path");
+    let ingest = |job: &str, cloud: &str, force: bool| {
+        let mut args = vec!["ingest", cloud, "--job", job, "--depth", "5"];
+        if force {
+            args.push("--force");
+        }
+        run(&args);
+    };
+    ingest(job_arg, "synthetic:sphere:8000", false);
+    run(&["solve", "--job", job_arg]);
+    let single = extract_to(job_arg, "single.ply");
+    std::fs::remove_dir_all(job.join("extract")).expect("remove the chunk files");
+    let said = run(&["solve", "--job", job_arg, "--keep-hierarchy"]);
+    assert!(said.contains("hierarchy kept"), "{said}");
+    let kept = job.join("solve/hierarchy");
+    assert!(kept.join("manifest.json").is_file());
+    let again = run(&["solve", "--job", job_arg, "--keep-hierarchy"]);
+    assert!(again.contains("already kept"), "{again}");
+    for task in ["0", "1", "2"] {
+        let args = ["extract", "--job", job_arg, "--task", task, "--tasks", "3"];
+        run(&[&args[..], &["--chunk-depth", "2"]].concat());
+    }
+    assert!(extract_to(job_arg, "assembled.ply") == single);
+    // Damaged: a ring file cut short is not mapped; the tree is built from the store.
+    std::fs::remove_dir_all(job.join("extract")).expect("remove the chunk files");
+    let ring = kept.join("level-05.ring");
+    let bytes = std::fs::read(&ring).expect("ring");
+    std::fs::write(&ring, &bytes[..bytes.len() / 2]).expect("cut");
+    assert!(extract_to(job_arg, "damaged.ply") == single);
+    // Stale: the kept tree of this store in a job of another cloud (another tree: a torus)
+    // is not used there.
+    std::fs::write(&ring, &bytes).expect("mend");
+    let torus = dir.path().join("torus.ply");
+    let torus_arg = torus.to_str().expect("utf-8 path");
+    run(&["sample", "torus", "-n", "6000", "-o", torus_arg]);
+    let other = dir.path().join("other");
+    let other_arg = other.to_str().expect("utf-8 path");
+    ingest(other_arg, torus_arg, false);
+    run(&["solve", "--job", other_arg]);
+    let fresh = extract_to(other_arg, "fresh.ply");
+    assert!(fresh != single, "another cloud, another mesh");
+    std::fs::remove_dir_all(other.join("extract")).expect("remove the chunk files");
+    let copy = other.join("solve/hierarchy");
+    std::fs::create_dir_all(&copy).expect("folder");
+    for entry in std::fs::read_dir(&kept).expect("list") {
+        let entry = entry.expect("entry");
+        std::fs::copy(entry.path(), copy.join(entry.file_name())).expect("copy");
+    }
+    assert!(extract_to(other_arg, "stale.ply") == fresh);
+    // Ingesting again with --force starts over, the solve and its kept tree included.
+    ingest(job_arg, torus_arg, true);
+    assert!(!job.join("solve").exists() && !job.join("extract").exists());
+    run(&["solve", "--job", job_arg]);
+    assert!(extract_to(job_arg, "restarted.ply") == fresh);
+}
+
 /// The iso-value of the bunny scan's solve at depth 10, which serde_json's default parser
 /// reads back one ulp off: the saved state must still be taken as the same, or every run
 /// recontours every chunk.
