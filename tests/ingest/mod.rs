@@ -981,7 +981,13 @@ fn force_on_a_solved_and_extracted_job_starts_over() {
     };
     ingest("synthetic:sphere:3000", &[]);
     run(&["solve", "--job", job_arg]);
-    run(&["extract", "--job", job_arg, "-o", out_arg.to_str().expect("utf-8")]);
+    run(&[
+        "extract",
+        "--job",
+        job_arg,
+        "-o",
+        out_arg.to_str().expect("utf-8"),
+    ]);
     assert!(job.join("solve").is_dir() && job.join("extract").is_dir());
     ingest("synthetic:sphere:4000", &["--force"]);
     assert!(!job.join("solve").exists() && !job.join("extract").exists());
