@@ -34,3 +34,12 @@ pub fn octosurf(args: &[&str]) -> Output {
         .output()
         .expect("the octosurf binary runs")
 }
+
+/// Runs the `octosurf` binary with `args`, which must succeed (else the test fails naming
+/// the arguments and what the binary said); returns its standard error.
+pub fn octosurf_ok(args: &[&str]) -> String {
+    let out = octosurf(args);
+    let said = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(out.status.success(), "{args:?}: {said}");
+    said
+}

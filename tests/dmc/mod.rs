@@ -275,14 +275,7 @@ fn cli_extract_after_ingest_and_solve_gives_a_closed_sphere() {
     let dir = tempfile::tempdir().expect("tempdir");
     let job = dir.path().join("job");
     let job_arg = job.to_str().expect("utf-8 path");
-    let run = |args: &[&str]| {
-        let out = crate::common::octosurf(args);
-        assert!(
-            out.status.success(),
-            "{args:?}: {}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-    };
+    let run = crate::common::octosurf_ok;
     run(&[
         "ingest",
         "synthetic:sphere:20000",
@@ -423,14 +416,7 @@ fn cli_contour_and_component_tasks_then_assembly_equal_one_run() {
 fn cli_reconstruct_without_input_meshes_the_builtin_scan_and_resumes_identically() {
     let dir = tempfile::tempdir().expect("tempdir");
     let first = dir.path().join("first.ply");
-    let run = |args: &[&str]| {
-        let out = crate::common::octosurf(args);
-        assert!(
-            out.status.success(),
-            "{args:?}: {}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-    };
+    let run = crate::common::octosurf_ok;
     run(&[
         "reconstruct",
         "-o",

@@ -182,14 +182,7 @@ fn cli_tasks_in_separate_processes_then_assembly_equal_one_process_bytes() {
     let dir = tempfile::tempdir().expect("tempdir");
     let job = dir.path().join("job");
     let job_arg = job.to_str().expect("utf-8 path");
-    let run = |args: &[&str]| {
-        let out = crate::common::octosurf(args);
-        assert!(
-            out.status.success(),
-            "{args:?}: {}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-    };
+    let run = crate::common::octosurf_ok;
     run(&[
         "ingest",
         "synthetic:sphere:8000",
@@ -254,15 +247,7 @@ fn cli_tasks_in_separate_processes_then_assembly_equal_one_process_bytes() {
 #[test]
 fn tasks_on_a_kept_hierarchy_give_the_same_bytes_and_a_stale_or_damaged_one_is_not_used() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let run = |args: &[&str]| {
-        let out = crate::common::octosurf(args);
-        assert!(
-            out.status.success(),
-            "{args:?}: {}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        String::from_utf8_lossy(&out.stderr).into_owned()
-    };
+    let run = crate::common::octosurf_ok;
     let extract_to = |job: &str, name: &str| {
         let path = dir.path().join(name);
         let out = path.to_str().expect("utf-8").to_owned();

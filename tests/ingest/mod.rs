@@ -967,14 +967,7 @@ fn force_on_a_solved_and_extracted_job_starts_over() {
     let job = dir.path().join("job");
     let job_arg = job.to_str().expect("utf-8 path");
     let out_arg = dir.path().join("out.ply");
-    let run = |args: &[&str]| {
-        let out = octosurf(args);
-        assert!(
-            out.status.success(),
-            "{args:?}: {}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-    };
+    let run = crate::common::octosurf_ok;
     let ingest = |cloud: &str, extra: &[&str]| {
         let args = ["ingest", cloud, "--job", job_arg, "--depth", "5"];
         run(&[&args[..], extra].concat());
