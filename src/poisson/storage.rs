@@ -196,9 +196,6 @@ pub fn solve_job(
     let store_flush = BackgroundFlush::start(&job.join("octree"))?;
     let dir = SolveDir::in_job(job);
     std::fs::create_dir_all(dir.root()).map_err(|e| Error::io(dir.root(), e))?;
-    let input = TreeInput::from_store(&store);
-    let scratch = scratch_for(&dir, memory)?;
-    let mut solver = PoissonSolver::new_in(&input, params, scratch)?;
     let mut state = SolveState {
         version: STATE_VERSION,
         params: params.clone(),
@@ -211,6 +208,19 @@ pub fn solve_job(
         iso_bits: None,
         refined: false,
     };
+    // A finished solve of the same store and parameters is loaded, not set up again (the
+    // splatting and the systems of every level): the same `Solution`.
+    if let Some(saved) = dir.load_state().filter(|s| finished(s, &state)) {
+        for report in &saved.reports {
+            on_level(report, true);
+        }
+        let solution = load_solution_within(job, memory)?;
+        store_flush.finish()?;
+        return Ok(solution);
+    }
+    let input = TreeInput::from_store(&store);
+    let scratch = scratch_for(&dir, memory)?;
+    let mut solver = PoissonSolver::new_in(&input, params, scratch)?;
     // True when a resumable earlier run finished every level and the refinement passes.
     let mut was_refined = false;
     if let Some(saved) = dir.load_state() {
@@ -379,6 +389,18 @@ fn scratch_for(dir: &SolveDir, memory: Option<u64>) -> Result<Scratch> {
         None => Ok(Scratch::in_memory()),
         Some(budget) => Scratch::files(&dir.root().join("scratch"), budget / SCRATCH_SHARE),
     }
+}
+
+/// True when `saved` is a finished solve (every level, the refinement passes when asked
+/// for, the iso-value) resumable into `now`.
+fn finished(saved: &SolveState, now: &SolveState) -> bool {
+    let levels = now.level_counts.len();
+    let refines = now.params.refine_passes > 0 && usize::from(now.params.full_depth) + 1 < levels;
+    resumable(saved, now)
+        && usize::from(saved.levels_done) == levels
+        && saved.reports.len() == levels
+        && saved.iso_bits.is_some()
+        && (saved.refined || !refines)
 }
 
 /// True when `saved` was made with the same parameters on the same store.

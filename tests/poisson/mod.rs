@@ -766,3 +766,40 @@ fn a_solve_killed_during_its_refinement_passes_resumes_with_identical_results() 
         .expect("level 5");
     assert_ne!(cascade, first.coefficients(5));
 }
+
+/// A finished solve run again loads what it saved instead of setting the solver up again:
+/// every level reported as restored, the same coefficients and iso-value, and the point
+/// columns not read (the solver refuses the NaN normals written over them).
+#[test]
+fn a_finished_solve_run_again_is_loaded_not_solved() {
+    let job = tempfile::tempdir().expect("temp dir");
+    let tagged: Vec<(DVec3, DVec3, u16)> = sphere(6000, 0.3, 8)
+        .into_iter()
+        .map(|(p, n)| (p, n, 0))
+        .collect();
+    write_store(&job.path().join("octree"), &tagged, 5, &Frame::identity()).expect("store");
+    let params = PoissonParams {
+        full_depth: 3,
+        ..PoissonParams::default()
+    };
+    let first = poisson::solve_job(job.path(), &params, None, |_, _| {}).expect("solves");
+    let normals = job.path().join("octree/points.nrm");
+    let len = std::fs::metadata(&normals).expect("normals").len();
+    std::fs::write(&normals, vec![0xffu8; len as usize]).expect("NaN normals");
+    let mut restored = Vec::new();
+    let again = poisson::solve_job(job.path(), &params, Some(1 << 16), |r, was| {
+        restored.push((r.depth, was));
+    })
+    .expect("loads");
+    assert_eq!(restored, (0..=5).map(|d| (d, true)).collect::<Vec<_>>());
+    for d in 0..=5 {
+        assert_eq!(first.coefficients(d), again.coefficients(d), "level {d}");
+    }
+    assert_eq!(first.iso_value().to_bits(), again.iso_value().to_bits());
+    // Other parameters set the solver up again, which reads the normals.
+    let other = PoissonParams {
+        iters: 3,
+        ..params.clone()
+    };
+    assert!(poisson::solve_job(job.path(), &other, None, |_, _| {}).is_err());
+}
