@@ -189,8 +189,12 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// Sets the `"solve"` entry of `DIR/stats.json`, keeping other stages' entries.
+/// Sets the `"solve"` entry of `DIR/stats.json`, keeping other stages' entries. A run that
+/// solved nothing (every level restored) keeps the entry of the run that solved them and
+/// writes its own under `"solve_rerun"`.
 fn write_stats(job: &JobDir, stats: &SolveStats) -> anyhow::Result<()> {
-    job.set_stats_entry("solve", serde_json::to_value(stats)?)?;
+    let rerun = stats.levels_resumed == stats.levels.len() && job.has_stats_entry("solve");
+    let key = if rerun { "solve_rerun" } else { "solve" };
+    job.set_stats_entry(key, serde_json::to_value(stats)?)?;
     Ok(())
 }

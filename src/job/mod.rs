@@ -55,6 +55,16 @@ impl JobDir {
         self.root.join("stats.json")
     }
 
+    /// True when `stats.json` holds a `key` entry.
+    pub fn has_stats_entry(&self, key: &str) -> bool {
+        std::fs::read(self.stats())
+            .ok()
+            .and_then(|b| {
+                serde_json::from_slice::<serde_json::Map<String, serde_json::Value>>(&b).ok()
+            })
+            .is_some_and(|all| all.contains_key(key))
+    }
+
     /// Replaces the `key` entry of `stats.json` (one JSON object, an entry per writer:
     /// `ingest`, `solve`, `reconstruct`) by `value`, keeping the others; atomic.
     ///

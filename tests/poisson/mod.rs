@@ -421,6 +421,14 @@ fn the_solve_verb_writes_levels_and_stats_into_the_job() {
     let levels = stats["solve"]["levels"].as_array().expect("levels");
     assert_eq!(levels.len(), 5);
     assert!(job.path().join("solve/level-04.coef").is_file());
+    // Run again, it solves nothing: the first run's figures stay, the rerun's go beside them.
+    crate::common::octosurf_ok(&["solve", "--job", &dir, "--iters", "4", "--quiet"]);
+    let again: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(job.path().join("stats.json")).expect("stats"))
+            .expect("json");
+    assert_eq!(again["solve"], stats["solve"]);
+    assert_eq!(stats["solve"]["levels_resumed"], 0);
+    assert_eq!(again["solve_rerun"]["levels_resumed"], 5);
     let bad = crate::common::octosurf(&["solve", "--job", &dir, "--point-weight", "-2"]);
     assert!(!bad.status.success());
 }
