@@ -248,6 +248,19 @@ fn group_end(samples: &[NodeRecord], mut end: usize) -> usize {
     end
 }
 
+/// Where pieces of `samples` about `piece_len` long start and end, each end at a parent
+/// border (`group_end`), so every parent's children lie in one piece.
+fn group_bounds(samples: &[NodeRecord], piece_len: usize) -> Vec<usize> {
+    let mut bounds = vec![0];
+    while let Some(&last) = bounds.last() {
+        if last >= samples.len() {
+            break;
+        }
+        bounds.push(group_end(samples, (last + piece_len).min(samples.len())));
+    }
+    bounds
+}
+
 /// Writes the parents of `items` (sorted, joined: one sibling group each) into `out`, a
 /// piece of items per task at its own offset (group `g` at byte `8 g`), so the bytes do not
 /// depend on the thread count; returns each group's mask of children holding points.
@@ -418,13 +431,7 @@ impl Items {
     fn gather(&mut self, samples: &[NodeRecord]) {
         let pieces = 2 * rayon::current_num_threads().max(1);
         let piece_len = samples.len().div_ceil(pieces).max(1 << 12);
-        let mut bounds = vec![0];
-        while let Some(&last) = bounds.last() {
-            if last >= samples.len() {
-                break;
-            }
-            bounds.push(group_end(samples, (last + piece_len).min(samples.len())));
-        }
+        let bounds = group_bounds(samples, piece_len);
         let (depth, radius) = (self.depth, self.radius);
         let parts: Vec<Vec<u64>> = bounds
             .par_windows(2)
@@ -584,13 +591,7 @@ fn dense_words(d: u8, memory: u64) -> Option<usize> {
 /// ones on a shared map); the scan ORs them, on all threads.
 fn dense_items(samples: &[NodeRecord], d: u8, radius: u8, words: usize, maps: usize) -> Vec<u64> {
     let piece_len = samples.len().div_ceil(maps.max(1)).max(1);
-    let mut bounds = vec![0];
-    while let Some(&last) = bounds.last() {
-        if last >= samples.len() {
-            break;
-        }
-        bounds.push(group_end(samples, (last + piece_len).min(samples.len())));
-    }
+    let bounds = group_bounds(samples, piece_len);
     let bitmaps: Vec<Vec<u64>> = bounds
         .par_windows(2)
         .map(|w| {

@@ -90,7 +90,8 @@ fn read_manifest(dir: &Path) -> Option<KeptManifest> {
 /// # Errors
 /// `Error::Io` when a file cannot be written, flushed or renamed.
 pub fn keep(job: &Path, store: &OctreeStore, tree: &Hierarchy) -> Result<bool> {
-    if is_kept(job, store) {
+    let identity = KeptManifest::of_store(store);
+    if read_manifest(&kept_dir(job)).as_ref() == Some(&identity) {
         return Ok(false);
     }
     let target = kept_dir(job);
@@ -116,7 +117,7 @@ pub fn keep(job: &Path, store: &OctreeStore, tree: &Hierarchy) -> Result<bool> {
             std::fs::write(&path, bytes).map_err(|e| Error::io(&path, e))?;
         }
     }
-    let manifest = serde_json::to_vec_pretty(&KeptManifest::of_store(store))
+    let manifest = serde_json::to_vec_pretty(&identity)
         .map_err(|e| Error::format(&partial, format!("cannot encode the manifest: {e}")))?;
     let manifest_path = partial.join(MANIFEST);
     std::fs::write(&manifest_path, manifest).map_err(|e| Error::io(&manifest_path, e))?;

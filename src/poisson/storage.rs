@@ -214,7 +214,7 @@ pub fn solve_job(
         for report in &saved.reports {
             on_level(report, true);
         }
-        let solution = load_solution_within(job, memory)?;
+        let solution = load_finished(job, &store, saved, memory)?;
         store_flush.finish()?;
         return Ok(solution);
     }
@@ -336,11 +336,27 @@ pub fn load_solution_within(job: &Path, memory: Option<u64>) -> Result<Solution>
     if usize::from(state.levels_done) != counts.len() {
         return Err(unfinished("the solve is not finished"));
     }
-    let input = TreeInput::from_store(&store);
+    load_finished(job, &store, state, memory)
+}
+
+/// The `Solution` of the finished solve `state` of job `job` over `store` (checked by the
+/// caller to be this store's, with every level saved).
+fn load_finished(
+    job: &Path,
+    store: &OctreeStore,
+    state: SolveState,
+    memory: Option<u64>,
+) -> Result<Solution> {
+    let dir = SolveDir::in_job(job);
+    let unfinished = |why: &str| Error::Job {
+        path: job.to_path_buf(),
+        message: format!("{why}; run `octosurf solve --job {}`", job.display()),
+    };
+    let input = TreeInput::from_store(store);
     let scratch = scratch_for(&dir, memory)?;
     // A tree the solve kept for this store is mapped; one that cannot be (a file lost or
     // cut short) is built again, as without one.
-    let tree = match super::kept::open_kept(job, &store) {
+    let tree = match super::kept::open_kept(job, store) {
         Ok(Some(tree)) => tree,
         Ok(None) | Err(_) => super::Hierarchy::build_in(&input.level_keys(), &scratch)?,
     };
