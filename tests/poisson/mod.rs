@@ -341,14 +341,20 @@ fn unusable_parameters_are_refused() {
     }
 }
 
-#[test]
-fn a_killed_job_solve_resumes_at_its_level_with_identical_results() {
+/// A job folder holding the store of a 6000-point sphere at depth 5 (not solved).
+fn sphere_job_of_depth_5() -> tempfile::TempDir {
     let job = tempfile::tempdir().expect("temp dir");
     let tagged: Vec<(DVec3, DVec3, u16)> = sphere(6000, 0.3, 8)
         .into_iter()
         .map(|(p, n)| (p, n, 0))
         .collect();
     write_store(&job.path().join("octree"), &tagged, 5, &Frame::identity()).expect("store");
+    job
+}
+
+#[test]
+fn a_killed_job_solve_resumes_at_its_level_with_identical_results() {
+    let job = sphere_job_of_depth_5();
     let params = PoissonParams {
         full_depth: 3,
         ..PoissonParams::default()
@@ -727,12 +733,7 @@ fn refinement_passes_bring_the_zero_set_closer_to_a_clean_sphere() {
 /// solution is the refined one.
 #[test]
 fn a_solve_killed_during_its_refinement_passes_resumes_with_identical_results() {
-    let job = tempfile::tempdir().expect("temp dir");
-    let tagged: Vec<(DVec3, DVec3, u16)> = sphere(6000, 0.3, 8)
-        .into_iter()
-        .map(|(p, n)| (p, n, 0))
-        .collect();
-    write_store(&job.path().join("octree"), &tagged, 5, &Frame::identity()).expect("store");
+    let job = sphere_job_of_depth_5();
     let params = PoissonParams {
         full_depth: 3,
         refine_passes: 2,
@@ -780,12 +781,7 @@ fn a_solve_killed_during_its_refinement_passes_resumes_with_identical_results() 
 /// columns not read (the solver refuses the NaN normals written over them).
 #[test]
 fn a_finished_solve_run_again_is_loaded_not_solved() {
-    let job = tempfile::tempdir().expect("temp dir");
-    let tagged: Vec<(DVec3, DVec3, u16)> = sphere(6000, 0.3, 8)
-        .into_iter()
-        .map(|(p, n)| (p, n, 0))
-        .collect();
-    write_store(&job.path().join("octree"), &tagged, 5, &Frame::identity()).expect("store");
+    let job = sphere_job_of_depth_5();
     let params = PoissonParams {
         full_depth: 3,
         ..PoissonParams::default()

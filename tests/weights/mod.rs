@@ -14,7 +14,7 @@ use octosurf::octree::build::{self, Frame};
 use octosurf::octree::OctreeStore;
 use octosurf::sample::Rng;
 
-use crate::common::octosurf;
+use crate::common::{octosurf, octosurf_ok};
 
 /// A cloud: positions, normals (or none) and an optional `confidence` column.
 struct Cloud {
@@ -117,19 +117,12 @@ fn assert_same_tree(a: &Path, b: &Path) {
     }
 }
 
-fn run_ok(args: &[&str]) -> String {
-    let out = octosurf(args);
-    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
-    assert!(out.status.success(), "{args:?}: {stderr}");
-    stderr
-}
-
 fn ingest_and_solve(input: &Path, job: &Path, extra: &[&str]) -> String {
     let (input, job) = (input.to_str().expect("utf-8"), job.to_str().expect("utf-8"));
     let mut args = vec!["--quiet", "ingest", input, "--job", job, "--depth", "6"];
     args.extend_from_slice(extra);
-    let said = run_ok(&args);
-    run_ok(&["--quiet", "solve", "--job", job]);
+    let said = octosurf_ok(&args);
+    octosurf_ok(&["--quiet", "solve", "--job", job]);
     said
 }
 
@@ -287,7 +280,7 @@ fn bad_weights_missing_properties_and_changed_options_are_refused_clearly() {
         stderr.contains("good.ply") && stderr.contains("\"quality\""),
         "{stderr}"
     );
-    run_ok(&["--quiet", "ingest", &input, "--job", job, "--depth", "5"]);
+    octosurf_ok(&["--quiet", "ingest", &input, "--job", job, "--depth", "5"]);
     let out = octosurf(&[
         "--quiet",
         "ingest",
@@ -305,7 +298,7 @@ fn bad_weights_missing_properties_and_changed_options_are_refused_clearly() {
         stderr.contains("--confidence auto, not none") && stderr.contains("--force"),
         "{stderr}"
     );
-    run_ok(&[
+    octosurf_ok(&[
         "--quiet",
         "ingest",
         &input,
@@ -336,7 +329,7 @@ fn mean_sphere_distance(mesh: &Path) -> f64 {
 fn reconstruct_distance(dir: &Path, input: &Path, confidence: &str) -> f64 {
     let out = dir.join(format!("{confidence}.ply"));
     let job = dir.join(format!("job-{confidence}"));
-    let said = run_ok(&[
+    let said = octosurf_ok(&[
         "--quiet",
         "reconstruct",
         input.to_str().expect("utf-8"),
