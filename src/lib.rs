@@ -27,6 +27,7 @@ pub mod core;
 pub mod delaunay;
 pub mod dmc;
 pub mod error;
+pub mod field;
 pub mod grid;
 pub mod implicit;
 pub mod ingest;

@@ -41,7 +41,7 @@ use super::dual_grid::{leaf_order_key, DualCell, HaloLeaves, Leaf, LeafNode};
 use super::{ExtractOptions, FieldEvaluator, ImplicitField};
 use crate::grid::cube_tables::{CENTRE, EDGE_CORNERS};
 use crate::grid::cubes::{cell_triangles, crossing, FaceRule};
-use crate::octree::build::NO_COLOR;
+use crate::octree::record::NO_COLOR;
 use crate::octree::key::NodeKey;
 use crate::octree::store::OctreeStore;
 
@@ -538,7 +538,7 @@ impl<'f, F: ImplicitField + ?Sized> CellContourer<'f, F> {
     }
 
     /// The mean colour of the samples of `lower` and `upper`, else of their parents (and so on
-    /// up), else grey (`octree::build::NO_COLOR`); grey for every vertex when colours are off.
+    /// up), else grey (`octree::record::NO_COLOR`); grey for every vertex when colours are off.
     fn edge_color(&self, lower: Leaf, upper: Leaf) -> [u8; 3] {
         let Some(colors) = self.store.colors().filter(|_| self.colors) else {
             return NO_COLOR;

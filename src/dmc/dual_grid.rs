@@ -39,52 +39,12 @@
 //! - S. Schaefer, J. Warren, "Dual Marching Cubes: Primal Contouring of Dual Grids",
 //!   Pacific Graphics 2004.
 
-use glam::DVec3;
-
 use crate::octree::key::NodeKey;
 use crate::octree::store::OctreeStore;
 
-/// A leaf of the octree: a node (present or virtual) identified by its depth and key.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
-pub struct Leaf {
-    /// Depth of the node (0 = root).
-    pub depth: u8,
-    /// Morton key of the node at `depth`.
-    pub key: NodeKey,
-}
-
-impl Leaf {
-    /// The leaf's centre in unit-cube coordinates.
-    pub fn centre(self) -> DVec3 {
-        let [x, y, z] = self.key.coords();
-        let size = 0.5f64.powi(i32::from(self.depth));
-        DVec3::new(
-            (f64::from(x) + 0.5) * size,
-            (f64::from(y) + 0.5) * size,
-            (f64::from(z) + 0.5) * size,
-        )
-    }
-
-    /// Edge length in cells of depth `finest`.
-    pub fn span(self, finest: u8) -> u32 {
-        1 << (finest - self.depth)
-    }
-
-    /// The minimal corner on the lattice of depth `finest`.
-    pub fn min_corner(self, finest: u8) -> [u32; 3] {
-        self.key.coords().map(|c| c << (finest - self.depth))
-    }
-}
-
-/// The store node a leaf's points are evaluated through: the leaf itself when it is a node of
-/// the store, else (a virtual leaf) its parent.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct LeafNode {
-    /// Depth of the node.
-    pub depth: u8,
-    /// Its index in the store's level array.
-    pub index: u32,
-}
+// Leaves are the octree's (`octree::leaf`), so that a field can be asked at them without
+// importing the extractor; re-exported where extraction code has always found them.
+pub use crate::octree::leaf::{Leaf, LeafNode};
 
 /// One dual cell: the octree vertex it is dual to and the leaves of its eight octants.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -2,8 +2,8 @@
 //! implicit field, contoured on the dual grid of the store's leaves, chunk by chunk in
 //! parallel, crack-free however unbalanced the octree.
 //!
-//! This module owns the field trait and the options; `dual_grid` the leaves and dual cells,
-//! `contour` the per-cell triangles and global vertex and face ids, `stream` the chunk parts
+//! This module owns the options (the field trait it contours is `crate::field`'s);
+//! `dual_grid` the leaves and dual cells, `contour` the per-cell triangles and global vertex and face ids, `stream` the chunk parts
 //! (a chunk with its halo) and their canonical, streamed assembly, `chunks` the in-memory
 //! driver, `job` the resumable extraction in a job directory (a file per chunk, chunks as
 //! independent tasks), `split` the vertex splitting of the rare pinches degenerate
@@ -43,8 +43,8 @@ pub use stream::{assemble, contour_part, AssemblyReport, ChunkLayout, ChunkPart}
 pub const DENSITY: &str = "density";
 
 pub use dual_grid::{DualCell, DualGrid, HaloLeaves, Leaf, LeafNode};
-
-use glam::DVec3;
+// The field interface lives below both the solver and the extractor (`crate::field`).
+pub use crate::field::{FieldEvaluator, ImplicitField};
 
 use crate::core::PolyMesh;
 use crate::octree::store::StoreHeader;
@@ -58,77 +58,6 @@ use crate::octree::store::StoreHeader;
 /// 1.3 s at 2 and 1.6–1.8 s at 4). The output does not depend on it.
 pub fn default_chunk_depth(finest: u8) -> u8 {
     finest.saturating_sub(6).max(3)
-}
-
-/// A scalar field over the unit cube, evaluated from many threads.
-pub trait ImplicitField: Sync {
-    /// The value at `p` (unit-cube coordinates).
-    fn value(&self, p: DVec3) -> f64;
-    /// The gradient at `p` (unit-cube coordinates).
-    fn gradient(&self, p: DVec3) -> DVec3;
-    /// The value at `p`, known to lie inside node `node` (store index) of level `depth`; a
-    /// field over the same octree may use that to go faster, and must return exactly
-    /// `value(p)`.
-    fn value_in_node(&self, depth: u8, node: u32, p: DVec3) -> f64 {
-        let _ = (depth, node);
-        self.value(p)
-    }
-    /// The value at `centre`, the centre of the cell `coords` of depth `cell_depth`, which
-    /// lies inside node `node` of level `depth ≤ cell_depth`: what extraction asks at every
-    /// leaf. Must return exactly `value(centre)`.
-    fn value_at_cell_centre(
-        &self,
-        cell_depth: u8,
-        coords: [u32; 3],
-        depth: u8,
-        node: u32,
-        centre: DVec3,
-    ) -> f64 {
-        let _ = (cell_depth, coords);
-        self.value_in_node(depth, node, centre)
-    }
-    /// An evaluator of the field for one thread (see [`FieldEvaluator`]); by default the
-    /// methods above, one value at a time.
-    fn evaluator(&self) -> Box<dyn FieldEvaluator + '_> {
-        Box::new(PlainEvaluator(self))
-    }
-}
-
-/// What extraction asks a field, through an object one thread owns, so that a field may
-/// keep state between questions (caches of its coarse levels). Every answer must depend on
-/// the question alone (not on earlier questions), so every chunk sees the same value for a
-/// shared leaf or edge; it may differ from `ImplicitField::value` by rounding.
-pub trait FieldEvaluator {
-    /// The values at the centres of `leaves`, each inside its node in `nodes` (the same
-    /// length), appended to `out`: a chunk's leaves at once.
-    fn values_at_leaf_centres(&mut self, leaves: &[Leaf], nodes: &[LeafNode], out: &mut Vec<f64>);
-    /// The value at `p`, inside node `node` (store index) of level `depth`.
-    fn value_in_node(&mut self, depth: u8, node: u32, p: DVec3) -> f64;
-    /// The value at `p`.
-    fn value(&mut self, p: DVec3) -> f64;
-}
-
-/// The default evaluator: `ImplicitField`'s own methods.
-struct PlainEvaluator<'f, F: ImplicitField + ?Sized>(&'f F);
-
-impl<F: ImplicitField + ?Sized> FieldEvaluator for PlainEvaluator<'_, F> {
-    fn values_at_leaf_centres(&mut self, leaves: &[Leaf], nodes: &[LeafNode], out: &mut Vec<f64>) {
-        out.extend(leaves.iter().zip(nodes).map(|(leaf, node)| {
-            self.0.value_at_cell_centre(
-                leaf.depth,
-                leaf.key.coords(),
-                node.depth,
-                node.index,
-                leaf.centre(),
-            )
-        }));
-    }
-    fn value_in_node(&mut self, depth: u8, node: u32, p: DVec3) -> f64 {
-        self.0.value_in_node(depth, node, p)
-    }
-    fn value(&mut self, p: DVec3) -> f64 {
-        self.0.value(p)
-    }
 }
 
 /// Options of an extraction.
@@ -168,34 +97,5 @@ impl Default for ExtractOptions {
 pub fn to_input_coordinates(mesh: &mut PolyMesh, header: &StoreHeader) {
     for p in &mut mesh.vertices.positions {
         *p = header.to_input(*p);
-    }
-}
-
-/// The screened Poisson solution as a field: χ is larger inside, so extract it with
-/// `inside_below: false` at `Solution::iso_value()`.
-impl ImplicitField for crate::poisson::Solution {
-    fn value(&self, p: DVec3) -> f64 {
-        crate::poisson::Solution::value(self, p.to_array())
-    }
-    fn gradient(&self, p: DVec3) -> DVec3 {
-        DVec3::from_array(crate::poisson::Solution::gradient(self, p.to_array()))
-    }
-    fn value_in_node(&self, depth: u8, node: u32, p: DVec3) -> f64 {
-        crate::poisson::Solution::value_in_node_fast(self, depth, node, p.to_array())
-    }
-    fn value_at_cell_centre(
-        &self,
-        cell_depth: u8,
-        coords: [u32; 3],
-        depth: u8,
-        node: u32,
-        _centre: DVec3,
-    ) -> f64 {
-        crate::poisson::Solution::value_at_cell_centre(self, cell_depth, coords, depth, node)
-    }
-    /// `poisson::fast_eval::CentreEvaluator` (the coarse levels as one polynomial per node;
-    /// it implements [`FieldEvaluator`] there).
-    fn evaluator(&self) -> Box<dyn FieldEvaluator + '_> {
-        Box::new(self.centre_evaluator())
     }
 }

@@ -682,7 +682,7 @@ impl Drop for Merged {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::octree::build::empty_node;
+    use crate::octree::record::empty_node;
     use proptest::prelude::*;
     use std::collections::BTreeSet;
 

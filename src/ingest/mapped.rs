@@ -27,7 +27,7 @@ use crate::core::ScalarType;
 use crate::error::{Error, Result};
 use crate::ingest::sort::{bucket_offsets, bucket_split, sort_buckets, ScatterTarget};
 use crate::io::ply::header::{parse_header, Encoding, PropertyKind};
-use crate::octree::build::{is_valid_point, Frame, PointRecord};
+use crate::octree::record::{is_valid_point, Frame, PointRecord};
 
 /// Points per piece of the two passes (the unit of parallel work and of progress).
 const PIECE: usize = 1 << 17;

@@ -27,7 +27,7 @@ use crate::ingest::files::{Appender, PositionedFile, RecordReader};
 use crate::ingest::spill::run_name;
 use crate::ingest::Context;
 use crate::job::manifest::MergeCheckpoint;
-use crate::octree::build::{add_child, add_point, empty_node, PointRecord};
+use crate::octree::record::{add_child, add_point, empty_node, PointRecord};
 use crate::octree::store::{files, NodeRecord};
 use crate::octree::writer::{append_colors, append_columns};
 use crate::octree::NodeKey;

@@ -40,7 +40,7 @@ use crate::io::atomic::AtomicFile;
 use crate::job::manifest::InputScan;
 use crate::job::{IngestState, JobDir, JobOptions, Manifest};
 use crate::memory::{self, PeakSampler};
-use crate::octree::build::{check_depth, Frame};
+use crate::octree::record::{check_depth, Frame};
 use crate::octree::flush::{self, FlushState, SyncPolicy};
 use crate::octree::store::{files as store_files, outdated_version, STORE_VERSION};
 use crate::octree::writer::header_bytes;
@@ -56,7 +56,7 @@ pub const DEFAULT_DEPTH: u8 = 10;
 /// What to build and with which resources.
 #[derive(Clone, Debug)]
 pub struct IngestParams {
-    /// Finest depth `D` (at most `octree::build::MAX_BUILD_DEPTH`).
+    /// Finest depth `D` (at most `octree::record::MAX_BUILD_DEPTH`).
     pub depth: u8,
     /// Memory budget in bytes for the passes' buffers.
     pub memory: u64,
@@ -545,7 +545,7 @@ fn finish_store(ctx: &Context<'_>) -> Result<Vec<u64>> {
         return Ok(counts);
     }
     let points: u64 = ctx.manifest.ingest.spill.runs.iter().sum();
-    let header = crate::octree::build::header_for(
+    let header = crate::octree::record::header_for(
         ctx.depth,
         points,
         counts.clone(),

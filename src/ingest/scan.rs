@@ -13,7 +13,7 @@ use crate::ingest::weights::column_of;
 use crate::ingest::{Context, READ_CHUNK};
 use crate::io::PointSource;
 use crate::job::manifest::InputScan;
-use crate::octree::build::{check_weight, is_valid_point, Frame};
+use crate::octree::record::{check_weight, is_valid_point, Frame};
 
 /// Fewest points per task of a chunk's scan.
 const SCAN_PIECE: usize = 4096;

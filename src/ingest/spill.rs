@@ -28,7 +28,7 @@ use crate::ingest::weights::column_of;
 use crate::ingest::{merge, Context, READ_CHUNK};
 use crate::io::PointSource;
 use crate::job::manifest::InputScan;
-use crate::octree::build::{check_weight, is_valid_point, PointRecord};
+use crate::octree::record::{check_weight, is_valid_point, PointRecord};
 
 /// Bytes of memory a spilled point costs: the buffer being filled, the one being sorted,
 /// and the sort's scratch copy.
@@ -228,7 +228,7 @@ fn extend_records(
     records: &mut Vec<PointRecord>,
     chunk: &PointChunk,
     weights: Option<&[f64]>,
-    frame: &crate::octree::build::Frame,
+    frame: &crate::octree::record::Frame,
     source_index: u16,
     depth: u8,
 ) {
@@ -258,7 +258,7 @@ fn extend_weighted_records(
     records: &mut Vec<PointRecord>,
     chunk: &PointChunk,
     weights: &[f64],
-    frame: &crate::octree::build::Frame,
+    frame: &crate::octree::record::Frame,
     source_index: u16,
     depth: u8,
 ) {

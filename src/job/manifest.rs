@@ -108,7 +108,7 @@ pub struct InputScan {
     pub bad_positions: u64,
     /// Points with a finite position but a zero-length or non-finite normal (dropped).
     pub bad_normals: u64,
-    /// Points otherwise valid whose weight is zero (below `octree::build::MIN_WEIGHT`;
+    /// Points otherwise valid whose weight is zero (below `octree::record::MIN_WEIGHT`;
     /// dropped).
     pub zero_weights: u64,
     /// Some kept point has a weight other than exactly 1 (the store is then weighted).

@@ -7,6 +7,8 @@
 pub mod build;
 pub mod flush;
 pub mod key;
+pub mod leaf;
+pub mod record;
 pub mod store;
 pub mod writer;
 

@@ -37,7 +37,7 @@
 //!
 //! `points.rgb` is present only when at least one input had colours (PLY `red green blue`,
 //! PCD `rgb`, LAS colours); points of inputs without colours then hold the neutral grey
-//! `octree::build::NO_COLOR` (128, 128, 128). Its presence is told by the file alone: the
+//! `octree::record::NO_COLOR` (128, 128, 128). Its presence is told by the file alone: the
 //! header and every other file are the same bytes with or without it, so a store without
 //! colours is exactly what it was before the column existed.
 //!
@@ -740,7 +740,7 @@ impl OctreeStore {
     }
 
     /// RGB colours of all points, when some input had colours (`points.rgb`; points of
-    /// inputs without colours hold `octree::build::NO_COLOR`).
+    /// inputs without colours hold `octree::record::NO_COLOR`).
     pub fn colors(&self) -> Option<&[[u8; 3]]> {
         self.colors.as_ref().map(Column::records)
     }

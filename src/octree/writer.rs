@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 
 use crate::error::Result;
 use crate::io::atomic::AtomicFile;
-use crate::octree::build::{header_for, Frame, PointRecord};
+use crate::octree::record::{header_for, Frame, PointRecord};
 use crate::octree::store::{files, NodeRecord, RankBlock, StoreHeader, RANK_BLOCK_NODES};
 
 /// A store being written into a folder.
@@ -322,7 +322,7 @@ pub fn header_bytes(header: &StoreHeader, path: &Path) -> Result<Vec<u8>> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::octree::build::empty_node;
+    use crate::octree::record::empty_node;
     use crate::octree::NodeKey;
 
     fn nodes(keys: &[u64]) -> Vec<NodeRecord> {

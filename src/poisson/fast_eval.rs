@@ -13,7 +13,8 @@ use std::sync::OnceLock;
 
 use glam::DVec3;
 
-use crate::dmc::{FieldEvaluator, Leaf, LeafNode};
+use crate::field::{FieldEvaluator, ImplicitField};
+use crate::octree::leaf::{Leaf, LeafNode};
 use crate::poisson::bspline::{cardinal, Basis1d, Boundary, Degree};
 use crate::poisson::evaluate::Solution;
 use crate::poisson::tree::{Ring27, NONE};
@@ -579,5 +580,33 @@ impl FieldEvaluator for CentreEvaluator<'_> {
     }
     fn value(&mut self, p: DVec3) -> f64 {
         self.solution.value(p.to_array())
+    }
+}
+
+/// The screened Poisson solution as a field: χ is larger inside, so extract it with
+/// `inside_below: false` at `Solution::iso_value()`.
+impl ImplicitField for Solution {
+    fn value(&self, p: DVec3) -> f64 {
+        Solution::value(self, p.to_array())
+    }
+    fn gradient(&self, p: DVec3) -> DVec3 {
+        DVec3::from_array(Solution::gradient(self, p.to_array()))
+    }
+    fn value_in_node(&self, depth: u8, node: u32, p: DVec3) -> f64 {
+        Solution::value_in_node_fast(self, depth, node, p.to_array())
+    }
+    fn value_at_cell_centre(
+        &self,
+        cell_depth: u8,
+        coords: [u32; 3],
+        depth: u8,
+        node: u32,
+        _centre: DVec3,
+    ) -> f64 {
+        Solution::value_at_cell_centre(self, cell_depth, coords, depth, node)
+    }
+    /// [`CentreEvaluator`] (the coarse levels as one polynomial per node).
+    fn evaluator(&self) -> Box<dyn FieldEvaluator + '_> {
+        Box::new(self.centre_evaluator())
     }
 }
