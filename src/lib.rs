@@ -37,6 +37,7 @@ pub mod memory;
 pub mod mesh;
 pub mod normals;
 pub mod octree;
+pub mod pipeline;
 pub mod poisson;
 pub mod progress;
 pub mod render;

@@ -10,6 +10,7 @@ mod io_formats;
 mod io_ply;
 mod mesh;
 mod normals;
+mod pipeline;
 mod poisson;
 mod reconstruct;
 mod sample_render;

@@ -230,6 +230,8 @@ pub fn extract_job_to(
     };
     let header = solved.store.header();
     let map = |p| header.to_input(p);
+    let job_dir = octosurf::job::JobDir::new(job);
+    let assembly = octosurf::pipeline::record::AssemblyRecord::start(&job_dir, output)?;
     let mut sink;
     let report = match &extras.trim {
         None => {
@@ -295,6 +297,7 @@ pub fn extract_job_to(
     };
     sink.finish()
         .with_context(|| format!("writing {}", output.display()))?;
+    assembly.finish(&job_dir, report.vertices, report.triangles)?;
     report_splits(&report);
     Ok((report.vertices, report.triangles, loaded, sampler.finish()))
 }

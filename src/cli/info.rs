@@ -1,6 +1,7 @@
 //! `octosurf info FILE`: what a point or mesh file holds, reading the header and streaming
 //! the positions once for the bounding box. `octosurf info DIR` describes a job directory
-//! instead (inputs, points, bounding box, depth, nodes per level, stage states, disk use).
+//! instead (inputs, points, bounding box, depth, nodes per level, the progress of every
+//! stage and where a killed run stopped, disk use).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -102,7 +103,7 @@ fn print_text(r: &Report) {
 }
 
 fn run_job(args: &Args) -> anyhow::Result<ExitCode> {
-    let summary = octosurf::job::describe(&args.file)?;
+    let summary = octosurf::pipeline::describe(&args.file)?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
         return Ok(ExitCode::SUCCESS);
@@ -147,8 +148,16 @@ fn run_job(args: &Args) -> anyhow::Result<ExitCode> {
             None => println!("level {d:2}:  {n} nodes"),
         }
     }
-    for (stage, state) in &summary.stages {
-        println!("stage:     {stage}: {state}");
+    for stage in &summary.status.stages {
+        let next = match (&stage.next, summary.status.running) {
+            (Some(next), None) => format!("; stopped before {next}"),
+            (Some(next), Some(_)) => format!("; next {next}"),
+            (None, _) => String::new(),
+        };
+        println!("stage:     {}: {}{next}", stage.stage, stage.detail);
+    }
+    if let Some(position) = &summary.position {
+        println!("status:    {position}");
     }
     if let Some(flush) = &summary.store_flush {
         println!("store:     {flush}");

@@ -41,8 +41,8 @@ use super::dual_grid::{leaf_order_key, DualCell, HaloLeaves, Leaf, LeafNode};
 use super::{ExtractOptions, FieldEvaluator, ImplicitField};
 use crate::grid::cube_tables::{CENTRE, EDGE_CORNERS};
 use crate::grid::cubes::{cell_triangles, crossing, FaceRule};
-use crate::octree::record::NO_COLOR;
 use crate::octree::key::NodeKey;
+use crate::octree::record::NO_COLOR;
 use crate::octree::store::OctreeStore;
 
 /// The field at a leaf's centre, through the node holding it: the leaf itself when it is a

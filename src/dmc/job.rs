@@ -2,9 +2,9 @@
 //! independent tasks, and the streamed assembly of the chunk files into a mesh output.
 //!
 //! ```text
-//! DIR/extract/state.json          options, chunking, fingerprint of the solve
+//! DIR/extract/state.bin           options, chunking, fingerprint of the solve
 //! DIR/extract/chunk-KKKKKKK.part  the `ChunkPart` of chunk K (header, checksum, bincode body)
-//! DIR/extract/components/state.json            what the component files depend on
+//! DIR/extract/components/state.bin             what the component files depend on
 //! DIR/extract/components/chunk-KKKKKKK.comp    chunk K's `ChunkComponents` (trimming)
 //! ```
 //!
@@ -38,11 +38,28 @@ use super::stream::{
 use super::{ExtractOptions, ImplicitField};
 use crate::error::{Error, Result};
 use crate::io::atomic::AtomicFile;
+use crate::job::state::StateKind;
+use crate::job::JobDir;
 
 /// Version of the files above, bumped whenever chunk contents change for the same options
 /// (2: crossings refined on the field; 3: vertex colours; 4: one refinement step instead
-/// of two, leaf values with the coarse levels as one polynomial per node).
-const STATE_VERSION: u32 = 4;
+/// of two, leaf values with the coarse levels as one polynomial per node; 5: the states in
+/// the job's one state format, `job::state`, instead of `state.json`).
+const STATE_VERSION: u32 = 5;
+
+/// The extraction's state record (`job::state`).
+pub const EXTRACT_KIND: StateKind = StateKind {
+    magic: *b"OCTEXTR\0",
+    version: STATE_VERSION,
+    what: "extraction state",
+};
+
+/// The component tasks' state record (`job::state`).
+pub const COMPONENTS_KIND: StateKind = StateKind {
+    magic: *b"OCTCOMP\0",
+    version: COMPONENTS_VERSION,
+    what: "component tasks' state",
+};
 
 /// First bytes of a chunk file.
 const PART_MAGIC: [u8; 8] = *b"OSDMCPT1";
@@ -50,13 +67,13 @@ const PART_MAGIC: [u8; 8] = *b"OSDMCPT1";
 /// First bytes of a component file.
 const COMPONENTS_MAGIC: [u8; 8] = *b"OSDMCCC1";
 
-/// Version of the component files.
-const COMPONENTS_VERSION: u32 = 1;
+/// Version of the component files (2: their state in the job's one state format).
+const COMPONENTS_VERSION: u32 = 2;
 
 /// Bytes before a chunk file's body: magic, vertex count, body length, checksum.
 const PART_HEADER: usize = 32;
 
-/// What `state.json` records: everything the chunk files depend on.
+/// What `state.bin` records: everything the chunk files depend on.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ExtractState {
     /// Version of the extract files.
@@ -102,6 +119,7 @@ pub struct TaskReport {
 /// The extraction's folder inside a job, for one [`ExtractState`].
 #[derive(Clone, Debug)]
 pub struct ExtractDir {
+    job: JobDir,
     root: PathBuf,
     state: ExtractState,
 }
@@ -113,14 +131,13 @@ impl ExtractDir {
     /// # Errors
     /// `Error::Io` when the folder or the state cannot be written or a stale file removed.
     pub fn prepare(job: &Path, state: ExtractState) -> Result<ExtractDir> {
-        let root = job.join("extract");
+        let job = JobDir::new(job);
+        let root = job.extract_dir();
         std::fs::create_dir_all(&root).map_err(|e| Error::io(&root, e))?;
-        let dir = ExtractDir { root, state };
-        // Compared as text, byte for byte: the state holds floats (the iso-value), and a state
-        // read back one ulp off would throw away every chunk file on each run (serde_json's
-        // default parser did that; the crate now parses with `float_roundtrip`, but the text
-        // comparison does not depend on it).
-        let current = state_text(&dir.state_path(), &dir.state)?;
+        let dir = ExtractDir { job, root, state };
+        // Compared as encoded bytes: the state holds floats (the iso-value), and a state read
+        // back one ulp off would throw away every chunk file on each run.
+        let current = EXTRACT_KIND.encode(&dir.state_path(), &dir.state)?;
         if std::fs::read(dir.state_path()).ok() != Some(current) {
             dir.remove_chunk_files()?;
             dir.save_state()?;
@@ -138,22 +155,18 @@ impl ExtractDir {
         &self.state
     }
 
-    /// `state.json`.
+    /// `state.bin`.
     pub fn state_path(&self) -> PathBuf {
-        self.root.join("state.json")
+        self.job.extract_state()
     }
 
     /// The file of chunk `k`.
     pub fn chunk_path(&self, k: u64) -> PathBuf {
-        self.root.join(format!("chunk-{k:07}.part"))
+        self.job.chunk_part(k)
     }
 
     fn save_state(&self) -> Result<()> {
-        let path = self.state_path();
-        let text = state_text(&path, &self.state)?;
-        let mut file = AtomicFile::create(&path)?;
-        file.write_all(&text)?;
-        file.commit()
+        EXTRACT_KIND.write(&self.state_path(), &self.state, true)
     }
 
     fn remove_chunk_files(&self) -> Result<()> {
@@ -286,7 +299,7 @@ impl ExtractDir {
     }
 }
 
-/// What `components/state.json` records: everything the component files depend on.
+/// What `components/state.bin` records: everything the component files depend on.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ComponentsState {
     /// Version of the component files.
@@ -418,7 +431,7 @@ impl ExtractDir {
     /// # Errors
     /// `Error::Io` when the folder or the state cannot be written or a stale file removed.
     pub fn components(&self, threshold: Option<f64>) -> Result<ComponentsDir<'_>> {
-        let root = self.root.join("components");
+        let root = self.job.components_dir();
         std::fs::create_dir_all(&root).map_err(|e| Error::io(&root, e))?;
         let dir = ComponentsDir {
             extract: self,
@@ -431,8 +444,8 @@ impl ExtractDir {
             cache: None,
         };
         let path = dir.state_path();
-        // Compared as text, as the extract state (floats).
-        let text = state_text(&path, &dir.state)?;
+        // Compared as encoded bytes, as the extract state (floats).
+        let text = COMPONENTS_KIND.encode(&path, &dir.state)?;
         if std::fs::read(&path).ok().as_ref() != Some(&text) {
             let entries = std::fs::read_dir(&dir.root).map_err(|e| Error::io(&dir.root, e))?;
             for entry in entries {
@@ -441,9 +454,7 @@ impl ExtractDir {
                     std::fs::remove_file(entry.path()).map_err(|e| Error::io(entry.path(), e))?;
                 }
             }
-            let mut file = AtomicFile::create(&path)?;
-            file.write_all(&text)?;
-            file.commit()?;
+            COMPONENTS_KIND.write(&path, &dir.state, true)?;
         }
         Ok(dir)
     }
@@ -475,14 +486,14 @@ impl<'d> ComponentsDir<'d> {
         &self.root
     }
 
-    /// `state.json`.
+    /// `state.bin`.
     pub fn state_path(&self) -> PathBuf {
-        self.root.join("state.json")
+        self.extract.job.components_state()
     }
 
     /// The file of chunk `k`.
     pub fn path(&self, k: u64) -> PathBuf {
-        self.root.join(format!("chunk-{k:07}.comp"))
+        self.extract.job.chunk_components(k)
     }
 
     /// Writes `c` atomically.
@@ -636,12 +647,6 @@ fn split_checked_file<'b>(path: &Path, bytes: &'b [u8], magic: [u8; 8]) -> Resul
         ));
     }
     Ok((vertices, body))
-}
-
-/// The JSON text of a state saved at `path`.
-fn state_text<T: Serialize>(path: &Path, state: &T) -> Result<Vec<u8>> {
-    serde_json::to_vec_pretty(state)
-        .map_err(|e| Error::format(path, format!("cannot encode the state: {e}")))
 }
 
 /// Writes `magic`, `count`, the body's length, a checksum and the body, atomically. Not

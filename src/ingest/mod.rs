@@ -40,8 +40,8 @@ use crate::io::atomic::AtomicFile;
 use crate::job::manifest::InputScan;
 use crate::job::{IngestState, JobDir, JobOptions, Manifest};
 use crate::memory::{self, PeakSampler};
-use crate::octree::record::{check_depth, Frame};
 use crate::octree::flush::{self, FlushState, SyncPolicy};
+use crate::octree::record::{check_depth, Frame};
 use crate::octree::store::{files as store_files, outdated_version, STORE_VERSION};
 use crate::octree::writer::header_bytes;
 

@@ -1,6 +1,6 @@
 //! The job manifest: the options a job was made with, its inputs' identities and the state of
-//! every stage, stored as `DIR/manifest.bin` = magic, format version, payload length, bincode
-//! payload, FNV-1a checksum of the payload. It is replaced atomically (write, then rename) after
+//! the ingest, stored as `DIR/manifest.bin` in the job's one state format (`job::state`:
+//! magic, format version, payload length, bincode payload, FNV-1a checksum of the payload). It is replaced atomically (write, then rename) after
 //! every completed unit of work, so a killed process leaves the last consistent state.
 //!
 //! It records; it does not run anything (the stages do, e.g. `crate::ingest`).
@@ -11,8 +11,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::core::Aabb;
 use crate::error::{Error, Result};
-use crate::io::atomic::temp_path_for;
-use crate::job::identity::{fnv1a, InputIdentity, FNV_OFFSET};
+use crate::job::identity::InputIdentity;
+use crate::job::state::{StateKind, StateProblem};
 
 /// Magic bytes at the start of `manifest.bin`.
 pub const MANIFEST_MAGIC: [u8; 8] = *b"OCTJOB\0\0";
@@ -161,6 +161,13 @@ pub struct MergeCheckpoint {
     pub open: Vec<Option<Vec<u8>>>,
 }
 
+/// The manifest's record in the job's one state format (`job::state`).
+pub const MANIFEST_KIND: StateKind = StateKind {
+    magic: MANIFEST_MAGIC,
+    version: MANIFEST_VERSION,
+    what: "job manifest",
+};
+
 impl Manifest {
     /// Reads and checks `path`.
     ///
@@ -168,35 +175,23 @@ impl Manifest {
     /// `Error::Io` when unreadable; `Error::Job` for a bad magic, another version, a bad
     /// checksum or a payload that does not decode.
     pub fn load(path: &Path) -> Result<Manifest> {
-        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-        let bad = |message: String| Error::Job {
-            path: path.to_path_buf(),
-            message,
-        };
-        if bytes.len() < 28 || bytes[..8] != MANIFEST_MAGIC {
-            return Err(bad("manifest.bin is not an octosurf job manifest".into()));
-        }
-        let version = u32::from_le_bytes(bytes[8..12].try_into().expect("4 bytes"));
-        if version != MANIFEST_VERSION {
-            return Err(bad(format!(
-                "manifest version {version}, this build reads version {MANIFEST_VERSION} (rerun with --force)"
-            )));
-        }
-        let len = u64::from_le_bytes(bytes[12..20].try_into().expect("8 bytes"));
-        let end = 20u64
-            .checked_add(len)
-            .filter(|&e| e + 8 == bytes.len() as u64);
-        let Some(end) = end.map(|e| e as usize) else {
-            return Err(bad("manifest.bin is truncated".into()));
-        };
-        let payload = &bytes[20..end];
-        let sum = u64::from_le_bytes(bytes[end..].try_into().expect("8 bytes"));
-        if sum != fnv1a(FNV_OFFSET, payload) {
-            return Err(bad("manifest.bin fails its checksum".into()));
-        }
-        let (manifest, _) = bincode::serde::decode_from_slice(payload, bincode::config::standard())
-            .map_err(|e| bad(format!("manifest.bin does not decode: {e}")))?;
-        Ok(manifest)
+        MANIFEST_KIND.read(path).map_err(|problem| match problem {
+            StateProblem::Missing => Error::io(
+                path,
+                std::io::Error::new(std::io::ErrorKind::NotFound, "no job manifest"),
+            ),
+            StateProblem::OtherVersion(version) => Error::Job {
+                path: path.to_path_buf(),
+                message: format!(
+                    "manifest version {version}, this build reads version {MANIFEST_VERSION}: \
+                     the job was made by another build; ingest it again from the start"
+                ),
+            },
+            StateProblem::Damaged(why) => Error::Job {
+                path: path.to_path_buf(),
+                message: format!("manifest.bin {why}"),
+            },
+        })
     }
 
     /// Writes the manifest to `path` atomically.
@@ -204,7 +199,9 @@ impl Manifest {
     /// # Errors
     /// `Error::Io` when it cannot be written or renamed.
     pub fn save(&self, path: &Path) -> Result<()> {
-        self.write(path, false)
+        // A killed process leaves either the old or the new manifest (the page cache
+        // survives it). Only `save_synced` also survives a power loss.
+        MANIFEST_KIND.write(path, self, false)
     }
 
     /// Like [`Manifest::save`], and flushes the new manifest and its folder to stable
@@ -213,44 +210,7 @@ impl Manifest {
     /// # Errors
     /// As [`Manifest::save`], and `Error::Io` when the file or folder cannot be synced.
     pub fn save_synced(&self, path: &Path) -> Result<()> {
-        self.write(path, true)
-    }
-
-    fn write(&self, path: &Path, sync: bool) -> Result<()> {
-        let payload =
-            bincode::serde::encode_to_vec(self, bincode::config::standard()).map_err(|e| {
-                Error::Job {
-                    path: path.to_path_buf(),
-                    message: format!("cannot encode the manifest: {e}"),
-                }
-            })?;
-        let mut bytes = Vec::with_capacity(payload.len() + 28);
-        bytes.extend_from_slice(&MANIFEST_MAGIC);
-        bytes.extend_from_slice(&MANIFEST_VERSION.to_le_bytes());
-        bytes.extend_from_slice(&(payload.len() as u64).to_le_bytes());
-        bytes.extend_from_slice(&payload);
-        bytes.extend_from_slice(&fnv1a(FNV_OFFSET, &payload).to_le_bytes());
-        // Write then rename: a killed process leaves either the old or the new manifest (the
-        // page cache survives it). Only `save_synced` also survives a power loss.
-        let temp = temp_path_for(path);
-        let written = if sync {
-            std::fs::File::create(&temp).and_then(|mut f| {
-                std::io::Write::write_all(&mut f, &bytes)?;
-                f.sync_all()
-            })
-        } else {
-            std::fs::write(&temp, &bytes)
-        };
-        written.map_err(|e| Error::io(&temp, e))?;
-        std::fs::rename(&temp, path).map_err(|e| Error::io(path, e))?;
-        if sync {
-            if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-                std::fs::File::open(dir)
-                    .and_then(|f| f.sync_all())
-                    .map_err(|e| Error::io(dir, e))?;
-            }
-        }
-        Ok(())
+        MANIFEST_KIND.write(path, self, true)
     }
 }
 

@@ -15,8 +15,9 @@
 //! It does not run stages; `crate::ingest` does.
 
 pub mod identity;
+pub mod layout;
 pub mod manifest;
-pub mod summary;
+pub mod state;
 
 use std::path::{Path, PathBuf};
 
@@ -24,7 +25,6 @@ use crate::error::{Error, Result};
 
 pub use identity::InputIdentity;
 pub use manifest::{IngestState, JobOptions, Manifest};
-pub use summary::{describe, JobSummary};
 
 /// Paths inside a job directory.
 #[derive(Clone, Debug)]
@@ -215,6 +215,20 @@ impl JobDir {
         })
     }
 
+    /// The process driving the job now, if one holds its lock: a look that takes nothing
+    /// (for `octosurf info`), from the kernel's table of `flock`s (`/proc/locks`), or where
+    /// that cannot be read, from the pid in the lock file and whether that process lives.
+    pub fn holder(&self) -> Option<u32> {
+        use std::os::unix::fs::MetadataExt;
+        let path = self.lock_path();
+        let meta = std::fs::metadata(&path).ok()?;
+        if let Ok(table) = std::fs::read_to_string("/proc/locks") {
+            return flock_holder(&table, meta.dev(), meta.ino());
+        }
+        let mut file = std::fs::File::open(&path).ok()?;
+        holder_pid(&mut file).filter(|pid| Path::new(&format!("/proc/{pid}")).exists())
+    }
+
     fn in_use(&self, path: &Path, pid: Option<u32>) -> Error {
         let holder = pid.map_or_else(|| "another process".to_string(), |p| format!("process {p}"));
         Error::Job {
@@ -242,6 +256,20 @@ fn try_flock(file: &std::fs::File) -> std::io::Result<bool> {
     } else {
         Err(error)
     }
+}
+
+/// The pid holding a `flock` on the file `dev`/`ino` in `table`, the text of `/proc/locks`
+/// (`N: FLOCK ADVISORY WRITE PID MAJ:MIN:INODE START END`, device numbers in hex).
+fn flock_holder(table: &str, dev: u64, ino: u64) -> Option<u32> {
+    let device = format!("{:02x}:{:02x}:{ino}", libc::major(dev), libc::minor(dev));
+    table.lines().find_map(|line| {
+        let fields: Vec<&str> = line.split_whitespace().collect();
+        // A blocked waiter's line starts `N: -> FLOCK ...`; it does not hold the lock.
+        match fields.as_slice() {
+            [_, "FLOCK", _, _, pid, file, ..] if *file == device => pid.parse().ok(),
+            _ => None,
+        }
+    })
 }
 
 /// The pid written in a lock file, if any.
@@ -314,7 +342,9 @@ mod tests {
                 .contains(&format!("process {}", std::process::id())),
             "{err}"
         );
+        assert_eq!(job.holder(), Some(std::process::id()));
         drop(held);
+        assert_eq!(job.holder(), None);
         job.lock().expect("free again once dropped");
     }
 

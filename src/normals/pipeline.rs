@@ -1,7 +1,9 @@
 //! Normals for the pipeline's inputs: before ingest, each input without normals (or every
 //! input, when asked) gets a companion cloud with estimated (or reoriented) normals in
 //! `JOB/normals/input-NNN.ply` (`input-NNN-reoriented.ply` for `reorient`), written by
-//! write-then-rename, and ingest reads that instead. Each input is estimated on its own, so
+//! write-then-rename, and ingest reads that instead. `JOB/normals/state.bin` (the job's one
+//! state format, `job::state`) lists the inputs, which of them get a companion and which
+//! companions are done, replaced after each: what `octosurf info` reports of this stage. Each input is estimated on its own, so
 //! its companion keeps all its properties (the chunked estimator keeps positions only for
 //! several inputs of different schemas, which this path never gives it). A companion's
 //! `confidence` (the plane fit's) is what ingest's `--confidence auto` weighs its points by.
@@ -11,7 +13,7 @@
 //! properties of `orient::SENSOR_PREFIXES`), a PCD header's `VIEWPOINT` other than the default
 //! origin; otherwise by MST propagation. `sensor_for` says which applies.
 //!
-//! Beside each companion, `input-NNN.json` (`input-NNN-reoriented.json`) records what made it
+//! Beside each companion, `input-NNN.state` (`input-NNN-reoriented.state`) records what made it
 //! (`CompanionRecord`): a format version, the input's identity (path, size, time, sampled
 //! hashes), k, the radius, the orientation with its viewpoint, whether directions were kept,
 //! and for MST orientation the memory budget (which sets the chunks whose flips are decided
@@ -29,8 +31,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::core::PointSchema;
 use crate::error::{Error, Result};
-use crate::io::{self, atomic::AtomicFile, pcd::PcdReader, Format};
-use crate::job::InputIdentity;
+use crate::io::{self, pcd::PcdReader, Format};
+use crate::job::state::StateKind;
+use crate::job::{InputIdentity, JobDir};
 use crate::normals::{estimate_to_file, sensor_columns, ChunkedParams, NormalParams, Orientation};
 
 /// What to do with the inputs' normals.
@@ -77,8 +80,52 @@ pub struct Estimated {
 }
 
 /// Version of `CompanionRecord`; raised whenever what a companion holds for given options
-/// changes (then every older companion is redone).
-pub const COMPANION_FORMAT: u32 = 1;
+/// changes (then every older companion is redone). 2: the record in the job's one state
+/// format.
+pub const COMPANION_FORMAT: u32 = 2;
+
+/// A companion's record (`job::state`).
+const COMPANION_KIND: StateKind = StateKind {
+    magic: *b"OCTNORM\0",
+    version: COMPANION_FORMAT,
+    what: "normals companion record",
+};
+
+/// The normals stage's record (`job::state`).
+pub const NORMALS_KIND: StateKind = StateKind {
+    magic: *b"OCTNRMST",
+    version: 1,
+    what: "normals state",
+};
+
+/// What `JOB/normals/state.bin` records: the stage's units, one per input.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct NormalsState {
+    /// The inputs, in order.
+    pub inputs: Vec<NormalsUnit>,
+}
+
+/// One input of the normals stage.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct NormalsUnit {
+    /// The input as given.
+    pub input: String,
+    /// Its companion, when it gets one (`None`: ingest reads the input itself).
+    pub companion: Option<String>,
+    /// The companion is written and recorded.
+    pub done: bool,
+}
+
+impl NormalsState {
+    /// The state saved in `job`, if there is a readable one.
+    pub fn load(job: &Path) -> Option<NormalsState> {
+        NORMALS_KIND.read_ok(&JobDir::new(job).normals_state())
+    }
+
+    fn save(&self, job: &Path) -> Result<()> {
+        NORMALS_KIND.write(&JobDir::new(job).normals_state(), self, false)
+    }
+}
 
 /// What made a companion: everything its bytes depend on. Numbers that must compare exactly
 /// (radius, viewpoint) are kept as Rust's shortest round-trip text of the `f64`.
@@ -128,8 +175,7 @@ impl CompanionRecord {
     /// The record beside `companion`, `None` when there is none or it cannot be read as one
     /// (a record from another version is read, and then differs by `format`).
     pub fn load(companion: &Path) -> Option<CompanionRecord> {
-        let text = std::fs::read_to_string(record_path(companion)).ok()?;
-        serde_json::from_str(&text).ok()
+        COMPANION_KIND.read_ok(&record_path(companion))
     }
 
     /// Writes the record beside `companion` (write-then-rename).
@@ -137,13 +183,7 @@ impl CompanionRecord {
     /// # Errors
     /// I/O errors, naming the record's path.
     pub fn save(&self, companion: &Path) -> Result<()> {
-        let path = record_path(companion);
-        let text = serde_json::to_string_pretty(self)
-            .map_err(|e| Error::InvalidArgument(format!("{}: {e}", path.display())))?;
-        let mut file = AtomicFile::create(&path)?;
-        file.write_all(text.as_bytes())?;
-        file.write_all(b"\n")?;
-        file.commit()
+        COMPANION_KIND.write(&record_path(companion), self, true)
     }
 
     /// What differs between `self` (recorded) and `now`, in words, or `None` when equal.
@@ -189,9 +229,9 @@ impl CompanionRecord {
     }
 }
 
-/// Where the record of `companion` is kept: beside it, `.json` for `.ply`.
+/// Where the record of `companion` is kept: beside it, `.state` for `.ply`.
 pub fn record_path(companion: &Path) -> PathBuf {
-    companion.with_extension("json")
+    companion.with_extension("state")
 }
 
 /// Returns the paths ingest should read, estimating companions under `job/normals/` as
@@ -213,45 +253,41 @@ pub fn prepare_inputs(
             inputs.len()
         )));
     }
-    let dir = job.join("normals");
+    let job_dir = JobDir::new(job);
+    let dir = job_dir.normals_dir();
     if options.force && dir.exists() {
         std::fs::remove_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
     }
+    let plans = inputs
+        .iter()
+        .enumerate()
+        .map(|(index, input)| plan_input(&job_dir, index, input, options))
+        .collect::<Result<Vec<_>>>()?;
+    let mut state = NormalsState {
+        inputs: inputs
+            .iter()
+            .zip(&plans)
+            .map(|(input, plan)| NormalsUnit {
+                input: input.display().to_string(),
+                companion: plan.as_ref().map(|p| p.companion.display().to_string()),
+                done: plan.as_ref().map_or(true, |p| !p.computed_now()),
+            })
+            .collect(),
+    };
+    if plans.iter().any(Option::is_some) {
+        std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
+        state.save(job)?;
+    }
     let mut paths = Vec::with_capacity(inputs.len());
     let mut estimated = Vec::new();
-    for (index, input) in inputs.iter().enumerate() {
-        if options.mode == NormalsMode::Keep || !input.is_file() {
+    for (index, (input, plan)) in inputs.iter().zip(plans).enumerate() {
+        let Some(plan) = plan else {
             paths.push(input.clone());
             continue;
-        }
-        let schema = io::open_points(input)?.schema().clone();
-        let has_normals = schema.has_normals();
-        if options.mode == NormalsMode::Auto && has_normals {
-            paths.push(input.clone());
-            continue;
-        }
-        let reoriented = options.mode == NormalsMode::Reorient && has_normals;
-        let name = if reoriented {
-            format!("input-{index:03}-reoriented.ply")
-        } else {
-            format!("input-{index:03}.ply")
         };
-        let companion = dir.join(name);
-        let given = viewpoints.get(index).or(viewpoints.first()).copied();
-        let orientation = sensor_for(input, &schema, given)?;
-        let record = CompanionRecord::new(input, options, &orientation, reoriented)?;
-        let redone = if companion.is_file() {
-            match CompanionRecord::load(&companion) {
-                Some(was) => was.difference(&record),
-                None => Some("no record of the options it was made with".into()),
-            }
-        } else {
-            None
-        };
-        let computed_now = redone.is_some() || !companion.is_file();
+        let computed_now = plan.computed_now();
         if computed_now {
-            std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
-            let old_record = record_path(&companion);
+            let old_record = record_path(&plan.companion);
             match std::fs::remove_file(&old_record) {
                 Ok(()) => {}
                 Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
@@ -259,30 +295,89 @@ pub fn prepare_inputs(
             }
             let params = ChunkedParams {
                 normals: options.normals,
-                orientation: orientation.clone(),
+                orientation: plan.orientation.clone(),
                 memory: options.memory,
                 workdir: Some(dir.clone()),
-                keep_directions: reoriented,
+                keep_directions: plan.reoriented,
             };
             estimate_to_file(
                 std::slice::from_ref(input),
                 &params,
-                &companion,
+                &plan.companion,
                 &io::WriteOptions::default(),
             )?;
-            record.save(&companion)?;
+            plan.record.save(&plan.companion)?;
+            state.inputs[index].done = true;
+            state.save(job)?;
         }
-        paths.push(companion.clone());
+        paths.push(plan.companion.clone());
         estimated.push(Estimated {
             input: input.clone(),
-            companion,
+            companion: plan.companion,
             computed_now,
-            reoriented,
-            orientation,
-            redone,
+            reoriented: plan.reoriented,
+            orientation: plan.orientation,
+            redone: plan.redone,
         });
     }
     Ok((paths, estimated))
+}
+
+/// What the normals stage does with one input that gets a companion.
+struct Plan {
+    companion: PathBuf,
+    reoriented: bool,
+    orientation: Orientation,
+    record: CompanionRecord,
+    /// Why an existing companion is made again, if it is.
+    redone: Option<String>,
+    exists: bool,
+}
+
+impl Plan {
+    fn computed_now(&self) -> bool {
+        self.redone.is_some() || !self.exists
+    }
+}
+
+/// The plan for input `index` (`None`: ingest reads it as it is).
+fn plan_input(
+    job: &JobDir,
+    index: usize,
+    input: &Path,
+    options: &PrepareOptions,
+) -> Result<Option<Plan>> {
+    if options.mode == NormalsMode::Keep || !input.is_file() {
+        return Ok(None);
+    }
+    let schema = io::open_points(input)?.schema().clone();
+    let has_normals = schema.has_normals();
+    if options.mode == NormalsMode::Auto && has_normals {
+        return Ok(None);
+    }
+    let reoriented = options.mode == NormalsMode::Reorient && has_normals;
+    let companion = job.normals_companion(index, reoriented);
+    let viewpoints = &options.viewpoints;
+    let given = viewpoints.get(index).or(viewpoints.first()).copied();
+    let orientation = sensor_for(input, &schema, given)?;
+    let record = CompanionRecord::new(input, options, &orientation, reoriented)?;
+    let exists = companion.is_file();
+    let redone = if exists {
+        match CompanionRecord::load(&companion) {
+            Some(was) => was.difference(&record),
+            None => Some("no record of the options it was made with".into()),
+        }
+    } else {
+        None
+    };
+    Ok(Some(Plan {
+        companion,
+        reoriented,
+        orientation,
+        record,
+        redone,
+        exists,
+    }))
 }
 
 /// How the cloud `input` (of `schema`) is best oriented: toward `given` when set, else toward

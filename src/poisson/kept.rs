@@ -6,8 +6,8 @@
 //!
 //! # Layout
 //! `level-DD.keys`, `.coords`, `.parent`, `.first-child`, `.child-mask` and `.ring`: the
-//! `Level` arrays of depth `DD` as raw little-endian records; `manifest.json`: the format
-//! version and the identity of the store the tree was built from (point count, nodes per
+//! `Level` arrays of depth `DD` as raw little-endian records; `manifest.bin` (the job's one
+//! state format, `job::state`): the format version and the identity of the store the tree was built from (point count, nodes per
 //! level and a CRC-32 of every level's group file). The arrays depend on the store alone,
 //! not on the solve's parameters.
 //!
@@ -22,17 +22,24 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
+use crate::job::state::StateKind;
+use crate::job::JobDir;
 use crate::octree::flush::{sync_dir, sync_folder};
 use crate::octree::OctreeStore;
 use crate::poisson::scratch::MappedVec;
 use crate::poisson::tree::{Hierarchy, Level};
 
-/// Version of the layout above.
-const KEPT_VERSION: u32 = 1;
-/// The folder inside `JOB/solve/`.
-const FOLDER: &str = "hierarchy";
-/// The manifest's name inside it.
-const MANIFEST: &str = "manifest.json";
+/// Version of the layout above (2: the manifest in the job's one state format).
+const KEPT_VERSION: u32 = 2;
+/// The manifest's name inside the folder.
+const MANIFEST: &str = "manifest.bin";
+
+/// The kept tree's manifest record (`job::state`).
+const KEPT_KIND: StateKind = StateKind {
+    magic: *b"OCTHIER\0",
+    version: KEPT_VERSION,
+    what: "kept hierarchy manifest",
+};
 
 /// What a kept tree was built from.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -65,7 +72,7 @@ impl KeptManifest {
 
 /// `JOB/solve/hierarchy/`.
 pub fn kept_dir(job: &Path) -> PathBuf {
-    job.join("solve").join(FOLDER)
+    JobDir::new(job).hierarchy_dir()
 }
 
 /// The array files of one level, by the name of their field.
@@ -79,8 +86,7 @@ pub fn is_kept(job: &Path, store: &OctreeStore) -> bool {
 }
 
 fn read_manifest(dir: &Path) -> Option<KeptManifest> {
-    let bytes = std::fs::read(dir.join(MANIFEST)).ok()?;
-    serde_json::from_slice(&bytes).ok()
+    KEPT_KIND.read_ok(&dir.join(MANIFEST))
 }
 
 /// Writes `tree`, built from `store`, into job `job` (replacing a kept tree of another
@@ -95,7 +101,7 @@ pub fn keep(job: &Path, store: &OctreeStore, tree: &Hierarchy) -> Result<bool> {
         return Ok(false);
     }
     let target = kept_dir(job);
-    let partial = job.join("solve").join(format!("{FOLDER}.partial"));
+    let partial = JobDir::new(job).partial_hierarchy_dir();
     for dir in [&partial, &target] {
         if dir.exists() {
             std::fs::remove_dir_all(dir).map_err(|e| Error::io(dir, e))?;
@@ -117,13 +123,10 @@ pub fn keep(job: &Path, store: &OctreeStore, tree: &Hierarchy) -> Result<bool> {
             std::fs::write(&path, bytes).map_err(|e| Error::io(&path, e))?;
         }
     }
-    let manifest = serde_json::to_vec_pretty(&identity)
-        .map_err(|e| Error::format(&partial, format!("cannot encode the manifest: {e}")))?;
-    let manifest_path = partial.join(MANIFEST);
-    std::fs::write(&manifest_path, manifest).map_err(|e| Error::io(&manifest_path, e))?;
+    KEPT_KIND.write(&partial.join(MANIFEST), &identity, false)?;
     sync_folder(&partial)?;
     std::fs::rename(&partial, &target).map_err(|e| Error::io(&target, e))?;
-    sync_dir(&job.join("solve"))?;
+    sync_dir(&JobDir::new(job).solve_dir())?;
     Ok(true)
 }
 

@@ -1,7 +1,7 @@
 //! The solve's files in a job directory, and the resumable level-by-level driver over them.
 //!
 //! ```text
-//! DIR/solve/state.json      params, store fingerprint, levels finished, their reports
+//! DIR/solve/state.bin       params, store fingerprint, levels finished, their reports
 //! DIR/solve/level-DD.coef   little-endian f64 coefficients of level DD, store order
 //! DIR/solve/refined-DD.coef the same after the refinement passes (levels above full depth)
 //! ```
@@ -11,7 +11,7 @@
 //! solve killed during them redoes them from the cascade's levels (the same bytes).
 //!
 //! After each level its coefficients are written (temporary name, then rename) and only then
-//! is `state.json` replaced, so a killed solve restarts at the level it was in; a state whose
+//! is `state.bin` replaced, so a killed solve restarts at the level it was in; a state whose
 //! parameters or store fingerprint differ from the current ones is ignored (the solve starts
 //! over). Under a memory budget the solver's big per-node arrays are scratch files in
 //! `DIR/solve/scratch/` (see `scratch`), removed when the solve or the extraction that made
@@ -23,15 +23,25 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::io::atomic::AtomicFile;
+use crate::job::state::StateKind;
+use crate::job::JobDir;
 use crate::octree::flush::BackgroundFlush;
 use crate::octree::OctreeStore;
 use crate::poisson::scratch::{MappedVec, Scratch};
 use crate::poisson::{LevelReport, PoissonParams, PoissonSolver, Solution, TreeInput};
 
-/// Version of the files above.
-const STATE_VERSION: u32 = 2;
+/// Version of the files above (3: the state in the job's one state format, `job::state`,
+/// instead of `state.json`).
+const STATE_VERSION: u32 = 3;
 
-/// What `state.json` records.
+/// The solve's state record (`job::state`).
+pub const SOLVE_KIND: StateKind = StateKind {
+    magic: *b"OCTSOLVE",
+    version: STATE_VERSION,
+    what: "solve state",
+};
+
+/// What `state.bin` records.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SolveState {
     pub version: u32,
@@ -53,14 +63,17 @@ pub struct SolveState {
 /// The solve's folder inside a job.
 #[derive(Clone, Debug)]
 pub struct SolveDir {
+    job: JobDir,
     root: PathBuf,
 }
 
 impl SolveDir {
     /// `job/solve/` (not created).
     pub fn in_job(job: &Path) -> SolveDir {
+        let job = JobDir::new(job);
         SolveDir {
-            root: job.join("solve"),
+            root: job.solve_dir(),
+            job,
         }
     }
 
@@ -69,38 +82,32 @@ impl SolveDir {
         &self.root
     }
 
-    /// `state.json`.
+    /// `state.bin`.
     pub fn state_path(&self) -> PathBuf {
-        self.root.join("state.json")
+        self.job.solve_state()
     }
 
     /// The coefficient file of `depth`.
     pub fn level_path(&self, depth: u8) -> PathBuf {
-        self.root.join(format!("level-{depth:02}.coef"))
+        self.job.solve_level(depth)
     }
 
     /// The coefficient file of `depth` after the refinement passes.
     pub fn refined_path(&self, depth: u8) -> PathBuf {
-        self.root.join(format!("refined-{depth:02}.coef"))
+        self.job.solve_refined(depth)
     }
 
-    /// The saved state, if there is a readable one.
+    /// The saved state, if there is a readable one of this build's version.
     pub fn load_state(&self) -> Option<SolveState> {
-        let bytes = std::fs::read(self.state_path()).ok()?;
-        serde_json::from_slice(&bytes).ok()
+        SOLVE_KIND.read_ok(&self.state_path())
     }
 
-    /// Writes `state.json` atomically.
+    /// Writes `state.bin` atomically (flushed to stable storage).
     ///
     /// # Errors
     /// `Error::Io` when the file cannot be written.
     pub fn save_state(&self, state: &SolveState) -> Result<()> {
-        let path = self.state_path();
-        let text = serde_json::to_vec_pretty(state)
-            .map_err(|e| Error::format(&path, format!("cannot encode the solve state: {e}")))?;
-        let mut file = AtomicFile::create(&path)?;
-        file.write_all(&text)?;
-        file.commit()
+        SOLVE_KIND.write(&self.state_path(), state, true)
     }
 
     /// Writes the coefficients of `depth` atomically.
@@ -190,10 +197,10 @@ pub fn solve_job(
     memory: Option<u64>,
     mut on_level: impl FnMut(&LevelReport, bool),
 ) -> Result<Solution> {
-    let store = OctreeStore::open(&job.join("octree"))?;
+    let store = OctreeStore::open(&JobDir::new(job).store())?;
     // An ingest that left its store unflushed leaves the flush to this stage: the disk is idle
     // while the solver computes (see `octree::flush`).
-    let store_flush = BackgroundFlush::start(&job.join("octree"))?;
+    let store_flush = BackgroundFlush::start(&JobDir::new(job).store())?;
     let dir = SolveDir::in_job(job);
     std::fs::create_dir_all(dir.root()).map_err(|e| Error::io(dir.root(), e))?;
     let mut state = SolveState {
@@ -217,6 +224,11 @@ pub fn solve_job(
         let solution = load_finished(job, &store, saved, memory)?;
         store_flush.finish()?;
         return Ok(solution);
+    }
+    // A solve that cannot resume says so at once, before the set-up, so that a job killed
+    // during it reads as a solve at level 0 (`octosurf info`), not as one never started.
+    if !dir.load_state().is_some_and(|s| resumable(&s, &state)) {
+        dir.save_state(&state)?;
     }
     let input = TreeInput::from_store(&store);
     let scratch = scratch_for(&dir, memory)?;
@@ -293,7 +305,7 @@ pub fn solve_job(
 /// # Errors
 /// `Error::Io` from the store or the kept files.
 pub fn keep_hierarchy(job: &Path, solution: &Solution) -> Result<bool> {
-    let store = OctreeStore::open(&job.join("octree"))?;
+    let store = OctreeStore::open(&JobDir::new(job).store())?;
     super::kept::keep(job, &store, &solution.tree)
 }
 
@@ -315,7 +327,7 @@ pub fn load_solution(job: &Path) -> Result<Solution> {
 /// # Errors
 /// As [`load_solution`].
 pub fn load_solution_within(job: &Path, memory: Option<u64>) -> Result<Solution> {
-    let store = OctreeStore::open(&job.join("octree"))?;
+    let store = OctreeStore::open(&JobDir::new(job).store())?;
     let dir = SolveDir::in_job(job);
     let unfinished = |why: &str| Error::Job {
         path: job.to_path_buf(),
@@ -403,7 +415,7 @@ const SCRATCH_SHARE: u64 = 64;
 fn scratch_for(dir: &SolveDir, memory: Option<u64>) -> Result<Scratch> {
     match memory {
         None => Ok(Scratch::in_memory()),
-        Some(budget) => Scratch::files(&dir.root().join("scratch"), budget / SCRATCH_SHARE),
+        Some(budget) => Scratch::files(&dir.job.solve_scratch(), budget / SCRATCH_SHARE),
     }
 }
 

@@ -270,7 +270,7 @@ fn tasks_on_a_kept_hierarchy_give_the_same_bytes_and_a_stale_or_damaged_one_is_n
     let said = run(&["solve", "--job", job_arg, "--keep-hierarchy"]);
     assert!(said.contains("hierarchy kept"), "{said}");
     let kept = job.join("solve/hierarchy");
-    assert!(kept.join("manifest.json").is_file());
+    assert!(kept.join("manifest.bin").is_file());
     let again = run(&["solve", "--job", job_arg, "--keep-hierarchy"]);
     assert!(again.contains("already kept"), "{again}");
     for task in ["0", "1", "2"] {

@@ -125,6 +125,7 @@ fn killed_at_any_moment_then_rerun_gives_the_bytes_of_an_uninterrupted_run() {
         std::thread::sleep(full_run.mul_f64(fraction));
         let _ = child.kill(); // SIGKILL
         let _ = child.wait();
+        assert_info_names_where_it_stopped(&job);
         if out.exists() {
             // Only ever the complete output, renamed into place at the very end.
             assert_eq!(
@@ -139,6 +140,44 @@ fn killed_at_any_moment_then_rerun_gives_the_bytes_of_an_uninterrupted_run() {
         std::fs::read(&out).expect("read") == std::fs::read(&whole_out).expect("read"),
         "a resumed reconstruction differs from an uninterrupted one"
     );
+}
+
+/// `octosurf info` on a killed job: the stage it stopped in (the first one not done) and,
+/// when that stage had begun, the unit it stopped before.
+fn assert_info_names_where_it_stopped(job: &Path) {
+    let out = Command::new(env!("CARGO_BIN_EXE_octosurf"))
+        .args(["info", "--json"])
+        .arg(job)
+        .output()
+        .expect("runs");
+    if !job.join("manifest.bin").is_file() && !out.status.success() {
+        return; // killed before the job had any state: "not a job directory"
+    }
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let info: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+    let stages = info["status"]["stages"].as_array().expect("stages");
+    let Some(first) = stages
+        .iter()
+        .find(|s| !matches!(s["state"].as_str(), Some("done" | "not-needed")))
+    else {
+        assert!(info["position"].is_null(), "a finished job: {info}");
+        return;
+    };
+    let position = info["position"].as_str().expect("a position");
+    let stage = first["stage"].as_str().expect("stage");
+    assert!(position.starts_with("stopped"), "{position}");
+    assert!(position.contains(stage), "{position} names {stage}");
+    if first["state"] == "in-progress" {
+        let next = first["next"].as_str().expect("the unit it stopped before");
+        assert!(
+            position.contains(&format!("in {stage} at {next}")),
+            "{position}"
+        );
+    }
 }
 
 #[test]

@@ -80,7 +80,7 @@ impl Cloud {
 }
 
 /// Every file under `dir` (recursively, by relative path) with its bytes, leaving out
-/// `state.json` files (which hold timings), the solver's scratch folder and the marker and
+/// `state.bin` files (which hold timings), the solver's scratch folder and the marker and
 /// checksums of a store not yet flushed to disk (`octree::flush`: where the store is, not
 /// what).
 fn tree_bytes(dir: &Path) -> Vec<(PathBuf, Vec<u8>)> {
@@ -98,7 +98,7 @@ fn tree_bytes(dir: &Path) -> Vec<(PathBuf, Vec<u8>)> {
                 if name != "scratch" {
                     stack.push(path);
                 }
-            } else if name != "state.json" && !octosurf::octree::flush::is_bookkeeping(&name) {
+            } else if name != "state.bin" && !octosurf::octree::flush::is_bookkeeping(&name) {
                 let bytes = std::fs::read(&path).expect("read");
                 out.push((path.strip_prefix(dir).expect("inside").to_path_buf(), bytes));
             }

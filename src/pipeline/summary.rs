@@ -1,17 +1,19 @@
 //! A job described for people and scripts (`octosurf info DIR`): inputs, points, bounding
-//! box, depth, nodes per level, the state of each stage and the disk space used.
+//! box, depth, nodes per level, the progress of every stage (`status`) and the disk space
+//! used.
 //!
-//! It only reads the manifest, the store's header and file sizes.
+//! It only reads the stages' records, the store's header and file sizes.
 
 use std::path::Path;
 
 use serde::Serialize;
 
 use crate::error::{Error, Result};
-use crate::job::manifest::{IngestState, Manifest};
+use crate::job::manifest::Manifest;
 use crate::job::JobDir;
 use crate::octree::flush::FlushState;
 use crate::octree::OctreeStore;
+use crate::pipeline::status::{status, JobStatus, StageState};
 
 /// What `octosurf info DIR` prints.
 #[derive(Clone, Debug, Serialize)]
@@ -48,8 +50,13 @@ pub struct JobSummary {
     pub nodes_per_level: Vec<u64>,
     /// Of those, the nodes holding points (the others are the closure's: see `octree::store`).
     pub occupied_per_level: Vec<u64>,
-    /// Stage name to state ("not started", "done", or what is in progress).
+    /// Stage name to state in words ("not started", "done", or what is in progress).
     pub stages: std::collections::BTreeMap<String, String>,
+    /// Every stage's progress, in pipeline order, and the process driving the job.
+    pub status: JobStatus,
+    /// Where the job is: running or stopped, in which stage, at which unit (`None` when no
+    /// stage is in progress).
+    pub position: Option<String>,
     /// Bytes of all files under the job folder.
     pub disk_bytes: u64,
     /// Whether the finished store is on stable storage yet (see `octree::flush`).
@@ -70,11 +77,44 @@ pub struct InputSummary {
 /// Describes the job in `dir`.
 ///
 /// # Errors
-/// `Error::Job` when `dir` holds no job manifest or a corrupt one; `Error::Io` or
-/// `Error::Format` when a finished store cannot be opened.
+/// `Error::Job` when `dir` holds neither a job manifest nor a normals stage's state, or a
+/// corrupt manifest; `Error::Io` or `Error::Format` when a finished store cannot be opened.
 pub fn describe(dir: &Path) -> Result<JobSummary> {
     let job = JobDir::new(dir);
+    let status = status(dir);
+    let position = status.summary();
+    let stages = status
+        .stages
+        .iter()
+        .map(|s| (s.stage.name().to_string(), s.detail.clone()))
+        .collect();
     if !job.exists() {
+        if status.stages[0].state != StageState::NotStarted {
+            // Killed while estimating normals, before the ingest made the manifest.
+            return Ok(JobSummary {
+                job: dir.display().to_string(),
+                depth: 0,
+                inputs: Vec::new(),
+                points: None,
+                points_in: None,
+                dropped_bad_positions: None,
+                dropped_bad_normals: None,
+                dropped_zero_weights: None,
+                confidence: String::new(),
+                weighted: None,
+                bounds_min: None,
+                bounds_max: None,
+                origin: None,
+                scale: None,
+                nodes_per_level: Vec::new(),
+                occupied_per_level: Vec::new(),
+                stages,
+                status,
+                position,
+                disk_bytes: disk_use(dir),
+                store_flush: None,
+            });
+        }
         return Err(Error::Job {
             path: dir.to_path_buf(),
             message: "no manifest.bin: not a job directory".into(),
@@ -112,7 +152,9 @@ pub fn describe(dir: &Path) -> Result<JobSummary> {
         scale: None,
         nodes_per_level: Vec::new(),
         occupied_per_level: Vec::new(),
-        stages: [("ingest".to_string(), ingest_state(&m.ingest))].into(),
+        stages,
+        status,
+        position,
         disk_bytes: disk_use(dir),
         store_flush: None,
     };
@@ -129,21 +171,10 @@ pub fn describe(dir: &Path) -> Result<JobSummary> {
             }
             .to_string(),
         );
-        if let FlushState::Stale { reason } = &flush_state {
-            summary.stages.insert(
-                "ingest".to_string(),
-                format!("lost in a restart ({reason}): run ingest again to rebuild the store"),
-            );
-            return Ok(summary);
-        }
-        if let Some(version) = crate::octree::store::outdated_version(&job.store()) {
-            summary.stages.insert(
-                "ingest".to_string(),
-                format!(
-                    "done by an older build (store format {version}; this build reads {}): run ingest again to rebuild the store",
-                    crate::octree::store::STORE_VERSION
-                ),
-            );
+        if matches!(flush_state, FlushState::Stale { .. })
+            || crate::octree::store::outdated_version(&job.store()).is_some()
+        {
+            // `status` says why the store cannot be used.
             return Ok(summary);
         }
         let store = OctreeStore::open(&job.store())?;
@@ -160,31 +191,6 @@ pub fn describe(dir: &Path) -> Result<JobSummary> {
         summary.scale = Some(h.scale);
     }
     Ok(summary)
-}
-
-/// The ingest stage's state in words.
-fn ingest_state(s: &IngestState) -> String {
-    if s.finished {
-        return "done".into();
-    }
-    let scanned = s.scans.iter().filter(|x| x.is_some()).count();
-    if scanned < s.scans.len() {
-        return if scanned == 0 && s.spill.runs.is_empty() {
-            "not started".into()
-        } else {
-            format!("scanning ({scanned} of {} inputs)", s.scans.len())
-        };
-    }
-    if !s.spill.done {
-        return format!("spilling ({} runs written)", s.spill.runs.len());
-    }
-    if !s.merge.done {
-        let at = s.merge.checkpoint.as_ref().map_or(0, |c| c.points);
-        let total: u64 = s.spill.runs.iter().sum();
-        return format!("merging ({at} of {total} points)");
-    }
-    let levels = s.levels_done.iter().filter(|&&d| d).count();
-    format!("writing levels ({levels} of {})", s.levels_done.len())
 }
 
 /// Total size of the files under `dir` (not following links).

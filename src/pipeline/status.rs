@@ -1,0 +1,577 @@
+//! How far a job has come, stage by stage and unit by unit: the normals (one unit per input),
+//! the ingest (scans, runs, the merge's points, levels), the solve (levels, the refinement
+//! passes), the extraction (chunks), the component tasks (chunks) and the assembly, read from
+//! each stage's state record (`job::state`) and the files its units leave. For a job no
+//! process holds, the first stage in progress names where a killed run stopped.
+//!
+//! It only reads; it never changes a job.
+
+use std::path::Path;
+
+use serde::Serialize;
+
+use crate::dmc::job::{fingerprint, ComponentsState, ExtractState, COMPONENTS_KIND, EXTRACT_KIND};
+use crate::job::layout::chunk_files;
+use crate::job::manifest::{IngestState, Manifest};
+use crate::job::state::StateProblem;
+use crate::job::JobDir;
+use crate::normals::pipeline::NormalsState;
+use crate::octree::flush::FlushState;
+use crate::octree::OctreeStore;
+use crate::pipeline::record::AssemblyRecord;
+use crate::poisson::storage::{SolveState, SOLVE_KIND};
+
+/// The pipeline's stages, in order.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Stage {
+    /// Estimating normals for inputs without them (a companion cloud per input).
+    Normals,
+    /// Streaming the points into the octree store.
+    Ingest,
+    /// The screened Poisson solve, level by level.
+    Solve,
+    /// Contouring the chunks.
+    Extract,
+    /// The component tasks of trimming and small-component removal, chunk by chunk.
+    Components,
+    /// Streaming the chunk files into the output mesh.
+    Assembly,
+}
+
+impl Stage {
+    /// Every stage, in pipeline order.
+    pub const ALL: [Stage; 6] = [
+        Stage::Normals,
+        Stage::Ingest,
+        Stage::Solve,
+        Stage::Extract,
+        Stage::Components,
+        Stage::Assembly,
+    ];
+
+    /// The stage's name (`normals`, `ingest`, ...).
+    pub fn name(self) -> &'static str {
+        match self {
+            Stage::Normals => "normals",
+            Stage::Ingest => "ingest",
+            Stage::Solve => "solve",
+            Stage::Extract => "extract",
+            Stage::Components => "components",
+            Stage::Assembly => "assembly",
+        }
+    }
+}
+
+impl std::fmt::Display for Stage {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// Where a stage stands.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum StageState {
+    /// Nothing of it is done.
+    NotStarted,
+    /// Not needed for this job (no input without normals, no trimming asked for).
+    NotNeeded,
+    /// Some of its units are done.
+    InProgress,
+    /// Every unit is done.
+    Done,
+    /// Its files belong to other inputs, options or an older build: it is done again.
+    Stale,
+}
+
+/// One stage's progress.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct StageProgress {
+    /// The stage.
+    pub stage: Stage,
+    /// Where it stands.
+    pub state: StageState,
+    /// What its units are (`input`, `level`, `chunk`, `point`, ...).
+    pub unit: &'static str,
+    /// Units done.
+    pub done: u64,
+    /// Units in all, when known.
+    pub total: Option<u64>,
+    /// The next unit to do (where a killed run stopped), e.g. `level 7`.
+    pub next: Option<String>,
+    /// The state in words, one line.
+    pub detail: String,
+}
+
+impl StageProgress {
+    fn new(stage: Stage, state: StageState, unit: &'static str, detail: String) -> Self {
+        StageProgress {
+            stage,
+            state,
+            unit,
+            done: 0,
+            total: None,
+            next: None,
+            detail,
+        }
+    }
+
+    fn counted(mut self, done: u64, total: Option<u64>, next: Option<String>) -> Self {
+        self.done = done;
+        self.total = total;
+        self.next = next;
+        self
+    }
+}
+
+/// Every stage's progress and who drives the job.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct JobStatus {
+    /// The process holding the job's lock (it is running now), if any.
+    pub running: Option<u32>,
+    /// The stages, in pipeline order.
+    pub stages: Vec<StageProgress>,
+}
+
+impl JobStatus {
+    /// The stage in progress and its next unit: where the job is (when running) or where a
+    /// killed run stopped. A running job whose stage has recorded no unit yet is in the first
+    /// stage that is neither done nor needless.
+    pub fn current(&self) -> Option<&StageProgress> {
+        let in_progress = self
+            .stages
+            .iter()
+            .find(|s| s.state == StageState::InProgress);
+        match (in_progress, self.running) {
+            (Some(stage), _) => Some(stage),
+            (None, Some(_)) => self
+                .stages
+                .iter()
+                .find(|s| !matches!(s.state, StageState::Done | StageState::NotNeeded)),
+            (None, None) => None,
+        }
+    }
+
+    /// The progress of `stage`.
+    pub fn stage(&self, stage: Stage) -> Option<&StageProgress> {
+        self.stages.iter().find(|s| s.stage == stage)
+    }
+
+    /// One line: running or stopped, in which stage, at which unit; `None` when the job is
+    /// not running and no stage is in progress.
+    pub fn summary(&self) -> Option<String> {
+        let Some(current) = self.current() else {
+            if let Some(pid) = self.running {
+                return Some(format!("running (process {pid})"));
+            }
+            return self.stopped_between_stages();
+        };
+        let at = current
+            .next
+            .as_ref()
+            .map_or_else(String::new, |n| format!(" at {n}"));
+        Some(match self.running {
+            Some(pid) => format!("running (process {pid}) in {}{at}", current.stage),
+            None => format!(
+                "stopped in {}{at} (no process holds the job; run it again to continue)",
+                current.stage
+            ),
+        })
+    }
+}
+
+impl JobStatus {
+    /// For a job no process holds with no stage in progress: the last stage done and the
+    /// next one, unless the job is finished (or was never started).
+    fn stopped_between_stages(&self) -> Option<String> {
+        let last = self
+            .stages
+            .iter()
+            .rposition(|s| s.state == StageState::Done)?;
+        let next = self.stages[last + 1..]
+            .iter()
+            .find(|s| s.state != StageState::NotNeeded)?;
+        Some(format!(
+            "stopped after {}; {} is next",
+            self.stages[last].stage, next.stage
+        ))
+    }
+}
+
+/// The progress of every stage of the job in `dir`.
+pub fn status(dir: &Path) -> JobStatus {
+    let job = JobDir::new(dir);
+    let manifest = Manifest::load(&job.manifest()).ok();
+    let ingest = ingest_progress(&job, manifest.as_ref());
+    let store = (ingest.state == StageState::Done)
+        .then(|| OctreeStore::open(&job.store()).ok())
+        .flatten();
+    let normals = normals_progress(dir, manifest.is_some());
+    let solve = solve_progress(&job, store.as_ref());
+    let extract_state = (solve.state == StageState::Done)
+        .then(|| EXTRACT_KIND.read_ok::<ExtractState>(&job.extract_state()))
+        .flatten();
+    let extract = extract_progress(&job, solve.state, extract_state.as_ref());
+    let components = components_progress(&job, extract_state.as_ref());
+    let assembly = assembly_progress(&job, extract.state);
+    JobStatus {
+        running: job.holder(),
+        stages: vec![normals, ingest, solve, extract, components, assembly],
+    }
+}
+
+fn normals_progress(job: &Path, ingest_started: bool) -> StageProgress {
+    let Some(state) = NormalsState::load(job) else {
+        return if ingest_started {
+            StageProgress::new(
+                Stage::Normals,
+                StageState::NotNeeded,
+                "input",
+                "not needed (the inputs' own normals are used)".into(),
+            )
+        } else {
+            StageProgress::new(
+                Stage::Normals,
+                StageState::NotStarted,
+                "input",
+                "not started".into(),
+            )
+        };
+    };
+    let units: Vec<(usize, &crate::normals::pipeline::NormalsUnit)> = state
+        .inputs
+        .iter()
+        .enumerate()
+        .filter(|(_, u)| u.companion.is_some())
+        .collect();
+    let total = units.len() as u64;
+    let done = units.iter().filter(|(_, u)| u.done).count() as u64;
+    let next = units
+        .iter()
+        .find(|(_, u)| !u.done)
+        .map(|(i, u)| format!("input {i} ({})", u.input));
+    let (state, detail) = if done == total {
+        (
+            StageState::Done,
+            format!(
+                "done ({total} of {} inputs given estimated normals)",
+                state.inputs.len()
+            ),
+        )
+    } else {
+        (
+            StageState::InProgress,
+            format!("{done} of {total} companions estimated"),
+        )
+    };
+    StageProgress::new(Stage::Normals, state, "input", detail).counted(done, Some(total), next)
+}
+
+fn ingest_progress(job: &JobDir, manifest: Option<&Manifest>) -> StageProgress {
+    let new = |state, detail: String| StageProgress::new(Stage::Ingest, state, "level", detail);
+    let Some(m) = manifest else {
+        if job.exists() {
+            let why = Manifest::load(&job.manifest())
+                .err()
+                .map_or_else(String::new, |e| e.to_string());
+            return new(StageState::Stale, format!("unreadable manifest: {why}"));
+        }
+        return new(StageState::NotStarted, "not started".into());
+    };
+    let s = &m.ingest;
+    if s.finished {
+        let store = job.store();
+        if let FlushState::Stale { reason } = crate::octree::flush::state(&store) {
+            return new(
+                StageState::Stale,
+                format!("lost in a restart ({reason}): run ingest again to rebuild the store"),
+            );
+        }
+        if let Some(version) = crate::octree::store::outdated_version(&store) {
+            return new(
+                StageState::Stale,
+                format!(
+                    "done by an older build (store format {version}; this build reads {}): \
+                     run ingest again to rebuild the store",
+                    crate::octree::store::STORE_VERSION
+                ),
+            );
+        }
+        let levels = s.levels_done.len() as u64;
+        return new(StageState::Done, "done".into()).counted(levels, Some(levels), None);
+    }
+    ingest_in_progress(s)
+}
+
+/// An unfinished ingest's phase, its units and the next one.
+fn ingest_in_progress(s: &IngestState) -> StageProgress {
+    let scanned = s.scans.iter().filter(|x| x.is_some()).count();
+    let inputs = s.scans.len();
+    let progress = |unit, detail: String| {
+        StageProgress::new(Stage::Ingest, StageState::InProgress, unit, detail)
+    };
+    if scanned < inputs {
+        if scanned == 0 && s.spill.runs.is_empty() {
+            return StageProgress::new(
+                Stage::Ingest,
+                StageState::NotStarted,
+                "input",
+                "not started".into(),
+            )
+            .counted(0, Some(inputs as u64), None);
+        }
+        return progress("input", format!("scanning ({scanned} of {inputs} inputs)")).counted(
+            scanned as u64,
+            Some(inputs as u64),
+            Some(format!("the scan of input {scanned}")),
+        );
+    }
+    if !s.spill.done {
+        let runs = s.spill.runs.len() as u64;
+        return progress("run", format!("spilling ({runs} runs written)")).counted(
+            runs,
+            None,
+            Some(format!(
+                "run {runs} (input {}, from its point {})",
+                s.spill.input, s.spill.consumed
+            )),
+        );
+    }
+    if !s.merge.done {
+        let at = s.merge.checkpoint.as_ref().map_or(0, |c| c.points);
+        let total: u64 = s.spill.runs.iter().sum();
+        return progress("point", format!("merging ({at} of {total} points)")).counted(
+            at,
+            Some(total),
+            Some(format!("the merge from point {at}")),
+        );
+    }
+    let levels = s.levels_done.len();
+    let done = s.levels_done.iter().filter(|&&d| d).count();
+    let next = s.levels_done.iter().position(|&d| !d);
+    progress("level", format!("writing levels ({done} of {levels})")).counted(
+        done as u64,
+        Some(levels as u64),
+        Some(next.map_or_else(|| "the store's header".into(), |d| format!("level {d}"))),
+    )
+}
+
+fn solve_progress(job: &JobDir, store: Option<&OctreeStore>) -> StageProgress {
+    let new = |state, detail: String| StageProgress::new(Stage::Solve, state, "level", detail);
+    let state: SolveState = match SOLVE_KIND.read(&job.solve_state()) {
+        Ok(state) => state,
+        Err(StateProblem::Missing) if job.legacy_solve_state().is_file() => {
+            return new(
+                StageState::Stale,
+                "made by an older build (solve/state.json): solving again redoes it".into(),
+            )
+        }
+        Err(StateProblem::Missing) => return new(StageState::NotStarted, "not started".into()),
+        Err(problem) => {
+            return new(
+                StageState::Stale,
+                format!(
+                    "{}: solving again redoes it",
+                    SOLVE_KIND.describe(&job.solve_state(), &problem)
+                ),
+            )
+        }
+    };
+    if let Some(store) = store {
+        let counts: Vec<u64> = (0..=store.depth())
+            .map(|d| store.level(d).len() as u64)
+            .collect();
+        if state.point_count != store.point_count() || state.level_counts != counts {
+            return new(
+                StageState::Stale,
+                "made on another octree: solving again redoes it".into(),
+            );
+        }
+    } else {
+        return new(
+            StageState::Stale,
+            "the octree it was made on is not there: ingest, then solve again".into(),
+        );
+    }
+    let levels = state.level_counts.len() as u64;
+    let refines = state.params.refine_passes > 0 && u64::from(state.params.full_depth) + 1 < levels;
+    let total = levels + u64::from(refines);
+    let done = u64::from(state.levels_done) + u64::from(refines && state.refined);
+    let next = if u64::from(state.levels_done) < levels {
+        Some(format!("level {}", state.levels_done))
+    } else if refines && !state.refined {
+        Some("the refinement passes".into())
+    } else if state.iso_bits.is_none() {
+        Some("the iso-value".into())
+    } else {
+        None
+    };
+    match (&next, state.iso_bits) {
+        (None, Some(bits)) => new(
+            StageState::Done,
+            format!(
+                "done ({levels} levels, iso-value {:.6})",
+                f64::from_bits(bits)
+            ),
+        )
+        .counted(done, Some(total), None),
+        _ => new(
+            StageState::InProgress,
+            format!("{} of {levels} levels solved", state.levels_done),
+        )
+        .counted(done, Some(total), next),
+    }
+}
+
+/// The fingerprint extraction states record of the job's solve (its state file's bytes).
+pub(crate) fn solve_fingerprint(job: &JobDir) -> Option<u64> {
+    std::fs::read(job.solve_state())
+        .ok()
+        .map(|b| fingerprint(&b))
+}
+
+fn extract_progress(
+    job: &JobDir,
+    solve: StageState,
+    state: Option<&ExtractState>,
+) -> StageProgress {
+    let new = |state, detail: String| StageProgress::new(Stage::Extract, state, "chunk", detail);
+    let Some(state) = state else {
+        if solve == StageState::Done && job.extract_state().is_file() {
+            return new(
+                StageState::Stale,
+                "its state is unreadable or of another build: extracting again redoes it".into(),
+            );
+        }
+        if job.extract_state().is_file() || job.legacy_extract_state().is_file() {
+            return new(
+                StageState::Stale,
+                "made from a solve that is not there or not finished: extracting again \
+                 redoes it"
+                    .into(),
+            );
+        }
+        return new(StageState::NotStarted, "not started".into());
+    };
+    if solve_fingerprint(job) != Some(state.field_fingerprint) {
+        return new(
+            StageState::Stale,
+            "made from another solve: extracting again redoes it".into(),
+        );
+    }
+    let total = state.layout().chunk_count();
+    let files = chunk_files(&job.extract_dir(), "part");
+    let (done, next) = count_units(&files, total);
+    let detail = format!(
+        "{done} of {total} chunks contoured (chunk depth {})",
+        state.options.chunk_depth
+    );
+    let state = if done == total {
+        StageState::Done
+    } else {
+        StageState::InProgress
+    };
+    new(state, detail).counted(done, Some(total), next.map(|k| format!("chunk {k}")))
+}
+
+/// How many of the chunks `0..total` have a file among `files` (increasing), and the first
+/// that has none.
+fn count_units(files: &[u64], total: u64) -> (u64, Option<u64>) {
+    let present: Vec<u64> = files.iter().copied().filter(|&k| k < total).collect();
+    let first_missing = (0..total).find(|k| present.binary_search(k).is_err());
+    (present.len() as u64, first_missing)
+}
+
+fn components_progress(job: &JobDir, extract: Option<&ExtractState>) -> StageProgress {
+    let new = |state, detail: String| StageProgress::new(Stage::Components, state, "chunk", detail);
+    let Some(state) = COMPONENTS_KIND.read_ok::<ComponentsState>(&job.components_state()) else {
+        return new(
+            StageState::NotNeeded,
+            "not asked for (only with trimming or small-component removal)".into(),
+        );
+    };
+    if Some(&state.extract) != extract {
+        return new(
+            StageState::Stale,
+            "made from other chunk files: the next trimmed extraction redoes it".into(),
+        );
+    }
+    let total = state.extract.layout().chunk_count();
+    let files = chunk_files(&job.components_dir(), "comp");
+    let (done, next) = count_units(&files, total);
+    let threshold = state.threshold.map_or_else(
+        || "no density threshold".into(),
+        |t| format!("density threshold {t}"),
+    );
+    let detail = format!("{done} of {total} chunks' components found ({threshold})");
+    let state = if done == total {
+        StageState::Done
+    } else {
+        StageState::InProgress
+    };
+    new(state, detail).counted(done, Some(total), next.map(|k| format!("chunk {k}")))
+}
+
+fn assembly_progress(job: &JobDir, extract: StageState) -> StageProgress {
+    let new = |state, detail: String| StageProgress::new(Stage::Assembly, state, "output", detail);
+    let Some(record) = AssemblyRecord::load(job) else {
+        return new(StageState::NotStarted, "not started".into());
+    };
+    let current = std::fs::read(job.extract_state())
+        .ok()
+        .map(|b| fingerprint(&b));
+    if extract != StageState::Done || current != Some(record.extract_fingerprint) {
+        return new(
+            StageState::Stale,
+            format!(
+                "{} was assembled from other chunk files: extracting again redoes it",
+                record.output
+            ),
+        );
+    }
+    if record.finished {
+        new(
+            StageState::Done,
+            format!(
+                "done: {} vertices, {} triangles into {}",
+                record.vertices, record.triangles, record.output
+            ),
+        )
+        .counted(1, Some(1), None)
+    } else {
+        new(
+            StageState::InProgress,
+            format!(
+                "writing {} did not finish (the output is not in place)",
+                record.output
+            ),
+        )
+        .counted(0, Some(1), Some(record.output.clone()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn units_are_counted_and_the_first_gap_named() {
+        assert_eq!(count_units(&[0, 1, 2, 4, 9], 8), (4, Some(3)));
+        assert_eq!(count_units(&[0, 1, 2], 3), (3, None));
+        assert_eq!(count_units(&[], 2), (0, Some(0)));
+    }
+
+    #[test]
+    fn an_empty_folder_has_every_stage_not_started() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let status = status(dir.path());
+        assert_eq!(status.running, None);
+        assert_eq!(status.stages.len(), Stage::ALL.len());
+        for (s, stage) in status.stages.iter().zip(Stage::ALL) {
+            assert_eq!(s.stage, stage);
+            assert_ne!(s.state, StageState::InProgress, "{s:?}");
+        }
+        assert_eq!(status.summary(), None);
+    }
+}

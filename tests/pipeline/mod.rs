@@ -1,0 +1,224 @@
+//! The pipeline as a library and its job state: `octosurf info DIR` reports every stage's
+//! progress (normals, ingest, solve levels, extraction chunks, component tasks, assembly)
+//! and, on a job a killed run left, the stage and the unit it stopped at; continuing from
+//! there gives the bytes of an uninterrupted run.
+
+use std::path::Path;
+
+use crate::common::{octosurf, octosurf_ok};
+use octosurf::job::JobDir;
+use octosurf::poisson::storage::{SolveState, SOLVE_KIND};
+
+fn info(job: &Path) -> serde_json::Value {
+    let job = job.to_str().expect("utf-8");
+    let out = octosurf(&["info", job, "--json"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("json")
+}
+
+/// The `state` and `detail` of `stage` in `info`.
+fn stage<'a>(info: &'a serde_json::Value, name: &str) -> &'a serde_json::Value {
+    info["status"]["stages"]
+        .as_array()
+        .expect("stages")
+        .iter()
+        .find(|s| s["stage"] == name)
+        .expect("every stage is reported")
+}
+
+/// A small solved job (8000 points on a sphere, depth 5).
+fn solved_job(dir: &Path) -> String {
+    let job = dir.join("job").to_str().expect("utf-8").to_string();
+    octosurf_ok(&[
+        "-q",
+        "ingest",
+        "synthetic:sphere:8000",
+        "--job",
+        &job,
+        "--depth",
+        "5",
+    ]);
+    octosurf_ok(&["-q", "solve", "--job", &job]);
+    job
+}
+
+#[test]
+fn info_reports_every_stage_of_a_finished_job() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let job = solved_job(dir.path());
+    let out = dir.path().join("mesh.ply");
+    let out_arg = out.to_str().expect("utf-8");
+    let before = info(Path::new(&job));
+    assert_eq!(stage(&before, "solve")["state"], "done");
+    assert_eq!(stage(&before, "solve")["done"], 6);
+    assert_eq!(stage(&before, "extract")["state"], "not-started");
+    assert_eq!(
+        before["position"], "stopped after solve; extract is next",
+        "{before}"
+    );
+    octosurf_ok(&[
+        "-q",
+        "extract",
+        "--job",
+        &job,
+        "-o",
+        out_arg,
+        "--chunk-depth",
+        "2",
+    ]);
+    let after = info(Path::new(&job));
+    assert_eq!(stage(&after, "normals")["state"], "not-needed");
+    assert_eq!(stage(&after, "ingest")["state"], "done");
+    let extract = stage(&after, "extract");
+    assert_eq!(extract["state"], "done");
+    assert_eq!(
+        (&extract["done"], &extract["total"]),
+        (&64.into(), &64.into())
+    );
+    // The default --min-component runs the component tasks.
+    assert_eq!(stage(&after, "components")["state"], "done");
+    let assembly = stage(&after, "assembly");
+    assert_eq!(assembly["state"], "done");
+    let mesh = octosurf::io::read_mesh(&out).expect("mesh");
+    let detail = assembly["detail"].as_str().expect("detail");
+    assert!(
+        detail.contains(&format!("{} triangles", mesh.faces.len())) && detail.contains(out_arg),
+        "{detail}"
+    );
+    assert!(after["position"].is_null(), "{after}");
+    let text = String::from_utf8_lossy(&octosurf(&["info", &job]).stdout).into_owned();
+    for name in [
+        "normals",
+        "ingest",
+        "solve",
+        "extract",
+        "components",
+        "assembly",
+    ] {
+        assert!(text.contains(&format!("stage:     {name}: ")), "{text}");
+    }
+}
+
+/// A solve killed after its third level leaves a state saying three levels are done and
+/// their coefficient files; a contouring killed midway leaves some chunk files. Both are
+/// made here exactly (no timing), and `info` must name the unit each stopped before.
+#[test]
+fn info_names_the_unit_a_killed_solve_or_extraction_stopped_at_and_a_rerun_continues() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let job = solved_job(dir.path());
+    let out = dir.path().join("whole.ply");
+    octosurf_ok(&[
+        "-q",
+        "extract",
+        "--job",
+        &job,
+        "-o",
+        out.to_str().expect("utf-8"),
+    ]);
+    let whole = std::fs::read(&out).expect("mesh");
+
+    let job_dir = JobDir::new(Path::new(&job));
+    let mut state: SolveState = SOLVE_KIND.read(&job_dir.solve_state()).expect("state");
+    state.levels_done = 3;
+    state.reports.truncate(3);
+    state.iso_bits = None;
+    SOLVE_KIND
+        .write(&job_dir.solve_state(), &state, false)
+        .expect("write");
+    for d in 3..6 {
+        std::fs::remove_file(job_dir.solve_level(d)).expect("remove a level");
+    }
+    let killed = info(Path::new(&job));
+    assert_eq!(stage(&killed, "solve")["state"], "in-progress");
+    assert_eq!(stage(&killed, "solve")["next"], "level 3");
+    assert_eq!(
+        killed["position"],
+        "stopped in solve at level 3 (no process holds the job; run it again to continue)"
+    );
+    // The chunk files belong to the finished solve's state, not to this one.
+    assert_eq!(stage(&killed, "extract")["state"], "stale");
+    let said = octosurf_ok(&["solve", "--job", &job]);
+    assert!(said.contains("(3 levels resumed)"), "{said}");
+
+    let again = dir.path().join("again.ply");
+    octosurf_ok(&[
+        "-q",
+        "extract",
+        "--job",
+        &job,
+        "-o",
+        again.to_str().expect("utf-8"),
+    ]);
+    assert!(std::fs::read(&again).expect("mesh") == whole);
+    for k in [5, 9, 200] {
+        std::fs::remove_file(job_dir.chunk_part(k)).expect("remove a chunk file");
+    }
+    std::fs::remove_file(job_dir.assembly_state()).expect("remove the assembly record");
+    let killed = info(Path::new(&job));
+    let extract = stage(&killed, "extract");
+    assert_eq!(extract["state"], "in-progress");
+    assert_eq!(
+        (&extract["done"], &extract["total"]),
+        (&509.into(), &512.into())
+    );
+    assert_eq!(
+        killed["position"],
+        "stopped in extract at chunk 5 (no process holds the job; run it again to continue)"
+    );
+    octosurf_ok(&[
+        "-q",
+        "extract",
+        "--job",
+        &job,
+        "-o",
+        again.to_str().expect("utf-8"),
+    ]);
+    assert!(std::fs::read(&again).expect("mesh") == whole);
+    assert_eq!(stage(&info(Path::new(&job)), "assembly")["state"], "done");
+}
+
+/// A job killed while the normals stage estimated its inputs' normals has no manifest yet;
+/// `info` still reports it, naming the input it stopped at.
+#[test]
+fn info_reports_a_job_stopped_in_the_normals_stage() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let job = dir.path().join("job");
+    let state = octosurf::normals::pipeline::NormalsState {
+        inputs: vec![
+            octosurf::normals::pipeline::NormalsUnit {
+                input: "a.ply".into(),
+                companion: Some("normals/input-000.ply".into()),
+                done: true,
+            },
+            octosurf::normals::pipeline::NormalsUnit {
+                input: "b.ply".into(),
+                companion: None,
+                done: true,
+            },
+            octosurf::normals::pipeline::NormalsUnit {
+                input: "c.ply".into(),
+                companion: Some("normals/input-002.ply".into()),
+                done: false,
+            },
+        ],
+    };
+    std::fs::create_dir_all(JobDir::new(&job).normals_dir()).expect("folder");
+    octosurf::normals::pipeline::NORMALS_KIND
+        .write(&JobDir::new(&job).normals_state(), &state, false)
+        .expect("write");
+    let info = info(&job);
+    let normals = stage(&info, "normals");
+    assert_eq!(
+        (&normals["done"], &normals["total"]),
+        (&1.into(), &2.into())
+    );
+    assert_eq!(
+        info["position"],
+        "stopped in normals at input 2 (c.ply) (no process holds the job; run it again to \
+         continue)"
+    );
+}
