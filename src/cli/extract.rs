@@ -30,8 +30,10 @@ pub struct Args {
     /// Output mesh, by extension (not with --task).
     #[arg(short, long, required_unless_present = "task")]
     pub output: Option<PathBuf>,
-    /// Depth of the parallel chunks (the output does not depend on it); default six depths
-    /// above the finest, at least 3 (chunks 64 finest cells wide).
+    /// Depth of the parallel chunks, at most the octree's depth (the output does not depend
+    /// on it); default: the depth whose chunks hold about 1536 nodes each, from the tree's
+    /// level sizes (chunks about 64 finest cells wide on a densely sampled surface, a few
+    /// chunks for a sparse tree). Only chunks holding leaves exist.
     #[arg(long, value_name = "C")]
     pub chunk_depth: Option<u8>,
     /// Write per-vertex normals from ∇χ.
@@ -63,8 +65,9 @@ pub struct Args {
     /// per-node arrays go to scratch files in DIR/solve/scratch/ to stay within it.
     #[arg(long, value_name = "SIZE")]
     pub memory: Option<String>,
-    /// Only contour the chunks whose index is K modulo N (saved in DIR/extract/), write no
-    /// output: one task of a cluster array job; a last run without --task assembles.
+    /// Only contour the chunks at positions K modulo N of the job's list of occupied chunks
+    /// (saved in DIR/extract/), write no output: one task of a cluster array job; tasks may
+    /// run at once, and a last run without --task assembles.
     #[arg(long, value_name = "K", requires = "tasks", conflicts_with = "output")]
     pub task: Option<u64>,
     /// With --task: the number of tasks N.
@@ -159,11 +162,17 @@ fn open_solved(
     if let Some(solution) = &solution {
         solution.advise_random_access();
     }
+    if let Some(c) = chunk_depth.filter(|&c| c > store.depth()) {
+        anyhow::bail!(
+            "--chunk-depth {c}: chunks can be at most as deep as the job's octree ({}); \
+             leave it out for chunks sized to the tree",
+            store.depth()
+        );
+    }
     let options = ExtractOptions {
         iso,
         inside_below: false,
-        chunk_depth: chunk_depth
-            .unwrap_or_else(|| octosurf::dmc::default_chunk_depth(store.depth())),
+        chunk_depth: chunk_depth.unwrap_or_else(|| octosurf::dmc::default_chunk_depth(&store)),
         normals: extras.normals,
         density: extras.density || extras.trim.is_some_and(|t| t.threshold.is_some()),
         colors: extras.colors,
@@ -175,7 +184,7 @@ fn open_solved(
         );
     }
     let state = ExtractState::new(&options, store.depth(), fingerprint(&state_bytes));
-    let dir = ExtractDir::prepare(job, state)?;
+    let dir = ExtractDir::prepare(job, state, &store)?;
     Ok(Solved {
         solution,
         store,

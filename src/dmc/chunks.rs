@@ -96,17 +96,19 @@ fn extract_in_memory<F: ImplicitField + ?Sized>(
 ) -> Result<(PolyMesh, ExtractReport)> {
     let grid = DualGrid::new(store);
     let layout = ChunkLayout::new(options.chunk_depth, grid.finest());
-    let parts: Vec<Arc<ChunkPart>> = (0..layout.chunk_count())
-        .into_par_iter()
-        .map(|chunk| Arc::new(contour_part(&grid, field, options, chunk, split)))
+    let chunks = grid.occupied_chunks(layout.chunk_depth);
+    let parts: Vec<Arc<ChunkPart>> = chunks
+        .par_iter()
+        .map(|&chunk| Arc::new(contour_part(&grid, field, options, chunk, split)))
         .collect();
+    let parts = MemoryParts::new(chunks, parts)?;
     let schema = output_schema(options);
     let mut mesh = PolyMesh {
         vertices: PointChunk::for_schema(&schema),
         schema,
         faces: FaceList::new(),
     };
-    let report = assemble(&MemoryParts(parts), layout, options, &|p| p, &mut mesh)?;
+    let report = assemble(&parts, layout, options, &|p| p, &mut mesh)?;
     let report = ExtractReport {
         triangles: report.triangles as usize,
         split_vertices: report.split_vertices as usize,

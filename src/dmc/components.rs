@@ -8,9 +8,10 @@
 //!
 //! # Method
 //! 1. **Per chunk** (a task, independent of the others): the chunk's faces are resolved to
-//!    output vertices `(owner chunk, slot)` through the parts of the chunk and its 26
-//!    neighbours (every face corner and every face around one of its vertices lies there;
-//!    a chunk without vertices loads only its corners' owners, an empty one nothing). A
+//!    output vertices `(owner chunk, slot)` through the parts of the chunk, of the owners of
+//!    its faces' corners, of the chunks whose faces use its vertices (`ChunkPart::reach`,
+//!    from the chunk's halo) and of the owners of those faces' corners; in a dense tree these
+//!    are among its 26 neighbours, in a sparse one a large leaf's faces reach farther. A
 //!    face is *dense* when its three corners' densities reach the threshold (a local rule).
 //!    The chunk's dense faces are joined into components by shared output vertices
 //!    (union-find); each component (a *node*) records its area (an exact sum), its faces,
@@ -56,7 +57,6 @@ use super::split::vertex_fans;
 use super::stream::{ChunkLayout, ChunkPart, MeshOut, PartSource};
 use crate::core::{FaceList, PointChunk, PointSchema};
 use crate::error::{Error, Result};
-use crate::octree::key::NodeKey;
 
 /// An exact sum of non-negative finite `f64`s, independent of the order of the terms: a
 /// fixed-point integer of 34 words, `Σ words[i] · 2^(64·i − 1074)`.
@@ -211,59 +211,70 @@ impl ChunkComponents {
     }
 }
 
-/// The chunks around chunk `k` (up to 26), increasing.
-pub fn neighbour_chunks(layout: ChunkLayout, k: u64) -> Vec<u64> {
-    let side = 1i64 << layout.chunk_depth;
-    let [x, y, z] = NodeKey(k).coords().map(i64::from);
-    let mut out = Vec::with_capacity(26);
-    for dz in -1..=1 {
-        for dy in -1..=1 {
-            for dx in -1..=1 {
-                let c = [x + dx, y + dy, z + dz];
-                if (dx, dy, dz) != (0, 0, 0) && c.iter().all(|&v| (0..side).contains(&v)) {
-                    out.push(NodeKey::from_coords(c[0] as u32, c[1] as u32, c[2] as u32).0);
-                }
-            }
-        }
-    }
-    out.sort_unstable();
-    out
+/// The chunks owning the corners of `faces` other than `k`, increasing.
+fn corner_owners<'f>(
+    layout: ChunkLayout,
+    faces: impl Iterator<Item = &'f [VertexId; 3]>,
+    k: u64,
+) -> Vec<u64> {
+    let mut owners: Vec<u64> = faces
+        .flatten()
+        .map(|&id| layout.chunk_of(vertex_owner_key(id)))
+        .filter(|&c| c != k)
+        .collect();
+    owners.sort_unstable();
+    owners.dedup();
+    owners
 }
 
-/// The parts of a chunk and its neighbours.
+/// True when face `t` uses a vertex of chunk `k`.
+fn uses_vertex_of(layout: ChunkLayout, t: &[VertexId; 3], k: u64) -> bool {
+    t.iter()
+        .any(|&id| layout.chunk_of(vertex_owner_key(id)) == k)
+}
+
+/// The parts of a chunk and of the chunks its faces and the faces around its vertices reach.
 struct Neighbourhood {
     layout: ChunkLayout,
     parts: HashMap<u64, Arc<ChunkPart>>,
 }
 
 impl Neighbourhood {
-    /// Chunk `k`'s part and the parts its faces' corners lie in; with `ring`, all its
-    /// neighbours' (whose faces may use its vertices).
-    fn load(
-        parts: &dyn PartSource,
-        layout: ChunkLayout,
-        own: Arc<ChunkPart>,
-        ring: bool,
-    ) -> Result<Neighbourhood> {
+    /// Chunk `k`'s part, the parts its faces' corners lie in, the parts of the chunks whose
+    /// faces use its vertices (`ChunkPart::reach`) and the parts those faces' corners lie in.
+    /// In a sparse tree a large leaf makes faces far from its own chunk, so these are found
+    /// from the faces, not from the chunk's neighbours in the grid.
+    fn load(parts: &dyn PartSource, layout: ChunkLayout, own: Arc<ChunkPart>) -> Result<Self> {
         let k = own.chunk;
-        let mut wanted: Vec<u64> = if ring {
-            neighbour_chunks(layout, k)
-        } else {
-            own.faces
-                .iter()
-                .flatten()
-                .map(|&id| layout.chunk_of(vertex_owner_key(id)))
-                .filter(|&c| c != k)
-                .collect()
+        let mut near = Neighbourhood {
+            layout,
+            parts: HashMap::new(),
         };
-        wanted.sort_unstable();
-        wanted.dedup();
-        let mut map = HashMap::new();
-        map.insert(k, own);
-        for n in wanted {
-            map.insert(n, parts.load(n)?);
+        let mut wanted = corner_owners(layout, own.faces.iter(), k);
+        wanted.extend(own.reach.iter().copied());
+        near.parts.insert(k, Arc::clone(&own));
+        near.insert_all(parts, wanted)?;
+        let around: Vec<u64> = own
+            .reach
+            .iter()
+            .flat_map(|n| {
+                let faces = near.parts[n].faces.iter();
+                corner_owners(layout, faces.filter(|t| uses_vertex_of(layout, t, k)), k)
+            })
+            .collect();
+        near.insert_all(parts, around)?;
+        Ok(near)
+    }
+
+    fn insert_all(&mut self, parts: &dyn PartSource, mut chunks: Vec<u64>) -> Result<()> {
+        chunks.sort_unstable();
+        chunks.dedup();
+        for n in chunks {
+            if let Entry::Vacant(slot) = self.parts.entry(n) {
+                slot.insert(parts.load(n)?);
+            }
         }
-        Ok(Neighbourhood { layout, parts: map })
+        Ok(())
     }
 
     /// The output vertex face `key` of chunk `chunk` uses for `id`, with its part and rank.
@@ -330,9 +341,7 @@ pub fn chunk_components(
             ..ChunkComponents::default()
         });
     }
-    // Other chunks' faces can only use this chunk's vertices when it has some.
-    let has_vertices = !own.ids.is_empty();
-    let near = Neighbourhood::load(parts, layout, Arc::clone(&own), has_vertices)?;
+    let near = Neighbourhood::load(parts, layout, Arc::clone(&own))?;
     if threshold.is_some() && own.densities.len() != own.ids.len() {
         return Err(Error::InvalidArgument(format!(
             "chunk {k}: trimming needs densities, which the chunk files do not carry"
@@ -373,18 +382,13 @@ pub fn chunk_components(
     for (t, key) in own.faces.iter().zip(&own.face_keys) {
         faces.push(resolve_face(k, key, t)?);
     }
-    // Dense faces of the neighbours around this chunk's vertices.
+    // Dense faces of other chunks around this chunk's vertices.
     let mut ring = Vec::new();
-    for n in neighbour_chunks(layout, k)
-        .into_iter()
-        .filter(|_| has_vertices)
-    {
-        let part = &near.parts[&n];
+    for n in &own.reach {
+        let part = &near.parts[n];
         for (t, key) in part.faces.iter().zip(&part.face_keys) {
-            if t.iter()
-                .any(|&id| layout.chunk_of(vertex_owner_key(id)) == k)
-            {
-                let r = resolve_face(n, key, t)?;
+            if uses_vertex_of(layout, t, k) {
+                let r = resolve_face(*n, key, t)?;
                 if r.dense {
                     ring.push(r);
                 }
@@ -536,6 +540,9 @@ pub struct CleanReport {
 /// vertices and pinch copies go in the output.
 #[derive(Clone, Debug, Default)]
 pub struct TrimPlan {
+    /// The chunks joined (the occupied ones), increasing; the per-chunk columns below follow
+    /// their order.
+    chunks: Vec<u64>,
     /// Per chunk, per node: kept.
     kept: Vec<Vec<bool>>,
     /// Per chunk: index of its first kept vertex in the output.
@@ -551,29 +558,33 @@ pub struct TrimPlan {
 }
 
 impl TrimPlan {
-    /// Joins the results of `chunks` chunks: components below `min_island` × the kept area
-    /// or `min_component` × the largest component's area are dropped.
+    /// Joins the results of `chunks` (the occupied chunks, increasing): components below
+    /// `min_island` × the kept area or `min_component` × the largest component's area are
+    /// dropped.
     ///
     /// # Errors
     /// The errors of `source`; `Error::InvalidArgument` when the output would have more
     /// vertices than a `u32` index holds.
     pub fn join(
         source: &dyn ComponentSource,
-        chunks: u64,
+        chunks: &[u64],
         min_island: f64,
         min_component: f64,
     ) -> Result<TrimPlan> {
         // The graph: nodes with their chunk's offset, links keyed by output vertex.
-        let mut offsets = Vec::with_capacity(chunks as usize + 1);
+        let mut offsets = Vec::with_capacity(chunks.len() + 1);
         let mut areas: Vec<ExactSum> = Vec::new();
         let mut node_faces: Vec<u64> = Vec::new();
         let mut node_vertices: Vec<u64> = Vec::new();
         let mut parent: Vec<u32> = Vec::new();
         let mut first_at: HashMap<Slot, u32> = HashMap::new();
-        let mut splits = Vec::with_capacity(chunks as usize);
-        let mut split_nodes = Vec::with_capacity(chunks as usize);
-        let mut plan = TrimPlan::default();
-        for k in 0..chunks {
+        let mut splits = Vec::with_capacity(chunks.len());
+        let mut split_nodes = Vec::with_capacity(chunks.len());
+        let mut plan = TrimPlan {
+            chunks: chunks.to_vec(),
+            ..TrimPlan::default()
+        };
+        for &k in chunks {
             let c = source.load_components(k)?;
             let base = areas.len() as u32;
             offsets.push(base);
@@ -645,7 +656,7 @@ impl TrimPlan {
         }
         // Per chunk: kept nodes, kept vertices, kept splits.
         let mut next_vertex = 0u64;
-        for k in 0..chunks as usize {
+        for k in 0..chunks.len() {
             let nodes = offsets[k]..offsets[k + 1];
             let kept: Vec<bool> = nodes
                 .clone()
@@ -683,25 +694,33 @@ impl TrimPlan {
         Ok(plan)
     }
 
-    fn node_kept(&self, k: u64, node: Option<u32>) -> bool {
-        node.is_some_and(|n| self.kept[k as usize][n as usize])
+    /// The position of chunk `k` among the joined chunks.
+    fn position(&self, k: u64) -> Result<usize> {
+        self.chunks
+            .binary_search(&k)
+            .map_err(|_| Error::InvalidArgument(format!("chunk {k} was not joined")))
+    }
+
+    fn node_kept(&self, position: usize, node: Option<u32>) -> bool {
+        node.is_some_and(|n| self.kept[position][n as usize])
     }
 }
 
 /// The output index of every output vertex of a chunk (`u32::MAX` when dropped).
-fn kept_indices(plan: &TrimPlan, c: &ChunkComponents) -> Vec<u32> {
-    let mut next = plan.vertex_base[c.chunk as usize];
-    c.vertex_node
+fn kept_indices(plan: &TrimPlan, c: &ChunkComponents) -> Result<Vec<u32>> {
+    let position = plan.position(c.chunk)?;
+    let mut next = plan.vertex_base[position];
+    Ok(c.vertex_node
         .iter()
         .map(|&n| {
-            if plan.node_kept(c.chunk, n) {
+            if plan.node_kept(position, n) {
                 next += 1;
                 (next - 1) as u32
             } else {
                 u32::MAX
             }
         })
-        .collect()
+        .collect())
 }
 
 /// Pushes output vertex `slot` of `part` (mapped by `map`) to `out`.
@@ -742,20 +761,20 @@ pub fn assemble_trimmed(
     map: &(dyn Fn(DVec3) -> DVec3 + Sync),
     out: &mut dyn MeshOut,
 ) -> Result<u64> {
-    let n = parts.chunk_count();
+    let chunks = &plan.chunks;
     let density = !schema.extras.is_empty();
     in_windows(
-        n,
-        |k| kept_vertices(parts, source, plan, schema, map, k),
+        chunks.len(),
+        |i| kept_vertices(parts, source, plan, schema, map, i),
         |chunk| out.vertices(&chunk),
     )?;
-    for k in 0..n {
-        if plan.splits[k as usize].is_empty() {
+    for (i, &k) in chunks.iter().enumerate() {
+        if plan.splits[i].is_empty() {
             continue;
         }
         let part = parts.load(k)?;
         let mut chunk = PointChunk::for_schema(schema);
-        for s in &plan.splits[k as usize] {
+        for s in &plan.splits[i] {
             for _ in 1..s.fans {
                 push_vertex(&mut chunk, &part, s.slot, map, density);
             }
@@ -764,16 +783,16 @@ pub fn assemble_trimmed(
     }
     // Pinch copies by output vertex: index of its first copy and its moved faces.
     let mut copies: HashMap<Slot, Copies<'_>> = HashMap::new();
-    for k in 0..n {
-        let mut next = plan.copy_base[k as usize];
-        for s in &plan.splits[k as usize] {
+    for (i, &k) in chunks.iter().enumerate() {
+        let mut next = plan.copy_base[i];
+        for s in &plan.splits[i] {
             copies.insert((k, s.slot), (next, &s.moved));
             next += u64::from(s.fans) - 1;
         }
     }
     let mut triangles = 0u64;
-    let faces_of = |k| kept_faces(parts, source, plan, layout, &copies, k);
-    in_windows(n, faces_of, |faces| {
+    let faces_of = |i| kept_faces(parts, source, plan, layout, &copies, i);
+    in_windows(chunks.len(), faces_of, |faces| {
         triangles += faces.len() as u64;
         out.faces(&faces)
     })?;
@@ -783,15 +802,15 @@ pub fn assemble_trimmed(
 /// Pinch copies of an output vertex: the index of its first copy and its moved faces.
 type Copies<'p> = (u64, &'p [(FaceKey, u32)]);
 
-/// Chunks `0..n` made by `make` in parallel, a window of them at a time, handed to `write`
-/// in chunk order (the output does not depend on the thread count).
+/// The chunks at positions `0..n` made by `make` in parallel, a window of them at a time,
+/// handed to `write` in chunk order (the output does not depend on the thread count).
 fn in_windows<T: Send>(
-    n: u64,
-    make: impl Fn(u64) -> Result<T> + Sync,
+    n: usize,
+    make: impl Fn(usize) -> Result<T> + Sync,
     mut write: impl FnMut(T) -> Result<()>,
 ) -> Result<()> {
     use rayon::prelude::*;
-    let window = 4 * rayon::current_num_threads().max(1) as u64;
+    let window = 4 * rayon::current_num_threads().max(1);
     let mut first = 0;
     while first < n {
         let last = (first + window).min(n);
@@ -804,15 +823,16 @@ fn in_windows<T: Send>(
     Ok(())
 }
 
-/// The kept vertices of chunk `k`, in slot order.
+/// The kept vertices of the chunk at `position` among the plan's chunks, in slot order.
 fn kept_vertices(
     parts: &dyn PartSource,
     source: &dyn ComponentSource,
     plan: &TrimPlan,
     schema: &PointSchema,
     map: &dyn Fn(DVec3) -> DVec3,
-    k: u64,
+    position: usize,
 ) -> Result<PointChunk> {
+    let k = plan.chunks[position];
     let part = parts.load(k)?;
     let c = source.load_components(k)?;
     if c.chunk != k
@@ -826,23 +846,25 @@ fn kept_vertices(
     let density = !schema.extras.is_empty();
     let mut chunk = PointChunk::for_schema(schema);
     for (slot, &node) in c.vertex_node.iter().enumerate() {
-        if plan.node_kept(k, node) {
+        if plan.node_kept(position, node) {
             push_vertex(&mut chunk, &part, slot as u32, map, density);
         }
     }
     Ok(chunk)
 }
 
-/// The kept faces of chunk `k` with their output vertex indices.
+/// The kept faces of the chunk at `position` among the plan's chunks, with their output
+/// vertex indices.
 fn kept_faces(
     parts: &dyn PartSource,
     source: &dyn ComponentSource,
     plan: &TrimPlan,
     layout: ChunkLayout,
     copies: &HashMap<Slot, Copies<'_>>,
-    k: u64,
+    position: usize,
 ) -> Result<FaceList> {
     type Held = (Arc<ChunkPart>, Vec<u32>);
+    let k = plan.chunks[position];
     let part = parts.load(k)?;
     let c = source.load_components(k)?;
     if c.face_node.len() != part.faces.len() {
@@ -850,11 +872,11 @@ fn kept_faces(
             "chunk {k}: the components do not fit the chunk's part"
         )));
     }
-    let indices = kept_indices(plan, &c);
+    let indices = kept_indices(plan, &c)?;
     let mut neighbours: HashMap<u64, Held> = HashMap::new();
     let mut faces = FaceList::new();
     for ((triangle, key), &node) in part.faces.iter().zip(&part.face_keys).zip(&c.face_node) {
-        if !plan.node_kept(k, node) {
+        if !plan.node_kept(position, node) {
             continue;
         }
         let mut corners = [0u32; 3];
@@ -867,7 +889,7 @@ fn kept_faces(
                     Entry::Occupied(held) => held.into_mut(),
                     Entry::Vacant(slot) => {
                         let p = parts.load(owner)?;
-                        let i = kept_indices(plan, &*source.load_components(owner)?);
+                        let i = kept_indices(plan, &*source.load_components(owner)?)?;
                         slot.insert((p, i))
                     }
                 };

@@ -664,8 +664,55 @@ impl<'a> DualGrid<'a> {
         }
     }
 
-    /// Number of chunks at `chunk_depth` (clamped to the finest depth): `8^C`.
+    /// Number of chunks at `chunk_depth` (clamped to the finest depth) in the full grid:
+    /// `8^C`, most of them empty in a sparse tree (see [`DualGrid::occupied_chunks`]).
     pub fn chunk_count(&self, chunk_depth: u8) -> u64 {
         1u64 << (3 * u32::from(chunk_depth.min(self.finest)))
+    }
+
+    /// The chunks of depth `chunk_depth` (clamped to the finest depth) that hold at least one
+    /// leaf, ascending: the nodes of that level, its virtual leaves, and the chunk at the
+    /// minimal corner of every coarser leaf. Read from the levels down to the chunk depth
+    /// only, so their number and the time to list them follow the occupied tree, not `8^C`.
+    pub fn occupied_chunks(&self, chunk_depth: u8) -> Vec<u64> {
+        let chunk_depth = chunk_depth.min(self.finest);
+        let mut chunks = Vec::new();
+        for depth in 0..=chunk_depth {
+            let shift = 3 * u32::from(chunk_depth - depth);
+            let level = self.store.level_keys(depth);
+            for i in 0..level.len() {
+                let key = level.at(i);
+                if depth == chunk_depth {
+                    chunks.push(key.0);
+                    continue;
+                }
+                let children = self.children_present(depth, key);
+                if children == 0 {
+                    // A real leaf coarser than the chunks.
+                    chunks.push(key.0 << shift);
+                } else if children != 0xFF {
+                    // Virtual leaves: the absent children of a partly refined node.
+                    for octant in (0..8u8).filter(|o| children & (1 << o) == 0) {
+                        chunks.push(key.child(octant).0 << (shift - 3));
+                    }
+                }
+            }
+        }
+        chunks.sort_unstable();
+        chunks.dedup();
+        chunks
+    }
+
+    /// The octants of the present node `(depth, key)` whose children are present, as a mask.
+    fn children_present(&self, depth: u8, key: NodeKey) -> u8 {
+        if depth >= self.finest {
+            return 0;
+        }
+        let below = self.store.level_keys(depth + 1);
+        let first = below.lower_bound(key.child(0));
+        (first..below.len().min(first + 8))
+            .map(|i| below.at(i))
+            .take_while(|child| child.parent() == key)
+            .fold(0u8, |mask, child| mask | 1 << (child.0 & 7))
     }
 }

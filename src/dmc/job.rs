@@ -40,12 +40,14 @@ use crate::error::{Error, Result};
 use crate::io::atomic::AtomicFile;
 use crate::job::state::StateKind;
 use crate::job::JobDir;
+use crate::octree::store::OctreeStore;
 
 /// Version of the files above, bumped whenever chunk contents change for the same options
 /// (2: crossings refined on the field; 3: vertex colours; 4: one refinement step instead
 /// of two, leaf values with the coarse levels as one polynomial per node; 5: the states in
-/// the job's one state format, `job::state`, instead of `state.json`).
-const STATE_VERSION: u32 = 5;
+/// the job's one state format, `job::state`, instead of `state.json`; 6: only the occupied
+/// chunks, each part listing the chunks whose faces use its vertices).
+const STATE_VERSION: u32 = 6;
 
 /// The extraction's state record (`job::state`).
 pub const EXTRACT_KIND: StateKind = StateKind {
@@ -116,25 +118,41 @@ pub struct TaskReport {
     pub damaged: u64,
 }
 
-/// The extraction's folder inside a job, for one [`ExtractState`].
+/// The extraction's folder inside a job, for one [`ExtractState`], and the chunks it
+/// extracts (the occupied ones of the store, `DualGrid::occupied_chunks`).
 #[derive(Clone, Debug)]
 pub struct ExtractDir {
     job: JobDir,
     root: PathBuf,
     state: ExtractState,
+    chunks: Vec<u64>,
 }
 
 impl ExtractDir {
-    /// Opens (creating it if needed) `job/extract/` for `state`: a saved state that differs
-    /// makes the saved chunk files stale, and they are removed.
+    /// Opens (creating it if needed) `job/extract/` for `state` over `store`: a saved state
+    /// that differs makes the saved chunk files stale, and they are removed.
     ///
     /// # Errors
-    /// `Error::Io` when the folder or the state cannot be written or a stale file removed.
-    pub fn prepare(job: &Path, state: ExtractState) -> Result<ExtractDir> {
+    /// `Error::Io` when the folder or the state cannot be written or a stale file removed;
+    /// `Error::InvalidArgument` when the state is not of this store's depth.
+    pub fn prepare(job: &Path, state: ExtractState, store: &OctreeStore) -> Result<ExtractDir> {
+        if state.finest != store.depth() {
+            return Err(Error::InvalidArgument(format!(
+                "an extraction state of depth {} for a store of depth {}",
+                state.finest,
+                store.depth()
+            )));
+        }
         let job = JobDir::new(job);
         let root = job.extract_dir();
         std::fs::create_dir_all(&root).map_err(|e| Error::io(&root, e))?;
-        let dir = ExtractDir { job, root, state };
+        let chunks = DualGrid::new(store).occupied_chunks(state.options.chunk_depth);
+        let dir = ExtractDir {
+            job,
+            root,
+            state,
+            chunks,
+        };
         // Compared as encoded bytes: the state holds floats (the iso-value), and a state read
         // back one ulp off would throw away every chunk file on each run.
         let current = EXTRACT_KIND.encode(&dir.state_path(), &dir.state)?;
@@ -153,6 +171,12 @@ impl ExtractDir {
     /// The state the chunk files belong to.
     pub fn state(&self) -> &ExtractState {
         &self.state
+    }
+
+    /// The chunks extracted (the occupied ones), increasing: the units of work; task `K` of
+    /// `N` takes those at positions `K mod N` of this list.
+    pub fn chunks(&self) -> &[u64] {
+        &self.chunks
     }
 
     /// `state.bin`.
@@ -236,8 +260,8 @@ impl ExtractDir {
         Ok(u64_at(&header, 8))
     }
 
-    /// Contours and saves every chunk `select` accepts that has no valid file yet, in
-    /// parallel.
+    /// Contours and saves every chunk that has no valid file yet and whose position `i` in
+    /// [`ExtractDir::chunks`] `select` accepts, in parallel.
     ///
     /// # Errors
     /// `Error::Io` when a file cannot be written.
@@ -247,11 +271,12 @@ impl ExtractDir {
         field: &F,
         select: impl Fn(u64) -> bool + Sync,
     ) -> Result<TaskReport> {
-        let layout = self.state.layout();
-        let outcomes: Vec<TaskReport> = (0..layout.chunk_count())
-            .into_par_iter()
-            .filter(|&k| select(k))
-            .map(|k| self.run_chunk(grid, field, k))
+        let outcomes: Vec<TaskReport> = self
+            .chunks
+            .par_iter()
+            .enumerate()
+            .filter(|&(i, _)| select(i as u64))
+            .map(|(_, &k)| self.run_chunk(grid, field, k))
             .collect::<Result<_>>()?;
         Ok(outcomes
             .iter()
@@ -381,8 +406,8 @@ impl<'d> PartCache<'d> {
 }
 
 impl PartSource for PartCache<'_> {
-    fn chunk_count(&self) -> u64 {
-        self.source.chunk_count()
+    fn chunks(&self) -> &[u64] {
+        self.source.chunks()
     }
     fn vertex_count(&self, k: u64) -> Result<u64> {
         self.source.vertex_count(k)
@@ -528,8 +553,8 @@ impl<'d> ComponentsDir<'d> {
         Ok(c)
     }
 
-    /// Runs the component task of every chunk `select` accepts that has no valid file yet,
-    /// in parallel; every chunk file must be saved. Areas are of positions mapped by `map`
+    /// Runs the component task of every chunk that has no valid file yet and whose position
+    /// in `ExtractDir::chunks` `select` accepts, in parallel; every chunk file must be saved. Areas are of positions mapped by `map`
     /// (the job's map to input coordinates, the same for every run).
     ///
     /// # Errors
@@ -541,10 +566,13 @@ impl<'d> ComponentsDir<'d> {
         select: impl Fn(u64) -> bool + Sync,
     ) -> Result<TaskReport> {
         let layout = self.extract.state.layout();
-        let outcomes: Vec<TaskReport> = (0..layout.chunk_count())
-            .into_par_iter()
-            .filter(|&k| select(k))
-            .map(|k| {
+        let outcomes: Vec<TaskReport> = self
+            .extract
+            .chunks
+            .par_iter()
+            .enumerate()
+            .filter(|&(i, _)| select(i as u64))
+            .map(|(_, &k)| {
                 let exists = self.path(k).exists();
                 if exists && self.load(k).is_ok() {
                     return Ok(TaskReport {
@@ -584,7 +612,7 @@ impl<'d> ComponentsDir<'d> {
         out: &mut dyn MeshOut,
     ) -> Result<(CleanReport, AssemblyReport)> {
         let layout = self.extract.state.layout();
-        let plan = TrimPlan::join(self, layout.chunk_count(), min_island, min_component)?;
+        let plan = TrimPlan::join(self, &self.extract.chunks, min_island, min_component)?;
         let mut options = self.extract.state.options;
         options.density = density && options.density;
         let schema = super::stream::output_schema(&options);
@@ -607,8 +635,8 @@ impl ComponentSource for ComponentsDir<'_> {
 }
 
 impl PartSource for ExtractDir {
-    fn chunk_count(&self) -> u64 {
-        self.state.layout().chunk_count()
+    fn chunks(&self) -> &[u64] {
+        &self.chunks
     }
     fn vertex_count(&self, k: u64) -> Result<u64> {
         self.part_vertex_count(k)

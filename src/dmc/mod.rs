@@ -47,17 +47,44 @@ pub use dual_grid::{DualCell, DualGrid, HaloLeaves, Leaf, LeafNode};
 pub use crate::field::{FieldEvaluator, ImplicitField};
 
 use crate::core::PolyMesh;
-use crate::octree::store::StoreHeader;
+use crate::octree::store::{OctreeStore, StoreHeader};
 
-/// The chunk depth used when none is asked for: chunks 64 finest cells wide (six depths above
-/// the finest), at least depth 3. A chunk's part, and the 27 a component task holds, then
-/// stay about the same size whatever the tree's depth: on a 1M-point torus at depth 10,
+/// The chunk depth used when none is asked for: the one that gives chunks about
+/// [`NODES_PER_CHUNK`] nodes each (see [`chunk_depth_for_levels`]), from the store's level
+/// sizes. It follows the occupied tree, not its depth: one point at depth 16 gets a handful
+/// of chunks, a surface sampled densely gets chunks about 64 finest cells wide. The output
+/// does not depend on it.
+pub fn default_chunk_depth(store: &OctreeStore) -> u8 {
+    let sizes: Vec<u64> = (0..=store.depth())
+        .map(|d| store.level(d).len() as u64)
+        .collect();
+    chunk_depth_for_levels(&sizes)
+}
+
+/// The work a default chunk gets: nodes of the levels at and below the chunk depth per node
+/// of the chunk depth. Calibrated on the runs that chose the fixed rule this replaces
+/// (chunks six depths above the finest, at least depth 3): on a 1M-point torus at depth 10
 /// chunk depth 4 rather than 3 took the extraction from 13.5–16.2 s to 11.8–12.8 s and its
-/// peak anonymous memory from 331–363 MiB to 218–228 MiB (`--memory 512M`; 213 → 93 MiB
-/// at `--memory 160M`); at depth 8 (the bunny) depth 3 is fastest (1.1–1.2 s, against
-/// 1.3 s at 2 and 1.6–1.8 s at 4). The output does not depend on it.
-pub fn default_chunk_depth(finest: u8) -> u8 {
-    finest.saturating_sub(6).max(3)
+/// peak anonymous memory from 331–363 MiB to 218–228 MiB, and the bunny scan at depth 8 was
+/// fastest at chunk depth 3 (1.1–1.2 s, against 1.3 s at 2 and 1.6–1.8 s at 4). 1536 gives
+/// those depths (5.3k and 2.0k nodes per chunk; the next depth down gives 1.0k and 0.3k),
+/// and depth 4 for the bunny at depth 10.
+pub const NODES_PER_CHUNK: u64 = 1536;
+
+/// The deepest chunk depth `C` whose chunks hold at least [`NODES_PER_CHUNK`] nodes on
+/// average: `Σ_{d ≥ C} sizes[d] / sizes[C] ≥ NODES_PER_CHUNK`, or 0 (one chunk) when no depth
+/// does. `sizes[d]` is the node count of level `d`, from the root to the finest level.
+pub fn chunk_depth_for_levels(sizes: &[u64]) -> u8 {
+    let mut below = 0u64;
+    let mut best = 0u8;
+    for (depth, &size) in sizes.iter().enumerate().rev() {
+        below += size;
+        if size > 0 && below / size >= NODES_PER_CHUNK {
+            best = depth as u8;
+            break;
+        }
+    }
+    best
 }
 
 /// Options of an extraction.
@@ -97,5 +124,39 @@ impl Default for ExtractOptions {
 pub fn to_input_coordinates(mesh: &mut PolyMesh, header: &StoreHeader) {
     for p in &mut mesh.vertices.positions {
         *p = header.to_input(*p);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The level sizes of real stores give the chunk depths the fixed rule was measured
+    /// best at, and a sparse tree gets few chunks however deep it is.
+    #[test]
+    fn default_chunk_depths_follow_the_occupied_tree() {
+        // 1M-point torus at depth 10 and the bunny scan at depths 8 and 10 (`octosurf info`).
+        let torus = [
+            1, 8, 64, 512, 2048, 10880, 51088, 199344, 808824, 2067792, 7710384,
+        ];
+        let bunny8 = [1, 8, 64, 512, 3272, 15680, 67624, 184240, 734936];
+        let bunny10 = [
+            1, 8, 64, 512, 3272, 15680, 67624, 274264, 1107256, 2854856, 10077168,
+        ];
+        assert_eq!(chunk_depth_for_levels(&torus), 4);
+        assert_eq!(chunk_depth_for_levels(&bunny8), 3);
+        assert_eq!(chunk_depth_for_levels(&bunny10), 4);
+        // One point at depth 16: a handful of nodes per level, one chunk.
+        let mut one_point = vec![1u64, 8, 64];
+        one_point.extend([216u64; 12]);
+        one_point.extend([64u64; 2]);
+        assert_eq!(chunk_depth_for_levels(&one_point), 0);
+        // 100 points at depth 12: a few chunks.
+        let sparse = [
+            1, 8, 64, 512, 3840, 15448, 21600, 21600, 21600, 21600, 21600, 6400, 6400,
+        ];
+        assert_eq!(chunk_depth_for_levels(&sparse), 2);
+        assert_eq!(chunk_depth_for_levels(&[1]), 0);
+        assert_eq!(chunk_depth_for_levels(&[]), 0);
     }
 }

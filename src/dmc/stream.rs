@@ -17,7 +17,15 @@
 //! (`DualGrid::chunk_halo_cells`): all the faces around each of its vertices, so it alone
 //! decides whether the vertex is used and how it splits (`split::vertex_fans`, on the faces
 //! in canonical order, the first fan keeping the vertex). For the rare faces that use a
-//! further copy it records `(face, vertex, copy)` in a small table, `moved`.
+//! further copy it records `(face, vertex, copy)` in a small table, `moved`, and it lists the
+//! other chunks owning a face around one of its vertices, `reach` (in a dense tree they are
+//! its neighbours; in a sparse one a large leaf's cells are owned far away), which the
+//! component tasks load.
+//!
+//! # Occupied chunks
+//! Only the chunks holding leaves have parts (`DualGrid::occupied_chunks`); the assembly
+//! walks them in increasing order, so a sparse tree at depth 16 costs its few chunks, not
+//! `8^C`.
 //!
 //! # Canonical order
 //! Vertices by id, each followed by its split copies; faces by [`FaceKey`]. The global index
@@ -27,8 +35,8 @@
 //! # Memory
 //! Contouring holds one chunk with its halo (its cells are visited, not collected) and a
 //! dense table of the leaves around it. The assembly holds the part being streamed and the
-//! parts its faces reach into (its neighbours: at most 26, kept while the next chunk uses
-//! them), plus one count per chunk. So memory follows the size of a chunk (the number of
+//! parts its faces reach into (kept while the next chunk uses them), plus one count per
+//! occupied chunk. So memory follows the size of a chunk (the number of
 //! triangles in it), not of the mesh: with a fixed number of finest cells per chunk
 //! (chunk depth = depth − k) it stays flat as the mesh grows.
 
@@ -65,7 +73,8 @@ impl ChunkLayout {
         }
     }
 
-    /// Number of chunks, `8^C`.
+    /// Number of chunks in the full grid, `8^C` (most of them empty in a sparse tree: the
+    /// extraction visits only `DualGrid::occupied_chunks`).
     pub fn chunk_count(self) -> u64 {
         1u64 << (3 * u32::from(self.chunk_depth))
     }
@@ -102,6 +111,9 @@ pub struct ChunkPart {
     /// `(face, vertex, copy)` for each face around a vertex of this chunk that uses a copy
     /// other than the first, increasing.
     pub moved: Vec<(FaceKey, VertexId, u32)>,
+    /// The other chunks owning a face that uses one of this chunk's vertices, increasing
+    /// (from the halo: in a sparse tree they need not be the chunk's neighbours).
+    pub reach: Vec<u64>,
 }
 
 impl ChunkPart {
@@ -122,7 +134,8 @@ impl ChunkPart {
             + size_of_val(&self.colors[..])
             + size_of_val(&self.faces[..])
             + size_of_val(&self.face_keys[..])
-            + size_of_val(&self.moved[..]);
+            + size_of_val(&self.moved[..])
+            + size_of_val(&self.reach[..]);
         (bytes + std::mem::size_of::<ChunkPart>()) as u64
     }
 
@@ -246,8 +259,12 @@ pub fn contour_part<F: ImplicitField + ?Sized>(
         if mine(key.owner) {
             part.faces.push(triangle);
             part.face_keys.push(key);
+        } else if triangle.iter().any(|&id| mine(vertex_owner_key(id))) {
+            part.reach.push(layout.chunk_of(key.owner));
         }
     }
+    part.reach.sort_unstable();
+    part.reach.dedup();
     part
 }
 
@@ -267,8 +284,18 @@ pub fn output_schema(options: &ExtractOptions) -> PointSchema {
 
 /// Where the assembly finds the chunks' parts.
 pub trait PartSource {
-    /// Number of chunks.
-    fn chunk_count(&self) -> u64;
+    /// The chunks that have parts (the occupied ones), increasing.
+    fn chunks(&self) -> &[u64];
+
+    /// The position of chunk `k` in [`PartSource::chunks`].
+    ///
+    /// # Errors
+    /// `Error::InvalidArgument` when `k` is not one of them.
+    fn position(&self, k: u64) -> Result<usize> {
+        self.chunks()
+            .binary_search(&k)
+            .map_err(|_| Error::InvalidArgument(format!("chunk {k} holds no leaves")))
+    }
 
     /// Number of output vertices of chunk `k` (without necessarily loading the part).
     ///
@@ -283,21 +310,39 @@ pub trait PartSource {
     fn load(&self, k: u64) -> Result<Arc<ChunkPart>>;
 }
 
-/// Parts held in memory, by chunk.
-pub struct MemoryParts(pub Vec<Arc<ChunkPart>>);
+/// Parts held in memory: the occupied chunks, increasing, and their parts.
+pub struct MemoryParts {
+    chunks: Vec<u64>,
+    parts: Vec<Arc<ChunkPart>>,
+}
+
+impl MemoryParts {
+    /// The parts of `chunks` (increasing), `parts[i]` the part of `chunks[i]`.
+    ///
+    /// # Errors
+    /// `Error::InvalidArgument` when the lengths differ or a part is of another chunk.
+    pub fn new(chunks: Vec<u64>, parts: Vec<Arc<ChunkPart>>) -> Result<MemoryParts> {
+        let fits = chunks.len() == parts.len()
+            && chunks.windows(2).all(|w| w[0] < w[1])
+            && chunks.iter().zip(&parts).all(|(&k, p)| p.chunk == k);
+        if !fits {
+            return Err(Error::InvalidArgument(
+                "the parts do not match the chunk list".to_string(),
+            ));
+        }
+        Ok(MemoryParts { chunks, parts })
+    }
+}
 
 impl PartSource for MemoryParts {
-    fn chunk_count(&self) -> u64 {
-        self.0.len() as u64
+    fn chunks(&self) -> &[u64] {
+        &self.chunks
     }
     fn vertex_count(&self, k: u64) -> Result<u64> {
         self.load(k).map(|p| p.vertex_count())
     }
     fn load(&self, k: u64) -> Result<Arc<ChunkPart>> {
-        self.0
-            .get(k as usize)
-            .cloned()
-            .ok_or_else(|| Error::InvalidArgument(format!("there is no chunk {k}")))
+        Ok(Arc::clone(&self.parts[self.position(k)?]))
     }
 }
 
@@ -361,17 +406,10 @@ pub fn assemble(
     map: &dyn Fn(DVec3) -> DVec3,
     out: &mut dyn MeshOut,
 ) -> Result<AssemblyReport> {
-    let n = parts.chunk_count();
-    if n != layout.chunk_count() {
-        return Err(Error::InvalidArgument(format!(
-            "{n} parts for the {} chunks of depth {}",
-            layout.chunk_count(),
-            layout.chunk_depth
-        )));
-    }
-    let mut bases = Vec::with_capacity(n as usize);
+    let chunks = parts.chunks();
+    let mut bases = Vec::with_capacity(chunks.len());
     let mut total = 0u64;
-    for k in 0..n {
+    for &k in chunks {
         bases.push(total);
         total += parts.vertex_count(k)?;
     }
@@ -385,13 +423,13 @@ pub fn assemble(
         vertices: total,
         ..AssemblyReport::default()
     };
-    for k in 0..n {
+    for &k in chunks {
         let part = parts.load(k)?;
         report.split_vertices += part.split_vertices();
         out.vertices(&expand_vertices(&part, &schema, map))?;
     }
     let mut neighbours: HashMap<u64, Arc<ChunkPart>> = HashMap::new();
-    for k in 0..n {
+    for &k in chunks {
         let part = parts.load(k)?;
         let mut faces = FaceList::new();
         let mut used: Vec<u64> = Vec::new();
@@ -419,7 +457,7 @@ pub fn assemble(
                         "chunk {k}: a face uses vertex {id:#x}, which chunk {owner} does not list"
                     ))
                 })?;
-                *slot = (bases[owner as usize] + u64::from(local)) as u32;
+                *slot = (bases[parts.position(owner)?] + u64::from(local)) as u32;
             }
             faces.push(&indices);
         }

@@ -10,6 +10,7 @@ use std::path::Path;
 
 use serde::Serialize;
 
+use crate::dmc::dual_grid::DualGrid;
 use crate::dmc::job::{fingerprint, ComponentsState, ExtractState, COMPONENTS_KIND, EXTRACT_KIND};
 use crate::job::layout::chunk_files;
 use crate::job::manifest::{IngestState, Manifest};
@@ -212,8 +213,15 @@ pub fn status(dir: &Path) -> JobStatus {
     let extract_state = (solve.state == StageState::Done)
         .then(|| EXTRACT_KIND.read_ok::<ExtractState>(&job.extract_state()))
         .flatten();
-    let extract = extract_progress(&job, solve.state, extract_state.as_ref());
-    let components = components_progress(&job, extract_state.as_ref());
+    // The units of the extraction and the component tasks: the occupied chunks.
+    let chunks: Vec<u64> = match (&store, &extract_state) {
+        (Some(store), Some(state)) if state.finest == store.depth() => {
+            DualGrid::new(store).occupied_chunks(state.options.chunk_depth)
+        }
+        _ => Vec::new(),
+    };
+    let extract = extract_progress(&job, solve.state, extract_state.as_ref(), &chunks);
+    let components = components_progress(&job, extract_state.as_ref(), &chunks);
     let assembly = assembly_progress(&job, extract.state);
     JobStatus {
         running: job.holder(),
@@ -435,6 +443,7 @@ fn extract_progress(
     job: &JobDir,
     solve: StageState,
     state: Option<&ExtractState>,
+    chunks: &[u64],
 ) -> StageProgress {
     let new = |state, detail: String| StageProgress::new(Stage::Extract, state, "chunk", detail);
     let Some(state) = state else {
@@ -460,9 +469,9 @@ fn extract_progress(
             "made from another solve: extracting again redoes it".into(),
         );
     }
-    let total = state.layout().chunk_count();
+    let total = chunks.len() as u64;
     let files = chunk_files(&job.extract_dir(), "part");
-    let (done, next) = count_units(&files, total);
+    let (done, next) = count_units(&files, chunks);
     let detail = format!(
         "{done} of {total} chunks contoured (chunk depth {})",
         state.options.chunk_depth
@@ -475,15 +484,25 @@ fn extract_progress(
     new(state, detail).counted(done, Some(total), next.map(|k| format!("chunk {k}")))
 }
 
-/// How many of the chunks `0..total` have a file among `files` (increasing), and the first
+/// How many of `chunks` (increasing) have a file among `files` (increasing), and the first
 /// that has none.
-fn count_units(files: &[u64], total: u64) -> (u64, Option<u64>) {
-    let present: Vec<u64> = files.iter().copied().filter(|&k| k < total).collect();
-    let first_missing = (0..total).find(|k| present.binary_search(k).is_err());
-    (present.len() as u64, first_missing)
+fn count_units(files: &[u64], chunks: &[u64]) -> (u64, Option<u64>) {
+    let done = chunks
+        .iter()
+        .filter(|k| files.binary_search(k).is_ok())
+        .count();
+    let first_missing = chunks
+        .iter()
+        .copied()
+        .find(|k| files.binary_search(k).is_err());
+    (done as u64, first_missing)
 }
 
-fn components_progress(job: &JobDir, extract: Option<&ExtractState>) -> StageProgress {
+fn components_progress(
+    job: &JobDir,
+    extract: Option<&ExtractState>,
+    chunks: &[u64],
+) -> StageProgress {
     let new = |state, detail: String| StageProgress::new(Stage::Components, state, "chunk", detail);
     let Some(state) = COMPONENTS_KIND.read_ok::<ComponentsState>(&job.components_state()) else {
         return new(
@@ -497,9 +516,9 @@ fn components_progress(job: &JobDir, extract: Option<&ExtractState>) -> StagePro
             "made from other chunk files: the next trimmed extraction redoes it".into(),
         );
     }
-    let total = state.extract.layout().chunk_count();
+    let total = chunks.len() as u64;
     let files = chunk_files(&job.components_dir(), "comp");
-    let (done, next) = count_units(&files, total);
+    let (done, next) = count_units(&files, chunks);
     let threshold = state.threshold.map_or_else(
         || "no density threshold".into(),
         |t| format!("density threshold {t}"),
@@ -557,9 +576,12 @@ mod tests {
 
     #[test]
     fn units_are_counted_and_the_first_gap_named() {
-        assert_eq!(count_units(&[0, 1, 2, 4, 9], 8), (4, Some(3)));
-        assert_eq!(count_units(&[0, 1, 2], 3), (3, None));
-        assert_eq!(count_units(&[], 2), (0, Some(0)));
+        let chunks: Vec<u64> = (0..8).collect();
+        assert_eq!(count_units(&[0, 1, 2, 4, 9], &chunks), (4, Some(3)));
+        assert_eq!(count_units(&[0, 1, 2], &[0, 1, 2]), (3, None));
+        assert_eq!(count_units(&[], &[0, 1]), (0, Some(0)));
+        // A sparse list: only the occupied chunks count, stray files do not.
+        assert_eq!(count_units(&[3, 5, 64, 70], &[3, 64, 512]), (2, Some(512)));
     }
 
     #[test]

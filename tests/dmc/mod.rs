@@ -2,6 +2,7 @@
 //! octrees built from samples of those shapes; random octrees with random fields; output
 //! independent of the chunk depth and the thread count.
 
+mod sparse;
 mod stream;
 mod trim;
 
@@ -639,7 +640,8 @@ fn centre_evaluator_is_value_in_node_within_rounding_in_any_order() {
 }
 
 /// `DualGrid::chunk_box` is the box of `DualGrid::chunk_leaves` (or `None` when there are
-/// none) for every chunk of random adaptive octrees at every chunk depth.
+/// none) for every chunk of random adaptive octrees at every chunk depth, and
+/// `DualGrid::occupied_chunks` lists exactly the chunks with leaves.
 #[test]
 fn chunk_boxes_bound_the_chunk_leaves() {
     use octosurf::dmc::DualGrid;
@@ -657,8 +659,14 @@ fn chunk_boxes_bound_the_chunk_leaves() {
         let (_dir, store) = store_of(&points, depth);
         let grid = DualGrid::new(&store);
         for chunk_depth in 0..=depth.min(3) {
+            let occupied = grid.occupied_chunks(chunk_depth);
             for chunk in 0..grid.chunk_count(chunk_depth) {
                 let leaves = grid.chunk_leaves(chunk_depth, chunk);
+                assert_eq!(
+                    occupied.binary_search(&chunk).is_ok(),
+                    !leaves.is_empty(),
+                    "depth {depth}, chunk {chunk} of depth {chunk_depth}: listed as occupied?"
+                );
                 let expected = leaves.first().map(|first| {
                     let mut lo = first.min_corner(depth);
                     let mut hi = lo;
@@ -681,4 +689,58 @@ fn chunk_boxes_bound_the_chunk_leaves() {
         }
     }
     assert!(boxes > 500, "only {boxes} non-empty chunks");
+}
+
+/// The command that failed with "chunk 131800: a face uses vertex …, which chunk 131835 does
+/// not list" after 4.5 minutes: 100 points at depth 12 give one closed sphere, the same
+/// bytes with chunks of depth 5 as with the default (sized to the sparse tree), and a
+/// chunk depth deeper than the tree is refused with a message naming the limit.
+#[test]
+fn cli_sparse_cloud_at_depth_12_reconstructs_a_closed_sphere_in_any_chunking() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let job = dir.path().join("job");
+    let job_arg = job.to_str().expect("utf-8 path");
+    let out = dir.path().join("s.ply");
+    let out_arg = out.to_str().expect("utf-8 path");
+    let run = crate::common::octosurf_ok;
+    run(&[
+        "reconstruct",
+        "synthetic:sphere:100",
+        "--depth",
+        "12",
+        "--job",
+        job_arg,
+        "-o",
+        out_arg,
+    ]);
+    let mesh = octosurf::io::read_mesh(&out).expect("read output");
+    assert_eq!(assert_closed_manifold(&mesh, "100 points at depth 12"), 0);
+    assert_eq!(check(&mesh).components, 1);
+    let again = dir.path().join("again.ply");
+    let again_arg = again.to_str().expect("utf-8 path");
+    run(&[
+        "extract",
+        "--job",
+        job_arg,
+        "-o",
+        again_arg,
+        "--chunk-depth",
+        "5",
+    ]);
+    assert!(std::fs::read(&out).expect("read") == std::fs::read(&again).expect("read"));
+    let deep = crate::common::octosurf(&[
+        "extract",
+        "--job",
+        job_arg,
+        "-o",
+        again_arg,
+        "--chunk-depth",
+        "13",
+    ]);
+    let said = String::from_utf8_lossy(&deep.stderr);
+    assert!(!deep.status.success());
+    assert!(
+        said.contains("--chunk-depth 13") && said.contains("(12)"),
+        "{said}"
+    );
 }

@@ -17,7 +17,7 @@ use super::{assert_closed_manifold, options, ply_bytes, store_of, Blobs, ShapeFi
 /// A job-directory extraction folder for `options` over `store`, in `job`.
 fn job_dir(job: &Path, store: &OctreeStore, options: &ExtractOptions) -> ExtractDir {
     let state = ExtractState::new(options, store.depth(), 42);
-    ExtractDir::prepare(job, state).expect("prepare the extract folder")
+    ExtractDir::prepare(job, state, store).expect("prepare the extract folder")
 }
 
 /// The binary PLY bytes the saved chunks of `dir` assemble to.
@@ -32,7 +32,7 @@ fn assembled_bytes(dir: &ExtractDir) -> octosurf::Result<Vec<u8>> {
 }
 
 /// Every chunk contoured into `job`, then assembled.
-fn job_bytes<F: ImplicitField>(
+pub(super) fn job_bytes<F: ImplicitField>(
     job: &Path,
     store: &OctreeStore,
     field: &F,
@@ -323,14 +323,15 @@ fn extract_state_with_an_iso_value_that_json_does_not_round_trip_keeps_the_chunk
         density: true,
         ..options(3)
     };
+    let (_store_dir, store) = store_of(&[(glam::DVec3::splat(0.3), glam::DVec3::Z, 0)], 10);
     let state = ExtractState::new(&opts, 10, 7);
-    let dir = ExtractDir::prepare(job.path(), state.clone()).expect("prepare");
+    let dir = ExtractDir::prepare(job.path(), state.clone(), &store).expect("prepare");
     let chunk = dir.chunk_path(5);
     std::fs::write(&chunk, b"a saved chunk").expect("write");
     let comp = dir.components(Some(0.25)).expect("components");
     let comp_file = comp.path(5);
     std::fs::write(&comp_file, b"saved components").expect("write");
-    let again = ExtractDir::prepare(job.path(), state).expect("prepare again");
+    let again = ExtractDir::prepare(job.path(), state, &store).expect("prepare again");
     assert!(chunk.exists(), "the same state threw the chunk files away");
     again.components(Some(0.25)).expect("components again");
     assert!(
@@ -339,6 +340,6 @@ fn extract_state_with_an_iso_value_that_json_does_not_round_trip_keeps_the_chunk
     );
     // Another iso-value does make them stale.
     let other = ExtractState::new(&ExtractOptions { iso: 0.5, ..opts }, 10, 7);
-    ExtractDir::prepare(job.path(), other).expect("prepare another");
+    ExtractDir::prepare(job.path(), other, &store).expect("prepare another");
     assert!(!chunk.exists(), "a stale chunk file survived");
 }

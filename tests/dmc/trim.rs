@@ -22,7 +22,7 @@ use super::{assert_closed_manifold, options, ply_bytes, store_of, ShapeField};
 /// The chunks of `store` contoured into a job folder in `job`, their components found, and
 /// the kept mesh streamed to PLY bytes; with the report. `select` limits the component tasks
 /// of a first run (a stopped run); the assembly then needs them all.
-fn chunked_bytes<F: ImplicitField>(
+pub(super) fn chunked_bytes<F: ImplicitField>(
     job: &Path,
     store: &OctreeStore,
     field: &F,
@@ -45,7 +45,7 @@ fn chunked_bytes_cached<F: ImplicitField>(
     cache: u64,
 ) -> octosurf::Result<(Vec<u8>, CleanReport, Option<CacheStats>)> {
     let state = ExtractState::new(opts, store.depth(), 42);
-    let dir = ExtractDir::prepare(job, state)?;
+    let dir = ExtractDir::prepare(job, state, store)?;
     dir.run_chunks(&DualGrid::new(store), field, |_| true)?;
     let components = dir.components(trim.threshold)?.with_part_cache(cache);
     components.run_tasks(&|p| p, select)?;

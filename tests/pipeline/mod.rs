@@ -154,7 +154,11 @@ fn info_names_the_unit_a_killed_solve_or_extraction_stopped_at_and_a_rerun_conti
         again.to_str().expect("utf-8"),
     ]);
     assert!(std::fs::read(&again).expect("mesh") == whole);
-    for k in [5, 9, 200] {
+    // Only the occupied chunks have files; take three of them away.
+    let chunks = octosurf::job::layout::chunk_files(&job_dir.extract_dir(), "part");
+    assert!(chunks.len() >= 6, "only {} chunks", chunks.len());
+    let removed = [chunks[1], chunks[3], chunks[chunks.len() - 1]];
+    for k in removed {
         std::fs::remove_file(job_dir.chunk_part(k)).expect("remove a chunk file");
     }
     std::fs::remove_file(job_dir.assembly_state()).expect("remove the assembly record");
@@ -163,11 +167,15 @@ fn info_names_the_unit_a_killed_solve_or_extraction_stopped_at_and_a_rerun_conti
     assert_eq!(extract["state"], "in-progress");
     assert_eq!(
         (&extract["done"], &extract["total"]),
-        (&509.into(), &512.into())
+        (&(chunks.len() - 3).into(), &chunks.len().into())
     );
     assert_eq!(
         killed["position"],
-        "stopped in extract at chunk 5 (no process holds the job; run it again to continue)"
+        format!(
+            "stopped in extract at chunk {} (no process holds the job; run it again to \
+             continue)",
+            removed[0]
+        )
     );
     octosurf_ok(&[
         "-q",

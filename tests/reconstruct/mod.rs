@@ -399,12 +399,10 @@ fn clean_and_noisy_torus_and_double_torus_give_closed_embedded_meshes_of_their_g
     }
 }
 
-/// At depth 10 the default chunks are depth 4 (`dmc::default_chunk_depth`), not the depth 3
-/// of shallower trees: the mesh must be the same bytes as with `--chunk-depth 3`, watertight
-/// and manifold.
+/// The default chunks of a deep tree (sized from its levels, `dmc::default_chunk_depth`)
+/// give the same bytes as `--chunk-depth 3`, watertight and manifold.
 #[test]
 fn the_default_chunks_of_a_deep_tree_give_the_bytes_of_coarser_chunks() {
-    assert_eq!(octosurf::dmc::default_chunk_depth(10), 4);
     let dir = tempfile::tempdir().expect("tempdir");
     let cloud = dir.path().join("cloud.ply");
     sample_cloud("sphere", 6000, 0.0, 3, &cloud);
