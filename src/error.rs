@@ -52,6 +52,67 @@ pub enum Error {
     /// A job directory that cannot be used as asked (wrong inputs, corrupt manifest).
     #[error("job {}: {message}", path.display())]
     Job { path: PathBuf, message: String },
+
+    /// A stage of the job in `path` that cannot run as asked, by stage and reason (in the
+    /// library's terms: callers with their own option names, such as the command line, match
+    /// on `error` to word it their way).
+    #[error("job {}: {error}", path.display())]
+    Stage { path: PathBuf, error: StageError },
+}
+
+/// Why a stage of a job cannot run as asked.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum StageError {
+    /// The extraction's reasons.
+    #[error(transparent)]
+    Extract(#[from] ExtractError),
+}
+
+/// Why an extraction cannot run as asked.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum ExtractError {
+    /// The job has no solve state (or one this build cannot read).
+    #[error("the job has no finished solve; solve it first")]
+    NotSolved,
+    /// The solve stopped before its last level.
+    #[error("the solve is not finished ({done} of {levels} levels); solve it again to finish")]
+    SolveUnfinished {
+        /// Levels solved.
+        done: u8,
+        /// Levels in all.
+        levels: usize,
+    },
+    /// A finished solve whose state has no iso-value (a damaged state).
+    #[error("the solve state has no iso-value; solve it again")]
+    NoIsoValue,
+    /// A chunk depth deeper than the octree.
+    #[error(
+        "chunk depth {asked}: chunks can be at most as deep as the job's octree ({max}); \
+         leave it unset for chunks sized to the tree"
+    )]
+    ChunkDepthTooDeep {
+        /// The depth asked for.
+        asked: u8,
+        /// The octree's depth.
+        max: u8,
+    },
+    /// A task index not below the number of tasks.
+    #[error("task {task} of {tasks}: the task must be below the number of tasks")]
+    BadTask {
+        /// The task asked for.
+        task: u64,
+        /// The number of tasks.
+        tasks: u64,
+    },
+    /// Component tasks asked for without trimming or component removal.
+    #[error(
+        "there are no component tasks without a density threshold or a minimum component \
+         above 0"
+    )]
+    NoComponentTasks,
+    /// Colours asked of points that have none.
+    #[error("the job's points have no colours (none of its inputs had red/green/blue)")]
+    NoColours,
 }
 
 /// The library's result type.
@@ -103,6 +164,25 @@ impl Error {
         Error::Unsupported {
             path: path.as_ref().to_path_buf(),
             message: message.into(),
+        }
+    }
+
+    /// A stage error of the job in `path`.
+    pub fn stage(path: impl AsRef<Path>, error: impl Into<StageError>) -> Self {
+        Error::Stage {
+            path: path.as_ref().to_path_buf(),
+            error: error.into(),
+        }
+    }
+
+    /// The extraction's reason, when this is one.
+    pub fn extract_error(&self) -> Option<&ExtractError> {
+        match self {
+            Error::Stage {
+                error: StageError::Extract(e),
+                ..
+            } => Some(e),
+            _ => None,
         }
     }
 

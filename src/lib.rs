@@ -47,3 +47,6 @@ pub mod tsdf;
 pub mod volume_io;
 
 pub use crate::error::{Error, Result};
+pub use crate::pipeline::{
+    reconstruct, ExtractParams, Job, JobStatus, Mesh, NormalsOptions, Params, PointSet,
+};

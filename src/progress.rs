@@ -41,6 +41,16 @@ pub fn note(line: &str) {
     }
 }
 
+/// Prints `line` on stderr above the bars (or plainly when bars are off), whatever
+/// `--quiet` says: for a logger that has already decided the line is wanted.
+pub fn print_line(line: &str) {
+    if enabled() {
+        let _ = display().println(line);
+    } else {
+        eprintln!("{line}");
+    }
+}
+
 /// A bar over `total` units (points, nodes, chunks) named `what`, hidden when disabled.
 pub fn bar(total: u64, what: &str) -> ProgressBar {
     let bar = attach(ProgressBar::with_draw_target(Some(total), draw_target()));

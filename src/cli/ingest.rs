@@ -4,12 +4,12 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use std::path::Path;
-
-use octosurf::ingest::{self, Confidence, Control, FileInputs, IngestParams, Outcome};
+use octosurf::ingest::{self, Confidence, FileInputs, Outcome};
 use octosurf::memory;
-use octosurf::normals::{self, NormalParams, NormalsMode};
+use octosurf::normals::NormalsMode;
 use octosurf::octree::flush::SyncPolicy;
+use octosurf::pipeline::params::DEFAULT_NORMALS_K;
+use octosurf::pipeline::{Job, NormalsOptions};
 
 /// `--normals`: what to do with inputs' normals before ingest (shared with `reconstruct`).
 #[derive(Debug, clap::Args)]
@@ -20,7 +20,7 @@ pub struct NormalsArgs {
     #[arg(long, value_enum, default_value_t = NormalsChoice::Auto, help_heading = "Normals")]
     pub normals: NormalsChoice,
     /// Neighbours per plane fit when estimating normals.
-    #[arg(long, default_value_t = 16, value_name = "K", help_heading = "Normals")]
+    #[arg(long, default_value_t = DEFAULT_NORMALS_K, value_name = "K", help_heading = "Normals")]
     pub normals_k: usize,
     /// Sensor position that estimated or reoriented normals face: once for all inputs, or
     /// repeated, one per input in order. Without it, per-point sensor properties
@@ -44,62 +44,18 @@ pub enum NormalsChoice {
 }
 
 impl NormalsArgs {
-    /// The paths ingest should read: estimated companions in the job for inputs that need them.
-    pub fn prepare(
-        &self,
-        inputs: &[PathBuf],
-        job: &Path,
-        memory: u64,
-        force: bool,
-    ) -> anyhow::Result<Vec<PathBuf>> {
-        let mode = match self.normals {
-            NormalsChoice::Auto => NormalsMode::Auto,
-            NormalsChoice::Estimate => NormalsMode::Estimate,
-            NormalsChoice::Keep => NormalsMode::Keep,
-            NormalsChoice::Reorient => NormalsMode::Reorient,
-        };
-        let options = normals::PrepareOptions {
-            mode,
-            normals: NormalParams {
-                k: self.normals_k,
-                ..NormalParams::default()
+    /// The library's normals options these arguments name.
+    pub fn options(&self) -> NormalsOptions {
+        NormalsOptions {
+            mode: match self.normals {
+                NormalsChoice::Auto => NormalsMode::Auto,
+                NormalsChoice::Estimate => NormalsMode::Estimate,
+                NormalsChoice::Keep => NormalsMode::Keep,
+                NormalsChoice::Reorient => NormalsMode::Reorient,
             },
+            k: self.normals_k,
             viewpoints: self.viewpoint.clone(),
-            memory,
-            force,
-        };
-        let (paths, estimated) = normals::prepare_inputs(inputs, job, &options)?;
-        for e in &estimated {
-            if let Some(why) = &e.redone {
-                eprintln!(
-                    "octosurf: the normals of {} in {} were made otherwise ({why}): redoing them",
-                    e.input.display(),
-                    e.companion.display()
-                );
-            }
-            let what = match (e.computed_now, e.reoriented) {
-                (true, false) => "estimated",
-                (true, true) => "reoriented",
-                (false, false) => "reusing estimated",
-                (false, true) => "reusing reoriented",
-            };
-            let weight = match &self.confidence {
-                Confidence::Auto => "; their confidence is the sample weight",
-                Confidence::Property(p) if p == ingest::weights::AUTO_PROPERTY => {
-                    "; their confidence is the sample weight"
-                }
-                _ => "",
-            };
-            eprintln!(
-                "octosurf: {} normals for {} (k = {}, {}) in {}{weight}",
-                what,
-                e.input.display(),
-                self.normals_k,
-                super::normals::describe(&e.orientation),
-                e.companion.display()
-            );
         }
-        Ok(paths)
     }
 }
 
@@ -139,25 +95,21 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         Some(text) => memory::parse_size(text)?,
         None => memory::default_budget(),
     };
-    let params = IngestParams {
-        depth: args.depth,
-        memory,
-        force: args.force,
-        confidence: args.normals.confidence.clone(),
+    let sync = if args.no_sync {
+        SyncPolicy::Never
+    } else {
+        args.sync
     };
-    let paths = args
-        .normals
-        .prepare(&args.inputs, &args.job, memory, args.force)?;
-    let inputs = FileInputs::new(paths);
-    let control = Control {
-        sync: if args.no_sync {
-            SyncPolicy::Never
-        } else {
-            args.sync
-        },
-        ..Control::default()
-    };
-    match ingest::ingest(&args.job, &inputs, &params, &control)? {
+    let job = Job::create(&args.job)?.with_memory(memory).with_sync(sync);
+    let confidence = &args.normals.confidence;
+    let prepared = job.normals(
+        &args.inputs,
+        &args.normals.options(),
+        confidence,
+        args.force,
+    )?;
+    let inputs = FileInputs::new(prepared.paths);
+    match job.ingest_from(&inputs, args.depth, confidence, args.force)? {
         Outcome::AlreadyDone => {
             eprintln!(
                 "octosurf: {} is already ingested with these inputs and options; nothing to do",
@@ -165,7 +117,6 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             );
         }
         Outcome::Built(r) => {
-            say_if_started_over(&r);
             let rate = r.points_in as f64 / r.wall_seconds.max(1e-9);
             eprintln!(
                 "octosurf: ingested {} points ({} dropped: {} bad positions, {} zero normals, {} zero weights) into {} at depth {}",
@@ -219,12 +170,5 @@ pub fn describe_weights(r: &ingest::IngestReport) -> String {
                 names.join(", ")
             )
         }
-    }
-}
-
-/// Says so when the ingest threw away work the machine's restart may have damaged.
-pub fn say_if_started_over(report: &ingest::IngestReport) {
-    if let Some(why) = &report.rebuilt_after_restart {
-        eprintln!("octosurf: started the ingest over, since {why}");
     }
 }

@@ -12,12 +12,12 @@ mod fuse;
 mod info;
 mod ingest;
 mod iso;
+mod logger;
 mod normals;
 mod reconstruct;
 mod render;
 mod sample;
 mod solve;
-mod stages;
 mod subdivide;
 mod voronoi;
 
@@ -89,6 +89,7 @@ pub enum Command {
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
     octosurf::progress::set_quiet(cli.global.quiet);
+    logger::install();
     if let Some(n) = cli.global.threads {
         if let Err(e) = rayon::ThreadPoolBuilder::new()
             .num_threads(n.max(1))

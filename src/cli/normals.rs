@@ -166,17 +166,6 @@ fn orientation_for(args: &Args, input: &Path, schema: &PointSchema) -> anyhow::R
     })
 }
 
-/// How normals were oriented, for messages.
-pub(crate) fn describe(orientation: &Orientation) -> String {
-    match orientation {
-        Orientation::Mst => "oriented by MST propagation".to_string(),
-        Orientation::Viewpoint(v) => format!("facing the viewpoint {},{},{}", v.x, v.y, v.z),
-        Orientation::Direction(d) => format!("facing {},{},{}", d.x, d.y, d.z),
-        Orientation::Sensors => "facing each point's sensor".to_string(),
-        Orientation::None => "not oriented".to_string(),
-    }
-}
-
 /// The per-point sensor positions of `cloud`, when its schema has them.
 fn sensor_column(schema: &PointSchema, cloud: &PointChunk) -> Option<Vec<DVec3>> {
     let [x, y, z] = normals::sensor_columns(schema.extras.iter().map(|(n, _)| n.as_str()))?;
@@ -232,7 +221,7 @@ fn in_memory(
         "{} points, normals {}{}, written to {}",
         cloud.len(),
         if args.reorient { "reoriented, " } else { "" },
-        describe(orientation),
+        orientation,
         args.output.display()
     );
     Ok(ExitCode::SUCCESS)

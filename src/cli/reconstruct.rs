@@ -1,28 +1,27 @@
 //! `octosurf reconstruct`: a mesh from oriented point clouds.
 //!
-//! The default method is `poisson`: ingest into a job's octree → screened Poisson solve →
-//! dual marching cubes (`octosurf::ingest`, `octosurf::poisson`, `octosurf::dmc`), each stage
-//! resumable in the job directory (`--job`; without it a temporary job is used and removed).
-//! With no input it reconstructs a built-in virtual scan of a genus-2 double torus.
-//! Every stage is measured into `JOB/stats.json` (see `stages`). The classic grid methods stay:
+//! The default method is `poisson`: normals → ingest → screened Poisson solve → dual
+//! marching cubes, run by the library (`octosurf::pipeline::run`), each stage resumable in the
+//! job directory (`--job`; without it a temporary job is used and removed). With no input it
+//! reconstructs a built-in virtual scan of a genus-2 double torus. Every stage is measured
+//! into `JOB/stats.json`. The classic grid methods stay:
 //! Hoppe et al.'s signed distance and a partition of unity (`octosurf::implicit`),
 //! contoured by marching cubes, on a single input. This file only turns arguments into
 //! parameters.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::Context;
 use octosurf::core::PointChunk;
 use octosurf::implicit::{hoppe_surface, pu_surface, HoppeParams, OrientedSamples, PuParams};
-use octosurf::ingest::{self, Control, FileInputs, IngestParams};
 use octosurf::io::{open_points, write_mesh, WriteOptions, DEFAULT_CHUNK};
 use octosurf::memory;
-use octosurf::normals;
 use octosurf::octree::flush::SyncPolicy;
-use octosurf::poisson::{solve_job, PoissonParams};
-
-use super::stages::{set_stats_entry, StageMeter, StageStats};
+use octosurf::pipeline::params::{
+    BUILTIN_DEPTH, DEFAULT_DEPTH, DEFAULT_MIN_COMPONENT, DEFAULT_MIN_ISLAND,
+};
+use octosurf::pipeline::{self, ExtractParams, Job, Params, RunInput, RunOutput};
 
 /// Reconstruction methods.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
@@ -81,7 +80,7 @@ pub struct Args {
     /// Poisson: with --trim, drop components with less than this fraction of the kept area.
     #[arg(
         long,
-        default_value_t = 0.001,
+        default_value_t = DEFAULT_MIN_ISLAND,
         value_name = "FRACTION",
         help_heading = "Poisson"
     )]
@@ -90,7 +89,7 @@ pub struct Args {
     /// (as `extract --min-component`); 0 keeps them all.
     #[arg(
         long,
-        default_value_t = super::extract::DEFAULT_MIN_COMPONENT,
+        default_value_t = DEFAULT_MIN_COMPONENT,
         value_name = "FRACTION",
         help_heading = "Poisson"
     )]
@@ -161,246 +160,68 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// The registered scans of `conf` as one cloud with sensor-oriented normals, in
-/// `JOB/normals/scans.ply` (made once; reused by a rerun).
-fn scans_cloud(
-    conf: &Path,
-    job: &Path,
-    k: usize,
-    confidence: &ingest::Confidence,
-) -> anyhow::Result<PathBuf> {
-    let dir = job.join("normals");
-    let cloud = dir.join("scans.ply");
-    if !cloud.is_file() {
-        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-        let set = normals::read_conf(conf)?;
-        let sink = octosurf::io::create_sink(
-            &cloud,
-            &normals::scans::scan_schema(),
-            &WriteOptions::default(),
-        )?;
-        let params = normals::NormalParams {
-            k,
-            ..normals::NormalParams::default()
-        };
-        let points = normals::scans::estimate_scans(&set, &params, sink)
-            .with_context(|| format!("estimating normals of the scans in {}", conf.display()))?;
-        let weight = match confidence {
-            ingest::Confidence::None => "",
-            _ => "; their confidence is the sample weight",
-        };
-        eprintln!(
-            "octosurf: {} scans, {points} points, normals estimated and turned toward each sensor{weight}",
-            set.scans.len()
-        );
-    }
-    Ok(cloud)
-}
-
-/// The built-in default input: a virtual range scan of the genus-2 double torus (12 sensors,
-/// occluded parts unsampled, exact normals), written once into `JOB/input/`.
-fn builtin_scan(job: &Path) -> anyhow::Result<PathBuf> {
-    let path = job.join("input").join("virtual-scan.ply");
-    if path.is_file() {
-        return Ok(path);
-    }
-    let dir = job.join("input");
-    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-    let shape = octosurf::sample::Shape::standard("double-torus", 1.0)?;
-    let options = octosurf::sample::ScanOptions::default().with_total_rays(BUILTIN_RAYS);
-    let cloud = octosurf::sample::virtual_scan(shape.surface(), &options)?;
-    let schema = octosurf::core::PointSchema {
-        normal_type: Some(octosurf::core::ScalarType::F32),
-        ..octosurf::core::PointSchema::default()
-    };
-    let mut sink = octosurf::io::create_sink(&path, &schema, &WriteOptions::default())?;
-    sink.write_vertices(&cloud)?;
-    sink.finish()?;
-    octosurf::progress::note(&format!(
-        "octosurf: no input given: reconstructing a virtual scan of a double torus ({} points from {} sensors)",
-        cloud.len(),
-        options.views
-    ));
-    Ok(path)
-}
-
-/// Rays of the built-in virtual scan (about half of them hit the shape).
-const BUILTIN_RAYS: u64 = 200_000;
-
-/// What `stats.json`'s `"reconstruct"` entry records about the run.
-#[derive(serde::Serialize)]
-struct RunRecord<'a> {
-    version: &'static str,
-    inputs: Vec<String>,
-    depth: u8,
-    memory_budget: u64,
-    point_weight: f64,
-    /// Every solver option.
-    solver: PoissonParams,
-    normals: String,
-    vertex_normals: bool,
-    stages: &'a [StageStats],
-    wall_seconds: f64,
-    cpu_seconds: f64,
-    peak_anonymous_bytes: u64,
-}
-
-/// Ingest → solve → extract in a job directory (given, or temporary and removed on success),
-/// each stage measured into `JOB/stats.json` under `"reconstruct"`.
+/// Normals → ingest → solve → extract in a job directory (given, or temporary and removed
+/// on success), each stage measured into `JOB/stats.json` under `"reconstruct"`.
 fn run_poisson(args: &Args) -> anyhow::Result<ExitCode> {
     let builtin = args.inputs.is_empty() && args.scans.is_none();
     let memory = match &args.memory {
         Some(text) => memory::parse_size(text)?,
         None => memory::default_budget(),
     };
-    let depth = args
-        .depth
-        .unwrap_or(if builtin { 7 } else { ingest::DEFAULT_DEPTH });
     let temporary = match &args.job {
         Some(_) => None,
         None => Some(tempfile::tempdir().context("making a temporary job directory")?),
     };
-    let job = match (&args.job, &temporary) {
+    let dir = match (&args.job, &temporary) {
         (Some(dir), _) => dir.clone(),
         (None, Some(dir)) => dir.path().join("job"),
         (None, None) => anyhow::bail!("no job directory"),
     };
-    std::fs::create_dir_all(&job).with_context(|| format!("creating {}", job.display()))?;
-    let stage_bar = octosurf::progress::bar(3, "reconstruct");
-    let mut stages: Vec<StageStats> = Vec::new();
-    let record = |stages: &[StageStats]| -> anyhow::Result<()> {
-        let run = RunRecord {
-            version: env!("CARGO_PKG_VERSION"),
-            inputs: args
-                .inputs
-                .iter()
-                .map(|p| p.display().to_string())
-                .collect(),
-            depth,
-            memory_budget: memory,
-            point_weight: args.solver.point_weight,
-            solver: args.solver.params(),
-            normals: format!("{:?}", args.input_normals.normals).to_lowercase(),
-            vertex_normals: args.vertex_normals,
-            stages,
-            wall_seconds: stages.iter().map(|s| s.wall_seconds).sum(),
-            cpu_seconds: stages.iter().map(|s| s.cpu_seconds).sum(),
-            peak_anonymous_bytes: stages
-                .iter()
-                .map(|s| s.peak_anonymous_bytes)
-                .max()
-                .unwrap_or(0),
-        };
-        set_stats_entry(&job, "reconstruct", serde_json::to_value(&run)?)
-    };
-
-    stage_bar.set_message("normals");
-    let meter = StageMeter::start("normals");
-    let inputs = match (&args.scans, builtin) {
-        (Some(conf), _) => vec![scans_cloud(
-            conf,
-            &job,
-            args.input_normals.normals_k,
-            &args.input_normals.confidence,
-        )?],
-        (None, true) => vec![builtin_scan(&job)?],
-        (None, false) => args
-            .input_normals
-            .prepare(&args.inputs, &job, memory, false)?,
-    };
-    stages.push(meter.finish(false, serde_json::json!({ "inputs": inputs.len() })));
-
-    stage_bar.set_message("ingest");
-    let meter = StageMeter::start("ingest");
-    let params = IngestParams {
-        depth,
-        memory,
-        force: false,
-        confidence: args.input_normals.confidence.clone(),
-    };
     // A temporary job is removed on success: flushing its store would only cost time.
-    let control = Control {
-        sync: if temporary.is_some() {
-            SyncPolicy::Never
+    let sync = if temporary.is_some() {
+        SyncPolicy::Never
+    } else {
+        SyncPolicy::Later
+    };
+    let job = Job::create(&dir)?.with_memory(memory).with_sync(sync);
+    let params = Params {
+        depth: args.depth.unwrap_or(if builtin {
+            BUILTIN_DEPTH
         } else {
-            SyncPolicy::Later
-        },
-        ..Control::default()
-    };
-    let outcome = ingest::ingest(&job, &FileInputs::new(inputs), &params, &control)?;
-    if let ingest::Outcome::Built(report) = &outcome {
-        super::ingest::say_if_started_over(report);
-    }
-    let counts = match &outcome {
-        ingest::Outcome::Built(report) => serde_json::json!({
-            "points": report.points_kept,
-            "dropped": report.dropped_bad_positions + report.dropped_bad_normals + report.dropped_zero_weights,
-            "dropped_zero_weights": report.dropped_zero_weights,
-            "weight_properties": report.weight_properties,
-            "weighted": report.weighted,
-            "nodes_per_level": report.nodes_per_level,
+            DEFAULT_DEPTH
         }),
-        ingest::Outcome::AlreadyDone => serde_json::json!({}),
-    };
-    stages.push(meter.finish(outcome == ingest::Outcome::AlreadyDone, counts));
-    record(&stages)?;
-    stage_bar.inc(1);
-
-    stage_bar.set_message("solve");
-    let meter = StageMeter::start("solve");
-    let solve = args.solver.params();
-    let level_bar = octosurf::progress::bar(u64::from(depth) + 1, "solve");
-    let mut levels = Vec::new();
-    let mut resumed = 0u32;
-    let solution = solve_job(&job, &solve, Some(memory), |report, restored| {
-        resumed += u32::from(restored);
-        level_bar.set_position(u64::from(report.depth) + 1);
-        level_bar.set_message(format!("level {} ({} nodes)", report.depth, report.nodes));
-        levels.push(report.clone());
-    })?;
-    level_bar.finish_and_clear();
-    let counts = serde_json::json!({
-        "levels": levels,
-        "levels_resumed": resumed,
-        "phase_seconds": solution.phase_seconds(),
-        "iso_value": solution.iso_value(),
-    });
-    stages.push(meter.finish(resumed as usize == levels.len(), counts));
-    record(&stages)?;
-    stage_bar.inc(1);
-
-    stage_bar.set_message("extract");
-    let meter = StageMeter::start("extract");
-    let (vertices, triangles, _, _) = super::extract::extract_job_to(
-        &job,
-        None,
-        super::extract::Extras {
+        memory: Some(memory),
+        confidence: args.input_normals.confidence.clone(),
+        normals: args.input_normals.options(),
+        solver: args.solver.params(),
+        extract: ExtractParams {
             normals: args.vertex_normals,
             colors: args.colors,
-            memory: Some(memory),
-            trim: super::extract::trim_options(args.trim, args.min_island, args.min_component),
-            ..Default::default()
+            trim: args.trim,
+            min_island: args.min_island,
+            min_component: args.min_component,
+            ..ExtractParams::default()
         },
-        &args.output,
-        &WriteOptions { ascii: args.ascii },
-        super::extract::SolutionSource::Given(Box::new(solution)),
-    )?;
-    let counts = serde_json::json!({
-        "vertices": vertices,
-        "triangles": triangles,
-    });
-    stages.push(meter.finish(false, counts));
-    record(&stages)?;
-    stage_bar.finish_and_clear();
+        sync,
+    };
+    let input = match &args.scans {
+        Some(conf) => RunInput::Scans(conf.clone()),
+        None if builtin => RunInput::Builtin,
+        None => RunInput::Files(args.inputs.clone()),
+    };
+    let output = RunOutput::File(&args.output, WriteOptions { ascii: args.ascii });
+    let report = pipeline::run(&job, &input, &params, output)?;
     if let Some(path) = &args.stats {
-        let from = job.join("stats.json");
+        let from = job.dir().stats();
         std::fs::copy(&from, path)
             .with_context(|| format!("copying {} to {}", from.display(), path.display()))?;
     }
-    let total: f64 = stages.iter().map(|s| s.wall_seconds).sum();
     octosurf::progress::note(&format!(
-        "octosurf: {vertices} vertices, {triangles} triangles to {} in {total:.2} s",
-        args.output.display()
+        "octosurf: {} vertices, {} triangles to {} in {:.2} s",
+        report.extract.vertices,
+        report.extract.triangles,
+        args.output.display(),
+        report.wall_seconds()
     ));
     Ok(ExitCode::SUCCESS)
 }

@@ -6,6 +6,7 @@
 //! DIR/lock                               held by the process driving the job
 //! DIR/stats.json                         per-stage measurements
 //! DIR/input/virtual-scan.ply             the built-in input of `reconstruct` without inputs
+//! DIR/input/points.ply                   a cloud handed over in memory
 //! DIR/normals/state.bin                  the normals stage's state (`status`)
 //! DIR/normals/input-NNN[-reoriented].ply companions with estimated normals
 //! DIR/normals/input-NNN[-reoriented].state    what made each companion
@@ -34,6 +35,11 @@ impl JobDir {
     /// `input/`: inputs the job made itself.
     pub fn input_dir(&self) -> PathBuf {
         self.root().join("input")
+    }
+
+    /// `input/points.ply`: a cloud handed over in memory (`octosurf::reconstruct`).
+    pub fn given_input(&self) -> PathBuf {
+        self.input_dir().join("points.ply")
     }
 
     /// `input/virtual-scan.ply`: the built-in input of `reconstruct` without inputs.

@@ -34,6 +34,19 @@ pub enum Orientation {
     Mst,
 }
 
+/// How normals were oriented, in words (for messages).
+impl std::fmt::Display for Orientation {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Orientation::Mst => write!(f, "oriented by MST propagation"),
+            Orientation::Viewpoint(v) => write!(f, "facing the viewpoint {},{},{}", v.x, v.y, v.z),
+            Orientation::Direction(d) => write!(f, "facing {},{},{}", d.x, d.y, d.z),
+            Orientation::Sensors => write!(f, "facing each point's sensor"),
+            Orientation::None => write!(f, "not oriented"),
+        }
+    }
+}
+
 /// Prefixes of the per-point sensor position properties recognised in files, each followed
 /// by `x`, `y`, `z`: `sensor_x/y/z`, PCL's `vp_x/y/z` (`PointWithViewpoint`),
 /// `viewpoint_x/y/z`.

@@ -3,12 +3,22 @@
 //! pipeline through this module; the stages themselves (`normals`, `ingest`, `poisson`,
 //! `dmc`) know nothing of each other.
 //!
-//! `status` reads every stage's progress, `summary` describes a job for `octosurf info`,
-//! `record` holds the pipeline's own records in a job (the assembly's).
+//! [`Job`] drives one job stage by stage; [`run`] is a whole reconstruction in a job and
+//! [`reconstruct`] the one call for a cloud in memory; `params` defines every option once
+//! with its default; `status` reads every stage's progress, `summary` describes a job for
+//! `octosurf info`, `stats` measures the stages, `record` holds the pipeline's own records
+//! in a job (the assembly's).
 
+pub mod job;
+pub mod params;
 pub mod record;
+pub mod run;
+pub mod stats;
 pub mod status;
 pub mod summary;
 
+pub use job::{BuiltinReport, ExtractReport, Job, NormalsReport, ScansReport, SolveReport};
+pub use params::{ExtractParams, NormalsOptions, Params};
+pub use run::{reconstruct, run, Mesh, PointSet, Prepared, RunInput, RunOutput, RunReport};
 pub use status::{status, JobStatus, Stage, StageProgress, StageState};
 pub use summary::{describe, JobSummary};

@@ -183,20 +183,28 @@ impl JobStatus {
 }
 
 impl JobStatus {
-    /// For a job no process holds with no stage in progress: the last stage done and the
-    /// next one, unless the job is finished (or was never started).
+    /// For a job no process holds with no stage in progress: the next stage to run and the
+    /// last one done, unless the job is finished (or holds nothing at all).
     fn stopped_between_stages(&self) -> Option<String> {
-        let last = self
+        // The normals stage is "not started" only while the folder holds neither its
+        // record nor a manifest: nothing of a job at all.
+        if self.stages.first().map(|s| s.state) == Some(StageState::NotStarted) {
+            return None;
+        }
+        let next = self
             .stages
             .iter()
-            .rposition(|s| s.state == StageState::Done)?;
-        let next = self.stages[last + 1..]
+            .position(|s| !matches!(s.state, StageState::Done | StageState::NotNeeded))?;
+        let last = self.stages[..next]
             .iter()
-            .find(|s| s.state != StageState::NotNeeded)?;
-        Some(format!(
-            "stopped after {}; {} is next",
-            self.stages[last].stage, next.stage
-        ))
+            .rposition(|s| s.state == StageState::Done);
+        Some(match last {
+            Some(last) => format!(
+                "stopped after {}; {} is next",
+                self.stages[last].stage, self.stages[next].stage
+            ),
+            None => format!("stopped before {} began", self.stages[next].stage),
+        })
     }
 }
 

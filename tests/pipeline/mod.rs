@@ -230,3 +230,124 @@ fn info_reports_a_job_stopped_in_the_normals_stage() {
          continue)"
     );
 }
+
+/// A torus cloud of `n` points with exact normals, as a binary PLY of floats.
+fn torus_cloud(dir: &Path, n: u64) -> std::path::PathBuf {
+    let shape = octosurf::sample::Shape::standard("torus", 1.0).expect("torus");
+    let options = octosurf::sample::SampleOptions {
+        count: n,
+        seed: 3,
+        ..Default::default()
+    };
+    let cloud = octosurf::sample::sample_points(&shape, &options).expect("samples");
+    let path = dir.join("torus.ply");
+    let schema = octosurf::core::PointSchema {
+        normal_type: Some(octosurf::core::ScalarType::F32),
+        ..octosurf::core::PointSchema::default()
+    };
+    let mut sink = octosurf::io::create_sink(&path, &schema, &Default::default()).expect("sink");
+    sink.write_vertices(&cloud).expect("write");
+    sink.finish().expect("finish");
+    path
+}
+
+/// The command line, a `Job` driven stage by stage and `octosurf::reconstruct` on the cloud
+/// in memory are one pipeline: the same mesh, to the bit.
+#[test]
+fn the_library_pipeline_gives_the_mesh_of_the_command_line() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let cloud = torus_cloud(dir.path(), 20_000);
+    let cli_out = dir.path().join("cli.ply");
+    octosurf_ok(&[
+        "-q",
+        "reconstruct",
+        cloud.to_str().expect("utf-8"),
+        "-o",
+        cli_out.to_str().expect("utf-8"),
+        "--depth",
+        "6",
+    ]);
+    let cli_bytes = std::fs::read(&cli_out).expect("cli mesh");
+
+    let job = octosurf::Job::create(&dir.path().join("job"))
+        .expect("job")
+        .with_memory(256 << 20);
+    let params = octosurf::Params {
+        depth: 6,
+        ..Default::default()
+    };
+    let prepared = job
+        .normals(
+            std::slice::from_ref(&cloud),
+            &params.normals,
+            &params.confidence,
+            false,
+        )
+        .expect("normals");
+    assert_eq!(prepared.paths.len(), 1);
+    assert_eq!(prepared.paths[0], cloud, "the cloud has its own normals");
+    job.ingest(&prepared.paths, params.depth, &params.confidence)
+        .expect("ingest");
+    let solve = job.solve(&params.solver).expect("solve");
+    assert_eq!(solve.levels.len(), 7);
+    let job_out = dir.path().join("job.ply");
+    let report = job
+        .extract_to(&params.extract, &job_out, &Default::default())
+        .expect("extract");
+    assert!(std::fs::read(&job_out).expect("job mesh") == cli_bytes);
+    let status = job.status();
+    assert!(status.current().is_none(), "{status:?}");
+    assert_eq!(
+        status
+            .stage(octosurf::pipeline::Stage::Assembly)
+            .map(|s| s.state),
+        Some(octosurf::pipeline::StageState::Done)
+    );
+
+    let points = octosurf::io::read_mesh(&cloud).expect("cloud").vertices;
+    let mesh = octosurf::reconstruct(&points, &params).expect("reconstruct");
+    let cli = octosurf::io::read_mesh(&cli_out).expect("cli mesh");
+    assert_eq!(mesh.face_count() as u64, report.triangles);
+    assert_eq!(mesh.faces, cli.faces);
+    let bits = |m: &octosurf::Mesh| -> Vec<[u64; 3]> {
+        m.vertices
+            .positions
+            .iter()
+            .map(|p| p.to_array().map(f64::to_bits))
+            .collect()
+    };
+    assert_eq!(bits(&mesh), bits(&cli));
+    let check = octosurf::mesh::check(&mesh);
+    assert!(check.watertight && check.genus == Some(1), "{check:?}");
+}
+
+/// A cloud without normals gets them estimated in memory's job too, and an empty cloud is
+/// refused with a message, not a panic.
+#[test]
+fn reconstruct_estimates_missing_normals_and_refuses_an_empty_cloud() {
+    let shape = octosurf::sample::Shape::standard("sphere", 1.0).expect("sphere");
+    let options = octosurf::sample::SampleOptions {
+        count: 6000,
+        seed: 5,
+        ..Default::default()
+    };
+    let mut points = octosurf::sample::sample_points(&shape, &options).expect("samples");
+    points.normals.clear();
+    let params = octosurf::Params {
+        depth: 5,
+        ..Default::default()
+    };
+    let mesh = octosurf::reconstruct(&points, &params).expect("reconstruct");
+    let check = octosurf::mesh::check(&mesh);
+    assert!(check.watertight && check.genus == Some(0), "{check:?}");
+    let mean = mesh
+        .vertices
+        .positions
+        .iter()
+        .map(|p| (p.length() - 1.0).abs())
+        .sum::<f64>()
+        / mesh.vertex_count() as f64;
+    assert!(mean < 0.02, "mean distance {mean} to the unit sphere");
+    let err = octosurf::reconstruct(&octosurf::PointSet::default(), &params).expect_err("empty");
+    assert!(err.to_string().contains("empty cloud"), "{err}");
+}

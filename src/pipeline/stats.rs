@@ -1,15 +1,16 @@
-//! Measuring the stages of a multi-stage command (`reconstruct`): wall time, CPU time and
-//! peak anonymous memory of each stage, and the `DIR/stats.json` entry they are saved under.
+//! Measuring the stages of a run: wall time, CPU time and peak anonymous memory of each
+//! stage, saved in `DIR/stats.json`.
 //!
 //! `stats.json` is one JSON object with an entry per writer (`"ingest"` from the ingest
-//! itself, `"solve"` from `octosurf solve`, `"reconstruct"` from here); each writer replaces
-//! only its own entry, atomically. This file does not run stages.
+//! itself, `"solve"` from [`crate::pipeline::Job::solve`], `"reconstruct"` from a whole run);
+//! each writer replaces only its own entry, atomically (`JobDir::set_stats_entry`). This
+//! file does not run stages.
 
-use std::path::Path;
 use std::time::{Duration, Instant};
 
-use octosurf::memory::{self, PeakSampler};
 use serde::Serialize;
+
+use crate::memory::{self, PeakSampler};
 
 /// A stage being measured.
 pub struct StageMeter {
@@ -57,10 +58,4 @@ impl StageMeter {
             counts,
         }
     }
-}
-
-/// Replaces the `key` entry of `job/stats.json` by `value`, keeping the others (atomic).
-pub fn set_stats_entry(job: &Path, key: &str, value: serde_json::Value) -> anyhow::Result<()> {
-    octosurf::job::JobDir::new(job).set_stats_entry(key, value)?;
-    Ok(())
 }

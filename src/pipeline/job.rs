@@ -1,0 +1,813 @@
+//! [`Job`]: a reconstruction's job directory driven stage by stage from a program: normals for
+//! inputs without them, the ingest into the octree store, the screened Poisson solve, the
+//! extraction into any mesh sink (a file, a mesh in memory) or as cluster tasks, and the
+//! progress of every stage. Each stage is resumable: a `Job` opened on a directory a killed
+//! process left continues where it stopped and writes the same bytes.
+//!
+//! This module chains the stages' public functions (`normals::prepare_inputs`,
+//! `ingest::ingest`, `poisson::solve_job`, `dmc::job::ExtractDir`); it holds no stage's
+//! internals and prints nothing (it returns reports; the caller says what it wants).
+
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+use serde::Serialize;
+
+use crate::core::{PointSchema, PolyMesh};
+use crate::dmc::components::CleanReport;
+use crate::dmc::job::{fingerprint, CacheStats, ExtractDir, ExtractState, TaskReport};
+use crate::dmc::stream::{output_schema, MeshOut};
+use crate::dmc::{default_chunk_depth, DualGrid, ExtractOptions};
+use crate::error::{Error, ExtractError, Result};
+use crate::ingest::{self, Confidence, Control, FileInputs, IngestParams, Inputs, Outcome};
+use crate::io::{create_sink, WriteOptions};
+use crate::job::JobDir;
+use crate::memory;
+use crate::normals::{self, Estimated, NormalParams};
+use crate::octree::flush::SyncPolicy;
+use crate::octree::store::OctreeStore;
+use crate::pipeline::params::{ExtractParams, NormalsOptions};
+use crate::pipeline::record::AssemblyRecord;
+use crate::pipeline::status::{status, JobStatus};
+use crate::poisson::{self, LevelReport, PoissonParams, Solution, SolveDir};
+
+/// A job directory and the resources its stages may use.
+///
+/// ```
+/// use octosurf::pipeline::{ExtractParams, Job};
+/// use octosurf::poisson::PoissonParams;
+///
+/// # fn main() -> octosurf::Result<()> {
+/// let dir = tempfile::tempdir().expect("a temporary folder");
+/// let job = Job::create(&dir.path().join("job"))?.with_memory(256 << 20);
+/// // A test cloud of 20,000 points on a sphere, with exact normals.
+/// job.ingest(&["synthetic:sphere:20000".into()], 6, &Default::default())?;
+/// let solve = job.solve(&PoissonParams::default())?;
+/// assert_eq!(solve.levels.len(), 7);
+/// let (mesh, report) = job.extract_mesh(&ExtractParams::default())?;
+/// assert_eq!(mesh.face_count() as u64, report.triangles);
+/// assert!(job.status().current().is_none(), "every stage is done");
+/// # Ok(())
+/// # }
+/// ```
+pub struct Job {
+    dir: JobDir,
+    memory: u64,
+    sync: SyncPolicy,
+    /// The solve this `Job` ran, handed to the next extraction instead of loading it again.
+    solution: Mutex<Option<Solution>>,
+}
+
+impl std::fmt::Debug for Job {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Job")
+            .field("dir", &self.dir.root())
+            .field("memory", &self.memory)
+            .finish_non_exhaustive()
+    }
+}
+
+/// What [`Job::normals`] did.
+#[derive(Clone, Debug, PartialEq)]
+pub struct NormalsReport {
+    /// What the ingest should read, in order: each input, or its companion with estimated
+    /// normals.
+    pub paths: Vec<PathBuf>,
+    /// The inputs that were given a companion (now, or by an earlier run).
+    pub estimated: Vec<Estimated>,
+}
+
+/// What [`Job::scans`] did.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ScansReport {
+    /// The merged cloud the ingest reads.
+    pub cloud: PathBuf,
+    /// Scans and points merged now (`None`: the cloud was there from an earlier run).
+    pub merged: Option<(usize, u64)>,
+}
+
+/// What [`Job::builtin_input`] did.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BuiltinReport {
+    /// The virtual scan the ingest reads.
+    pub cloud: PathBuf,
+    /// Points and sensors of a scan made now (`None`: it was there from an earlier run).
+    pub made: Option<(usize, usize)>,
+}
+
+/// What [`Job::solve`] did, also written to `DIR/stats.json` under `"solve"`.
+#[derive(Clone, Debug, Serialize)]
+pub struct SolveReport {
+    /// Every solver option.
+    pub params: PoissonParams,
+    /// Each level's report, fresh or restored.
+    pub levels: Vec<LevelReport>,
+    /// Levels restored from an earlier run.
+    pub levels_resumed: usize,
+    /// Wall seconds of the phases outside the levels (set-up, iso-value).
+    pub phase_seconds: Vec<(String, f64)>,
+    /// The iso-value of the surface.
+    pub iso_value: f64,
+    /// Seconds to write the kept hierarchy (`Job::keep_hierarchy`).
+    pub keep_hierarchy_seconds: Option<f64>,
+    /// Wall seconds of this call.
+    pub wall_seconds: f64,
+    /// CPU seconds of this call (all threads).
+    pub cpu_seconds: f64,
+    /// Peak anonymous memory sampled during this call.
+    pub peak_anonymous_bytes: u64,
+}
+
+/// What [`Job::extract_to`] and its siblings did.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ExtractReport {
+    /// Vertices written (split copies included).
+    pub vertices: u64,
+    /// Triangles written.
+    pub triangles: u64,
+    /// Vertices added by splitting pinches.
+    pub split_vertices: u64,
+    /// The contouring tasks: chunks contoured now, reused, recomputed for damage.
+    pub chunks: TaskReport,
+    /// The component tasks, with trimming or small-component removal.
+    pub components: Option<TaskReport>,
+    /// What trimming and component removal dropped.
+    pub clean: Option<CleanReport>,
+    /// What the cache of decoded chunk parts did, with trimming.
+    pub part_cache: Option<CacheStats>,
+    /// Anonymous memory in use once the solution was loaded (before any chunk was
+    /// contoured), and its peak while contouring and writing.
+    pub loaded_anonymous_bytes: u64,
+    /// Peak anonymous memory while contouring and writing.
+    pub peak_anonymous_bytes: u64,
+}
+
+/// A solved job, ready to extract from (`solution` is `None` when it was not loaded).
+struct Solved {
+    solution: Option<Solution>,
+    store: OctreeStore,
+    dir: ExtractDir,
+}
+
+/// Whether an extraction needs the solution (contouring does; the component tasks and the
+/// assembly work from the chunk files).
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum NeedsField {
+    Yes,
+    No,
+}
+
+impl Job {
+    /// The job in `dir`, created (with its parents) if missing; an existing job is
+    /// continued by the stages.
+    ///
+    /// # Errors
+    /// `Error::Io` when the folder cannot be created.
+    pub fn create(dir: &Path) -> Result<Job> {
+        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+        Ok(Job::at(dir))
+    }
+
+    /// The existing job in `dir`.
+    ///
+    /// # Errors
+    /// `Error::Job` when `dir` is not a folder.
+    pub fn open(dir: &Path) -> Result<Job> {
+        if !dir.is_dir() {
+            return Err(Error::Job {
+                path: dir.to_path_buf(),
+                message: "no such job directory".into(),
+            });
+        }
+        Ok(Job::at(dir))
+    }
+
+    fn at(dir: &Path) -> Job {
+        Job {
+            dir: JobDir::new(dir),
+            memory: memory::default_budget(),
+            sync: SyncPolicy::default(),
+            solution: Mutex::new(None),
+        }
+    }
+
+    /// The same job with a memory budget of `bytes` for every stage (default: a quarter
+    /// of RAM).
+    pub fn with_memory(mut self, bytes: u64) -> Job {
+        self.memory = bytes;
+        self
+    }
+
+    /// The same job with the finished store flushed to stable storage as `sync` says
+    /// (default [`SyncPolicy::Later`]: by the solve, in the background).
+    pub fn with_sync(mut self, sync: SyncPolicy) -> Job {
+        self.sync = sync;
+        self
+    }
+
+    /// The job's folder.
+    pub fn path(&self) -> &Path {
+        self.dir.root()
+    }
+
+    /// The job's paths.
+    pub fn dir(&self) -> &JobDir {
+        &self.dir
+    }
+
+    /// The memory budget in bytes.
+    pub fn memory(&self) -> u64 {
+        self.memory
+    }
+
+    /// Every stage's progress (what `octosurf info DIR` shows).
+    pub fn status(&self) -> JobStatus {
+        status(self.path())
+    }
+
+    /// Gives the inputs without normals (or all of them, as `options.mode` says) companions
+    /// with estimated and oriented normals in `DIR/normals/`, reusing the companions an
+    /// earlier run made with the same options; `force` discards them first. `confidence`
+    /// (the ingest's) only words the messages: under `auto`, the plane fits' confidence
+    /// becomes the sample weight.
+    ///
+    /// # Errors
+    /// As [`normals::prepare_inputs`].
+    pub fn normals(
+        &self,
+        inputs: &[PathBuf],
+        options: &NormalsOptions,
+        confidence: &Confidence,
+        force: bool,
+    ) -> Result<NormalsReport> {
+        let prepare = normals::PrepareOptions {
+            mode: options.mode,
+            normals: NormalParams {
+                k: options.k,
+                ..NormalParams::default()
+            },
+            viewpoints: options.viewpoints.clone(),
+            memory: self.memory,
+            force,
+        };
+        let (paths, estimated) = normals::prepare_inputs(inputs, self.path(), &prepare)?;
+        for e in &estimated {
+            if let Some(why) = &e.redone {
+                log::warn!(
+                    "the normals of {} in {} were made otherwise ({why}): redoing them",
+                    e.input.display(),
+                    e.companion.display()
+                );
+            }
+            let what = match (e.computed_now, e.reoriented) {
+                (true, false) => "estimated",
+                (true, true) => "reoriented",
+                (false, false) => "reusing estimated",
+                (false, true) => "reusing reoriented",
+            };
+            log::info!(
+                "{what} normals for {} (k = {}, {}) in {}{}",
+                e.input.display(),
+                options.k,
+                e.orientation,
+                e.companion.display(),
+                weight_note(confidence)
+            );
+        }
+        Ok(NormalsReport { paths, estimated })
+    }
+
+    /// Merges the registered range scans of `conf` (a `.conf` of `bmesh FILE tx ty tz qx qy
+    /// qz qw` lines) into one cloud with normals estimated in each scan's frame (`k`
+    /// neighbours) and turned toward its sensor, in `DIR/normals/scans.ply` (made once).
+    ///
+    /// # Errors
+    /// As [`normals::read_conf`] and [`normals::scans::estimate_scans`].
+    pub fn scans(&self, conf: &Path, k: usize, confidence: &Confidence) -> Result<ScansReport> {
+        let cloud = self.dir.scans_cloud();
+        if cloud.is_file() {
+            return Ok(ScansReport {
+                cloud,
+                merged: None,
+            });
+        }
+        let dir = self.dir.normals_dir();
+        std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
+        let set = normals::read_conf(conf)?;
+        let sink = create_sink(
+            &cloud,
+            &normals::scans::scan_schema(),
+            &WriteOptions::default(),
+        )?;
+        let params = NormalParams {
+            k,
+            ..NormalParams::default()
+        };
+        let points = normals::scans::estimate_scans(&set, &params, sink)?;
+        let weight = match confidence {
+            Confidence::None => "",
+            _ => "; their confidence is the sample weight",
+        };
+        log::info!(
+            "{} scans, {points} points, normals estimated and turned toward each sensor{weight}",
+            set.scans.len()
+        );
+        Ok(ScansReport {
+            cloud,
+            merged: Some((set.scans.len(), points)),
+        })
+    }
+
+    /// The built-in input: a virtual range scan of the genus-2 double torus (12 sensors,
+    /// occluded parts unsampled, exact normals), written once into `DIR/input/`.
+    ///
+    /// # Errors
+    /// `Error::Io` when the cloud cannot be written.
+    pub fn builtin_input(&self) -> Result<BuiltinReport> {
+        let cloud = self.dir.builtin_input();
+        if cloud.is_file() {
+            return Ok(BuiltinReport { cloud, made: None });
+        }
+        let dir = self.dir.input_dir();
+        std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
+        let shape = crate::sample::Shape::standard("double-torus", 1.0)?;
+        let options = crate::sample::ScanOptions::default().with_total_rays(BUILTIN_RAYS);
+        let points = crate::sample::virtual_scan(shape.surface(), &options)?;
+        let schema = PointSchema {
+            normal_type: Some(crate::core::ScalarType::F32),
+            ..PointSchema::default()
+        };
+        let mut sink = create_sink(&cloud, &schema, &WriteOptions::default())?;
+        sink.write_vertices(&points)?;
+        sink.finish()?;
+        Ok(BuiltinReport {
+            cloud,
+            made: Some((points.len(), options.views)),
+        })
+    }
+
+    /// Streams the point files `inputs` (or `synthetic:sphere:N` test clouds) into the job's
+    /// octree store at finest depth `depth`, with each point's sample weight from
+    /// `confidence`; continues an unfinished ingest of the same inputs and options.
+    ///
+    /// # Errors
+    /// As [`ingest::ingest`]: a job of other inputs or options (naming what differs), bad
+    /// input files, I/O errors.
+    pub fn ingest(
+        &self,
+        inputs: &[PathBuf],
+        depth: u8,
+        confidence: &Confidence,
+    ) -> Result<Outcome> {
+        self.ingest_from(&FileInputs::new(inputs.to_vec()), depth, confidence, false)
+    }
+
+    /// As [`Job::ingest`], from any [`Inputs`]; `force` discards an existing job first.
+    ///
+    /// # Errors
+    /// As [`ingest::ingest`].
+    pub fn ingest_from(
+        &self,
+        inputs: &dyn Inputs,
+        depth: u8,
+        confidence: &Confidence,
+        force: bool,
+    ) -> Result<Outcome> {
+        let params = IngestParams {
+            depth,
+            memory: self.memory,
+            force,
+            confidence: confidence.clone(),
+        };
+        let control = Control {
+            sync: self.sync,
+            ..Control::default()
+        };
+        let outcome = ingest::ingest(self.path(), inputs, &params, &control)?;
+        if let Outcome::Built(report) = &outcome {
+            if let Some(why) = &report.rebuilt_after_restart {
+                log::warn!("started the ingest over, since {why}");
+            }
+        }
+        Ok(outcome)
+    }
+
+    /// Solves the screened Poisson equation over the job's store, level by level, resuming
+    /// from the levels an earlier run saved (a finished solve of the same options is
+    /// loaded); records the report under `"solve"` in `DIR/stats.json` (a run that solved
+    /// nothing under `"solve_rerun"`). The solution stays with this `Job` for the next
+    /// extraction.
+    ///
+    /// # Errors
+    /// As [`poisson::solve_job`]: no finished store, a store lost in a restart, bad
+    /// parameters, I/O errors.
+    pub fn solve(&self, params: &PoissonParams) -> Result<SolveReport> {
+        let _lock = self.dir.lock()?;
+        let start = Instant::now();
+        let cpu_start = memory::cpu_seconds();
+        let sampler = memory::PeakSampler::start(Duration::from_millis(20));
+        let bar = crate::progress::bar(0, "solve");
+        let mut levels = Vec::new();
+        let mut resumed = 0;
+        let solution = poisson::solve_job(
+            self.path(),
+            params,
+            Some(self.memory),
+            |report, restored| {
+                resumed += usize::from(restored);
+                bar.set_length(u64::from(report.depth) + 1);
+                bar.set_position(u64::from(report.depth) + 1);
+                bar.set_message(format!(
+                    "level {} ({} nodes{}): residual {:.3e} -> {:.3e}",
+                    report.depth,
+                    report.nodes,
+                    if restored { ", resumed" } else { "" },
+                    report.residual_before,
+                    report.residual_after
+                ));
+                levels.push(report.clone());
+            },
+        )?;
+        bar.finish_and_clear();
+        let report = SolveReport {
+            params: params.clone(),
+            levels,
+            levels_resumed: resumed,
+            phase_seconds: solution.phase_seconds().to_vec(),
+            iso_value: solution.iso_value(),
+            keep_hierarchy_seconds: None,
+            wall_seconds: start.elapsed().as_secs_f64(),
+            cpu_seconds: memory::cpu_seconds() - cpu_start,
+            peak_anonymous_bytes: sampler.finish(),
+        };
+        self.record_solve(&report)?;
+        *self.lock_solution() = Some(solution);
+        Ok(report)
+    }
+
+    /// Keeps the solved tree's topology arrays in `DIR/solve/hierarchy/`, so that every later
+    /// extraction (each task of a cluster array job) maps them instead of building them;
+    /// false when the job already keeps them. Adds the seconds it took to `report` and
+    /// records it again.
+    ///
+    /// # Errors
+    /// `Error::Job` when this `Job` has not solved; `Error::Io` from the kept files.
+    pub fn keep_hierarchy(&self, report: &mut SolveReport) -> Result<bool> {
+        let start = Instant::now();
+        let solution = self.lock_solution();
+        let Some(solution) = solution.as_ref() else {
+            return Err(self.error("keeping the hierarchy needs the solve of this job first"));
+        };
+        let wrote = poisson::keep_hierarchy(self.path(), solution)?;
+        report.keep_hierarchy_seconds = Some(start.elapsed().as_secs_f64());
+        self.record_solve(report)?;
+        Ok(wrote)
+    }
+
+    /// Sets the `"solve"` entry of `stats.json`; a run that solved nothing (every level
+    /// restored) keeps the entry of the run that solved them and writes its own under
+    /// `"solve_rerun"`.
+    fn record_solve(&self, report: &SolveReport) -> Result<()> {
+        let rerun =
+            report.levels_resumed == report.levels.len() && self.dir.has_stats_entry("solve");
+        let key = if rerun { "solve_rerun" } else { "solve" };
+        let value = serde_json::to_value(report)
+            .map_err(|e| Error::format(self.dir.stats(), format!("cannot encode stats: {e}")))?;
+        self.dir.set_stats_entry(key, value)
+    }
+
+    fn lock_solution(&self) -> std::sync::MutexGuard<'_, Option<Solution>> {
+        // A panic elsewhere cannot leave the option half-set.
+        self.solution.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    fn extract_error(&self, error: ExtractError) -> Error {
+        Error::stage(self.path(), error)
+    }
+
+    fn check_task(&self, task: u64, tasks: u64) -> Result<()> {
+        if tasks == 0 || task >= tasks {
+            return Err(self.extract_error(ExtractError::BadTask { task, tasks }));
+        }
+        Ok(())
+    }
+
+    fn error(&self, message: &str) -> Error {
+        Error::Job {
+            path: self.path().to_path_buf(),
+            message: message.into(),
+        }
+    }
+
+    /// Extracts the surface of the solved job into the file `output` (format by extension),
+    /// streamed chunk by chunk (with trimming, after the component tasks); the output appears
+    /// only when complete.
+    ///
+    /// # Errors
+    /// `Error::Job` for a job without a finished solve or colours asked of points without
+    /// them; the writer's and the chunk files' errors.
+    pub fn extract_to(
+        &self,
+        params: &ExtractParams,
+        output: &Path,
+        write: &WriteOptions,
+    ) -> Result<ExtractReport> {
+        let (sink, report) =
+            self.extract_with(params, output, |schema| create_sink(output, schema, write))?;
+        sink.finish()?;
+        self.finish_assembly(output, &report)?;
+        Ok(report)
+    }
+
+    /// Extracts the surface into a mesh in memory (positions in input coordinates).
+    ///
+    /// # Errors
+    /// As [`Job::extract_to`].
+    pub fn extract_mesh(&self, params: &ExtractParams) -> Result<(PolyMesh, ExtractReport)> {
+        let name = Path::new("(in memory)");
+        let (mesh, report) = self.extract_with(params, name, |schema| {
+            Ok(PolyMesh {
+                schema: schema.clone(),
+                ..PolyMesh::default()
+            })
+        })?;
+        self.finish_assembly(name, &report)?;
+        Ok((mesh, report))
+    }
+
+    /// Extracts the surface into the sink `open` makes for the output's schema (any
+    /// [`MeshOut`]: a file's [`crate::io::MeshSink`], a [`PolyMesh`], a caller's own), returned with
+    /// the report for the caller to finish. `output` names it in the job's assembly record.
+    ///
+    /// # Errors
+    /// As [`Job::extract_to`], and `open`'s errors.
+    pub fn extract_with<S: MeshOut>(
+        &self,
+        params: &ExtractParams,
+        output: &Path,
+        open: impl FnOnce(&PointSchema) -> Result<S>,
+    ) -> Result<(S, ExtractReport)> {
+        let given = self.lock_solution().take();
+        let solved = self.open_solved(params, NeedsField::Yes, given)?;
+        let loaded = memory::status().rss_anon;
+        let sampler = memory::PeakSampler::start(Duration::from_millis(10));
+        let chunks = run_chunks(&solved, |_| true)?;
+        // The chunk files hold everything the rest needs: free the solution for the parts.
+        let solved = Solved {
+            solution: None,
+            ..solved
+        };
+        let header = solved.store.header();
+        let map = |p| header.to_input(p);
+        AssemblyRecord::start(&self.dir, output)?;
+        let mut report = ExtractReport {
+            chunks,
+            loaded_anonymous_bytes: loaded,
+            ..ExtractReport::default()
+        };
+        let sink = match params.trim_options() {
+            None => {
+                let mut sink = open(&output_schema(&solved.dir.state().options))?;
+                let assembly = solved.dir.assemble_into(&map, &mut sink)?;
+                report.vertices = assembly.vertices;
+                report.triangles = assembly.triangles;
+                report.split_vertices = assembly.split_vertices;
+                sink
+            }
+            Some(trim) => {
+                let components = solved
+                    .dir
+                    .components(trim.threshold)?
+                    .with_part_cache(part_cache_bytes(self.memory));
+                let tasks = components.run_tasks(&map, |_| true)?;
+                log::debug!(
+                    "{} chunks' components found, {} already done",
+                    tasks.contoured,
+                    tasks.reused
+                );
+                report.components = Some(tasks);
+                let mut options = solved.dir.state().options;
+                options.density = params.density;
+                let mut sink = open(&output_schema(&options))?;
+                let (clean, assembly) = components.assemble_into(
+                    trim.min_island,
+                    trim.min_component,
+                    params.density,
+                    &map,
+                    &mut sink,
+                )?;
+                report.vertices = assembly.vertices;
+                report.triangles = assembly.triangles;
+                report.split_vertices = assembly.split_vertices;
+                log_clean(&clean, trim.threshold.is_some());
+                report.clean = Some(clean);
+                report.part_cache = components.cache_stats();
+                if let Some(stats) = &report.part_cache {
+                    log::debug!(
+                        "chunk parts decoded {} times, {} reads from memory (at most {})",
+                        stats.decoded,
+                        stats.hits,
+                        memory::format_size(stats.peak_bytes)
+                    );
+                }
+                sink
+            }
+        };
+        report.peak_anonymous_bytes = sampler.finish();
+        if report.split_vertices > 0 {
+            log::info!("split {} pinched vertices", report.split_vertices);
+        }
+        Ok((sink, report))
+    }
+
+    /// Records that the assembly into `output` is complete.
+    fn finish_assembly(&self, output: &Path, report: &ExtractReport) -> Result<()> {
+        let state = std::fs::read(self.dir.extract_state()).unwrap_or_default();
+        AssemblyRecord {
+            output: output.display().to_string(),
+            extract_fingerprint: fingerprint(&state),
+            finished: false,
+            vertices: 0,
+            triangles: 0,
+        }
+        .finish(&self.dir, report.vertices, report.triangles)
+    }
+
+    /// One task of a cluster array job: contours the chunks at positions `task` modulo
+    /// `tasks` of the job's list of occupied chunks (saved in `DIR/extract/`), writes no
+    /// output; tasks may run at once, and a last extraction assembles.
+    ///
+    /// # Errors
+    /// `Error::InvalidArgument` unless `task < tasks`; as [`Job::extract_to`].
+    pub fn extract_task(
+        &self,
+        params: &ExtractParams,
+        task: u64,
+        tasks: u64,
+    ) -> Result<TaskReport> {
+        self.check_task(task, tasks)?;
+        let solved = self.open_solved(params, NeedsField::Yes, None)?;
+        run_chunks(&solved, |k| k % tasks == task)
+    }
+
+    /// One component task of a cluster array job (trimming or small-component removal):
+    /// the components of the chunks at positions `task` modulo `tasks` of the occupied list;
+    /// every chunk must be contoured first, and a last extraction assembles.
+    ///
+    /// # Errors
+    /// `Error::InvalidArgument` unless `task < tasks`, or when `params` ask for no trimming;
+    /// as [`Job::extract_to`].
+    pub fn component_task(
+        &self,
+        params: &ExtractParams,
+        task: u64,
+        tasks: u64,
+    ) -> Result<TaskReport> {
+        self.check_task(task, tasks)?;
+        let Some(trim) = params.trim_options() else {
+            return Err(self.extract_error(ExtractError::NoComponentTasks));
+        };
+        let solved = self.open_solved(params, NeedsField::No, None)?;
+        let header = solved.store.header();
+        let map = |p| header.to_input(p);
+        let components = solved
+            .dir
+            .components(trim.threshold)?
+            .with_part_cache(part_cache_bytes(self.memory));
+        components.run_tasks(&map, |k| k % tasks == task)
+    }
+
+    /// Opens the solved job's extraction, with the solution (`given`, else loaded) when
+    /// `needs` says so.
+    fn open_solved(
+        &self,
+        params: &ExtractParams,
+        needs: NeedsField,
+        given: Option<Solution>,
+    ) -> Result<Solved> {
+        let solve_dir = SolveDir::in_job(self.path());
+        let Some(state) = solve_dir.load_state() else {
+            return Err(self.extract_error(ExtractError::NotSolved));
+        };
+        if usize::from(state.levels_done) < state.level_counts.len() {
+            return Err(self.extract_error(ExtractError::SolveUnfinished {
+                done: state.levels_done,
+                levels: state.level_counts.len(),
+            }));
+        }
+        let state_bytes = std::fs::read(solve_dir.state_path())
+            .map_err(|e| Error::io(solve_dir.state_path(), e))?;
+        let solution = match (needs, given) {
+            (NeedsField::No, _) => None,
+            (NeedsField::Yes, Some(solution)) => Some(solution),
+            (NeedsField::Yes, None) => Some(poisson::load_solution_within(
+                self.path(),
+                Some(self.memory),
+            )?),
+        };
+        let iso = match (&solution, state.iso_bits) {
+            (Some(solution), _) => solution.iso_value(),
+            (None, Some(bits)) => f64::from_bits(bits),
+            (None, None) => return Err(self.extract_error(ExtractError::NoIsoValue)),
+        };
+        let store = OctreeStore::open(&self.dir.store())?;
+        // Contouring looks the store and the solution up chunk by chunk, not in file order.
+        store.advise_random_access();
+        if let Some(solution) = &solution {
+            solution.advise_random_access();
+        }
+        if let Some(asked) = params.chunk_depth.filter(|&c| c > store.depth()) {
+            return Err(self.extract_error(ExtractError::ChunkDepthTooDeep {
+                asked,
+                max: store.depth(),
+            }));
+        }
+        let options = ExtractOptions {
+            iso,
+            inside_below: false,
+            chunk_depth: params
+                .chunk_depth
+                .unwrap_or_else(|| default_chunk_depth(&store)),
+            normals: params.normals,
+            density: params.density || params.trim.is_some(),
+            colors: params.colors,
+        };
+        if params.colors && store.colors().is_none() {
+            return Err(self.extract_error(ExtractError::NoColours));
+        }
+        let state = ExtractState::new(&options, store.depth(), fingerprint(&state_bytes));
+        let dir = ExtractDir::prepare(self.path(), state, &store)?;
+        Ok(Solved {
+            solution,
+            store,
+            dir,
+        })
+    }
+}
+
+/// Rays of the built-in virtual scan (about half of them hit the shape).
+const BUILTIN_RAYS: u64 = 200_000;
+
+/// Contours the chunks `select` accepts that are not saved yet.
+fn run_chunks(solved: &Solved, select: impl Fn(u64) -> bool + Sync) -> Result<TaskReport> {
+    let Some(solution) = &solved.solution else {
+        return Err(Error::InvalidArgument(
+            "contouring needs the solution, which was not loaded".into(),
+        ));
+    };
+    let grid = DualGrid::new(&solved.store);
+    let report = solved.dir.run_chunks(&grid, solution, select)?;
+    if report.damaged > 0 {
+        log::warn!(
+            "{} damaged chunk files in {} were recomputed",
+            report.damaged,
+            solved.dir.root().display()
+        );
+    }
+    log::debug!(
+        "{} chunks contoured, {} already done",
+        report.contoured,
+        report.reused
+    );
+    Ok(report)
+}
+
+/// What the weights of estimated normals are, for the messages (`auto` weighs the points by
+/// the plane fits' confidence).
+fn weight_note(confidence: &Confidence) -> &'static str {
+    match confidence {
+        Confidence::Auto => "; their confidence is the sample weight",
+        Confidence::Property(p) if p == ingest::weights::AUTO_PROPERTY => {
+            "; their confidence is the sample weight"
+        }
+        _ => "",
+    }
+}
+
+/// Says what trimming and component removal dropped.
+fn log_clean(clean: &CleanReport, trimmed: bool) {
+    if trimmed {
+        log::info!(
+            "trimmed {} low-density triangles and {} islands ({} triangles)",
+            clean.low_density_faces,
+            clean.islands,
+            clean.island_faces
+        );
+    }
+    log::info!(
+        "{} components kept, {} small ones dropped ({} triangles); graph of {} chunk \
+         components and {} links",
+        clean.kept_components,
+        clean.small_components,
+        clean.small_component_faces,
+        clean.graph_nodes,
+        clean.graph_links
+    );
+}
+
+/// The decoded chunk parts the component tasks and their assembly may hold: a quarter of
+/// the memory budget (the solution is freed before them).
+fn part_cache_bytes(memory: u64) -> u64 {
+    memory / 4
+}
