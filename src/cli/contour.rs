@@ -63,7 +63,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let mut file = AtomicFile::create(&args.output)?;
     file.write_all(text.as_bytes())?;
     file.commit()?;
-    if !octosurf::progress::enabled() {
+    if !super::bars::enabled() {
         return Ok(ExitCode::SUCCESS);
     }
     for (level, lines) in &contours {

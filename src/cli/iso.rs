@@ -166,7 +166,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         let out = output_for(&args.output, level, several);
         write_mesh(&out, &mesh, &options)
             .with_context(|| format!("writing the level-{level} surface"))?;
-        if octosurf::progress::enabled() {
+        if super::bars::enabled() {
             eprintln!(
                 "level {level}: {} vertices, {} triangles, extracted in {seconds:.3} s -> {}",
                 mesh.vertex_count(),

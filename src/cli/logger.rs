@@ -22,7 +22,7 @@ impl Log for Logger {
             Level::Error => format!("octosurf: error: {}", record.args()),
             _ => format!("octosurf: {}", record.args()),
         };
-        octosurf::progress::print_line(&line);
+        super::bars::print_line(&line);
     }
 
     fn flush(&self) {}
@@ -30,7 +30,7 @@ impl Log for Logger {
 
 /// Installs the logger (once; a second call keeps the first).
 pub fn install() {
-    let level = if octosurf::progress::enabled() {
+    let level = if super::bars::enabled() {
         LevelFilter::Debug
     } else {
         LevelFilter::Info

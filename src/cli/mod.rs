@@ -3,6 +3,7 @@
 //!
 //! Verbs never do geometry themselves; they call the library.
 
+mod bars;
 mod check;
 mod contour;
 mod convert;
@@ -88,7 +89,8 @@ pub enum Command {
 /// Parses the command line, runs the verb and maps the outcome to an exit code.
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
-    octosurf::progress::set_quiet(cli.global.quiet);
+    bars::set_quiet(cli.global.quiet);
+    bars::install();
     logger::install();
     if let Some(n) = cli.global.threads {
         if let Err(e) = rayon::ThreadPoolBuilder::new()

@@ -149,7 +149,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         )?,
     };
     write_mesh(&args.output, &mesh, &WriteOptions { ascii: args.ascii })?;
-    if octosurf::progress::enabled() {
+    if super::bars::enabled() {
         eprintln!(
             "{} points -> {} vertices, {} triangles",
             samples.len(),
@@ -210,13 +210,18 @@ fn run_poisson(args: &Args) -> anyhow::Result<ExitCode> {
         None => RunInput::Files(args.inputs.clone()),
     };
     let output = RunOutput::File(&args.output, WriteOptions { ascii: args.ascii });
-    let report = pipeline::run(&job, &input, &params, output)?;
+    // The stages the run announces: normals, ingest, solve, extract, [components], assembly.
+    let stages = 5 + u64::from(params.extract.trim_options().is_some());
+    super::bars::show_stages(stages, "reconstruct");
+    let report = pipeline::run(&job, &input, &params, output);
+    super::bars::hide_stages();
+    let report = report?;
     if let Some(path) = &args.stats {
         let from = job.dir().stats();
         std::fs::copy(&from, path)
             .with_context(|| format!("copying {} to {}", from.display(), path.display()))?;
     }
-    octosurf::progress::note(&format!(
+    super::bars::note(&format!(
         "octosurf: {} vertices, {} triangles to {} in {:.2} s",
         report.extract.vertices,
         report.extract.triangles,

@@ -145,7 +145,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let schema = output_schema(args);
     let write_options = WriteOptions { ascii: args.ascii };
     let mut sink = io::create_sink(&args.output, &schema, &write_options)?;
-    let bar = octosurf::progress::bar(args.count, "sampling");
+    let bar = super::bars::bar(args.count, "sampling");
     let written = sample::stream_samples(sampler, &options, &mut |chunk| {
         bar.inc(chunk.len() as u64);
         sink.write_vertices(chunk)

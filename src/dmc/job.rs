@@ -271,12 +271,18 @@ impl ExtractDir {
         field: &F,
         select: impl Fn(u64) -> bool + Sync,
     ) -> Result<TaskReport> {
+        let selected = (0..self.chunks.len() as u64).filter(|&i| select(i)).count();
+        let task = crate::progress::task("contour", Some(selected as u64));
         let outcomes: Vec<TaskReport> = self
             .chunks
             .par_iter()
             .enumerate()
             .filter(|&(i, _)| select(i as u64))
-            .map(|(_, &k)| self.run_chunk(grid, field, k))
+            .map(|(_, &k)| {
+                let outcome = self.run_chunk(grid, field, k);
+                task.inc(1);
+                outcome
+            })
             .collect::<Result<_>>()?;
         Ok(outcomes
             .iter()
@@ -566,13 +572,16 @@ impl<'d> ComponentsDir<'d> {
         select: impl Fn(u64) -> bool + Sync,
     ) -> Result<TaskReport> {
         let layout = self.extract.state.layout();
-        let outcomes: Vec<TaskReport> = self
-            .extract
-            .chunks
+        let chunks = &self.extract.chunks;
+        let selected = (0..chunks.len() as u64).filter(|&i| select(i)).count();
+        let task = crate::progress::task("components", Some(selected as u64));
+        let outcomes: Vec<TaskReport> = chunks
             .par_iter()
             .enumerate()
             .filter(|&(i, _)| select(i as u64))
             .map(|(_, &k)| {
+                // Counted as it starts: the outcome below has several returns.
+                task.inc(1);
                 let exists = self.path(k).exists();
                 if exists && self.load(k).is_ok() {
                     return Ok(TaskReport {

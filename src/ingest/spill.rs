@@ -191,7 +191,7 @@ fn mapped_inputs(ctx: &Context<'_>) -> Result<Option<Vec<MappedPly>>> {
 fn read_and_sort(
     ctx: &Context<'_>,
     kept: usize,
-    bar: &indicatif::ProgressBar,
+    bar: &crate::progress::Task,
 ) -> Result<Vec<PointRecord>> {
     let frame = ctx.frame();
     let depth = ctx.depth;

@@ -9,7 +9,7 @@
 //! internals and prints nothing (it returns reports; the caller says what it wants).
 
 use std::path::{Path, PathBuf};
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use serde::Serialize;
@@ -31,6 +31,7 @@ use crate::pipeline::params::{ExtractParams, NormalsOptions};
 use crate::pipeline::record::AssemblyRecord;
 use crate::pipeline::status::{status, JobStatus};
 use crate::poisson::{self, LevelReport, PoissonParams, Solution, SolveDir};
+use crate::progress::{self, Observer, Stage};
 
 /// A job directory and the resources its stages may use.
 ///
@@ -57,6 +58,8 @@ pub struct Job {
     sync: SyncPolicy,
     /// The solve this `Job` ran, handed to the next extraction instead of loading it again.
     solution: Mutex<Option<Solution>>,
+    /// Hears the stages and tasks this `Job` runs (`None`: the process-wide observer).
+    observer: Option<Arc<dyn Observer>>,
 }
 
 impl std::fmt::Debug for Job {
@@ -189,7 +192,20 @@ impl Job {
             memory: memory::default_budget(),
             sync: SyncPolicy::default(),
             solution: Mutex::new(None),
+            observer: None,
         }
+    }
+
+    /// The same job with `observer` hearing the stages and tasks it runs (see
+    /// [`crate::progress`]): a caller's progress bars or callback.
+    pub fn with_observer(mut self, observer: Arc<dyn Observer>) -> Job {
+        self.observer = Some(observer);
+        self
+    }
+
+    /// Makes this job's observer hear what the calling thread starts until the guard drops.
+    fn observed(&self) -> progress::ObserveGuard {
+        progress::observe(self.observer.clone())
     }
 
     /// The same job with a memory budget of `bytes` for every stage (default: a quarter
@@ -251,6 +267,8 @@ impl Job {
             memory: self.memory,
             force,
         };
+        let _observed = self.observed();
+        let _stage = progress::stage(Stage::Normals);
         let (paths, estimated) = normals::prepare_inputs(inputs, self.path(), &prepare)?;
         for e in &estimated {
             if let Some(why) = &e.redone {
@@ -292,6 +310,8 @@ impl Job {
                 merged: None,
             });
         }
+        let _observed = self.observed();
+        let _stage = progress::stage(Stage::Normals);
         let dir = self.dir.normals_dir();
         std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
         let set = normals::read_conf(conf)?;
@@ -329,6 +349,8 @@ impl Job {
         if cloud.is_file() {
             return Ok(BuiltinReport { cloud, made: None });
         }
+        let _observed = self.observed();
+        let _stage = progress::stage(Stage::Normals);
         let dir = self.dir.input_dir();
         std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
         let shape = crate::sample::Shape::standard("double-torus", 1.0)?;
@@ -384,6 +406,8 @@ impl Job {
             sync: self.sync,
             ..Control::default()
         };
+        let _observed = self.observed();
+        let _stage = progress::stage(Stage::Ingest);
         let outcome = ingest::ingest(self.path(), inputs, &params, &control)?;
         if let Outcome::Built(report) = &outcome {
             if let Some(why) = &report.rebuilt_after_restart {
@@ -404,10 +428,15 @@ impl Job {
     /// parameters, I/O errors.
     pub fn solve(&self, params: &PoissonParams) -> Result<SolveReport> {
         let _lock = self.dir.lock()?;
+        let _observed = self.observed();
+        let _stage = progress::stage(Stage::Solve);
         let start = Instant::now();
         let cpu_start = memory::cpu_seconds();
         let sampler = memory::PeakSampler::start(Duration::from_millis(20));
-        let bar = crate::progress::bar(0, "solve");
+        let levels_in_all = OctreeStore::open(&self.dir.store())
+            .ok()
+            .map(|s| u64::from(s.depth()) + 1);
+        let bar = progress::task("solve", levels_in_all);
         let mut levels = Vec::new();
         let mut resumed = 0;
         let solution = poisson::solve_job(
@@ -549,10 +578,13 @@ impl Job {
         open: impl FnOnce(&PointSchema) -> Result<S>,
     ) -> Result<(S, ExtractReport)> {
         let given = self.lock_solution().take();
+        let _observed = self.observed();
+        let extract_stage = progress::stage(Stage::Extract);
         let solved = self.open_solved(params, NeedsField::Yes, given)?;
         let loaded = memory::status().rss_anon;
         let sampler = memory::PeakSampler::start(Duration::from_millis(10));
         let chunks = run_chunks(&solved, |_| true)?;
+        drop(extract_stage);
         // The chunk files hold everything the rest needs: free the solution for the parts.
         let solved = Solved {
             solution: None,
@@ -568,6 +600,7 @@ impl Job {
         };
         let sink = match params.trim_options() {
             None => {
+                let _stage = progress::stage(Stage::Assembly);
                 let mut sink = open(&output_schema(&solved.dir.state().options))?;
                 let assembly = solved.dir.assemble_into(&map, &mut sink)?;
                 report.vertices = assembly.vertices;
@@ -580,13 +613,17 @@ impl Job {
                     .dir
                     .components(trim.threshold)?
                     .with_part_cache(part_cache_bytes(self.memory));
-                let tasks = components.run_tasks(&map, |_| true)?;
+                let tasks = {
+                    let _stage = progress::stage(Stage::Components);
+                    components.run_tasks(&map, |_| true)?
+                };
                 log::debug!(
                     "{} chunks' components found, {} already done",
                     tasks.contoured,
                     tasks.reused
                 );
                 report.components = Some(tasks);
+                let _stage = progress::stage(Stage::Assembly);
                 let mut options = solved.dir.state().options;
                 options.density = params.density;
                 let mut sink = open(&output_schema(&options))?;
@@ -647,6 +684,8 @@ impl Job {
         tasks: u64,
     ) -> Result<TaskReport> {
         self.check_task(task, tasks)?;
+        let _observed = self.observed();
+        let _stage = progress::stage(Stage::Extract);
         let solved = self.open_solved(params, NeedsField::Yes, None)?;
         run_chunks(&solved, |k| k % tasks == task)
     }
@@ -668,6 +707,8 @@ impl Job {
         let Some(trim) = params.trim_options() else {
             return Err(self.extract_error(ExtractError::NoComponentTasks));
         };
+        let _observed = self.observed();
+        let _stage = progress::stage(Stage::Components);
         let solved = self.open_solved(params, NeedsField::No, None)?;
         let header = solved.store.header();
         let map = |p| header.to_input(p);

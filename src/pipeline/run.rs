@@ -142,9 +142,7 @@ pub fn run(
             .map_err(|e| Error::format(job.dir().stats(), format!("cannot encode stats: {e}")))?;
         job.dir().set_stats_entry("reconstruct", value)
     };
-    let stage_bar = crate::progress::bar(3, "reconstruct");
 
-    stage_bar.set_message("normals");
     let meter = StageMeter::start("normals");
     let (prepared, inputs) = match input {
         RunInput::Scans(conf) => {
@@ -171,7 +169,6 @@ pub fn run(
     };
     stages.push(meter.finish(false, serde_json::json!({ "inputs": inputs.len() })));
 
-    stage_bar.set_message("ingest");
     let meter = StageMeter::start("ingest");
     let ingest = job.ingest(&inputs, params.depth, &params.confidence)?;
     let counts = match &ingest {
@@ -187,9 +184,7 @@ pub fn run(
     };
     stages.push(meter.finish(ingest == Outcome::AlreadyDone, counts));
     record(&stages)?;
-    stage_bar.inc(1);
 
-    stage_bar.set_message("solve");
     let meter = StageMeter::start("solve");
     let solve = job.solve(&params.solver)?;
     let counts = serde_json::json!({
@@ -200,9 +195,7 @@ pub fn run(
     });
     stages.push(meter.finish(solve.levels_resumed == solve.levels.len(), counts));
     record(&stages)?;
-    stage_bar.inc(1);
 
-    stage_bar.set_message("extract");
     let meter = StageMeter::start("extract");
     let (extract, mesh) = match output {
         RunOutput::File(path, write) => (job.extract_to(&params.extract, path, &write)?, None),
@@ -217,7 +210,6 @@ pub fn run(
     });
     stages.push(meter.finish(false, counts));
     record(&stages)?;
-    stage_bar.finish_and_clear();
     Ok(RunReport {
         prepared,
         ingest,

@@ -22,53 +22,7 @@ use crate::octree::OctreeStore;
 use crate::pipeline::record::AssemblyRecord;
 use crate::poisson::storage::{SolveState, SOLVE_KIND};
 
-/// The pipeline's stages, in order.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Stage {
-    /// Estimating normals for inputs without them (a companion cloud per input).
-    Normals,
-    /// Streaming the points into the octree store.
-    Ingest,
-    /// The screened Poisson solve, level by level.
-    Solve,
-    /// Contouring the chunks.
-    Extract,
-    /// The component tasks of trimming and small-component removal, chunk by chunk.
-    Components,
-    /// Streaming the chunk files into the output mesh.
-    Assembly,
-}
-
-impl Stage {
-    /// Every stage, in pipeline order.
-    pub const ALL: [Stage; 6] = [
-        Stage::Normals,
-        Stage::Ingest,
-        Stage::Solve,
-        Stage::Extract,
-        Stage::Components,
-        Stage::Assembly,
-    ];
-
-    /// The stage's name (`normals`, `ingest`, ...).
-    pub fn name(self) -> &'static str {
-        match self {
-            Stage::Normals => "normals",
-            Stage::Ingest => "ingest",
-            Stage::Solve => "solve",
-            Stage::Extract => "extract",
-            Stage::Components => "components",
-            Stage::Assembly => "assembly",
-        }
-    }
-}
-
-impl std::fmt::Display for Stage {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
+pub use crate::progress::Stage;
 
 /// Where a stage stands.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]

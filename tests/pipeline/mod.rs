@@ -351,3 +351,84 @@ fn reconstruct_estimates_missing_normals_and_refuses_an_empty_cloud() {
     let err = octosurf::reconstruct(&octosurf::PointSet::default(), &params).expect_err("empty");
     assert!(err.to_string().contains("empty cloud"), "{err}");
 }
+
+/// A `Job`'s observer hears each stage start and end in pipeline order, and every task with
+/// its units: the contouring's task ends with every occupied chunk done.
+#[test]
+fn a_job_observer_hears_every_stage_and_the_chunks() {
+    use octosurf::progress::{Event, Stage};
+    use std::sync::{Arc, Mutex};
+
+    #[derive(Default)]
+    struct Heard {
+        stages: Vec<(bool, Stage)>,
+        tasks: std::collections::HashMap<u64, (String, Option<u64>, u64, bool)>,
+    }
+    let heard: Arc<Mutex<Heard>> = Arc::default();
+    let sink = Arc::clone(&heard);
+    let observer = move |e: &Event<'_>| {
+        let mut h = sink.lock().expect("lock");
+        match *e {
+            Event::StageStarted(s) => h.stages.push((true, s)),
+            Event::StageFinished(s) => h.stages.push((false, s)),
+            Event::TaskStarted { id, name, total } => {
+                h.tasks.insert(id, (name.to_string(), total, 0, false));
+            }
+            Event::TaskProgress { id, done, total } => {
+                let task = h.tasks.get_mut(&id).expect("a started task");
+                task.1 = total;
+                task.2 = task.2.max(done);
+            }
+            Event::TaskMessage { .. } => {}
+            Event::TaskFinished { id } => h.tasks.get_mut(&id).expect("started").3 = true,
+        }
+    };
+    let dir = tempfile::tempdir().expect("tempdir");
+    let job = octosurf::Job::create(&dir.path().join("job"))
+        .expect("job")
+        .with_memory(128 << 20)
+        .with_observer(Arc::new(observer));
+    let inputs = ["synthetic:sphere:8000".into()];
+    let prepared = job
+        .normals(&inputs, &Default::default(), &Default::default(), false)
+        .expect("normals");
+    job.ingest(&prepared.paths, 5, &Default::default())
+        .expect("ingest");
+    job.solve(&Default::default()).expect("solve");
+    let params = octosurf::ExtractParams {
+        min_component: 0.0,
+        ..Default::default()
+    };
+    job.extract_mesh(&params).expect("extract");
+    let h = heard.lock().expect("lock");
+    let order = [
+        Stage::Normals,
+        Stage::Ingest,
+        Stage::Solve,
+        Stage::Extract,
+        Stage::Assembly,
+    ];
+    let expected: Vec<(bool, Stage)> = order
+        .iter()
+        .flat_map(|&s| [(true, s), (false, s)])
+        .collect();
+    assert_eq!(h.stages, expected);
+    assert!(
+        h.tasks.values().all(|t| t.3),
+        "every task finished: {:?}",
+        h.tasks
+    );
+    let chunks = job.status().stage(Stage::Extract).expect("extract").total;
+    let contour: Vec<_> = h.tasks.values().filter(|t| t.0 == "contour").collect();
+    assert_eq!(contour.len(), 1);
+    assert_eq!((contour[0].1, Some(contour[0].2)), (chunks, chunks));
+    let solve: Vec<_> = h.tasks.values().filter(|t| t.0 == "solve").collect();
+    assert_eq!((solve[0].1, solve[0].2), (Some(6), 6), "six levels");
+    for name in ["scan", "merge", "levels"] {
+        assert!(
+            h.tasks.values().any(|t| t.0 == name),
+            "an ingest task {name}: {:?}",
+            h.tasks
+        );
+    }
+}
