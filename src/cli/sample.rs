@@ -9,7 +9,10 @@ use anyhow::Context;
 
 use octosurf::core::{PointSchema, ScalarType};
 use octosurf::io::{self, WriteOptions};
-use octosurf::sample::{self, MeshSampler, Noise, PointSampler, SampleOptions, ScanOptions, Shape};
+use octosurf::sample::{
+    self, MeshRayCaster, MeshSampler, Noise, PointSampler, RayTarget, SampleOptions, ScanOptions,
+    Shape, Uneven,
+};
 
 /// The analytic shapes (see `octosurf::sample::Shape::standard`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -88,10 +91,14 @@ pub struct Args {
         help_heading = "Noise"
     )]
     pub outliers: f64,
+    /// Make the half of smaller x (below the bounding box's centre) this many times sparser
+    /// than the other half (1: even density). Area-uniform samples only.
+    #[arg(long, value_name = "RATIO", help_heading = "Noise")]
+    pub uneven: Option<f64>,
     /// Instead of area-uniform samples, a virtual range scan from this many sensors around the
-    /// shape (sphere-traced rays, occluded parts unsampled, --noise along the rays); --count is
-    /// then the number of rays, so fewer points come out. Analytic shapes only.
-    #[arg(long, value_name = "K", conflicts_with = "mesh", help_heading = "Scan")]
+    /// shape or mesh (rays sphere-traced on a shape, cast on a mesh; occluded parts unsampled,
+    /// --noise along the rays); --count is then the number of rays, so fewer points come out.
+    #[arg(long, value_name = "K", help_heading = "Scan")]
     pub scan_views: Option<usize>,
     /// Store positions as doubles (default: floats). Normals are always floats.
     #[arg(long, help_heading = "Output")]
@@ -102,10 +109,6 @@ pub struct Args {
 }
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
-    if let (Some(views), Some(name)) = (args.scan_views, args.shape) {
-        let shape = Shape::standard(name.library_name(), args.scale)?;
-        return write_scan(args, &shape, views);
-    }
     let mesh = match &args.mesh {
         Some(path) => Some((
             path,
@@ -113,6 +116,23 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         )),
         None => None,
     };
+    if let Some(views) = args.scan_views {
+        if args.uneven.is_some() {
+            anyhow::bail!("--uneven is for area-uniform samples, not --scan-views");
+        }
+        return match (&mesh, args.shape) {
+            (Some((path, mesh)), _) => {
+                let caster = MeshRayCaster::new(mesh)
+                    .with_context(|| format!("scanning {}", path.display()))?;
+                write_scan(args, &caster, views)
+            }
+            (None, Some(name)) => {
+                let shape = Shape::standard(name.library_name(), args.scale)?;
+                write_scan(args, shape.surface(), views)
+            }
+            (None, None) => anyhow::bail!("give a SHAPE or --mesh FILE"),
+        };
+    }
     let shape;
     let mesh_sampler;
     let sampler: &dyn PointSampler = match (&mesh, args.shape) {
@@ -126,6 +146,14 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             &shape
         }
         (None, None) => anyhow::bail!("give a SHAPE or --mesh FILE"),
+    };
+    let uneven;
+    let sampler: &dyn PointSampler = match args.uneven {
+        Some(ratio) => {
+            uneven = Uneven::new(sampler, ratio)?;
+            &uneven
+        }
+        None => sampler,
     };
     let diagonal = sampler.bounds().diagonal();
     let options = SampleOptions {
@@ -170,9 +198,13 @@ fn output_schema(args: &Args) -> PointSchema {
     }
 }
 
-/// `--scan-views K`: a virtual scan of the analytic shape written in one go.
-fn write_scan(args: &Args, shape: &Shape, views: usize) -> anyhow::Result<ExitCode> {
-    let diagonal = shape.surface().bounds().diagonal();
+/// `--scan-views K`: a virtual scan of the analytic shape or mesh written in one go.
+fn write_scan<T: RayTarget + ?Sized>(
+    args: &Args,
+    target: &T,
+    views: usize,
+) -> anyhow::Result<ExitCode> {
+    let diagonal = target.bounds().diagonal();
     if args.normal_noise != 0.0 || args.outliers != 0.0 {
         anyhow::bail!("--scan-views takes --noise only (range noise along the rays)");
     }
@@ -187,7 +219,7 @@ fn write_scan(args: &Args, shape: &Shape, views: usize) -> anyhow::Result<ExitCo
         ..ScanOptions::default()
     }
     .with_total_rays(args.count);
-    let cloud = sample::virtual_scan(shape.surface(), &options)?;
+    let cloud = sample::virtual_scan(target, &options)?;
     let write_options = WriteOptions { ascii: args.ascii };
     let mut sink = io::create_sink(&args.output, &output_schema(args), &write_options)?;
     sink.write_vertices(&cloud)

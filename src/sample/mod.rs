@@ -6,22 +6,28 @@
 //! that later stages can measure a reconstruction against the true surface. This module does
 //! no file I/O: `octosurf sample` streams the chunks into an `io::MeshSink`.
 //!
-//! `scan` makes virtual range scans (sphere-traced rays from sensors around a shape).
+//! `scan` makes virtual range scans (rays from sensors around a shape: sphere-traced on an
+//! analytic shape, cast on a mesh by `raycast`); `uneven` makes one half of a cloud sparser.
 //!
-//! Entry points: `Shape::standard`, `virtual_scan`, `MeshSampler::new`, `stream_samples`, `sample_points`.
+//! Entry points: `Shape::standard`, `virtual_scan`, `MeshSampler::new`, `MeshRayCaster::new`,
+//! `Uneven::new`, `stream_samples`, `sample_points`.
 
 mod double_torus;
 mod mesh;
 mod noise;
+mod raycast;
 mod rng;
 mod scan;
 mod shapes;
 mod stream;
+mod uneven;
 
 pub use double_torus::DoubleTorus;
 pub use mesh::MeshSampler;
 pub use noise::Noise;
+pub use raycast::{MeshRayCaster, RayHit};
 pub use rng::Rng;
-pub use scan::{sensor_positions, virtual_scan, ScanOptions};
+pub use scan::{sensor_positions, virtual_scan, RayTarget, ScanOptions};
 pub use shapes::{Cuboid, PointSampler, Shape, Sphere, Surface, Torus, SHAPE_NAMES};
 pub use stream::{sample_chunk, sample_points, stream_samples, SampleOptions, SAMPLE_CHUNK};
+pub use uneven::Uneven;

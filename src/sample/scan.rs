@@ -1,6 +1,7 @@
-//! Virtual range scans of an analytic surface: sensors around the shape shoot a square grid
-//! of rays each, and every ray's first hit (found by sphere tracing the exact signed
-//! distance) becomes a sample with the surface's exact outward normal.
+//! Virtual range scans of an analytic surface or of a mesh: sensors around the shape shoot a
+//! square grid of rays each, and every ray's first hit becomes a sample with the surface's
+//! exact outward normal. On an analytic surface the hit is found by sphere tracing its exact
+//! signed distance; on a mesh by the ray caster of `raycast` (any [`RayTarget`]).
 //!
 //! Unlike the area-uniform samplers in `shapes`, a scan sees what a real scanner sees: parts
 //! hidden from every sensor get no samples, density falls off with distance and grazing
@@ -20,10 +21,62 @@
 use glam::DVec3;
 use rayon::prelude::*;
 
+use crate::core::Aabb;
 use crate::core::PointChunk;
 use crate::error::{Error, Result};
+use crate::sample::raycast::MeshRayCaster;
 use crate::sample::rng::Rng;
-use crate::sample::shapes::Surface;
+use crate::sample::shapes::{PointSampler, Surface};
+
+/// What a virtual scanner can look at: a bounded surface that rays meet.
+pub trait RayTarget: Sync {
+    /// A box holding the surface.
+    fn bounds(&self) -> Aabb;
+
+    /// The first point of the ray `origin + t·direction` (`direction` of unit length) on the
+    /// surface with `near ≤ t ≤ far`: its `t` and the unit outward normal there.
+    fn first_hit(
+        &self,
+        origin: DVec3,
+        direction: DVec3,
+        near: f64,
+        far: f64,
+    ) -> Option<(f64, DVec3)>;
+}
+
+impl<T: Surface + ?Sized> RayTarget for T {
+    fn bounds(&self) -> Aabb {
+        PointSampler::bounds(self)
+    }
+
+    fn first_hit(
+        &self,
+        origin: DVec3,
+        direction: DVec3,
+        near: f64,
+        far: f64,
+    ) -> Option<(f64, DVec3)> {
+        let scale = 0.5 * PointSampler::bounds(self).diagonal();
+        let t = sphere_trace(self, origin, direction, near, far, scale)?;
+        Some((t, self.normal(origin + t * direction)))
+    }
+}
+
+impl RayTarget for MeshRayCaster {
+    fn bounds(&self) -> Aabb {
+        MeshRayCaster::bounds(self)
+    }
+
+    fn first_hit(
+        &self,
+        origin: DVec3,
+        direction: DVec3,
+        near: f64,
+        far: f64,
+    ) -> Option<(f64, DVec3)> {
+        MeshRayCaster::first_hit(self, origin, direction, near, far).map(|h| (h.t, h.normal))
+    }
+}
 
 /// How to scan.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -97,7 +150,7 @@ impl ScanOptions {
 }
 
 /// The sensor positions of a scan of `surface`.
-pub fn sensor_positions(surface: &dyn Surface, options: &ScanOptions) -> Vec<DVec3> {
+pub fn sensor_positions<T: RayTarget + ?Sized>(surface: &T, options: &ScanOptions) -> Vec<DVec3> {
     let (centre, radius) = bounding_sphere(surface);
     let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
     let n = options.views;
@@ -116,7 +169,10 @@ pub fn sensor_positions(surface: &dyn Surface, options: &ScanOptions) -> Vec<DVe
 ///
 /// # Errors
 /// `Error::InvalidArgument` for options out of range.
-pub fn virtual_scan(surface: &dyn Surface, options: &ScanOptions) -> Result<PointChunk> {
+pub fn virtual_scan<T: RayTarget + ?Sized>(
+    surface: &T,
+    options: &ScanOptions,
+) -> Result<PointChunk> {
     options.validate()?;
     let sensors = sensor_positions(surface, options);
     let views: Vec<PointChunk> = sensors
@@ -133,7 +189,7 @@ pub fn virtual_scan(surface: &dyn Surface, options: &ScanOptions) -> Result<Poin
 }
 
 /// The centre and radius of a sphere holding the surface's bounding box.
-fn bounding_sphere(surface: &dyn Surface) -> (DVec3, f64) {
+fn bounding_sphere<T: RayTarget + ?Sized>(surface: &T) -> (DVec3, f64) {
     let bounds = surface.bounds();
     let centre = 0.5 * (bounds.min + bounds.max);
     (centre, 0.5 * (bounds.max - bounds.min).length())
@@ -141,7 +197,12 @@ fn bounding_sphere(surface: &dyn Surface) -> (DVec3, f64) {
 
 /// One sensor's image: a square grid of rays through a pinhole looking at the shape's centre,
 /// wide enough to see the whole bounding sphere.
-fn scan_view(surface: &dyn Surface, options: &ScanOptions, sensor: DVec3, view: u64) -> PointChunk {
+fn scan_view<T: RayTarget + ?Sized>(
+    surface: &T,
+    options: &ScanOptions,
+    sensor: DVec3,
+    view: u64,
+) -> PointChunk {
     let (centre, radius) = bounding_sphere(surface);
     let forward = (centre - sensor).normalize();
     let helper = if forward.z.abs() < 0.9 {
@@ -162,12 +223,11 @@ fn scan_view(surface: &dyn Surface, options: &ScanOptions, sensor: DVec3, view: 
             let u = half * (2.0 * (col as f64 + 0.5) / n as f64 - 1.0);
             let w = half * (2.0 * (row as f64 + 0.5) / n as f64 - 1.0);
             let direction = (forward + u * right + w * up).normalize();
-            let Some(t) = first_hit(surface, sensor, direction, distance - radius, far, radius)
+            let Some((t, normal)) = surface.first_hit(sensor, direction, distance - radius, far)
             else {
                 continue;
             };
             let hit = sensor + t * direction;
-            let normal = surface.normal(hit);
             if normal.dot(-direction) < options.min_incidence {
                 continue;
             }
@@ -185,8 +245,8 @@ fn scan_view(surface: &dyn Surface, options: &ScanOptions, sensor: DVec3, view: 
 
 /// Sphere tracing along `origin + t·direction` from `t = start` to `far`: the first `t` where
 /// the (exact, hence never overshooting) signed distance falls below a tolerance.
-fn first_hit(
-    surface: &dyn Surface,
+fn sphere_trace<T: Surface + ?Sized>(
+    surface: &T,
     origin: DVec3,
     direction: DVec3,
     start: f64,

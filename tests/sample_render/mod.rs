@@ -411,6 +411,107 @@ fn cube_mesh_samples_lie_on_its_faces_with_face_normals() {
     assert_fraction(above_diagonal, 0.5, upper.len(), "quad halves");
 }
 
+/// A virtual scan of a mesh sees what the rays hit: every point lies on a face of the cube
+/// with that face's outward normal, facing the sensor; six views see all six faces; the
+/// occluded inside of a torus mesh's hole is seen less by three views than by twelve.
+#[test]
+fn scans_of_a_mesh_lie_on_its_faces_and_miss_what_no_view_sees() {
+    use octosurf::sample::{virtual_scan, MeshRayCaster, ScanOptions};
+    let cube = unit_cube_mesh();
+    let caster = MeshRayCaster::new(&cube).expect("caster");
+    let options = ScanOptions {
+        views: 6,
+        rays: 60,
+        ..ScanOptions::default()
+    };
+    let cloud = virtual_scan(&caster, &options).expect("scan");
+    assert!(cloud.len() > 6 * 60 * 60 / 10, "{} points", cloud.len());
+    let mut seen = [0usize; 6];
+    for (&p, &n) in cloud.positions.iter().zip(&cloud.normals) {
+        let face = cube_face_of_normal(n).unwrap_or_else(|| panic!("normal {n}"));
+        let axis = 2 - face / 2;
+        let expected = if face % 2 == 0 { 0.0 } else { 1.0 };
+        assert!((p[axis] - expected).abs() < 1e-9, "{p} off face {face}");
+        seen[face] += 1;
+    }
+    assert!(seen.iter().all(|&c| c > 0), "faces seen {seen:?}");
+    let torus = torus_mesh(1.0, 0.4, 64, 32);
+    let caster = MeshRayCaster::new(&torus).expect("caster");
+    let inner = |views: usize| {
+        let scan = virtual_scan(
+            &caster,
+            &ScanOptions {
+                views,
+                ..ScanOptions::default()
+            }
+            .with_total_rays(120_000),
+        )
+        .expect("scan");
+        let near_hole = scan
+            .positions
+            .iter()
+            .filter(|p| p.truncate().length() < 0.8)
+            .count();
+        near_hole as f64 / scan.len() as f64
+    };
+    let (three, twelve) = (inner(3), inner(12));
+    assert!(
+        three < twelve,
+        "inner side seen by 3 views {three}, by 12 {twelve}"
+    );
+}
+
+#[test]
+fn sample_cli_scans_meshes_and_thins_one_half() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let mesh = dir.path().join("cube.off");
+    octosurf::io::write_mesh(&mesh, &unit_cube_mesh(), &Default::default()).expect("write");
+    let scan = dir.path().join("scan.ply");
+    let run = |args: &[&str]| {
+        let output = octosurf(args);
+        assert!(
+            output.status.success(),
+            "{}",
+            String::from_utf8_lossy(&output.stderr)
+        );
+    };
+    let mesh_arg = mesh.to_str().expect("utf-8");
+    let scan_arg = scan.to_str().expect("utf-8");
+    run(&[
+        "sample",
+        "--mesh",
+        mesh_arg,
+        "--scan-views",
+        "6",
+        "-n",
+        "20000",
+        "-o",
+        scan_arg,
+    ]);
+    let cloud = octosurf::io::read_mesh(&scan).expect("scan").vertices;
+    assert!(cloud.len() > 2000, "{} points", cloud.len());
+    assert!(cloud
+        .positions
+        .iter()
+        .all(|p| p.min_element() > -1e-6 && p.max_element() < 1.0 + 1e-6));
+    let uneven = dir.path().join("uneven.ply");
+    let uneven_arg = uneven.to_str().expect("utf-8");
+    run(&[
+        "sample", "sphere", "--uneven", "10", "-n", "44000", "-o", uneven_arg,
+    ]);
+    let cloud = octosurf::io::read_mesh(&uneven).expect("uneven").vertices;
+    assert_eq!(cloud.len(), 44_000);
+    let sparse = cloud.positions.iter().filter(|p| p.x < 0.0).count() as f64;
+    let ratio = (cloud.len() as f64 - sparse) / sparse;
+    assert!(
+        (8.5..11.5).contains(&ratio),
+        "dense half / sparse half {ratio}"
+    );
+    let refused = octosurf(&["sample", "sphere", "--uneven", "0.5", "-o", uneven_arg]);
+    assert!(!refused.status.success());
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("density ratio"));
+}
+
 #[test]
 fn mesh_vertex_normals_are_interpolated() {
     let mut mesh = PolyMesh::from_triangles(vec![DVec3::ZERO, DVec3::X, DVec3::Y], &[[0, 1, 2]]);
