@@ -66,6 +66,9 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
 /// How many components the text report lists.
 const COMPONENTS_SHOWN: usize = 10;
 
+/// How many pinched (non-manifold) vertices the text report lists.
+const PINCHES_SHOWN: usize = 10;
+
 fn yes_no(b: bool) -> &'static str {
     if b {
         "yes"
@@ -82,6 +85,22 @@ fn write_text(out: &mut impl Write, file: &str, r: &MeshReport) -> std::io::Resu
     writeln!(out, "boundary edges:       {}", r.boundary_edges)?;
     writeln!(out, "non-manifold edges:   {}", r.nonmanifold_edges)?;
     writeln!(out, "non-manifold vertices: {}", r.nonmanifold_vertices)?;
+    for p in r.pinched_vertices.iter().take(PINCHES_SHOWN) {
+        let [x, y, z] = p.position;
+        writeln!(
+            out,
+            "  pinched vertex {} at ({x}, {y}, {z}): {} fans of faces meet there",
+            p.vertex, p.fans
+        )?;
+    }
+    if r.nonmanifold_vertices > PINCHES_SHOWN {
+        writeln!(
+            out,
+            "  ... {} more (all in --json, up to {})",
+            r.nonmanifold_vertices - PINCHES_SHOWN,
+            mesh::MAX_PINCHED_DETAILS
+        )?;
+    }
     writeln!(out, "inconsistent edges:   {}", r.inconsistent_edges)?;
     writeln!(out, "degenerate faces:     {}", r.degenerate_faces)?;
     writeln!(out, "duplicate faces:      {}", r.duplicate_faces)?;

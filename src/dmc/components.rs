@@ -53,10 +53,10 @@ use glam::DVec3;
 use serde::{Deserialize, Serialize};
 
 use super::contour::{vertex_owner_key, FaceKey, VertexId};
-use super::split::vertex_fans;
 use super::stream::{ChunkLayout, ChunkPart, MeshOut, PartSource};
 use crate::core::{FaceList, PointChunk, PointSchema};
 use crate::error::{Error, Result};
+use crate::mesh::split::vertex_fans;
 
 /// An exact sum of non-negative finite `f64`s, independent of the order of the terms: a
 /// fixed-point integer of 34 words, `Σ words[i] · 2^(64·i − 1074)`.

@@ -6,8 +6,8 @@
 //! `dual_grid` the leaves and dual cells, `contour` the per-cell triangles and global vertex and face ids, `stream` the chunk parts
 //! (a chunk with its halo) and their canonical, streamed assembly, `chunks` the in-memory
 //! driver, `job` the resumable extraction in a job directory (a file per chunk, chunks as
-//! independent tasks), `split` the vertex splitting of the rare pinches degenerate
-//! cells make (measured: 13 of 1468 random adaptive octrees with random blob fields needed
+//! independent tasks), `split` (re-exported from `mesh::split`) the vertex splitting of the
+//! rare pinches degenerate cells make (measured: 13 of 1468 random adaptive octrees with random blob fields needed
 //! it, `tests/dmc` `pinch_frequency_over_2000_random_cases`), `trim` the density-trimming
 //! and small-component rule on a mesh in memory, `components` the same chunk by chunk (a
 //! task per chunk, a graph of chunk components, the kept mesh streamed). It does not solve
@@ -32,7 +32,8 @@ pub mod components;
 pub mod contour;
 pub mod dual_grid;
 pub mod job;
-pub mod split;
+/// Vertex splitting lives with the meshes (`mesh::split`); re-exported where it always was.
+pub use crate::mesh::split;
 pub mod stream;
 pub mod trim;
 

@@ -48,11 +48,11 @@ use serde::{Deserialize, Serialize};
 
 use super::contour::{vertex_owner_key, CellContourer, CellTriangles, FaceKey, VertexId};
 use super::dual_grid::{chunk_of_order_key, DualGrid};
-use super::split::vertex_fans;
 use super::{ExtractOptions, ImplicitField, DENSITY};
 use crate::core::{FaceList, PointChunk, PointSchema, PolyMesh, ScalarType};
 use crate::error::{Error, Result};
 use crate::io::MeshSink;
+use crate::mesh::split::vertex_fans;
 
 /// The chunking of a store: chunks of depth `chunk_depth` (at most `finest`, the store's
 /// depth).

@@ -26,10 +26,10 @@
 use std::collections::HashMap;
 
 use super::components::{triangle_area, ExactSum};
-use super::split::split_nonmanifold;
 use super::DENSITY;
 use crate::core::{FaceList, PolyMesh};
 use crate::error::{Error, Result};
+use crate::mesh::split::split_nonmanifold;
 
 /// Options of [`trim`] (and of the chunked `components` trim, which gives the same mesh).
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -25,6 +25,9 @@ use crate::core::PolyMesh;
 /// How many components [`MeshReport::component_details`] lists at most.
 pub const MAX_COMPONENT_DETAILS: usize = 1000;
 
+/// How many non-manifold vertices [`MeshReport::pinched_vertices`] lists at most.
+pub const MAX_PINCHED_DETAILS: usize = 1000;
+
 /// The checks of one mesh. Counts are over the whole mesh; see the module documentation for
 /// which faces take part.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
@@ -70,6 +73,19 @@ pub struct MeshReport {
     pub volume: Option<f64>,
     /// Per component, ordered by lowest vertex, at most `MAX_COMPONENT_DETAILS` of them.
     pub component_details: Vec<ComponentReport>,
+    /// The non-manifold vertices (pinches), by index, at most `MAX_PINCHED_DETAILS` of them.
+    pub pinched_vertices: Vec<PinchedVertex>,
+}
+
+/// A vertex whose faces form more than one fan: where it is and how many fans meet there.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct PinchedVertex {
+    /// Its index.
+    pub vertex: u32,
+    /// Its position.
+    pub position: [f64; 3],
+    /// The number of fans of faces around it (at least 2).
+    pub fans: u32,
 }
 
 /// The counts of one connected component.
@@ -141,7 +157,7 @@ pub fn check(mesh: &PolyMesh) -> MeshReport {
             }
         }
     }
-    count_fans(&corners, &mut fans, &mut components, &mut report);
+    count_fans(mesh, &corners, &mut fans, &mut components, &mut report);
     components.finish(&mut report);
     report.oriented = report.inconsistent_edges == 0;
     report.watertight = corners.face_count() > 0
@@ -232,8 +248,10 @@ fn count_duplicate_faces(corners: &Corners) -> usize {
         .count()
 }
 
-/// Counts the fans at every vertex: the distinct corner groups standing there.
+/// Counts the fans at every vertex (the distinct corner groups standing there) and lists the
+/// first `MAX_PINCHED_DETAILS` vertices with more than one.
 fn count_fans(
+    mesh: &PolyMesh,
     corners: &Corners,
     fans: &mut UnionFind,
     components: &mut Components,
@@ -252,6 +270,17 @@ fn count_fans(
             }
         }
     }
+    report.pinched_vertices = fans_at
+        .iter()
+        .enumerate()
+        .filter(|(_, &f)| f >= 2)
+        .take(MAX_PINCHED_DETAILS)
+        .map(|(v, &fans)| PinchedVertex {
+            vertex: v as u32,
+            position: mesh.positions()[v].to_array(),
+            fans,
+        })
+        .collect();
 }
 
 /// Connected components of the used vertices, with their running counts.

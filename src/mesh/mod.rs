@@ -10,7 +10,9 @@
 //! - `builder`: non-manifold detection and splitting ([`NonManifold`], [`BuildReport`]);
 //! - `checks`: [`check`] and [`MeshReport`], on any soup, without halfedges;
 //! - `normals`, `measures`: face and vertex normals, area, volume;
-//! - `intersect`: [`self_intersections`] with exact predicates.
+//! - `intersect`: [`self_intersections`] with exact predicates;
+//! - `split`: splitting pinched vertices so a triangle mesh becomes edge- and vertex-manifold
+//!   ([`split_nonmanifold`], [`vertex_fans`]; the extraction and the fusion use it).
 
 mod builder;
 mod checks;
@@ -20,12 +22,16 @@ mod ids;
 mod intersect;
 mod measures;
 mod normals;
+pub mod split;
 
 pub use builder::{BuildReport, NonManifold};
-pub use checks::{check, ComponentReport, MeshReport, MAX_COMPONENT_DETAILS};
+pub use checks::{
+    check, ComponentReport, MeshReport, PinchedVertex, MAX_COMPONENT_DETAILS, MAX_PINCHED_DETAILS,
+};
 pub use halfedge::{Circulator, HalfedgeMesh};
 pub use ids::{EdgeId, FaceId, HalfedgeId, VertexId};
 pub use intersect::{self_intersections, IntersectionReport};
 pub use measures::{mesh_area, mesh_volume, signed_volume, surface_area};
 pub use normals::NormalWeighting;
 pub use normals::{face_normal, face_normals, newell_vector, vertex_normals, vertex_normals_of};
+pub use split::{split_nonmanifold, vertex_fans, VertexFans};

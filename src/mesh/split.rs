@@ -1,9 +1,10 @@
-//! Vertex splitting: makes a closed, consistently oriented triangle mesh edge- and
+//! Vertex splitting: makes a consistently oriented triangle mesh, closed or open, edge- and
 //! vertex-manifold by giving every fan of faces around a vertex its own copy of the vertex.
 //!
-//! This module owns the repair of the rare pinches that degenerate dual cells make (two
-//! sheets of the surface meeting at one vertex or along one edge). It does not make
-//! triangles.
+//! This module owns the repair of pinches: the rare ones that degenerate dual cells make in
+//! the extraction (two sheets of the surface meeting at one vertex or along one edge), and
+//! those at the edge of the observed part of a fused depth scan, where two sheets of marching
+//! cubes triangles meet at one vertex of an unobserved cell. It does not make triangles.
 //!
 //! # Method
 //! Around a vertex `u`, two faces are neighbours when they share an edge `u – w` that is

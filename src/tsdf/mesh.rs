@@ -14,7 +14,11 @@
 //!
 //! Cells are contoured with the toolkit's per-cell marching cubes (`grid::cubes`) with the
 //! asymptotic decider, whose face rule neighbours share, so the result is watertight and
-//! manifold wherever every cell around a vertex was observed.
+//! manifold wherever every cell around a vertex was observed. Where the observed part ends,
+//! two sheets of triangles can meet at one vertex whose other cells were not observed (a
+//! pinch: the 150-frame 7-Scenes room had 81); such a vertex is split, one copy per fan of
+//! its faces (`mesh::split`), so the mesh is edge- and vertex-manifold, open where the scan
+//! is.
 
 use rustc_hash::FxHashMap as HashMap;
 
@@ -68,8 +72,9 @@ enum VertexRef {
 /// Extracts the zero level set of the volume in `store` (voxel edge `voxel`, metres). When
 /// the volume carries colour, every vertex gets the colour interpolated along its edge.
 ///
-/// Vertices are welded across blocks; the output does not depend on the thread count or on
-/// which blocks were spilled.
+/// Vertices are welded across blocks, then pinched vertices are split (the copies appended
+/// after the others), so the mesh is edge- and vertex-manifold; the output does not depend
+/// on the thread count or on which blocks were spilled.
 ///
 /// # Errors
 /// `Error::Io` when spilled blocks cannot be read back.
@@ -101,6 +106,7 @@ pub fn extract_mesh(store: &mut BlockStore, voxel: f64) -> Result<PolyMesh> {
             append(&mut mesh, &mut index_of, surface);
         }
     }
+    crate::mesh::split_nonmanifold(&mut mesh);
     Ok(mesh)
 }
 

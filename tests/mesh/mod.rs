@@ -11,7 +11,7 @@ use proptest::prelude::*;
 use octosurf::core::{FaceList, PolyMesh};
 use octosurf::mesh::{
     check, mesh_area, mesh_volume, vertex_normals, EdgeId, FaceId, HalfedgeMesh, MeshReport,
-    NonManifold, NormalWeighting, VertexId,
+    NonManifold, NormalWeighting, PinchedVertex, VertexId,
 };
 
 // ----- shapes -----
@@ -585,6 +585,17 @@ fn two_cubes_sharing_a_vertex_are_split_into_two_spheres() {
     assert_eq!(report.euler, 15 - 24 + 12);
     assert!(!report.watertight);
     assert_eq!(report.genus, None);
+    let corner = (0..15u32)
+        .find(|&v| cells.positions()[v as usize] == DVec3::ONE)
+        .expect("shared corner");
+    assert_eq!(
+        report.pinched_vertices,
+        [PinchedVertex {
+            vertex: corner,
+            position: [1.0, 1.0, 1.0],
+            fans: 2
+        }]
+    );
 
     let shared = (0..15u32)
         .find(|&v| cells.positions()[v as usize] == DVec3::ONE)
@@ -609,6 +620,62 @@ fn two_cubes_sharing_a_vertex_are_split_into_two_spheres() {
     assert!(split.watertight && split.oriented);
     cells.faces.clear();
     assert_eq!(check(&cells).isolated_vertices, 15);
+}
+
+/// Two open squares that touch at one corner (as the sheets of a fused scan meet where its
+/// observed part ends): `check` names the pinch, and `split_nonmanifold` gives each sheet its
+/// own copy of the vertex, leaving an open, oriented, manifold mesh of two components.
+#[test]
+fn open_sheets_touching_at_a_corner_are_named_and_split_apart() {
+    let p = vec![
+        DVec3::ZERO,
+        DVec3::X,
+        DVec3::new(1.0, 1.0, 0.0),
+        DVec3::Y,
+        DVec3::new(2.0, 1.0, 0.5),
+        DVec3::new(2.0, 2.0, 0.5),
+        DVec3::new(1.0, 2.0, 0.5),
+    ];
+    let mut mesh = PolyMesh::from_triangles(p, &[[0, 1, 2], [0, 2, 3], [2, 4, 5], [2, 5, 6]]);
+    let report = check(&mesh);
+    assert_eq!(report.nonmanifold_vertices, 1);
+    assert_eq!(report.components, 1);
+    assert_eq!(report.pinched_vertices.len(), 1);
+    assert_eq!(report.pinched_vertices[0].vertex, 2);
+    assert_eq!(report.pinched_vertices[0].fans, 2);
+    assert_eq!(octosurf::mesh::split_nonmanifold(&mut mesh), 1);
+    let split = check(&mesh);
+    assert_eq!(split.nonmanifold_vertices + split.nonmanifold_edges, 0);
+    assert!(split.pinched_vertices.is_empty());
+    assert!(split.oriented && !split.watertight);
+    assert_eq!(split.components, 2);
+    assert_eq!(split.boundary_edges, 8);
+    assert_eq!(mesh.positions()[7], DVec3::new(1.0, 1.0, 0.0));
+}
+
+#[test]
+fn check_cli_lists_the_pinched_vertices() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = dir.path().join("cubes.ply");
+    octosurf::io::write_mesh(
+        &path,
+        &voxel_surface(&[[0, 0, 0], [1, 1, 1]]),
+        &Default::default(),
+    )
+    .expect("write PLY");
+    let output = crate::common::octosurf(&["check", path.to_str().expect("utf-8")]);
+    let text = String::from_utf8_lossy(&output.stdout);
+    assert!(output.status.success(), "{text}");
+    assert!(
+        text.contains("pinched vertex ") && text.contains(" at (1, 1, 1): 2 fans"),
+        "{text}"
+    );
+    let output = crate::common::octosurf(&["check", "--json", path.to_str().expect("utf-8")]);
+    let json: serde_json::Value = serde_json::from_slice(&output.stdout).expect("one JSON object");
+    let pinched = json["pinched_vertices"].as_array().expect("a list");
+    assert_eq!(pinched.len(), 1);
+    assert_eq!(pinched[0]["fans"], 2);
+    assert_eq!(pinched[0]["position"], serde_json::json!([1.0, 1.0, 1.0]));
 }
 
 #[test]
@@ -868,6 +935,7 @@ fn check_cli_prints_one_json_object_with_the_documented_keys() {
         "boundary_edges",
         "nonmanifold_edges",
         "nonmanifold_vertices",
+        "pinched_vertices",
         "components",
         "euler",
         "genus",

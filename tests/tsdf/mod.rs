@@ -333,7 +333,7 @@ fn killing_fuse_at_random_moments_then_finishing_gives_the_same_bytes() {
 }
 
 #[test]
-fn seven_scenes_frames_fuse_into_an_edge_manifold_room() {
+fn seven_scenes_frames_fuse_into_an_edge_and_vertex_manifold_room() {
     let Some(dir) = crate::common::shared_file("depth/7scenes") else {
         return;
     };
@@ -346,7 +346,12 @@ fn seven_scenes_frames_fuse_into_an_edge_manifold_room() {
     assert_eq!(report.frames_fused, 150);
     let mesh = octosurf::tsdf::mesh::extract_mesh(&mut store, 0.02).expect("mesh");
     let check = octosurf::mesh::check(&mesh);
-    assert_eq!(check.nonmanifold_edges, 0, "{check:?}");
+    assert_eq!(check.nonmanifold_edges, 0, "{:?}", check.pinched_vertices);
+    assert_eq!(
+        check.nonmanifold_vertices, 0,
+        "{:?}",
+        check.pinched_vertices
+    );
     assert!(check.oriented, "{check:?}");
     let size = mesh.bounds().size();
     assert!(
