@@ -12,13 +12,21 @@ use serde::{Deserialize, Serialize};
 /// formats use the subset they know.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub enum ScalarType {
+    /// Signed 8-bit integer.
     I8,
+    /// Unsigned 8-bit integer.
     U8,
+    /// Signed 16-bit integer.
     I16,
+    /// Unsigned 16-bit integer.
     U16,
+    /// Signed 32-bit integer.
     I32,
+    /// Unsigned 32-bit integer.
     U32,
+    /// 32-bit float.
     F32,
+    /// 64-bit float.
     F64,
 }
 
@@ -115,8 +123,11 @@ impl PointSchema {
 /// does not have them; when present they have exactly `len()` entries.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct PointChunk {
+    /// Positions, one per point.
     pub positions: Vec<DVec3>,
+    /// Normals, one per point (empty when the schema has none).
     pub normals: Vec<DVec3>,
+    /// RGB colours, one per point (empty when the schema has none).
     pub colors: Vec<[u8; 3]>,
     /// One column per `PointSchema::extras` entry, in the same order.
     pub extras: Vec<Vec<f64>>,
@@ -265,6 +276,7 @@ pub struct PolyMesh {
     pub vertices: PointChunk,
     /// The vertex schema (stored types, extras' names).
     pub schema: PointSchema,
+    /// The polygons, by vertex index.
     pub faces: FaceList,
 }
 
@@ -313,7 +325,9 @@ impl PolyMesh {
 /// An axis-aligned box; `Aabb::EMPTY` contains nothing and grows with `include`.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Aabb {
+    /// The lower corner.
     pub min: DVec3,
+    /// The upper corner.
     pub max: DVec3,
 }
 

@@ -11,35 +11,54 @@ pub enum Error {
     /// An operating-system error on a file (open, read, write, rename).
     #[error("{}: {source}", path.display())]
     Io {
+        /// The file.
         path: PathBuf,
         #[source]
+        /// What the operating system said.
         source: std::io::Error,
     },
 
     /// A text line that does not parse (1-based line number).
     #[error("{}:{line}: {message}", path.display())]
     Syntax {
+        /// The file.
         path: PathBuf,
+        /// The 1-based line number.
         line: u64,
+        /// What was wrong.
         message: String,
     },
 
     /// An element of a file's body that is wrong or missing, e.g. a truncated vertex list.
     #[error("{}: {element} {index}: {message}", path.display())]
     Element {
+        /// The file.
         path: PathBuf,
+        /// The kind of element (`vertex`, `face`, `point`, ...).
         element: String,
+        /// Its 0-based index.
         index: u64,
+        /// What was wrong.
         message: String,
     },
 
     /// A file whose structure is not what its format requires (bad magic, bad header).
     #[error("{}: {message}", path.display())]
-    Format { path: PathBuf, message: String },
+    Format {
+        /// The file.
+        path: PathBuf,
+        /// What was wrong.
+        message: String,
+    },
 
     /// A file extension or format this build cannot read or write.
     #[error("{}: unsupported format: {message}", path.display())]
-    Unsupported { path: PathBuf, message: String },
+    Unsupported {
+        /// The file.
+        path: PathBuf,
+        /// What is not supported.
+        message: String,
+    },
 
     /// An argument or option value that cannot be used.
     #[error("invalid argument: {0}")]
@@ -51,13 +70,23 @@ pub enum Error {
 
     /// A job directory that cannot be used as asked (wrong inputs, corrupt manifest).
     #[error("job {}: {message}", path.display())]
-    Job { path: PathBuf, message: String },
+    Job {
+        /// The job directory.
+        path: PathBuf,
+        /// What was wrong.
+        message: String,
+    },
 
     /// A stage of the job in `path` that cannot run as asked, by stage and reason (in the
     /// library's terms: callers with their own option names, such as the command line, match
     /// on `error` to word it their way).
     #[error("job {}: {error}", path.display())]
-    Stage { path: PathBuf, error: StageError },
+    Stage {
+        /// The job directory.
+        path: PathBuf,
+        /// The stage's reason.
+        error: StageError,
+    },
 }
 
 /// Why a stage of a job cannot run as asked.

@@ -1,3 +1,4 @@
+#![warn(missing_docs)]
 //! octosurf: huge point clouds to watertight meshes, out of core, plus the classic geometry
 //! toolkit.
 //!

@@ -24,7 +24,9 @@ use crate::error::{Error, Result};
 /// An axis-aligned rectangle that Voronoi cells are clipped to.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Rect {
+    /// The lower corner.
     pub min: DVec2,
+    /// The upper corner.
     pub max: DVec2,
 }
 
@@ -106,7 +108,9 @@ pub struct VoronoiCell {
 /// The cells of all distinct sites, in vertex order, clipped to `bounds`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct VoronoiDiagram {
+    /// One cell per site, in site order.
     pub cells: Vec<VoronoiCell>,
+    /// The box the cells are clipped to.
     pub bounds: Rect,
 }
 

@@ -27,9 +27,9 @@
 //! - S. Schaefer, J. Warren, "Dual Marching Cubes: Primal Contouring of Dual Grids",
 //!   Pacific Graphics 2004.
 
-pub mod chunks;
+pub(crate) mod chunks;
 pub mod components;
-pub mod contour;
+pub(crate) mod contour;
 pub mod dual_grid;
 pub mod job;
 /// Vertex splitting lives with the meshes (`mesh::split`); re-exported where it always was.

@@ -28,7 +28,7 @@
 //! `8^C`.
 //!
 //! # Canonical order
-//! Vertices by id, each followed by its split copies; faces by [`FaceKey`]. The global index
+//! Vertices by id, each followed by its split copies; faces by `FaceKey`. The global index
 //! of a vertex is the number of output vertices in earlier chunks plus its rank in its chunk;
 //! a face corner owned by another chunk is found by binary search in that chunk's id list.
 //!

@@ -304,11 +304,6 @@ impl<T: Pod> RecordReader<T> {
         })
     }
 
-    /// Records in the file past the ones returned so far.
-    pub fn remaining(&self) -> u64 {
-        self.left + (self.block.len() - self.pos) as u64
-    }
-
     /// Index of the next record to be returned.
     pub fn position(&self) -> u64 {
         self.read

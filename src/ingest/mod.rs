@@ -20,14 +20,14 @@
 //! This module does not parse files (inputs come as `PointSource`s) and does not own the
 //! store layout.
 
-pub mod closure;
-pub mod files;
+pub(crate) mod closure;
+pub(crate) mod files;
 pub mod inputs;
 mod mapped;
-pub mod merge;
-pub mod scan;
+pub(crate) mod merge;
+pub(crate) mod scan;
 pub mod sort;
-pub mod spill;
+pub(crate) mod spill;
 pub mod weights;
 
 use std::path::Path;

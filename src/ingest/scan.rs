@@ -39,14 +39,6 @@ pub(crate) fn run(ctx: &mut Context<'_>) -> Result<()> {
     Ok(())
 }
 
-/// Counts and bounds of one source whose points all weigh 1.
-///
-/// # Errors
-/// Whatever reading the source fails with.
-pub fn scan_source(source: &mut dyn PointSource, progress: &dyn Fn(u64)) -> Result<InputScan> {
-    scan_weighted_source(source, None, "input", progress)
-}
-
 /// Counts and bounds of one source (named `name` in errors) whose points are weighed by the
 /// extra column `weights` (`None`: all weigh 1).
 ///

@@ -93,7 +93,9 @@ pub struct SourceInfo {
 /// One element (vertex, face, ...) of a file.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct ElementInfo {
+    /// The element's name (`vertex`, `face`).
     pub name: String,
+    /// How many the file declares.
     pub count: u64,
     /// Properties as "type name" or "list count_type item_type name".
     pub properties: Vec<String>,
@@ -102,12 +104,19 @@ pub struct ElementInfo {
 /// The file formats octosurf reads and writes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Format {
+    /// Stanford PLY (ASCII or binary).
     Ply,
+    /// Object File Format.
     Off,
+    /// Wavefront OBJ.
     Obj,
+    /// Whitespace-separated text, one point per line.
     Xyz,
+    /// Point Cloud Library's PCD (ASCII, binary, binary compressed).
     Pcd,
+    /// ASPRS LAS.
     Las,
+    /// LAS compressed by LASzip.
     Laz,
 }
 

@@ -14,10 +14,10 @@
 //!
 //! It does not run stages; `crate::ingest` does.
 
-pub mod identity;
+pub(crate) mod identity;
 pub mod layout;
-pub mod manifest;
-pub mod state;
+pub(crate) mod manifest;
+pub(crate) mod state;
 
 use std::path::{Path, PathBuf};
 

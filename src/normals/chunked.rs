@@ -49,7 +49,9 @@ const FINE: usize = 64;
 /// Options of the out-of-core estimator.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ChunkedParams {
+    /// The plane fits.
     pub normals: NormalParams,
+    /// How the normals are oriented.
     pub orientation: Orientation,
     /// Memory budget in bytes for one chunk with its halo (and for spill buffers).
     pub memory: u64,
@@ -63,6 +65,7 @@ pub struct ChunkedParams {
 /// What the estimator did.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub struct ChunkStats {
+    /// Points estimated.
     pub points: u64,
     /// Chunks that hold points.
     pub chunks: usize,

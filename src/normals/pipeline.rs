@@ -54,7 +54,9 @@ pub enum NormalsMode {
 /// Options of `prepare_inputs`.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct PrepareOptions {
+    /// Keep, estimate or reorient.
     pub mode: NormalsMode,
+    /// The plane fits.
     pub normals: NormalParams,
     /// Sensor positions: none, one for every input, or one per input in order.
     pub viewpoints: Vec<DVec3>,
@@ -67,7 +69,9 @@ pub struct PrepareOptions {
 /// An input that was given estimated normals.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Estimated {
+    /// The input as given.
     pub input: PathBuf,
+    /// Its companion with estimated normals.
     pub companion: PathBuf,
     /// False when the companion was already there from an earlier run.
     pub computed_now: bool,
@@ -131,9 +135,13 @@ impl NormalsState {
 /// (radius, viewpoint) are kept as Rust's shortest round-trip text of the `f64`.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct CompanionRecord {
+    /// The record's version (`COMPANION_FORMAT`).
     pub format: u32,
+    /// The input the companion was made from.
     pub input: InputIdentity,
+    /// Neighbours per plane fit.
     pub k: usize,
+    /// The neighbour radius, as the shortest round-trip text of the `f64`.
     pub radius: Option<String>,
     /// `mst`, `none`, `sensors`, `viewpoint X,Y,Z` or `direction X,Y,Z`.
     pub orientation: String,

@@ -22,7 +22,9 @@ use crate::io::{self, MeshSink, DEFAULT_CHUNK};
 /// One scan of a `.conf` file: its file (resolved against the `.conf`'s folder) and pose.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ScanEntry {
+    /// The scan's point file.
     pub file: PathBuf,
+    /// Where the scan's frame sits in the world.
     pub translation: DVec3,
     /// The unit quaternion `q` of the line; the scan-to-world rotation is its inverse.
     pub rotation: DQuat,
@@ -43,6 +45,7 @@ impl ScanEntry {
 /// The scans of a `.conf` file, in file order.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct ScanSet {
+    /// The scans, in file order.
     pub scans: Vec<ScanEntry>,
 }
 

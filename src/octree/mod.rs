@@ -10,7 +10,7 @@ pub mod key;
 pub mod leaf;
 pub mod record;
 pub mod store;
-pub mod writer;
+pub(crate) mod writer;
 
 pub use key::{NodeKey, MAX_DEPTH};
 pub use store::{NodeRecord, OctreeStore, StoreHeader};

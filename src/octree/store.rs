@@ -109,7 +109,9 @@ pub fn closure_radius(d: u8, finest: u8) -> u8 {
 /// What the store holds and how to map it back to the input's coordinates.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct StoreHeader {
+    /// `STORE_MAGIC`.
     pub magic: [u8; 8],
+    /// `STORE_VERSION` of the build that wrote the store.
     pub version: u32,
     /// Finest depth `D`.
     pub depth: u8,
@@ -121,6 +123,7 @@ pub struct StoreHeader {
     pub occupied_counts: Vec<u64>,
     /// Unit-cube coordinates `u` map to input coordinates as `origin + u * scale`.
     pub origin: [f64; 3],
+    /// Edge of the unit cube in input units.
     pub scale: f64,
     /// Bounding box of the input points, in input coordinates.
     pub input_bounds: Aabb,
@@ -161,10 +164,15 @@ pub struct NodeRecord {
 
 /// File names inside `JOB/octree/`.
 pub mod files {
+    /// The header, written last.
     pub const HEADER: &str = "header.bin";
+    /// The points' depth-D Morton keys (`u64`), sorted.
     pub const KEYS: &str = "points.key";
+    /// The points' unit-cube positions (`[f32; 3]`).
     pub const POSITIONS: &str = "points.pos";
+    /// The points' normals (`[f32; 3]`, weighted in a weighted store).
     pub const NORMALS: &str = "points.nrm";
+    /// The points' input indices (`u16`).
     pub const SOURCES: &str = "points.src";
     /// Optional: present only when some input had colours.
     pub const COLORS: &str = "points.rgb";

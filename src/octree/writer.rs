@@ -102,16 +102,14 @@ impl RankBuilder {
 }
 
 impl StoreWriter {
-    /// Starts a store of finest depth `depth` in the existing folder `dir`.
-    ///
-    /// # Errors
-    /// `Error::Io` when a file cannot be created.
+    /// Starts a store of finest depth `depth` without colours (the tests' writer).
+    #[cfg(test)]
     pub fn create(dir: &Path, depth: u8) -> Result<StoreWriter> {
         Self::create_with_colors(dir, depth, false)
     }
 
-    /// Starts a store like [`StoreWriter::create`], with the `points.rgb` column when
-    /// `colors` is true.
+    /// Starts a store of finest depth `depth` in the existing folder `dir`, with the
+    /// `points.rgb` column when `colors` is true.
     ///
     /// # Errors
     /// `Error::Io` when a file cannot be created.

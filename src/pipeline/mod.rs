@@ -12,13 +12,13 @@
 pub mod job;
 pub mod params;
 pub mod record;
-pub mod run;
+pub mod runner;
 pub mod stats;
 pub mod status;
 pub mod summary;
 
 pub use job::{BuiltinReport, ExtractReport, Job, NormalsReport, ScansReport, SolveReport};
 pub use params::{ExtractParams, NormalsOptions, Params};
-pub use run::{reconstruct, run, Mesh, PointSet, Prepared, RunInput, RunOutput, RunReport};
+pub use runner::{reconstruct, run, Mesh, PointSet, Prepared, RunInput, RunOutput, RunReport};
 pub use status::{status, JobStatus, Stage, StageProgress, StageState};
 pub use summary::{describe, JobSummary};

@@ -25,6 +25,7 @@ pub struct StageMeter {
 pub struct StageStats {
     /// `normals`, `ingest`, `solve` or `extract`.
     pub name: &'static str,
+    /// Wall seconds of the stage.
     pub wall_seconds: f64,
     /// User + system time of the whole process during the stage (all threads).
     pub cpu_seconds: f64,

@@ -108,7 +108,9 @@ pub fn cardinal(degree: Degree, t: f64) -> (f64, f64) {
 /// The 1-D basis functions of one degree and boundary kind at every depth.
 #[derive(Clone, Debug)]
 pub struct Basis1d {
+    /// The B-splines' degree.
     pub degree: Degree,
+    /// The boundary condition at the unit cube's faces.
     pub boundary: Boundary,
 }
 

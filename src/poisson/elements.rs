@@ -72,8 +72,11 @@ fn i64s(c: [u32; 3]) -> [i64; 3] {
 /// Kinds: 0 `∫ab`, 1 `∫a'b'`, 2 `∫ab'`, 3 `∫a'b`.
 #[derive(Clone, Copy, Debug)]
 pub struct Window {
+    /// Per axis, per offset (`−2..=2`), the four integrals by kind.
     pub values: [[[f64; 4]; 5]; 3],
+    /// The lowest offset per axis whose node overlaps `a`.
     pub lo: [i64; 3],
+    /// The highest such offset per axis.
     pub hi: [i64; 3],
 }
 

@@ -30,6 +30,7 @@ pub struct LevelReport {
     pub iterations: u32,
     /// `‖b − A x‖` of this level's corrected system before and after relaxation.
     pub residual_before: f64,
+    /// `‖b − A x‖` after relaxation.
     pub residual_after: f64,
     /// Wall time for the level (constraint correction, assembly, relaxation), seconds.
     pub seconds: f64,
@@ -38,8 +39,10 @@ pub struct LevelReport {
     #[serde(default)]
     pub seconds_correct: f64,
     #[serde(default)]
+    /// Seconds assembling the rows.
     pub seconds_assemble: f64,
     #[serde(default)]
+    /// Seconds relaxing.
     pub seconds_relax: f64,
 }
 

@@ -357,7 +357,8 @@ pub struct CentreEvaluator<'s> {
 }
 
 impl Solution {
-    /// An evaluator of χ at cell centres (see [`CentreEvaluator`]); one per thread.
+    /// An evaluator of χ at cell centres, one per thread: each node's coarse levels as one
+    /// cached polynomial (see this module's docs), the sum `value_in_node` gives bit for bit.
     pub fn centre_evaluator(&self) -> CentreEvaluator<'_> {
         CentreEvaluator {
             solution: self,
@@ -605,7 +606,7 @@ impl ImplicitField for Solution {
     ) -> f64 {
         Solution::value_at_cell_centre(self, cell_depth, coords, depth, node)
     }
-    /// [`CentreEvaluator`] (the coarse levels as one polynomial per node).
+    /// [`Solution::centre_evaluator`] (the coarse levels as one polynomial per node).
     fn evaluator(&self) -> Box<dyn FieldEvaluator + '_> {
         Box::new(self.centre_evaluator())
     }

@@ -44,13 +44,13 @@ mod density;
 pub mod elements;
 mod evaluate;
 mod fast_eval;
-pub mod kept;
+pub(crate) mod kept;
 mod median;
 mod multigrid;
 pub mod params;
 mod prolong;
 mod relax;
-pub mod scratch;
+pub(crate) mod scratch;
 pub mod storage;
 mod system;
 mod tree;
@@ -78,8 +78,11 @@ use crate::poisson::scratch::MappedVec;
 /// point columns they index, as the octree store holds them.
 #[derive(Clone, Debug)]
 pub struct TreeInput<'a> {
+    /// The store's levels, root first.
     pub levels: Vec<LevelView<'a>>,
+    /// The points' unit-cube positions, in store order.
     pub positions: &'a [[f32; 3]],
+    /// The points' normals, in store order.
     pub normals: &'a [[f32; 3]],
 }
 

@@ -1,4 +1,4 @@
-//! Where the solver's per-node arrays live: [`MappedVec`], an array of plain records in a
+//! Where the solver's per-node arrays live: `MappedVec`, an array of plain records in a
 //! memory map (anonymous memory, or a scratch file that is removed when the array is dropped),
 //! and [`Scratch`], the policy that puts every array of at least a threshold of bytes into a
 //! scratch file under the job's `solve/scratch/` folder.

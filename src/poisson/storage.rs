@@ -44,13 +44,17 @@ pub const SOLVE_KIND: StateKind = StateKind {
 /// What `state.bin` records.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SolveState {
+    /// The state's version (also in its record's header).
     pub version: u32,
+    /// The parameters of the solve.
     pub params: PoissonParams,
     /// Points and nodes per level of the store solved.
     pub point_count: u64,
+    /// Nodes per level of the store solved.
     pub level_counts: Vec<u64>,
     /// Levels `0..levels_done` are solved and saved.
     pub levels_done: u8,
+    /// The reports of the levels solved, in order.
     pub reports: Vec<LevelReport>,
     /// The iso-value's bits (`f64::to_bits`, exact through JSON) once every level is solved.
     #[serde(default)]

@@ -24,9 +24,13 @@ pub const CAMERA_MARGIN: f64 = 0.05;
 /// A standard direction to look at a mesh from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum View {
+    /// Looking along −z (x to the right, y up).
     Front,
+    /// Looking along −x (y up).
     Side,
+    /// Looking along −y (x to the right).
     Top,
+    /// Isometric, from (+1, +1, +1).
     Iso,
 }
 

@@ -90,7 +90,9 @@ pub(crate) fn tube_angle(rng: &mut Rng, base: f64, amplitude: f64, full_turn: bo
 /// A sphere.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Sphere {
+    /// The centre.
     pub center: DVec3,
+    /// The radius.
     pub radius: f64,
 }
 
@@ -150,8 +152,11 @@ impl Surface for Sphere {
 /// circle of radius `major` in the plane `z = center.z`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Torus {
+    /// The centre.
     pub center: DVec3,
+    /// Radius of the tube's centre circle.
     pub major: f64,
+    /// Radius of the tube.
     pub minor: f64,
 }
 
@@ -238,7 +243,9 @@ impl Surface for Torus {
 /// normals.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Cuboid {
+    /// The centre.
     pub center: DVec3,
+    /// Half the edge lengths.
     pub half_extents: DVec3,
 }
 
@@ -345,9 +352,13 @@ impl Surface for Cuboid {
 /// The analytic shapes by name, for the CLI and for tests that want "a shape".
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Shape {
+    /// A sphere.
     Sphere(Sphere),
+    /// A torus around the z axis.
     Torus(Torus),
+    /// A genus-2 double torus.
     DoubleTorus(DoubleTorus),
+    /// An axis-aligned box.
     Cuboid(Cuboid),
 }
 

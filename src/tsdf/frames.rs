@@ -25,16 +25,22 @@ use crate::error::{Error, Result};
 /// Pinhole camera intrinsics, in pixels.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Intrinsics {
+    /// Focal length along x, in pixels.
     pub fx: f64,
+    /// Focal length along y, in pixels.
     pub fy: f64,
+    /// Principal point, x.
     pub cx: f64,
+    /// Principal point, y.
     pub cy: f64,
 }
 
 /// One depth frame of a sequence: where its image is and where the camera was.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Frame {
+    /// The depth image.
     pub depth: PathBuf,
+    /// The colour image, when there is one.
     pub color: Option<PathBuf>,
     /// Camera-to-world transform (metres).
     pub camera_to_world: DMat4,
@@ -43,25 +49,33 @@ pub struct Frame {
 /// A folder of frames with one camera.
 #[derive(Clone, Debug)]
 pub struct Sequence {
+    /// The folder's layout.
     pub layout: Layout,
+    /// The camera.
     pub intrinsics: Intrinsics,
     /// Stored depth units per metre (1000 for 7-Scenes, 5000 for TUM).
     pub depth_scale: f64,
+    /// The frames, in order.
     pub frames: Vec<Frame>,
 }
 
 /// Which folder layout a sequence uses.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Layout {
+    /// Microsoft 7-Scenes (`frame-NNNNNN.depth.png` and `.pose.txt`).
     SevenScenes,
+    /// TUM RGB-D (`depth.txt`, `rgb.txt`, `groundtruth.txt`).
     Tum,
 }
 
 /// A decoded depth image in metres; 0 means no measurement.
 #[derive(Clone, Debug, PartialEq)]
 pub struct DepthImage {
+    /// Width in pixels.
     pub width: usize,
+    /// Height in pixels.
     pub height: usize,
+    /// Depth per pixel in metres, row by row (0: no measurement).
     pub metres: Vec<f32>,
 }
 
@@ -79,8 +93,11 @@ impl DepthImage {
 /// An 8-bit RGB image.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ColorImage {
+    /// Width in pixels.
     pub width: usize,
+    /// Height in pixels.
     pub height: usize,
+    /// Colour per pixel, row by row.
     pub rgb: Vec<[u8; 3]>,
 }
 

@@ -22,6 +22,7 @@ use crate::tsdf::volume::{integrate_block, touched_blocks, FrameView, FusionPara
 /// Options for a fusion run.
 #[derive(Clone, Debug)]
 pub struct FuseOptions {
+    /// The fusion's parameters.
     pub params: FusionParams,
     /// Overrides the layout's depth units per metre.
     pub depth_scale: Option<f64>,
@@ -59,27 +60,36 @@ impl FuseOptions {
 /// What a run did.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct FuseReport {
+    /// Frames fused by this run.
     pub frames_fused: usize,
     /// True when every frame of the sequence is in the volume.
     pub complete: bool,
+    /// Frames an earlier run had fused (skipped by this one).
     pub frames_skipped_resumed: usize,
+    /// Voxel blocks in the volume.
     pub blocks: usize,
+    /// Block writes to the spill log.
     pub blocks_spilled: u64,
     /// Block updates over all frames (blocks touched per frame, summed).
     pub block_updates: u64,
     /// True when colour was fused (and the blocks carry it).
     pub with_color: bool,
+    /// Wall seconds of this run.
     pub seconds: f64,
 }
 
 /// The resumable state of a job's fusion.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct FuseState {
+    /// `STATE_MAGIC`.
     pub magic: [u8; 8],
+    /// `STATE_VERSION`.
     pub version: u32,
     /// What was fused: folder, frame count, options (a readable fingerprint).
     pub fingerprint: String,
+    /// Frames fused so far.
     pub frames_done: usize,
+    /// Bytes of the spill log that belong to those frames.
     pub log_len: u64,
 }
 

@@ -13,18 +13,27 @@ use crate::tsdf::frames::{write_depth_png, DepthImage, Intrinsics};
 /// A shape with an exact (or conservative) signed distance.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum SdfShape {
+    /// A ball.
     Sphere {
+        /// The centre.
         center: DVec3,
+        /// The radius.
         radius: f64,
     },
+    /// An axis-aligned box.
     Box {
+        /// The centre.
         center: DVec3,
+        /// Half the edge lengths.
         half: DVec3,
     },
     /// A torus around the z axis through `center`.
     Torus {
+        /// The centre.
         center: DVec3,
+        /// Radius of the tube's centre circle.
         major: f64,
+        /// Radius of the tube.
         minor: f64,
     },
 }

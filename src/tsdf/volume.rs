@@ -50,7 +50,9 @@ impl BlockKey {
 /// One block's voxels, x fastest, then y, then z.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Block {
+    /// The truncated signed distance per voxel.
     pub tsdf: Vec<f32>,
+    /// The accumulated weight per voxel.
     pub weight: Vec<f32>,
     /// Empty when colour is not fused.
     pub color: Vec<[u8; 3]>,
@@ -103,9 +105,13 @@ impl FusionParams {
 
 /// A depth frame ready to fuse: image, camera, pose, and a per-pixel confidence.
 pub struct FrameView<'a> {
+    /// The depth image.
     pub depth: &'a DepthImage,
+    /// Its colour image, when fusing colour.
     pub color: Option<&'a ColorImage>,
+    /// The camera.
     pub intrinsics: Intrinsics,
+    /// Camera-to-world transform (metres).
     pub camera_to_world: DMat4,
     /// The inverse of `camera_to_world`, computed once per frame.
     pub world_to_camera: DMat4,

@@ -61,7 +61,12 @@ pub enum PropertyKind {
     /// One value of this type.
     Scalar(ScalarType),
     /// A count of type `count` (an integer type), then that many values of type `item`.
-    List { count: ScalarType, item: ScalarType },
+    List {
+        /// The count's type.
+        count: ScalarType,
+        /// The items' type.
+        item: ScalarType,
+    },
 }
 
 /// One `property` line.
