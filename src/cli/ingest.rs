@@ -71,7 +71,8 @@ pub struct Args {
     /// Discard an existing job in DIR and start over.
     #[arg(long, help_heading = "Job")]
     pub force: bool,
-    /// Finest octree depth (at most 16).
+    /// Finest octree depth (at most 19: the ingest closure packs a parent key and its child
+    /// mask in 64 bits).
     #[arg(long, short, default_value_t = ingest::DEFAULT_DEPTH, value_name = "D", help_heading = "Octree")]
     pub depth: u8,
     /// Memory budget, e.g. 512M or 4G (default: a quarter of RAM).

@@ -679,7 +679,7 @@ mod tests {
     #[test]
     fn too_deep_is_refused() {
         let dir = tempfile::tempdir().expect("tempdir");
-        assert!(write_store(dir.path(), &[], 17, &Frame::identity()).is_err());
+        assert!(write_store(dir.path(), &[], MAX_BUILD_DEPTH + 1, &Frame::identity()).is_err());
         let bad = [(DVec3::new(f64::NAN, 0.0, 0.0), DVec3::Z, 0u16)];
         assert!(write_store(dir.path(), &bad, 3, &Frame::identity()).is_err());
     }

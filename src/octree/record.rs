@@ -15,9 +15,13 @@ use crate::error::{Error, Result};
 use crate::octree::key::{NodeKey, MAX_DEPTH};
 use crate::octree::store::{NodeRecord, StoreHeader, STORE_MAGIC, STORE_VERSION};
 
-/// The deepest store `write_store` and the ingest build (levels need 3 bits per depth in a
-/// `u64` key, and the closure must stay affordable).
-pub const MAX_BUILD_DEPTH: u8 = 16;
+/// The deepest store `write_store` and the ingest build. Node keys hold 3 bits per depth in
+/// a `u64` (`key::MAX_DEPTH`, 21), but the ingest closure packs a parent's key with its
+/// 8-bit child mask in one `u64` item (`ingest::closure`), which leaves room for the
+/// parents of depth 18, so the finest depth is 19; depths 20 and 21 would need 128-bit
+/// items (twice the closure's memory). Positions are `f32` in the unit cube: at depth 19 a
+/// finest cell is still 32 of their steps wide.
+pub const MAX_BUILD_DEPTH: u8 = 19;
 
 /// How unit-cube coordinates map back to the input: what a store header records besides
 /// the counts.

@@ -744,3 +744,42 @@ fn cli_sparse_cloud_at_depth_12_reconstructs_a_closed_sphere_in_any_chunking() {
         "{said}"
     );
 }
+
+/// The deepest supported depth, 19 (`octree::record::MAX_BUILD_DEPTH`: the ingest closure
+/// packs a parent key and its child mask in 64 bits), reconstructs a sparse cloud to one
+/// closed sphere; depth 20 is refused with a message naming the maximum.
+#[test]
+fn cli_the_deepest_supported_depth_reconstructs_and_one_deeper_is_refused() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let job = dir.path().join("job");
+    let job_arg = job.to_str().expect("utf-8 path");
+    let out = dir.path().join("s.ply");
+    let out_arg = out.to_str().expect("utf-8 path");
+    let deepest = octosurf::octree::record::MAX_BUILD_DEPTH.to_string();
+    assert_eq!(deepest, "19");
+    crate::common::octosurf_ok(&[
+        "-q",
+        "reconstruct",
+        "synthetic:sphere:100",
+        "--depth",
+        &deepest,
+        "--job",
+        job_arg,
+        "-o",
+        out_arg,
+    ]);
+    let mesh = octosurf::io::read_mesh(&out).expect("read output");
+    assert_eq!(assert_closed_manifold(&mesh, "100 points at depth 19"), 0);
+    assert_eq!(check(&mesh).components, 1);
+    let deeper = crate::common::octosurf(&[
+        "ingest",
+        "synthetic:sphere:100",
+        "--depth",
+        "20",
+        "--job",
+        dir.path().join("deeper").to_str().expect("utf-8"),
+    ]);
+    let said = String::from_utf8_lossy(&deeper.stderr);
+    assert!(!deeper.status.success());
+    assert!(said.contains("20") && said.contains("19"), "{said}");
+}

@@ -1,6 +1,6 @@
 //! The chunk seams on sparse, adaptive trees: random clouds of every kind that makes a tree
 //! lopsided (one point, identical points, tight clusters, far-apart islands, lines, planes,
-//! shells of very different radii; 1 to 100k points) at depths 4–16, extracted in chunks of
+//! shells of very different radii; 1 to 100k points) at depths 4–19, extracted in chunks of
 //! every depth 1–6 through the job folder (chunk files, component tasks, streamed assembly):
 //! the extraction succeeds, the mesh is closed and manifold, and it is the bytes of a
 //! single-chunk extraction, with one thread or two. A second property runs the same on the
@@ -276,7 +276,7 @@ proptest! {
     #[test]
     fn sparse_trees_extract_closed_and_the_same_in_every_chunking(
         kind in 0..KINDS.len(),
-        depth in 4u8..=16,
+        depth in 4u8..=19,
         size in 0.0f64..1.0,
         seed in any::<u64>(),
     ) {
