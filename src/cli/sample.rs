@@ -11,7 +11,7 @@ use octosurf::core::{PointSchema, ScalarType};
 use octosurf::io::{self, WriteOptions};
 use octosurf::sample::{
     self, MeshRayCaster, MeshSampler, Noise, PointSampler, RayTarget, SampleOptions, ScanOptions,
-    Shape, Uneven,
+    Shape, Terrain, Uneven,
 };
 
 /// The analytic shapes (see `octosurf::sample::Shape::standard`).
@@ -25,6 +25,9 @@ pub enum ShapeName {
     DoubleTorus,
     /// The cube [-SCALE, SCALE]^3 (genus 0, face normals).
     Cube,
+    /// An airborne-lidar-like terrain with buildings, 400 SCALE square, about 8 SCALE of
+    /// relief: an open surface sampled from above, walls sparsely (`octosurf::sample::Terrain`).
+    Terrain,
 }
 
 impl ShapeName {
@@ -34,6 +37,7 @@ impl ShapeName {
             ShapeName::Torus => "torus",
             ShapeName::DoubleTorus => "double-torus",
             ShapeName::Cube => "cube",
+            ShapeName::Terrain => "terrain",
         }
     }
 }
@@ -109,6 +113,9 @@ pub struct Args {
 }
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
+    if args.shape == Some(ShapeName::Terrain) && args.scan_views.is_some() {
+        anyhow::bail!("--scan-views: the terrain is already an airborne scan (sampled from above)");
+    }
     let mesh = match &args.mesh {
         Some(path) => Some((
             path,
@@ -135,11 +142,19 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     }
     let shape;
     let mesh_sampler;
+    let terrain;
     let sampler: &dyn PointSampler = match (&mesh, args.shape) {
         (Some((path, mesh)), _) => {
             mesh_sampler =
                 MeshSampler::new(mesh).with_context(|| format!("sampling {}", path.display()))?;
             &mesh_sampler
+        }
+        (None, Some(ShapeName::Terrain)) => {
+            if !(args.scale.is_finite() && args.scale > 0.0) {
+                anyhow::bail!("--scale {}: must be a positive number", args.scale);
+            }
+            terrain = Terrain::standard(args.scale);
+            &terrain
         }
         (None, Some(name)) => {
             shape = Shape::standard(name.library_name(), args.scale)?;

@@ -7,7 +7,8 @@
 //! no file I/O: `octosurf sample` streams the chunks into an `io::MeshSink`.
 //!
 //! `scan` makes virtual range scans (rays from sensors around a shape: sphere-traced on an
-//! analytic shape, cast on a mesh by `raycast`); `uneven` makes one half of a cloud sparser.
+//! analytic shape, cast on a mesh by `raycast`); `uneven` makes one half of a cloud sparser;
+//! `terrain` an airborne-lidar-like terrain with buildings (an open surface).
 //!
 //! Entry points: `Shape::standard`, `virtual_scan`, `MeshSampler::new`, `MeshRayCaster::new`,
 //! `Uneven::new`, `stream_samples`, `sample_points`.
@@ -20,6 +21,7 @@ mod rng;
 mod scan;
 mod shapes;
 mod stream;
+mod terrain;
 mod uneven;
 
 pub use double_torus::DoubleTorus;
@@ -30,4 +32,5 @@ pub use rng::Rng;
 pub use scan::{sensor_positions, virtual_scan, RayTarget, ScanOptions};
 pub use shapes::{Cuboid, PointSampler, Shape, Sphere, Surface, Torus, SHAPE_NAMES};
 pub use stream::{sample_chunk, sample_points, stream_samples, SampleOptions, SAMPLE_CHUNK};
+pub use terrain::{Building, Terrain};
 pub use uneven::Uneven;
