@@ -42,6 +42,7 @@ pub mod pipeline;
 pub mod poisson;
 pub mod progress;
 pub mod render;
+pub mod resident;
 pub mod sample;
 pub mod subdivision;
 pub mod tsdf;

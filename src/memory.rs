@@ -86,6 +86,10 @@ fn kib_field(text: &str, name: &str) -> Option<u64> {
 pub struct MemoryStatus {
     /// Resident anonymous memory now (heap, stacks): what the budget bounds.
     pub rss_anon: u64,
+    /// Resident set now: anonymous plus the file-backed pages of memory maps the process
+    /// has touched and the kernel has not taken back (what `top` and `time -f %M` count).
+    #[serde(default)]
+    pub vm_rss: u64,
     /// Peak resident set (anonymous + file-backed + shared) since start.
     pub vm_hwm: u64,
 }
@@ -95,7 +99,44 @@ pub fn status() -> MemoryStatus {
     let text = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
     MemoryStatus {
         rss_anon: kib_field(&text, "RssAnon:").unwrap_or(0) * 1024,
+        vm_rss: kib_field(&text, "VmRSS:").unwrap_or(0) * 1024,
         vm_hwm: kib_field(&text, "VmHWM:").unwrap_or(0) * 1024,
+    }
+}
+
+/// Bytes the process has caused to be read from and written to storage (`/proc/self/io`'s
+/// `read_bytes` and `write_bytes`: page faults of memory maps included, page-cache hits not),
+/// since it started; zero where `/proc` is unavailable.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct IoCounters {
+    /// Bytes fetched from storage.
+    pub read_bytes: u64,
+    /// Bytes sent to storage (written back dirty pages included).
+    pub write_bytes: u64,
+}
+
+impl IoCounters {
+    /// The counters now.
+    pub fn now() -> IoCounters {
+        let text = std::fs::read_to_string("/proc/self/io").unwrap_or_default();
+        let field = |name: &str| {
+            text.lines()
+                .find_map(|l| l.strip_prefix(name))
+                .and_then(|rest| rest.trim().parse().ok())
+                .unwrap_or(0)
+        };
+        IoCounters {
+            read_bytes: field("read_bytes:"),
+            write_bytes: field("write_bytes:"),
+        }
+    }
+
+    /// What happened since `earlier`.
+    pub fn since(self, earlier: IoCounters) -> IoCounters {
+        IoCounters {
+            read_bytes: self.read_bytes.saturating_sub(earlier.read_bytes),
+            write_bytes: self.write_bytes.saturating_sub(earlier.write_bytes),
+        }
     }
 }
 
@@ -117,31 +158,52 @@ pub fn cpu_seconds() -> f64 {
     (ticks(11) + ticks(12)) as f64 / 100.0
 }
 
-/// Samples `RssAnon` every few milliseconds in a background thread and keeps the maximum.
+/// Samples `RssAnon` and `VmRSS` every few milliseconds in a background thread and keeps
+/// their maxima.
 pub struct PeakSampler {
     peak: Arc<AtomicU64>,
+    resident: Arc<AtomicU64>,
     stop: Arc<AtomicBool>,
     thread: Option<JoinHandle<()>>,
+}
+
+/// The peaks a [`PeakSampler`] saw, in bytes.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Peaks {
+    /// Peak resident anonymous memory (`RssAnon`).
+    pub anonymous: u64,
+    /// Peak resident set (`VmRSS`: anonymous plus the touched pages of file maps).
+    pub resident: u64,
 }
 
 impl PeakSampler {
     /// Starts sampling every `period`.
     pub fn start(period: Duration) -> PeakSampler {
-        let peak = Arc::new(AtomicU64::new(status().rss_anon));
+        let now = status();
+        let peak = Arc::new(AtomicU64::new(now.rss_anon));
+        let resident = Arc::new(AtomicU64::new(now.vm_rss));
         let stop = Arc::new(AtomicBool::new(false));
         let thread = {
-            let (peak, stop) = (Arc::clone(&peak), Arc::clone(&stop));
+            let (peak, resident, stop) =
+                (Arc::clone(&peak), Arc::clone(&resident), Arc::clone(&stop));
             std::thread::Builder::new()
                 .name("memory-sampler".into())
                 .spawn(move || {
                     while !stop.load(Ordering::Relaxed) {
-                        peak.fetch_max(status().rss_anon, Ordering::Relaxed);
+                        let now = status();
+                        peak.fetch_max(now.rss_anon, Ordering::Relaxed);
+                        resident.fetch_max(now.vm_rss, Ordering::Relaxed);
                         std::thread::sleep(period);
                     }
                 })
                 .ok()
         };
-        PeakSampler { peak, stop, thread }
+        PeakSampler {
+            peak,
+            resident,
+            stop,
+            thread,
+        }
     }
 
     /// The largest `RssAnon` seen so far.
@@ -150,9 +212,18 @@ impl PeakSampler {
     }
 
     /// Stops sampling; returns the peak `RssAnon` seen.
-    pub fn finish(mut self) -> u64 {
+    pub fn finish(self) -> u64 {
+        self.finish_peaks().anonymous
+    }
+
+    /// Stops sampling; returns both peaks.
+    pub fn finish_peaks(mut self) -> Peaks {
         self.stop_thread();
-        self.peak()
+        let now = status();
+        Peaks {
+            anonymous: self.peak.load(Ordering::Relaxed).max(now.rss_anon),
+            resident: self.resident.load(Ordering::Relaxed).max(now.vm_rss),
+        }
     }
 
     fn stop_thread(&mut self) {

@@ -90,10 +90,7 @@ impl Args {
 }
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
-    let memory = match &args.memory {
-        Some(text) => memory::parse_size(text)?,
-        None => memory::default_budget(),
-    };
+    let memory = super::memory_budget(args.memory.as_deref())?;
     let job = Job::open(&args.job)?.with_memory(memory);
     let params = args.params();
     extract(args, &job, &params).map_err(|e| in_our_words(e, &args.job))

@@ -92,10 +92,7 @@ pub struct Args {
 }
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
-    let memory = match &args.memory {
-        Some(text) => memory::parse_size(text)?,
-        None => memory::default_budget(),
-    };
+    let memory = super::memory_budget(args.memory.as_deref())?;
     let sync = if args.no_sync {
         SyncPolicy::Never
     } else {

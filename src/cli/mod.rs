@@ -148,6 +148,18 @@ fn report(error: &anyhow::Error) -> ExitCode {
     ExitCode::FAILURE
 }
 
+/// The memory budget of `--memory` (default: `memory::default_budget`), which also bounds
+/// the process's resident set from now on (`octosurf::resident::bound`: anonymous memory
+/// plus the touched pages of the stages' mapped files, what `time -f %M` and `top` show).
+pub fn memory_budget(arg: Option<&str>) -> anyhow::Result<u64> {
+    let budget = match arg {
+        Some(text) => octosurf::memory::parse_size(text)?,
+        None => octosurf::memory::default_budget(),
+    };
+    octosurf::resident::bound(budget);
+    Ok(budget)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -16,7 +16,6 @@ use anyhow::Context;
 use octosurf::core::PointChunk;
 use octosurf::implicit::{hoppe_surface, pu_surface, HoppeParams, OrientedSamples, PuParams};
 use octosurf::io::{open_points, write_mesh, WriteOptions, DEFAULT_CHUNK};
-use octosurf::memory;
 use octosurf::octree::flush::SyncPolicy;
 use octosurf::pipeline::params::{
     BUILTIN_DEPTH, DEFAULT_DEPTH, DEFAULT_MIN_COMPONENT, DEFAULT_MIN_ISLAND,
@@ -164,10 +163,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
 /// on success), each stage measured into `JOB/stats.json` under `"reconstruct"`.
 fn run_poisson(args: &Args) -> anyhow::Result<ExitCode> {
     let builtin = args.inputs.is_empty() && args.scans.is_none();
-    let memory = match &args.memory {
-        Some(text) => memory::parse_size(text)?,
-        None => memory::default_budget(),
-    };
+    let memory = super::memory_budget(args.memory.as_deref())?;
     let temporary = match &args.job {
         Some(_) => None,
         None => Some(tempfile::tempdir().context("making a temporary job directory")?),

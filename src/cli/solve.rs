@@ -109,10 +109,7 @@ impl SolverArgs {
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let params = args.solver.params();
-    let budget = match &args.memory {
-        Some(text) => memory::parse_size(text)?,
-        None => memory::default_budget(),
-    };
+    let budget = super::memory_budget(args.memory.as_deref())?;
     let job = Job::open(&args.job)?.with_memory(budget);
     let mut report = job
         .solve(&params)
@@ -130,7 +127,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     for l in &report.levels {
         eprintln!(
             "level {:2}: {:>9} nodes  {:>12} {:>4}  residual {:.3e} -> {:.3e}  {:.2}s \
-             (correct {:.2}s, assemble {:.2}s, relax {:.2}s)",
+             (correct {:.2}s, assemble {:.2}s, relax {:.2}s; read {}, wrote {})",
             l.depth,
             l.nodes,
             l.method,
@@ -140,12 +137,26 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             l.seconds,
             l.seconds_correct,
             l.seconds_assemble,
-            l.seconds_relax
+            l.seconds_relax,
+            memory::format_size(l.bytes_read),
+            memory::format_size(l.bytes_written)
         );
     }
-    for (phase, seconds) in &report.phase_seconds {
-        eprintln!("{phase}: {seconds:.2}s");
+    for phase in &report.phases {
+        eprintln!(
+            "{}: {:.2}s (read {}, wrote {})",
+            phase.name,
+            phase.seconds,
+            memory::format_size(phase.bytes_read),
+            memory::format_size(phase.bytes_written)
+        );
     }
+    eprintln!(
+        "peak resident set {}, read {}, wrote {}",
+        memory::format_size(report.peak_resident_bytes),
+        memory::format_size(report.bytes_read),
+        memory::format_size(report.bytes_written)
+    );
     eprintln!(
         "solved in {:.2}s ({} levels resumed), iso-value {:.6}",
         report.wall_seconds, report.levels_resumed, report.iso_value

@@ -163,6 +163,9 @@ impl PositionedFile {
 
 /// A read-only memory map of a file of `Pod` records written by an earlier pass.
 pub struct MappedRecords<T> {
+    /// The map's entry in the resident-set bound (a read-only shared map); declared first,
+    /// so it is dropped before the map is unmapped.
+    _registration: Option<crate::resident::Registration>,
     map: Option<memmap2::Mmap>,
     _record: std::marker::PhantomData<T>,
 }
@@ -196,6 +199,7 @@ impl<T: Pod> MappedRecords<T> {
                 .map_err(|e| Error::format(path, format!("cannot map its records: {e}")))?;
         }
         Ok(MappedRecords {
+            _registration: map.as_deref().and_then(crate::resident::register),
             map,
             _record: std::marker::PhantomData,
         })

@@ -63,6 +63,9 @@ impl Triple {
 
 /// A binary little-endian PLY file's vertex records, memory-mapped.
 pub(crate) struct MappedPly {
+    /// The map's entry in the resident-set bound (a read-only shared map); declared first,
+    /// so it is dropped before the map is unmapped.
+    _registration: Option<crate::resident::Registration>,
     map: Mmap,
     /// Byte offset of the first vertex record.
     start: usize,
@@ -144,11 +147,18 @@ impl MappedPly {
         // SAFETY: inputs are only read; the job refuses to continue when an input's size,
         // modification time or sampled bytes changed, and a file changed while it is mapped
         // can at worst give other point values, which `sort_mapped` checks against the scan.
-        // Populated: the page tables are filled in one call (the file is normally in the
-        // page cache) rather than by a fault per few pages as the two passes read it.
-        let map =
-            unsafe { MmapOptions::new().populate().map(&file) }.map_err(|e| Error::io(path, e))?;
+        // Populated when it is small against the resident-set bound: the page tables are
+        // filled in one call (the file is normally in the page cache) rather than by a fault
+        // per few pages as the two passes read it. A large input is faulted in as it is read
+        // and its pages released by the bound behind the passes.
+        let small = crate::resident::current_bound().map_or(true, |b| len < b / 4);
+        let mut options = MmapOptions::new();
+        if small {
+            options.populate();
+        }
+        let map = unsafe { options.map(&file) }.map_err(|e| Error::io(path, e))?;
         Ok(Some(MappedPly {
+            _registration: crate::resident::register(&map),
             map,
             start: start as usize,
             count,

@@ -121,6 +121,10 @@ pub struct IngestReport {
     pub peak_rss_anon: u64,
     /// `VmHWM` of the last run, in bytes (includes file-backed pages).
     pub vm_hwm: u64,
+    /// Bytes the last run's process read from and wrote to storage so far
+    /// (`memory::IoCounters`: memory-map faults included, page-cache hits not).
+    #[serde(default)]
+    pub io: memory::IoCounters,
     /// The budget of the last run, in bytes.
     pub memory_budget: u64,
     /// Wall seconds of each pass in the last run (0 for a pass done by an earlier run).
@@ -589,6 +593,7 @@ fn report(ctx: &Context<'_>, nodes_per_level: Vec<u64>, peak: u64) -> IngestRepo
         cpu_seconds: ctx.manifest.ingest.cpu_seconds,
         peak_rss_anon: peak,
         vm_hwm: memory::status().vm_hwm,
+        io: memory::IoCounters::now(),
         memory_budget: ctx.memory,
         pass_seconds: PassSeconds::default(),
         rebuilt_after_restart: None,

@@ -803,8 +803,11 @@ fn header_version(bytes: &[u8]) -> Option<u32> {
     Some(version)
 }
 
-/// One memory-mapped column file of fixed-size records (an empty file maps to no bytes).
+/// One memory-mapped column file of fixed-size records (an empty file maps to no bytes),
+/// registered with the resident-set bound (a read-only shared map: its pages can be released).
 struct Column {
+    /// Declared first: dropped, unregistering the map, before the map is unmapped.
+    _registration: Option<crate::resident::Registration>,
     map: Option<Mmap>,
 }
 
@@ -820,13 +823,19 @@ impl Column {
             ));
         }
         if len == 0 {
-            return Ok(Column { map: None });
+            return Ok(Column {
+                _registration: None,
+                map: None,
+            });
         }
         // SAFETY: the store's files are written once by ingest, renamed into place, and never
         // modified afterwards (a rerun with --force replaces the whole folder), so the mapping
         // is not mutated underneath us while it lives.
         let map = unsafe { Mmap::map(&file) }.map_err(|e| Error::io(path, e))?;
-        Ok(Column { map: Some(map) })
+        Ok(Column {
+            _registration: crate::resident::register(&map),
+            map: Some(map),
+        })
     }
 
     fn bytes(&self) -> &[u8] {

@@ -108,8 +108,9 @@ pub struct SolveReport {
     pub levels: Vec<LevelReport>,
     /// Levels restored from an earlier run.
     pub levels_resumed: usize,
-    /// Wall seconds of the phases outside the levels (set-up, iso-value).
-    pub phase_seconds: Vec<(String, f64)>,
+    /// The phases outside the levels (set-up, iso-value): wall seconds, bytes read and
+    /// written.
+    pub phases: Vec<crate::poisson::PhaseReport>,
     /// The iso-value of the surface.
     pub iso_value: f64,
     /// Seconds to write the kept hierarchy (`Job::keep_hierarchy`).
@@ -120,6 +121,14 @@ pub struct SolveReport {
     pub cpu_seconds: f64,
     /// Peak anonymous memory sampled during this call.
     pub peak_anonymous_bytes: u64,
+    /// Peak resident set sampled during this call (anonymous plus the touched pages of
+    /// memory-mapped files: what `/usr/bin/time -f %M` reports).
+    pub peak_resident_bytes: u64,
+    /// Bytes this call read from and wrote to storage (`/proc/self/io`: memory-map faults
+    /// included, page-cache hits not).
+    pub bytes_read: u64,
+    /// See `bytes_read`.
+    pub bytes_written: u64,
 }
 
 /// What [`Job::extract_to`] and its siblings did.
@@ -433,6 +442,7 @@ impl Job {
         let start = Instant::now();
         let cpu_start = memory::cpu_seconds();
         let sampler = memory::PeakSampler::start(Duration::from_millis(20));
+        let io_start = memory::IoCounters::now();
         let levels_in_all = OctreeStore::open(&self.dir.store())
             .ok()
             .map(|s| u64::from(s.depth()) + 1);
@@ -459,16 +469,21 @@ impl Job {
             },
         )?;
         bar.finish_and_clear();
+        let peaks = sampler.finish_peaks();
+        let io = memory::IoCounters::now().since(io_start);
         let report = SolveReport {
             params: params.clone(),
             levels,
             levels_resumed: resumed,
-            phase_seconds: solution.phase_seconds().to_vec(),
+            phases: solution.phases().to_vec(),
             iso_value: solution.iso_value(),
             keep_hierarchy_seconds: None,
             wall_seconds: start.elapsed().as_secs_f64(),
             cpu_seconds: memory::cpu_seconds() - cpu_start,
-            peak_anonymous_bytes: sampler.finish(),
+            peak_anonymous_bytes: peaks.anonymous,
+            peak_resident_bytes: peaks.resident,
+            bytes_read: io.read_bytes,
+            bytes_written: io.write_bytes,
         };
         self.record_solve(&report)?;
         *self.lock_solution() = Some(solution);

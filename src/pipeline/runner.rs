@@ -100,6 +100,11 @@ struct RunRecord<'a> {
     wall_seconds: f64,
     cpu_seconds: f64,
     peak_anonymous_bytes: u64,
+    /// The largest peak resident set of a stage (file-backed map pages included).
+    peak_resident_bytes: u64,
+    /// Bytes read from and written to storage by all stages.
+    bytes_read: u64,
+    bytes_written: u64,
 }
 
 /// Runs normals → ingest → solve → extract in `job` (continuing whatever an earlier run of
@@ -137,6 +142,13 @@ pub fn run(
                 .map(|s| s.peak_anonymous_bytes)
                 .max()
                 .unwrap_or(0),
+            peak_resident_bytes: stages
+                .iter()
+                .map(|s| s.peak_resident_bytes)
+                .max()
+                .unwrap_or(0),
+            bytes_read: stages.iter().map(|s| s.bytes_read).sum(),
+            bytes_written: stages.iter().map(|s| s.bytes_written).sum(),
         };
         let value = serde_json::to_value(&run)
             .map_err(|e| Error::format(job.dir().stats(), format!("cannot encode stats: {e}")))?;
@@ -190,7 +202,7 @@ pub fn run(
     let counts = serde_json::json!({
         "levels": solve.levels,
         "levels_resumed": solve.levels_resumed,
-        "phase_seconds": solve.phase_seconds,
+        "phases": solve.phases,
         "iso_value": solve.iso_value,
     });
     stages.push(meter.finish(solve.levels_resumed == solve.levels.len(), counts));

@@ -44,6 +44,30 @@ pub struct LevelReport {
     #[serde(default)]
     /// Seconds relaxing.
     pub seconds_relax: f64,
+    /// Bytes the level's work read from and wrote to storage (`memory::IoCounters`: memory
+    /// map faults included).
+    #[serde(default)]
+    pub bytes_read: u64,
+    #[serde(default)]
+    pub bytes_written: u64,
+    /// The level's phases (sample rings, correction, assembly or operator, relaxation,
+    /// residual) with their time and I/O.
+    #[serde(default)]
+    pub phases: Vec<PhaseReport>,
+}
+
+/// A phase of a solve outside its levels (hierarchy, splatting, constraints, iso-value...):
+/// its wall time and the bytes it read from and wrote to storage.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PhaseReport {
+    /// The phase.
+    pub name: String,
+    /// Wall seconds.
+    pub seconds: f64,
+    /// Bytes read from storage (`memory::IoCounters`).
+    pub bytes_read: u64,
+    /// Bytes written to storage.
+    pub bytes_written: u64,
 }
 
 /// χ over the octree: coefficients of every level and the iso-value.
@@ -54,8 +78,8 @@ pub struct Solution {
     pub(crate) coefficients: Vec<MappedVec<f64>>,
     pub(crate) iso: f64,
     pub(crate) reports: Vec<LevelReport>,
-    /// Wall seconds of the solve's set-up phases and of the iso-value (empty when loaded).
-    pub(crate) phases: Vec<(String, f64)>,
+    /// The solve's set-up phases and the iso-value (empty when loaded).
+    pub(crate) phases: Vec<PhaseReport>,
 }
 
 impl Solution {
@@ -214,9 +238,9 @@ impl Solution {
             .map_or(&[], |c| &c[..])
     }
 
-    /// Wall seconds of the solve's phases outside the levels (hierarchy, splatting,
-    /// constraints, iso-value), in order; empty for a solution loaded from a job.
-    pub fn phase_seconds(&self) -> &[(String, f64)] {
+    /// The solve's phases outside the levels (hierarchy, splatting, constraints, iso-value),
+    /// in order, with their wall time and I/O; empty for a solution loaded from a job.
+    pub fn phases(&self) -> &[PhaseReport] {
         &self.phases
     }
 

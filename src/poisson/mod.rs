@@ -58,7 +58,7 @@ mod tree;
 use std::time::Instant;
 
 pub use bspline::{Boundary, Degree};
-pub use evaluate::{LevelReport, Solution};
+pub use evaluate::{LevelReport, PhaseReport, Solution};
 pub use params::PoissonParams;
 pub use scratch::Scratch;
 pub use storage::{
@@ -67,6 +67,7 @@ pub use storage::{
 pub use tree::Hierarchy;
 
 use crate::error::{Error, Result};
+use crate::memory::IoCounters;
 use crate::octree::store::{LevelKeys, LevelView};
 use crate::octree::OctreeStore;
 use crate::poisson::bspline::Basis1d;
@@ -136,7 +137,7 @@ pub struct PoissonSolver {
     solved: u8,
     reports: Vec<LevelReport>,
     scratch: Scratch,
-    setup_seconds: Vec<(&'static str, f64)>,
+    setup_phases: Vec<PhaseReport>,
 }
 
 impl PoissonSolver {
@@ -189,13 +190,14 @@ impl PoissonSolver {
             solved: 0,
             reports: Vec::new(),
             scratch,
-            setup_seconds: clock.laps,
+            setup_phases: clock.laps,
         })
     }
 
-    /// Wall seconds of each set-up phase (hierarchy, splatting, constraints...), in order.
-    pub fn setup_seconds(&self) -> &[(&'static str, f64)] {
-        &self.setup_seconds
+    /// Each set-up phase (hierarchy, splatting, constraints...), in order: wall time and
+    /// the bytes it read and wrote.
+    pub fn setup_phases(&self) -> &[PhaseReport] {
+        &self.setup_phases
     }
 
     /// The hierarchy.
@@ -316,6 +318,7 @@ impl PoissonSolver {
         };
         let rings =
             system::sample_rings(&self.tree, &self.elements, &self.screen, d, &self.scratch)?;
+        clock.lap("sample rings");
         system::correct_for_coarser(
             &self.tree,
             &self.elements,
@@ -363,8 +366,11 @@ impl PoissonSolver {
                 &self.screen.index_of[usize::from(d)],
                 &rings,
             );
+            clock.lap("operator");
             let chi = operator.gauss_seidel(&rhs, &mut x, self.params.iters, &self.scratch)?;
+            clock.lap("relax");
             let after = operator.residual_norm(&rhs, &x, &chi);
+            clock.lap("residual");
             ("gauss-seidel", self.params.iters, 0, false, after)
         };
         clock.lap("relax");
@@ -381,9 +387,14 @@ impl PoissonSolver {
             residual_before: before,
             residual_after: after,
             seconds: start.elapsed().as_secs_f64(),
-            seconds_correct: clock.seconds("correct"),
+            seconds_correct: clock.seconds("sample rings") + clock.seconds("correct"),
             seconds_assemble: clock.seconds("assemble"),
-            seconds_relax: clock.seconds("relax"),
+            seconds_relax: clock.seconds("operator")
+                + clock.seconds("relax")
+                + clock.seconds("residual"),
+            bytes_read: clock.io().read_bytes,
+            bytes_written: clock.io().write_bytes,
+            phases: clock.laps.clone(),
         };
         self.reports.push(report.clone());
         Ok(report)
@@ -421,14 +432,14 @@ impl PoissonSolver {
         if self.refined_levels().is_empty() {
             return Ok(());
         }
-        let start = Instant::now();
+        let mut clock = PhaseClock::default();
         for _ in 0..self.params.refine_passes {
             for l in self.refined_levels() {
                 self.resolve_level(l)?;
             }
         }
-        self.setup_seconds
-            .push(("refine", start.elapsed().as_secs_f64()));
+        clock.lap("refine");
+        self.setup_phases.append(&mut clock.laps);
         Ok(())
     }
 
@@ -500,12 +511,8 @@ impl PoissonSolver {
     /// The solution so far (levels not yet solved contribute nothing), with its iso-value
     /// computed at the samples of `input`.
     pub fn finish(self, input: &TreeInput<'_>) -> Solution {
-        let start = Instant::now();
-        let mut phases: Vec<(String, f64)> = self
-            .setup_seconds
-            .iter()
-            .map(|(n, s)| (n.to_string(), *s))
-            .collect();
+        let mut clock = PhaseClock::default();
+        let mut phases = self.setup_phases;
         let mut solution = Solution {
             tree: self.tree,
             elements: self.elements,
@@ -515,7 +522,8 @@ impl PoissonSolver {
             phases: Vec::new(),
         };
         solution.iso = iso_value(&solution, input);
-        phases.push(("iso-value".to_string(), start.elapsed().as_secs_f64()));
+        clock.lap("iso-value");
+        phases.append(&mut clock.laps);
         solution.phases = phases;
         solution
     }
@@ -524,13 +532,15 @@ impl PoissonSolver {
 /// Wall time of consecutive phases.
 struct PhaseClock {
     last: Instant,
-    laps: Vec<(&'static str, f64)>,
+    last_io: IoCounters,
+    laps: Vec<PhaseReport>,
 }
 
 impl Default for PhaseClock {
     fn default() -> PhaseClock {
         PhaseClock {
             last: Instant::now(),
+            last_io: IoCounters::now(),
             laps: Vec::new(),
         }
     }
@@ -538,19 +548,35 @@ impl Default for PhaseClock {
 
 impl PhaseClock {
     /// Ends phase `name` now.
-    fn lap(&mut self, name: &'static str) {
+    fn lap(&mut self, name: &str) {
         let now = Instant::now();
-        self.laps.push((name, (now - self.last).as_secs_f64()));
+        let io = IoCounters::now();
+        let delta = io.since(self.last_io);
+        self.laps.push(PhaseReport {
+            name: name.to_string(),
+            seconds: (now - self.last).as_secs_f64(),
+            bytes_read: delta.read_bytes,
+            bytes_written: delta.write_bytes,
+        });
         self.last = now;
+        self.last_io = io;
     }
 
     /// Seconds spent in phase `name`.
     fn seconds(&self, name: &str) -> f64 {
         self.laps
             .iter()
-            .filter(|(n, _)| *n == name)
+            .filter(|p| p.name == name)
             // A fold from +0.0: an empty f64 `sum()` is −0.0, printed as "-0.00s".
-            .fold(0.0, |total, (_, s)| total + s)
+            .fold(0.0, |total, p| total + p.seconds)
+    }
+
+    /// Bytes read and written over every phase.
+    fn io(&self) -> IoCounters {
+        IoCounters {
+            read_bytes: self.laps.iter().map(|p| p.bytes_read).sum(),
+            write_bytes: self.laps.iter().map(|p| p.bytes_written).sum(),
+        }
     }
 }
 

@@ -139,6 +139,9 @@ impl Scratch {
 /// or a (sparse) scratch file that is removed when the array is dropped. File-backed pages
 /// are written back and evicted by the kernel, so an array need not fit in RAM.
 pub(crate) struct MappedVec<T: bytemuck::Pod> {
+    /// The map's entry in the resident-set bound's registry (scratch files only); declared
+    /// first so that it is dropped, unregistering the map, before the map is unmapped.
+    _registration: Option<crate::resident::Registration>,
     map: memmap2::MmapMut,
     len: usize,
     capacity: usize,
@@ -169,7 +172,11 @@ impl<T: bytemuck::Pod> MappedVec<T> {
                 unsafe { memmap2::MmapMut::map_mut(&f) }.map_err(|e| Error::io(path, e))?
             }
         };
+        // A scratch file's pages can be released at any time: the map is shared, so they
+        // stay in the page cache and the file.
+        let registration = file.as_ref().and_then(|_| crate::resident::register(&map));
         Ok(MappedVec {
+            _registration: registration,
             map,
             len: 0,
             capacity,
@@ -204,7 +211,10 @@ impl<T: bytemuck::Pod> MappedVec<T> {
         // place); a private map is not changed by our reads either way.
         let map = unsafe { memmap2::MmapOptions::new().map_copy(&file) }
             .map_err(|e| Error::io(path, e))?;
+        // A private (copy-on-write) map is not registered: releasing written pages of it
+        // would lose them.
         Ok(MappedVec {
+            _registration: None,
             map,
             len,
             capacity: len,

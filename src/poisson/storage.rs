@@ -31,8 +31,8 @@ use crate::poisson::scratch::{MappedVec, Scratch};
 use crate::poisson::{LevelReport, PoissonParams, PoissonSolver, Solution, TreeInput};
 
 /// Version of the files above (3: the state in the job's one state format, `job::state`,
-/// instead of `state.json`).
-const STATE_VERSION: u32 = 3;
+/// instead of `state.json`; 4: level reports with the bytes each level read and wrote).
+const STATE_VERSION: u32 = 4;
 
 /// The solve's state record (`job::state`).
 pub const SOLVE_KIND: StateKind = StateKind {
