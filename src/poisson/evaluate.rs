@@ -48,6 +48,7 @@ pub struct LevelReport {
     /// map faults included).
     #[serde(default)]
     pub bytes_read: u64,
+    /// See `bytes_read`.
     #[serde(default)]
     pub bytes_written: u64,
     /// The level's phases (sample rings, correction, assembly or operator, relaxation,
