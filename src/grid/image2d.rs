@@ -71,13 +71,13 @@ fn parse_pgm(path: &Path, bytes: &[u8]) -> Result<Grid2> {
         at += 1; // the single whitespace after the maximum
         let size = if max > 255 { 2 } else { 1 };
         let data = bytes.get(at..).unwrap_or(&[]);
-        if data.len() < count * size {
+        let needed = count
+            .checked_mul(size)
+            .ok_or_else(|| Error::format(path, "PGM too large"))?;
+        if data.len() < needed {
             return Err(Error::format(
                 path,
-                format!(
-                    "PGM data is truncated: {count} samples need {} bytes",
-                    count * size
-                ),
+                format!("PGM data is truncated: {count} samples need {needed} bytes"),
             ));
         }
         data.chunks_exact(size)
@@ -91,7 +91,8 @@ fn parse_pgm(path: &Path, bytes: &[u8]) -> Result<Grid2> {
             })
             .collect()
     } else {
-        let mut values = Vec::with_capacity(count);
+        // A text sample takes at least two bytes: reserve no more than the file can hold.
+        let mut values = Vec::with_capacity(count.min(bytes.len() / 2 + 1));
         for index in 0..count {
             let token = next_token(bytes, &mut at).ok_or_else(|| {
                 Error::format(path, format!("PGM has {index} samples, expected {count}"))
@@ -112,7 +113,7 @@ fn parse_pgm(path: &Path, bytes: &[u8]) -> Result<Grid2> {
         }
         values
     };
-    Grid2::new(width, height, values)
+    Grid2::new(width, height, values).map_err(|e| Error::format(path, e.to_string()))
 }
 
 /// The next whitespace-separated token from `at`, skipping `#` comments to the end of line.
@@ -167,6 +168,9 @@ fn parse_csv(path: &Path, text: &str) -> Result<Grid2> {
                     .map_err(|_| Error::syntax(path, line_no, format!("{f:?} is not a number")))
             })
             .collect::<Result<_>>()?;
+        if row.is_empty() {
+            return Err(Error::syntax(path, line_no, "a row without numbers"));
+        }
         match width {
             None => width = Some(row.len()),
             Some(w) if w != row.len() => {
@@ -182,7 +186,7 @@ fn parse_csv(path: &Path, text: &str) -> Result<Grid2> {
         height += 1;
     }
     let width = width.ok_or_else(|| Error::format(path, "no numbers in the file"))?;
-    Grid2::new(width, height, values)
+    Grid2::new(width, height, values).map_err(|e| Error::format(path, e.to_string()))
 }
 
 #[cfg(test)]

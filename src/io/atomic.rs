@@ -1,6 +1,10 @@
 //! Write-then-rename outputs: a file is written under a temporary name in the target's folder
 //! and renamed over the target only when complete, so a crash or an error never leaves a
 //! half-written file under the real name and an existing file is replaced only on success.
+//! A target that is a symbolic link is written through: the file it points to is replaced
+//! and the link kept. Temporaries are named `.NAME.tmp-PID`; the ones a killed process left
+//! (its PID no longer running) are removed when the same target is written again, and by
+//! `remove_stale_temporaries` for a whole folder.
 //!
 //! Also the spool files that writers use for bodies whose counts are known only at the end.
 
@@ -27,10 +31,12 @@ impl AtomicFile {
     /// # Errors
     /// `Error::Io` when the temporary file cannot be created (e.g. missing folder).
     pub fn create(target: &Path) -> Result<AtomicFile> {
-        let temp = temp_path_for(target);
+        let target = resolve_link(target);
+        remove_stale_temporaries_of(&target);
+        let temp = temp_path_for(&target);
         let file = File::create(&temp).map_err(|e| Error::io(&temp, e))?;
         Ok(AtomicFile {
-            target: target.to_path_buf(),
+            target,
             temp,
             writer: Some(BufWriter::with_capacity(WRITE_BUFFER, file)),
         })
@@ -120,6 +126,90 @@ pub fn temp_path_for(target: &Path) -> PathBuf {
     }
 }
 
+/// The file `path` names after following symbolic links (up to 40, as the kernel does);
+/// `path` itself when it is no link. A dangling link gives the path it points to, so that
+/// writing creates the file there.
+pub fn resolve_link(path: &Path) -> PathBuf {
+    let mut at = path.to_path_buf();
+    for _ in 0..40 {
+        let Ok(link) = fs::read_link(&at) else {
+            return at;
+        };
+        at = match at.parent() {
+            Some(dir) if link.is_relative() => dir.join(link),
+            _ => link,
+        };
+    }
+    at
+}
+
+/// The PID in a temporary's name `.NAME.tmp-PID`, with `NAME`.
+fn temporary_owner(file_name: &str) -> Option<(&str, u32)> {
+    let rest = file_name.strip_prefix('.')?;
+    let (name, pid) = rest.rsplit_once(".tmp-")?;
+    Some((name, pid.parse().ok()?))
+}
+
+/// True when process `pid` is running (on this machine).
+fn is_running(pid: u32) -> bool {
+    pid == std::process::id() || Path::new(&format!("/proc/{pid}")).exists()
+}
+
+/// True for a temporary (`.NAME.tmp-PID`) whose process no longer runs.
+pub fn is_stale_temporary(file_name: &str) -> bool {
+    temporary_owner(file_name).is_some_and(|(_, pid)| !is_running(pid))
+}
+
+/// Removes the temporaries of `target` that killed processes left (best effort).
+fn remove_stale_temporaries_of(target: &Path) {
+    let (Some(name), dir) = (target.file_name(), target.parent()) else {
+        return;
+    };
+    let name = name.to_string_lossy();
+    let dir = match dir {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    let Ok(entries) = fs::read_dir(dir) else {
+        return;
+    };
+    for entry in entries.flatten() {
+        let file = entry.file_name();
+        let file = file.to_string_lossy();
+        if temporary_owner(&file).is_some_and(|(n, pid)| n == name && !is_running(pid)) {
+            let _ = fs::remove_file(entry.path());
+        }
+    }
+}
+
+/// Removes, in `dir` and the folders below it, the temporaries of processes that no longer
+/// run (`.NAME.tmp-PID` files and folders); returns how many. A live process's are kept.
+///
+/// # Errors
+/// `Error::Io` when a folder cannot be listed or a temporary removed.
+pub fn remove_stale_temporaries(dir: &Path) -> Result<u64> {
+    let mut removed = 0;
+    let Ok(entries) = fs::read_dir(dir) else {
+        return Ok(0);
+    };
+    for entry in entries {
+        let entry = entry.map_err(|e| Error::io(dir, e))?;
+        let path = entry.path();
+        let is_dir = entry.file_type().is_ok_and(|t| t.is_dir());
+        if is_stale_temporary(&entry.file_name().to_string_lossy()) {
+            if is_dir {
+                fs::remove_dir_all(&path).map_err(|e| Error::io(&path, e))?;
+            } else {
+                fs::remove_file(&path).map_err(|e| Error::io(&path, e))?;
+            }
+            removed += 1;
+        } else if is_dir {
+            removed += remove_stale_temporaries(&path)?;
+        }
+    }
+    Ok(removed)
+}
+
 /// An anonymous temporary file for spooling a body whose size is known only at the end,
 /// created in the target's folder (same file system, so no cross-device surprises).
 ///
@@ -147,6 +237,39 @@ mod tests {
         assert!(!target.exists());
         f.commit().expect("commit");
         assert_eq!(fs::read(&target).expect("read"), b"hello");
+    }
+
+    #[test]
+    fn a_link_is_written_through_and_stale_temporaries_of_dead_processes_go() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let real = dir.path().join("real.txt");
+        let link = dir.path().join("link.txt");
+        fs::write(&real, b"old").expect("seed");
+        std::os::unix::fs::symlink("real.txt", &link).expect("symlink");
+        // A dead process's temporary of the target, and a live one's (this process's
+        // parent is alive) of another file.
+        let dead = dir.path().join(".real.txt.tmp-4294967294");
+        let live = dir.path().join(format!(
+            ".other.tmp-{}",
+            std::os::unix::process::parent_id()
+        ));
+        fs::write(&dead, b"x").expect("dead");
+        fs::write(&live, b"x").expect("live");
+        let mut f = AtomicFile::create(&link).expect("create");
+        f.write_all(b"new").expect("write");
+        f.commit().expect("commit");
+        assert!(fs::symlink_metadata(&link)
+            .expect("link")
+            .file_type()
+            .is_symlink());
+        assert_eq!(fs::read(&real).expect("read"), b"new");
+        assert!(!dead.exists());
+        assert!(live.exists());
+        let sub = dir.path().join("sub");
+        fs::create_dir(&sub).expect("sub");
+        fs::write(sub.join(".a.part.tmp-4294967294"), b"x").expect("nested");
+        assert_eq!(remove_stale_temporaries(dir.path()).expect("sweep"), 1);
+        assert!(live.exists());
     }
 
     #[test]

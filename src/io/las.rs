@@ -64,6 +64,39 @@ fn las_error(path: &Path, e: las::Error) -> Error {
     Error::format(path, e.to_string())
 }
 
+/// The most bytes of point records read at once.
+const FILL_BYTES: u64 = 4 << 20;
+
+/// The smallest LAS header (versions 1.0 to 1.2).
+const SMALLEST_HEADER: u64 = 227;
+
+/// What is wrong with a file whose LAS header does not read: too short to be LAS (an empty
+/// file says so rather than "failed to fill whole buffer"), or the crate's reason.
+fn header_error(path: &Path, size: u64, e: las::Error) -> Error {
+    let what = if path
+        .extension()
+        .is_some_and(|x| x.eq_ignore_ascii_case("laz"))
+    {
+        "LAZ"
+    } else {
+        "LAS"
+    };
+    if size < SMALLEST_HEADER {
+        let found = if size == 0 {
+            "the file is empty".to_string()
+        } else {
+            format!("the file has {size} bytes")
+        };
+        return Error::format(
+            path,
+            format!(
+                "not a {what} file: {found}, and a {what} header takes at least {SMALLEST_HEADER}"
+            ),
+        );
+    }
+    Error::format(path, format!("not a valid {what} file: {e}"))
+}
+
 impl LasReader {
     /// Opens `path` (LAS or LAZ) and reads its header.
     ///
@@ -71,7 +104,8 @@ impl LasReader {
     /// `Error::Io` when the file cannot be opened; `Error::Format` with the crate's message
     /// when the header is not valid LAS.
     pub fn open(path: &Path) -> Result<Self> {
-        let file = File::open(path).map_err(|e| Error::io(path, e))?;
+        let mut file = File::open(path).map_err(|e| Error::io(path, e))?;
+        check_laz_structure(path, &mut file)?;
         let (opened_tx, opened_rx) = mpsc::sync_channel::<Result<Opened>>(1);
         let (request_tx, request_rx) = mpsc::sync_channel::<Request>(1);
         let (reply_tx, reply_rx) = mpsc::sync_channel::<Result<PointChunk>>(1);
@@ -96,6 +130,115 @@ impl LasReader {
     }
 }
 
+/// Refuses the LAZ files the `laz` crate would panic or run away on, before it sees them:
+/// a `laszip encoded` record that lists no items (the crate expects at least one), and a
+/// chunk table that claims more chunks than the file has bytes (the crate reserves 16
+/// bytes a chunk, 64 GiB for a corrupt count, and decodes them one by one). The table is
+/// found as the crate finds it: the 8 bytes at the start of the point data give its
+/// offset, or, when they do not point past themselves, the file's last 8 bytes do; it
+/// starts with a version and a count (u32 each). Files without compressed points, and
+/// structures that cannot be found, are left to the crate. Leaves the file at its start.
+fn check_laz_structure(path: &Path, file: &mut File) -> Result<()> {
+    use std::io::{Seek, SeekFrom};
+    let size = file.metadata().map_err(|e| Error::io(path, e))?.len();
+    let mut bytes = LazBytes { file, size };
+    let outcome = bytes.check(path);
+    bytes
+        .file
+        .seek(SeekFrom::Start(0))
+        .map_err(|e| Error::io(path, e))?;
+    outcome
+}
+
+/// Little-endian reads at offsets of a file of `size` bytes; `None` past its end.
+struct LazBytes<'a> {
+    file: &'a mut File,
+    size: u64,
+}
+
+impl LazBytes<'_> {
+    fn read<const N: usize>(&mut self, at: u64) -> Option<[u8; N]> {
+        use std::io::{Read, Seek, SeekFrom};
+        if at.checked_add(N as u64)? > self.size {
+            return None;
+        }
+        let mut word = [0u8; N];
+        self.file.seek(SeekFrom::Start(at)).ok()?;
+        self.file.read_exact(&mut word).ok()?;
+        Some(word)
+    }
+    fn u16(&mut self, at: u64) -> Option<u64> {
+        self.read::<2>(at).map(|b| u64::from(u16::from_le_bytes(b)))
+    }
+    fn u32(&mut self, at: u64) -> Option<u64> {
+        self.read::<4>(at).map(|b| u64::from(u32::from_le_bytes(b)))
+    }
+    fn u64(&mut self, at: u64) -> Option<u64> {
+        self.read::<8>(at).map(u64::from_le_bytes)
+    }
+
+    fn check(&mut self, path: &Path) -> Result<()> {
+        let corrupt = |message: String| Err(Error::format(path, format!("corrupt LAZ: {message}")));
+        let (Some(header_size), Some(data_start), Some(vlrs), Some(format)) = (
+            self.u16(94),
+            self.u32(96),
+            self.u32(100),
+            self.read::<1>(104),
+        ) else {
+            return Ok(());
+        };
+        if format[0] & 0xc0 == 0 {
+            return Ok(());
+        }
+        let record_length = self.u16(105).unwrap_or(0);
+        match self.laszip_items(header_size, vlrs) {
+            Some((0, _)) => return corrupt("its laszip record lists no compressed items".into()),
+            Some((_, sizes)) if sizes != record_length => {
+                return corrupt(format!(
+                    "its laszip record's items take {sizes} bytes a point, its header's points \
+                     {record_length}"
+                ))
+            }
+            _ => {}
+        }
+        let past_start = |t: u64| t > data_start && i64::try_from(t).is_ok();
+        let size = self.size;
+        let table = self
+            .u64(data_start)
+            .filter(|&t| past_start(t))
+            .or_else(|| self.u64(size.saturating_sub(8)).filter(|&t| past_start(t)));
+        match table.and_then(|t| self.u32(t.saturating_add(4))) {
+            Some(chunks) if chunks > size => corrupt(format!(
+                "its chunk table claims {chunks} chunks, more than the file's {size} bytes can hold"
+            )),
+            _ => Ok(()),
+        }
+    }
+
+    /// The item count of the `laszip encoded` record (id 22204) among the `vlrs` records
+    /// after the header and the bytes a point its items take, if there is such a record.
+    /// The record holds 32 bytes of settings, the count (u16) and per item its type, size
+    /// and version (u16 each).
+    fn laszip_items(&mut self, header_size: u64, vlrs: u64) -> Option<(u64, u64)> {
+        let mut at = header_size;
+        for _ in 0..vlrs.min(self.size / 54) {
+            let user = self.read::<16>(at + 2)?;
+            let record = self.u16(at + 18)?;
+            let length = self.u16(at + 20)?;
+            if user.starts_with(b"laszip encoded") && record == 22204 {
+                let items = self.u16(at + 54 + 32)?;
+                let mut sizes = 0;
+                for item in 0..items {
+                    sizes += self.u16(at + 54 + 34 + 6 * item + 2)?;
+                }
+                return Some((items, sizes));
+            }
+            at += 54 + length;
+        }
+        None
+    }
+}
+
 /// The worker: opens the crate's reader, reports the header, then answers chunk requests
 /// until the `LasReader` is dropped.
 fn serve(
@@ -105,10 +248,11 @@ fn serve(
     requests: Receiver<Request>,
     replies: SyncSender<Result<PointChunk>>,
 ) {
+    let size = file.metadata().map_or(0, |m| m.len());
     let mut reader = match las::Reader::new(BufReader::with_capacity(1 << 16, file)) {
         Ok(r) => r,
         Err(e) => {
-            let _ = opened.send(Err(las_error(&path, e)));
+            let _ = opened.send(Err(header_error(&path, size, e)));
             return;
         }
     };
@@ -132,10 +276,14 @@ fn serve(
     {
         return;
     }
+    // The crate sizes its buffer as points × record length (up to 65535 bytes a record):
+    // fill at most FILL_BYTES of records at a time, whatever the header claims.
+    let record = u64::from(format.len()).max(1);
+    let per_fill = (FILL_BYTES / record).max(1);
     let mut data = las::PointDataBuilder::new().for_header(header).build();
     while let Ok((mut chunk, max)) = requests.recv() {
         let result = reader
-            .fill_points(max as u64, &mut data)
+            .fill_points((max as u64).min(per_fill), &mut data)
             .map_err(|e| las_error(&path, e))
             .map(|_| {
                 fill_chunk(&data, &schema, &mut chunk);

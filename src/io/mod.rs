@@ -156,11 +156,22 @@ impl Format {
     }
 }
 
+/// Fails unless `path` is a file that exists, so that a missing file is reported as missing
+/// (not as an unknown extension) and a folder as a folder.
+fn check_readable(path: &Path) -> Result<()> {
+    let metadata = std::fs::metadata(path).map_err(|e| Error::io(path, e))?;
+    if metadata.is_dir() {
+        return Err(Error::format(path, "is a folder, not a point or mesh file"));
+    }
+    Ok(())
+}
+
 /// Opens any supported file as a stream of points (a mesh's vertices, for mesh formats).
 ///
 /// # Errors
 /// I/O errors, an unknown extension, or a malformed header.
 pub fn open_points(path: &Path) -> Result<Box<dyn PointSource>> {
+    check_readable(path)?;
     let source: Box<dyn PointSource> = match Format::from_path(path)? {
         Format::Ply => Box::new(ply::PlyReader::open(path)?),
         Format::Off => Box::new(off::OffReader::open(path)?),
@@ -177,6 +188,7 @@ pub fn open_points(path: &Path) -> Result<Box<dyn PointSource>> {
 /// # Errors
 /// As `open_points`.
 pub fn open_mesh(path: &Path) -> Result<Box<dyn MeshSource>> {
+    check_readable(path)?;
     let source: Box<dyn MeshSource> = match Format::from_path(path)? {
         Format::Ply => Box::new(ply::PlyReader::open(path)?),
         Format::Off => Box::new(off::OffReader::open(path)?),

@@ -56,6 +56,9 @@ struct Scan {
     /// forward references checked at the end.
     max_vertex_ref: Option<(u64, u64)>,
     max_normal_ref: Option<(u64, u64)>,
+    /// The most vertices the file could hold (a `v` line takes at least two bytes): a
+    /// corner naming a vertex beyond it is out of range, and the table is never grown for it.
+    most_vertices: u64,
 }
 
 /// Where vertex normals come from while streaming vertices.
@@ -152,8 +155,12 @@ fn face_tokens<'a>(line: &Line<'a>) -> Result<Vec<&'a str>> {
 impl Scan {
     /// Streams the whole file once.
     fn run(path: &Path) -> Result<Scan> {
+        let size = std::fs::metadata(path)
+            .map_err(|e| Error::io(path, e))?
+            .len();
         let mut scan = Scan {
             identity: true,
+            most_vertices: size / 2,
             ..Scan::default()
         };
         let mut lines = TextLines::open(path)?;
@@ -202,7 +209,7 @@ impl Scan {
             self.conflict = true;
             return;
         };
-        if n == NO_NORMAL {
+        if n == NO_NORMAL || vertex >= self.most_vertices {
             self.conflict = true;
             return;
         }

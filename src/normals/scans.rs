@@ -1,6 +1,7 @@
 //! Range scans registered by a `.conf` file (the Stanford scanning repository's format): each
 //! `bmesh FILE tx ty tz qx qy qz qw` line names a scan and its pose, with
-//! p_world = R(q)⁻¹ · p + t. Normals are estimated in each scan's own frame, where the sensor
+//! p_world = R(q)⁻¹ · p + t; `mesh` lines (reference frames) and the `camera` line are
+//! parsed and checked but name no scan. Normals are estimated in each scan's own frame, where the sensor
 //! looks along −z from the +z side, oriented to face it, then moved to the world frame with the
 //! positions, and all scans are merged into one stream.
 //!
@@ -42,72 +43,108 @@ impl ScanEntry {
     }
 }
 
-/// The scans of a `.conf` file, in file order.
+/// The scans of a `.conf` file, in file order, and the other lines of the format.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct ScanSet {
     /// The scans, in file order.
     pub scans: Vec<ScanEntry>,
+    /// `mesh NAME tx ty tz qx qy qz qw` lines: frames of reference meshes (a registered
+    /// model, often absent from the scans' folder), kept for information and never read.
+    pub references: Vec<ScanEntry>,
+    /// The `camera tx ty tz qx qy qz qw` line's pose (the viewer's, not a scanner's), if any.
+    pub camera: Option<(DVec3, DQuat)>,
 }
 
-/// Parses a `.conf` file. `camera` lines, blank lines and `#` comments are skipped.
+/// Parses a `.conf` file (the scanalyze format): `bmesh FILE pose` lines are the scans,
+/// `mesh NAME pose` lines reference frames and `camera pose` the viewer, where a pose is
+/// `tx ty tz qx qy qz qw`; blank lines and `#` comments are skipped.
 ///
 /// # Errors
 /// `Error::Io` when the file cannot be read; `Error::Syntax` (with the line) for a line that
-/// is not `bmesh FILE` followed by seven numbers, a zero quaternion, or an unknown keyword.
+/// is not a keyword followed by a name (for `bmesh` and `mesh`) and seven finite numbers, a
+/// zero quaternion, an unknown keyword, or a file without any `bmesh` line.
 pub fn read_conf(path: &Path) -> Result<ScanSet> {
     let text = fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
     let folder = path.parent().unwrap_or(Path::new("."));
     let mut set = ScanSet::default();
+    let mut lines = 0;
     for (index, line) in text.lines().enumerate() {
         let number = index as u64 + 1;
+        lines = number;
         let mut words = line.split_whitespace();
+        let syntax = |message: String| Error::syntax(path, number, message);
         match words.next() {
             None => continue,
-            Some(w) if w.starts_with('#') || w == "camera" => continue,
-            Some("bmesh") => {
-                let entry = parse_bmesh(words.collect(), folder)
-                    .map_err(|message| Error::syntax(path, number, message))?;
-                set.scans.push(entry);
+            Some(w) if w.starts_with('#') => continue,
+            Some("camera") => {
+                let (translation, rotation) =
+                    parse_pose("camera", &words.collect::<Vec<_>>()).map_err(syntax)?;
+                set.camera = Some((translation, rotation));
+            }
+            Some(keyword @ ("bmesh" | "mesh")) => {
+                let entry = parse_mesh_line(keyword, words.collect(), folder).map_err(syntax)?;
+                if keyword == "bmesh" {
+                    set.scans.push(entry);
+                } else {
+                    set.references.push(entry);
+                }
             }
             Some(other) => {
-                return Err(Error::syntax(
-                    path,
-                    number,
-                    format!("unknown keyword {other:?}; expected \"bmesh\" or \"camera\""),
-                ))
+                return Err(syntax(format!(
+                    "unknown keyword {other:?}; expected \"bmesh\", \"mesh\" or \"camera\""
+                )))
             }
         }
+    }
+    if set.scans.is_empty() {
+        return Err(Error::syntax(
+            path,
+            lines.max(1),
+            "no `bmesh FILE tx ty tz qx qy qz qw` line: the file lists no scans",
+        ));
     }
     Ok(set)
 }
 
-fn parse_bmesh(words: Vec<&str>, folder: &Path) -> std::result::Result<ScanEntry, String> {
+/// A `bmesh` or `mesh` line after its keyword: a file name and a pose.
+fn parse_mesh_line(
+    keyword: &str,
+    words: Vec<&str>,
+    folder: &Path,
+) -> std::result::Result<ScanEntry, String> {
     let [file, rest @ ..] = words.as_slice() else {
-        return Err("bmesh line without a file name".into());
+        return Err(format!("{keyword} line without a file name"));
     };
-    if rest.len() != 7 {
+    let (translation, rotation) = parse_pose(&format!("{keyword} {file}"), rest)?;
+    Ok(ScanEntry {
+        file: folder.join(file),
+        translation,
+        rotation,
+    })
+}
+
+/// `tx ty tz qx qy qz qw`: a translation and a unit quaternion (normalised here).
+fn parse_pose(what: &str, words: &[&str]) -> std::result::Result<(DVec3, DQuat), String> {
+    if words.len() != 7 {
         return Err(format!(
-            "bmesh {file}: expected 7 numbers (tx ty tz qx qy qz qw), found {}",
-            rest.len()
+            "{what}: expected 7 numbers (tx ty tz qx qy qz qw), found {}",
+            words.len()
         ));
     }
     let mut v = [0.0f64; 7];
-    for (slot, word) in v.iter_mut().zip(rest) {
+    for (slot, word) in v.iter_mut().zip(words) {
         *slot = word
             .parse::<f64>()
             .ok()
             .filter(|x| x.is_finite())
-            .ok_or_else(|| format!("bmesh {file}: {word:?} is not a finite number"))?;
+            .ok_or_else(|| format!("{what}: {word:?} is not a finite number"))?;
     }
     let q = DQuat::from_xyzw(v[3], v[4], v[5], v[6]);
-    if q.length() < 1e-9 {
-        return Err(format!("bmesh {file}: the quaternion is zero"));
+    let length = q.length();
+    if !length.is_finite() || length < 1e-9 {
+        return Err(format!("{what}: the quaternion is zero or too large"));
     }
-    Ok(ScanEntry {
-        file: folder.join(file),
-        translation: DVec3::new(v[0], v[1], v[2]),
-        rotation: q.normalize(),
-    })
+    Ok((DVec3::new(v[0], v[1], v[2]), q.normalize()))
 }
 
 /// The schema of merged scans: float positions and normals, `confidence` and `scan_id`.
@@ -185,9 +222,15 @@ mod tests {
     }
 
     #[test]
-    fn conf_lines_parse_and_camera_lines_are_skipped() {
-        let set = conf("camera 1 2 3 0 0 0 1\n\nbmesh a.ply 1 2 3 0 0 0 2\n").expect("valid");
+    fn conf_lines_parse_and_camera_and_mesh_lines_name_no_scan() {
+        let set = conf(
+            "camera 1 2 3 0 0 0 1\n\nmesh model.ply 0 0 0 0 0 0 1\r\n# note\nbmesh a.ply 1 2 3 0 0 0 2\n",
+        )
+        .expect("valid");
         assert_eq!(set.scans.len(), 1);
+        assert_eq!(set.references.len(), 1);
+        assert!(set.references[0].file.ends_with("model.ply"));
+        assert_eq!(set.camera.map(|c| c.0), Some(DVec3::new(1.0, 2.0, 3.0)));
         let scan = &set.scans[0];
         assert!(scan.file.ends_with("a.ply"));
         assert_eq!(scan.translation, DVec3::new(1.0, 2.0, 3.0));
@@ -214,7 +257,10 @@ mod tests {
             ("bmesh a.ply 1 2 3\n", 1),
             ("bmesh a.ply 1 2 3 0 0 0 x\n", 1),
             ("bmesh a.ply 1 2 3 0 0 0 0\n", 1),
-            ("\nmesh a.ply 0 0 0 0 0 0 1\n", 2),
+            ("\nmesh a.ply 0 0 0\nbmesh a.ply 0 0 0 0 0 0 1\n", 2),
+            ("camera 1 2 3\nbmesh a.ply 0 0 0 0 0 0 1\n", 1),
+            ("bmesh a.ply 0 0 0 0 0 0 1\nscan b.ply\n", 2),
+            ("camera 0 0 0 0 0 0 1\n", 1),
         ] {
             match conf(bad) {
                 Err(Error::Syntax { line, .. }) => assert_eq!(line, expected, "{bad:?}"),

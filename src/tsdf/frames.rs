@@ -308,7 +308,7 @@ pub fn read_matrix4(path: &Path) -> Result<DMat4> {
 /// `Error::Format` for a PNG that is not 16-bit greyscale or does not decode.
 pub fn read_depth_png(path: &Path, depth_scale: f64) -> Result<DepthImage> {
     let file = File::open(path).map_err(|e| Error::io(path, e))?;
-    let decoder = png::Decoder::new(BufReader::new(file));
+    let decoder = png::Decoder::new_with_limits(BufReader::new(file), png_limits(path)?);
     let mut reader = decoder
         .read_info()
         .map_err(|e| Error::format(path, format!("bad PNG: {e}")))?;
@@ -359,8 +359,28 @@ pub fn read_color(path: &Path) -> Result<ColorImage> {
     }
 }
 
+/// The most bytes an image file of `path`'s size can decode to: deflate (PNG) expands at
+/// most 1032 to 1, and a JPEG's smallest block (a DC code, about 2 bits for 64 pixels of 3
+/// bytes) about 770 to 1; a header claiming more pixels is refused, not allocated for.
+fn decoded_bytes_bound(path: &Path) -> Result<usize> {
+    const MOST_EXPANSION: u64 = 1100;
+    let size = std::fs::metadata(path)
+        .map_err(|e| Error::io(path, e))?
+        .len();
+    Ok(
+        usize::try_from(size.saturating_mul(MOST_EXPANSION).saturating_add(1 << 20))
+            .unwrap_or(usize::MAX),
+    )
+}
+
+fn png_limits(path: &Path) -> Result<png::Limits> {
+    Ok(png::Limits {
+        bytes: decoded_bytes_bound(path)?,
+    })
+}
+
 fn read_color_png(path: &Path, input: BufReader<File>) -> Result<ColorImage> {
-    let mut decoder = png::Decoder::new(input);
+    let mut decoder = png::Decoder::new_with_limits(input, png_limits(path)?);
     decoder.set_transformations(png::Transformations::EXPAND | png::Transformations::STRIP_16);
     let mut reader = decoder
         .read_info()
@@ -391,6 +411,7 @@ fn read_color_png(path: &Path, input: BufReader<File>) -> Result<ColorImage> {
 
 fn read_color_jpeg(path: &Path, input: BufReader<File>) -> Result<ColorImage> {
     let mut decoder = jpeg_decoder::Decoder::new(input);
+    decoder.set_max_decoding_buffer_size(decoded_bytes_bound(path)?);
     let bytes = decoder
         .decode()
         .map_err(|e| Error::format(path, format!("bad JPEG: {e}")))?;

@@ -17,7 +17,7 @@ use std::path::Path;
 use glam::{DMat3, DVec3};
 
 use super::nifti::from_linear;
-use super::{decode_samples, inflate_zlib, read_file, sample_count, HeaderLines};
+use super::{decode_samples, inflate_zlib, read_file, sample_bytes, sample_count, HeaderLines};
 use crate::core::ScalarType;
 use crate::error::{Error, Result};
 use crate::grid::Volume;
@@ -35,7 +35,7 @@ pub fn read_metaimage(path: &Path) -> Result<Volume> {
     let dims = header.dims(path)?;
     let ty = header.element_type(path)?;
     let count = sample_count(path, dims)?;
-    let data = header.data_bytes(path, &bytes, count * ty.size())?;
+    let data = header.data_bytes(path, &bytes, sample_bytes(path, count, ty)?)?;
     let big_endian = header.flag(path, &["ElementByteOrderMSB", "BinaryDataByteOrderMSB"])?;
     let values = decode_samples(&data.0, &data.1, ty, big_endian, count)?;
     let geometry = header.geometry(path)?;
@@ -252,7 +252,7 @@ impl MetaHeader {
             _ => file,
         };
         let body = if compressed {
-            inflate_zlib(&source, &body)?
+            inflate_zlib(&source, &body, expected)?
         } else {
             body
         };

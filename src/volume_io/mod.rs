@@ -69,27 +69,46 @@ pub fn read_volume(path: &Path) -> Result<Volume> {
     }
 }
 
-/// Reads a whole file.
+/// Reads a whole file, which must be a regular file (a header naming `/dev/zero` as its
+/// data file must not read forever).
 fn read_file(path: &Path) -> Result<Vec<u8>> {
+    let metadata = std::fs::metadata(path).map_err(|e| Error::io(path, e))?;
+    if !metadata.is_file() {
+        return Err(Error::format(path, "not a regular file"));
+    }
     std::fs::read(path).map_err(|e| Error::io(path, e))
 }
 
-/// Decompresses gzip (or concatenated gzip members) data that came from `path`.
-fn gunzip(path: &Path, bytes: &[u8]) -> Result<Vec<u8>> {
+/// Decompresses gzip (or concatenated gzip members) data that came from `path`, at most
+/// `limit` bytes of it: the bytes the header says it needs, so that a small stream cannot
+/// make the reader hold more than the volume.
+fn gunzip(path: &Path, bytes: &[u8], limit: usize) -> Result<Vec<u8>> {
     let mut out = Vec::new();
     flate2::read::MultiGzDecoder::new(bytes)
+        .take(limit as u64)
         .read_to_end(&mut out)
         .map_err(|e| Error::format(path, format!("bad gzip data: {e}")))?;
     Ok(out)
 }
 
-/// Decompresses zlib data that came from `path`.
-fn inflate_zlib(path: &Path, bytes: &[u8]) -> Result<Vec<u8>> {
+/// Decompresses zlib data that came from `path`, at most `limit` bytes (as `gunzip`).
+fn inflate_zlib(path: &Path, bytes: &[u8], limit: usize) -> Result<Vec<u8>> {
     let mut out = Vec::new();
     flate2::read::ZlibDecoder::new(bytes)
+        .take(limit as u64)
         .read_to_end(&mut out)
         .map_err(|e| Error::format(path, format!("bad zlib data: {e}")))?;
     Ok(out)
+}
+
+/// The bytes of `count` samples of type `ty`, checked for overflow.
+fn sample_bytes(path: &Path, count: usize, ty: ScalarType) -> Result<usize> {
+    count.checked_mul(ty.size()).ok_or_else(|| {
+        Error::format(
+            path,
+            format!("{count} {} samples do not fit in memory", ty.ply_name()),
+        )
+    })
 }
 
 /// Decodes `count` samples of type `ty` from the start of `bytes` into `f32`.

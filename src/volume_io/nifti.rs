@@ -15,7 +15,7 @@ use std::path::Path;
 
 use glam::{DMat3, DQuat, DVec3};
 
-use super::{decode_samples, gunzip, read_file, sample_count};
+use super::{decode_samples, gunzip, read_file, sample_bytes, sample_count};
 use crate::core::ScalarType;
 use crate::error::{Error, Result};
 use crate::grid::{Volume, VoxelGeometry};
@@ -32,9 +32,22 @@ pub fn read_nifti(path: &Path) -> Result<Volume> {
     let mut bytes = read_file(path)?;
     let gzipped = bytes.starts_with(&[0x1f, 0x8b]);
     if gzipped {
-        bytes = gunzip(path, &bytes)?;
+        // The header first, then only the bytes it says the volume takes.
+        let header = gunzip(path, &bytes, HEADER_SIZE)?;
+        let end = layout(path, &header)?.end;
+        bytes = gunzip(path, &bytes, end)?;
     }
     parse_nifti(path, &bytes)
+}
+
+/// Where a NIfTI-1 file's voxels are and what they are, from its header.
+struct Layout {
+    dims: [usize; 3],
+    ty: ScalarType,
+    big_endian: bool,
+    /// The offset of the first voxel and of the byte after the last.
+    start: usize,
+    end: usize,
 }
 
 /// Little readers over the header in its byte order.
@@ -67,7 +80,7 @@ impl Header<'_> {
     }
 }
 
-fn parse_nifti(path: &Path, bytes: &[u8]) -> Result<Volume> {
+fn layout(path: &Path, bytes: &[u8]) -> Result<Layout> {
     if bytes.len() < HEADER_SIZE {
         return Err(Error::format(
             path,
@@ -108,6 +121,28 @@ fn parse_nifti(path: &Path, bytes: &[u8]) -> Result<Volume> {
         return Err(Error::format(path, format!("bad vox_offset {offset}")));
     }
     let start = offset as usize;
+    let count = sample_count(path, dims)?;
+    let end = start
+        .checked_add(sample_bytes(path, count, ty)?)
+        .ok_or_else(|| Error::format(path, "the voxels do not fit in memory"))?;
+    Ok(Layout {
+        dims,
+        ty,
+        big_endian,
+        start,
+        end,
+    })
+}
+
+fn parse_nifti(path: &Path, bytes: &[u8]) -> Result<Volume> {
+    let Layout {
+        dims,
+        ty,
+        big_endian,
+        start,
+        ..
+    } = layout(path, bytes)?;
+    let h = Header { bytes, big_endian };
     let count = sample_count(path, dims)?;
     let data = bytes.get(start..).unwrap_or(&[]);
     let mut values = decode_samples(path, data, ty, big_endian, count)?;

@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 use glam::{DMat3, DVec3};
 
 use super::nifti::from_linear;
-use super::{decode_samples, gunzip, read_file, sample_count, HeaderLines};
+use super::{decode_samples, gunzip, read_file, sample_bytes, sample_count, HeaderLines};
 use crate::core::ScalarType;
 use crate::error::{Error, Result};
 use crate::grid::{Volume, VoxelGeometry};
@@ -33,7 +33,7 @@ pub fn read_nrrd(path: &Path) -> Result<Volume> {
     let dims = header.sizes(path)?;
     let ty = header.scalar_type(path)?;
     let count = sample_count(path, dims)?;
-    let (source, body) = header.body(path, &bytes, count * ty.size())?;
+    let (source, body) = header.body(path, &bytes, sample_bytes(path, count, ty)?)?;
     let values = match header.encoding(path)? {
         Encoding::Ascii => parse_ascii(&source, &body, count)?,
         Encoding::Raw | Encoding::Gzip => {
@@ -245,10 +245,11 @@ impl NrrdHeader {
             file.drain(..next);
         }
         let encoding = self.encoding(path)?;
-        if encoding == Encoding::Gzip {
-            file = gunzip(&source, &file)?;
-        }
         let byte_skip = self.skip(path, "byte skip")?;
+        if encoding == Encoding::Gzip {
+            let skip = usize::try_from(byte_skip).unwrap_or(0);
+            file = gunzip(&source, &file, skip.saturating_add(expected))?;
+        }
         if byte_skip < 0 {
             if encoding != Encoding::Raw {
                 return Err(Error::format(path, "byte skip -1 needs raw encoding"));

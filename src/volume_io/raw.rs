@@ -5,7 +5,7 @@
 
 use std::path::Path;
 
-use super::{decode_samples, read_file, sample_count};
+use super::{decode_samples, read_file, sample_bytes, sample_count};
 use crate::core::ScalarType;
 use crate::error::{Error, Result};
 use crate::grid::{Volume, VoxelGeometry};
@@ -47,7 +47,7 @@ pub fn read_raw(path: &Path, spec: &RawSpec) -> Result<Volume> {
     let bytes = read_file(path)?;
     let count = sample_count(path, spec.dims)?;
     let body = bytes.get(spec.header_bytes..).unwrap_or(&[]);
-    let expected = count * spec.scalar.size();
+    let expected = sample_bytes(path, count, spec.scalar)?;
     if spec.header_bytes == 0 && body.len() > expected {
         return Err(Error::format(
             path,

@@ -883,3 +883,34 @@ fn small_chunks_read_the_same_as_one_big_read() {
     assert_eq!(source.read_faces(&mut faces, 10).expect("faces"), 10);
     assert_eq!(faces.face(9), [9, 10, 11]);
 }
+
+#[test]
+fn a_conf_with_camera_and_mesh_lines_registers_its_bmesh_scans() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let scan = dir.path().join("scan.ply");
+    let scan_path = scan.to_str().unwrap();
+    crate::common::octosurf_ok(&["sample", "sphere", "-n", "2000", "-o", scan_path]);
+    let conf = dir.path().join("scans.conf");
+    fs::write(
+        &conf,
+        "camera 0.1 0.2 -0.7 0 0.97 -0.23 0.01\r\n\
+         mesh registered_model.ply 0 0 0 0 0 0 1\r\n\
+         bmesh scan.ply 0 0 0 0 0 0 1\r\n\
+         bmesh scan.ply 0.5 0 0 0 0 0.7071 0.7071\r\n",
+    )
+    .expect("conf");
+    let out = dir.path().join("merged.ply");
+    crate::common::octosurf_ok(&[
+        "normals",
+        "--scans",
+        conf.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+    ]);
+    let merged = io::read_mesh(&out).expect("merged cloud");
+    assert_eq!(
+        merged.vertex_count(),
+        4000,
+        "both bmesh scans, and no reference mesh"
+    );
+}

@@ -85,8 +85,15 @@ fn ply_files_under(dir: &Path, out: &mut Vec<PathBuf>) {
 
 fn meant_to_fail(path: &Path) -> bool {
     let name = path.file_name().map(|n| n.to_string_lossy().to_lowercase());
-    name.is_some_and(|n| n.contains("err") || n.contains("invalid"))
+    name.is_some_and(|n| {
+        n.contains("err") || n.contains("invalid") || MALFORMED_UNMARKED.contains(&n.as_str())
+    })
 }
+
+/// Corpus files whose names do not say so but whose bodies do not match their headers:
+/// `fuze_ascii.ply`'s face lines carry 6 values past the declared properties (lenient
+/// readers drop them; octosurf names the line, as for any line with extra values).
+const MALFORMED_UNMARKED: &[&str] = &["fuze_ascii.ply"];
 
 fn shared_ply_files() -> Option<Vec<PathBuf>> {
     let dir = shared_data()?.join("formats");
@@ -522,6 +529,49 @@ fn ascii_body_errors_name_the_file_line() {
             );
         }
         other => panic!("expected a syntax error, got {other:?}"),
+    }
+}
+
+#[test]
+fn ascii_lists_with_negative_counts_extra_values_or_too_few_corners_are_errors_naming_the_line() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let head = "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n\
+                property float z\nelement face 1\nproperty list int int vertex_indices\nend_header\n";
+    let vertices = "0 0 0\n1 0 0\n0 1 0\n";
+    for (body, line, expected) in [
+        (
+            format!("{vertices}-3 0 1 2\n"),
+            13,
+            "-3 is not a number of items",
+        ),
+        (format!("{vertices}3 0 1 2 7 8\n"), 13, "extra value \"7\""),
+        (
+            "0 0 0 5\n1 0 0\n0 1 0\n3 0 1 2\n".to_string(),
+            10,
+            "extra value \"5\"",
+        ),
+        (
+            format!("{vertices}2 0 1\n"),
+            13,
+            "2 corners; a face needs at least 3",
+        ),
+        (format!("{vertices}0\n"), 13, "0 corners"),
+    ] {
+        let path = write_temp(dir.path(), "bad.ply", format!("{head}{body}").as_bytes());
+        match read_path(&path) {
+            Err(Error::Syntax {
+                line: l, message, ..
+            }) => {
+                assert_eq!(l, line, "{body:?}: {message}");
+                assert!(message.contains(expected), "{body:?}: {message}");
+            }
+            other => panic!("{body:?}: expected a syntax error, got {other:?}"),
+        }
+        // `convert` refuses it too, so it never writes an OFF that octosurf refuses.
+        let off = dir.path().join("bad.off");
+        let run =
+            crate::common::octosurf(&["convert", path.to_str().unwrap(), off.to_str().unwrap()]);
+        assert!(!run.status.success() && !off.exists(), "{body:?}");
     }
 }
 

@@ -206,7 +206,7 @@ pub fn fits(value: f64, ty: ScalarType) -> bool {
     value >= lo && value <= hi
 }
 
-fn shorten(token: &str) -> String {
+pub(super) fn shorten(token: &str) -> String {
     token.chars().take(40).collect()
 }
 

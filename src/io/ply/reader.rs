@@ -448,14 +448,18 @@ impl PlyReader {
                     // A missing trailing list reads as empty (some exporters omit it).
                     let Some(token) = tokens.next() else { continue };
                     let n = decode::parse_token(token, count)
+                        .and_then(list_count)
                         .map_err(|m| syntax(format!("list {:?} count: {m}", property.name)))?;
-                    for _ in 0..n as u64 {
+                    for _ in 0..n {
                         tokens.next().ok_or_else(|| {
                             syntax(format!("list {:?} has fewer than {n} items", property.name))
                         })?;
                     }
                 }
             }
+        }
+        if let Some(extra) = tokens.next() {
+            return Err(syntax(extra_values(extra, properties.len())));
         }
         record.push_to(chunk, &self.schema);
         Ok(())
@@ -579,8 +583,9 @@ impl PlyReader {
                         syntax(format!("line ends before list {:?}", property.name))
                     })?;
                     let n = decode::parse_token(token, count)
+                        .and_then(list_count)
                         .map_err(|m| syntax(format!("list {:?} count: {m}", property.name)))?;
-                    for _ in 0..n as u64 {
+                    for _ in 0..n {
                         let token = tokens.next().ok_or_else(|| {
                             syntax(format!("list {:?} has fewer than {n} items", property.name))
                         })?;
@@ -592,6 +597,9 @@ impl PlyReader {
                     }
                 }
             }
+        }
+        if let Some(extra) = tokens.next() {
+            return Err(syntax(extra_values(extra, properties.len())));
         }
         Ok(())
     }
@@ -647,6 +655,18 @@ impl PlyReader {
         element: usize,
         index: u64,
     ) -> Result<()> {
+        if self.scratch_values.len() < 3 {
+            let message = format!(
+                "{} corners; a face needs at least 3",
+                self.scratch_values.len()
+            );
+            let name = self.element_name(element);
+            return Err(if self.is_ascii() {
+                Error::syntax(&self.path, self.line, format!("{name} {index}: {message}"))
+            } else {
+                Error::element(&self.path, name, index, message)
+            });
+        }
         let mut face = std::mem::take(&mut self.scratch_face);
         face.clear();
         for &v in &self.scratch_values {
@@ -685,6 +705,23 @@ impl PlyReader {
         self.scratch_values = values;
         Ok(())
     }
+}
+
+/// A list count as a number of items: a whole number, not negative.
+fn list_count(value: f64) -> std::result::Result<u64, String> {
+    if value >= 0.0 && value.fract() == 0.0 {
+        Ok(value as u64)
+    } else {
+        Err(format!("{value} is not a number of items"))
+    }
+}
+
+/// The message for a body line with more values than its element's properties.
+fn extra_values(first_extra: &str, properties: usize) -> String {
+    format!(
+        "extra value {:?} after the last of the {properties} properties the header declares",
+        decode::shorten(first_extra)
+    )
 }
 
 impl PointSource for PlyReader {
