@@ -17,8 +17,9 @@
 //! regions less weight and the finest depth.
 //!
 //! The splatting depth is fractional and comes from the same smooth estimate
-//! ([`fractional_depth`]): the depth at which a node the surface crosses holds
-//! `--samples-per-node` of weight; a sample splats at the two depths around it, in shares.
+//! ([`fractional_depth`]): PoissonRecon's, the depth at which each node-face area (`w²`) of
+//! surface holds `--samples-per-node` of weight; a sample splats at the two depths around
+//! it, in shares.
 //! The kernel level `k` is two above the *count* depth, the deepest ancestor whose own
 //! `weight_sum` reaches `--samples-per-node`. Taking the depth from the node counts instead,
 //! as before 2026-12-24, let neighbouring samples splat one or two levels apart by the luck of
@@ -260,8 +261,7 @@ impl Splatter<'_> {
                 .sum();
             // Area per unit of weight: the stored normal carries the sample's weight.
             let per_sample = wk * wk * self.kappa / local.max(f64::MIN_POSITIVE);
-            let (lower, upper_share) =
-                fractional_depth(depth, per_sample, n, self.samples_per_node);
+            let (lower, upper_share) = fractional_depth(depth, per_sample, self.samples_per_node);
             let part = |d: u8, share: f64| {
                 if share <= 0.0 || d > depth {
                     return None;
@@ -435,27 +435,27 @@ fn mean_weight(record: &NodeRecord) -> f64 {
 
 /// A sample's splatting depth, fractional, as `(lower, upper_share)`: the sample splats
 /// `1 − upper_share` of itself at depth `lower` and the rest one level finer (Kazhdan,
-/// Bolitho & Hoppe 2006, §4.3). It is the depth at which a node the surface crosses holds
-/// `samples_per_node` of sample weight: at the finest depth `D` (cell width `w`) that weight
-/// is `w² / (NODE_AREA_FACTOR · |n̂|₁ · a)`, `a` the sample's area per unit weight (from the
-/// kernel density estimate) and `w² / |n̂|₁` the mean area of a plane of normal `n̂` inside
-/// a cell it crosses; each level up holds four times as much. Unlike a node's own count,
-/// which jumps by the random fluctuations of the sampling from node to node, this estimate
-/// is smooth, so neighbouring samples splat alike.
+/// Bolitho & Hoppe 2006, §4.3). It is PoissonRecon's depth: the one at which the sampling
+/// puts `samples_per_node` of sample weight on each `w × w` of surface (`w` that depth's
+/// cell width), the surface's samples per node-face area; at the finest depth `D` that
+/// weight is `w_D² / a`, `a` the sample's area per unit weight (from the kernel density
+/// estimate), and each level up holds four times as much. Unlike a node's own count, which
+/// jumps by the random fluctuations of the sampling from node to node, this estimate is
+/// smooth, so neighbouring samples splat alike.
+///
+/// Until 2026-12-24 the weight a node holds was taken as `w² / (2 |n̂|₁ a)` (a calibrated
+/// factor 2 and the mean area of a plane of normal `n̂` inside a cell it crosses), which
+/// splats 0.5–0.9 levels coarser than PoissonRecon at the same `--samples-per-node`: fine
+/// on the smooth torus it was tuned on, but it blurred detail and cost 23% of mean error on
+/// a uniformly sampled bunny and 3× on an unevenly sampled one
+/// (`benches/results/2026-12-24-incomplete-noisy.md`).
 pub(crate) fn fractional_depth(
     finest: u8,
     area_per_weight: f64,
-    normal: [f64; 3],
     samples_per_node: f64,
 ) -> (u8, f64) {
-    let norm = normal.iter().map(|c| c * c).sum::<f64>().sqrt();
-    let l1 = if norm > 0.0 {
-        normal.iter().map(|c| c.abs()).sum::<f64>() / norm
-    } else {
-        1.0
-    };
     let w = (-f64::from(finest)).exp2();
-    let at_finest = w * w / (NODE_AREA_FACTOR * l1 * area_per_weight);
+    let at_finest = w * w / area_per_weight;
     if at_finest.is_nan() || at_finest >= samples_per_node {
         return (finest, 0.0);
     }
@@ -463,12 +463,6 @@ pub(crate) fn fractional_depth(
     let lower = (depth.floor() as u8).min(finest);
     (lower, (depth - f64::from(lower)).clamp(0.0, 1.0))
 }
-
-/// How many times `w² / |n̂|₁` (the mean area of a plane inside a cell it crosses) one
-/// node's worth of surface is taken to be in [`fractional_depth`]. Calibrated, not derived:
-/// 2 was best among 1, 1.3, 1.6, 1.8 and 2 on the 1M torus at depth 10 and on the bunny scan
-/// at depths 8–10 (`benches/results/2026-12-24-fractional-splat-depth.md`).
-const NODE_AREA_FACTOR: f64 = 2.0;
 
 /// The count depth: the deepest ancestor (depth, index) of finest node `leaf` holding at least
 /// `samples_per_node` of sample weight (in an unweighted store: samples; the root when none
@@ -571,26 +565,31 @@ mod tests {
             .collect()
     }
 
-    /// Dense samples splat at the finest depth; below the threshold the depth falls smoothly,
-    /// one level per fourfold sparser sampling; a surface parallel to a grid plane (fewer
-    /// cells per area) splats deeper than a diagonal one at the same density.
+    /// Dense samples splat at the finest depth; below the threshold (`--samples-per-node` of
+    /// weight per finest node-face area) the depth falls smoothly, one level per fourfold
+    /// sparser sampling, whatever the surface's orientation (PoissonRecon's depth).
     #[test]
     fn the_splatting_depth_falls_smoothly_one_level_per_fourfold_sparser_sampling() {
-        use super::{fractional_depth, NODE_AREA_FACTOR};
+        use super::fractional_depth;
         let (finest, spn) = (8u8, 1.5);
-        let normal = [0.0, 0.6, 0.8];
         let w2 = (-2.0 * f64::from(finest)).exp2();
-        let threshold = w2 / (NODE_AREA_FACTOR * 1.4 * spn);
+        let threshold = w2 / spn;
         assert_eq!(
-            fractional_depth(finest, 0.5 * threshold, normal, spn),
+            fractional_depth(finest, 0.5 * threshold, spn),
             (finest, 0.0)
         );
+        assert_eq!(fractional_depth(finest, threshold, spn), (finest, 0.0));
         let mut last: Option<f64> = None;
-        for k in 0..40 {
+        for k in 1..40 {
             let area = threshold * 4f64.powf(f64::from(k) / 8.0);
-            let (lower, share) = fractional_depth(finest, area, normal, spn);
+            let (lower, share) = fractional_depth(finest, area, spn);
             assert!((0.0..1.0).contains(&share), "share {share}");
             let depth = f64::from(lower) + share;
+            let expected = f64::from(finest) - f64::from(k) / 8.0;
+            assert!(
+                (depth - expected).abs() < 1e-9,
+                "k {k}: {depth} vs {expected}"
+            );
             if let Some(previous) = last {
                 assert!(
                     (previous - depth - 0.125).abs() < 1e-9,
@@ -599,15 +598,13 @@ mod tests {
             }
             last = Some(depth);
         }
-        let at = |n: [f64; 3]| {
-            let (lower, share) = fractional_depth(finest, 4.0 * threshold, n, spn);
-            f64::from(lower) + share
-        };
-        let diagonal = [1.0, 1.0, 1.0];
-        let gap = at([0.0, 0.0, -2.0]) - at(diagonal);
-        assert!((gap - 3f64.sqrt().log2() / 2.0).abs() < 1e-9, "gap {gap}");
+        // Four times the area per sample: one level coarser, exactly.
+        assert_eq!(
+            fractional_depth(finest, 4.0 * threshold, spn),
+            (finest - 1, 0.0)
+        );
         // Nothing splats above the root, however sparse.
-        assert_eq!(fractional_depth(finest, 1e30, normal, spn), (0, 0.0));
+        assert_eq!(fractional_depth(finest, 1e30, spn), (0, 0.0));
     }
 
     /// The counts of the levels at and above the dense grid's depth, restricted from the grid,

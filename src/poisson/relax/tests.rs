@@ -34,10 +34,15 @@ fn sphere(n: usize) -> Vec<(DVec3, DVec3, u16)> {
 
 /// The divergence constraints (same-depth and parent-depth parts by dense block grids,
 /// the rest by windows) equal a brute-force sum of `−v_q · ∫ B_q ∇B_n` over every pair of
-/// field and constraint nodes, at every level.
+/// field and constraint nodes, at every level (with a few more samples per node than the
+/// default asks for, so that the sphere's samples splat across two depths).
 #[test]
 fn divergence_constraints_match_a_brute_force_sum_over_all_node_pairs() {
-    let levels = divergence_against_brute_force(5, &PoissonParams::default());
+    let params = PoissonParams {
+        samples_per_node: 4.0,
+        ..PoissonParams::default()
+    };
+    let levels = divergence_against_brute_force(5, &params);
     assert!(
         levels.len() >= 2,
         "the field spans several depths: {levels:?}"
