@@ -1,0 +1,132 @@
+//! Keyword arguments to the library's parameters. Every default is the library's
+//! (`octosurf::Params::default()` and the constants of `octosurf::pipeline::params`); an
+//! argument left at `None` keeps it.
+
+use std::path::PathBuf;
+
+use glam::DVec3;
+use octosurf::ingest::Confidence;
+use octosurf::normals::NormalsMode;
+use octosurf::pipeline::{ExtractParams, Params};
+use octosurf::poisson::PoissonParams;
+use pyo3::prelude::*;
+
+use crate::errors::{value_error, OrRaise};
+
+/// A memory budget: bytes, or text such as `"512M"` or `"4G"`.
+pub fn memory(value: Option<&Bound<'_, PyAny>>) -> PyResult<Option<u64>> {
+    let Some(value) = value else {
+        return Ok(None);
+    };
+    if let Ok(bytes) = value.extract::<u64>() {
+        return Ok(Some(bytes));
+    }
+    let text: String = value
+        .extract()
+        .map_err(|_| value_error("memory must be a number of bytes or text such as \"4G\""))?;
+    octosurf::memory::parse_size(&text).or_raise().map(Some)
+}
+
+/// The solver's options.
+pub fn solver(point_weight: Option<f64>, samples_per_node: Option<f64>) -> PoissonParams {
+    let defaults = PoissonParams::default();
+    PoissonParams {
+        point_weight: point_weight.unwrap_or(defaults.point_weight),
+        samples_per_node: samples_per_node.unwrap_or(defaults.samples_per_node),
+        ..defaults
+    }
+}
+
+/// What the extraction writes and trims.
+#[derive(Clone, Copy, Debug)]
+pub struct Extract {
+    /// Per-vertex normals from ∇χ.
+    pub vertex_normals: bool,
+    /// A `density` property per vertex.
+    pub density: bool,
+    /// Vertex colours from the samples.
+    pub colors: bool,
+    /// Density trimming threshold.
+    pub trim: Option<f64>,
+    /// Islands dropped by trimming, as a fraction of the kept area.
+    pub min_island: Option<f64>,
+    /// Components dropped, as a fraction of the largest one's area.
+    pub min_component: Option<f64>,
+}
+
+impl Extract {
+    /// The library's extraction parameters.
+    pub fn params(&self) -> ExtractParams {
+        let defaults = ExtractParams::default();
+        ExtractParams {
+            normals: self.vertex_normals,
+            density: self.density,
+            colors: self.colors,
+            trim: self.trim,
+            min_island: self.min_island.unwrap_or(defaults.min_island),
+            min_component: self.min_component.unwrap_or(defaults.min_component),
+            ..defaults
+        }
+    }
+}
+
+/// The normals stage's mode by name: `auto`, `estimate`, `keep` or `reorient`.
+pub fn normals_mode(name: &str) -> PyResult<NormalsMode> {
+    Ok(match name {
+        "auto" => NormalsMode::Auto,
+        "estimate" => NormalsMode::Estimate,
+        "keep" => NormalsMode::Keep,
+        "reorient" => NormalsMode::Reorient,
+        other => {
+            return Err(value_error(format!(
+                "normals mode {other:?}: expected auto, estimate, keep or reorient"
+            )))
+        }
+    })
+}
+
+/// The sample weights' source: `auto`, `none` or a vertex property's name.
+pub fn confidence(name: &str) -> PyResult<Confidence> {
+    Confidence::parse(name).map_err(|e| value_error(format!("confidence {name:?}: {e}")))
+}
+
+/// Everything a reconstruction takes.
+#[allow(clippy::too_many_arguments)]
+pub fn params(
+    depth: u8,
+    memory_bytes: Option<u64>,
+    point_weight: Option<f64>,
+    samples_per_node: Option<f64>,
+    normals_k: Option<usize>,
+    viewpoint: Option<[f64; 3]>,
+    normals: &str,
+    confidence_name: &str,
+    extract: Extract,
+) -> PyResult<Params> {
+    let mut params = Params {
+        depth,
+        memory: memory_bytes,
+        confidence: confidence(confidence_name)?,
+        solver: solver(point_weight, samples_per_node),
+        extract: extract.params(),
+        ..Params::default()
+    };
+    params.normals.mode = normals_mode(normals)?;
+    if let Some(k) = normals_k {
+        params.normals.k = k;
+    }
+    if let Some(v) = viewpoint {
+        params.normals.viewpoints = vec![DVec3::from_array(v)];
+    }
+    Ok(params)
+}
+
+/// Input paths from a path or a list of paths.
+pub fn paths(inputs: &Bound<'_, PyAny>) -> PyResult<Vec<PathBuf>> {
+    if let Ok(path) = inputs.extract::<PathBuf>() {
+        return Ok(vec![path]);
+    }
+    inputs
+        .extract::<Vec<PathBuf>>()
+        .map_err(|_| value_error("inputs must be a path or a list of paths"))
+}
