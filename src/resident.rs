@@ -30,6 +30,13 @@ const PERIOD: Duration = Duration::from_millis(10);
 /// text and libraries are file-backed too, and cannot be released).
 const MIN_RELEASE: u64 = 32 << 20;
 
+/// File-backed resident bytes above which the watcher releases whatever the bound: without
+/// memory pressure the kernel leaves every touched page of a map in the resident set, so a
+/// solve would show every array it ever touched. Above this the pages are released; a later
+/// touch is a minor fault from the page cache (no I/O unless the kernel reclaimed the page),
+/// which costs a few per cent of the solve's time (1M torus, depth 10).
+pub const FILE_PAGES_KEPT: u64 = 256 << 20;
+
 /// The registered maps: (id, address, length).
 #[derive(Default)]
 struct Registry {
@@ -75,7 +82,8 @@ pub(crate) fn register(bytes: &[u8]) -> Option<Registration> {
 }
 
 /// Keeps the process's resident set within `bytes` from now on, by releasing the pages of
-/// the registered maps whenever it grows above it (the smallest bound asked for wins; the
+/// the registered maps whenever it grows above it, or whenever their file-backed part grows
+/// above [`FILE_PAGES_KEPT`] (the smallest bound asked for wins; the
 /// watcher thread starts at the first call).
 pub fn bound(bytes: u64) {
     BOUND.fetch_min(bytes.max(1), Ordering::Relaxed);
@@ -89,7 +97,7 @@ pub fn bound(bytes: u64) {
                 // Only the file-backed part can be released: when the anonymous memory alone
                 // is over the bound, releasing would only make the maps fault again.
                 let file = now.vm_rss.saturating_sub(now.rss_anon);
-                if now.vm_rss > limit && file > MIN_RELEASE {
+                if (now.vm_rss > limit && file > MIN_RELEASE) || file > FILE_PAGES_KEPT {
                     release_all();
                 }
                 std::thread::sleep(PERIOD);

@@ -367,10 +367,11 @@ impl PoissonSolver {
                 &rings,
             );
             clock.lap("operator");
-            let chi = operator.gauss_seidel(&rhs, &mut x, self.params.iters, &self.scratch)?;
+            // The sweeps and the residual's pass, fused into walks along z.
+            let (_, after) =
+                operator.relax(&rhs, &mut x, self.params.iters, true, &self.scratch)?;
+            let after = after.unwrap_or(0.0);
             clock.lap("relax");
-            let after = operator.residual_norm(&rhs, &x, &chi);
-            clock.lap("residual");
             ("gauss-seidel", self.params.iters, 0, false, after)
         };
         clock.lap("relax");

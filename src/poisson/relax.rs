@@ -73,9 +73,9 @@ struct Block {
 
 /// The level's blocks, in the order a sweep relaxes them.
 struct LevelBlocks {
-    /// A sweep's phases, in order; the blocks of one phase (one colour, one row of blocks
-    /// along z) are relaxed in parallel. See `wavefront`.
-    schedule: Vec<Vec<Block>>,
+    /// A sweep's steps along z, each a few phases in order; the blocks of one phase (one
+    /// colour, one row of blocks along z) are relaxed in parallel. See `wavefront`.
+    steps: Vec<Vec<Vec<Block>>>,
     /// Every block's ancestor key with its node range, in key order: the halo lookups search
     /// this (one entry per block) instead of the level's keys.
     ranges: Vec<(u64, u32, u32)>,
@@ -92,12 +92,12 @@ impl LevelBlocks {
             // Same-colour blocks would couple: relax the level as one block, in order.
             let size = 1i64 << depth;
             return LevelBlocks {
-                schedule: vec![vec![Block {
+                steps: vec![vec![vec![Block {
                     first: 0,
                     end: coords.len(),
                     origin: [0; 3],
                     side: size,
-                }]],
+                }]]],
                 ranges: Vec::new(),
                 span,
                 single: true,
@@ -118,7 +118,7 @@ impl LevelBlocks {
         }
         let rows = (1usize << depth) >> span;
         LevelBlocks {
-            schedule: wavefront(&colours, rows),
+            steps: wavefront_steps(&colours, rows),
             ranges,
             span,
             single: false,
@@ -166,9 +166,27 @@ impl LevelBlocks {
         }
     }
 
+    /// A sweep's phases, in order.
+    fn phases(&self) -> impl Iterator<Item = &Vec<Block>> {
+        self.steps.iter().flatten()
+    }
+
+    /// `passes` passes over the level (sweeps, then perhaps a pass that only reads) fused
+    /// into one walk along z: pass `p`'s step `k` comes at global step `k + p`, after the
+    /// steps of the passes before it. Each pass alone is a sweep's order, and pass `p + 1`
+    /// reaches a row only after pass `p` has finished it and both rows around it (a step
+    /// finishes an even row and the odd row below it, and neighbours are at most one row
+    /// apart), while pass `p` never comes back to a row pass `p + 1` has reached; so every
+    /// block sees its neighbours exactly as in `passes` sweeps one after the other, and the
+    /// values are the same bit for bit. Out of core, the passes' rows are about `2 passes +
+    /// 3` rows of the level in flight, instead of the whole level read once per pass.
+    fn fused(&self, passes: usize) -> Vec<(usize, &[Block])> {
+        fused_order(&self.steps, passes)
+    }
+
     /// Every block in key order (for passes without colours).
     fn in_key_order(&self) -> Vec<Block> {
-        let mut all: Vec<Block> = self.schedule.iter().flatten().copied().collect();
+        let mut all: Vec<Block> = self.phases().flatten().copied().collect();
         all.sort_unstable_by_key(|b| b.first);
         all
     }
@@ -186,7 +204,18 @@ impl LevelBlocks {
 /// even row 0 (colours 0, 1, 2, 3 in turn), even row 2, odd row 1 (colours 4–7), even row 4,
 /// odd row 3, ... is such an order. An out-of-core sweep then keeps about three rows of the
 /// level's arrays in memory instead of re-reading the whole level for each colour.
+#[cfg(test)]
 fn wavefront(colours: &[Vec<Block>], rows: usize) -> Vec<Vec<Block>> {
+    wavefront_steps(colours, rows)
+        .into_iter()
+        .flatten()
+        .collect()
+}
+
+/// `wavefront`'s phases grouped in steps: step `k` is even row `2k` (colours 0–3) and then
+/// odd row `2k − 1` (colours 4–7); steps without blocks are kept (empty), so that step
+/// indices are row indices for `LevelBlocks::fused`.
+fn wavefront_steps(colours: &[Vec<Block>], rows: usize) -> Vec<Vec<Vec<Block>>> {
     let row_of = |b: &Block| (b.origin[2] / b.side) as usize;
     // by_row[r][c]: the blocks of colour c on row r, in key order.
     let mut by_row = vec![vec![Vec::new(); 8]; rows];
@@ -195,25 +224,40 @@ fn wavefront(colours: &[Vec<Block>], rows: usize) -> Vec<Vec<Block>> {
             by_row[row_of(b)][c].push(*b);
         }
     }
-    let mut schedule = Vec::new();
-    let mut emit = |row: usize, colours: std::ops::Range<usize>| {
-        for c in colours {
-            let phase = std::mem::take(&mut by_row[row][c]);
-            if !phase.is_empty() {
-                schedule.push(phase);
+    let mut steps = Vec::new();
+    for k in 0..=rows / 2 {
+        let mut step = Vec::new();
+        let mut emit = |row: usize, colours: std::ops::Range<usize>| {
+            for c in colours {
+                let phase = std::mem::take(&mut by_row[row][c]);
+                if !phase.is_empty() {
+                    step.push(phase);
+                }
             }
+        };
+        if 2 * k < rows {
+            emit(2 * k, 0..4);
         }
-    };
-    for even in (0..rows).step_by(2) {
-        emit(even, 0..4);
-        if even >= 2 {
-            emit(even - 1, 4..8);
+        if k >= 1 && 2 * k - 1 < rows {
+            emit(2 * k - 1, 4..8);
+        }
+        steps.push(step);
+    }
+    steps
+}
+
+/// `LevelBlocks::fused` over the steps of `wavefront_steps`.
+fn fused_order(steps: &[Vec<Vec<Block>>], passes: usize) -> Vec<(usize, &[Block])> {
+    let mut order = Vec::new();
+    for t in 0..(steps.len() + passes).saturating_sub(1) {
+        for pass in 0..passes {
+            let Some(k) = t.checked_sub(pass).filter(|&k| k < steps.len()) else {
+                continue;
+            };
+            order.extend(steps[k].iter().map(|phase| (pass, phase.as_slice())));
         }
     }
-    if rows >= 2 {
-        emit(rows - 1, 4..8);
-    }
-    schedule
+    order
 }
 
 /// The screening samples in the 27 cells around one node, each with the node's basis
@@ -306,13 +350,7 @@ impl<'a> LevelOperator<'a> {
         }
         let level = tree.level(depth);
         let blocks = LevelBlocks::new(&level.keys, &level.coords, depth);
-        let side = blocks
-            .schedule
-            .iter()
-            .flatten()
-            .next()
-            .map_or(1, |b| b.side)
-            + 2 * REACH;
+        let side = blocks.phases().flatten().next().map_or(1, |b| b.side) + 2 * REACH;
         let step = |o: [i64; 3]| (o[0] + side * (o[1] + side * o[2])) as isize;
         let stencil = rows
             .iter()
@@ -447,42 +485,156 @@ impl<'a> LevelOperator<'a> {
         sweeps: u32,
         scratch: &Scratch,
     ) -> Result<MappedVec<f64>> {
+        Ok(self.relax(b, x, sweeps, false, scratch)?.0)
+    }
+
+    /// `sweeps` Gauss–Seidel sweeps on `A x = b`, from `x`, and then, with `residual`, the
+    /// residual norm `‖b − A x‖₂` (what [`LevelOperator::residual_norm`] gives, bit for bit).
+    /// The sweeps and the residual's pass are fused into walks along z (`LevelBlocks::fused`)
+    /// of as many passes as `scratch`'s window allows, so out of core the level's arrays are
+    /// read about once per walk instead of once per sweep; the values do not depend on it.
+    ///
+    /// # Errors
+    /// `Error::Io` from the scratch file.
+    pub(crate) fn relax(
+        &self,
+        b: &[f64],
+        x: &mut [f64],
+        sweeps: u32,
+        residual: bool,
+        scratch: &Scratch,
+    ) -> Result<(MappedVec<f64>, Option<f64>)> {
+        let group = self.passes_per_walk(scratch.window_bytes());
+        self.relax_in_walks(b, x, sweeps, residual, group, scratch)
+    }
+
+    /// [`LevelOperator::relax`] with walks of at most `group` sweeps.
+    pub(crate) fn relax_in_walks(
+        &self,
+        b: &[f64],
+        x: &mut [f64],
+        sweeps: u32,
+        residual: bool,
+        group: u32,
+        scratch: &Scratch,
+    ) -> Result<(MappedVec<f64>, Option<f64>)> {
+        let group = group.max(1);
         let mut chi_values: MappedVec<f64> = scratch.zeroed(self.samples.len(), "sample-values")?;
         self.initial_chi(x, &mut chi_values);
         let shared = as_atomic(bytemuck::cast_slice_mut(x));
         let chi = as_atomic(bytemuck::cast_slice_mut(&mut chi_values[..]));
         let read_x = |j: usize| f64::from_bits(shared[j].load(Ordering::Relaxed));
         let read_chi = |s: usize| f64::from_bits(chi[s].load(Ordering::Relaxed));
-        for _ in 0..sweeps {
-            for phase in &self.blocks.schedule {
-                phase
-                    .par_iter()
-                    .for_each_init(LocalGrid::new, |grid, block| {
-                        self.fill_grid(block, grid, &read_x);
-                        let coords = &self.tree.level(self.depth).coords;
-                        let mut near = NearSamples::new();
-                        for n in block.first..block.end {
-                            let (off, diag) = self.row_parts(n, grid, &read_chi, &mut near);
-                            if diag == 0.0 {
-                                continue;
-                            }
-                            let new = (b[n] - off) / diag;
-                            let base = grid.index(coords[n].map(i64::from));
-                            let delta = new - grid.x[base];
-                            grid.x[base] = new;
-                            shared[n].store(new.to_bits(), Ordering::Relaxed);
-                            if delta != 0.0 {
-                                for &(s, bn) in &near.items[..near.len] {
-                                    let s = s as usize;
-                                    let v = read_chi(s) + delta * bn;
-                                    chi[s].store(v.to_bits(), Ordering::Relaxed);
-                                }
-                            }
-                        }
-                    });
+        let squares = std::sync::Mutex::new(Vec::new());
+        let mut done = 0;
+        loop {
+            let fused = (sweeps - done).min(group);
+            let last = done + fused == sweeps;
+            let passes = fused as usize + usize::from(last && residual);
+            for (pass, phase) in self.blocks.fused(passes) {
+                if pass < fused as usize {
+                    phase
+                        .par_iter()
+                        .for_each_init(LocalGrid::new, |grid, block| {
+                            self.relax_block(block, grid, b, shared, chi);
+                        });
+                } else {
+                    let sums: Vec<(usize, f64)> = phase
+                        .par_iter()
+                        .map_init(LocalGrid::new, |grid, block| {
+                            (
+                                block.first,
+                                self.block_squares(block, grid, b, &read_x, &read_chi),
+                            )
+                        })
+                        .collect();
+                    squares
+                        .lock()
+                        .unwrap_or_else(|e| e.into_inner())
+                        .extend(sums);
+                }
+            }
+            done += fused;
+            if last {
+                break;
             }
         }
-        Ok(chi_values)
+        let residual = residual.then(|| {
+            let mut sums = squares.into_inner().unwrap_or_else(|e| e.into_inner());
+            sums.sort_unstable_by_key(|&(first, _)| first);
+            sums.iter().map(|&(_, squares)| squares).sum::<f64>().sqrt()
+        });
+        Ok((chi_values, residual))
+    }
+
+    /// How many passes one walk along z may fuse so that the rows in flight (about twice
+    /// the passes plus four of the level's rows of blocks, with their samples) fit in
+    /// `window` bytes; at least one.
+    fn passes_per_walk(&self, window: u64) -> u32 {
+        let rows = self.blocks.steps.len().max(1) as u64 * 2;
+        let nodes = self.tree.level(self.depth).keys.len() as u64;
+        // x, b, coordinates, keys, sample index per node; sample, ring factors, χ per sample.
+        let level_bytes = nodes * 40 + self.samples.len() as u64 * 120;
+        let per_row = (level_bytes / rows).max(1);
+        let rows_fitting = window / per_row;
+        u32::try_from(rows_fitting.saturating_sub(4) / 2)
+            .unwrap_or(u32::MAX)
+            .max(1)
+    }
+
+    /// One Gauss–Seidel update of every node of `block`, in order, writing `x` and the
+    /// samples' `χ` values as it goes.
+    fn relax_block(
+        &self,
+        block: &Block,
+        grid: &mut LocalGrid,
+        b: &[f64],
+        shared: &[AtomicU64],
+        chi: &[AtomicU64],
+    ) {
+        let read_x = |j: usize| f64::from_bits(shared[j].load(Ordering::Relaxed));
+        let read_chi = |s: usize| f64::from_bits(chi[s].load(Ordering::Relaxed));
+        self.fill_grid(block, grid, &read_x);
+        let coords = &self.tree.level(self.depth).coords;
+        let mut near = NearSamples::new();
+        for n in block.first..block.end {
+            let (off, diag) = self.row_parts(n, grid, &read_chi, &mut near);
+            if diag == 0.0 {
+                continue;
+            }
+            let new = (b[n] - off) / diag;
+            let base = grid.index(coords[n].map(i64::from));
+            let delta = new - grid.x[base];
+            grid.x[base] = new;
+            shared[n].store(new.to_bits(), Ordering::Relaxed);
+            if delta != 0.0 {
+                for &(s, bn) in &near.items[..near.len] {
+                    let s = s as usize;
+                    let v = read_chi(s) + delta * bn;
+                    chi[s].store(v.to_bits(), Ordering::Relaxed);
+                }
+            }
+        }
+    }
+
+    /// `Σ (b − A x)²` over the nodes of `block`, in order.
+    fn block_squares(
+        &self,
+        block: &Block,
+        grid: &mut LocalGrid,
+        b: &[f64],
+        read_x: &impl Fn(usize) -> f64,
+        read_chi: &impl Fn(usize) -> f64,
+    ) -> f64 {
+        self.fill_grid(block, grid, read_x);
+        let mut near = NearSamples::new();
+        (block.first..block.end)
+            .map(|n| {
+                let (off, diag) = self.row_parts(n, grid, read_chi, &mut near);
+                let r = b[n] - off - diag * read_x(n);
+                r * r
+            })
+            .sum::<f64>()
     }
 
     /// Sets `chi` to `χ_d(s) = Σ_q B_q(s) x_q` at every sample of the level.
@@ -507,26 +659,18 @@ impl<'a> LevelOperator<'a> {
     /// `‖b − A x‖₂`, with `chi` the values at the samples for this `x`: each block's sum of
     /// squares, summed in key order (no per-node array: at the finest levels it would be
     /// the largest allocation of the solve).
+    #[cfg(test)]
     pub(crate) fn residual_norm(&self, b: &[f64], x: &[f64], chi: &[f64]) -> f64 {
         let read_x = |j: usize| x[j];
         let read_chi = |s: usize| chi[s];
         let mut sums: Vec<(usize, f64)> = self
             .blocks
-            .schedule
-            .iter()
+            .phases()
             .flatten()
             .collect::<Vec<_>>()
             .par_iter()
             .map_init(LocalGrid::new, |grid, block| {
-                self.fill_grid(block, grid, &read_x);
-                let mut near = NearSamples::new();
-                let squares = (block.first..block.end)
-                    .map(|n| {
-                        let (off, diag) = self.row_parts(n, grid, &read_chi, &mut near);
-                        let r = b[n] - off - diag * x[n];
-                        r * r
-                    })
-                    .sum::<f64>();
+                let squares = self.block_squares(block, grid, b, &read_x, &read_chi);
                 (block.first, squares)
             })
             .collect();

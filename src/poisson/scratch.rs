@@ -75,6 +75,16 @@ impl Scratch {
         self.dir.as_deref().filter(|_| bytes >= self.threshold)
     }
 
+    /// The most bytes of a level's arrays a pass that walks the level (the relaxation's
+    /// fused sweeps) should keep in flight: the budget with scratch files (64 file
+    /// thresholds; the pass's other memory is small), no limit when everything is in memory.
+    pub(crate) fn window_bytes(&self) -> u64 {
+        match self.dir {
+            Some(_) => 64 * self.threshold,
+            None => u64::MAX,
+        }
+    }
+
     /// The file for an array of `bytes` bytes named `what`, or `None` for anonymous memory.
     fn file_for(&self, bytes: u64, what: &str) -> Option<PathBuf> {
         let dir = self.dir.as_ref()?;

@@ -300,7 +300,20 @@ fn killing_fuse_at_random_moments_then_finishing_gives_the_same_bytes() {
             .stderr(std::process::Stdio::null())
             .spawn()
             .expect("spawn");
-        std::thread::sleep(std::time::Duration::from_millis(delay_ms));
+        if delay_ms == 40 {
+            // However loaded the machine, the first run is killed only once it has written
+            // a checkpoint, so that the last run has something to continue.
+            let state = job.join("tsdf").join("state.bin");
+            let give_up = std::time::Instant::now() + std::time::Duration::from_secs(60);
+            while !state.exists()
+                && child.try_wait().expect("wait").is_none()
+                && std::time::Instant::now() < give_up
+            {
+                std::thread::sleep(std::time::Duration::from_millis(2));
+            }
+        } else {
+            std::thread::sleep(std::time::Duration::from_millis(delay_ms));
+        }
         if child.try_wait().expect("wait").is_none() {
             killed_mid_run += 1;
         }

@@ -301,6 +301,25 @@ fn matrix_free_sweeps_match_sweeps_over_assembled_rows() {
                 diff <= 1e-9 * scale,
                 "level {d}, α {point_weight}: matrix-free differs by {diff} (scale {scale})"
             );
+            // Sweeps fused into walks of any length give the same bits, and the fused
+            // residual is the stand-alone one.
+            for group in [1, 2, 3, 8] {
+                let mut fused = vec![0.0; b.len()];
+                let (_, residual) = op
+                    .relax_in_walks(b, &mut fused, 3, true, group, &scratch)
+                    .expect("fused sweeps");
+                let same = fused
+                    .iter()
+                    .zip(&free)
+                    .all(|(a, b)| a.to_bits() == b.to_bits());
+                assert!(same, "level {d}: walks of {group} sweeps change x");
+                let alone = op.residual_norm(b, &free, &chi);
+                assert_eq!(
+                    residual.map(f64::to_bits),
+                    Some(alone.to_bits()),
+                    "level {d}"
+                );
+            }
             let r_free = op.residual_norm(b, &free, &chi);
             let r_stored = multigrid::residual_norm(&rows, &stored, b);
             assert!(
@@ -369,6 +388,72 @@ fn wavefront_relaxes_each_block_once_after_its_lower_coloured_neighbours() {
                     colour(a),
                     colour(b)
                 );
+            }
+        }
+    }
+}
+
+/// Fused passes (`fused_order`): every block once per pass, and for every pair of blocks
+/// that are neighbours or the same block, their (pass, colour) visits in lexicographic
+/// order, which is what makes the fused walk equal to the passes one after the other.
+#[test]
+fn fused_passes_keep_every_neighbour_pair_in_pass_then_colour_order() {
+    use super::{fused_order, wavefront_steps, Block};
+    let rows = 8i64;
+    let side = 4i64;
+    let mut state = 7u64;
+    let mut colours = vec![Vec::new(); 8];
+    for z in 0..rows {
+        for y in 0..rows {
+            for x in 0..rows {
+                state = state
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                if (state >> 33) % 4 == 0 {
+                    continue;
+                }
+                let c = ((x & 1) | (y & 1) << 1 | (z & 1) << 2) as usize;
+                let first = colours.iter().map(Vec::len).sum::<usize>();
+                colours[c].push(Block {
+                    first,
+                    end: first + 1,
+                    origin: [x * side, y * side, z * side],
+                    side,
+                });
+            }
+        }
+    }
+    let all: Vec<Block> = colours.iter().flatten().copied().collect();
+    let steps = wavefront_steps(&colours, rows as usize);
+    let cell = |b: &Block| b.origin.map(|v| v / side);
+    let colour = |c: [i64; 3]| ((c[0] & 1) | (c[1] & 1) << 1 | (c[2] & 1) << 2) as usize;
+    for passes in [1usize, 2, 3, 5] {
+        let mut at = std::collections::HashMap::new();
+        for (position, (pass, phase)) in fused_order(&steps, passes).into_iter().enumerate() {
+            for b in phase {
+                assert!(
+                    at.insert((pass, cell(b)), position).is_none(),
+                    "block twice"
+                );
+            }
+        }
+        assert_eq!(at.len(), passes * all.len(), "every block in every pass");
+        for a in &all {
+            for b in &all {
+                let (ca, cb) = (cell(a), cell(b));
+                if !(0..3).all(|k| (ca[k] - cb[k]).abs() <= 1) {
+                    continue;
+                }
+                for p in 0..passes {
+                    for q in 0..passes {
+                        if (p, colour(ca)) < (q, colour(cb)) {
+                            assert!(
+                                at[&(p, ca)] < at[&(q, cb)],
+                                "{passes} passes: {ca:?} in pass {p} must come before {cb:?} in pass {q}"
+                            );
+                        }
+                    }
+                }
             }
         }
     }
