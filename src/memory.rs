@@ -64,13 +64,45 @@ pub fn format_size(bytes: u64) -> String {
     }
 }
 
-/// A quarter of `MemTotal` from `/proc/meminfo`, or 1 GiB when it cannot be read.
+/// A quarter of `MemTotal` from `/proc/meminfo` (1 GiB when it cannot be read), and at most
+/// half of the memory limit of the process's cgroup when it has one (a Slurm job's
+/// `--mem`, a container's limit), so that a run inside a smaller allocation than the machine
+/// is not killed for a budget the machine could hold.
 pub fn default_budget() -> u64 {
-    std::fs::read_to_string("/proc/meminfo")
+    let machine = std::fs::read_to_string("/proc/meminfo")
         .ok()
         .and_then(|text| kib_field(&text, "MemTotal:"))
         .map(|kib| kib * 1024 / 4)
-        .unwrap_or(1 << 30)
+        .unwrap_or(1 << 30);
+    match cgroup_limit() {
+        Some(limit) => machine.min(limit / 2),
+        None => machine,
+    }
+}
+
+/// The memory limit of the process's cgroup (v2 `memory.max`, v1 `memory.limit_in_bytes`),
+/// when there is one below 2^60 bytes.
+pub fn cgroup_limit() -> Option<u64> {
+    let membership = std::fs::read_to_string("/proc/self/cgroup").ok()?;
+    membership.lines().find_map(|line| {
+        let mut fields = line.splitn(3, ':');
+        let (_, controllers, path) = (fields.next()?, fields.next()?, fields.next()?);
+        let path = path.trim_start_matches('/');
+        let file = if controllers.is_empty() {
+            format!("/sys/fs/cgroup/{path}/memory.max")
+        } else if controllers.split(',').any(|c| c == "memory") {
+            format!("/sys/fs/cgroup/memory/{path}/memory.limit_in_bytes")
+        } else {
+            return None;
+        };
+        parse_limit(&std::fs::read_to_string(file).ok()?)
+    })
+}
+
+/// A cgroup limit file's value: bytes, or `max` (no limit, as are values of 2^60 and above,
+/// which v1 writes for none).
+fn parse_limit(text: &str) -> Option<u64> {
+    text.trim().parse::<u64>().ok().filter(|&v| v < 1 << 60)
 }
 
 /// A `kB` field of a `/proc` status-like text, in KiB.
@@ -243,6 +275,17 @@ impl Drop for PeakSampler {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn cgroup_limit_files_parse_bytes_and_no_limit() {
+        assert_eq!(parse_limit("335544320\n"), Some(335544320));
+        assert_eq!(parse_limit("max\n"), None);
+        assert_eq!(parse_limit("9223372036854771712\n"), None);
+        assert!(default_budget() > 0);
+        if let Some(limit) = cgroup_limit() {
+            assert!(default_budget() <= limit / 2);
+        }
+    }
 
     #[test]
     fn sizes_parse_with_binary_suffixes() {
