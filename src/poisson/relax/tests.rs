@@ -458,3 +458,40 @@ fn fused_passes_keep_every_neighbour_pair_in_pass_then_colour_order() {
         }
     }
 }
+
+/// Fused passes stay in a window along z: no pass lags more than about two rows per pass
+/// behind the furthest row reached, so out of core the walk reads each row about once
+/// instead of once per pass (passes one after the other would go back to row 0).
+#[test]
+fn fused_passes_walk_the_level_once_in_a_bounded_window() {
+    use super::{fused_order, wavefront_steps, Block};
+    let (rows, across, side) = (40i64, 4i64, 4i64);
+    let mut colours = vec![Vec::new(); 8];
+    for z in 0..rows {
+        for y in 0..across {
+            for x in 0..across {
+                let c = ((x & 1) | (y & 1) << 1 | (z & 1) << 2) as usize;
+                let first = colours.iter().map(Vec::len).sum::<usize>();
+                colours[c].push(Block {
+                    first,
+                    end: first + 1,
+                    origin: [x * side, y * side, z * side],
+                    side,
+                });
+            }
+        }
+    }
+    let steps = wavefront_steps(&colours, rows as usize);
+    for passes in [1usize, 2, 3, 5, 8] {
+        let mut furthest = 0;
+        for (_, phase) in fused_order(&steps, passes) {
+            let row = phase[0].origin[2] / side;
+            furthest = furthest.max(row);
+            assert!(
+                furthest - row <= 2 * passes as i64 + 1,
+                "{passes} passes: row {row} visited after row {furthest}"
+            );
+        }
+        assert_eq!(furthest, rows - 1);
+    }
+}
