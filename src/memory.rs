@@ -38,7 +38,12 @@ pub fn parse_size(text: &str) -> Result<u64> {
         _ => 0,
     };
     let value: f64 = number.trim().parse().map_err(|_| bad())?;
-    if !value.is_finite() || value <= 0.0 {
+    if value <= 0.0 {
+        return Err(Error::InvalidArgument(format!(
+            "memory size {text:?}: must be above 0, e.g. 512M or 4G"
+        )));
+    }
+    if !value.is_finite() {
         return Err(bad());
     }
     let bytes = value * (1u64 << shift) as f64;

@@ -39,7 +39,7 @@ use super::{ExtractOptions, ImplicitField};
 use crate::error::{Error, Result};
 use crate::io::atomic::AtomicFile;
 use crate::job::state::StateKind;
-use crate::job::JobDir;
+use crate::job::{JobDir, StateGate};
 use crate::octree::store::OctreeStore;
 
 /// Version of the files above, bumped whenever chunk contents change for the same options
@@ -62,6 +62,9 @@ pub const COMPONENTS_KIND: StateKind = StateKind {
     version: COMPONENTS_VERSION,
     what: "component tasks' state",
 };
+
+/// The file tasks lock, in turn, to read or save a state beside other tasks.
+const STATE_GATE: &str = "state.lock";
 
 /// First bytes of a chunk file.
 const PART_MAGIC: [u8; 8] = *b"OSDMCPT1";
@@ -126,6 +129,9 @@ pub struct ExtractDir {
     root: PathBuf,
     state: ExtractState,
     chunks: Vec<u64>,
+    /// Opened by a task beside others (`prepare_shared`): saved states other than this
+    /// one's are refused, never cleared.
+    shared: bool,
 }
 
 impl ExtractDir {
@@ -152,6 +158,7 @@ impl ExtractDir {
             root,
             state,
             chunks,
+            shared: false,
         };
         // Compared as encoded bytes: the state holds floats (the iso-value), and a state read
         // back one ulp off would throw away every chunk file on each run.
@@ -161,6 +168,66 @@ impl ExtractDir {
             dir.save_state()?;
         }
         Ok(dir)
+    }
+
+    /// As [`ExtractDir::prepare`], for a task that may run beside other tasks (holding the
+    /// job's shared lock): it writes only its own chunks' files and never removes any. The
+    /// state is saved by the first task (tasks wait for each other at `extract/state.lock`
+    /// to read or save it); a saved state other than this one is an error, since other
+    /// tasks may be using it (`prepare`, under the job's exclusive lock, starts over).
+    ///
+    /// # Errors
+    /// As `prepare`; `Error::Job` when the saved state differs.
+    pub fn prepare_shared(
+        job: &Path,
+        state: ExtractState,
+        store: &OctreeStore,
+    ) -> Result<ExtractDir> {
+        if state.finest != store.depth() {
+            return Err(Error::InvalidArgument(format!(
+                "an extraction state of depth {} for a store of depth {}",
+                state.finest,
+                store.depth()
+            )));
+        }
+        let job = JobDir::new(job);
+        let root = job.extract_dir();
+        std::fs::create_dir_all(&root).map_err(|e| Error::io(&root, e))?;
+        let chunks = DualGrid::new(store).occupied_chunks(state.options.chunk_depth);
+        let dir = ExtractDir {
+            job,
+            root,
+            state,
+            chunks,
+            shared: true,
+        };
+        let current = EXTRACT_KIND.encode(&dir.state_path(), &dir.state)?;
+        let _gate = StateGate::enter(&dir.root.join(STATE_GATE))?;
+        match std::fs::read(dir.state_path()).ok() {
+            Some(saved) if saved == current => {}
+            // No task has saved a state, so none wrote a chunk of it: older files go.
+            None => {
+                dir.remove_chunk_files()?;
+                dir.save_state()?;
+            }
+            Some(_) => return Err(dir.other_options("chunks")),
+        }
+        Ok(dir)
+    }
+
+    /// The error of a task that finds files made with other options.
+    fn other_options(&self, what: &str) -> Error {
+        Error::Job {
+            path: self.job.root().to_path_buf(),
+            message: format!(
+                "its {what} in {} were made with other options (--chunk-depth, \
+                 --vertex-normals, --density, --colors, --trim, or another solve); a task \
+                 does not remove them while other tasks may use them: run the tasks with the \
+                 same options, or `octosurf extract --job {} -o OUT` alone to start over",
+                self.root.display(),
+                self.job.root().display()
+            ),
+        }
     }
 
     /// The folder.
@@ -477,7 +544,16 @@ impl ExtractDir {
         let path = dir.state_path();
         // Compared as encoded bytes, as the extract state (floats).
         let text = COMPONENTS_KIND.encode(&path, &dir.state)?;
-        if std::fs::read(&path).ok().as_ref() != Some(&text) {
+        // Tasks beside others wait for each other here, and refuse another state.
+        let _gate = match self.shared {
+            true => Some(StateGate::enter(&dir.root.join(STATE_GATE))?),
+            false => None,
+        };
+        let saved = std::fs::read(&path).ok();
+        if self.shared && saved.as_ref().is_some_and(|s| *s != text) {
+            return Err(self.other_options("component files"));
+        }
+        if saved.as_ref() != Some(&text) {
             let entries = std::fs::read_dir(&dir.root).map_err(|e| Error::io(&dir.root, e))?;
             for entry in entries {
                 let entry = entry.map_err(|e| Error::io(&dir.root, e))?;

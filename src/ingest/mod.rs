@@ -38,7 +38,7 @@ use serde::Serialize;
 use crate::error::{Error, Result};
 use crate::io::atomic::AtomicFile;
 use crate::job::manifest::InputScan;
-use crate::job::{IngestState, JobDir, JobOptions, Manifest};
+use crate::job::{IngestState, JobDir, JobLock, JobOptions, Manifest};
 use crate::memory::{self, PeakSampler};
 use crate::octree::flush::{self, FlushState, SyncPolicy};
 use crate::octree::record::{check_depth, Frame};
@@ -263,6 +263,14 @@ pub fn ingest(
     params: &IngestParams,
     control: &Control,
 ) -> Result<Outcome> {
+    check_request(inputs, params)?;
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    let lock = JobDir::new(dir).lock()?;
+    ingest_locked(&lock, dir, inputs, params, control)
+}
+
+/// The checks made before touching the job: the depth and the number of inputs.
+fn check_request(inputs: &dyn Inputs, params: &IngestParams) -> Result<()> {
     check_depth(params.depth)?;
     if inputs.is_empty() {
         return Err(Error::InvalidArgument("no input to ingest".into()));
@@ -273,9 +281,29 @@ pub fn ingest(
             inputs.len()
         )));
     }
+    Ok(())
+}
+
+/// [`ingest`] by a process that already holds the job's exclusive lock (`reconstruct`, and
+/// `octosurf ingest`, which estimates normals into the job first, under the same lock).
+///
+/// # Errors
+/// As [`ingest`]; `Error::Job` when `lock` is not the exclusive lock of `dir`.
+pub fn ingest_locked(
+    lock: &JobLock,
+    dir: &Path,
+    inputs: &dyn Inputs,
+    params: &IngestParams,
+    control: &Control,
+) -> Result<Outcome> {
+    check_request(inputs, params)?;
+    if !lock.drives(dir) {
+        return Err(Error::Job {
+            path: dir.to_path_buf(),
+            message: "ingest needs this job's exclusive lock".into(),
+        });
+    }
     let job = JobDir::new(dir);
-    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
-    let _lock = job.lock()?;
     let identities = (0..inputs.len())
         .map(|i| inputs.identity(i))
         .collect::<Result<Vec<_>>>()?;
@@ -358,8 +386,10 @@ pub fn ingest(
         base_cpu: manifest.ingest.cpu_seconds,
         manifest,
     };
+    let scan_seconds = timed(|| scan::run(&mut ctx))?;
+    require_usable_points(&ctx.job, &ctx.scans())?;
     let mut passes = PassSeconds {
-        scan: timed(|| scan::run(&mut ctx))?,
+        scan: scan_seconds,
         spill: timed(|| {
             ctx.weighted = ctx.scans_weighted();
             spill::run(&mut ctx)
@@ -383,6 +413,46 @@ pub fn ingest(
     std::fs::remove_dir_all(&work).map_err(|e| Error::io(&work, e))?;
     ctx.unit_done()?;
     Ok(Outcome::Built(Box::new(report)))
+}
+
+/// Fails when the scan kept no point, saying why each was dropped: the store, the solve and
+/// the mesh of no points would be empty.
+fn require_usable_points(job: &JobDir, scans: &[InputScan]) -> Result<()> {
+    let total = |f: fn(&InputScan) -> u64| scans.iter().map(f).sum::<u64>();
+    if total(InputScan::kept) > 0 {
+        return Ok(());
+    }
+    let read = total(|s| s.points);
+    let message = if read == 0 {
+        "no usable points: the inputs hold no points".to_string()
+    } else {
+        let reasons = [
+            (total(|s| s.bad_positions), "a NaN or infinite coordinate"),
+            (
+                total(|s| s.bad_normals),
+                "a zero or non-finite normal (an estimated normal is zero where a point's \
+                 neighbours do not span a plane: identical or collinear points)",
+            ),
+            (
+                total(|s| s.zero_weights),
+                "a sample weight of 0 (estimated normals have confidence 0 where a point's \
+                 neighbours span no plane: identical or collinear points)",
+            ),
+        ];
+        let why: Vec<String> = reasons
+            .iter()
+            .filter(|(n, _)| *n > 0)
+            .map(|(n, what)| format!("{n} with {what}"))
+            .collect();
+        format!(
+            "no usable points: all {read} points read were dropped: {}",
+            why.join("; ")
+        )
+    };
+    Err(Error::Job {
+        path: job.root().to_path_buf(),
+        message,
+    })
 }
 
 /// Why the job's ingest work cannot be used, if it cannot: after a restart of the machine, a

@@ -138,24 +138,14 @@ impl JobDir {
         Ok(())
     }
 
-    /// Removes temporary files a killed process left behind (`.NAME.tmp-PID`).
+    /// Removes the temporaries (`.NAME.tmp-PID`) that killed processes left anywhere in the
+    /// job (a live process's are kept, so it is safe beside running tasks); every lock does
+    /// it once taken, so a rerun clears what `kill -9` or a full disk left.
     ///
     /// # Errors
-    /// `Error::Io` when a folder cannot be listed.
-    pub fn remove_stale_temporaries(&self) -> Result<()> {
-        for dir in [self.root.clone(), self.work(), self.partial_store()] {
-            let Ok(entries) = std::fs::read_dir(&dir) else {
-                continue;
-            };
-            for entry in entries {
-                let entry = entry.map_err(|e| Error::io(&dir, e))?;
-                let name = entry.file_name().to_string_lossy().into_owned();
-                if name.starts_with('.') && name.contains(".tmp-") {
-                    let _ = std::fs::remove_file(entry.path());
-                }
-            }
-        }
-        Ok(())
+    /// `Error::Io` when a folder cannot be listed or a temporary removed.
+    pub fn remove_stale_temporaries(&self) -> Result<u64> {
+        crate::io::atomic::remove_stale_temporaries(&self.root)
     }
 
     /// Takes the job's lock: fails when another process (or another lock in this one)
@@ -171,6 +161,27 @@ impl JobDir {
     /// `Error::Job` when the folder does not exist or another live process drives the job;
     /// `Error::Io` on file errors.
     pub fn lock(&self) -> Result<JobLock> {
+        self.take_lock(Mode::Exclusive)
+    }
+
+    /// Takes the job's lock shared with other holders of a shared lock — the tasks of an
+    /// array job (`extract --task`), which write only their own units' files — and against
+    /// every exclusive holder (the processes that drive the job: ingest, solve, extract,
+    /// reconstruct). Fails at once when an exclusive holder has it.
+    ///
+    /// # Errors
+    /// As [`JobDir::lock`].
+    pub fn lock_shared(&self) -> Result<JobLock> {
+        self.take_lock(Mode::Shared)
+    }
+
+    fn take_lock(&self, mode: Mode) -> Result<JobLock> {
+        let lock = self.flock_lock_file(mode)?;
+        self.remove_stale_temporaries()?;
+        Ok(lock)
+    }
+
+    fn flock_lock_file(&self, mode: Mode) -> Result<JobLock> {
         if !self.root.is_dir() {
             return Err(Error::Job {
                 path: self.root.clone(),
@@ -190,13 +201,24 @@ impl JobDir {
                 .truncate(false)
                 .open(&path)
                 .map_err(|e| Error::io(&path, e))?;
-            match try_flock(&file) {
+            match try_flock(&file, mode) {
                 Ok(true) => {}
-                Ok(false) => return Err(self.in_use(&path, holder_pid(&mut file))),
+                Ok(false) => {
+                    let holder = self.holder().or_else(|| holder_pid(&mut file));
+                    return Err(self.in_use(&path, holder));
+                }
                 Err(e) => return Err(Error::io(&path, e)),
             }
             if !is_same_file(&file, &path) {
                 continue;
+            }
+            if mode == Mode::Shared {
+                // Shared holders leave the file's pid alone: it names the last driver.
+                return Ok(JobLock {
+                    path,
+                    mode,
+                    _file: file,
+                });
             }
             if let Some(pid) = holder_pid(&mut file) {
                 if pid != std::process::id() && Path::new(&format!("/proc/{pid}")).exists() {
@@ -204,7 +226,11 @@ impl JobDir {
                 }
             }
             write_pid(&mut file).map_err(|e| Error::io(&path, e))?;
-            return Ok(JobLock { path, _file: file });
+            return Ok(JobLock {
+                path,
+                mode,
+                _file: file,
+            });
         }
         Err(Error::Job {
             path: self.root.clone(),
@@ -241,12 +267,25 @@ impl JobDir {
     }
 }
 
-/// Takes an exclusive `flock` on `file` without waiting: `Ok(false)` when another open
-/// file description holds it.
-fn try_flock(file: &std::fs::File) -> std::io::Result<bool> {
+/// How a lock is held.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Mode {
+    /// One holder: a process driving the job.
+    Exclusive,
+    /// Any number of holders (and no exclusive one): tasks of an array job.
+    Shared,
+}
+
+/// Takes a `flock` on `file` without waiting: `Ok(false)` when another open file description
+/// holds a conflicting one.
+fn try_flock(file: &std::fs::File, mode: Mode) -> std::io::Result<bool> {
     use std::os::unix::io::AsRawFd;
+    let operation = match mode {
+        Mode::Exclusive => libc::LOCK_EX,
+        Mode::Shared => libc::LOCK_SH,
+    };
     // SAFETY: `flock` only reads the descriptor number, which `file` keeps open for the call.
-    let result = unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
+    let result = unsafe { libc::flock(file.as_raw_fd(), operation | libc::LOCK_NB) };
     if result == 0 {
         return Ok(true);
     }
@@ -298,17 +337,72 @@ fn is_same_file(file: &std::fs::File, path: &Path) -> bool {
     }
 }
 
-/// Held while a process drives a job; removes the lock file and releases the `flock` when
-/// dropped (a killed holder's `flock` is released by the kernel).
+/// Held while a process drives a job (or, shared, works on its tasks); releases the `flock`
+/// when dropped, an exclusive holder removing the lock file first (a killed holder's
+/// `flock` is released by the kernel).
 pub struct JobLock {
     path: PathBuf,
+    mode: Mode,
     _file: std::fs::File,
+}
+
+impl JobLock {
+    /// How the lock is held.
+    pub fn mode(&self) -> Mode {
+        self.mode
+    }
+
+    /// True when this is the exclusive lock of the job at `root`.
+    pub fn drives(&self, root: &Path) -> bool {
+        use std::os::unix::fs::MetadataExt;
+        let held = self.path.parent().and_then(|p| std::fs::metadata(p).ok());
+        let asked = std::fs::metadata(root).ok();
+        self.mode == Mode::Exclusive
+            && matches!((held, asked), (Some(a), Some(b)) if a.dev() == b.dev() && a.ino() == b.ino())
+    }
+}
+
+/// A blocking exclusive `flock` on a small file beside some state (e.g.
+/// `extract/state.lock`), serialising the shared holders of a job that may create that
+/// state; released when dropped.
+pub struct StateGate {
+    _file: std::fs::File,
+}
+
+impl StateGate {
+    /// Waits for the gate at `path` (created if missing).
+    ///
+    /// # Errors
+    /// `Error::Io` when the file cannot be opened or locked.
+    pub fn enter(path: &Path) -> Result<StateGate> {
+        use std::os::unix::io::AsRawFd;
+        let file = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(path)
+            .map_err(|e| Error::io(path, e))?;
+        loop {
+            // SAFETY: `flock` only reads the descriptor number, which `file` keeps open.
+            if unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX) } == 0 {
+                return Ok(StateGate { _file: file });
+            }
+            let error = std::io::Error::last_os_error();
+            if error.kind() != std::io::ErrorKind::Interrupted {
+                return Err(Error::io(path, error));
+            }
+        }
+    }
 }
 
 impl Drop for JobLock {
     fn drop(&mut self) {
         // Unlink while still holding the lock; `lock` retries on a file unlinked under it.
-        let _ = std::fs::remove_file(&self.path);
+        // A shared holder leaves it: others may hold it too.
+        if self.mode == Mode::Exclusive {
+            let _ = std::fs::remove_file(&self.path);
+        }
     }
 }
 

@@ -22,7 +22,7 @@ use crate::dmc::{default_chunk_depth, DualGrid, ExtractOptions};
 use crate::error::{Error, ExtractError, Result};
 use crate::ingest::{self, Confidence, Control, FileInputs, IngestParams, Inputs, Outcome};
 use crate::io::{create_sink, WriteOptions};
-use crate::job::JobDir;
+use crate::job::{JobDir, JobLock};
 use crate::memory;
 use crate::normals::{self, Estimated, NormalParams};
 use crate::octree::flush::SyncPolicy;
@@ -60,6 +60,24 @@ pub struct Job {
     solution: Mutex<Option<Solution>>,
     /// Hears the stages and tasks this `Job` runs (`None`: the process-wide observer).
     observer: Option<Arc<dyn Observer>>,
+    /// The job's exclusive lock, held for this `Job`'s life (`Job::locked`); without it each
+    /// stage takes the lock for its own span.
+    lock: Option<JobLock>,
+}
+
+/// The lock a stage runs under: the one its `Job` holds, or one taken for the stage.
+enum StageLock<'a> {
+    Held(&'a JobLock),
+    Taken(JobLock),
+}
+
+impl StageLock<'_> {
+    fn lock(&self) -> &JobLock {
+        match self {
+            StageLock::Held(lock) => lock,
+            StageLock::Taken(lock) => lock,
+        }
+    }
 }
 
 impl std::fmt::Debug for Job {
@@ -202,6 +220,36 @@ impl Job {
             sync: SyncPolicy::default(),
             solution: Mutex::new(None),
             observer: None,
+            lock: None,
+        }
+    }
+
+    /// The same job, driven by this process alone for as long as the `Job` lives: its
+    /// exclusive lock is taken now and held, so that no other process starts a stage
+    /// between this one's (a whole `pipeline::run`, a solve and its kept hierarchy).
+    /// Without it every stage takes the lock for its own span; extraction tasks share it.
+    ///
+    /// # Errors
+    /// `Error::Job` when another process holds the job's lock.
+    pub fn locked(mut self) -> Result<Job> {
+        self.lock = Some(self.dir.lock()?);
+        Ok(self)
+    }
+
+    /// The exclusive lock for a stage that writes the job's shared state.
+    fn exclusive(&self) -> Result<StageLock<'_>> {
+        match &self.lock {
+            Some(lock) => Ok(StageLock::Held(lock)),
+            None => Ok(StageLock::Taken(self.dir.lock()?)),
+        }
+    }
+
+    /// The lock for a task of an array job, which writes only its own units' files: shared
+    /// with other tasks, exclusive of every other stage.
+    fn shared(&self) -> Result<StageLock<'_>> {
+        match &self.lock {
+            Some(lock) => Ok(StageLock::Held(lock)),
+            None => Ok(StageLock::Taken(self.dir.lock_shared()?)),
         }
     }
 
@@ -276,6 +324,7 @@ impl Job {
             memory: self.memory,
             force,
         };
+        let _lock = self.exclusive()?;
         let _observed = self.observed();
         let _stage = progress::stage(Stage::Normals);
         let (paths, estimated) = normals::prepare_inputs(inputs, self.path(), &prepare)?;
@@ -312,6 +361,7 @@ impl Job {
     /// # Errors
     /// As [`normals::read_conf`] and [`normals::scans::estimate_scans`].
     pub fn scans(&self, conf: &Path, k: usize, confidence: &Confidence) -> Result<ScansReport> {
+        let _lock = self.exclusive()?;
         let cloud = self.dir.scans_cloud();
         if cloud.is_file() {
             return Ok(ScansReport {
@@ -354,6 +404,7 @@ impl Job {
     /// # Errors
     /// `Error::Io` when the cloud cannot be written.
     pub fn builtin_input(&self) -> Result<BuiltinReport> {
+        let _lock = self.exclusive()?;
         let cloud = self.dir.builtin_input();
         if cloud.is_file() {
             return Ok(BuiltinReport { cloud, made: None });
@@ -417,7 +468,8 @@ impl Job {
         };
         let _observed = self.observed();
         let _stage = progress::stage(Stage::Ingest);
-        let outcome = ingest::ingest(self.path(), inputs, &params, &control)?;
+        let lock = self.exclusive()?;
+        let outcome = ingest::ingest_locked(lock.lock(), self.path(), inputs, &params, &control)?;
         if let Outcome::Built(report) = &outcome {
             if let Some(why) = &report.rebuilt_after_restart {
                 log::warn!("started the ingest over, since {why}");
@@ -436,7 +488,8 @@ impl Job {
     /// As [`poisson::solve_job`]: no finished store, a store lost in a restart, bad
     /// parameters, I/O errors.
     pub fn solve(&self, params: &PoissonParams) -> Result<SolveReport> {
-        let _lock = self.dir.lock()?;
+        let _lock = self.exclusive()?;
+        self.warn_if_degenerate();
         let _observed = self.observed();
         let _stage = progress::stage(Stage::Solve);
         let start = Instant::now();
@@ -498,6 +551,7 @@ impl Job {
     /// # Errors
     /// `Error::Job` when this `Job` has not solved; `Error::Io` from the kept files.
     pub fn keep_hierarchy(&self, report: &mut SolveReport) -> Result<bool> {
+        let _lock = self.exclusive()?;
         let start = Instant::now();
         let solution = self.lock_solution();
         let Some(solution) = solution.as_ref() else {
@@ -519,6 +573,22 @@ impl Job {
         let value = serde_json::to_value(report)
             .map_err(|e| Error::format(self.dir.stats(), format!("cannot encode stats: {e}")))?;
         self.dir.set_stats_entry(key, value)
+    }
+
+    /// Before a fresh solve, warns when the store's points span no surface (see `spread`).
+    fn warn_if_degenerate(&self) {
+        if SolveDir::in_job(self.path()).load_state().is_some() {
+            return;
+        }
+        let Ok(store) = OctreeStore::open(&self.dir.store()) else {
+            return;
+        };
+        let spread = super::spread::spread(&store);
+        if let Some(warning) =
+            super::spread::degenerate_warning(spread, store.point_count(), store.depth())
+        {
+            log::warn!("{warning}");
+        }
     }
 
     fn lock_solution(&self) -> std::sync::MutexGuard<'_, Option<Solution>> {
@@ -557,8 +627,9 @@ impl Job {
         output: &Path,
         write: &WriteOptions,
     ) -> Result<ExtractReport> {
+        let _lock = self.exclusive()?;
         let (sink, report) =
-            self.extract_with(params, output, |schema| create_sink(output, schema, write))?;
+            self.extract_into(params, output, |schema| create_sink(output, schema, write))?;
         sink.finish()?;
         self.finish_assembly(output, &report)?;
         Ok(report)
@@ -569,8 +640,9 @@ impl Job {
     /// # Errors
     /// As [`Job::extract_to`].
     pub fn extract_mesh(&self, params: &ExtractParams) -> Result<(PolyMesh, ExtractReport)> {
+        let _lock = self.exclusive()?;
         let name = Path::new("(in memory)");
-        let (mesh, report) = self.extract_with(params, name, |schema| {
+        let (mesh, report) = self.extract_into(params, name, |schema| {
             Ok(PolyMesh {
                 schema: schema.clone(),
                 ..PolyMesh::default()
@@ -592,10 +664,21 @@ impl Job {
         output: &Path,
         open: impl FnOnce(&PointSchema) -> Result<S>,
     ) -> Result<(S, ExtractReport)> {
+        let _lock = self.exclusive()?;
+        self.extract_into(params, output, open)
+    }
+
+    /// [`Job::extract_with`] under the exclusive lock its caller holds.
+    fn extract_into<S: MeshOut>(
+        &self,
+        params: &ExtractParams,
+        output: &Path,
+        open: impl FnOnce(&PointSchema) -> Result<S>,
+    ) -> Result<(S, ExtractReport)> {
         let given = self.lock_solution().take();
         let _observed = self.observed();
         let extract_stage = progress::stage(Stage::Extract);
-        let solved = self.open_solved(params, NeedsField::Yes, given)?;
+        let solved = self.open_solved(params, NeedsField::Yes, given, false)?;
         let loaded = memory::status().rss_anon;
         let sampler = memory::PeakSampler::start(Duration::from_millis(10));
         let chunks = run_chunks(&solved, |_| true)?;
@@ -699,9 +782,10 @@ impl Job {
         tasks: u64,
     ) -> Result<TaskReport> {
         self.check_task(task, tasks)?;
+        let _lock = self.shared()?;
         let _observed = self.observed();
         let _stage = progress::stage(Stage::Extract);
-        let solved = self.open_solved(params, NeedsField::Yes, None)?;
+        let solved = self.open_solved(params, NeedsField::Yes, None, true)?;
         run_chunks(&solved, |k| k % tasks == task)
     }
 
@@ -722,9 +806,10 @@ impl Job {
         let Some(trim) = params.trim_options() else {
             return Err(self.extract_error(ExtractError::NoComponentTasks));
         };
+        let _lock = self.shared()?;
         let _observed = self.observed();
         let _stage = progress::stage(Stage::Components);
-        let solved = self.open_solved(params, NeedsField::No, None)?;
+        let solved = self.open_solved(params, NeedsField::No, None, true)?;
         let header = solved.store.header();
         let map = |p| header.to_input(p);
         let components = solved
@@ -735,12 +820,13 @@ impl Job {
     }
 
     /// Opens the solved job's extraction, with the solution (`given`, else loaded) when
-    /// `needs` says so.
+    /// `needs` says so; `shared` for a task beside others (`ExtractDir::prepare_shared`).
     fn open_solved(
         &self,
         params: &ExtractParams,
         needs: NeedsField,
         given: Option<Solution>,
+        shared: bool,
     ) -> Result<Solved> {
         let solve_dir = SolveDir::in_job(self.path());
         let Some(state) = solve_dir.load_state() else {
@@ -793,7 +879,11 @@ impl Job {
             return Err(self.extract_error(ExtractError::NoColours));
         }
         let state = ExtractState::new(&options, store.depth(), fingerprint(&state_bytes));
-        let dir = ExtractDir::prepare(self.path(), state, &store)?;
+        let dir = if shared {
+            ExtractDir::prepare_shared(self.path(), state, &store)?
+        } else {
+            ExtractDir::prepare(self.path(), state, &store)?
+        };
         Ok(Solved {
             solution,
             store,

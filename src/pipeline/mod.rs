@@ -7,12 +7,13 @@
 //! [`reconstruct`] the one call for a cloud in memory; `params` defines every option once
 //! with its default; `status` reads every stage's progress, `summary` describes a job for
 //! `octosurf info`, `stats` measures the stages, `record` holds the pipeline's own records
-//! in a job (the assembly's).
+//! in a job (the assembly's), `spread` tells a cloud that spans no surface.
 
 pub mod job;
 pub mod params;
 pub mod record;
 pub mod runner;
+pub mod spread;
 pub mod stats;
 pub mod status;
 pub mod summary;

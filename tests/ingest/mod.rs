@@ -256,21 +256,28 @@ fn stopping_after_any_unit_then_resuming_gives_the_same_bytes() {
 }
 
 #[test]
-fn a_cloud_of_only_invalid_points_gives_an_empty_store_and_counts_them() {
+fn a_cloud_of_only_invalid_points_is_refused_saying_why_each_was_dropped() {
     let dir = tempfile::tempdir().expect("tempdir");
     let inputs = SourceInputs::new(vec!["synthetic:sphere:1000:bad=1".into()], |_| {
         Ok(Box::new(SyntheticSphere::new(1000, 1)) as Box<dyn PointSource>)
     });
     let outcome = ingest::ingest(dir.path(), &inputs, &small_params(4), &Control::default());
-    let Ok(Outcome::Built(report)) = outcome else {
-        panic!("built: {outcome:?}");
+    let Err(octosurf::Error::Job { message, .. }) = outcome else {
+        panic!("refused: {outcome:?}");
     };
-    assert_eq!(report.points_kept, 0);
-    assert_eq!(report.dropped_bad_positions, 500);
-    assert_eq!(report.dropped_bad_normals, 500);
-    let store = OctreeStore::open(&dir.path().join("octree")).expect("open");
-    build::validate(&store).expect("valid");
-    assert_eq!(store.header().level_counts, vec![1, 0, 0, 0, 0]);
+    assert!(message.contains("no usable points"), "{message}");
+    assert!(
+        message.contains("500 with a NaN or infinite coordinate"),
+        "{message}"
+    );
+    assert!(
+        message.contains("500 with a zero or non-finite normal"),
+        "{message}"
+    );
+    assert!(
+        !dir.path().join("octree").exists(),
+        "no empty store is built"
+    );
 }
 
 #[test]
