@@ -3,11 +3,13 @@
 
 mod common;
 
+mod cli;
 mod dmc;
 mod grid;
 mod ingest;
 mod io_formats;
 mod io_ply;
+mod jobs;
 mod mesh;
 mod normals;
 mod pipeline;

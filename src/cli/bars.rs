@@ -1,6 +1,7 @@
 //! The binary's progress bars, drawn from the library's progress events
-//! (`octosurf::progress::Observer`): indicatif bars with rate and ETA on stderr, only when it
-//! is a terminal and the user did not ask for `--quiet`, so they never garble logs.
+//! (`octosurf::progress::Observer`): indicatif bars with a rounded rate and an ETA (shown
+//! only once there is something to show) on stderr, only when it is a terminal and the user
+//! did not ask for `--quiet`, so they never garble logs.
 //!
 //! Every bar joins one process-wide `MultiProgress`, so the bars of a multi-stage command
 //! (`reconstruct`: a bar over the stages, and under it each task's own bar) stack in one
@@ -11,8 +12,9 @@ use std::collections::HashMap;
 use std::io::IsTerminal;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, OnceLock};
+use std::time::Duration;
 
-use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
+use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressState, ProgressStyle};
 use octosurf::progress::{Event, Observer};
 
 static QUIET: AtomicBool = AtomicBool::new(false);
@@ -33,9 +35,15 @@ fn display() -> &'static MultiProgress {
     DISPLAY.get_or_init(|| MultiProgress::with_draw_target(draw_target()))
 }
 
-/// Prints `line` on stderr above the bars (or plainly when bars are off) unless quiet.
+/// True under `--quiet`: only errors are to be printed.
+pub fn quiet() -> bool {
+    QUIET.load(Ordering::Relaxed)
+}
+
+/// Prints `line` on stderr above the bars (or plainly when bars are off) unless quiet; a
+/// closed stderr is ignored.
 pub fn note(line: &str) {
-    if !QUIET.load(Ordering::Relaxed) {
+    if !quiet() {
         print_line(line);
     }
 }
@@ -46,7 +54,8 @@ pub fn print_line(line: &str) {
     if enabled() {
         let _ = display().println(line);
     } else {
-        eprintln!("{line}");
+        use std::io::Write;
+        let _ = writeln!(std::io::stderr(), "{line}");
     }
 }
 
@@ -62,15 +71,68 @@ fn draw_target() -> ProgressDrawTarget {
 fn new_bar(total: Option<u64>, what: &str) -> ProgressBar {
     let bar = display().add(ProgressBar::with_draw_target(total, draw_target()));
     let template = match total {
-        Some(_) => "{prefix:>10} [{bar:30}] {human_pos}/{human_len} {msg} ({per_sec}, ETA {eta})",
-        None => "{prefix:>10} {spinner} {human_pos} {msg} ({per_sec})",
+        Some(_) => "{prefix:>10} [{bar:30}] {human_pos}/{human_len} {msg}{rate_eta}",
+        None => "{prefix:>10} {spinner} {human_pos} {msg}{rate_eta}",
     };
     let style = ProgressStyle::with_template(template)
+        .map(|style| {
+            style.with_key(
+                "rate_eta",
+                |state: &ProgressState, w: &mut dyn std::fmt::Write| {
+                    let _ = w.write_str(&rate_and_eta(
+                        state.pos(),
+                        state.len(),
+                        state.per_sec(),
+                        state.eta(),
+                    ));
+                },
+            )
+        })
         .unwrap_or_else(|_| ProgressStyle::default_bar())
         .progress_chars("=> ");
     bar.set_style(style);
     bar.set_prefix(what.to_string());
     bar
+}
+
+/// A rate rounded to three significant digits with a k/M/G suffix ("12.3k/s", "870/s"), or
+/// `None` while there is none to show.
+fn rate_text(per_sec: f64) -> Option<String> {
+    if !per_sec.is_finite() || per_sec < 0.5 {
+        return None;
+    }
+    let (value, suffix) = [(1e9, "G"), (1e6, "M"), (1e3, "k")]
+        .into_iter()
+        .find(|(scale, _)| per_sec >= *scale)
+        .map_or((per_sec, ""), |(scale, suffix)| (per_sec / scale, suffix));
+    let digits = if value >= 100.0 {
+        0
+    } else if value >= 10.0 {
+        1
+    } else {
+        2
+    };
+    let text = format!("{value:.digits$}");
+    let text = if text.contains('.') {
+        text.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        text
+    };
+    Some(format!("{text}{suffix}/s"))
+}
+
+/// The bar's tail: " (RATE, ETA T)", " (RATE)" or nothing: no rate before the first unit
+/// is done, no ETA without a known length, a rate or a second left to wait.
+fn rate_and_eta(pos: u64, len: Option<u64>, per_sec: f64, eta: Duration) -> String {
+    let Some(rate) = rate_text(per_sec).filter(|_| pos > 0) else {
+        return String::new();
+    };
+    let left = len.is_some_and(|len| len > pos);
+    if left && eta >= Duration::from_secs(1) {
+        format!(" ({rate}, ETA {:#})", indicatif::HumanDuration(eta))
+    } else {
+        format!(" ({rate})")
+    }
 }
 
 /// Draws a bar per task, and for a multi-stage command a bar over its stages.
@@ -169,5 +231,26 @@ pub fn bar(total: u64, what: &str) -> ProgressBar {
         new_bar(Some(total), what)
     } else {
         ProgressBar::hidden()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rates_are_rounded_and_nothing_is_shown_before_there_is_a_rate() {
+        assert_eq!(rate_text(12_345.678).as_deref(), Some("12.3k/s"));
+        assert_eq!(rate_text(870.2).as_deref(), Some("870/s"));
+        assert_eq!(rate_text(1.5e6).as_deref(), Some("1.5M/s"));
+        assert_eq!(rate_text(3.0).as_deref(), Some("3/s"));
+        assert_eq!(rate_text(0.0), None);
+        assert_eq!(rate_text(f64::NAN), None);
+        let eta = Duration::from_secs(75);
+        assert_eq!(rate_and_eta(0, Some(10), 0.0, Duration::ZERO), "");
+        assert_eq!(rate_and_eta(0, Some(10), 5.0, eta), "");
+        assert_eq!(rate_and_eta(4, Some(10), 2.0, eta), " (2/s, ETA 75s)");
+        assert_eq!(rate_and_eta(10, Some(10), 2.0, Duration::ZERO), " (2/s)");
+        assert_eq!(rate_and_eta(4, None, 2.0, eta), " (2/s)");
     }
 }

@@ -1,8 +1,11 @@
-//! `octosurf check MESH [--json] [--self-intersections]`: reads a mesh whole and prints
-//! `mesh::check`'s report (and `mesh::self_intersections`'), as text or as one JSON object.
+//! `octosurf check MESH [--json] [--self-intersections] [--require P,...]`: reads a mesh
+//! whole and prints `mesh::check`'s report (and `mesh::self_intersections`'), as text or as
+//! one JSON object.
 //!
-//! The exit code is 0 whatever the report says; only a file that cannot be read is an error.
-//! This file only formats; the checks are the library's (`octosurf::mesh::check`).
+//! The exit code is 0 whatever the report says, unless `--require` names properties the
+//! mesh lacks (then 4, with what is missing on stderr, so it can gate a pipeline); a file
+//! that cannot be read is an error (1). This file only formats; the checks are the
+//! library's (`octosurf::mesh::check`).
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -23,6 +26,47 @@ pub struct Args {
     /// Also look for faces that cross or touch each other (exact predicates; slower).
     #[arg(long)]
     pub self_intersections: bool,
+    /// Exit with code 4 unless the mesh has all of these (comma-separated), saying which it
+    /// lacks on stderr.
+    #[arg(long, value_enum, value_delimiter = ',', value_name = "PROPERTY,...")]
+    pub require: Vec<Requirement>,
+}
+
+/// What `--require` can ask of a mesh.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Requirement {
+    /// Closed and manifold: no boundary edge, no non-manifold edge or vertex, some face.
+    Watertight,
+    /// No non-manifold edge or vertex (boundaries allowed).
+    Manifold,
+    /// Every edge traversed in opposite directions by its two faces.
+    Oriented,
+}
+
+/// What `report` lacks of `required`, in words (empty when nothing).
+fn shortfalls(required: &[Requirement], r: &MeshReport) -> Vec<String> {
+    let mut missing = Vec::new();
+    for requirement in required {
+        match requirement {
+            Requirement::Watertight if !r.watertight => missing.push(format!(
+                "not watertight ({} boundary edges, {} non-manifold edges, {} non-manifold \
+                 vertices, {} faces)",
+                r.boundary_edges, r.nonmanifold_edges, r.nonmanifold_vertices, r.faces
+            )),
+            Requirement::Manifold if r.nonmanifold_edges > 0 || r.nonmanifold_vertices > 0 => {
+                missing.push(format!(
+                    "not manifold ({} non-manifold edges, {} non-manifold vertices)",
+                    r.nonmanifold_edges, r.nonmanifold_vertices
+                ))
+            }
+            Requirement::Oriented if !r.oriented => missing.push(format!(
+                "not oriented ({} inconsistent edges)",
+                r.inconsistent_edges
+            )),
+            _ => {}
+        }
+    }
+    missing
 }
 
 #[derive(Serialize)]
@@ -60,6 +104,16 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         }
     }
     out.flush()?;
+    let missing = shortfalls(&args.require, &report);
+    if !missing.is_empty() {
+        let _ = writeln!(
+            std::io::stderr(),
+            "octosurf: {} is {}",
+            args.mesh.display(),
+            missing.join(", ")
+        );
+        return Ok(ExitCode::from(super::exit::REQUIREMENT_NOT_MET));
+    }
     Ok(ExitCode::SUCCESS)
 }
 
@@ -165,5 +219,17 @@ mod tests {
         assert!(text.contains("genus:                n/a"), "{text}");
         assert!(text.contains("watertight:           no"), "{text}");
         assert!(!text.contains("volume"), "{text}");
+        let report = mesh::check(&square);
+        let all = [
+            Requirement::Watertight,
+            Requirement::Manifold,
+            Requirement::Oriented,
+        ];
+        let missing = shortfalls(&all, &report);
+        assert_eq!(missing.len(), 1, "{missing:?}");
+        assert!(
+            missing[0].starts_with("not watertight (4 boundary edges"),
+            "{missing:?}"
+        );
     }
 }

@@ -24,8 +24,8 @@ pub enum Method {
 pub struct Args {
     /// The grid: a PGM image (P2/P5, 8- or 16-bit) or a CSV of numbers.
     pub grid: PathBuf,
-    /// Iso-level; repeat for several contours.
-    #[arg(long, required = true, allow_negative_numbers = true)]
+    /// Iso-level, within the grid's values; repeat for several contours.
+    #[arg(long, required = true, allow_negative_numbers = true, value_parser = super::values::finite)]
     pub level: Vec<f64>,
     /// Output: `.json` (polylines in grid coordinates) or `.svg` (for looking at).
     #[arg(short, long)]
@@ -33,10 +33,14 @@ pub struct Args {
     /// How cells are cut.
     #[arg(long, value_enum, default_value = "squares")]
     pub method: Method,
+    #[command(flatten)]
+    pub overwrite: super::guard::Overwrite,
 }
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
+    super::guard::check_output(&args.output, &[&args.grid], args.overwrite.force)?;
     let grid = image2d::read_grid2(&args.grid)?;
+    super::guard::check_levels(&args.level, grid.values().iter().copied(), &args.grid)?;
     let method = match args.method {
         Method::Squares => SquareMethod::Squares,
         Method::Triangles => SquareMethod::Triangles,
@@ -63,12 +67,18 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let mut file = AtomicFile::create(&args.output)?;
     file.write_all(text.as_bytes())?;
     file.commit()?;
+    if contours.iter().all(|(_, lines)| lines.is_empty()) {
+        return Ok(super::guard::empty_result(
+            &args.output,
+            "no cell of the grid crosses the levels",
+        ));
+    }
     if !super::bars::enabled() {
         return Ok(ExitCode::SUCCESS);
     }
     for (level, lines) in &contours {
         let closed = lines.iter().filter(|l| l.closed).count();
-        eprintln!(
+        note!(
             "level {level}: {closed} closed, {} open",
             lines.len() - closed
         );

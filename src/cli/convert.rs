@@ -17,9 +17,12 @@ pub struct Args {
     /// Write a text encoding where the format has one (PLY, PCD).
     #[arg(long)]
     pub ascii: bool,
+    #[command(flatten)]
+    pub overwrite: super::guard::Overwrite,
 }
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
+    super::guard::check_output(&args.output, &[&args.input], args.overwrite.force)?;
     let mut source = io::open_mesh(&args.input)?;
     let options = WriteOptions { ascii: args.ascii };
     let sink = io::create_sink(&args.output, source.schema(), &options)?;
@@ -30,7 +33,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             args.output.display()
         )
     })?;
-    eprintln!(
+    note!(
         "wrote {} ({vertices} vertices, {faces} faces)",
         args.output.display()
     );

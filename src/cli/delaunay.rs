@@ -26,9 +26,12 @@ pub struct Args {
     /// Write a text encoding where the mesh format has one (PLY).
     #[arg(long)]
     pub ascii: bool,
+    #[command(flatten)]
+    pub overwrite: super::guard::Overwrite,
 }
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
+    super::guard::check_output(&args.output, &[&args.input], args.overwrite.force)?;
     let points = read_points(&args.input)?;
     let triangulation = delaunay::triangulate_xy(&points)
         .with_context(|| format!("triangulating {}", args.input.display()))?;
@@ -39,7 +42,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         let options = WriteOptions { ascii: args.ascii };
         io::write_mesh(&args.output, &mesh, &options)?;
     }
-    eprintln!(
+    note!(
         "{} points, {} distinct ({} duplicates merged), {} triangles{}; wrote {}",
         points.len(),
         triangulation.vertices().len(),
@@ -52,6 +55,12 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         },
         args.output.display()
     );
+    if triangulation.triangles().is_empty() {
+        return Ok(super::guard::empty_result(
+            &args.output,
+            "no triangle: the distinct points are fewer than 3 or all on one line",
+        ));
+    }
     Ok(ExitCode::SUCCESS)
 }
 

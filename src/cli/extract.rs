@@ -7,7 +7,7 @@
 //! whole. This file only turns arguments into calls; the output goes through the writers'
 //! atomic files.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
 
@@ -30,8 +30,9 @@ pub struct Args {
     /// chunks for a sparse tree). Only chunks holding leaves exist.
     #[arg(long, value_name = "C")]
     pub chunk_depth: Option<u8>,
-    /// Write per-vertex normals from ∇χ.
-    #[arg(long)]
+    /// Write per-vertex normals from ∇χ (as `reconstruct --vertex-normals`; `--normals` is
+    /// the old name).
+    #[arg(long = "vertex-normals", alias = "normals")]
     pub normals: bool,
     /// Write each vertex's sampling density (samples per finest cell) as a `density` property.
     #[arg(long)]
@@ -42,30 +43,35 @@ pub struct Args {
     pub colors: bool,
     /// Drop the triangles with a corner of density below T (caps over unsampled holes).
     /// Done chunk by chunk (components joined across chunks), the mesh is never held whole.
-    #[arg(long, value_name = "T")]
+    #[arg(long, value_name = "T", value_parser = super::values::non_negative)]
     pub trim: Option<f64>,
     /// With --trim: drop components with less than this fraction of the kept area.
-    #[arg(long, default_value_t = DEFAULT_MIN_ISLAND, value_name = "FRACTION")]
+    #[arg(long, default_value_t = DEFAULT_MIN_ISLAND, value_name = "FRACTION", value_parser = super::values::fraction)]
     pub min_island: f64,
     /// Drop whole components with less than this fraction of the largest component's area
     /// (the small closed bubbles sparse regions make); 0 keeps them all. Without --trim the
     /// mesh stays closed and manifold.
-    #[arg(long, default_value_t = DEFAULT_MIN_COMPONENT, value_name = "FRACTION")]
+    #[arg(long, default_value_t = DEFAULT_MIN_COMPONENT, value_name = "FRACTION", value_parser = super::values::fraction)]
     pub min_component: f64,
     /// Write ASCII where the format has both encodings.
     #[arg(long)]
     pub ascii: bool,
+    /// Write the output even when it is one of the job's inputs.
+    #[arg(long)]
+    pub force: bool,
     /// Memory budget, e.g. 512M or 4G (default: a quarter of RAM); the solution's big
     /// per-node arrays go to scratch files in DIR/solve/scratch/ to stay within it.
-    #[arg(long, value_name = "SIZE")]
-    pub memory: Option<String>,
+    #[arg(long, value_name = "SIZE", value_parser = super::values::memory, allow_hyphen_values = true)]
+    pub memory: Option<u64>,
     /// Only contour the chunks at positions K modulo N of the job's list of occupied chunks
-    /// (saved in DIR/extract/), write no output: one task of a cluster array job; tasks may
-    /// run at once, and a last run without --task assembles.
+    /// (saved in DIR/extract/), write no output: one task of a cluster array job. Tasks may
+    /// run at once (they share the job's lock and write only their own chunks' files; other
+    /// stages wait for none and refuse while tasks run), and a last run without --task
+    /// assembles.
     #[arg(long, value_name = "K", requires = "tasks", conflicts_with = "output")]
     pub task: Option<u64>,
-    /// With --task: the number of tasks N.
-    #[arg(long, value_name = "N", requires = "task")]
+    /// With --task: the number of tasks N (at least 1).
+    #[arg(long, value_name = "N", requires = "task", value_parser = clap::value_parser!(u64).range(1..))]
     pub tasks: Option<u64>,
     /// With --task: run the component tasks of --trim / --min-component (chunks K mod N)
     /// instead of the contouring tasks; every chunk must be contoured first (a second
@@ -90,8 +96,13 @@ impl Args {
 }
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
-    let memory = super::memory_budget(args.memory.as_deref())?;
+    let memory = super::memory_budget(args.memory);
     let job = Job::open(&args.job)?.with_memory(memory);
+    if let Some(output) = &args.output {
+        let inputs = job_inputs(&job);
+        let inputs: Vec<&Path> = inputs.iter().map(PathBuf::as_path).collect();
+        super::guard::check_output(output, &inputs, args.force)?;
+    }
     let params = args.params();
     extract(args, &job, &params).map_err(|e| in_our_words(e, &args.job))
 }
@@ -123,7 +134,7 @@ fn extract(args: &Args, job: &Job, params: &ExtractParams) -> octosurf::Result<E
     if let (Some(task), Some(tasks)) = (args.task, args.tasks) {
         if args.component_tasks {
             let report = job.component_task(params, task, tasks)?;
-            eprintln!(
+            note!(
                 "octosurf: component task {task} of {tasks} done in {:.2} s ({} chunks, {} \
                  already done)",
                 start.elapsed().as_secs_f64(),
@@ -133,7 +144,7 @@ fn extract(args: &Args, job: &Job, params: &ExtractParams) -> octosurf::Result<E
             return Ok(ExitCode::SUCCESS);
         }
         job.extract_task(params, task, tasks)?;
-        eprintln!(
+        note!(
             "octosurf: task {task} of {tasks} done in {:.2} s",
             start.elapsed().as_secs_f64()
         );
@@ -145,7 +156,7 @@ fn extract(args: &Args, job: &Job, params: &ExtractParams) -> octosurf::Result<E
         ));
     };
     let report = job.extract_to(params, output, &WriteOptions { ascii: args.ascii })?;
-    eprintln!(
+    note!(
         "octosurf: {} vertices, {} triangles to {} in {:.2} s",
         report.vertices,
         report.triangles,
@@ -153,12 +164,38 @@ fn extract(args: &Args, job: &Job, params: &ExtractParams) -> octosurf::Result<E
         start.elapsed().as_secs_f64()
     );
     let (loaded, peak) = (report.loaded_anonymous_bytes, report.peak_anonymous_bytes);
-    eprintln!(
+    note!(
         "octosurf: anonymous memory {} once the solution was loaded, peak {} while contouring \
          and writing ({} more)",
         memory::format_size(loaded),
         memory::format_size(peak),
         memory::format_size(peak.saturating_sub(loaded))
     );
+    if report.triangles == 0 {
+        return Ok(super::guard::empty_result(
+            output,
+            &empty_mesh_reason(params),
+        ));
+    }
     Ok(ExitCode::SUCCESS)
+}
+
+/// Why an extraction can come out empty, for the message.
+pub fn empty_mesh_reason(params: &ExtractParams) -> String {
+    match params.trim {
+        Some(t) => format!(
+            "no triangle is left after --trim {t} and the small-component removal (a lower \
+             --trim keeps more)"
+        ),
+        None => "the solved field has no surface inside the octree (too few usable points, or \
+                 points that span no surface)"
+            .into(),
+    }
+}
+
+/// The input files a job was made from (none when it has no readable manifest).
+fn job_inputs(job: &Job) -> Vec<PathBuf> {
+    octosurf::job::Manifest::load(&job.dir().manifest())
+        .map(|m| m.inputs.iter().map(|i| PathBuf::from(&i.path)).collect())
+        .unwrap_or_default()
 }

@@ -16,64 +16,67 @@ pub struct Args {
     #[arg(short, long)]
     pub output: PathBuf,
     /// Voxel edge length in metres.
-    #[arg(long, default_value_t = 0.01, help_heading = "Fusion")]
+    #[arg(long, default_value_t = 0.01, value_parser = super::values::positive, help_heading = "Fusion")]
     pub voxel: f64,
     /// Truncation distance in metres (default: 3 voxels).
-    #[arg(long, help_heading = "Fusion")]
+    #[arg(long, value_parser = super::values::positive, help_heading = "Fusion")]
     pub truncation: Option<f64>,
     /// Stored depth units per metre (default: 1000 for 7-Scenes, 5000 for TUM).
-    #[arg(long, help_heading = "Fusion")]
+    #[arg(long, value_parser = super::values::positive, help_heading = "Fusion")]
     pub depth_scale: Option<f64>,
     /// Ignore depths beyond this many metres.
-    #[arg(long, default_value_t = 4.0, help_heading = "Fusion")]
+    #[arg(long, default_value_t = 4.0, value_parser = super::values::positive, help_heading = "Fusion")]
     pub max_depth: f64,
     /// Cap on a voxel's weight (lower lets a changing scene update faster).
-    #[arg(long, default_value_t = 128.0, help_heading = "Fusion")]
-    pub max_weight: f32,
+    #[arg(long, default_value_t = 128.0, value_parser = super::values::positive, help_heading = "Fusion")]
+    pub max_weight: f64,
     /// Fuse only the first N frames.
-    #[arg(long, value_name = "N", help_heading = "Fusion")]
-    pub max_frames: Option<usize>,
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..), help_heading = "Fusion")]
+    pub max_frames: Option<u64>,
     /// Job directory: the run is resumable there (frames already fused are not fused again).
     #[arg(long, help_heading = "Job")]
     pub job: Option<PathBuf>,
     /// Checkpoint the job every N frames.
-    #[arg(long, value_name = "N", default_value_t = 25, help_heading = "Job")]
-    pub checkpoint_every: usize,
+    #[arg(long, value_name = "N", default_value_t = 25, value_parser = clap::value_parser!(u64).range(1..), help_heading = "Job")]
+    pub checkpoint_every: u64,
     /// Memory for resident voxel blocks, e.g. 512M or 2G; others spill to disk.
-    #[arg(long, default_value = "1G", help_heading = "Job")]
-    pub memory: String,
-    /// Do not fuse colour even when the frames have colour images.
-    #[arg(long, help_heading = "Fusion")]
+    #[arg(long, default_value = "1G", value_parser = super::values::memory, allow_hyphen_values = true, help_heading = "Job")]
+    pub memory: u64,
+    /// Do not fuse colours even when the frames have colour images.
+    #[arg(long = "no-colors", alias = "no-color", help_heading = "Fusion")]
     pub no_color: bool,
     /// Write ASCII where the format has it.
     #[arg(long)]
     pub ascii: bool,
+    #[command(flatten)]
+    pub overwrite: super::guard::Overwrite,
 }
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
+    super::guard::check_output(&args.output, &[], args.overwrite.force)?;
     let sequence = tsdf::open_sequence(&args.frames)?;
     let mut params = FusionParams::with_voxel(args.voxel);
     if let Some(t) = args.truncation {
         params.truncation = t;
     }
     params.max_depth = args.max_depth;
-    params.max_weight = args.max_weight;
+    params.max_weight = args.max_weight as f32;
     if !(params.voxel > 0.0 && params.truncation > 0.0) {
         anyhow::bail!("--voxel and --truncation must be positive");
     }
     let options = FuseOptions {
         params,
         depth_scale: args.depth_scale,
-        memory: octosurf::memory::parse_size(&args.memory)?,
+        memory: args.memory,
         job: args.job.clone(),
-        max_frames: args.max_frames,
-        checkpoint_every: args.checkpoint_every.max(1),
+        max_frames: args.max_frames.map(|n| n as usize),
+        checkpoint_every: args.checkpoint_every as usize,
         frame_budget: None,
         color: !args.no_color,
     };
     let (mut store, report) = tsdf::fuse_sequence(&sequence, &options)
         .with_context(|| format!("fusing {}", args.frames.display()))?;
-    eprintln!(
+    note!(
         "fused {} frames ({} resumed) into {} blocks ({} spilled, {} block updates) in {:.2} s",
         report.frames_fused,
         report.frames_skipped_resumed,
@@ -84,11 +87,17 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     );
     let mesh = tsdf::mesh::extract_mesh(&mut store, params.voxel)?;
     io::write_mesh(&args.output, &mesh, &WriteOptions { ascii: args.ascii })?;
-    eprintln!(
+    note!(
         "wrote {} ({} vertices, {} faces)",
         args.output.display(),
         mesh.vertex_count(),
         mesh.face_count()
     );
+    if mesh.face_count() == 0 {
+        return Ok(super::guard::empty_result(
+            &args.output,
+            "no surface was fused (no depth within --max-depth, or poses that miss it)",
+        ));
+    }
     Ok(ExitCode::SUCCESS)
 }

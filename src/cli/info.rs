@@ -1,8 +1,11 @@
 //! `octosurf info FILE`: what a point or mesh file holds, reading the header and streaming
-//! the positions once for the bounding box. `octosurf info DIR` describes a job directory
-//! instead (inputs, points, bounding box, depth, nodes per level, the progress of every
-//! stage and where a killed run stopped, disk use).
+//! the whole body once (positions for the bounding box, then the faces, so that `info`
+//! refuses what `check` refuses). `octosurf info DIR` describes a job directory instead
+//! (inputs, points, bounding box, depth, nodes per level, the progress of every stage and
+//! where a killed run stopped, disk use). Output goes through one locked stdout whose
+//! errors are returned, so a closed pipe ends the verb quietly (see `cli::report`).
 
+use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -42,9 +45,10 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let mut source = io::open_mesh(&args.file)?;
     let header = source.info();
     let schema = source.schema().clone();
-    let faces = source.face_count();
     let (bounds, points) = io::scan_bounds(source.as_mut())
         .with_context(|| format!("reading {}", args.file.display()))?;
+    let faces =
+        count_faces(source.as_mut()).with_context(|| format!("reading {}", args.file.display()))?;
     let corner = |b: &Aabb, max: bool| {
         (!b.is_empty()).then(|| {
             if max {
@@ -65,87 +69,118 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         bounds_min: corner(&bounds, false),
         bounds_max: corner(&bounds, true),
     };
+    let mut out = std::io::stdout().lock();
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        serde_json::to_writer_pretty(&mut out, &report)?;
+        writeln!(out)?;
     } else {
-        print_text(&report);
+        print_text(&mut out, &report)?;
     }
+    out.flush()?;
     Ok(ExitCode::SUCCESS)
 }
 
-fn print_text(r: &Report) {
-    println!("file:      {}", r.file);
-    println!("format:    {} ({})", r.header.format, r.header.encoding);
+/// Streams the faces (after the vertices) and counts them: `None` for point formats.
+fn count_faces(source: &mut dyn io::MeshSource) -> octosurf::Result<Option<u64>> {
+    let declared = source.face_count();
+    let mut faces = octosurf::core::FaceList::new();
+    let mut total = 0u64;
+    while source.read_faces(&mut faces, io::DEFAULT_CHUNK)? > 0 {
+        total += faces.len() as u64;
+    }
+    Ok(declared.map(|_| total))
+}
+
+fn print_text(out: &mut impl Write, r: &Report) -> std::io::Result<()> {
+    writeln!(out, "file:      {}", r.file)?;
+    writeln!(
+        out,
+        "format:    {} ({})",
+        r.header.format, r.header.encoding
+    )?;
     for c in &r.header.comments {
-        println!("header:    {c}");
+        writeln!(out, "header:    {c}")?;
     }
     for e in &r.header.elements {
-        println!("element:   {} × {}", e.name, e.count);
+        writeln!(out, "element:   {} × {}", e.name, e.count)?;
         for p in &e.properties {
-            println!("             {p}");
+            writeln!(out, "             {p}")?;
         }
     }
-    println!("points:    {}", r.points);
+    writeln!(out, "points:    {}", r.points)?;
     if let Some(f) = r.faces {
-        println!("faces:     {f}");
+        writeln!(out, "faces:     {f}")?;
     }
-    println!("normals:   {}", if r.normals { "yes" } else { "no" });
-    println!("colors:    {}", if r.colors { "yes" } else { "no" });
+    writeln!(out, "normals:   {}", if r.normals { "yes" } else { "no" })?;
+    writeln!(out, "colors:    {}", if r.colors { "yes" } else { "no" })?;
     if !r.extras.is_empty() {
-        println!("extras:    {}", r.extras.join(", "));
+        writeln!(out, "extras:    {}", r.extras.join(", "))?;
     }
     if let (Some(min), Some(max)) = (r.bounds_min, r.bounds_max) {
-        println!(
+        writeln!(
+            out,
             "bounds:    [{}, {}, {}] .. [{}, {}, {}]",
             min[0], min[1], min[2], max[0], max[1], max[2]
-        );
+        )?;
     }
+    Ok(())
 }
 
 fn run_job(args: &Args) -> anyhow::Result<ExitCode> {
     let summary = octosurf::pipeline::describe(&args.file)?;
+    let mut out = std::io::stdout().lock();
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&summary)?);
+        serde_json::to_writer_pretty(&mut out, &summary)?;
+        writeln!(out)?;
+        out.flush()?;
         return Ok(ExitCode::SUCCESS);
     }
     let show = |v: Option<u64>| v.map_or_else(|| "-".to_string(), |n| n.to_string());
-    println!("job:       {}", summary.job);
+    writeln!(out, "job:       {}", summary.job)?;
     for (i, input) in summary.inputs.iter().enumerate() {
-        println!(
+        writeln!(
+            out,
             "input {i}:   {} ({} bytes, {} points)",
             input.path,
             input.size,
             show(input.points)
-        );
+        )?;
     }
-    println!(
+    writeln!(
+        out,
         "points:    {} stored of {} read",
         show(summary.points),
         show(summary.points_in)
-    );
-    println!(
+    )?;
+    writeln!(
+        out,
         "dropped:   {} bad positions, {} bad normals, {} zero weights",
         show(summary.dropped_bad_positions),
         show(summary.dropped_bad_normals),
         show(summary.dropped_zero_weights)
-    );
+    )?;
     let weighted = match summary.weighted {
         Some(true) => " (weighted store)",
         Some(false) => " (every point weighs 1)",
         None => "",
     };
-    println!("weights:   --confidence {}{weighted}", summary.confidence);
+    writeln!(
+        out,
+        "weights:   --confidence {}{weighted}",
+        summary.confidence
+    )?;
     if let (Some(min), Some(max)) = (summary.bounds_min, summary.bounds_max) {
-        println!(
+        writeln!(
+            out,
             "bounds:    [{}, {}, {}] .. [{}, {}, {}]",
             min[0], min[1], min[2], max[0], max[1], max[2]
-        );
+        )?;
     }
-    println!("depth:     {}", summary.depth);
+    writeln!(out, "depth:     {}", summary.depth)?;
     for (d, n) in summary.nodes_per_level.iter().enumerate() {
         match summary.occupied_per_level.get(d) {
-            Some(o) => println!("level {d:2}:  {n} nodes, {o} with points"),
-            None => println!("level {d:2}:  {n} nodes"),
+            Some(o) => writeln!(out, "level {d:2}:  {n} nodes, {o} with points")?,
+            None => writeln!(out, "level {d:2}:  {n} nodes")?,
         }
     }
     for stage in &summary.status.stages {
@@ -154,17 +189,19 @@ fn run_job(args: &Args) -> anyhow::Result<ExitCode> {
             (Some(next), Some(_)) => format!("; next {next}"),
             (None, _) => String::new(),
         };
-        println!("stage:     {}: {}{next}", stage.stage, stage.detail);
+        writeln!(out, "stage:     {}: {}{next}", stage.stage, stage.detail)?;
     }
     if let Some(position) = &summary.position {
-        println!("status:    {position}");
+        writeln!(out, "status:    {position}")?;
     }
     if let Some(flush) = &summary.store_flush {
-        println!("store:     {flush}");
+        writeln!(out, "store:     {flush}")?;
     }
-    println!(
+    writeln!(
+        out,
         "disk:      {}",
         octosurf::memory::format_size(summary.disk_bytes)
-    );
+    )?;
+    out.flush()?;
     Ok(ExitCode::SUCCESS)
 }

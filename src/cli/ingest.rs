@@ -19,9 +19,9 @@ pub struct NormalsArgs {
     /// re-decide their signs (for unoriented or partly flipped normals).
     #[arg(long, value_enum, default_value_t = NormalsChoice::Auto, help_heading = "Normals")]
     pub normals: NormalsChoice,
-    /// Neighbours per plane fit when estimating normals.
-    #[arg(long, default_value_t = DEFAULT_NORMALS_K, value_name = "K", help_heading = "Normals")]
-    pub normals_k: usize,
+    /// Neighbours per plane fit when estimating normals, 3 to 1024.
+    #[arg(long, default_value_t = DEFAULT_NORMALS_K as u64, value_name = "K", value_parser = clap::value_parser!(u64).range(3..=1024), help_heading = "Normals")]
+    pub normals_k: u64,
     /// Sensor position that estimated or reoriented normals face: once for all inputs, or
     /// repeated, one per input in order. Without it, per-point sensor properties
     /// (sensor_x/y/z, vp_x/y/z, viewpoint_x/y/z) or a PCD VIEWPOINT are used, else MST.
@@ -53,7 +53,7 @@ impl NormalsArgs {
                 NormalsChoice::Keep => NormalsMode::Keep,
                 NormalsChoice::Reorient => NormalsMode::Reorient,
             },
-            k: self.normals_k,
+            k: self.normals_k as usize,
             viewpoints: self.viewpoint.clone(),
         }
     }
@@ -61,8 +61,9 @@ impl NormalsArgs {
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Point clouds with normals (.ply .xyz .pcd ...), merged into one cloud; each point keeps
-    /// its input's index. `synthetic:sphere:N` makes a test cloud of N points instead.
+    /// Point clouds (.ply .xyz .pcd .las ...; normals are estimated where missing, see
+    /// --normals), merged into one cloud; each point keeps its input's index.
+    /// `synthetic:sphere:N` makes a test cloud of N points instead.
     #[arg(required = true, value_name = "INPUT")]
     pub inputs: Vec<PathBuf>,
     /// The job directory (created if missing; an existing job is continued).
@@ -71,13 +72,13 @@ pub struct Args {
     /// Discard an existing job in DIR and start over.
     #[arg(long, help_heading = "Job")]
     pub force: bool,
-    /// Finest octree depth (at most 19: the ingest closure packs a parent key and its child
+    /// Finest octree depth, 1 to 19 (the ingest closure packs a parent key and its child
     /// mask in 64 bits).
-    #[arg(long, short, default_value_t = ingest::DEFAULT_DEPTH, value_name = "D", help_heading = "Octree")]
+    #[arg(long, short, default_value_t = ingest::DEFAULT_DEPTH, value_name = "D", value_parser = depth_parser(), help_heading = "Octree")]
     pub depth: u8,
     /// Memory budget, e.g. 512M or 4G (default: a quarter of RAM).
-    #[arg(long, value_name = "SIZE", help_heading = "Resources")]
-    pub memory: Option<String>,
+    #[arg(long, value_name = "SIZE", value_parser = super::values::memory, allow_hyphen_values = true, help_heading = "Resources")]
+    pub memory: Option<u64>,
     /// When the finished store is flushed to disk: `later` (the solve flushes it in the
     /// background; if the machine restarts first, the store is rebuilt), `now` (before ingest
     /// returns, also on a job ingested earlier: slower, durable at once) or `never` (left to
@@ -91,14 +92,23 @@ pub struct Args {
     pub normals: NormalsArgs,
 }
 
+/// `--depth D`: 1 to the deepest store octosurf builds (16).
+pub fn depth_parser() -> clap::builder::RangedI64ValueParser<u8> {
+    clap::value_parser!(u8).range(1..=i64::from(octosurf::octree::build::MAX_BUILD_DEPTH))
+}
+
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
-    let memory = super::memory_budget(args.memory.as_deref())?;
+    let memory = super::memory_budget(args.memory);
     let sync = if args.no_sync {
         SyncPolicy::Never
     } else {
         args.sync
     };
-    let job = Job::create(&args.job)?.with_memory(memory).with_sync(sync);
+    // One lock over the normals and the ingest: both write the job.
+    let job = Job::create(&args.job)?
+        .with_memory(memory)
+        .with_sync(sync)
+        .locked()?;
     let confidence = &args.normals.confidence;
     let prepared = job.normals(
         &args.inputs,
@@ -109,14 +119,14 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let inputs = FileInputs::new(prepared.paths);
     match job.ingest_from(&inputs, args.depth, confidence, args.force)? {
         Outcome::AlreadyDone => {
-            eprintln!(
+            note!(
                 "octosurf: {} is already ingested with these inputs and options; nothing to do",
                 args.job.display()
             );
         }
         Outcome::Built(r) => {
             let rate = r.points_in as f64 / r.wall_seconds.max(1e-9);
-            eprintln!(
+            note!(
                 "octosurf: ingested {} points ({} dropped: {} bad positions, {} zero normals, {} zero weights) into {} at depth {}",
                 r.points_in,
                 r.points_in - r.points_kept,
@@ -126,8 +136,8 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
                 args.job.display(),
                 args.depth
             );
-            eprintln!("octosurf: {}", describe_weights(&r));
-            eprintln!(
+            note!("octosurf: {}", describe_weights(&r));
+            note!(
                 "octosurf: {:.2} s wall, {:.2} s CPU, {:.2} M points/s, peak anonymous memory {} (budget {})",
                 r.wall_seconds,
                 r.cpu_seconds,
@@ -138,6 +148,22 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         }
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// Says how many points were dropped and why, when any were (`reconstruct`; `ingest`'s
+/// summary line says it too).
+pub fn say_dropped(r: &ingest::IngestReport) {
+    let dropped = r.points_in - r.points_kept;
+    if dropped > 0 {
+        note!(
+            "octosurf: dropped {dropped} of {} points: {} with a NaN or infinite coordinate, {} \
+             with a zero or non-finite normal, {} of weight 0",
+            r.points_in,
+            r.dropped_bad_positions,
+            r.dropped_bad_normals,
+            r.dropped_zero_weights
+        );
+    }
 }
 
 /// One line saying what weighs the points of an ingest.

@@ -56,8 +56,9 @@ pub enum Side {
 pub struct Args {
     /// The volume: .nii, .nii.gz, .mhd, .mha, .nrrd, .nhdr, or raw with --dims and --type.
     pub volume: PathBuf,
-    /// Iso-level; repeat for several surfaces (e.g. skin and bone of a CT).
-    #[arg(long, required = true, allow_negative_numbers = true)]
+    /// Iso-level, within the volume's values; repeat for several surfaces (e.g. skin and
+    /// bone of a CT).
+    #[arg(long, required = true, allow_negative_numbers = true, value_parser = super::values::finite)]
     pub level: Vec<f64>,
     /// Output mesh, by extension. With several levels, `-<level>` is added before the
     /// extension of each (head.ply → head-40.ply, head-100.ply).
@@ -92,6 +93,8 @@ pub struct Args {
     /// Raw volume: bytes to skip before the samples.
     #[arg(long, default_value_t = 0, help_heading = "Raw volumes")]
     pub header_bytes: usize,
+    #[command(flatten)]
+    pub overwrite: super::guard::Overwrite,
 }
 
 fn parse_triple<T: std::str::FromStr>(text: &str) -> Result<[T; 3], String> {
@@ -148,11 +151,21 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         (None, None) => read_volume(&args.volume)?,
         _ => anyhow::bail!("a raw volume needs both --dims and --type"),
     };
+    super::guard::check_levels(
+        &args.level,
+        volume.values().iter().map(|&v| f64::from(v)),
+        &args.volume,
+    )?;
+    let several = args.level.len() > 1;
+    for &level in &args.level {
+        let out = output_for(&args.output, level, several);
+        super::guard::check_output(&out, &[&args.volume], args.overwrite.force)?;
+    }
+    let mut empty = Vec::new();
     let inside = match args.inside {
         Side::Above => Inside::Above,
         Side::Below => Inside::Below,
     };
-    let several = args.level.len() > 1;
     let options = WriteOptions { ascii: args.ascii };
     for &level in &args.level {
         let params = IsoParams::new(level, inside);
@@ -166,14 +179,23 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         let out = output_for(&args.output, level, several);
         write_mesh(&out, &mesh, &options)
             .with_context(|| format!("writing the level-{level} surface"))?;
+        if mesh.face_count() == 0 {
+            empty.push(out.clone());
+        }
         if super::bars::enabled() {
-            eprintln!(
+            note!(
                 "level {level}: {} vertices, {} triangles, extracted in {seconds:.3} s -> {}",
                 mesh.vertex_count(),
                 mesh.face_count(),
                 out.display()
             );
         }
+    }
+    if let Some(out) = empty.first() {
+        return Ok(super::guard::empty_result(
+            out,
+            "no voxel cell crosses the level (it equals the data's bound?)",
+        ));
     }
     Ok(ExitCode::SUCCESS)
 }

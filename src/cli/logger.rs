@@ -1,7 +1,7 @@
 //! The binary's logger for the library's messages (the `log` facade): each line on stderr as
 //! `octosurf: MESSAGE`, printed above the progress bars so that it does not tear them.
-//! Warnings and notes (info) always, as the verbs' own lines; details (debug) only while bars
-//! are drawn (a terminal, not `--quiet`).
+//! Warnings and notes (info) as the verbs' own lines, unless `--quiet` (then errors only);
+//! details (debug) only while bars are drawn (a terminal, not `--quiet`).
 
 use log::{Level, LevelFilter, Log, Metadata, Record};
 
@@ -30,7 +30,9 @@ impl Log for Logger {
 
 /// Installs the logger (once; a second call keeps the first).
 pub fn install() {
-    let level = if super::bars::enabled() {
+    let level = if super::bars::quiet() {
+        LevelFilter::Error
+    } else if super::bars::enabled() {
         LevelFilter::Debug
     } else {
         LevelFilter::Info

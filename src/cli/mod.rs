@@ -3,6 +3,14 @@
 //!
 //! Verbs never do geometry themselves; they call the library.
 
+/// An informational line on stderr, above any progress bars: `--quiet` silences it, and a
+/// closed stderr does not stop the verb. Errors go through `report` instead.
+macro_rules! note {
+    ($($arg:tt)*) => {
+        $crate::cli::bars::note(&format!($($arg)*))
+    };
+}
+
 mod bars;
 mod check;
 mod contour;
@@ -10,6 +18,7 @@ mod convert;
 mod delaunay;
 mod extract;
 mod fuse;
+mod guard;
 mod info;
 mod ingest;
 mod iso;
@@ -17,14 +26,17 @@ mod logger;
 mod normals;
 mod reconstruct;
 mod render;
+mod resume;
 mod sample;
 mod solve;
 mod subdivide;
+mod values;
 mod voronoi;
 
+use std::io::Write;
 use std::process::ExitCode;
 
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 
 /// octosurf: huge 3-D scans to clean meshes.
 #[derive(Debug, Parser)]
@@ -39,18 +51,20 @@ pub struct Cli {
 /// Options every verb accepts.
 #[derive(Debug, clap::Args)]
 pub struct GlobalArgs {
-    /// Do not draw progress bars.
+    /// Print errors only: no progress bars, notes or summaries.
     #[arg(long, short, global = true)]
     pub quiet: bool,
-    /// Worker threads (default: all cores). Results do not depend on it.
-    #[arg(long, global = true, value_name = "N")]
+    /// Worker threads (default: all cores; at most eight per core). Results do not depend
+    /// on it.
+    #[arg(long, global = true, value_name = "N", value_parser = values::threads)]
     pub threads: Option<usize>,
 }
 
 #[derive(Debug, Subcommand)]
 pub enum Command {
     // The main pipeline: all stages at once, or one at a time in a job directory.
-    /// A mesh from oriented point clouds: ingest, solve and extract in one resumable run.
+    /// A mesh from point clouds (normals estimated where missing; none: a built-in scan of a
+    /// double torus): ingest, solve and extract in one resumable run.
     Reconstruct(reconstruct::Args),
     /// Stream point clouds into a job's on-disk octree, resumably, under a memory budget.
     Ingest(ingest::Args),
@@ -86,18 +100,39 @@ pub enum Command {
     Subdivide(subdivide::Args),
 }
 
+/// Exit codes: 0 success, 1 error, 2 bad command line (clap's), 3 an empty result (written,
+/// but without triangles or points), 4 `check --require` not met.
+pub mod exit {
+    pub const EMPTY_RESULT: u8 = 3;
+    pub const REQUIREMENT_NOT_MET: u8 = 4;
+}
+
+/// The command line as clap parses it, with negative numbers taken as values everywhere
+/// (`--level -5`, `--origin -1,0,0`; `--memory -5G` then gets a message about the size).
+fn command() -> clap::Command {
+    Cli::command()
+        .allow_negative_numbers(true)
+        .mut_subcommands(|verb| verb.allow_negative_numbers(true))
+}
+
 /// Parses the command line, runs the verb and maps the outcome to an exit code.
 pub fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let cli = match Cli::from_arg_matches(&command().get_matches()) {
+        Ok(cli) => cli,
+        Err(e) => e.exit(),
+    };
     bars::set_quiet(cli.global.quiet);
     bars::install();
     logger::install();
     if let Some(n) = cli.global.threads {
         if let Err(e) = rayon::ThreadPoolBuilder::new()
-            .num_threads(n.max(1))
+            .num_threads(n)
             .build_global()
         {
-            eprintln!("octosurf: cannot set up {n} threads: {e}");
+            let _ = writeln!(
+                std::io::stderr(),
+                "octosurf: cannot set up {n} threads: {e}"
+            );
             return ExitCode::from(2);
         }
     }
@@ -128,22 +163,41 @@ fn run(cli: &Cli) -> anyhow::Result<ExitCode> {
     }
 }
 
-/// Prints an error chain on stderr; a broken pipe (e.g. `| head`) is a quiet success.
-fn report(error: &anyhow::Error) -> ExitCode {
-    let broken_pipe = error.chain().any(|cause| {
+/// True when `error` comes from writing to a closed pipe (e.g. `octosurf info F | head`).
+fn is_broken_pipe(error: &anyhow::Error) -> bool {
+    let broken = Some(std::io::ErrorKind::BrokenPipe);
+    error.chain().any(|cause| {
         cause
             .downcast_ref::<octosurf::Error>()
             .is_some_and(octosurf::Error::is_broken_pipe)
+            || cause.downcast_ref::<std::io::Error>().map(|e| e.kind()) == broken
             || cause
-                .downcast_ref::<std::io::Error>()
-                .is_some_and(|e| e.kind() == std::io::ErrorKind::BrokenPipe)
-    });
-    if broken_pipe {
+                .downcast_ref::<serde_json::Error>()
+                .and_then(serde_json::Error::io_error_kind)
+                == broken
+    })
+}
+
+/// Prints an error chain on stderr, each cause once (a cause whose text the line above
+/// already ends with is not repeated); a broken pipe is a quiet success.
+fn report(error: &anyhow::Error) -> ExitCode {
+    if is_broken_pipe(error) {
         return ExitCode::SUCCESS;
     }
-    eprintln!("octosurf: error: {error}");
-    for cause in error.chain().skip(1) {
-        eprintln!("  caused by: {cause}");
+    let mut stderr = std::io::stderr().lock();
+    let kept = error.downcast_ref::<resume::Kept>();
+    let mut chain = error.chain().skip(usize::from(kept.is_some()));
+    let mut shown = chain.next().map(|c| c.to_string()).unwrap_or_default();
+    let _ = writeln!(stderr, "octosurf: error: {shown}");
+    for cause in chain {
+        let text = cause.to_string();
+        if !shown.ends_with(&text) {
+            let _ = writeln!(stderr, "  caused by: {text}");
+        }
+        shown = text;
+    }
+    if let Some(kept) = kept {
+        let _ = writeln!(stderr, "octosurf: {kept}");
     }
     ExitCode::FAILURE
 }
@@ -151,22 +205,18 @@ fn report(error: &anyhow::Error) -> ExitCode {
 /// The memory budget of `--memory` (default: `memory::default_budget`), which also bounds
 /// the process's resident set from now on (`octosurf::resident::bound`: anonymous memory
 /// plus the touched pages of the stages' mapped files, what `time -f %M` and `top` show).
-pub fn memory_budget(arg: Option<&str>) -> anyhow::Result<u64> {
-    let budget = match arg {
-        Some(text) => octosurf::memory::parse_size(text)?,
-        None => octosurf::memory::default_budget(),
-    };
+pub fn memory_budget(arg: Option<u64>) -> u64 {
+    let budget = arg.unwrap_or_else(octosurf::memory::default_budget);
     octosurf::resident::bound(budget);
-    Ok(budget)
+    budget
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use clap::CommandFactory;
 
     #[test]
     fn cli_definition_is_consistent() {
-        Cli::command().debug_assert();
+        command().debug_assert();
     }
 }

@@ -33,18 +33,20 @@ pub struct Args {
     /// Input cloud (any supported format), or give --scans.
     #[arg(required_unless_present = "scans", conflicts_with = "scans")]
     pub input: Option<PathBuf>,
-    /// Range scans registered by a `.conf` file (`bmesh FILE tx ty tz qx qy qz qw` lines);
-    /// each scan's normals face its sensor (+z of the scan's frame).
+    /// Range scans registered by a Stanford `.conf` file (`bmesh FILE tx ty tz qx qy qz qw`
+    /// lines; `mesh` and `camera` lines name no scan); each scan's normals face its sensor
+    /// (+z of the scan's frame).
     #[arg(long, value_name = "CONF")]
     pub scans: Option<PathBuf>,
     /// Output cloud; its extension picks the format.
     #[arg(short, long, value_name = "FILE")]
     pub output: PathBuf,
-    /// Neighbours per plane fit, the point included.
-    #[arg(long, default_value_t = 16, help_heading = "Estimation")]
-    pub k: usize,
+    /// Neighbours per plane fit, the point included, 3 to 1024 (as `--normals-k` of ingest
+    /// and reconstruct; `--k` is the old name).
+    #[arg(long = "normals-k", alias = "k", default_value_t = 16, value_name = "K", value_parser = clap::value_parser!(u64).range(3..=1024), help_heading = "Estimation")]
+    pub k: u64,
     /// Use only neighbours within this distance (still at most K).
-    #[arg(long, value_name = "R", help_heading = "Estimation")]
+    #[arg(long, value_name = "R", value_parser = super::values::positive, help_heading = "Estimation")]
     pub radius: Option<f64>,
     /// Keep the input's normal directions and decide only their signs (for unoriented or
     /// partly flipped normals); the confidence is still the plane fit's.
@@ -58,7 +60,7 @@ pub struct Args {
     #[arg(long, value_name = "X,Y,Z", value_parser = parse_point, help_heading = "Orientation")]
     pub viewpoint: Option<DVec3>,
     /// Memory budget, e.g. 512M or 2G; larger clouds are processed out of core in chunks.
-    #[arg(long, default_value = "1G", value_parser = parse_memory, help_heading = "Resources")]
+    #[arg(long, default_value = "1G", value_parser = parse_memory, allow_hyphen_values = true, help_heading = "Resources")]
     pub memory: u64,
     /// Folder for temporary chunk files (default: the system's temporary folder).
     #[arg(long, value_name = "DIR", help_heading = "Resources")]
@@ -66,6 +68,8 @@ pub struct Args {
     /// Write a text encoding where the format has one (PLY, PCD).
     #[arg(long, help_heading = "Output")]
     pub ascii: bool,
+    #[command(flatten)]
+    pub overwrite: super::guard::Overwrite,
 }
 
 /// Parses `X,Y,Z` (also `--viewpoint` of ingest and reconstruct).
@@ -86,18 +90,29 @@ fn parse_memory(text: &str) -> Result<u64, String> {
 }
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
+    let mut inputs: Vec<&Path> = args.input.as_deref().into_iter().collect();
+    let scans = match &args.scans {
+        Some(conf) => Some(scans::read_conf(conf)?),
+        None => None,
+    };
+    inputs.extend(args.scans.as_deref());
+    inputs.extend(
+        scans
+            .iter()
+            .flat_map(|s| s.scans.iter().map(|e| e.file.as_path())),
+    );
+    super::guard::check_output(&args.output, &inputs, args.overwrite.force)?;
     let params = NormalParams {
-        k: args.k,
+        k: args.k as usize,
         radius: args.radius,
     };
     params.validate()?;
     let options = WriteOptions { ascii: args.ascii };
-    if let Some(conf) = &args.scans {
-        let set = scans::read_conf(conf)?;
+    if let (Some(conf), Some(set)) = (&args.scans, scans) {
         let sink = io::create_sink(&args.output, &scans::scan_schema(), &options)?;
         let count = scans::estimate_scans(&set, &params, sink)
             .with_context(|| format!("estimating normals of the scans of {}", conf.display()))?;
-        eprintln!(
+        note!(
             "{} points from {} scans, normals facing each scanner, written to {}",
             count,
             set.scans.len(),
@@ -135,7 +150,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             &options,
         )
         .with_context(|| format!("estimating normals of {}", input.display()))?;
-        eprintln!(
+        note!(
             "{} points ({} non-finite left out) in {} chunks (largest with halo: {} points, {} inexact neighbourhoods{}), written to {}",
             stats.points,
             stats.dropped,
@@ -195,7 +210,7 @@ fn in_memory(
     }
     let dropped = drop_non_finite(&mut cloud);
     if dropped > 0 {
-        eprintln!("{dropped} points with a NaN or infinite coordinate left out");
+        note!("{dropped} points with a NaN or infinite coordinate left out");
     }
     let sensors = sensor_column(&schema, &cloud);
     let hints = normals::PointHints {
@@ -217,7 +232,7 @@ fn in_memory(
     cloud.normals = estimate.normals;
     cloud.extras.push(estimate.confidence);
     write_cloud(&args.output, &schema, &cloud, options)?;
-    eprintln!(
+    note!(
         "{} points, normals {}{}, written to {}",
         cloud.len(),
         if args.reorient { "reoriented, " } else { "" },

@@ -1,15 +1,17 @@
-//! `octosurf reconstruct`: a mesh from oriented point clouds.
+//! `octosurf reconstruct`: a mesh from point clouds (normals estimated where missing).
 //!
 //! The default method is `poisson`: normals → ingest → screened Poisson solve → dual
 //! marching cubes, run by the library (`octosurf::pipeline::run`), each stage resumable in the
-//! job directory (`--job`; without it a temporary job is used and removed). With no input it
+//! job directory, all under one job lock (`--job`; without it a temporary job is used, removed
+//! on success and kept, with the command to resume, when a run that got far enough fails or is
+//! interrupted: see `resume`). With no input it
 //! reconstructs a built-in virtual scan of a genus-2 double torus. Every stage is measured
 //! into `JOB/stats.json`. The classic grid methods stay:
 //! Hoppe et al.'s signed distance and a partition of unity (`octosurf::implicit`),
 //! contoured by marching cubes, on a single input. This file only turns arguments into
 //! parameters.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::Context;
@@ -36,30 +38,36 @@ pub enum Method {
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Point clouds (any point format; normals estimated when missing; Hoppe and PU take one
-    /// oriented cloud). None: a built-in virtual scan of a double torus.
+    /// Point clouds (any point format; normals are estimated where missing; Hoppe and PU take
+    /// one oriented cloud). None: a built-in virtual scan of a genus-2 double torus.
     #[arg(value_name = "INPUT")]
     pub inputs: Vec<PathBuf>,
     /// Output mesh, by extension.
     #[arg(short, long)]
     pub output: PathBuf,
-    /// Registered range scans instead of INPUT: a `.conf` of `bmesh FILE tx ty tz qx qy qz qw`
-    /// lines (p_world = R(q)⁻¹·p + t); normals are estimated in each scan's frame and turned
-    /// toward its sensor (+z).
+    /// Registered range scans instead of INPUT: a Stanford `.conf` of `bmesh FILE tx ty tz qx
+    /// qy qz qw` lines (p_world = R(q)⁻¹·p + t; `mesh` and `camera` lines name no scan);
+    /// normals are estimated in each scan's frame and turned toward its sensor (+z).
     #[arg(long, value_name = "CONF", conflicts_with = "inputs")]
     pub scans: Option<PathBuf>,
     /// Reconstruction method.
     #[arg(long, value_enum, default_value_t = Method::default())]
     pub method: Method,
-    /// Poisson: the job directory (resumable); default a temporary one, removed on success.
+    /// Poisson: the job directory (resumable); default a temporary one, removed on success
+    /// and kept, with the command to resume, when the run fails late or is interrupted.
     #[arg(long, value_name = "DIR", help_heading = "Poisson")]
     pub job: Option<PathBuf>,
-    /// Poisson: finest octree depth (default 10, or 7 for the built-in sphere).
-    #[arg(long, short, value_name = "D", help_heading = "Poisson")]
+    /// Poisson: finest octree depth, 1 to 16 (default 10, or 7 for the built-in double
+    /// torus).
+    #[arg(long, short, value_name = "D", value_parser = super::ingest::depth_parser(), help_heading = "Poisson")]
     pub depth: Option<u8>,
     /// Poisson: memory budget, e.g. 512M or 4G (default: a quarter of RAM).
-    #[arg(long, value_name = "SIZE", help_heading = "Poisson")]
-    pub memory: Option<String>,
+    #[arg(long, value_name = "SIZE", value_parser = super::values::memory, allow_hyphen_values = true, help_heading = "Poisson")]
+    pub memory: Option<u64>,
+    /// Start the job over when it was made with other inputs or options, and write the
+    /// output even when it is one of the inputs (replaced once the mesh is complete).
+    #[arg(long)]
+    pub force: bool,
     #[command(flatten)]
     pub solver: super::solve::SolverArgs,
     /// Poisson: copy the job's `stats.json` (per-stage wall and CPU time, peak memory, counts,
@@ -74,13 +82,14 @@ pub struct Args {
     pub vertex_normals: bool,
     /// Poisson: drop the triangles with a corner of sampling density below T (as `extract
     /// --trim`).
-    #[arg(long, value_name = "T", help_heading = "Poisson")]
+    #[arg(long, value_name = "T", value_parser = super::values::non_negative, help_heading = "Poisson")]
     pub trim: Option<f64>,
     /// Poisson: with --trim, drop components with less than this fraction of the kept area.
     #[arg(
         long,
         default_value_t = DEFAULT_MIN_ISLAND,
         value_name = "FRACTION",
+        value_parser = super::values::fraction,
         help_heading = "Poisson"
     )]
     pub min_island: f64,
@@ -90,29 +99,41 @@ pub struct Args {
         long,
         default_value_t = DEFAULT_MIN_COMPONENT,
         value_name = "FRACTION",
+        value_parser = super::values::fraction,
         help_heading = "Poisson"
     )]
     pub min_component: f64,
     #[command(flatten)]
     pub input_normals: super::ingest::NormalsArgs,
-    /// Grid cells along the longest side of the cloud's box (Hoppe, PU).
-    #[arg(long, default_value_t = 128)]
-    pub resolution: usize,
+    /// Grid cells along the longest side of the cloud's box (Hoppe, PU), 2 to 1024.
+    #[arg(long, default_value_t = 128, value_parser = clap::value_parser!(u64).range(2..=1024))]
+    pub resolution: u64,
     /// Write ASCII where the format has both encodings.
     #[arg(long)]
     pub ascii: bool,
     /// Hoppe: distance beyond which the field is unknown (default: 2 × sample spacing + 1 cell).
-    #[arg(long, help_heading = "Hoppe")]
+    #[arg(long, value_parser = super::values::positive, help_heading = "Hoppe")]
     pub rho: Option<f64>,
-    /// Partition of unity: neighbours blended per grid point.
-    #[arg(long, default_value_t = 12, help_heading = "Partition of unity")]
-    pub k: usize,
+    /// Partition of unity: neighbours blended per grid point, 1 to 1024 (`--k` is the old
+    /// name).
+    #[arg(long = "pu-k", alias = "k", default_value_t = 12, value_parser = clap::value_parser!(u64).range(1..=1024), help_heading = "Partition of unity")]
+    pub pu_k: u64,
     /// Partition of unity: support radius (default: 4 × sample spacing + 2 cells).
-    #[arg(long, help_heading = "Partition of unity")]
+    #[arg(long, value_parser = super::values::positive, help_heading = "Partition of unity")]
     pub support: Option<f64>,
 }
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
+    let inputs: Vec<&Path> = args
+        .inputs
+        .iter()
+        .map(PathBuf::as_path)
+        .chain(args.scans.as_deref())
+        .collect();
+    super::guard::check_output(&args.output, &inputs, args.force)?;
+    if let Some(stats) = &args.stats {
+        super::guard::check_output(stats, &inputs, args.force)?;
+    }
     if args.method == Method::Poisson {
         return run_poisson(args);
     }
@@ -132,7 +153,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         Method::Hoppe => hoppe_surface(
             &samples,
             &HoppeParams {
-                resolution: args.resolution,
+                resolution: args.resolution as usize,
                 rho: args.rho,
                 ..HoppeParams::default()
             },
@@ -140,16 +161,23 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         Method::Pu => pu_surface(
             &samples,
             &PuParams {
-                resolution: args.resolution,
-                k: args.k,
+                resolution: args.resolution as usize,
+                k: args.pu_k as usize,
                 support: args.support,
                 ..PuParams::default()
             },
         )?,
     };
     write_mesh(&args.output, &mesh, &WriteOptions { ascii: args.ascii })?;
+    if mesh.face_count() == 0 {
+        return Ok(super::guard::empty_result(
+            &args.output,
+            "the field has no zero crossing on the grid (too few or too spread samples for \
+             --resolution?)",
+        ));
+    }
     if super::bars::enabled() {
-        eprintln!(
+        note!(
             "{} points -> {} vertices, {} triangles",
             samples.len(),
             mesh.vertex_count(),
@@ -163,7 +191,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
 /// on success), each stage measured into `JOB/stats.json` under `"reconstruct"`.
 fn run_poisson(args: &Args) -> anyhow::Result<ExitCode> {
     let builtin = args.inputs.is_empty() && args.scans.is_none();
-    let memory = super::memory_budget(args.memory.as_deref())?;
+    let memory = super::memory_budget(args.memory);
     let temporary = match &args.job {
         Some(_) => None,
         None => Some(tempfile::tempdir().context("making a temporary job directory")?),
@@ -179,7 +207,12 @@ fn run_poisson(args: &Args) -> anyhow::Result<ExitCode> {
     } else {
         SyncPolicy::Later
     };
-    let job = Job::create(&dir)?.with_memory(memory).with_sync(sync);
+    // One lock for every stage, so that a second run on this job stops at once.
+    let job = Job::create(&dir)?
+        .with_memory(memory)
+        .with_sync(sync)
+        .locked()?;
+    let _interrupt = super::resume::on_interrupt_keep(&dir, temporary.is_some());
     let params = Params {
         depth: args.depth.unwrap_or(if builtin {
             BUILTIN_DEPTH
@@ -199,6 +232,7 @@ fn run_poisson(args: &Args) -> anyhow::Result<ExitCode> {
             ..ExtractParams::default()
         },
         sync,
+        force: args.force,
     };
     let input = match &args.scans {
         Some(conf) => RunInput::Scans(conf.clone()),
@@ -211,7 +245,24 @@ fn run_poisson(args: &Args) -> anyhow::Result<ExitCode> {
     super::bars::show_stages(stages, "reconstruct");
     let report = pipeline::run(&job, &input, &params, output);
     super::bars::hide_stages();
-    let report = report?;
+    let report = match report {
+        Ok(report) => report,
+        Err(error) => {
+            let error = anyhow::Error::from(error);
+            if !super::resume::worth_resuming(&dir, &error) {
+                // The inputs or options are at fault: a rerun would stop the same way (a
+                // temporary job is removed).
+                return Err(error);
+            }
+            // A temporary job is resumable like any other: keep it and say how to go on.
+            let temporary = temporary.map(tempfile::TempDir::keep).is_some();
+            let kept = super::resume::resume_message(&dir, temporary);
+            return Err(error.context(super::resume::Kept(kept)));
+        }
+    };
+    if let octosurf::ingest::Outcome::Built(ingested) = &report.ingest {
+        super::ingest::say_dropped(ingested);
+    }
     if let Some(path) = &args.stats {
         let from = job.dir().stats();
         std::fs::copy(&from, path)
@@ -224,5 +275,11 @@ fn run_poisson(args: &Args) -> anyhow::Result<ExitCode> {
         args.output.display(),
         report.wall_seconds()
     ));
+    if report.extract.triangles == 0 {
+        return Ok(super::guard::empty_result(
+            &args.output,
+            &super::extract::empty_mesh_reason(&params.extract),
+        ));
+    }
     Ok(ExitCode::SUCCESS)
 }

@@ -52,22 +52,29 @@ pub struct Args {
     /// Overlay the polygon edges.
     #[arg(long)]
     pub edges: bool,
+    #[command(flatten)]
+    pub overwrite: super::guard::Overwrite,
 }
 
 /// Parses `WxH` (e.g. `800x600`).
+/// The largest side of a picture, in pixels (a view of 8192 x 8192 takes 512 MiB to draw).
+const MAX_SIDE: u32 = 8192;
+
 fn parse_size(text: &str) -> Result<(u32, u32), String> {
     let (w, h) = text
         .split_once(['x', 'X'])
         .ok_or_else(|| format!("expected WxH such as 800x600, got {text:?}"))?;
-    let side = |s: &str| {
-        s.trim()
-            .parse::<u32>()
-            .map_err(|e| format!("bad size {s:?} in {text:?}: {e}"))
+    let side = |s: &str| match s.trim().parse::<i64>() {
+        Ok(n) if (1..=i64::from(MAX_SIDE)).contains(&n) => Ok(n as u32),
+        _ => Err(format!(
+            "bad size {s:?} in {text:?}: each side is a whole number of pixels from 1 to {MAX_SIDE}"
+        )),
     };
     Ok((side(w)?, side(h)?))
 }
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
+    super::guard::check_output(&args.output, &[&args.mesh], args.overwrite.force)?;
     let mesh = io::read_mesh(&args.mesh)
         .with_context(|| format!("reading the mesh {}", args.mesh.display()))?;
     let options = RenderOptions {
@@ -80,7 +87,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let picture = render::render(&mesh, &options)
         .with_context(|| format!("drawing {}", args.mesh.display()))?;
     picture.write_png(&args.output)?;
-    eprintln!(
+    note!(
         "wrote {} ({}x{})",
         args.output.display(),
         picture.width(),

@@ -58,14 +58,15 @@ pub struct Args {
         short = 'n',
         long = "count",
         default_value_t = 100_000,
-        value_name = "N"
+        value_name = "N",
+        value_parser = clap::value_parser!(u64).range(1..)
     )]
     pub count: u64,
     /// Seed: the same seed gives the same bytes, whatever the thread count.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Size of the analytic shape (sphere radius, torus major radius, cube half side).
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, value_parser = super::values::positive)]
     pub scale: f64,
     /// Gaussian noise on positions: standard deviation as a fraction of the bounding-box
     /// diagonal (or an absolute distance with --absolute-noise).
@@ -73,6 +74,7 @@ pub struct Args {
         long,
         default_value_t = 0.0,
         value_name = "SIGMA",
+        value_parser = super::values::non_negative,
         help_heading = "Noise"
     )]
     pub noise: f64,
@@ -84,6 +86,7 @@ pub struct Args {
         long,
         default_value_t = 0.0,
         value_name = "DEGREES",
+        value_parser = super::values::non_negative,
         help_heading = "Noise"
     )]
     pub normal_noise: f64,
@@ -92,6 +95,7 @@ pub struct Args {
         long,
         default_value_t = 0.0,
         value_name = "FRACTION",
+        value_parser = super::values::fraction,
         help_heading = "Noise"
     )]
     pub outliers: f64,
@@ -102,17 +106,24 @@ pub struct Args {
     /// Instead of area-uniform samples, a virtual range scan from this many sensors around the
     /// shape or mesh (rays sphere-traced on a shape, cast on a mesh; occluded parts unsampled,
     /// --noise along the rays); --count is then the number of rays, so fewer points come out.
-    #[arg(long, value_name = "K", help_heading = "Scan")]
-    pub scan_views: Option<usize>,
+    #[arg(long, value_name = "K", value_parser = clap::value_parser!(u64).range(1..=10_000), help_heading = "Scan")]
+    pub scan_views: Option<u64>,
     /// Store positions as doubles (default: floats). Normals are always floats.
     #[arg(long, help_heading = "Output")]
     pub f64: bool,
     /// Write a text encoding where the format has one (PLY, PCD).
     #[arg(long, help_heading = "Output")]
     pub ascii: bool,
+    #[command(flatten)]
+    pub overwrite: super::guard::Overwrite,
 }
 
+/// Rays of a virtual scan at most: the scan is held whole (about 100 bytes a point).
+const MAX_SCAN_RAYS: u64 = 100_000_000;
+
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
+    let inputs: Vec<&std::path::Path> = args.mesh.as_deref().into_iter().collect();
+    super::guard::check_output(&args.output, &inputs, args.overwrite.force)?;
     if args.shape == Some(ShapeName::Terrain) && args.scan_views.is_some() {
         anyhow::bail!("--scan-views: the terrain is already an airborne scan (sampled from above)");
     }
@@ -127,6 +138,14 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         if args.uneven.is_some() {
             anyhow::bail!("--uneven is for area-uniform samples, not --scan-views");
         }
+        if args.count > MAX_SCAN_RAYS {
+            anyhow::bail!(
+                "--count {} with --scan-views: a virtual scan is held in memory; at most \
+                 {MAX_SCAN_RAYS} rays",
+                args.count
+            );
+        }
+        let views = views as usize;
         return match (&mesh, args.shape) {
             (Some((path, mesh)), _) => {
                 let caster = MeshRayCaster::new(mesh)
@@ -197,7 +216,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     sink.finish()
         .with_context(|| format!("finishing {}", args.output.display()))?;
     bar.finish_and_clear();
-    eprintln!("wrote {} ({written} points)", args.output.display());
+    note!("wrote {} ({written} points)", args.output.display());
     Ok(ExitCode::SUCCESS)
 }
 
@@ -241,7 +260,7 @@ fn write_scan<T: RayTarget + ?Sized>(
         .with_context(|| format!("writing {}", args.output.display()))?;
     sink.finish()
         .with_context(|| format!("finishing {}", args.output.display()))?;
-    eprintln!(
+    note!(
         "wrote {} ({} points from {views} views of {} rays)",
         args.output.display(),
         cloud.len(),

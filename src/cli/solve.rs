@@ -28,8 +28,8 @@ pub struct Args {
     pub solver: SolverArgs,
     /// Memory budget, e.g. 512M or 4G (default: a quarter of RAM); a level's matrix rows
     /// beyond half of it go to memory-mapped scratch files in DIR/solve/.
-    #[arg(long, value_name = "SIZE", help_heading = "Resources")]
-    pub memory: Option<String>,
+    #[arg(long, value_name = "SIZE", value_parser = super::values::memory, allow_hyphen_values = true, help_heading = "Resources")]
+    pub memory: Option<u64>,
     /// Keep the octree's topology arrays in DIR/solve/hierarchy/ (about 140 bytes per node),
     /// so that every later `extract` process, each `extract --task` of a cluster array job,
     /// maps them instead of building them from the store again.
@@ -44,21 +44,21 @@ pub struct SolverArgs {
     #[arg(long, default_value_t = default_degree(), value_parser = clap::value_parser!(u8).range(1..=2), help_heading = "Solver")]
     pub degree: u8,
     /// Screening weight α (0: unscreened Poisson).
-    #[arg(long, default_value_t = PoissonParams::default().point_weight, value_name = "A", help_heading = "Solver")]
+    #[arg(long, default_value_t = PoissonParams::default().point_weight, value_name = "A", value_parser = super::values::non_negative, help_heading = "Solver")]
     pub point_weight: f64,
     /// Gauss–Seidel sweeps per level finer than --full-depth.
-    #[arg(long, default_value_t = PoissonParams::default().iters, value_name = "K", help_heading = "Solver")]
+    #[arg(long, default_value_t = PoissonParams::default().iters, value_name = "K", value_parser = clap::value_parser!(u32).range(1..=1000), help_heading = "Solver")]
     pub iters: u32,
     /// Levels up to this depth are solved by conjugate gradients.
-    #[arg(long, default_value_t = PoissonParams::default().full_depth, value_name = "F", help_heading = "Solver")]
+    #[arg(long, default_value_t = PoissonParams::default().full_depth, value_name = "F", value_parser = clap::value_parser!(u8).range(0..=16), help_heading = "Solver")]
     pub full_depth: u8,
     /// Samples per node when choosing each sample's splatting depth.
-    #[arg(long, default_value_t = PoissonParams::default().samples_per_node, value_name = "S", help_heading = "Solver")]
+    #[arg(long, default_value_t = PoissonParams::default().samples_per_node, value_name = "S", value_parser = super::values::positive, help_heading = "Solver")]
     pub samples_per_node: f64,
     /// Passes over the Gauss–Seidel levels after the cascade, each level re-solved with all
     /// others fixed (0: the plain cascade; 2 fits the bunny scan and clean clouds closer, at
     /// about 2.5× the solve time).
-    #[arg(long, default_value_t = PoissonParams::default().refine_passes, value_name = "N", help_heading = "Solver")]
+    #[arg(long, default_value_t = PoissonParams::default().refine_passes, value_name = "N", value_parser = clap::value_parser!(u32).range(0..=100), help_heading = "Solver")]
     pub refine_passes: u32,
     /// Boundary condition on the faces of the unit cube.
     #[arg(long, value_enum, default_value_t = BoundaryArg::of(PoissonParams::default().boundary), help_heading = "Solver")]
@@ -109,8 +109,9 @@ impl SolverArgs {
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let params = args.solver.params();
-    let budget = super::memory_budget(args.memory.as_deref())?;
-    let job = Job::open(&args.job)?.with_memory(budget);
+    let budget = super::memory_budget(args.memory);
+    // One lock over the solve and the kept hierarchy.
+    let job = Job::open(&args.job)?.with_memory(budget).locked()?;
     let mut report = job
         .solve(&params)
         .with_context(|| format!("solving job {}", args.job.display()))?;
@@ -118,14 +119,14 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         let wrote = job
             .keep_hierarchy(&mut report)
             .with_context(|| format!("keeping the hierarchy of job {}", args.job.display()))?;
-        eprintln!(
+        note!(
             "hierarchy {} in {}",
             if wrote { "kept" } else { "already kept" },
             job.dir().hierarchy_dir().display()
         );
     }
     for l in &report.levels {
-        eprintln!(
+        note!(
             "level {:2}: {:>9} nodes  {:>12} {:>4}  residual {:.3e} -> {:.3e}  {:.2}s \
              (correct {:.2}s, assemble {:.2}s, relax {:.2}s; read {}, wrote {})",
             l.depth,
@@ -143,7 +144,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         );
     }
     for phase in &report.phases {
-        eprintln!(
+        note!(
             "{}: {:.2}s (read {}, wrote {})",
             phase.name,
             phase.seconds,
@@ -151,15 +152,17 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             memory::format_size(phase.bytes_written)
         );
     }
-    eprintln!(
+    note!(
         "peak resident set {}, read {}, wrote {}",
         memory::format_size(report.peak_resident_bytes),
         memory::format_size(report.bytes_read),
         memory::format_size(report.bytes_written)
     );
-    eprintln!(
+    note!(
         "solved in {:.2}s ({} levels resumed), iso-value {:.6}",
-        report.wall_seconds, report.levels_resumed, report.iso_value
+        report.wall_seconds,
+        report.levels_resumed,
+        report.iso_value
     );
     Ok(ExitCode::SUCCESS)
 }

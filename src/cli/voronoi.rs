@@ -21,7 +21,7 @@ pub struct Args {
     #[arg(short, long)]
     pub output: PathBuf,
     /// Clipping box margin around the sites, as a fraction of their extent.
-    #[arg(long, default_value_t = 0.1, help_heading = "Clipping")]
+    #[arg(long, default_value_t = 0.1, value_parser = super::values::non_negative, help_heading = "Clipping")]
     pub margin: f64,
     /// Clipping box `XMIN,YMIN,XMAX,YMAX` (instead of the margin around the sites).
     #[arg(
@@ -32,6 +32,8 @@ pub struct Args {
         help_heading = "Clipping"
     )]
     pub bounds: Option<[f64; 4]>,
+    #[command(flatten)]
+    pub overwrite: super::guard::Overwrite,
 }
 
 /// The JSON output: `{"cells":[{"site":[x,y],"polygon":[[x,y],...]}]}`.
@@ -57,6 +59,7 @@ fn parse_box(text: &str) -> Result<[f64; 4], String> {
 }
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
+    super::guard::check_output(&args.output, &[&args.input], args.overwrite.force)?;
     let svg_out = is_svg(&args.output);
     if !svg_out && !has_extension(&args.output, "json") {
         anyhow::bail!(
@@ -86,11 +89,17 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         serde_json::to_string(&DiagramJson { cells })? + "\n"
     };
     write_text(&args.output, &text)?;
-    eprintln!(
+    note!(
         "{} sites ({} duplicates merged); wrote {}",
         diagram.cells.len(),
         triangulation.duplicate_count(),
         args.output.display()
     );
+    if diagram.cells.is_empty() {
+        return Ok(super::guard::empty_result(
+            &args.output,
+            "no site to draw a cell of",
+        ));
+    }
     Ok(ExitCode::SUCCESS)
 }

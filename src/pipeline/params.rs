@@ -122,6 +122,9 @@ pub struct Params {
     pub extract: ExtractParams,
     /// When the finished store reaches stable storage (a temporary job never needs it).
     pub sync: SyncPolicy,
+    /// Start the job over when it holds the work of other inputs or options (estimated
+    /// normals, the store and everything made from it), instead of refusing.
+    pub force: bool,
 }
 
 impl Default for Params {
@@ -134,6 +137,7 @@ impl Default for Params {
             solver: PoissonParams::default(),
             extract: ExtractParams::default(),
             sync: SyncPolicy::Later,
+            force: false,
         }
     }
 }

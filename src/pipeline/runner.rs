@@ -12,7 +12,7 @@ use serde::Serialize;
 
 use crate::core::{PointChunk, PolyMesh};
 use crate::error::{Error, Result};
-use crate::ingest::Outcome;
+use crate::ingest::{FileInputs, Outcome};
 use crate::io::{create_sink, WriteOptions};
 use crate::octree::flush::SyncPolicy;
 use crate::pipeline::job::{
@@ -174,7 +174,7 @@ pub fn run(
             (Prepared::Builtin(report), vec![cloud])
         }
         RunInput::Files(paths) => {
-            let report = job.normals(paths, &params.normals, &params.confidence, false)?;
+            let report = job.normals(paths, &params.normals, &params.confidence, params.force)?;
             let paths = report.paths.clone();
             (Prepared::Files(report), paths)
         }
@@ -182,7 +182,12 @@ pub fn run(
     stages.push(meter.finish(false, serde_json::json!({ "inputs": inputs.len() })));
 
     let meter = StageMeter::start("ingest");
-    let ingest = job.ingest(&inputs, params.depth, &params.confidence)?;
+    let ingest = job.ingest_from(
+        &FileInputs::new(inputs),
+        params.depth,
+        &params.confidence,
+        params.force,
+    )?;
     let counts = match &ingest {
         Outcome::Built(report) => serde_json::json!({
             "points": report.points_kept,

@@ -438,7 +438,7 @@ fn ingest_cli(job: &Path, extra: &[&str]) -> Command {
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_octosurf"));
     cmd.args(["ingest", "synthetic:sphere:300000:bad=1000", "--job"])
         .arg(job)
-        .args(["--depth", "8", "--memory", "2M", "--quiet"])
+        .args(["--depth", "8", "--memory", "2M"])
         .args(extra);
     cmd
 }

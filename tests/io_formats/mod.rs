@@ -885,6 +885,62 @@ fn small_chunks_read_the_same_as_one_big_read() {
 }
 
 #[test]
+fn info_refuses_what_check_refuses_and_says_what_is_wrong_with_which_file() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let write = |name: &str, bytes: &[u8]| {
+        let path = dir.path().join(name);
+        fs::write(&path, bytes).expect("write");
+        path
+    };
+    let cases = [
+        (
+            write(
+                "bad-face.off",
+                b"OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 9\n",
+            ),
+            "bad-face.off:6",
+        ),
+        (
+            write(
+                "bad-count.off",
+                b"OFF\n3 1 0 junk\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n",
+            ),
+            "bad-count.off:2",
+        ),
+        (
+            write("short.obj", b"v 0 0 0\nv 1 0 0\nf 1 2 3\n"),
+            "short.obj:3",
+        ),
+        (
+            write("empty.las", b""),
+            "empty.las: not a LAS file: the file is empty",
+        ),
+        (
+            write("empty.laz", b""),
+            "empty.laz: not a LAZ file: the file is empty",
+        ),
+        (
+            write("short.las", b"LASF"),
+            "short.las: not a LAS file: the file has 4 bytes",
+        ),
+        (dir.path().join("missing"), "missing: No such file"),
+        (dir.path().join("missing.ply"), "missing.ply: No such file"),
+    ];
+    for (path, expected) in &cases {
+        let p = path.to_str().unwrap();
+        for verb in ["info", "check"] {
+            let run = crate::common::octosurf(&[verb, p]);
+            let said = String::from_utf8_lossy(&run.stderr);
+            assert_eq!(run.status.code(), Some(1), "{verb} {p}: {said}");
+            assert!(
+                said.contains(expected),
+                "{verb} {p}: expected {expected:?} in {said}"
+            );
+        }
+    }
+}
+
+#[test]
 fn a_conf_with_camera_and_mesh_lines_registers_its_bmesh_scans() {
     let dir = tempfile::tempdir().expect("tempdir");
     let scan = dir.path().join("scan.ply");

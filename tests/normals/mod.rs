@@ -492,7 +492,6 @@ fn reconstruct_estimates_missing_normals_and_says_so() {
         job,
         "--depth",
         "6",
-        "-q",
     ];
     let run = crate::common::octosurf(&args);
     let stderr = String::from_utf8_lossy(&run.stderr);

@@ -781,7 +781,10 @@ fn sample_cli_refuses_bad_options_before_writing() {
     let run = octosurf(&["sample", "torus", "-o", out, "--outliers", "2"]);
     assert!(!run.status.success());
     let stderr = String::from_utf8_lossy(&run.stderr);
-    assert!(stderr.contains("outlier fraction"), "{stderr}");
+    assert!(
+        stderr.contains("--outliers") && stderr.contains("fraction from 0 to 1"),
+        "{stderr}"
+    );
     let run = octosurf(&["sample", "-o", out]);
     assert!(!run.status.success(), "a shape or --mesh is required");
     let run = octosurf(&["sample", "torus", "--mesh", "m.ply", "-o", out]);

@@ -119,7 +119,7 @@ fn assert_same_tree(a: &Path, b: &Path) {
 
 fn ingest_and_solve(input: &Path, job: &Path, extra: &[&str]) -> String {
     let (input, job) = (input.to_str().expect("utf-8"), job.to_str().expect("utf-8"));
-    let mut args = vec!["--quiet", "ingest", input, "--job", job, "--depth", "6"];
+    let mut args = vec!["ingest", input, "--job", job, "--depth", "6"];
     args.extend_from_slice(extra);
     let said = octosurf_ok(&args);
     octosurf_ok(&["--quiet", "solve", "--job", job]);
