@@ -76,6 +76,19 @@ impl Default for ExactSum {
 }
 
 impl ExactSum {
+    /// Words in a sum.
+    pub(crate) const WORDS: usize = SUM_WORDS;
+
+    /// The sum's words, lowest first (what the component files store).
+    pub(crate) fn words(&self) -> &[u64] {
+        &self.words
+    }
+
+    /// The sum of these words (`None` unless there are [`ExactSum::WORDS`]).
+    pub(crate) fn from_words(words: Vec<u64>) -> Option<ExactSum> {
+        (words.len() == SUM_WORDS).then_some(ExactSum { words })
+    }
+
     /// Adds `x`; negative, infinite and NaN terms are ignored (areas are none of these).
     pub fn add(&mut self, x: f64) {
         if !(x.is_finite() && x > 0.0) {

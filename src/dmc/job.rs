@@ -3,7 +3,7 @@
 //!
 //! ```text
 //! DIR/extract/state.bin           options, chunking, fingerprint of the solve
-//! DIR/extract/chunk-KKKKKKK.part  the `ChunkPart` of chunk K (header, checksum, bincode body)
+//! DIR/extract/chunk-KKKKKKK.part  the `ChunkPart` of chunk K (header, checksum, columns)
 //! DIR/extract/components/state.bin             what the component files depend on
 //! DIR/extract/components/chunk-KKKKKKK.comp    chunk K's `ChunkComponents` (trimming)
 //! ```
@@ -17,6 +17,9 @@
 //! shared job directory (cluster array jobs), and a last run assembles. Trimming adds a second
 //! kind of task, one per chunk after all chunks are contoured (`components`), saved the same
 //! way under `components/` and redone when the threshold or the chunk files change.
+//!
+//! The bodies are fixed little-endian columns (`crate::dmc::files`), not a serializer's
+//! layout; a file of an older layout has another magic and is recomputed like a damaged one.
 //!
 //! This module owns these files. It does not contour (`stream`) and does not know output
 //! formats (the assembly writes to any `stream::MeshOut`).
@@ -32,6 +35,7 @@ use super::components::{
     assemble_trimmed, chunk_components, ChunkComponents, CleanReport, ComponentSource, TrimPlan,
 };
 use super::dual_grid::DualGrid;
+use super::files;
 use super::stream::{
     assemble, contour_part, AssemblyReport, ChunkLayout, ChunkPart, MeshOut, PartSource,
 };
@@ -46,8 +50,9 @@ use crate::octree::store::OctreeStore;
 /// (2: crossings refined on the field; 3: vertex colours; 4: one refinement step instead
 /// of two, leaf values with the coarse levels as one polynomial per node; 5: the states in
 /// the job's one state format, `job::state`, instead of `state.json`; 6: only the occupied
-/// chunks, each part listing the chunks whose faces use its vertices).
-const STATE_VERSION: u32 = 6;
+/// chunks, each part listing the chunks whose faces use its vertices; 7: chunk files as
+/// fixed little-endian columns instead of bincode).
+const STATE_VERSION: u32 = 7;
 
 /// The extraction's state record (`job::state`).
 pub const EXTRACT_KIND: StateKind = StateKind {
@@ -67,13 +72,14 @@ pub const COMPONENTS_KIND: StateKind = StateKind {
 const STATE_GATE: &str = "state.lock";
 
 /// First bytes of a chunk file.
-const PART_MAGIC: [u8; 8] = *b"OSDMCPT1";
+const PART_MAGIC: [u8; 8] = *b"OSDMCPT2";
 
 /// First bytes of a component file.
-const COMPONENTS_MAGIC: [u8; 8] = *b"OSDMCCC1";
+const COMPONENTS_MAGIC: [u8; 8] = *b"OSDMCCC2";
 
-/// Version of the component files (2: their state in the job's one state format).
-const COMPONENTS_VERSION: u32 = 2;
+/// Version of the component files (2: their state in the job's one state format; 3: the
+/// files as fixed little-endian columns instead of bincode).
+const COMPONENTS_VERSION: u32 = 3;
 
 /// Bytes before a chunk file's body: magic, vertex count, body length, checksum.
 const PART_HEADER: usize = 32;
@@ -279,9 +285,12 @@ impl ExtractDir {
     /// `Error::Io` when it cannot be written.
     pub fn save_part(&self, part: &ChunkPart) -> Result<()> {
         let path = self.chunk_path(part.chunk);
-        let body = bincode::serde::encode_to_vec(part, bincode::config::standard())
-            .map_err(|e| Error::format(&path, format!("cannot encode the chunk: {e}")))?;
-        write_checked(&path, PART_MAGIC, part.vertex_count(), &body)
+        write_checked(
+            &path,
+            PART_MAGIC,
+            part.vertex_count(),
+            &files::encode_part(part),
+        )
     }
 
     /// Reads and checks the file of chunk `k`.
@@ -294,11 +303,9 @@ impl ExtractDir {
         let path = self.chunk_path(k);
         let bytes = std::fs::read(&path).map_err(|e| Error::io(&path, e))?;
         let (vertices, body) = split_part_file(&path, &bytes)?;
-        let (part, used): (ChunkPart, usize) =
-            bincode::serde::decode_from_slice(body, bincode::config::standard())
-                .map_err(|e| Error::format(&path, format!("undecodable chunk: {e}")))?;
-        let fits = used == body.len()
-            && part.chunk == k
+        let part = files::decode_part(body)
+            .ok_or_else(|| Error::format(&path, "undecodable chunk: its columns do not fit"))?;
+        let fits = part.chunk == k
             && part.vertex_count() == vertices
             && part.is_consistent(&self.state.options);
         if !fits {
@@ -609,9 +616,12 @@ impl<'d> ComponentsDir<'d> {
     /// `Error::Io` when it cannot be written.
     pub fn save(&self, c: &ChunkComponents) -> Result<()> {
         let path = self.path(c.chunk);
-        let body = bincode::serde::encode_to_vec(c, bincode::config::standard())
-            .map_err(|e| Error::format(&path, format!("cannot encode the components: {e}")))?;
-        write_checked(&path, COMPONENTS_MAGIC, c.chunk, &body)
+        write_checked(
+            &path,
+            COMPONENTS_MAGIC,
+            c.chunk,
+            &files::encode_components(c),
+        )
     }
 
     /// Reads and checks the file of chunk `k`.
@@ -623,10 +633,10 @@ impl<'d> ComponentsDir<'d> {
         let path = self.path(k);
         let bytes = std::fs::read(&path).map_err(|e| Error::io(&path, e))?;
         let (chunk, body) = split_checked_file(&path, &bytes, COMPONENTS_MAGIC)?;
-        let (c, used): (ChunkComponents, usize) =
-            bincode::serde::decode_from_slice(body, bincode::config::standard())
-                .map_err(|e| Error::format(&path, format!("undecodable components: {e}")))?;
-        if used != body.len() || chunk != k || c.chunk != k || !c.is_well_formed() {
+        let c = files::decode_components(body).ok_or_else(|| {
+            Error::format(&path, "undecodable components: their columns do not fit")
+        })?;
+        if chunk != k || c.chunk != k || !c.is_well_formed() {
             return Err(Error::format(
                 &path,
                 format!("the file does not hold well-formed components of chunk {k}"),

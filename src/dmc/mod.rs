@@ -31,6 +31,7 @@ pub(crate) mod chunks;
 pub mod components;
 pub(crate) mod contour;
 pub mod dual_grid;
+pub(crate) mod files;
 pub mod job;
 /// Vertex splitting lives with the meshes (`mesh::split`); re-exported where it always was.
 pub use crate::mesh::split;

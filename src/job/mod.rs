@@ -14,6 +14,7 @@
 //!
 //! It does not run stages; `crate::ingest` does.
 
+pub(crate) mod columns;
 pub(crate) mod identity;
 pub mod layout;
 pub(crate) mod manifest;
