@@ -34,14 +34,16 @@ pub struct Args {
     /// the old name).
     #[arg(long = "vertex-normals", alias = "normals")]
     pub normals: bool,
-    /// Write each vertex's sampling density (samples per finest cell) as a `density` property.
+    /// Write each vertex's sampling density as a `density` property: the sampling depth there,
+    /// PoissonRecon's `--density` value (about the depth the samples around it splat at).
     #[arg(long)]
     pub density: bool,
     /// Write vertex colours (red, green, blue): the mean colour of the samples around each
     /// vertex. The job's inputs must have had colours.
     #[arg(long)]
     pub colors: bool,
-    /// Drop the triangles with a corner of density below T (caps over unsampled holes).
+    /// Drop the triangles with a corner of density below T (caps over unsampled holes); T
+    /// means what SurfaceTrimmer's `--trim` does (e.g. 7 at depth 9).
     /// Done chunk by chunk (components joined across chunks), the mesh is never held whole.
     #[arg(long, value_name = "T", value_parser = super::values::non_negative)]
     pub trim: Option<f64>,

@@ -38,6 +38,7 @@ use glam::DVec3;
 use serde::{Deserialize, Serialize};
 
 use super::dual_grid::{leaf_order_key, DualCell, HaloLeaves, Leaf, LeafNode};
+use super::sampling_depth::SamplingDepth;
 use super::{ExtractOptions, FieldEvaluator, ImplicitField};
 use crate::grid::cube_tables::{CENTRE, EDGE_CORNERS};
 use crate::grid::cubes::{cell_triangles, crossing, FaceRule};
@@ -140,8 +141,9 @@ pub struct ChunkVertex {
     pub position: DVec3,
     /// Unit normal (outward), zero when normals were not asked for.
     pub normal: DVec3,
-    /// Sampling density: samples per finest-depth cell volume in the edge's two leaves
-    /// (the mean of the cell's crossings for a private vertex).
+    /// The sampling depth at the vertex (`sampling_depth`, PoissonRecon's `--density`
+    /// value; the mean of the cell's crossings for a private vertex); 0 when densities were
+    /// not asked for.
     pub density: f64,
     /// Mean colour of the samples in the edge's two leaves (their nearest ancestors' with
     /// samples when both are empty); grey when the store has no colours or none are near.
@@ -181,6 +183,8 @@ pub struct CellContourer<'f, F: ImplicitField + ?Sized> {
     normals: bool,
     /// Give vertices the colours of nearby samples (when the store has colours).
     colors: bool,
+    /// Give vertices their sampling depth (`None`: densities not asked for).
+    sampling: Option<RefCell<SamplingDepth<'f>>>,
     /// The field's evaluator (its caches), for this contourer's thread.
     evaluator: RefCell<Box<dyn FieldEvaluator + 'f>>,
     values: HashMap<Leaf, f64>,
@@ -247,6 +251,7 @@ impl<'f, F: ImplicitField + ?Sized> CellContourer<'f, F> {
             iso,
             normals,
             colors: false,
+            sampling: None,
             evaluator: RefCell::new(field.evaluator()),
             values: HashMap::new(),
             halo: HaloLeaves::default(),
@@ -265,6 +270,9 @@ impl<'f, F: ImplicitField + ?Sized> CellContourer<'f, F> {
             options.normals,
         );
         contourer.colors = options.colors;
+        contourer.sampling = options
+            .density
+            .then(|| RefCell::new(SamplingDepth::new(store)));
         contourer
     }
 
@@ -428,7 +436,7 @@ impl<'f, F: ImplicitField + ?Sized> CellContourer<'f, F> {
             id,
             position,
             normal: self.normal_at(position),
-            density: 0.5 * (self.density(lower) + self.density(upper)),
+            density: self.sampling_depth(position),
             color: self.edge_color(lower, upper),
         };
         self.edge_vertices.borrow_mut().insert(id, (vertex, false));
@@ -528,13 +536,11 @@ impl<'f, F: ImplicitField + ?Sized> CellContourer<'f, F> {
         })
     }
 
-    /// Samples of a leaf per finest-cell volume (zero for virtual leaves).
-    fn density(&self, leaf: Leaf) -> f64 {
-        let count = self
-            .store
-            .find(leaf.depth, leaf.key)
-            .map_or(0, |i| self.store.record(leaf.depth, i).point_count);
-        count as f64 / 8f64.powi(i32::from(self.finest - leaf.depth))
+    /// The sampling depth at `p` when densities were asked for, else 0.
+    fn sampling_depth(&self, p: DVec3) -> f64 {
+        self.sampling
+            .as_ref()
+            .map_or(0.0, |estimator| estimator.borrow_mut().at(p))
     }
 
     /// The mean colour of the samples of `lower` and `upper`, else of their parents (and so on

@@ -51,8 +51,9 @@ use crate::octree::store::OctreeStore;
 /// of two, leaf values with the coarse levels as one polynomial per node; 5: the states in
 /// the job's one state format, `job::state`, instead of `state.json`; 6: only the occupied
 /// chunks, each part listing the chunks whose faces use its vertices; 7: chunk files as
-/// fixed little-endian columns instead of bincode).
-const STATE_VERSION: u32 = 7;
+/// fixed little-endian columns instead of bincode; 8: the density is the sampling depth,
+/// `sampling_depth`).
+const STATE_VERSION: u32 = 8;
 
 /// The extraction's state record (`job::state`).
 pub const EXTRACT_KIND: StateKind = StateKind {
@@ -78,8 +79,9 @@ const PART_MAGIC: [u8; 8] = *b"OSDMCPT2";
 const COMPONENTS_MAGIC: [u8; 8] = *b"OSDMCCC2";
 
 /// Version of the component files (2: their state in the job's one state format; 3: the
-/// files as fixed little-endian columns instead of bincode).
-const COMPONENTS_VERSION: u32 = 3;
+/// files as fixed little-endian columns instead of bincode; 4: trimmed by the sampling
+/// depth).
+const COMPONENTS_VERSION: u32 = 4;
 
 /// Bytes before a chunk file's body: magic, vertex count, body length, checksum.
 const PART_HEADER: usize = 32;

@@ -8,7 +8,8 @@
 //! driver, `job` the resumable extraction in a job directory (a file per chunk, chunks as
 //! independent tasks), `split` (re-exported from `mesh::split`) the vertex splitting of the
 //! rare pinches degenerate cells make (measured: 13 of 1468 random adaptive octrees with random blob fields needed
-//! it, `tests/dmc` `pinch_frequency_over_2000_random_cases`), `trim` the density-trimming
+//! it, `tests/dmc` `pinch_frequency_over_2000_random_cases`), `sampling_depth` the
+//! per-vertex density (PoissonRecon's sampling depth), `trim` the density-trimming
 //! and small-component rule on a mesh in memory, `components` the same chunk by chunk (a
 //! task per chunk, a graph of chunk components, the kept mesh streamed). It does not solve
 //! for the field (the Poisson solver does) and does not write files (`io` does).
@@ -33,6 +34,7 @@ pub(crate) mod contour;
 pub mod dual_grid;
 pub(crate) mod files;
 pub mod job;
+pub mod sampling_depth;
 /// Vertex splitting lives with the meshes (`mesh::split`); re-exported where it always was.
 pub use crate::mesh::split;
 pub mod stream;
@@ -101,8 +103,8 @@ pub struct ExtractOptions {
     pub chunk_depth: u8,
     /// Give every vertex a unit normal from the field's gradient.
     pub normals: bool,
-    /// Give every vertex a `density` extra: samples per finest-cell volume in the leaves of
-    /// its dual edge (see `trim`).
+    /// Give every vertex a `density` extra: the sampling depth there (`sampling_depth`,
+    /// PoissonRecon's `--density` value), which `trim` compares with its threshold.
     pub density: bool,
     /// Give every vertex the mean colour of the samples in its dual edge's leaves (the
     /// store's `points.rgb`; grey where there are none).

@@ -6,10 +6,11 @@
 //! This module owns the rule and its in-memory reference on a whole mesh that carries the
 //! `density` vertex extra written by the extraction. The extraction's chunk-by-chunk
 //! trimming (`components`), which never holds the mesh, gives the same mesh, byte for byte
-//! (tested). It does not compute densities (`contour` does).
+//! (tested). It does not compute densities (`contour` does, with `sampling_depth`).
 //!
 //! # Rule
-//! A triangle is kept when every corner's density (samples per finest-cell volume) is at
+//! A triangle is kept when every corner's density (the sampling depth there, PoissonRecon's
+//! `--density` value, so a threshold means what SurfaceTrimmer's `--trim` means) is at
 //! least the threshold (no threshold: every triangle). The kept triangles' components
 //! (joined by shared vertices) with less than `min_island` times the kept area, or less than
 //! `min_component` times the largest component's area, are dropped; areas are exact sums

@@ -480,10 +480,34 @@ fn trimming_a_half_sampled_sphere_keeps_the_sampled_half_as_an_open_manifold() {
     assert_closed_manifold(&mesh, "untrimmed sphere");
     let closed_area = check(&mesh).area;
     assert_eq!(mesh.schema.extras.len(), 1, "a density column");
+    // The density is the sampling depth (PoissonRecon's `--density` value): about the same
+    // over the sampled half, much lower over the cap the surface closes it with; trim half a
+    // level below the sampled half's median.
+    let density = &mesh.vertices.extras[0];
+    let mut sampled: Vec<f64> = mesh
+        .vertices
+        .positions
+        .iter()
+        .zip(density.iter())
+        .filter(|(p, _)| p.z > 0.7)
+        .map(|(_, &d)| d)
+        .collect();
+    sampled.sort_by(f64::total_cmp);
+    let typical = sampled[sampled.len() / 2];
+    let cap = density
+        .iter()
+        .zip(&mesh.vertices.positions)
+        .filter(|(_, p)| p.z < 0.3)
+        .map(|(&d, _)| d)
+        .fold(f64::NEG_INFINITY, f64::max);
+    assert!(
+        typical > cap + 1.0,
+        "sampled depth {typical}, the cap's highest {cap}"
+    );
     let report = trim(
         &mut mesh,
         &TrimOptions {
-            threshold: Some(0.5),
+            threshold: Some(typical - 0.5),
             min_island: 0.01,
             min_component: 0.0,
         },

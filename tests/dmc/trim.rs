@@ -79,7 +79,7 @@ fn the_part_cache_gives_the_same_bytes_and_decodes_each_part_once() {
         ..options(2)
     };
     let t = TrimOptions {
-        threshold: Some(1.0),
+        threshold: Some(5.0),
         min_island: 0.01,
         min_component: 0.0,
     };
@@ -109,7 +109,9 @@ fn the_part_cache_gives_the_same_bytes_and_decodes_each_part_once() {
 }
 
 /// The upper half of a sphere sampled densely, the lower half by a sparse scatter: the trim
-/// leaves a ragged border, islands and pinches.
+/// leaves a ragged border, islands and pinches. The store has depth 6: the dense part's
+/// sampling depth is about 6.8, the scatter's about 4.5: thresholds of 5 to 6 cut it away,
+/// thresholds near 4.5 leave patches of it (islands, small components, pinches).
 fn ragged_sphere() -> (ShapeField, tempfile::TempDir, OctreeStore) {
     let field = ShapeField::new("sphere", 0.36);
     let mut rng = Rng::new(11);
@@ -131,9 +133,12 @@ fn chunked_trim_equals_in_memory_trim_bytes_for_chunk_depths_and_threads() {
     };
     let untrimmed = extract(&store, &field, &opts).expect("extract");
     let mut seen = CleanReport::default();
-    for (threshold, min_island, min_component) in
-        [(0.5, 0.001, 0.0), (2.0, 0.01, 0.0), (1.0, 0.0, 0.05)]
-    {
+    for (threshold, min_island, min_component) in [
+        (4.4, 0.001, 0.0),
+        (4.6, 0.01, 0.0),
+        (4.7, 0.0, 0.05),
+        (4.9, 0.0, 0.05),
+    ] {
         let t = TrimOptions {
             threshold: Some(threshold),
             min_island,
@@ -205,7 +210,7 @@ fn stopped_component_tasks_resume_to_the_same_bytes_damaged_redone_missing_refus
         ..options(2)
     };
     let t = TrimOptions {
-        threshold: Some(1.0),
+        threshold: Some(5.0),
         min_island: 0.001,
         min_component: 0.0,
     };
@@ -230,7 +235,7 @@ fn stopped_component_tasks_resume_to_the_same_bytes_damaged_redone_missing_refus
     assert!(resumed == reference, "the resumed run differs");
     // Another threshold makes the saved component files stale.
     let other = TrimOptions {
-        threshold: Some(3.0),
+        threshold: Some(6.0),
         ..t
     };
     let (changed, _) =
