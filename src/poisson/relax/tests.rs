@@ -338,28 +338,9 @@ fn wavefront_relaxes_each_block_once_after_its_lower_coloured_neighbours() {
     use super::{wavefront, Block};
     let rows = 8i64;
     let side = 4i64;
+    // A sparse level: some blocks hold no node.
     let mut state = 99u64;
-    let mut colours = vec![Vec::new(); 8];
-    for z in 0..rows {
-        for y in 0..rows {
-            for x in 0..rows {
-                state = state
-                    .wrapping_mul(6364136223846793005)
-                    .wrapping_add(1442695040888963407);
-                if (state >> 33) % 3 == 0 {
-                    continue; // a sparse level: some blocks hold no node
-                }
-                let c = ((x & 1) | (y & 1) << 1 | (z & 1) << 2) as usize;
-                let first = colours.iter().map(Vec::len).sum::<usize>();
-                colours[c].push(Block {
-                    first,
-                    end: first + 1,
-                    origin: [x * side, y * side, z * side],
-                    side,
-                });
-            }
-        }
-    }
+    let colours = coloured_blocks([rows; 3], side, || lcg(&mut state) % 3 != 0);
     let schedule = wavefront(&colours, rows as usize);
     let cell = |b: &Block| b.origin.map(|v| v / side);
     let colour = |b: &Block| {
@@ -402,27 +383,7 @@ fn fused_passes_keep_every_neighbour_pair_in_pass_then_colour_order() {
     let rows = 8i64;
     let side = 4i64;
     let mut state = 7u64;
-    let mut colours = vec![Vec::new(); 8];
-    for z in 0..rows {
-        for y in 0..rows {
-            for x in 0..rows {
-                state = state
-                    .wrapping_mul(6364136223846793005)
-                    .wrapping_add(1442695040888963407);
-                if (state >> 33) % 4 == 0 {
-                    continue;
-                }
-                let c = ((x & 1) | (y & 1) << 1 | (z & 1) << 2) as usize;
-                let first = colours.iter().map(Vec::len).sum::<usize>();
-                colours[c].push(Block {
-                    first,
-                    end: first + 1,
-                    origin: [x * side, y * side, z * side],
-                    side,
-                });
-            }
-        }
-    }
+    let colours = coloured_blocks([rows; 3], side, || lcg(&mut state) % 4 != 0);
     let all: Vec<Block> = colours.iter().flatten().copied().collect();
     let steps = wavefront_steps(&colours, rows as usize);
     let cell = |b: &Block| b.origin.map(|v| v / side);
@@ -464,23 +425,9 @@ fn fused_passes_keep_every_neighbour_pair_in_pass_then_colour_order() {
 /// instead of once per pass (passes one after the other would go back to row 0).
 #[test]
 fn fused_passes_walk_the_level_once_in_a_bounded_window() {
-    use super::{fused_order, wavefront_steps, Block};
+    use super::{fused_order, wavefront_steps};
     let (rows, across, side) = (40i64, 4i64, 4i64);
-    let mut colours = vec![Vec::new(); 8];
-    for z in 0..rows {
-        for y in 0..across {
-            for x in 0..across {
-                let c = ((x & 1) | (y & 1) << 1 | (z & 1) << 2) as usize;
-                let first = colours.iter().map(Vec::len).sum::<usize>();
-                colours[c].push(Block {
-                    first,
-                    end: first + 1,
-                    origin: [x * side, y * side, z * side],
-                    side,
-                });
-            }
-        }
-    }
+    let colours = coloured_blocks([across, across, rows], side, || true);
     let steps = wavefront_steps(&colours, rows as usize);
     for passes in [1usize, 2, 3, 5, 8] {
         let mut furthest = 0;
@@ -494,4 +441,40 @@ fn fused_passes_walk_the_level_once_in_a_bounded_window() {
         }
         assert_eq!(furthest, rows - 1);
     }
+}
+
+/// The next value (its high bits) of a linear congruential sequence.
+fn lcg(state: &mut u64) -> u64 {
+    *state = state
+        .wrapping_mul(6364136223846793005)
+        .wrapping_add(1442695040888963407);
+    *state >> 33
+}
+
+/// One one-node block per cell of a `dims` grid of blocks `side` cells a side (x fastest),
+/// kept where `keep()` says so, by colour (the parity of the block's coordinates).
+fn coloured_blocks(
+    dims: [i64; 3],
+    side: i64,
+    mut keep: impl FnMut() -> bool,
+) -> Vec<Vec<super::Block>> {
+    let mut colours = vec![Vec::new(); 8];
+    for z in 0..dims[2] {
+        for y in 0..dims[1] {
+            for x in 0..dims[0] {
+                if !keep() {
+                    continue;
+                }
+                let c = ((x & 1) | (y & 1) << 1 | (z & 1) << 2) as usize;
+                let first = colours.iter().map(Vec::len).sum::<usize>();
+                colours[c].push(super::Block {
+                    first,
+                    end: first + 1,
+                    origin: [x * side, y * side, z * side],
+                    side,
+                });
+            }
+        }
+    }
+    colours
 }
