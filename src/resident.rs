@@ -131,7 +131,7 @@ pub fn releases() -> Releases {
 
 /// Releases the pages of every registered map now.
 pub fn release_all() {
-    let before = resident_bytes();
+    let before = crate::memory::status().vm_rss;
     {
         let r = registry();
         for &(_, address, len) in &r.maps {
@@ -147,27 +147,10 @@ pub fn release_all() {
         }
     }
     RELEASES.fetch_add(1, Ordering::Relaxed);
-    RELEASED_BYTES.fetch_add(before.saturating_sub(resident_bytes()), Ordering::Relaxed);
-}
-
-/// The resident set now, from `/proc/self/statm` (0 where unavailable).
-pub fn resident_bytes() -> u64 {
-    let text = std::fs::read_to_string("/proc/self/statm").unwrap_or_default();
-    let pages: u64 = text
-        .split_whitespace()
-        .nth(1)
-        .and_then(|f| f.parse().ok())
-        .unwrap_or(0);
-    pages * page_size()
-}
-
-fn page_size() -> u64 {
-    static PAGE: OnceLock<u64> = OnceLock::new();
-    *PAGE.get_or_init(|| {
-        // SAFETY: sysconf has no preconditions.
-        let size = unsafe { libc::sysconf(libc::_SC_PAGESIZE) };
-        u64::try_from(size).unwrap_or(4096).max(1)
-    })
+    RELEASED_BYTES.fetch_add(
+        before.saturating_sub(crate::memory::status().vm_rss),
+        Ordering::Relaxed,
+    );
 }
 
 #[cfg(test)]
