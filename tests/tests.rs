@@ -16,6 +16,7 @@ mod pipeline;
 mod poisson;
 mod reconstruct;
 mod sample_render;
+mod slab;
 mod toolkit;
 mod tsdf;
 mod weights;

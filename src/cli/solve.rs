@@ -1,7 +1,8 @@
 //! `octosurf solve --job DIR`: the screened Poisson solve over the job's octree store,
 //! resumable per level (`octosurf::Job::solve`, which also writes the per-level statistics
 //! under `"solve"` in `DIR/stats.json`); this file turns the options into `PoissonParams`
-//! and prints the levels.
+//! and prints the levels. With `--task K --tasks N` it runs slab task K of N of the solve
+//! (`octosurf::poisson::slab`); a plain run afterwards assembles the slabs.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -35,6 +36,24 @@ pub struct Args {
     /// maps them instead of building them from the store again.
     #[arg(long, help_heading = "Job")]
     pub keep_hierarchy: bool,
+    /// Run slab task K of N (one task of a cluster array job): the fine levels on the K-th
+    /// z-slab and a halo, saved in DIR/solve/slabs/. Tasks may run in any order and at
+    /// once; a last run without --task assembles them into the solve.
+    #[arg(
+        long,
+        value_name = "K",
+        requires = "tasks",
+        conflicts_with = "keep_hierarchy",
+        help_heading = "Cluster"
+    )]
+    pub task: Option<u32>,
+    /// With --task: the number of slab tasks N (at least 1).
+    #[arg(long, value_name = "N", requires = "task", value_parser = clap::value_parser!(u32).range(1..), help_heading = "Cluster")]
+    pub tasks: Option<u32>,
+    /// With --task: the slabs' halo, in cells of each fine level (every task of a solve
+    /// must use the same).
+    #[arg(long, value_name = "CELLS", requires = "task", default_value_t = octosurf::poisson::slab::DEFAULT_HALO, help_heading = "Cluster")]
+    pub slab_halo: u32,
 }
 
 /// The solver's options, shared by `solve` and `reconstruct`.
@@ -110,6 +129,9 @@ impl SolverArgs {
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let params = args.solver.params();
     let budget = super::memory_budget(args.memory);
+    if let (Some(task), Some(tasks)) = (args.task, args.tasks) {
+        return run_task(args, &params, budget, task, tasks);
+    }
     // One lock over the solve and the kept hierarchy.
     let job = Job::open(&args.job)?.with_memory(budget).locked()?;
     let mut report = job
@@ -163,6 +185,44 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         report.wall_seconds,
         report.levels_resumed,
         report.iso_value
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `--task K --tasks N`: one slab task.
+fn run_task(
+    args: &Args,
+    params: &PoissonParams,
+    budget: u64,
+    task: u32,
+    tasks: u32,
+) -> anyhow::Result<ExitCode> {
+    let job = Job::open(&args.job)?.with_memory(budget);
+    let report = job
+        .solve_task(params, task, tasks, args.slab_halo)
+        .with_context(|| format!("slab task {task} of {tasks} of job {}", args.job.display()))?;
+    for l in &report.levels {
+        note!(
+            "level {:2}: {:>9} nodes  residual {:.3e} -> {:.3e}  {:.2}s",
+            l.depth,
+            l.nodes,
+            l.residual_before,
+            l.residual_after,
+            l.seconds
+        );
+    }
+    note!(
+        "octosurf: slab task {task} of {tasks} done in {:.2} s (set-up {:.2} s, coarse levels \
+         {} {:.2} s, {} fine nodes owned)",
+        report.seconds,
+        report.setup_seconds,
+        if report.coarse_loaded {
+            "read in"
+        } else {
+            "solved in"
+        },
+        report.coarse_seconds,
+        report.owned_nodes
     );
     Ok(ExitCode::SUCCESS)
 }

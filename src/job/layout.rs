@@ -15,6 +15,7 @@
 //! DIR/solve/state.bin                    the solve's state; level-DD.coef, refined-DD.coef
 //! DIR/solve/scratch/                     memory-mapped scratch arrays under a budget
 //! DIR/solve/hierarchy/                   the kept tree (`poisson::kept`)
+//! DIR/solve/slabs/                       slab tasks: coarse.bin, slab-K-of-N.bin, scratch-K/
 //! DIR/extract/state.bin                  the extraction's state; chunk-KKKKKKK.part
 //! DIR/extract/components/state.bin       the component tasks' state; chunk-KKKKKKK.comp
 //! DIR/extract/assembly.bin               the last assembly: output, counts, finished or not
@@ -97,6 +98,28 @@ impl JobDir {
     /// `solve/scratch/`.
     pub fn solve_scratch(&self) -> PathBuf {
         self.solve_dir().join("scratch")
+    }
+
+    /// `solve/slabs/`: the files of the slab tasks (`poisson::slab`).
+    pub fn solve_slabs_dir(&self) -> PathBuf {
+        self.solve_dir().join("slabs")
+    }
+
+    /// `solve/slabs/coarse.bin`: the coarse levels every slab task starts from.
+    pub fn solve_coarse(&self) -> PathBuf {
+        self.solve_slabs_dir().join("coarse.bin")
+    }
+
+    /// `solve/slabs/slab-K-of-N.bin`: slab task `task` of `tasks`'s fine coefficients.
+    pub fn solve_slab(&self, task: u32, tasks: u32) -> PathBuf {
+        self.solve_slabs_dir()
+            .join(format!("slab-{task}-of-{tasks}.bin"))
+    }
+
+    /// `solve/slabs/scratch-K/`: slab task `task`'s scratch arrays (its own folder, so that
+    /// tasks on several nodes never share a scratch name).
+    pub fn solve_slab_scratch(&self, task: u32) -> PathBuf {
+        self.solve_slabs_dir().join(format!("scratch-{task}"))
     }
 
     /// `solve/hierarchy/`: the tree a `--keep-hierarchy` solve kept.

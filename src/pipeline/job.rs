@@ -543,6 +543,27 @@ impl Job {
         Ok(report)
     }
 
+    /// One slab task of the solve for a cluster array job (`poisson::slab`): solves the
+    /// coarse levels (or reads them when another task saved them) and the fine levels on
+    /// slab `task` of `tasks` with a halo of `halo` cells, writing only its own files under
+    /// `DIR/solve/slabs/`; tasks may run at once, and a plain [`Job::solve`] afterwards
+    /// assembles them.
+    ///
+    /// # Errors
+    /// As [`poisson::slab::solve_slab_task`].
+    pub fn solve_task(
+        &self,
+        params: &PoissonParams,
+        task: u32,
+        tasks: u32,
+        halo: u32,
+    ) -> Result<poisson::slab::SlabTaskReport> {
+        let _lock = self.shared()?;
+        let _observed = self.observed();
+        let _stage = progress::stage(Stage::Solve);
+        poisson::slab::solve_slab_task(self.path(), params, Some(self.memory), task, tasks, halo)
+    }
+
     /// Keeps the solved tree's topology arrays in `DIR/solve/hierarchy/`, so that every later
     /// extraction (each task of a cluster array job) maps them instead of building them;
     /// false when the job already keeps them. Adds the seconds it took to `report` and

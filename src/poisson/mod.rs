@@ -51,6 +51,7 @@ pub mod params;
 mod prolong;
 mod relax;
 pub(crate) mod scratch;
+pub mod slab;
 pub mod storage;
 mod system;
 mod tree;
@@ -298,6 +299,16 @@ impl PoissonSolver {
     /// # Panics
     /// When every level is solved already (check [`PoissonSolver::next_level`]).
     pub fn solve_next_level(&mut self) -> Result<LevelReport> {
+        self.solve_next_level_within(None)
+    }
+
+    /// As [`PoissonSolver::solve_next_level`], relaxing on a Gauss–Seidel level only the
+    /// nodes whose z-cell is in `z_cells` (`lo..hi`, a slab task's region, `slab`); the
+    /// others stay zero. `None` (or the whole level) is the plain solve, bit for bit.
+    pub(crate) fn solve_next_level_within(
+        &mut self,
+        z_cells: Option<(u32, u32)>,
+    ) -> Result<LevelReport> {
         let d = self
             .next_level()
             .expect("solve_next_level called with every level solved");
@@ -366,6 +377,10 @@ impl PoissonSolver {
                 &self.screen.index_of[usize::from(d)],
                 &rings,
             );
+            let operator = match z_cells {
+                Some((lo, hi)) => operator.within_z(lo, hi),
+                None => operator,
+            };
             clock.lap("operator");
             // The sweeps and the residual's pass, fused into walks along z.
             let (_, after) =

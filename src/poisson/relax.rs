@@ -59,6 +59,9 @@ pub(crate) struct LevelOperator<'a> {
     /// The interior stencil's diagonal.
     stencil_diag: f64,
     blocks: LevelBlocks,
+    /// The z-cells `lo..hi` whose nodes are relaxed (every node without it); the others keep
+    /// their values (a slab task's region, `poisson::slab`).
+    z_cells: Option<(i64, i64)>,
 }
 
 /// A block: its Z-order node range and the cell range it covers (`origin`, `side` cells a
@@ -374,6 +377,35 @@ impl<'a> LevelOperator<'a> {
             near,
             stencil_diag,
             blocks,
+            z_cells: None,
+        }
+    }
+
+    /// The same operator relaxing only the nodes whose z-cell is in `lo..hi` (a slab and
+    /// its halo); the others keep the values they have, fixed boundary values of the region.
+    /// Blocks are visited in the same order, so over the whole level it is the plain relax.
+    pub(crate) fn within_z(mut self, lo: u32, hi: u32) -> LevelOperator<'a> {
+        self.z_cells = Some((i64::from(lo), i64::from(hi)));
+        self
+    }
+
+    /// True when `block` holds nodes of the relaxed region.
+    fn block_active(&self, block: &Block) -> bool {
+        match self.z_cells {
+            Some((lo, hi)) => block.origin[2] < hi && block.origin[2] + block.side > lo,
+            None => true,
+        }
+    }
+
+    /// True when node `n` is relaxed.
+    #[inline]
+    fn node_active(&self, n: usize) -> bool {
+        match self.z_cells {
+            Some((lo, hi)) => {
+                let z = i64::from(self.tree.level(self.depth).coords[n][2]);
+                lo <= z && z < hi
+            }
+            None => true,
         }
     }
 
@@ -532,6 +564,7 @@ impl<'a> LevelOperator<'a> {
             let last = done + fused == sweeps;
             let passes = fused as usize + usize::from(last && residual);
             for (pass, phase) in self.blocks.fused(passes) {
+                let phase: Vec<&Block> = phase.iter().filter(|b| self.block_active(b)).collect();
                 if pass < fused as usize {
                     phase
                         .par_iter()
@@ -598,6 +631,9 @@ impl<'a> LevelOperator<'a> {
         let coords = &self.tree.level(self.depth).coords;
         let mut near = NearSamples::new();
         for n in block.first..block.end {
+            if !self.node_active(n) {
+                continue;
+            }
             let (off, diag) = self.row_parts(n, grid, &read_chi, &mut near);
             if diag == 0.0 {
                 continue;
@@ -629,6 +665,7 @@ impl<'a> LevelOperator<'a> {
         self.fill_grid(block, grid, read_x);
         let mut near = NearSamples::new();
         (block.first..block.end)
+            .filter(|&n| self.node_active(n))
             .map(|n| {
                 let (off, diag) = self.row_parts(n, grid, read_chi, &mut near);
                 let r = b[n] - off - diag * read_x(n);

@@ -4,6 +4,7 @@
 //! DIR/solve/state.bin       params, store fingerprint, levels finished, their reports
 //! DIR/solve/level-DD.coef   little-endian f64 coefficients of level DD, store order
 //! DIR/solve/refined-DD.coef the same after the refinement passes (levels above full depth)
+//! DIR/solve/slabs/          the slab tasks' files, assembled into the above (`slab`)
 //! ```
 //!
 //! The refinement passes (`PoissonSolver::refine`) are one unit after the last level: their
@@ -32,7 +33,7 @@ use crate::poisson::{LevelReport, PoissonParams, PoissonSolver, Solution, TreeIn
 
 /// Version of the files above (3: the state in the job's one state format, `job::state`,
 /// instead of `state.json`; 4: level reports with the bytes each level read and wrote).
-const STATE_VERSION: u32 = 4;
+pub(crate) const STATE_VERSION: u32 = 4;
 
 /// The solve's state record (`job::state`).
 pub const SOLVE_KIND: StateKind = StateKind {
@@ -229,6 +230,11 @@ pub fn solve_job(
         store_flush.finish()?;
         return Ok(solution);
     }
+    // The finish step of slab tasks (`slab`): their files, when there are any, are the solve.
+    if let Some(solution) = super::slab::assemble(job, &store, params, memory, &mut on_level)? {
+        store_flush.finish()?;
+        return Ok(solution);
+    }
     // A solve that cannot resume says so at once, before the set-up, so that a job killed
     // during it reads as a solve at level 0 (`octosurf info`), not as one never started.
     if !dir.load_state().is_some_and(|s| resumable(&s, &state)) {
@@ -412,11 +418,11 @@ fn load_finished(
 
 /// Arrays of at least this share of the budget go to scratch files (so that the many
 /// per-node arrays together stay well inside it).
-const SCRATCH_SHARE: u64 = 64;
+pub(crate) const SCRATCH_SHARE: u64 = 64;
 
 /// The placement of a solve's per-node arrays under a `memory` budget: files in
 /// `DIR/solve/scratch/` for every array of at least 1/64 of the budget.
-fn scratch_for(dir: &SolveDir, memory: Option<u64>) -> Result<Scratch> {
+pub(crate) fn scratch_for(dir: &SolveDir, memory: Option<u64>) -> Result<Scratch> {
     match memory {
         None => Ok(Scratch::in_memory()),
         Some(budget) => Scratch::files(&dir.job.solve_scratch(), budget / SCRATCH_SHARE),

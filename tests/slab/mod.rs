@@ -1,0 +1,180 @@
+//! The solve as slab tasks (`octosurf solve --task K --tasks N`, `poisson::slab`): tasks in
+//! any order, run again or on another thread count give the same bytes, the finish step
+//! names the tasks it lacks, the assembled mesh is watertight and within the stated
+//! agreement of the one-process mesh, and one slab task is the plain solve.
+
+use std::path::{Path, PathBuf};
+
+use octosurf::poisson::slab::DEFAULT_HALO;
+use octosurf::Job;
+
+use crate::common::octosurf;
+
+/// A torus cloud of `n` points with exact normals, as a binary PLY of floats.
+fn torus_cloud(dir: &Path, n: u64) -> PathBuf {
+    let shape = octosurf::sample::Shape::standard("torus", 1.0).expect("torus");
+    let options = octosurf::sample::SampleOptions {
+        count: n,
+        seed: 11,
+        ..Default::default()
+    };
+    let cloud = octosurf::sample::sample_points(&shape, &options).expect("samples");
+    let path = dir.join("torus.ply");
+    let schema = octosurf::core::PointSchema {
+        normal_type: Some(octosurf::core::ScalarType::F32),
+        ..octosurf::core::PointSchema::default()
+    };
+    let mut sink = octosurf::io::create_sink(&path, &schema, &Default::default()).expect("sink");
+    sink.write_vertices(&cloud).expect("write");
+    sink.finish().expect("finish");
+    path
+}
+
+const DEPTH: u8 = 7;
+
+/// A job at `dir` with the cloud ingested at `DEPTH`.
+fn ingested(dir: &Path, cloud: &Path) -> Job {
+    let job = Job::create(dir).expect("job").with_memory(256 << 20);
+    let params = octosurf::Params::default();
+    job.ingest(
+        std::slice::from_ref(&cloud.to_path_buf()),
+        DEPTH,
+        &params.confidence,
+    )
+    .expect("ingest");
+    job
+}
+
+/// The bytes of slab task files `0..tasks` of `job`.
+fn slab_bytes(job: &Job, tasks: u32) -> Vec<Vec<u8>> {
+    (0..tasks)
+        .map(|k| std::fs::read(job.dir().solve_slab(k, tasks)).expect("slab file"))
+        .collect()
+}
+
+/// Mean |distance| of the mesh's vertices to the unit torus; the mesh must be watertight.
+fn torus_error(job: &Job) -> f64 {
+    let (mesh, _) = job
+        .extract_mesh(&octosurf::Params::default().extract)
+        .expect("extract");
+    let check = octosurf::mesh::check(&mesh);
+    assert!(check.watertight && check.genus == Some(1), "{check:?}");
+    let shape = octosurf::sample::Shape::standard("torus", 1.0).expect("torus");
+    let positions = &mesh.vertices.positions;
+    positions
+        .iter()
+        .map(|p| shape.signed_distance(*p).abs())
+        .sum::<f64>()
+        / positions.len() as f64
+}
+
+/// Four slab tasks in shuffled order, then all again in order on one thread: the same
+/// bytes; the finish step first names the task still missing, then assembles a watertight
+/// torus within 1.02 × the one-process mesh's error.
+#[test]
+fn slab_tasks_are_deterministic_and_assemble_a_mesh_within_the_agreement() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let cloud = torus_cloud(dir.path(), 30_000);
+    let params = octosurf::Params::default().solver;
+    let plain = ingested(&dir.path().join("plain"), &cloud);
+    plain.solve(&params).expect("plain solve");
+    let plain_error = torus_error(&plain);
+
+    let slabs = ingested(&dir.path().join("slabs"), &cloud);
+    for k in [2, 0, 1] {
+        slabs
+            .solve_task(&params, k, 4, DEFAULT_HALO)
+            .expect("slab task");
+    }
+    let refused = slabs.solve(&params).expect_err("a slab task is missing");
+    let message = refused.to_string();
+    assert!(
+        message.contains("slab-3-of-4.bin") && !message.contains("slab-1-of-4.bin"),
+        "{message}"
+    );
+    let out = octosurf(&[
+        "-q",
+        "solve",
+        "--job",
+        slabs.path().to_str().expect("utf-8"),
+        "--task",
+        "3",
+        "--tasks",
+        "4",
+    ]);
+    assert!(out.status.success(), "{out:?}");
+    let first = slab_bytes(&slabs, 4);
+    let one_thread = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .expect("pool");
+    for k in 0..4 {
+        let report = one_thread
+            .install(|| slabs.solve_task(&params, k, 4, DEFAULT_HALO))
+            .expect("slab task again");
+        assert!(
+            report.coarse_loaded,
+            "the coarse levels are read once saved"
+        );
+    }
+    assert!(
+        slab_bytes(&slabs, 4) == first,
+        "a rerun changed a slab file"
+    );
+
+    slabs.solve(&params).expect("finish");
+    assert!(!slabs.dir().solve_slabs_dir().exists(), "slab files kept");
+    let finest = |job: &Job| std::fs::read(job.dir().solve_level(DEPTH)).expect("level");
+    assert!(
+        finest(&slabs) != finest(&plain),
+        "the slabs solved the whole level"
+    );
+    let slab_error = torus_error(&slabs);
+    eprintln!("4 slabs: mean error {slab_error:.4e}, one process {plain_error:.4e}");
+    assert!(
+        slab_error <= 1.02 * plain_error,
+        "4 slabs: mean error {slab_error:.3e}, one process {plain_error:.3e}"
+    );
+}
+
+/// One slab task is the plain solve, bit for bit: the same coefficient files and iso-value.
+#[test]
+fn one_slab_task_is_the_plain_solve() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let cloud = torus_cloud(dir.path(), 8_000);
+    let params = octosurf::Params::default().solver;
+    let plain = ingested(&dir.path().join("plain"), &cloud);
+    let plain_report = plain.solve(&params).expect("plain solve");
+    let single = ingested(&dir.path().join("single"), &cloud);
+    single
+        .solve_task(&params, 0, 1, DEFAULT_HALO)
+        .expect("slab task");
+    let report = single.solve(&params).expect("finish");
+    assert_eq!(report.iso_value.to_bits(), plain_report.iso_value.to_bits());
+    for d in 0..=DEPTH {
+        let a = std::fs::read(plain.dir().solve_level(d)).expect("plain level");
+        let b = std::fs::read(single.dir().solve_level(d)).expect("slab level");
+        assert!(a == b, "level {d} differs");
+    }
+}
+
+/// Bad task numbers and options a slab solve lacks are refused with a message.
+#[test]
+fn slab_tasks_refuse_bad_numbers_and_refinement_passes() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let cloud = torus_cloud(dir.path(), 2_000);
+    let job = ingested(&dir.path().join("job"), &cloud);
+    let params = octosurf::Params::default().solver;
+    let bad = job
+        .solve_task(&params, 4, 4, DEFAULT_HALO)
+        .expect_err("K = N");
+    assert!(bad.to_string().contains("K must be below N"), "{bad}");
+    let refine = octosurf::poisson::PoissonParams {
+        refine_passes: 2,
+        ..params
+    };
+    let bad = job
+        .solve_task(&refine, 0, 2, DEFAULT_HALO)
+        .expect_err("refine");
+    assert!(bad.to_string().contains("--refine-passes"), "{bad}");
+}
