@@ -20,6 +20,8 @@
 //!   volumes, [`implicit`]: Hoppe and partition-of-unity fields from oriented points;
 //! - [`tsdf`]: depth-image fusion into a sparse truncated signed distance field;
 //! - [`dmc`]: dual marching cubes over the octree store, chunk by chunk in parallel;
+//! - [`plan`]: a job's run as stages of cluster array tasks (Slurm batch scripts) or shell
+//!   commands;
 //! - [`progress`]: progress bars that every long step uses.
 //!
 //! Library errors are [`Error`]; every fallible function returns [`Result`].
@@ -39,6 +41,7 @@ pub mod mesh;
 pub mod normals;
 pub mod octree;
 pub mod pipeline;
+pub mod plan;
 pub mod poisson;
 pub mod progress;
 pub mod render;

@@ -13,6 +13,7 @@ mod jobs;
 mod mesh;
 mod normals;
 mod pipeline;
+mod plan;
 mod poisson;
 mod reconstruct;
 mod sample_render;

@@ -90,6 +90,27 @@ pub struct Args {
     pub no_sync: bool,
     #[command(flatten)]
     pub normals: NormalsArgs,
+    /// Only do the units at positions K modulo N (one task of a cluster array job on a
+    /// shared job directory): with --scan-tasks the inputs to scan, else the pieces of the
+    /// inputs to spill as sorted runs (every input scanned first). Tasks may run at once and
+    /// in any order; a last run without --task merges, closes the levels and finishes the
+    /// store (refusing, naming them, while some task's files are missing). Inputs must have
+    /// normals.
+    #[arg(
+        long,
+        value_name = "K",
+        requires = "tasks",
+        conflicts_with = "force",
+        help_heading = "Job"
+    )]
+    pub task: Option<u64>,
+    /// With --task: the number of tasks N (at least 1).
+    #[arg(long, value_name = "N", requires = "task", value_parser = clap::value_parser!(u64).range(1..), help_heading = "Job")]
+    pub tasks: Option<u64>,
+    /// With --task: run the scan tasks (the first array: counts and bounds of the inputs
+    /// K mod N) instead of the spill tasks.
+    #[arg(long, requires = "task", help_heading = "Job")]
+    pub scan_tasks: bool,
 }
 
 /// `--depth D`: 1 to the deepest store octosurf builds (16).
@@ -98,6 +119,9 @@ pub fn depth_parser() -> clap::builder::RangedI64ValueParser<u8> {
 }
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
+    if let (Some(task), Some(tasks)) = (args.task, args.tasks) {
+        return run_task(args, task, tasks);
+    }
     let memory = super::memory_budget(args.memory);
     let sync = if args.no_sync {
         SyncPolicy::Never
@@ -148,6 +172,71 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         }
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// `--task K --tasks N`: one scan or spill task, under the job's shared lock.
+fn run_task(args: &Args, task: u64, tasks: u64) -> anyhow::Result<ExitCode> {
+    use octosurf::ingest::IngestPhase;
+    if !matches!(
+        args.normals.normals,
+        NormalsChoice::Auto | NormalsChoice::Keep
+    ) {
+        anyhow::bail!(
+            "--task: ingest tasks read the inputs' own normals; estimate or reorient them first \
+             (`octosurf normals IN -o OUT`) and ingest OUT"
+        );
+    }
+    if task >= tasks {
+        anyhow::bail!("--task {task} --tasks {tasks}: K must be below N");
+    }
+    let phase = if args.scan_tasks {
+        IngestPhase::Scan
+    } else {
+        IngestPhase::Spill
+    };
+    let start = std::time::Instant::now();
+    let job = Job::create(&args.job)?.with_memory(super::memory_budget(args.memory));
+    let inputs = FileInputs::new(args.inputs.clone());
+    let report = job
+        .ingest_task(
+            &inputs,
+            args.depth,
+            &args.normals.confidence,
+            phase,
+            (task, tasks),
+        )
+        .map_err(|e| in_task_words(e, args))?;
+    if report.finished {
+        note!(
+            "octosurf: {} is already ingested; {} task {task} of {tasks} has nothing to do",
+            args.job.display(),
+            phase.name()
+        );
+    } else {
+        note!(
+            "octosurf: ingest {} task {task} of {tasks} done in {:.2} s ({} units, {} already done, {} points read)",
+            phase.name(),
+            start.elapsed().as_secs_f64(),
+            report.done,
+            report.reused,
+            report.points_read
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// A task's error, with what to do for an input without normals.
+fn in_task_words(error: octosurf::Error, args: &Args) -> anyhow::Error {
+    if matches!(error, octosurf::Error::Unsupported { .. })
+        && error.to_string().contains("no normals")
+    {
+        return anyhow::anyhow!(
+            "{error}\n--task: ingest tasks do not estimate normals; estimate them first \
+             (`octosurf normals IN -o OUT`) and ingest OUT, or ingest {} without --task",
+            args.job.display()
+        );
+    }
+    error.into()
 }
 
 /// Says how many points were dropped and why, when any were (`reconstruct`; `ingest`'s

@@ -24,6 +24,7 @@ mod ingest;
 mod iso;
 mod logger;
 mod normals;
+mod plan;
 mod reconstruct;
 mod render;
 mod resume;
@@ -72,6 +73,9 @@ pub enum Command {
     Solve(solve::Args),
     /// Extract the mesh of a solved job by dual marching cubes over its octree.
     Extract(extract::Args),
+    /// Plan a job's run as stages of tasks for Slurm (batch scripts chained by dependencies)
+    /// or for this machine (shell commands).
+    Plan(plan::Args),
     // Files: look, check, convert, make test clouds, draw.
     /// Describe a point or mesh file: format, elements, properties, counts, bounding box.
     Info(info::Args),
@@ -148,6 +152,7 @@ fn run(cli: &Cli) -> anyhow::Result<ExitCode> {
         Command::Ingest(args) => ingest::run(args),
         Command::Solve(args) => solve::run(args),
         Command::Extract(args) => extract::run(args),
+        Command::Plan(args) => plan::run(args),
         Command::Info(args) => info::run(args),
         Command::Check(args) => check::run(args),
         Command::Convert(args) => convert::run(args),

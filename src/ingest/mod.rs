@@ -28,6 +28,7 @@ pub(crate) mod merge;
 pub(crate) mod scan;
 pub mod sort;
 pub(crate) mod spill;
+pub mod tasks;
 pub mod weights;
 
 use std::path::Path;
@@ -47,6 +48,7 @@ use crate::octree::writer::header_bytes;
 
 pub use crate::job::manifest::Confidence;
 pub use inputs::{FileInputs, Inputs, SourceInputs, SyntheticSphere};
+pub use tasks::{IngestPhase, IngestTaskReport};
 
 /// Points asked of a source per read.
 pub const READ_CHUNK: usize = 1 << 14;
@@ -284,6 +286,72 @@ fn check_request(inputs: &dyn Inputs, params: &IngestParams) -> Result<()> {
     Ok(())
 }
 
+/// What the inputs and options say before any pass: the job's options and the inputs'
+/// identities, whether some input has colours, and each input's weight property.
+pub(crate) struct Prepared {
+    pub options: JobOptions,
+    pub identities: Vec<crate::job::InputIdentity>,
+    pub colors: bool,
+    pub weight_columns: Vec<Option<usize>>,
+    pub weight_properties: Vec<Option<String>>,
+    pub memory: u64,
+}
+
+impl Prepared {
+    /// Opens every input's header: refuses one without normals or without the weight
+    /// property `params.confidence` names.
+    fn of(inputs: &dyn Inputs, params: &IngestParams) -> Result<Prepared> {
+        let identities = (0..inputs.len())
+            .map(|i| inputs.identity(i))
+            .collect::<Result<Vec<_>>>()?;
+        let mut prepared = Prepared {
+            options: JobOptions {
+                depth: params.depth,
+                confidence: params.confidence.clone(),
+            },
+            identities,
+            colors: false,
+            weight_columns: Vec::with_capacity(inputs.len()),
+            weight_properties: Vec::with_capacity(inputs.len()),
+            memory: params.memory,
+        };
+        for i in 0..inputs.len() {
+            let source = inputs.open(i)?;
+            scan::require_normals(source.as_ref(), &inputs.name(i))?;
+            prepared.colors |= source.schema().has_colors;
+            let column =
+                weights::weight_column(source.schema(), &params.confidence, &inputs.name(i))?;
+            let property = column.map(|c| source.schema().extras[c].0.clone());
+            prepared.weight_properties.push(property);
+            prepared.weight_columns.push(column);
+        }
+        Ok(prepared)
+    }
+}
+
+/// Task `task` of `tasks` of the ingest's `phase` (see `tasks`), under `lock` (the job's
+/// shared lock, taken by the caller, as the tasks of one array run at once); the job folder
+/// is created when missing. A last [`ingest_locked`] (the finish) merges and closes the
+/// levels.
+///
+/// # Errors
+/// As [`ingest`]; `Error::InvalidArgument` unless `task < tasks`; `Error::Job` when a spill
+/// task finds an input not scanned (naming the scan files).
+pub fn ingest_task(
+    _lock: &JobLock,
+    dir: &Path,
+    inputs: &dyn Inputs,
+    params: &IngestParams,
+    control: &Control,
+    phase: IngestPhase,
+    (task, tasks): (u64, u64),
+) -> Result<IngestTaskReport> {
+    check_request(inputs, params)?;
+    let prepared = Prepared::of(inputs, params)?;
+    let stop = control.stop_after_units;
+    tasks::run_task(dir, inputs, &prepared, phase, (task, tasks), stop)
+}
+
 /// [`ingest`] by a process that already holds the job's exclusive lock (`reconstruct`, and
 /// `octosurf ingest`, which estimates normals into the job first, under the same lock).
 ///
@@ -304,31 +372,15 @@ pub fn ingest_locked(
         });
     }
     let job = JobDir::new(dir);
-    let identities = (0..inputs.len())
-        .map(|i| inputs.identity(i))
-        .collect::<Result<Vec<_>>>()?;
-    let options = JobOptions {
-        depth: params.depth,
-        confidence: params.confidence.clone(),
-    };
-    let mut colors = false;
-    let mut weight_columns = Vec::with_capacity(inputs.len());
-    let mut weight_properties = Vec::with_capacity(inputs.len());
-    for i in 0..inputs.len() {
-        let source = inputs.open(i)?;
-        scan::require_normals(source.as_ref(), &inputs.name(i))?;
-        colors |= source.schema().has_colors;
-        let column = weights::weight_column(source.schema(), &params.confidence, &inputs.name(i))?;
-        weight_properties.push(column.map(|c| source.schema().extras[c].0.clone()));
-        weight_columns.push(column);
-    }
+    let prepared = Prepared::of(inputs, params)?;
+    let (options, identities) = (&prepared.options, &prepared.identities);
     if params.force || never_started(&job)? {
         job.clear()?;
     }
     let mut restarted = None;
     if job.exists() {
         let m = Manifest::load(&job.manifest())?;
-        if let Some(difference) = differences(&m, &options, &identities) {
+        if let Some(difference) = differences(&m, options, identities) {
             return Err(Error::Job {
                 path: dir.to_path_buf(),
                 message: format!("{difference}; use --force to start over"),
@@ -354,7 +406,7 @@ pub fn ingest_locked(
         refuse_foreign_folder(dir)?;
         let m = Manifest {
             options: options.clone(),
-            inputs: identities,
+            inputs: identities.clone(),
             ingest: IngestState {
                 scans: vec![None; inputs.len()],
                 levels_done: vec![false; usize::from(params.depth) + 1],
@@ -374,9 +426,9 @@ pub fn ingest_locked(
         depth: params.depth,
         memory: params.memory,
         control,
-        colors,
-        weight_columns,
-        weight_properties,
+        colors: prepared.colors,
+        weight_columns: prepared.weight_columns.clone(),
+        weight_properties: prepared.weight_properties.clone(),
         weighted: false,
         sort_seconds: 0.0,
         units: 0,
@@ -386,6 +438,14 @@ pub fn ingest_locked(
         base_cpu: manifest.ingest.cpu_seconds,
         manifest,
     };
+    let adopted = tasks::adopt(&mut ctx, &prepared)?;
+    if adopted != tasks::Adopted::default() {
+        log::info!(
+            "adopted {} inputs' scans and {} runs from the ingest tasks",
+            adopted.scans,
+            adopted.runs
+        );
+    }
     let scan_seconds = timed(|| scan::run(&mut ctx))?;
     require_usable_points(&ctx.job, &ctx.scans())?;
     let mut passes = PassSeconds {
@@ -504,21 +564,26 @@ fn work_format_line() -> String {
 /// (flushed markers, written before the big files: see `octree::flush`), so that a run
 /// after a restart of the machine knows to start over.
 fn mark_unflushed(job: &JobDir, policy: SyncPolicy) -> Result<()> {
-    flush::write_marker(&job.work(), SyncPolicy::Later)?;
-    let mut format = AtomicFile::create(&job.work().join(WORK_FORMAT))?;
-    format.write_all(work_format_line().as_bytes())?;
-    format.commit_unsynced()?;
+    mark_work_format(job)?;
     if policy == SyncPolicy::Now {
         return Ok(());
     }
     flush::write_marker(&job.partial_store(), policy)
 }
 
+/// Marks `work/` as unfinished work of this build's store format, written in this boot.
+fn mark_work_format(job: &JobDir) -> Result<()> {
+    flush::write_marker(&job.work(), SyncPolicy::Later)?;
+    let mut format = AtomicFile::create(&job.work().join(WORK_FORMAT))?;
+    format.write_all(work_format_line().as_bytes())?;
+    format.commit_unsynced()
+}
+
 /// True when the folder holds an ingest manifest whose first unit never completed (a run
 /// that failed or was killed before scanning anything): there is nothing to keep, so it
 /// does not hold the job to its inputs and options.
 fn never_started(job: &JobDir) -> Result<bool> {
-    if !job.exists() {
+    if !job.exists() || tasks::any_task_files(job) {
         return Ok(false);
     }
     match Manifest::load(&job.manifest()) {
@@ -568,6 +633,7 @@ fn refuse_foreign_folder(dir: &Path) -> Result<()> {
         "stats.json",
         "normals",
         "input",
+        "slurm",
     ];
     let entries = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
     for entry in entries {

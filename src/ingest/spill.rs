@@ -224,7 +224,7 @@ fn read_and_sort(
 /// their colours when the chunk has them (`NO_COLOR` otherwise), weighted by `weights`
 /// when given (points of zero weight dropped; the scan refused invalid weights, and kept
 /// weights are exactly 1 when the store is unweighted, so those records are `new`'s).
-fn extend_records(
+pub(crate) fn extend_records(
     records: &mut Vec<PointRecord>,
     chunk: &PointChunk,
     weights: Option<&[f64]>,
@@ -381,7 +381,7 @@ fn read_inputs(ctx: &mut Context<'_>, runs: &mut Runs, capacity: usize) -> Resul
 }
 
 /// Reads and discards the first `count` points of `source`.
-fn skip(source: &mut dyn PointSource, count: u64, name: &str) -> Result<()> {
+pub(crate) fn skip(source: &mut dyn PointSource, count: u64, name: &str) -> Result<()> {
     let mut chunk = PointChunk::default();
     let mut left = count;
     while left > 0 {

@@ -478,6 +478,43 @@ impl Job {
         Ok(outcome)
     }
 
+    /// One task of the ingest's cluster array jobs on a shared job directory: `phase`'s
+    /// units `task` modulo `tasks` (inputs to scan, or pieces of the inputs to spill as
+    /// sorted runs; see [`ingest::tasks`]). Tasks of one array may run at once (they share
+    /// the job's lock and write only their own files); a last [`Job::ingest`] merges and
+    /// closes the levels, refusing while a task's file is missing.
+    ///
+    /// # Errors
+    /// As [`Job::ingest`]; `Error::InvalidArgument` unless `task < tasks`; `Error::Job` when
+    /// a spill task finds an input not scanned yet (naming the scan tasks' files).
+    pub fn ingest_task(
+        &self,
+        inputs: &dyn Inputs,
+        depth: u8,
+        confidence: &Confidence,
+        phase: ingest::IngestPhase,
+        (task, tasks): (u64, u64),
+    ) -> Result<ingest::IngestTaskReport> {
+        let params = IngestParams {
+            depth,
+            memory: self.memory,
+            force: false,
+            confidence: confidence.clone(),
+        };
+        let _observed = self.observed();
+        let _stage = progress::stage(Stage::Ingest);
+        let lock = self.shared()?;
+        ingest::ingest_task(
+            lock.lock(),
+            self.path(),
+            inputs,
+            &params,
+            &Control::default(),
+            phase,
+            (task, tasks),
+        )
+    }
+
     /// Solves the screened Poisson equation over the job's store, level by level, resuming
     /// from the levels an earlier run saved (a finished solve of the same options is
     /// loaded); records the report under `"solve"` in `DIR/stats.json` (a run that solved

@@ -15,6 +15,7 @@ use octosurf::octree::OctreeStore;
 use crate::common::octosurf;
 
 mod restart;
+mod tasks;
 
 /// Every file of a store folder, by name, with its bytes; not the marker and checksums of a
 /// store not yet flushed to disk (`octree::flush`), which say where the store is, not what.

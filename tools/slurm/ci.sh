@@ -1,0 +1,114 @@
+#!/usr/bin/env bash
+# The real-cluster test, run by .ci/run: a one-node Slurm cluster on this machine
+# (tools/slurm/cluster.sh: munged, slurmctld, slurmd), the plan of a 1M-point torus at depth 9
+# with 4 tasks per stage written by `octosurf plan --slurm` and submitted with the one sbatch
+# command it prints; while the chain runs, one running extraction task is cancelled
+# (scancel JOBID_K): it requeues itself and the chain goes on. The mesh must be the bytes of
+# one `octosurf reconstruct` with the same options (every stage runs the same algorithm as
+# the single process; the solve is one task until slab tasks replace it in the plan).
+# Skips, with a message, only when slurm-wlm and munge cannot be installed.
+#
+# usage: tools/slurm/ci.sh [OCTOSURF_BINARY]   (default target/debug/octosurf, which
+#        `cargo test` builds; a release binary is about four times faster)
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+root=$(pwd)
+bin=${1:-target/debug/octosurf}
+if [ ! -x "$bin" ]; then
+    cargo build --locked --quiet
+fi
+bin=$(cd "$(dirname "$bin")" && pwd)/$(basename "$bin")
+started=$(date +%s)
+work=$(mktemp -d /tmp/octosurf-slurm-ci.XXXXXX)
+state=$work/cluster
+ok=0
+finish() {
+    "$root/tools/slurm/cluster.sh" stop "$state" || true
+    if [ "$ok" = 1 ]; then
+        rm -rf "$work"
+    else
+        echo "slurm ci: failed; logs kept in $work (cluster logs in $state/log, task logs in $work/job/slurm/logs)" >&2
+        tail -n 20 "$work"/job/slurm/logs/* 2>/dev/null >&2 || true
+    fi
+}
+trap finish EXIT
+
+status=0
+"$root/tools/slurm/cluster.sh" start "$state" || status=$?
+if [ "$status" = 2 ]; then
+    echo "slurm ci: skipped: slurm-wlm and munge cannot be installed here (see $state/apt.log)"
+    ok=1
+    exit 0
+elif [ "$status" != 0 ]; then
+    echo "slurm ci: the one-node cluster did not come up" >&2
+    exit 1
+fi
+export SLURM_CONF=$state/slurm.conf
+echo "slurm ci: cluster up in $(($(date +%s) - started)) s: $(sinfo -h -o '%P %D %T %c CPUs')"
+
+cloud=$work/torus.ply
+"$bin" -q sample torus -n 1000000 -o "$cloud"
+# The single process, meanwhile, for the comparison.
+"$bin" -q reconstruct "$cloud" --depth 9 --memory 1G -o "$work/single.ply" &
+single=$!
+
+job=$work/job
+submit=$("$bin" -q plan "$cloud" --job "$job" -o "$work/planned.ply" --depth 9 --tasks 4 \
+    --slurm --memory 1G --time 00:30:00)
+echo "slurm ci: $submit"
+$submit >/dev/null
+jobs_file=$job/slurm/jobs.txt
+for _ in $(seq 600); do
+    [ -s "$jobs_file" ] && break
+    sleep 0.1
+done
+[ -s "$jobs_file" ] || { echo "slurm ci: the submit job wrote no $jobs_file" >&2; exit 1; }
+ids=$(awk '{ print $2 }' "$jobs_file" | paste -sd,)
+extract_id=$(awk '$1 ~ /-extract\.sbatch$/ { print $2 }' "$jobs_file")
+echo "slurm ci: chain submitted: $(tr '\n' ' ' <"$jobs_file")"
+
+# Cancel one extraction task once it is running; it requeues itself (Slurm holds a requeued
+# job back for a while: release it at once).
+cancelled=""
+deadline=$(($(date +%s) + 1200))
+while [ -n "$(squeue -h -j "$ids" -o %i 2>/dev/null)" ]; do
+    if [ "$(date +%s)" -gt "$deadline" ]; then
+        echo "slurm ci: the chain did not finish in 20 minutes" >&2
+        squeue -j "$ids" >&2 || true
+        exit 1
+    fi
+    if [ -z "$cancelled" ]; then
+        running=$(squeue -h -j "$extract_id" -t R -o %i 2>/dev/null | head -n 1)
+        if [ -n "$running" ]; then
+            sleep 1
+            echo "slurm ci: scancel $running (running)"
+            scancel "$running"
+            cancelled=$running
+        fi
+    else
+        reason=$(squeue -h -j "$cancelled" -o %r 2>/dev/null || true)
+        if [ "$reason" = BeginTime ]; then
+            scontrol update JobId="$cancelled" StartTime=now
+        fi
+    fi
+    if squeue -h -j "$ids" -o %r 2>/dev/null | grep -q DependencyNeverSatisfied; then
+        echo "slurm ci: a stage's dependency can no longer be satisfied:" >&2
+        squeue -j "$ids" >&2
+        exit 1
+    fi
+    sleep 0.5
+done
+wait "$single"
+echo "slurm ci: the chain's jobs (sacct -c, from the job completion log):"
+sacct -c -j "$ids" -o JobID,JobName%22,State,ExitCode 2>/dev/null || true
+[ -n "$cancelled" ] || { echo "slurm ci: no extraction task was seen running to cancel" >&2; exit 1; }
+log=$(ls "$job"/slurm/logs/extract-*_"${cancelled#*_}".out)
+grep -q "requeueing $cancelled" "$log" || { echo "slurm ci: $cancelled did not requeue itself ($log)" >&2; exit 1; }
+grep -q "restart 1" "$log" || { echo "slurm ci: $cancelled was not run again ($log)" >&2; exit 1; }
+[ -s "$work/planned.ply" ] || { echo "slurm ci: the chain wrote no mesh" >&2; exit 1; }
+if ! cmp "$work/planned.ply" "$work/single.ply"; then
+    echo "slurm ci: the cluster's mesh differs from the single process's" >&2
+    exit 1
+fi
+echo "slurm ci: passed in $(($(date +%s) - started)) s: the mesh of 4 tasks per stage (task $cancelled cancelled and requeued) is reconstruct's, $(stat -c %s "$work/planned.ply") bytes"
+ok=1
