@@ -142,7 +142,7 @@ pub(crate) fn splat_normals(
         |sample: &SampleSplat| {
             for part in sample.parts.iter().flatten() {
                 let field = &mut field[usize::from(part.depth)];
-                let ring = &tree.level(part.depth).ring[part.node as usize];
+                let ring = &tree.ring(part.depth, part.node);
                 for (&q, &b) in ring.iter().zip(&part.weights) {
                     if q != NONE && b != 0.0 {
                         for (v, n) in field[q as usize].iter_mut().zip(sample.normal) {
@@ -238,7 +238,7 @@ impl Splatter<'_> {
         let k = kernel_depth(e);
         let wk = (-f64::from(k)).exp2();
         let k_node = tree.ancestor(e, node, k);
-        let k_ring = &tree.level(k).ring[k_node as usize];
+        let k_ring = &tree.ring(k, k_node);
         let k_centre = tree.level(k).coords[k_node as usize];
         let count = &self.counts[usize::from(k)];
         let weight = mean_weight(record);
@@ -377,7 +377,7 @@ fn counts_with(
                     return;
                 }
             }
-            let ring = &tree.level(e).ring[node as usize];
+            let ring = &tree.ring(e, node);
             let count = &mut counts[usize::from(e)];
             for (&q, b) in ring.iter().zip(values) {
                 if q != NONE {

@@ -119,7 +119,7 @@ impl Solution {
             let size = (1u64 << d) as f64;
             let cell = p.map(|c| (c * size).floor().clamp(0.0, size - 1.0) as i64);
             if d <= depth {
-                ring = self.tree.level(d).ring[chain[usize::from(d)] as usize];
+                ring = self.tree.ring(d, chain[usize::from(d)]);
             } else {
                 let parent_ring = ring;
                 self.tree
@@ -213,7 +213,7 @@ impl Solution {
             let values = self
                 .elements
                 .ring_values_only(d, level.coords[node as usize], p);
-            for (&q, b) in level.ring[node as usize].iter().zip(values) {
+            for (&q, b) in self.tree.ring(d, node).iter().zip(values) {
                 if q != NONE {
                     value += x[q as usize] * b;
                 }

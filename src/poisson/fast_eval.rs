@@ -161,7 +161,7 @@ impl Solution {
         let basis = self.elements.basis();
         let table = CentreTable::of(basis.degree);
         let coarse = CoarseTable::of(basis);
-        let ring = &self.tree.level(d).ring[node as usize];
+        let ring = &self.tree.ring(d, node);
         let k = cell_depth - d;
         let size = 1i64 << d;
         let axis: [[f64; 3]; 3] = std::array::from_fn(|a| {
@@ -195,7 +195,7 @@ impl Solution {
         let chain = self.tree.ancestor_chain(depth, node);
         let mut value = 0.0;
         for d in 0..=depth {
-            let ring = &self.tree.level(d).ring[chain[usize::from(d)] as usize];
+            let ring = &self.tree.ring(d, chain[usize::from(d)]);
             let axis = self.axis_values(d, p);
             add_ring(&self.coefficients[usize::from(d)], ring, &axis, &mut value);
         }
@@ -229,7 +229,7 @@ impl Solution {
     /// as `value_in_node` walks them: rings derived from the parent's, stopping at the first
     /// empty one.
     fn add_finer_levels(&self, depth: u8, node: u32, p: [f64; 3], value: &mut f64) {
-        let mut ring: Ring27 = self.tree.level(depth).ring[node as usize];
+        let mut ring: Ring27 = self.tree.ring(depth, node);
         for d in depth + 1..=self.tree.depth() {
             // No node of the ring has a child: the next ring is empty (the common case, a
             // leaf among leaves), known without deriving it.
@@ -260,41 +260,9 @@ fn cell_centre(cell_depth: u8, coords: [u32; 3]) -> [f64; 3] {
 
 impl Solution {
     /// The 3×3×3 ring at level `d ≥ 1` around `cell` (which need not be a node) from the
-    /// ring around its parent cell: `Hierarchy::ring_from_parent` of radius 1, with each
-    /// axis's three offsets resolved once (the parent-ring offset and octant bit of each).
+    /// ring around its parent cell (`Hierarchy::ring_below`).
     fn finer_ring(&self, d: u8, cell: [i64; 3], parent_ring: &Ring27) -> Ring27 {
-        let above = self.tree.level(d - 1);
-        let size = 1i64 << d;
-        // Per axis and offset: (parent-ring offset, octant bit), or None outside the cube.
-        let axis: [[Option<(usize, u8)>; 3]; 3] = std::array::from_fn(|a| {
-            std::array::from_fn(|o| {
-                let t = cell[a] + o as i64 - 1;
-                (0..size)
-                    .contains(&t)
-                    .then(|| (((t >> 1) - (cell[a] >> 1) + 1) as usize, (t & 1) as u8))
-            })
-        });
-        let mut ring = [NONE; 27];
-        let mut slot = 0;
-        for z in &axis[2] {
-            for y in &axis[1] {
-                for x in &axis[0] {
-                    if let (Some((px, bx)), Some((py, by)), Some((pz, bz))) = (x, y, z) {
-                        let q = parent_ring[px + 3 * py + 9 * pz];
-                        if q != NONE {
-                            let octant = bx | (by << 1) | (bz << 2);
-                            let mask = above.child_mask[q as usize];
-                            if mask & (1 << octant) != 0 {
-                                let before = (mask & ((1u8 << octant) - 1)).count_ones();
-                                ring[slot] = above.first_child[q as usize] + before;
-                            }
-                        }
-                    }
-                    slot += 1;
-                }
-            }
-        }
-        ring
+        self.tree.ring_below(d, cell, parent_ring)
     }
 }
 
@@ -411,7 +379,7 @@ impl CentreEvaluator<'_> {
         let cell = solution.tree.level(depth - 1).coords[parent as usize];
         let uvw: [f64; 3] = std::array::from_fn(|a| p[a] * size - f64::from(cell[a]));
         let mut value = horner(&poly, uvw);
-        let ring = &solution.tree.level(depth).ring[node as usize];
+        let ring = &solution.tree.ring(depth, node);
         let axis = solution.axis_values(depth, p);
         add_ring(
             &solution.coefficients[usize::from(depth)],
@@ -459,7 +427,7 @@ impl Solution {
     /// node's cell (quadratic B-splines only).
     fn level_polynomial(&self, d: u8, node: u32) -> Triquadratic {
         let level = self.tree.level(d);
-        let ring = &level.ring[node as usize];
+        let ring = &self.tree.ring(d, node);
         let x = &self.coefficients[usize::from(d)];
         let cell = level.coords[node as usize];
         let basis = self.elements.basis();

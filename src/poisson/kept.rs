@@ -6,7 +6,8 @@
 //!
 //! # Layout
 //! `level-DD.keys`, `.coords`, `.parent`, `.first-child`, `.child-mask` and `.ring`: the
-//! `Level` arrays of depth `DD` as raw little-endian records; `manifest.bin` (the job's one
+//! `Level` arrays of depth `DD` as raw little-endian records (`.ring` empty for a level whose
+//! rings are derived from its parent level's); `manifest.bin` (the job's one
 //! state format, `job::state`): the format version and the identity of the store the tree was built from (point count, nodes per
 //! level and a CRC-32 of every level's group file). The arrays depend on the store alone,
 //! not on the solve's parameters.
@@ -27,10 +28,11 @@ use crate::job::JobDir;
 use crate::octree::flush::{sync_dir, sync_folder};
 use crate::octree::OctreeStore;
 use crate::poisson::scratch::MappedVec;
-use crate::poisson::tree::{Hierarchy, Level};
+use crate::poisson::tree::{Hierarchy, Level, Ring27};
 
-/// Version of the layout above (2: the manifest in the job's one state format).
-const KEPT_VERSION: u32 = 2;
+/// Version of the layout above (2: the manifest in the job's one state format; 3: a
+/// level that derives its rings has an empty `.ring` file).
+const KEPT_VERSION: u32 = 3;
 /// The manifest's name inside the folder.
 const MANIFEST: &str = "manifest.bin";
 
@@ -149,11 +151,20 @@ pub fn open_kept(job: &Path, store: &OctreeStore) -> Result<Option<Hierarchy>> {
                 parent: MappedVec::open_file(&array_path(&dir, d, "parent"), n)?,
                 first_child: MappedVec::open_file(&array_path(&dir, d, "first-child"), n)?,
                 child_mask: MappedVec::open_file(&array_path(&dir, d, "child-mask"), n)?,
-                ring: MappedVec::open_file(&array_path(&dir, d, "ring"), n)?,
+                ring: open_rings(&array_path(&dir, d, "ring"), n)?,
             })
         })
         .collect::<Result<Vec<_>>>()?;
     Ok(Some(Hierarchy::from_levels(levels)))
+}
+
+/// A level's kept rings: `nodes` of them, or none when the level derives its rings (an
+/// empty file).
+fn open_rings(path: &Path, nodes: usize) -> Result<MappedVec<Ring27>> {
+    let bytes = std::fs::metadata(path)
+        .map_err(|e| Error::io(path, e))?
+        .len();
+    MappedVec::open_file(path, if bytes == 0 { 0 } else { nodes })
 }
 
 #[cfg(test)]
@@ -215,6 +226,23 @@ mod tests {
         }
         assert!(!is_kept(b.path(), &store_b));
         assert!(open_kept(b.path(), &store_b).expect("open").is_none());
+        // A tree that derives its rings keeps empty ring files and reads back the same
+        // rings.
+        let files = tempfile::tempdir().expect("tempdir");
+        let derived = Hierarchy::build_in(
+            &TreeInput::from_store(&store_b).level_keys(),
+            &Scratch::files(files.path(), 0).expect("scratch"),
+        )
+        .expect("tree");
+        assert!(!derived.stores_rings(4));
+        assert!(keep(b.path(), &store_b, &derived).expect("keep derived"));
+        let reread = open_kept(b.path(), &store_b).expect("open").expect("kept");
+        for d in 0..=4 {
+            assert_eq!(reread.stores_rings(d), d == 0);
+            for n in 0..derived.len(d) as u32 {
+                assert_eq!(reread.ring(d, n), derived.ring(d, n));
+            }
+        }
         // Dropping the mapped tree leaves the kept files in place.
         drop(mapped);
         assert!(open_kept(a.path(), &store_a).expect("open").is_some());

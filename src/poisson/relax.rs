@@ -676,7 +676,6 @@ impl<'a> LevelOperator<'a> {
 
     /// Sets `chi` to `χ_d(s) = Σ_q B_q(s) x_q` at every sample of the level.
     fn initial_chi(&self, x: &[f64], chi: &mut [f64]) {
-        let level = self.tree.level(self.depth);
         if x.par_iter().all(|&xi| xi == 0.0) {
             chi.par_iter_mut().for_each(|v| *v = 0.0);
             return;
@@ -685,7 +684,7 @@ impl<'a> LevelOperator<'a> {
             .zip(self.samples.par_iter().zip(self.rings.par_iter()))
             .for_each(|(v, (s, values))| {
                 *v = 0.0;
-                for (slot, &q) in level.ring[s.node as usize].iter().enumerate() {
+                for (slot, &q) in self.tree.ring(self.depth, s.node).iter().enumerate() {
                     if q != NONE {
                         *v += values.value(slot) * x[q as usize];
                     }

@@ -85,6 +85,17 @@ impl Scratch {
         }
     }
 
+    /// The most bytes of 3×3×3 rings one level may store (a quarter of the budget with
+    /// scratch files, no limit in memory); the rings of a bigger level are derived from its
+    /// parent level's whenever a pass needs them (`Hierarchy::ring`), which costs a few
+    /// lookups in arrays an eighth of the size instead of reading 108 bytes per node.
+    pub(crate) fn kept_ring_bytes(&self) -> u64 {
+        match self.dir {
+            Some(_) => 16 * self.threshold,
+            None => u64::MAX,
+        }
+    }
+
     /// The file for an array of `bytes` bytes named `what`, or `None` for anonymous memory.
     fn file_for(&self, bytes: u64, what: &str) -> Option<PathBuf> {
         let dir = self.dir.as_ref()?;

@@ -271,6 +271,66 @@ fn for_window(
     }
 }
 
+/// Field nodes read per step of [`push_to_coarser`]'s stream over a level.
+const PUSH_CHUNK: usize = 1 << 16;
+
+/// `rhs[d] −= ⟨∇·V_e, B_d⟩` for every field level `e` and constraint level `d < e` (to `g`
+/// for `d ≤ g` when the far grid of depth `g` takes the rest). Each field level is read once,
+/// as a stream of chunks in node order, every target level taking each chunk in parallel:
+/// a target's entries are summed in (e, field node) order, as a sequential push would, and
+/// the finest level's field, cells and parents are read once instead of once per target.
+fn push_to_coarser(
+    tree: &Hierarchy,
+    elements: &Elements,
+    splat: &Splat,
+    far_depth: Option<u8>,
+    used: &(impl Fn(u8) -> bool + Sync),
+    rhs: &mut [MappedVec<f64>],
+) {
+    let depth = tree.depth();
+    let last = |d: u8| match far_depth {
+        Some(g) if d <= g => g,
+        _ => depth,
+    };
+    let mut caches: Vec<RingCache> = rhs.iter().map(|_| RingCache::new(tree)).collect();
+    for e in 1..=depth {
+        if !used(e) {
+            continue;
+        }
+        let level = tree.level(e);
+        let field = &splat.field[usize::from(e)];
+        for start in (0..field.len()).step_by(PUSH_CHUNK) {
+            let end = (start + PUSH_CHUNK).min(field.len());
+            rhs.par_iter_mut()
+                .zip(caches.par_iter_mut())
+                .enumerate()
+                .filter(|(d, _)| (*d as u8) < e && e <= last(*d as u8))
+                .for_each(|(d, (target, cache))| {
+                    let d = d as u8;
+                    // Siblings (stored together) share their ancestors.
+                    let (mut last_parent, mut a) = (NONE, NONE);
+                    for q in start..end {
+                        let v = field[q];
+                        if v == [0.0; 3] {
+                            continue;
+                        }
+                        let cq = level.coords[q];
+                        let parent = level.parent[q];
+                        if parent != last_parent {
+                            a = tree.ancestor(e - 1, parent, d);
+                            last_parent = parent;
+                        }
+                        let window = elements.window(e, cq, d, tree.level(d).coords[a as usize]);
+                        for_window(tree, cache, d, a, &window, |offset, n| {
+                            let g = window.value_derivative(offset);
+                            target[n as usize] -= v[0] * g[0] + v[1] * g[1] + v[2] * g[2];
+                        });
+                    }
+                });
+        }
+    }
+}
+
 /// The divergence constraints of every level from the field splatted at every depth, in
 /// arrays placed by `scratch`.
 pub(crate) fn divergence(
@@ -300,40 +360,7 @@ pub(crate) fn divergence(
     let far_depth = far_grid.map(|(g, _)| g);
     let (far, ()) = rayon::join(
         || far_grid.map(|(g, sign)| far_pushed(tree, elements, splat, g, sign, &used)),
-        || {
-            rhs.par_iter_mut().enumerate().for_each(|(d, target)| {
-                let d = d as u8;
-                let last = match far_depth {
-                    Some(g) if d <= g => g,
-                    _ => depth,
-                };
-                let mut cache = RingCache::new(tree);
-                for e in (d + 1)..=last {
-                    if !used(e) {
-                        continue;
-                    }
-                    let level = tree.level(e);
-                    // Siblings (stored together) share their ancestors.
-                    let (mut last_parent, mut a) = (NONE, NONE);
-                    for (q, v) in splat.field[usize::from(e)].iter().enumerate() {
-                        if *v == [0.0; 3] {
-                            continue;
-                        }
-                        let cq = level.coords[q];
-                        let parent = level.parent[q];
-                        if parent != last_parent {
-                            a = tree.ancestor(e - 1, parent, d);
-                            last_parent = parent;
-                        }
-                        let window = elements.window(e, cq, d, tree.level(d).coords[a as usize]);
-                        for_window(tree, &mut cache, d, a, &window, |offset, n| {
-                            let g = window.value_derivative(offset);
-                            target[n as usize] -= v[0] * g[0] + v[1] * g[1] + v[2] * g[2];
-                        });
-                    }
-                }
-            })
-        },
+        || push_to_coarser(tree, elements, splat, far_depth, &used, &mut rhs),
     );
     for (grid, target) in far.iter().flatten().zip(rhs.iter_mut()) {
         let d = grid.depth();
@@ -593,7 +620,7 @@ fn dense_row(
     if alpha > 0.0 {
         let samples = &screen.samples[usize::from(depth)];
         let index = &screen.index_of[usize::from(depth)];
-        for (slot_k, &k) in level.ring[n as usize].iter().enumerate() {
+        for (slot_k, &k) in tree.ring(depth, n).iter().enumerate() {
             if k == NONE || index[k as usize] == NONE {
                 continue;
             }
@@ -605,7 +632,7 @@ fn dense_row(
                 continue;
             }
             let scale = alpha * samples[s].weight * bn;
-            for (slot_q, &q) in level.ring[k as usize].iter().enumerate() {
+            for (slot_q, &q) in tree.ring(depth, k).iter().enumerate() {
                 if q == NONE || values.value(slot_q) == 0.0 {
                     continue;
                 }
@@ -651,7 +678,7 @@ pub(crate) fn coarser_value(
         let level = tree.level(c);
         let x = &solution[usize::from(c)];
         let (values, _) = elements.ring_values(c, level.coords[a as usize], p);
-        for (&q, b) in level.ring[a as usize].iter().zip(values) {
+        for (&q, b) in tree.ring(c, a).iter().zip(values) {
             if q != NONE && b != 0.0 {
                 total += x[q as usize] * b;
             }
@@ -730,7 +757,7 @@ pub(crate) fn correct_for_coarser(
             }
             let mut screening = 0.0;
             if alpha > 0.0 {
-                for (slot_k, &k) in level.ring[n].iter().enumerate() {
+                for (slot_k, &k) in tree.ring(depth, n as u32).iter().enumerate() {
                     if k == NONE || index[k as usize] == NONE {
                         continue;
                     }
@@ -759,7 +786,7 @@ pub(crate) fn finer_value(
     p: [f64; 3],
 ) -> f64 {
     let mut total = 0.0;
-    let mut ring: crate::poisson::tree::Ring27 = tree.level(depth).ring[node as usize];
+    let mut ring: crate::poisson::tree::Ring27 = tree.ring(depth, node);
     for f in (depth + 1)..=tree.depth() {
         let size = (1u64 << f) as f64;
         let cell = p.map(|c| (c * size).floor().clamp(0.0, size - 1.0) as i64);
@@ -815,10 +842,9 @@ pub(crate) fn correct_for_finer(
             .map(|s| finer_value(tree, elements, solution, d, s.node, s.position))
             .collect();
         let index = &screen.index_of[usize::from(d)];
-        let level = tree.level(d);
         rhs.par_iter_mut().enumerate().for_each(|(n, b)| {
             let mut screening = 0.0;
-            for (slot_k, &k) in level.ring[n].iter().enumerate() {
+            for (slot_k, &k) in tree.ring(d, n as u32).iter().enumerate() {
                 if k == NONE || index[k as usize] == NONE {
                     continue;
                 }

@@ -38,7 +38,10 @@ pub(crate) struct Level {
     /// number of set bits below `o`).
     pub first_child: MappedVec<u32>,
     pub child_mask: MappedVec<u8>,
-    /// 3×3×3 neighbours at this level.
+    /// 3×3×3 neighbours at this level, one ring per node; empty when the level's rings are
+    /// derived on demand from the parent level's ([`Hierarchy::ring`]), which is what a
+    /// level whose rings would not fit the scratch's share does (108 bytes per node: at
+    /// depth 10 of a 1M-point torus, 832 MB that every pass over the samples would read).
     pub ring: MappedVec<Ring27>,
 }
 
@@ -109,10 +112,13 @@ impl Hierarchy {
             if let Some(above) = built.last_mut() {
                 link_parents(d, above, &mut level)?;
             }
+            let stores_rings = d == 0 || ring_bytes(n) <= scratch.kept_ring_bytes();
             built.push(level);
-            let rings = compute_rings(&built, d as u8, scratch)?;
-            if let Some(last) = built.last_mut() {
-                last.ring = rings;
+            if stores_rings {
+                let rings = compute_rings(&built, d as u8, scratch)?;
+                if let Some(last) = built.last_mut() {
+                    last.ring = rings;
+                }
             }
         }
         Ok(Hierarchy {
@@ -167,6 +173,28 @@ impl Hierarchy {
         &self.levels[usize::from(depth)]
     }
 
+    /// The 3×3×3 ring around node `n` of `depth`: read from the level's stored rings, or
+    /// derived from the parent's ring and the parent level's child masks (the same nodes
+    /// either way).
+    #[inline]
+    pub(crate) fn ring(&self, depth: u8, n: u32) -> Ring27 {
+        ring_in(&self.levels, depth, n)
+    }
+
+    /// The 3×3×3 ring at level `depth ≥ 1` around `cell` (which need not be a node) from
+    /// the ring around its parent cell.
+    #[inline]
+    pub(crate) fn ring_below(&self, depth: u8, cell: [i64; 3], parent_ring: &Ring27) -> Ring27 {
+        ring_below(self.level(depth - 1), depth, cell, parent_ring)
+    }
+
+    /// True when the rings of `depth` are stored (not derived on demand).
+    #[cfg(test)]
+    pub(crate) fn stores_rings(&self, depth: u8) -> bool {
+        let level = self.level(depth);
+        level.ring.len() == level.keys.len()
+    }
+
     /// The ancestor of node `n` at `depth` (itself when `ancestor_depth == depth`).
     pub(crate) fn ancestor(&self, depth: u8, n: u32, ancestor_depth: u8) -> u32 {
         let mut node = n;
@@ -213,7 +241,7 @@ impl Hierarchy {
     pub(crate) fn children_grid(&self, depth: u8, parent: u32, out: &mut [u32; 216]) {
         *out = [NONE; 216];
         let above = self.level(depth - 1);
-        let ring = &above.ring[parent as usize];
+        let ring = self.ring(depth - 1, parent);
         for (slot, &q) in ring.iter().enumerate() {
             if q == NONE {
                 continue;
@@ -256,9 +284,9 @@ impl Hierarchy {
         }
         let c = level.coords[n as usize];
         let parent = level.parent[n as usize];
-        let parent_ring = &self.level(depth - 1).ring[parent as usize];
+        let parent_ring = self.ring(depth - 1, parent);
         let cell = [i64::from(c[0]), i64::from(c[1]), i64::from(c[2])];
-        ring_around(&self.levels, depth, cell, parent_ring, 2, (lo, hi), out);
+        ring_around(&self.levels, depth, cell, &parent_ring, 2, (lo, hi), out);
     }
 }
 
@@ -287,6 +315,60 @@ fn link_parents(d: usize, above: &mut Level, level: &mut Level) -> Result<()> {
     Ok(())
 }
 
+/// Bytes of one level's stored rings.
+pub(crate) fn ring_bytes(nodes: usize) -> u64 {
+    nodes as u64 * std::mem::size_of::<Ring27>() as u64
+}
+
+/// The ring around node `n` of `depth` in `levels` (complete down to `depth`, rings stored
+/// or derived as [`Hierarchy::ring`] says).
+fn ring_in(levels: &[Level], depth: u8, n: u32) -> Ring27 {
+    let level = &levels[usize::from(depth)];
+    if level.ring.len() == level.keys.len() {
+        return level.ring[n as usize];
+    }
+    let parent_ring = ring_in(levels, depth - 1, level.parent[n as usize]);
+    let cell = level.coords[n as usize].map(i64::from);
+    ring_below(&levels[usize::from(depth) - 1], depth, cell, &parent_ring)
+}
+
+/// The 3×3×3 ring at level `depth ≥ 1` around `cell` (which need not be a node) from the
+/// ring around its parent cell at `above` (level `depth − 1`): `ring_around` of radius 1,
+/// with each axis's three offsets resolved once (the parent-ring offset and octant bit).
+fn ring_below(above: &Level, depth: u8, cell: [i64; 3], parent_ring: &Ring27) -> Ring27 {
+    let size = 1i64 << depth;
+    // Per axis and offset: (parent-ring offset, octant bit), or None outside the cube.
+    let axis: [[Option<(usize, u8)>; 3]; 3] = std::array::from_fn(|a| {
+        std::array::from_fn(|o| {
+            let t = cell[a] + o as i64 - 1;
+            (0..size)
+                .contains(&t)
+                .then(|| (((t >> 1) - (cell[a] >> 1) + 1) as usize, (t & 1) as u8))
+        })
+    });
+    let mut ring = [NONE; 27];
+    let mut slot = 0;
+    for z in &axis[2] {
+        for y in &axis[1] {
+            for x in &axis[0] {
+                if let (Some((px, bx)), Some((py, by)), Some((pz, bz))) = (x, y, z) {
+                    let q = parent_ring[px + 3 * py + 9 * pz];
+                    if q != NONE {
+                        let octant = bx | (by << 1) | (bz << 2);
+                        let mask = above.child_mask[q as usize];
+                        if mask & (1 << octant) != 0 {
+                            let before = (mask & ((1u8 << octant) - 1)).count_ones();
+                            ring[slot] = above.first_child[q as usize] + before;
+                        }
+                    }
+                }
+                slot += 1;
+            }
+        }
+    }
+    ring
+}
+
 /// The 3×3×3 rings of the last level in `built`.
 fn compute_rings(built: &[Level], depth: u8, scratch: &Scratch) -> Result<MappedVec<Ring27>> {
     use rayon::prelude::*;
@@ -311,9 +393,9 @@ fn compute_rings(built: &[Level], depth: u8, scratch: &Scratch) -> Result<Mapped
                 let c = level.coords[first + i];
                 let p = level.parent[first + i];
                 if p != window_parent {
-                    let parent_ring = &built[usize::from(depth) - 1].ring[p as usize];
+                    let parent_ring = ring_in(built, depth - 1, p);
                     let parent_cell = c.map(|v| i64::from(v >> 1));
-                    children_window(built, depth, parent_cell, parent_ring, &mut window);
+                    children_window(built, depth, parent_cell, &parent_ring, &mut window);
                     window_parent = p;
                 }
                 let o = c.map(|v| (v & 1) as usize);
@@ -451,7 +533,7 @@ mod tests {
                     let want = find(&levels, d, [c[0] + o[0], c[1] + o[1], c[2] + o[2]]);
                     assert_eq!(q, want, "level {d} node {n} offset {o:?}");
                 }
-                for (slot, &q) in tree.level(d).ring[n as usize].iter().enumerate() {
+                for (slot, &q) in tree.ring(d, n).iter().enumerate() {
                     let s = slot as i64;
                     let o = [s % 3 - 1, (s / 3) % 3 - 1, s / 9 - 1];
                     assert_eq!(q, find(&levels, d, [c[0] + o[0], c[1] + o[1], c[2] + o[2]]));
@@ -473,6 +555,48 @@ mod tests {
                         "level {d} children grid {cell:?}"
                     );
                 }
+            }
+        }
+    }
+
+    /// A tree whose scratch has no room for rings derives them: every ring, 5×5×5 window
+    /// and children grid is the one of the tree that stores them.
+    #[test]
+    fn derived_rings_are_the_stored_rings() {
+        let depth = 6u8;
+        let mut state = 777u64;
+        let finest: Vec<NodeKey> = (0..3000)
+            .map(|_| {
+                state = state
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                NodeKey((state >> 20) % (1 << 18))
+            })
+            .collect();
+        let levels = levels_of(&finest, depth);
+        let keys: Vec<LevelKeys<'_>> = levels.iter().map(|k| LevelKeys::listed(k)).collect();
+        let stored = Hierarchy::build_in(&keys, &Scratch::in_memory()).expect("stored");
+        let files = tempfile::tempdir().expect("tempdir");
+        let derived = Hierarchy::build_in(&keys, &Scratch::files(files.path(), 0).expect("dir"))
+            .expect("derived");
+        assert!(derived.stores_rings(0), "the root's ring is always stored");
+        for d in 0..=depth {
+            assert!(stored.stores_rings(d));
+            assert_eq!(derived.stores_rings(d), d == 0, "level {d}");
+            for n in 0..stored.len(d) as u32 {
+                assert_eq!(stored.ring(d, n), derived.ring(d, n), "level {d} node {n}");
+                if d == 0 {
+                    continue;
+                }
+                let (mut a, mut b) = ([NONE; 125], [NONE; 125]);
+                stored.ring125_window(d, n, [-2; 3], [2; 3], &mut a);
+                derived.ring125_window(d, n, [-2; 3], [2; 3], &mut b);
+                assert_eq!(a, b, "level {d} node {n}: 5×5×5");
+                let parent = stored.level(d).parent[n as usize];
+                let (mut a, mut b) = ([NONE; 216], [NONE; 216]);
+                stored.children_grid(d, parent, &mut a);
+                derived.children_grid(d, parent, &mut b);
+                assert_eq!(a, b, "level {d} parent {parent}: children grid");
             }
         }
     }
