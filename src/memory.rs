@@ -1,5 +1,5 @@
-//! Memory budgets and measurement: parsing sizes like `512M` or `4G`, the default budget (a
-//! quarter of the machine's RAM, from `/proc/meminfo`), and the process's peak memory (a
+//! Memory budgets and measurement: parsing sizes like `512M` or `4G`, the default budget
+//! (512 MiB, less on a small machine or in a small cgroup), and the process's peak memory (a
 //! background thread sampling `RssAnon` from `/proc/self/status`, plus `VmHWM` at the end).
 //!
 //! It only measures and parses; the stages size their buffers from the budget themselves.
@@ -69,19 +69,25 @@ pub fn format_size(bytes: u64) -> String {
     }
 }
 
-/// A quarter of `MemTotal` from `/proc/meminfo` (1 GiB when it cannot be read), and at most
-/// half of the memory limit of the process's cgroup when it has one (a Slurm job's
-/// `--mem`, a container's limit), so that a run inside a smaller allocation than the machine
-/// is not killed for a budget the machine could hold.
+/// The budget of a run that names none: 512 MiB. The stages stream out of core, so a larger
+/// budget buys little time (the 1M-point torus at depth 10: 187 s at 512 MiB against 151 s
+/// at 6 GiB, 444 MiB peak resident set against 1,017 MiB; PoissonRecon 692 s and 1,282 MiB in
+/// the same run); `--memory` gives more.
+pub const DEFAULT_BUDGET: u64 = 512 << 20;
+
+/// [`DEFAULT_BUDGET`], and at most a quarter of `MemTotal` from `/proc/meminfo` and half of
+/// the memory limit of the process's cgroup when it has one (a Slurm job's `--mem`, a
+/// container's limit), so that a run inside a smaller allocation than the machine is not
+/// killed for a budget the machine could hold.
 pub fn default_budget() -> u64 {
     let machine = std::fs::read_to_string("/proc/meminfo")
         .ok()
         .and_then(|text| kib_field(&text, "MemTotal:"))
-        .map(|kib| kib * 1024 / 4)
-        .unwrap_or(1 << 30);
+        .map_or(DEFAULT_BUDGET, |kib| kib * 1024 / 4);
+    let budget = DEFAULT_BUDGET.min(machine);
     match cgroup_limit() {
-        Some(limit) => machine.min(limit / 2),
-        None => machine,
+        Some(limit) => budget.min(limit / 2),
+        None => budget,
     }
 }
 
@@ -286,7 +292,7 @@ mod tests {
         assert_eq!(parse_limit("335544320\n"), Some(335544320));
         assert_eq!(parse_limit("max\n"), None);
         assert_eq!(parse_limit("9223372036854771712\n"), None);
-        assert!(default_budget() > 0);
+        assert!(default_budget() > 0 && default_budget() <= DEFAULT_BUDGET);
         if let Some(limit) = cgroup_limit() {
             assert!(default_budget() <= limit / 2);
         }

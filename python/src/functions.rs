@@ -30,7 +30,7 @@ const _: () = assert!(DEFAULT_DEPTH == 10);
 /// Poisson over an adaptive octree of finest depth `depth` and dual marching cubes: the
 /// pipeline of `octosurf reconstruct`, in a temporary job. `normals` (N, 3) are estimated
 /// (k = `normals_k` neighbours, oriented towards `viewpoint` or by a spanning tree) when not
-/// given. `memory` is a budget in bytes or text ("4G"; default a quarter of RAM);
+/// given. `memory` is a budget in bytes or text ("4G"; default 512M, less on a small machine);
 /// `point_weight` and `samples_per_node` are the solver's; `trim`, `min_island` and
 /// `min_component` as for the command line; `progress` an optional callable given each
 /// progress event as a dict. Returns (vertices (V, 3) float64, faces (F, 3) int64).

@@ -61,7 +61,7 @@ pub struct Args {
     /// Write the output even when it is one of the job's inputs.
     #[arg(long)]
     pub force: bool,
-    /// Memory budget, e.g. 512M or 4G (default: a quarter of RAM); the solution's big
+    /// Memory budget, e.g. 512M or 4G (default: 512M, less on a small machine or in a small cgroup); the solution's big
     /// per-node arrays go to scratch files in DIR/solve/scratch/ to stay within it.
     #[arg(long, value_name = "SIZE", value_parser = super::values::memory, allow_hyphen_values = true)]
     pub memory: Option<u64>,

@@ -76,7 +76,7 @@ pub struct Args {
     /// mask in 64 bits).
     #[arg(long, short, default_value_t = ingest::DEFAULT_DEPTH, value_name = "D", value_parser = depth_parser(), help_heading = "Octree")]
     pub depth: u8,
-    /// Memory budget, e.g. 512M or 4G (default: a quarter of RAM).
+    /// Memory budget, e.g. 512M or 4G (default: 512M, less on a small machine or in a small cgroup).
     #[arg(long, value_name = "SIZE", value_parser = super::values::memory, allow_hyphen_values = true, help_heading = "Resources")]
     pub memory: Option<u64>,
     /// When the finished store is flushed to disk: `later` (the solve flushes it in the

@@ -40,7 +40,7 @@ pub struct Args {
     pub depth: u8,
     /// Every task's memory budget (octosurf's --memory), e.g. 4G; with --slurm also each
     /// task's --mem unless --mem is given (then --memory defaults to it). With --local
-    /// the commands' default (a quarter of RAM) when left out.
+    /// the commands' default (512M, less on a small machine or in a small cgroup) when left out.
     #[arg(long, value_name = "SIZE", value_parser = super::values::memory)]
     pub memory: Option<u64>,
     /// Per-point sample weight, as `ingest --confidence`.

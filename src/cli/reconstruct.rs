@@ -61,7 +61,7 @@ pub struct Args {
     /// torus).
     #[arg(long, short, value_name = "D", value_parser = super::ingest::depth_parser(), help_heading = "Poisson")]
     pub depth: Option<u8>,
-    /// Poisson: memory budget, e.g. 512M or 4G (default: a quarter of RAM).
+    /// Poisson: memory budget, e.g. 512M or 4G (default: 512M, less on a small machine or in a small cgroup).
     #[arg(long, value_name = "SIZE", value_parser = super::values::memory, allow_hyphen_values = true, help_heading = "Poisson")]
     pub memory: Option<u64>,
     /// Start the job over when it was made with other inputs or options, and write the

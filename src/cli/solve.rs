@@ -27,7 +27,7 @@ pub struct Args {
     pub job: PathBuf,
     #[command(flatten)]
     pub solver: SolverArgs,
-    /// Memory budget, e.g. 512M or 4G (default: a quarter of RAM); a level's matrix rows
+    /// Memory budget, e.g. 512M or 4G (default: 512M, less on a small machine or in a small cgroup); a level's matrix rows
     /// beyond half of it go to memory-mapped scratch files in DIR/solve/.
     #[arg(long, value_name = "SIZE", value_parser = super::values::memory, allow_hyphen_values = true, help_heading = "Resources")]
     pub memory: Option<u64>,

@@ -110,7 +110,7 @@ impl ExtractParams {
 pub struct Params {
     /// Finest octree depth.
     pub depth: u8,
-    /// Memory budget in bytes (`None`: a quarter of RAM).
+    /// Memory budget in bytes (`None`: `memory::default_budget`, 512 MiB or less).
     pub memory: Option<u64>,
     /// Where each point's sample weight comes from.
     pub confidence: Confidence,
