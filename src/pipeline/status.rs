@@ -337,7 +337,19 @@ fn solve_progress(job: &JobDir, store: Option<&OctreeStore>) -> StageProgress {
                 "made by an older build (solve/state.json): solving again redoes it".into(),
             )
         }
-        Err(StateProblem::Missing) => return new(StageState::NotStarted, "not started".into()),
+        Err(StateProblem::Missing) => {
+            return match crate::poisson::slab::tasks_saved(job) {
+                Some((saved, tasks)) => new(
+                    StageState::InProgress,
+                    format!(
+                        "{saved} of {tasks} slab tasks saved in {}; a plain `octosurf solve` \
+                         assembles them once all are",
+                        job.solve_slabs_dir().display()
+                    ),
+                ),
+                None => new(StageState::NotStarted, "not started".into()),
+            }
+        }
         Err(problem) => {
             return new(
                 StageState::Stale,

@@ -459,6 +459,14 @@ fn slab_files(slabs: &Path) -> Vec<(u32, u32, PathBuf)> {
     found
 }
 
+/// How many slab task files of how many tasks job `job` holds (the largest `N` when files of
+/// several are there); `None` without any.
+pub(crate) fn tasks_saved(job: &JobDir) -> Option<(usize, u32)> {
+    let files = slab_files(&job.solve_slabs_dir());
+    let tasks = files.last()?.1;
+    Some((files.iter().filter(|f| f.1 == tasks).count(), tasks))
+}
+
 /// The finish step: when job `job` has slab files, assembles them (and the coarse levels)
 /// into the solve's files (`level-DD.coef`, a finished `state.bin` with the iso-value) and
 /// returns the solution; `None` when there are no slab files (the solve runs in one

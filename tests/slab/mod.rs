@@ -92,6 +92,14 @@ fn slab_tasks_are_deterministic_and_assemble_a_mesh_within_the_agreement() {
         message.contains("slab-3-of-4.bin") && !message.contains("slab-1-of-4.bin"),
         "{message}"
     );
+    let solve_stage = slabs
+        .status()
+        .stage(octosurf::pipeline::Stage::Solve)
+        .map(|s| s.state);
+    assert_eq!(
+        solve_stage,
+        Some(octosurf::pipeline::StageState::InProgress)
+    );
     let out = octosurf(&[
         "-q",
         "solve",
