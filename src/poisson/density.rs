@@ -35,7 +35,8 @@
 //! the counts use each finest node's mean weight); the splatting depth compares the
 //! expected weight of a node with `--samples-per-node`, so a lone low-weight outlier (large
 //! area per unit weight) splats coarse, where better samples outweigh it; screening samples weigh their
-//! node's `weight_sum`. In the splat and the screening, weights matter relative to their
+//! node's `weight_sum` (times the factor of `noise.rs`, below 1 where noise makes the node's
+//! centroid a poor constraint at its level). In the splat and the screening, weights matter relative to their
 //! neighbours' (a region where all samples weigh `c` splats the same field as with weight
 //! 1); only the splatting depth compares absolute weight sums with `--samples-per-node`,
 //! as PoissonRecon's density estimate does. In an unweighted store
@@ -51,6 +52,7 @@ use crate::octree::store::LevelView;
 use crate::octree::NodeRecord;
 use crate::poisson::elements::Elements;
 use crate::poisson::median;
+use crate::poisson::noise;
 use crate::poisson::scratch::{MappedVec, Scratch};
 use crate::poisson::tree::{Hierarchy, NONE};
 use crate::poisson::TreeInput;
@@ -489,6 +491,7 @@ pub(crate) fn screen_samples(
     input: &TreeInput<'_>,
     scratch: &Scratch,
 ) -> Result<ScreenSamples> {
+    let confidence = noise::screening_confidence(tree, input, scratch)?;
     let mut samples = Vec::new();
     let mut index_of = Vec::new();
     for d in 0..=tree.depth() {
@@ -497,7 +500,8 @@ pub(crate) fn screen_samples(
         let mut level: MappedVec<ScreenSample> =
             scratch.collect(occupied, std::iter::empty(), "samples")?;
         let mut index = scratch.filled(records.len(), NONE, "sample-index")?;
-        for (i, r) in records.occupied_nodes() {
+        let factors = &confidence[usize::from(d)];
+        for (slot, (i, r)) in records.occupied_nodes().enumerate() {
             if r.point_count == 0 || r.weight_sum.is_nan() || r.weight_sum <= 0.0 {
                 continue;
             }
@@ -509,7 +513,7 @@ pub(crate) fn screen_samples(
             index[i] = level.len() as u32;
             level.push(ScreenSample {
                 position,
-                weight: r.weight_sum,
+                weight: r.weight_sum * factors[slot],
                 node: i as u32,
                 pad: 0,
             });
@@ -517,9 +521,15 @@ pub(crate) fn screen_samples(
         samples.push(level);
         index_of.push(index);
     }
-    let total_weight = samples
-        .last()
-        .map_or(0.0, |l| l.iter().map(|s| s.weight).sum());
+    // The normalisation is the samples' own weight, not the weight left after the noise
+    // factors: noisy screening samples weigh less, they do not make the others weigh more.
+    let total_weight = level_records(input, tree.depth())
+        .occupied()
+        .iter()
+        .filter(|r| r.point_count > 0 && r.weight_sum.is_finite() && r.weight_sum > 0.0)
+        .filter(|r| r.position_sum.iter().all(|c| c.is_finite()))
+        .map(|r| r.weight_sum)
+        .sum();
     Ok(ScreenSamples {
         samples,
         index_of,

@@ -10,7 +10,8 @@
 //! Files: `bspline` (1-D splines and exact integral tables), `elements` (3-D tensor
 //! products), `tree` (topology and neighbour rings), `density` (splatting depths, area
 //! weights, the normal field, screening samples), `median` (where a sample splats from, so
-//! the field's profile has its median on it), `system` (rows of the coarse levels,
+//! the field's profile has its median on it), `noise` (the screening samples' weights under
+//! noise), `system` (rows of the coarse levels,
 //! constraints, coarse-level correction), `multigrid` (CG over stored rows), `relax`
 //! (matrix-free block Gauss–Seidel on the fine levels), `evaluate` (the solution),
 //! `fast_eval` (χ at cell centres for extraction), `scratch` (where per-node arrays live),
@@ -47,6 +48,7 @@ mod fast_eval;
 pub(crate) mod kept;
 mod median;
 mod multigrid;
+mod noise;
 pub mod params;
 mod prolong;
 mod relax;

@@ -399,6 +399,44 @@ fn clean_and_noisy_torus_and_double_torus_give_closed_embedded_meshes_of_their_g
     }
 }
 
+/// A torus under noise several finest cells deep (σ = 2% of the diagonal, about 2.5 cells
+/// at depth 7): the screening must not pin χ to the noisy samples. Each finest node holds one
+/// or two samples, whose centroid is off the surface by σ; screened at full weight they
+/// opened handles and split the mesh (genus 10-13, 7-9 components for seeds 1-3 and 7 before
+/// `poisson/noise.rs` weighed each level's screening samples by how well their centroid is
+/// known). One watertight component of genus 1, near the true surface.
+#[test]
+fn a_torus_under_noise_of_several_cells_keeps_genus_one() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let cloud = dir.path().join("cloud.ply");
+    let job = dir.path().join("job");
+    let out = dir.path().join("mesh.ply");
+    sample_cloud("torus", 30_000, 0.02, 7, &cloud);
+    let mut cmd = reconstruct_at(7, &job, &out, &["--normals", "keep"]);
+    cmd.arg(&cloud);
+    succeed(&mut cmd);
+    let mesh = octosurf::io::read_mesh(&out).expect("read the output");
+    let report = check(&mesh);
+    assert!(
+        report.watertight && report.oriented && report.nonmanifold_vertices == 0,
+        "{report:?}"
+    );
+    assert_eq!(report.components, 1, "{report:?}");
+    assert_eq!(report.genus, Some(1), "{report:?}");
+    let store = OctreeStore::open(&job.join("octree")).expect("store");
+    let cell = store.header().scale / f64::from(1u32 << store.depth());
+    let truth = Shape::standard("torus", 1.0).expect("shape");
+    let mean = mesh
+        .vertices
+        .positions
+        .iter()
+        .map(|p| truth.signed_distance(*p).abs() / cell)
+        .sum::<f64>()
+        / mesh.vertices.positions.len() as f64;
+    eprintln!("noisy torus: mean {mean:.4} finest cells from the true surface");
+    assert!(mean < 0.9, "mean {mean} cells");
+}
+
 /// The default chunks of a deep tree (sized from its levels, `dmc::default_chunk_depth`)
 /// give the same bytes as `--chunk-depth 3`, watertight and manifold.
 #[test]
