@@ -11,10 +11,10 @@ use std::hint::black_box;
 
 use criterion::{Criterion, Throughput};
 use glam::DVec3;
-use octosurf::tsdf::blocks::BlockStore;
-use octosurf::tsdf::fuse::integrate_frame;
+use octosurf::tsdf::integrate_frame;
 use octosurf::tsdf::raycast::{look_at, render_depth, SdfShape};
-use octosurf::tsdf::volume::{touched_blocks, FrameView};
+use octosurf::tsdf::BlockStore;
+use octosurf::tsdf::{touched_blocks, FrameView};
 use octosurf::tsdf::{FusionParams, Intrinsics};
 
 const INTRINSICS: Intrinsics = Intrinsics {
@@ -50,7 +50,7 @@ fn bench_fusion(c: &mut Criterion) {
     let mut store = BlockStore::temporary(None, false, 1 << 20).expect("store");
     integrate_frame(&mut store, &view, &params, 0).expect("fuse");
     group.bench_function("extract_mesh", |b| {
-        b.iter(|| octosurf::tsdf::mesh::extract_mesh(&mut store, params.voxel).expect("mesh"))
+        b.iter(|| octosurf::tsdf::extract_mesh(&mut store, params.voxel).expect("mesh"))
     });
     group.finish();
 }

@@ -51,6 +51,18 @@ pub enum Error {
         message: String,
     },
 
+    /// A point cloud without normals where oriented normals are needed and none are to be
+    /// estimated.
+    #[error(
+        "{}: has no normals (nx, ny, nz); ingest needs oriented normals (a normals mode of \
+         auto or estimate estimates them)",
+        path.display()
+    )]
+    NoNormals {
+        /// The cloud.
+        path: PathBuf,
+    },
+
     /// A file extension or format this build cannot read or write.
     #[error("{}: unsupported format: {message}", path.display())]
     Unsupported {
@@ -92,9 +104,45 @@ pub enum Error {
 /// Why a stage of a job cannot run as asked.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum StageError {
+    /// The job directory's own reasons.
+    #[error(transparent)]
+    Job(#[from] JobError),
+    /// The ingest's reasons.
+    #[error(transparent)]
+    Ingest(#[from] IngestError),
     /// The extraction's reasons.
     #[error(transparent)]
     Extract(#[from] ExtractError),
+}
+
+/// Why a job directory cannot be used.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum JobError {
+    /// The folder does not exist (nothing was ingested into it).
+    #[error("no such job directory (ingest points into it first)")]
+    Missing,
+}
+
+/// Why an ingest cannot continue the job as asked. Options are named by their field in the
+/// library's parameters (`depth`, `confidence`, `force`).
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum IngestError {
+    /// The job was made with another value of an option.
+    #[error("the job was made with {option} {was}, not {now}; ingest with force to start over")]
+    OptionChanged {
+        /// The option's field name (`depth`, `confidence`).
+        option: &'static str,
+        /// Its value in the job.
+        was: String,
+        /// The value asked for now.
+        now: String,
+    },
+    /// The job was made from other inputs (their number, names or contents).
+    #[error("{difference}; ingest with force to start over")]
+    InputsChanged {
+        /// What differs.
+        difference: String,
+    },
 }
 
 /// Why an extraction cannot run as asked.
@@ -142,6 +190,42 @@ pub enum ExtractError {
     /// Colours asked of points that have none.
     #[error("the job's points have no colours (none of its inputs had red/green/blue)")]
     NoColours,
+    /// A task found the files of other tasks made with other extraction options.
+    #[error(
+        "its {what} in {} were made with other options (chunk_depth, normals, density, \
+         colors, trim, or another solve); a task does not remove them while other tasks may \
+         use them: run the tasks with the same options, or the extraction alone (no task) to \
+         start over",
+        folder.display()
+    )]
+    MadeOtherwise {
+        /// What was found (`chunks`, `component files`).
+        what: String,
+        /// The folder holding them.
+        folder: PathBuf,
+    },
+    /// Chunks this deep would be too many files for the tree (see
+    /// `dmc::chunk_count_limit`).
+    #[error(
+        "chunk depth {asked} makes at least {chunks} chunks (a file each) for this octree, \
+         more than the {limit} allowed; {}",
+        deepest_hint(*deepest)
+    )]
+    TooManyChunks {
+        /// The depth asked for.
+        asked: u8,
+        /// The chunks it makes, at least (the nodes of its level when they alone are too many).
+        chunks: u64,
+        /// The most chunks allowed for this tree.
+        limit: u64,
+        /// The deepest chunk depth within the limit.
+        deepest: u8,
+    },
+}
+
+/// What a too-deep chunk depth should be instead.
+fn deepest_hint(deepest: u8) -> String {
+    format!("ask for a chunk depth of at most {deepest}, or leave it unset for chunks sized to the tree")
 }
 
 /// The library's result type.

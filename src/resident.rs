@@ -83,16 +83,71 @@ pub(crate) fn register(bytes: &[u8]) -> Option<Registration> {
 
 /// Keeps the process's resident set within `bytes` from now on, by releasing the pages of
 /// the registered maps whenever it grows above it, or whenever their file-backed part grows
-/// above [`FILE_PAGES_KEPT`] (the smallest bound asked for wins; the
+/// above [`FILE_PAGES_KEPT`] (the smallest bound asked for wins, with [`bounded`]'s too; the
 /// watcher thread starts at the first call).
 pub fn bound(bytes: u64) {
     BOUND.fetch_min(bytes.max(1), Ordering::Relaxed);
+    start_watcher();
+}
+
+/// The budgets of the [`Bounded`] scopes alive now: (scope id, bytes).
+fn scopes() -> MutexGuard<'static, Vec<(u64, u64)>> {
+    static SCOPES: OnceLock<Mutex<Vec<(u64, u64)>>> = OnceLock::new();
+    // Every update is one push or one removal: a panic elsewhere leaves the list whole.
+    SCOPES
+        .get_or_init(Mutex::default)
+        .lock()
+        .unwrap_or_else(|e| e.into_inner())
+}
+
+/// The smallest budget of the live [`Bounded`] scopes (`u64::MAX`: none), kept beside the
+/// list so that the watcher reads it without a lock.
+static SCOPED: AtomicU64 = AtomicU64::new(u64::MAX);
+
+/// While alive, the resident set is kept within a budget as [`bound`] keeps it; when it
+/// drops the bound is what it was before (the smallest of [`bound`]'s and of the other
+/// live scopes'). A [`crate::Job`]'s stages run in one, with the job's memory budget, so
+/// a library caller's `with_memory` bounds what `top` shows as the command line's
+/// `--memory` does.
+#[derive(Debug)]
+pub struct Bounded(u64);
+
+/// Bounds the resident set to `bytes` until the returned guard drops.
+pub fn bounded(bytes: u64) -> Bounded {
+    static NEXT: AtomicU64 = AtomicU64::new(0);
+    let id = NEXT.fetch_add(1, Ordering::Relaxed);
+    let mut live = scopes();
+    live.push((id, bytes.max(1)));
+    SCOPED.fetch_min(bytes.max(1), Ordering::Relaxed);
+    drop(live);
+    start_watcher();
+    Bounded(id)
+}
+
+impl Drop for Bounded {
+    fn drop(&mut self) {
+        let mut live = scopes();
+        live.retain(|&(id, _)| id != self.0);
+        let smallest = live.iter().map(|&(_, b)| b).min().unwrap_or(u64::MAX);
+        SCOPED.store(smallest, Ordering::Relaxed);
+    }
+}
+
+/// The bound the watcher keeps: the smallest of [`bound`]'s and the live scopes'.
+fn limit() -> u64 {
+    BOUND
+        .load(Ordering::Relaxed)
+        .min(SCOPED.load(Ordering::Relaxed))
+}
+
+/// Starts the watcher thread once.
+fn start_watcher() {
     static WATCHER: OnceLock<()> = OnceLock::new();
     WATCHER.get_or_init(|| {
         let _ = std::thread::Builder::new()
             .name("resident-bound".into())
             .spawn(|| loop {
-                let limit = BOUND.load(Ordering::Relaxed);
+                let limit = limit();
                 let now = crate::memory::status();
                 // Only the file-backed part can be released: when the anonymous memory alone
                 // is over the bound, releasing would only make the maps fault again.
@@ -105,9 +160,9 @@ pub fn bound(bytes: u64) {
     });
 }
 
-/// The bound in force, if any.
+/// The bound in force, if any (the smallest of [`bound`]'s and the live scopes').
 pub fn current_bound() -> Option<u64> {
-    let b = BOUND.load(Ordering::Relaxed);
+    let b = limit();
     (b != u64::MAX).then_some(b)
 }
 
@@ -156,6 +211,22 @@ pub fn release_all() {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A scope bounds the resident set while it lives, the smallest live budget winning,
+    /// and its budget is gone when it drops (budgets of odd sizes no other test uses).
+    #[test]
+    fn a_scope_bounds_while_it_lives_and_the_smallest_wins() {
+        let outer = bounded(12_345_679);
+        assert!(current_bound().is_some_and(|b| b <= 12_345_679));
+        {
+            let _inner = bounded(12_345);
+            assert_eq!(current_bound(), Some(12_345));
+        }
+        assert_ne!(current_bound(), Some(12_345));
+        assert!(current_bound().is_some_and(|b| b <= 12_345_679));
+        drop(outer);
+        assert_ne!(current_bound(), Some(12_345_679));
+    }
 
     /// The resident bytes of the mapping that starts at `address` (`/proc/self/smaps`), so
     /// that other threads' memory does not enter the measure.

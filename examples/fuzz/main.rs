@@ -129,7 +129,7 @@ fn check(reader: Reader, path: &Path, scratch: &Path) -> Result<Verdict, String>
                 Err(e) => return refused(e),
             };
             for scan in &set.scans {
-                if let Err(e) = octosurf::normals::scans::read_positions(&scan.file) {
+                if let Err(e) = octosurf::normals::read_positions(&scan.file) {
                     return named(&scan.file, e).map(|()| Verdict::Refused);
                 }
             }

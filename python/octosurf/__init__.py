@@ -12,7 +12,8 @@ faces as (F, 3) int64 arrays of vertex indices.
 - ``check(mesh)``: watertightness, manifoldness, genus, area, volume;
 - ``iso(volume, level)``: isosurfaces of volumes (arrays or medical image files);
 - ``fuse(frames)``: depth frames with poses fused into a mesh (TSDF);
-- ``normals(points)``: estimated and oriented normals.
+- ``normals(points)``: estimated and oriented normals;
+- ``resident_bound()``: the resident-set bound in force (a call's ``memory`` while it works).
 
 The GIL is released while the library works. Errors are raised as ``octosurf.Error`` with
 the library's message; the library's notes and warnings go to the ``logging`` logger
@@ -30,6 +31,7 @@ from ._octosurf import (
     normals,
     read,
     reconstruct,
+    resident_bound,
     write,
 )
 
@@ -44,5 +46,6 @@ __all__ = [
     "normals",
     "read",
     "reconstruct",
+    "resident_bound",
     "write",
 ]

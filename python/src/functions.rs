@@ -30,7 +30,8 @@ const _: () = assert!(DEFAULT_DEPTH == 10);
 /// Poisson over an adaptive octree of finest depth `depth` and dual marching cubes: the
 /// pipeline of `octosurf reconstruct`, in a temporary job. `normals` (N, 3) are estimated
 /// (k = `normals_k` neighbours, oriented towards `viewpoint` or by a spanning tree) when not
-/// given. `memory` is a budget in bytes or text ("4G"; default 512M, less on a small machine);
+/// given. `memory` is a budget in bytes or text ("4G"; default 512M, less on a small machine),
+/// which also bounds the process's resident set while the call works (see `resident_bound`);
 /// `point_weight` and `samples_per_node` are the solver's; `trim`, `min_island` and
 /// `min_component` as for the command line; `progress` an optional callable given each
 /// progress event as a dict. Returns (vertices (V, 3) float64, faces (F, 3) int64).
@@ -86,6 +87,15 @@ pub fn reconstruct<'py>(
         observer.raise()?;
     }
     arrays::mesh_tuple(py, &mesh.or_raise()?)
+}
+
+/// The bound in bytes that the library keeps this process's resident set within now, or
+/// None: while a call with a `memory` budget works (`reconstruct`, `fuse`, a `Job`'s
+/// stages: every call has one, a quarter of RAM by default), that budget, as the command
+/// line's `--memory`; none between calls.
+#[pyfunction]
+pub fn resident_bound() -> Option<u64> {
+    octosurf::resident::current_bound()
 }
 
 /// Reads a point cloud or mesh in any supported format (.ply .off .obj .xyz .pcd .las .laz)
@@ -279,11 +289,7 @@ pub fn fuse<'py>(
         ..defaults
     };
     let mesh = py
-        .detach(|| {
-            let sequence = tsdf::open_sequence(&frames)?;
-            let (mut store, _report) = tsdf::fuse_sequence(&sequence, &options)?;
-            tsdf::mesh::extract_mesh(&mut store, fusion.voxel)
-        })
+        .detach(|| tsdf::fuse(&frames, &options).map(|fused| fused.mesh))
         .or_raise()?;
     arrays::mesh_tuple(py, &mesh)
 }

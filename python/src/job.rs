@@ -26,7 +26,9 @@ const _: () = assert!(DEFAULT_DEPTH == 10);
 /// A job directory: created when missing, continued when it holds an earlier run's work.
 ///
 /// `Job(path, *, memory=None, progress=None)`: `memory` is the budget of every stage in
-/// bytes or text ("4G"; default 512M, less on a small machine); `progress` an optional callable given
+/// bytes or text ("4G"; default 512M, less on a small machine), which also bounds the
+/// process's resident set while a stage runs (as the command line's `--memory`); `progress` an
+/// optional callable given
 /// each progress event as a dict.
 #[pyclass(module = "octosurf", frozen)]
 pub struct Job {

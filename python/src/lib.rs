@@ -32,6 +32,7 @@ fn _octosurf(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(functions::iso, m)?)?;
     m.add_function(wrap_pyfunction!(functions::fuse, m)?)?;
     m.add_function(wrap_pyfunction!(functions::normals, m)?)?;
+    m.add_function(wrap_pyfunction!(functions::resident_bound, m)?)?;
     m.add_class::<job::Job>()?;
     logger::install();
     Ok(())

@@ -362,3 +362,29 @@ def test_normals_are_estimated_and_oriented():
     inward = octosurf.normals(points, viewpoint=(0, 0, 0))
     outer = np.hypot(points[:, 0], points[:, 1]) > R + 0.1
     assert np.all(np.einsum("ij,ij->i", inward[outer], true[outer]) < -0.95)
+
+
+# --- memory --------------------------------------------------------------------------
+
+
+def test_memory_bounds_the_resident_set_while_the_work_runs_and_not_after(tmp_path):
+    """memory= is the resident-set bound (the command line's --memory) while a call works:
+    read from the progress callback, which runs during the work."""
+    assert octosurf.resident_bound() is None
+    points, normals = torus(5_000)
+    seen = []
+
+    def note_bound(event):
+        seen.append(octosurf.resident_bound())
+
+    octosurf.reconstruct(points, normals, depth=5, memory="300M", progress=note_bound)
+    assert seen and set(seen) == {300 << 20}, set(seen)
+    assert octosurf.resident_bound() is None
+    cloud = tmp_path / "torus.ply"
+    octosurf.write(cloud, points, normals=normals)
+    seen.clear()
+    job = octosurf.Job(tmp_path / "job", memory=200 << 20, progress=note_bound)
+    job.ingest(cloud, depth=5)
+    job.solve()
+    assert seen and set(seen) == {200 << 20}, set(seen)
+    assert octosurf.resident_bound() is None

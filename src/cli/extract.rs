@@ -98,6 +98,7 @@ impl Args {
 }
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
+    let _interrupt = super::resume::on_interrupt_keep(&args.job, false);
     let memory = super::memory_budget(args.memory);
     let job = Job::open(&args.job)?.with_memory(memory);
     if let Some(output) = &args.output {
@@ -106,29 +107,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         super::guard::check_output(output, &inputs, args.force)?;
     }
     let params = args.params();
-    extract(args, &job, &params).map_err(|e| in_our_words(e, &args.job))
-}
-
-/// The library's reasons in the command line's option names.
-fn in_our_words(error: octosurf::Error, job: &std::path::Path) -> anyhow::Error {
-    use octosurf::error::ExtractError;
-    let said = match error.extract_error() {
-        Some(ExtractError::ChunkDepthTooDeep { asked, max }) => format!(
-            "--chunk-depth {asked}: chunks can be at most as deep as the job's octree ({max}); \
-             leave it out for chunks sized to the tree"
-        ),
-        Some(ExtractError::BadTask { task, tasks }) => {
-            format!("--task {task} --tasks {tasks}: K must be below N")
-        }
-        Some(ExtractError::NoComponentTasks) => "--component-tasks: there are no component \
-             tasks without --trim or --min-component above 0"
-            .to_string(),
-        Some(ExtractError::NotSolved | ExtractError::SolveUnfinished { .. }) => {
-            format!("{error}: run `octosurf solve --job {}`", job.display())
-        }
-        _ => return error.into(),
-    };
-    anyhow::anyhow!("{}: {said}", job.display())
+    Ok(extract(args, &job, &params)?)
 }
 
 fn extract(args: &Args, job: &Job, params: &ExtractParams) -> octosurf::Result<ExitCode> {

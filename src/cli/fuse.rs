@@ -1,4 +1,5 @@
-//! `octosurf fuse FRAMES -o OUT`: depth frames with poses into a TSDF, then a mesh.
+//! `octosurf fuse FRAMES -o OUT`: depth frames with poses into a TSDF, then a mesh
+//! (`octosurf::tsdf::fuse`); this file maps arguments to its options and prints the report.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -53,8 +54,11 @@ pub struct Args {
 }
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
+    let _interrupt = args
+        .job
+        .as_deref()
+        .map(|job| super::resume::on_interrupt_keep(job, false));
     super::guard::check_output(&args.output, &[], args.overwrite.force)?;
-    let sequence = tsdf::open_sequence(&args.frames)?;
     let mut params = FusionParams::with_voxel(args.voxel);
     if let Some(t) = args.truncation {
         params.truncation = t;
@@ -74,7 +78,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         frame_budget: None,
         color: !args.no_color,
     };
-    let (mut store, report) = tsdf::fuse_sequence(&sequence, &options)
+    let tsdf::Fused { mesh, report } = tsdf::fuse(&args.frames, &options)
         .with_context(|| format!("fusing {}", args.frames.display()))?;
     note!(
         "fused {} frames ({} resumed) into {} blocks ({} spilled, {} block updates) in {:.2} s",
@@ -85,7 +89,6 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         report.block_updates,
         report.seconds,
     );
-    let mesh = tsdf::mesh::extract_mesh(&mut store, params.voxel)?;
     io::write_mesh(&args.output, &mesh, &WriteOptions { ascii: args.ascii })?;
     note!(
         "wrote {} ({} vertices, {} faces)",

@@ -119,6 +119,7 @@ pub fn depth_parser() -> clap::builder::RangedI64ValueParser<u8> {
 }
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
+    let _interrupt = super::resume::on_interrupt_keep(&args.job, false);
     if let (Some(task), Some(tasks)) = (args.task, args.tasks) {
         return run_task(args, task, tasks);
     }

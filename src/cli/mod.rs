@@ -33,6 +33,7 @@ mod solve;
 mod subdivide;
 mod values;
 mod voronoi;
+mod words;
 
 use std::io::Write;
 use std::process::ExitCode;
@@ -128,6 +129,7 @@ pub fn main() -> ExitCode {
     bars::set_quiet(cli.global.quiet);
     bars::install();
     logger::install();
+    resume::handle_interrupts();
     if let Some(n) = cli.global.threads {
         if let Err(e) = rayon::ThreadPoolBuilder::new()
             .num_threads(n)
@@ -183,6 +185,15 @@ fn is_broken_pipe(error: &anyhow::Error) -> bool {
     })
 }
 
+/// One cause of an error chain as the command line says it: the library's reasons with
+/// flags and commands (`words::said`), others as they are.
+fn in_our_words(cause: &(dyn std::error::Error + 'static)) -> String {
+    match cause.downcast_ref::<octosurf::Error>() {
+        Some(error) => words::said(error),
+        None => cause.to_string(),
+    }
+}
+
 /// Prints an error chain on stderr, each cause once (a cause whose text the line above
 /// already ends with is not repeated); a broken pipe is a quiet success.
 fn report(error: &anyhow::Error) -> ExitCode {
@@ -191,11 +202,13 @@ fn report(error: &anyhow::Error) -> ExitCode {
     }
     let mut stderr = std::io::stderr().lock();
     let kept = error.downcast_ref::<resume::Kept>();
-    let mut chain = error.chain().skip(usize::from(kept.is_some()));
-    let mut shown = chain.next().map(|c| c.to_string()).unwrap_or_default();
+    let mut chain = error
+        .chain()
+        .skip(usize::from(kept.is_some()))
+        .map(in_our_words);
+    let mut shown = chain.next().unwrap_or_default();
     let _ = writeln!(stderr, "octosurf: error: {shown}");
-    for cause in chain {
-        let text = cause.to_string();
+    for text in chain {
         if !shown.ends_with(&text) {
             let _ = writeln!(stderr, "  caused by: {text}");
         }

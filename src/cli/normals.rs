@@ -1,8 +1,9 @@
 //! `octosurf normals`: estimates and orients normals for a cloud (or for range scans registered
 //! by a `.conf` file), or with `--reorient` keeps the cloud's normal directions and re-decides
-//! their signs, and writes the cloud with normals and a `confidence` property. The geometry is
-//! in `octosurf::normals`; this file maps arguments to its parameters and picks the in-memory
-//! path or the out-of-core one from `--memory` (both keep the input's other properties).
+//! their signs, and writes the cloud with normals and a `confidence` property. The work is
+//! `octosurf::normals::estimate_file` (in memory or out of core by `--memory`, the input's
+//! other properties kept) and `estimate_scans_file`; this file maps arguments to their
+//! options (and the orientation flags to an `Orientation`) and prints the report.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -10,9 +11,9 @@ use std::process::ExitCode;
 use anyhow::Context;
 use glam::DVec3;
 
-use octosurf::core::{PointChunk, PointSchema, ScalarType};
-use octosurf::io::{self, PointSource, WriteOptions, DEFAULT_CHUNK};
-use octosurf::normals::{self, chunked, scans, ChunkedParams, NormalParams, Orientation};
+use octosurf::core::PointSchema;
+use octosurf::io::{self, WriteOptions};
+use octosurf::normals::{self, FileOptions, FileReport, NormalParams, Orientation};
 
 /// How normals are oriented.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -92,7 +93,7 @@ fn parse_memory(text: &str) -> Result<u64, String> {
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let mut inputs: Vec<&Path> = args.input.as_deref().into_iter().collect();
     let scans = match &args.scans {
-        Some(conf) => Some(scans::read_conf(conf)?),
+        Some(conf) => Some(normals::read_conf(conf)?),
         None => None,
     };
     inputs.extend(args.scans.as_deref());
@@ -107,10 +108,9 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         radius: args.radius,
     };
     params.validate()?;
-    let options = WriteOptions { ascii: args.ascii };
+    let write = WriteOptions { ascii: args.ascii };
     if let (Some(conf), Some(set)) = (&args.scans, scans) {
-        let sink = io::create_sink(&args.output, &scans::scan_schema(), &options)?;
-        let count = scans::estimate_scans(&set, &params, sink)
+        let count = normals::estimate_scans_file(&set, &args.output, &params, &write)
             .with_context(|| format!("estimating normals of the scans of {}", conf.display()))?;
         note!(
             "{} points from {} scans, normals facing each scanner, written to {}",
@@ -124,33 +124,30 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         .input
         .as_ref()
         .context("give an input cloud or --scans")?;
-    let source = io::open_points(input)?;
-    let orientation = orientation_for(args, input, source.schema())?;
-    if args.reorient && !source.schema().has_normals() {
-        anyhow::bail!("--reorient: {} has no normals to reorient", input.display());
-    }
-    let fits = source
-        .point_count()
-        .is_some_and(|n| n.saturating_mul(chunked::bytes_per_point(&params)) <= args.memory);
-    if fits {
-        in_memory(source, input, &params, &orientation, args, &options)
-    } else {
-        let chunked_params = ChunkedParams {
-            normals: params,
-            orientation,
-            memory: args.memory,
-            workdir: args.workdir.clone(),
-            keep_directions: args.reorient,
-        };
-        drop(source);
-        let stats = chunked::estimate_to_file(
-            std::slice::from_ref(input),
-            &chunked_params,
-            &args.output,
-            &options,
-        )
+    let schema = io::open_points(input)?.schema().clone();
+    let orientation = orientation_for(args, input, &schema)?;
+    let options = FileOptions {
+        normals: params,
+        orientation: orientation.clone(),
+        keep_directions: args.reorient,
+        memory: args.memory,
+        workdir: args.workdir.clone(),
+        write,
+    };
+    let report = normals::estimate_file(input, &args.output, &options)
         .with_context(|| format!("estimating normals of {}", input.display()))?;
-        note!(
+    match report {
+        FileReport::InMemory { points, dropped } => {
+            if dropped > 0 {
+                note!("{dropped} points with a NaN or infinite coordinate left out");
+            }
+            note!(
+                "{points} points, normals {}{orientation}, written to {}",
+                if args.reorient { "reoriented, " } else { "" },
+                args.output.display()
+            );
+        }
+        FileReport::Chunked(stats) => note!(
             "{} points ({} non-finite left out) in {} chunks (largest with halo: {} points, {} inexact neighbourhoods{}), written to {}",
             stats.points,
             stats.dropped,
@@ -159,9 +156,9 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             stats.inexact,
             if stats.over_budget { ", over the memory budget" } else { "" },
             args.output.display()
-        );
-        Ok(ExitCode::SUCCESS)
+        ),
     }
+    Ok(ExitCode::SUCCESS)
 }
 
 /// The orientation the arguments ask for: `--orient`, else the best sensor known
@@ -179,100 +176,6 @@ fn orientation_for(args: &Args, input: &Path, schema: &PointSchema) -> anyhow::R
         }
         None => normals::sensor_for(input, schema, args.viewpoint)?,
     })
-}
-
-/// The per-point sensor positions of `cloud`, when its schema has them.
-fn sensor_column(schema: &PointSchema, cloud: &PointChunk) -> Option<Vec<DVec3>> {
-    let [x, y, z] = normals::sensor_columns(schema.extras.iter().map(|(n, _)| n.as_str()))?;
-    let (xs, ys, zs) = (&cloud.extras[x], &cloud.extras[y], &cloud.extras[z]);
-    Some(
-        xs.iter()
-            .zip(ys)
-            .zip(zs)
-            .map(|((x, y), z)| DVec3::new(*x, *y, *z))
-            .collect(),
-    )
-}
-
-fn in_memory(
-    mut source: Box<dyn PointSource>,
-    input: &Path,
-    params: &NormalParams,
-    orientation: &Orientation,
-    args: &Args,
-    options: &WriteOptions,
-) -> anyhow::Result<ExitCode> {
-    let mut schema = source.schema().clone();
-    let mut cloud = PointChunk::for_schema(&schema);
-    let mut chunk = PointChunk::for_schema(&schema);
-    while source.read_chunk(&mut chunk, DEFAULT_CHUNK)? > 0 {
-        cloud.extend_from(&chunk);
-    }
-    let dropped = drop_non_finite(&mut cloud);
-    if dropped > 0 {
-        note!("{dropped} points with a NaN or infinite coordinate left out");
-    }
-    let sensors = sensor_column(&schema, &cloud);
-    let hints = normals::PointHints {
-        directions: args.reorient.then_some(cloud.normals.as_slice()),
-        sensors: sensors.as_deref(),
-    };
-    let estimate = normals::estimate_oriented_with(&cloud.positions, hints, params, orientation)
-        .with_context(|| format!("estimating normals of {}", input.display()))?;
-    if let Some(i) = schema
-        .extras
-        .iter()
-        .position(|(name, _)| name == "confidence")
-    {
-        schema.extras.remove(i);
-        cloud.extras.remove(i);
-    }
-    schema.normal_type = Some(ScalarType::F32);
-    schema.extras.push(("confidence".into(), ScalarType::F32));
-    cloud.normals = estimate.normals;
-    cloud.extras.push(estimate.confidence);
-    write_cloud(&args.output, &schema, &cloud, options)?;
-    note!(
-        "{} points, normals {}{}, written to {}",
-        cloud.len(),
-        if args.reorient { "reoriented, " } else { "" },
-        orientation,
-        args.output.display()
-    );
-    Ok(ExitCode::SUCCESS)
-}
-
-/// Removes the points with a non-finite coordinate from every column; returns how many.
-fn drop_non_finite(cloud: &mut PointChunk) -> usize {
-    let keep: Vec<bool> = cloud.positions.iter().map(|p| p.is_finite()).collect();
-    let dropped = keep.iter().filter(|k| !**k).count();
-    if dropped > 0 {
-        fn retain<T: Copy>(column: &mut Vec<T>, keep: &[bool]) {
-            if column.len() == keep.len() {
-                let mut flags = keep.iter();
-                column.retain(|_| *flags.next().unwrap_or(&false));
-            }
-        }
-        retain(&mut cloud.positions, &keep);
-        retain(&mut cloud.normals, &keep);
-        retain(&mut cloud.colors, &keep);
-        for column in &mut cloud.extras {
-            retain(column, &keep);
-        }
-    }
-    dropped
-}
-
-fn write_cloud(
-    path: &Path,
-    schema: &PointSchema,
-    cloud: &PointChunk,
-    options: &WriteOptions,
-) -> anyhow::Result<()> {
-    let mut sink = io::create_sink(path, schema, options)?;
-    sink.write_vertices(cloud)?;
-    sink.finish()?;
-    Ok(())
 }
 
 #[cfg(test)]

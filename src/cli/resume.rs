@@ -1,11 +1,14 @@
 //! Telling the user how to resume a job that stopped: the command line to run again (this
 //! one, with `--job DIR` added when it had none), for a late failure and for an interrupt.
 //!
-//! On SIGINT or SIGTERM while a job is being driven (`reconstruct`), the job is kept — it is
-//! resumable by design, and a run of hours should not be lost to one keystroke — and its
-//! folder, size and the command to resume (or to remove it) are printed; the process then
-//! exits with 128 + the signal's number. The handler only writes a byte to a pipe; a thread
-//! reading the pipe does the printing and the exit.
+//! On SIGINT or SIGTERM, whatever the verb, the files this process was writing under their
+//! temporary names are removed (`octosurf::io::atomic::stop_writing`: no partial output,
+//! and no unit of a job is left half-written), then the process exits with 128 + the
+//! signal's number. While a job is being driven (`reconstruct`, `ingest`, `solve`,
+//! `extract`, `fuse --job`) the job is kept — it is resumable by design, and a run of hours
+//! should not be lost to one keystroke — and its folder, size and the command to resume (or
+//! to remove it) are printed. The handler only writes a byte to a pipe; a thread reading the
+//! pipe does the removing, the printing and the exit.
 
 use std::ffi::OsString;
 use std::os::fd::RawFd;
@@ -42,8 +45,13 @@ pub fn on_interrupt_keep(job: &Path, temporary: bool) -> InterruptGuard {
             temporary,
         });
     }
-    INSTALL.call_once(install);
+    handle_interrupts();
     InterruptGuard(())
+}
+
+/// Installs the SIGINT and SIGTERM handling (once): every verb stops cleanly on them.
+pub fn handle_interrupts() {
+    INSTALL.call_once(install);
 }
 
 /// The command line of this process as a shell would take it back, with `--job DIR`
@@ -173,7 +181,8 @@ fn install() {
     }
 }
 
-/// Waits for a signal byte, prints where the job is and how to resume, and exits.
+/// Waits for a signal byte, removes the files being written, prints where the job is and
+/// how to resume, and exits.
 fn answer_signals(read_end: RawFd) {
     let mut byte = 0u8;
     // SAFETY: `read` writes at most one byte into `byte`, which outlives the call.
@@ -186,6 +195,12 @@ fn answer_signals(read_end: RawFd) {
     } else {
         "interrupted"
     };
+    let removed = octosurf::io::atomic::stop_writing();
+    let unfinished = match removed {
+        0 => String::new(),
+        1 => " (1 unfinished file removed)".to_string(),
+        n => format!(" ({n} unfinished files removed)"),
+    };
     let message = DRIVEN
         .lock()
         .ok()
@@ -193,8 +208,8 @@ fn answer_signals(read_end: RawFd) {
     use std::io::Write;
     let mut stderr = std::io::stderr().lock();
     let _ = match message {
-        Some(m) => writeln!(stderr, "\noctosurf: {name}: {m}"),
-        None => writeln!(stderr, "\noctosurf: {name}"),
+        Some(m) => writeln!(stderr, "\noctosurf: {name}{unfinished}: {m}"),
+        None => writeln!(stderr, "\noctosurf: {name}{unfinished}"),
     };
     std::process::exit(128 + i32::from(byte));
 }

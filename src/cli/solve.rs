@@ -127,6 +127,7 @@ impl SolverArgs {
 }
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
+    let _interrupt = super::resume::on_interrupt_keep(&args.job, false);
     let params = args.solver.params();
     let budget = super::memory_budget(args.memory);
     if let (Some(task), Some(tasks)) = (args.task, args.tasks) {

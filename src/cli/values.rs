@@ -1,25 +1,41 @@
 //! Parsers and bounds for option values: numbers that must be finite, positive or a
 //! fraction, memory sizes (negative ones included, so `--memory -5G` gets a message rather
-//! than "unexpected argument"), and the largest counts this machine can take (threads,
-//! grid resolutions, subdivision levels). Each message says what was expected.
+//! than "unexpected argument"), and the largest counts this machine can take (threads: eight
+//! per core available to the process, grid resolutions, subdivision levels). Each message says what was expected.
 //!
 //! Integer options with fixed bounds use clap's ranged parsers in the verbs' definitions;
 //! this file holds the rest.
 
-/// Worker threads at most: eight per core, and at least 64.
-pub fn max_threads() -> usize {
-    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    (8 * cores).max(64)
+/// Worker threads per available core at most: enough to cover threads waiting on the disk,
+/// beyond which more threads only add memory and switching (results never depend on them).
+pub const THREADS_PER_CORE: usize = 8;
+
+/// The cores this process may run on (`available_parallelism`: its CPU affinity and its
+/// cgroup's CPU quota, e.g. a Slurm allocation), at least 1.
+pub fn available_cores() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
 }
 
-/// Parses `--threads N`: 1 to `max_threads()`.
+/// Worker threads at most on `cores` available cores: [`THREADS_PER_CORE`] per core.
+pub fn max_threads(cores: usize) -> usize {
+    THREADS_PER_CORE * cores.max(1)
+}
+
+/// Parses `--threads N`: 1 to `max_threads` of the cores available to this process.
 pub fn threads(text: &str) -> Result<usize, String> {
-    let max = max_threads();
-    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    threads_within(text, available_cores())
+}
+
+/// Parses a thread count for a process with `cores` available cores.
+fn threads_within(text: &str, cores: usize) -> Result<usize, String> {
+    let max = max_threads(cores);
     match text.trim().parse::<i64>() {
         Ok(n) if (1..=max as i64).contains(&n) => Ok(n as usize),
+        Ok(n) if n < 1 => Err(format!("{n} threads: expected at least 1")),
         Ok(n) => Err(format!(
-            "{n} threads: expected 1 to {max} (this machine has {cores} cores)"
+            "{n} threads: at most {max} here ({THREADS_PER_CORE} per core, {cores} cores \
+             available to this process); more only add overhead, and the results do not \
+             depend on the count"
         )),
         Err(_) => Err(format!("expected a whole number of threads, got {text:?}")),
     }
@@ -94,7 +110,26 @@ mod tests {
         assert!(memory("-5G").unwrap_err().contains("-5G"));
         assert_eq!(memory("2K"), Ok(2048));
         assert_eq!(threads("1"), Ok(1));
-        assert!(threads("100000").unwrap_err().contains("expected 1 to"));
-        assert!(threads("-2").unwrap_err().contains("expected 1 to"));
+        assert!(threads("-2").unwrap_err().contains("expected at least 1"));
+        assert!(threads("many").unwrap_err().contains("whole number"));
+    }
+
+    /// The bound follows the cores this process may use: eight per core, whatever else.
+    #[test]
+    fn the_thread_bound_is_eight_per_available_core() {
+        assert_eq!(threads_within("16", 2), Ok(16));
+        let refused = threads_within("17", 2).unwrap_err();
+        assert!(
+            refused.contains("at most 16 here") && refused.contains("2 cores available"),
+            "{refused}"
+        );
+        assert_eq!(threads_within("256", 32), Ok(256));
+        assert!(threads_within("257", 32).is_err());
+        assert!(threads_within("100000", 1)
+            .unwrap_err()
+            .contains("at most 8 here"));
+        let cores = available_cores();
+        assert_eq!(threads(&max_threads(cores).to_string()), Ok(8 * cores));
+        assert!(threads(&(max_threads(cores) + 1).to_string()).is_err());
     }
 }

@@ -514,18 +514,6 @@ pub trait ComponentSource {
     fn load_components(&self, k: u64) -> Result<Arc<ChunkComponents>>;
 }
 
-/// Results held in memory, by chunk.
-pub struct MemoryComponents(pub Vec<Arc<ChunkComponents>>);
-
-impl ComponentSource for MemoryComponents {
-    fn load_components(&self, k: u64) -> Result<Arc<ChunkComponents>> {
-        self.0
-            .get(k as usize)
-            .cloned()
-            .ok_or_else(|| Error::InvalidArgument(format!("there are no components for chunk {k}")))
-    }
-}
-
 /// What the chunked trim removed.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct CleanReport {

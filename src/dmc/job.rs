@@ -225,17 +225,13 @@ impl ExtractDir {
 
     /// The error of a task that finds files made with other options.
     fn other_options(&self, what: &str) -> Error {
-        Error::Job {
-            path: self.job.root().to_path_buf(),
-            message: format!(
-                "its {what} in {} were made with other options (--chunk-depth, \
-                 --vertex-normals, --density, --colors, --trim, or another solve); a task \
-                 does not remove them while other tasks may use them: run the tasks with the \
-                 same options, or `octosurf extract --job {} -o OUT` alone to start over",
-                self.root.display(),
-                self.job.root().display()
-            ),
-        }
+        Error::stage(
+            self.job.root(),
+            crate::error::ExtractError::MadeOtherwise {
+                what: what.to_string(),
+                folder: self.root.clone(),
+            },
+        )
     }
 
     /// The folder.

@@ -29,16 +29,21 @@
 //!   Pacific Graphics 2004.
 
 pub(crate) mod chunks;
-pub mod components;
+pub(crate) mod components;
 pub(crate) mod contour;
-pub mod dual_grid;
+pub(crate) mod dual_grid;
 pub(crate) mod files;
-pub mod job;
-pub mod sampling_depth;
+pub(crate) mod job;
+pub(crate) mod sampling_depth;
 /// Vertex splitting lives with the meshes (`mesh::split`); re-exported where it always was.
 pub use crate::mesh::split;
-pub mod stream;
-pub mod trim;
+pub(crate) mod stream;
+pub(crate) mod trim;
+
+pub use components::CleanReport;
+pub use job::{CacheStats, ExtractDir, ExtractState, TaskReport};
+pub use stream::output_schema;
+pub use trim::{trim, TrimOptions};
 
 pub use chunks::{contour_chunk, extract, extract_unsplit, extract_with_report, ExtractReport};
 pub use stream::{assemble, contour_part, AssemblyReport, ChunkLayout, ChunkPart};
@@ -89,6 +94,55 @@ pub fn chunk_depth_for_levels(sizes: &[u64]) -> u8 {
         }
     }
     best
+}
+
+/// The fewest chunks an asked chunk depth may always make (a file each in `DIR/extract/`):
+/// 65,536, a folder any file system lists quickly. An asked depth may make more when the
+/// default depth already makes nearly that many ([`CHUNKS_PER_DEFAULT_CHUNK`]).
+pub const MIN_CHUNK_LIMIT: u64 = 1 << 16;
+
+/// How many times the default chunk depth's chunk count an asked depth may make: one depth
+/// deeper than the default (eight times the chunks, an eighth of the nodes each) is the
+/// finest split that still gives each chunk work worth a file.
+pub const CHUNKS_PER_DEFAULT_CHUNK: u64 = 8;
+
+/// The most chunks an extraction of `store` may be split into:
+/// `max(MIN_CHUNK_LIMIT, CHUNKS_PER_DEFAULT_CHUNK × the default depth's chunks)`.
+pub fn chunk_count_limit(store: &OctreeStore) -> u64 {
+    let grid = DualGrid::new(store);
+    let default = grid.occupied_chunks(default_chunk_depth(store)).len() as u64;
+    MIN_CHUNK_LIMIT.max(CHUNKS_PER_DEFAULT_CHUNK.saturating_mul(default))
+}
+
+/// Why chunks of depth `asked` (at most the store's depth) are refused for `store`: more
+/// chunks than [`chunk_count_limit`], with the deepest depth within it. `None` when they
+/// are fine. A depth's chunks are at least its level's nodes, so a depth whose level alone
+/// is over the limit is refused without listing its chunks.
+pub fn too_many_chunks(store: &OctreeStore, asked: u8) -> Option<crate::error::ExtractError> {
+    let limit = chunk_count_limit(store);
+    let grid = DualGrid::new(store);
+    let chunks_at = |depth: u8| -> u64 {
+        let level = store.level(depth).len() as u64;
+        if level > limit {
+            level
+        } else {
+            grid.occupied_chunks(depth).len() as u64
+        }
+    };
+    let chunks = chunks_at(asked);
+    if chunks <= limit {
+        return None;
+    }
+    let deepest = (0..asked)
+        .rev()
+        .find(|&depth| chunks_at(depth) <= limit)
+        .unwrap_or(0);
+    Some(crate::error::ExtractError::TooManyChunks {
+        asked,
+        chunks,
+        limit,
+        deepest,
+    })
 }
 
 /// Options of an extraction.

@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 use bytemuck::Pod;
 
 use crate::error::{Error, Result};
-use crate::io::atomic::temp_path_for;
+use crate::io::atomic::{create_temporary, rename_temporary, temp_path_for};
 
 /// Asks the kernel to start writing `path`'s dirty pages to the disk now, without waiting
 /// (`sync_file_range(SYNC_FILE_RANGE_WRITE)`), so that the disk works while later passes
@@ -37,8 +37,10 @@ pub fn start_writeback(path: &Path) {
 /// `Error::Io` on failure.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     let temp = temp_path_for(path);
-    std::fs::write(&temp, bytes).map_err(|e| Error::io(&temp, e))?;
-    std::fs::rename(&temp, path).map_err(|e| Error::io(path, e))
+    create_temporary(&temp)
+        .and_then(|mut file| file.write_all(bytes))
+        .map_err(|e| Error::io(&temp, e))?;
+    rename_temporary(&temp, path).map_err(|e| Error::io(path, e))
 }
 
 /// A file streamed under a temporary name and renamed on `finish`.
@@ -55,7 +57,7 @@ impl PartFile {
     /// `Error::Io` when the temporary file cannot be created.
     pub fn create(target: &Path) -> Result<PartFile> {
         let temp = temp_path_for(target);
-        let file = File::create(&temp).map_err(|e| Error::io(&temp, e))?;
+        let file = create_temporary(&temp).map_err(|e| Error::io(&temp, e))?;
         Ok(PartFile {
             target: target.to_path_buf(),
             temp,
@@ -79,7 +81,7 @@ impl PartFile {
     /// `Error::Io` on failure.
     pub fn finish(mut self) -> Result<()> {
         self.writer.flush().map_err(|e| Error::io(&self.temp, e))?;
-        std::fs::rename(&self.temp, &self.target).map_err(|e| Error::io(&self.target, e))
+        rename_temporary(&self.temp, &self.target).map_err(|e| Error::io(&self.target, e))
     }
 }
 
@@ -125,7 +127,7 @@ impl PositionedFile {
     /// `Error::Io` when the temporary file cannot be created.
     pub fn create(target: &Path) -> Result<PositionedFile> {
         let temp = temp_path_for(target);
-        let file = File::create(&temp).map_err(|e| Error::io(&temp, e))?;
+        let file = create_temporary(&temp).map_err(|e| Error::io(&temp, e))?;
         Ok(PositionedFile {
             target: target.to_path_buf(),
             temp,
@@ -157,7 +159,7 @@ impl PositionedFile {
     /// # Errors
     /// `Error::Io` on failure.
     pub fn finish(self) -> Result<()> {
-        std::fs::rename(&self.temp, &self.target).map_err(|e| Error::io(&self.target, e))
+        rename_temporary(&self.temp, &self.target).map_err(|e| Error::io(&self.target, e))
     }
 }
 

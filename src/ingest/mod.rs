@@ -22,21 +22,21 @@
 
 pub(crate) mod closure;
 pub(crate) mod files;
-pub mod inputs;
+pub(crate) mod inputs;
 mod mapped;
 pub(crate) mod merge;
 pub(crate) mod scan;
 pub mod sort;
 pub(crate) mod spill;
 pub mod tasks;
-pub mod weights;
+pub(crate) mod weights;
 
 use std::path::Path;
 use std::time::{Duration, Instant};
 
 use serde::Serialize;
 
-use crate::error::{Error, Result};
+use crate::error::{Error, IngestError, Result};
 use crate::io::atomic::AtomicFile;
 use crate::job::manifest::InputScan;
 use crate::job::{IngestState, JobDir, JobLock, JobOptions, Manifest};
@@ -381,10 +381,7 @@ pub fn ingest_locked(
     if job.exists() {
         let m = Manifest::load(&job.manifest())?;
         if let Some(difference) = differences(&m, options, identities) {
-            return Err(Error::Job {
-                path: dir.to_path_buf(),
-                message: format!("{difference}; use --force to start over"),
-            });
+            return Err(Error::stage(dir, difference));
         }
         restarted = unusable_work(&job, &m);
         match &restarted {
@@ -592,35 +589,39 @@ fn never_started(job: &JobDir) -> Result<bool> {
     }
 }
 
-/// Names what differs between a job's manifest and what is asked now.
+/// What differs between a job's manifest and what is asked now (options by their field
+/// names; the command line words them as its flags).
 fn differences(
     m: &Manifest,
     options: &JobOptions,
     inputs: &[crate::job::InputIdentity],
-) -> Option<String> {
+) -> Option<IngestError> {
+    let changed = |option, was: &dyn std::fmt::Display, now: &dyn std::fmt::Display| {
+        Some(IngestError::OptionChanged {
+            option,
+            was: was.to_string(),
+            now: now.to_string(),
+        })
+    };
     if m.options.depth != options.depth {
-        return Some(format!(
-            "the job was made with --depth {}, not {}",
-            m.options.depth, options.depth
-        ));
+        return changed("depth", &m.options.depth, &options.depth);
     }
     if m.options.confidence != options.confidence {
-        return Some(format!(
-            "the job was made with --confidence {}, not {}",
-            m.options.confidence, options.confidence
-        ));
+        return changed("confidence", &m.options.confidence, &options.confidence);
     }
-    if m.inputs.len() != inputs.len() {
-        return Some(format!(
+    let difference = if m.inputs.len() != inputs.len() {
+        Some(format!(
             "the job was made from {} inputs, not {}",
             m.inputs.len(),
             inputs.len()
-        ));
-    }
-    m.inputs
-        .iter()
-        .zip(inputs)
-        .find_map(|(was, now)| was.difference(now))
+        ))
+    } else {
+        m.inputs
+            .iter()
+            .zip(inputs)
+            .find_map(|(was, now)| was.difference(now))
+    };
+    difference.map(|difference| IngestError::InputsChanged { difference })
 }
 
 /// Refuses to turn a folder holding other things into a job.

@@ -162,14 +162,11 @@ pub fn frame_of(scans: &[InputScan]) -> Frame {
 /// Refuses a source without normals.
 ///
 /// # Errors
-/// `Error::Unsupported` naming the input.
+/// `Error::NoNormals` naming the input.
 pub fn require_normals(source: &dyn PointSource, name: &str) -> Result<()> {
     if source.schema().has_normals() {
         Ok(())
     } else {
-        Err(Error::unsupported(
-            name,
-            "has no normals (nx, ny, nz); ingest needs oriented normals (use --normals auto or estimate to estimate them)",
-        ))
+        Err(Error::NoNormals { path: name.into() })
     }
 }

@@ -41,7 +41,7 @@ pub fn weight_column(
                 Err(Error::unsupported(
                         name,
                         format!(
-                            "has no vertex property {wanted:?} to weigh its points by (--confidence); its extra properties are [{}]",
+                            "has no vertex property {wanted:?} to weigh its points by as their confidence; its extra properties are [{}]",
                             have.join(", ")
                         ),
                     ))

@@ -4,15 +4,81 @@
 //! A target that is a symbolic link is written through: the file it points to is replaced
 //! and the link kept. Temporaries are named `.NAME.tmp-PID`; the ones a killed process left
 //! (its PID no longer running) are removed when the same target is written again, and by
-//! `remove_stale_temporaries` for a whole folder.
+//! `remove_stale_temporaries` for a whole folder. The temporaries this process is writing
+//! are recorded while they live ([`create_temporary`], [`rename_temporary`]), so that a
+//! process stopped by a signal removes them before it exits ([`stop_writing`]): an
+//! interrupted run leaves no partial file behind, under any name.
 //!
 //! Also the spool files that writers use for bodies whose counts are known only at the end.
 
+use std::collections::HashSet;
 use std::fs::{self, File};
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
+use std::sync::{Mutex, MutexGuard};
 
 use crate::error::{Error, Result};
+
+/// The temporaries this process has created and not yet renamed or removed.
+static LIVE: Mutex<Option<HashSet<PathBuf>>> = Mutex::new(None);
+
+fn live() -> MutexGuard<'static, Option<HashSet<PathBuf>>> {
+    // Every update is one insertion or removal: a panic elsewhere leaves the set whole.
+    LIVE.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// Creates (or truncates) the temporary file `temp` for writing and records it as live
+/// until [`rename_temporary`] or [`discard_temporary`]. After [`stop_writing`] it waits for
+/// the process to exit.
+///
+/// # Errors
+/// The operating system's, when the file cannot be created.
+pub fn create_temporary(temp: &Path) -> std::io::Result<File> {
+    let mut live = live();
+    let file = File::create(temp)?;
+    live.get_or_insert_with(HashSet::new)
+        .insert(temp.to_path_buf());
+    Ok(file)
+}
+
+/// Renames the live temporary `temp` to `target` (see [`create_temporary`]).
+///
+/// # Errors
+/// The operating system's, when the rename fails.
+pub fn rename_temporary(temp: &Path, target: &Path) -> std::io::Result<()> {
+    let mut live = live();
+    fs::rename(temp, target)?;
+    if let Some(set) = live.as_mut() {
+        set.remove(temp);
+    }
+    Ok(())
+}
+
+/// Removes the live temporary `temp` (best effort: it may be gone already).
+pub fn discard_temporary(temp: &Path) {
+    let mut live = live();
+    let _ = fs::remove_file(temp);
+    if let Some(set) = live.as_mut() {
+        set.remove(temp);
+    }
+}
+
+/// For a process about to exit on a signal: removes every live temporary and makes every
+/// later [`create_temporary`], [`rename_temporary`] and [`discard_temporary`] wait for the
+/// exit, so that no file appears or is completed after this; returns how many were removed.
+/// A unit a thread was writing is simply not done, as after `kill -9`, and a rerun does it.
+pub fn stop_writing() -> usize {
+    let mut live = live();
+    let removed = live
+        .take()
+        .unwrap_or_default()
+        .iter()
+        .filter(|temp| fs::remove_file(temp).is_ok())
+        .count();
+    // Held until the process exits: the writers wait rather than go on.
+    std::mem::forget(live);
+    removed
+}
 
 /// Buffer size for output streams.
 pub const WRITE_BUFFER: usize = 1 << 20;
@@ -34,7 +100,7 @@ impl AtomicFile {
         let target = resolve_link(target);
         remove_stale_temporaries_of(&target);
         let temp = temp_path_for(&target);
-        let file = File::create(&temp).map_err(|e| Error::io(&temp, e))?;
+        let file = create_temporary(&temp).map_err(|e| Error::io(&temp, e))?;
         Ok(AtomicFile {
             target,
             temp,
@@ -100,7 +166,7 @@ impl AtomicFile {
             file.sync_all().map_err(|e| Error::io(&self.temp, e))?;
         }
         drop(file);
-        fs::rename(&self.temp, &self.target).map_err(|e| Error::io(&self.target, e))?;
+        rename_temporary(&self.temp, &self.target).map_err(|e| Error::io(&self.target, e))?;
         Ok(())
     }
 }
@@ -108,7 +174,7 @@ impl AtomicFile {
 impl Drop for AtomicFile {
     fn drop(&mut self) {
         if self.writer.take().is_some() {
-            let _ = fs::remove_file(&self.temp);
+            discard_temporary(&self.temp);
         }
     }
 }

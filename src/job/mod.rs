@@ -184,12 +184,7 @@ impl JobDir {
 
     fn flock_lock_file(&self, mode: Mode) -> Result<JobLock> {
         if !self.root.is_dir() {
-            return Err(Error::Job {
-                path: self.root.clone(),
-                message:
-                    "no such job directory (make one with `octosurf ingest INPUT... --job DIR`)"
-                        .into(),
-            });
+            return Err(Error::stage(&self.root, crate::error::JobError::Missing));
         }
         let path = self.root.join("lock");
         // A holder that is releasing unlinks the file before closing it; a lock taken on

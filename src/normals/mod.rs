@@ -5,7 +5,9 @@
 //!
 //! `mod.rs` only re-exports and offers the in-memory entry points: `estimate_oriented`,
 //! `estimate_oriented_with` (per-point sensors, directions to keep) and `reorient` (keep the
-//! input's directions, re-decide their signs). The neighbour search lives in `grid.rs` (with
+//! input's directions, re-decide their signs); `file.rs` a point file's normals written to a
+//! point file, in memory or out of core by the budget (`estimate_file`, what the
+//! `normals` verb runs). The neighbour search lives in `grid.rs` (with
 //! the kd-tree of `estimate.rs` for the points it cannot answer), the plane fits in
 //! `estimate.rs`, orientation in `orient.rs`, the out-of-core driver in `chunked.rs`, range
 //! scans in `scans.rs`.
@@ -19,22 +21,26 @@
 //! Hugues Hoppe, Tony DeRose, Tom Duchamp, John McDonald, Werner Stuetzle, "Surface
 //! reconstruction from unorganized points", SIGGRAPH 1992.
 
-pub mod chunked;
+pub(crate) mod chunked;
 pub mod estimate;
+mod file;
 mod grid;
-pub mod orient;
+pub(crate) mod orient;
 pub mod pipeline;
-pub mod scans;
+pub(crate) mod scans;
 
 use glam::DVec3;
 
 use crate::error::{Error, Result};
 
-pub use chunked::{estimate_chunked, estimate_to_file, ChunkStats, ChunkedParams};
+pub use chunked::{
+    bytes_per_point, estimate_chunked, estimate_to_file, output_schema, ChunkStats, ChunkedParams,
+};
 pub use estimate::{
     estimate_from, estimate_normals, neighbourhoods, plane_fit, symmetric_eigen3, Estimate,
     Neighbourhoods, NormalParams,
 };
+pub use file::{estimate_file, estimate_scans_file, FileOptions, FileReport};
 pub use orient::{
     orient_along, orient_mst, orient_toward_sensors, orient_toward_viewpoint, sensor_columns,
     Orientation, SENSOR_PREFIXES,
@@ -42,7 +48,7 @@ pub use orient::{
 pub use pipeline::{
     file_viewpoint, prepare_inputs, sensor_for, Estimated, NormalsMode, PrepareOptions,
 };
-pub use scans::{read_conf, ScanEntry, ScanSet};
+pub use scans::{estimate_scans, read_conf, read_positions, scan_schema, ScanEntry, ScanSet};
 
 /// Per-point data that orientation may use besides the positions, in the positions' order.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]

@@ -270,8 +270,8 @@ pub fn stale_error(dir: &Path, reason: &str) -> Error {
     Error::Job {
         path: dir.to_path_buf(),
         message: format!(
-            "the octree store cannot be trusted: {reason}; run `octosurf ingest` (or \
-             `reconstruct`) on the job again: it rebuilds the store with the same bytes"
+            "the octree store cannot be trusted: {reason}; ingest the job again: that \
+             rebuilds the store with the same bytes"
         ),
     }
 }

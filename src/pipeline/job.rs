@@ -205,10 +205,7 @@ impl Job {
     /// `Error::Job` when `dir` is not a folder.
     pub fn open(dir: &Path) -> Result<Job> {
         if !dir.is_dir() {
-            return Err(Error::Job {
-                path: dir.to_path_buf(),
-                message: "no such job directory".into(),
-            });
+            return Err(Error::stage(dir, crate::error::JobError::Missing));
         }
         Ok(Job::at(dir))
     }
@@ -260,9 +257,14 @@ impl Job {
         self
     }
 
-    /// Makes this job's observer hear what the calling thread starts until the guard drops.
-    fn observed(&self) -> progress::ObserveGuard {
-        progress::observe(self.observer.clone())
+    /// Makes this job's observer hear what the calling thread starts, and bounds the
+    /// process's resident set to the job's memory budget (`resident::bounded`), until the
+    /// guard drops: every stage runs under it.
+    fn observed(&self) -> (progress::ObserveGuard, crate::resident::Bounded) {
+        (
+            progress::observe(self.observer.clone()),
+            crate::resident::bounded(self.memory),
+        )
     }
 
     /// The same job with a memory budget of `bytes` for every stage (default: a quarter
@@ -922,6 +924,12 @@ impl Job {
                 asked,
                 max: store.depth(),
             }));
+        }
+        if let Some(error) = params
+            .chunk_depth
+            .and_then(|asked| crate::dmc::too_many_chunks(&store, asked))
+        {
+            return Err(self.extract_error(error));
         }
         let options = ExtractOptions {
             iso,

@@ -9,17 +9,18 @@
 //! `octosurf info`, `stats` measures the stages, `record` holds the pipeline's own records
 //! in a job (the assembly's), `spread` tells a cloud that spans no surface.
 
-pub mod job;
+pub(crate) mod job;
 pub mod params;
-pub mod record;
-pub mod runner;
-pub mod spread;
-pub mod stats;
-pub mod status;
-pub mod summary;
+pub(crate) mod record;
+pub(crate) mod runner;
+pub(crate) mod spread;
+pub(crate) mod stats;
+pub(crate) mod status;
+pub(crate) mod summary;
 
 pub use job::{BuiltinReport, ExtractReport, Job, NormalsReport, ScansReport, SolveReport};
 pub use params::{ExtractParams, NormalsOptions, Params};
 pub use runner::{reconstruct, run, Mesh, PointSet, Prepared, RunInput, RunOutput, RunReport};
+pub use stats::StageStats;
 pub use status::{status, JobStatus, Stage, StageProgress, StageState};
-pub use summary::{describe, JobSummary};
+pub use summary::{describe, InputSummary, JobSummary};

@@ -119,6 +119,8 @@ pub fn run(
     params: &Params,
     output: RunOutput<'_>,
 ) -> Result<RunReport> {
+    // Between the stages too (each stage bounds itself: `Job`), the job's budget holds.
+    let _bounded = crate::resident::bounded(job.memory());
     let record_inputs: Vec<String> = match input {
         RunInput::Files(paths) => paths.iter().map(|p| p.display().to_string()).collect(),
         RunInput::Scans(_) | RunInput::Builtin => Vec::new(),
@@ -267,6 +269,7 @@ pub fn reconstruct(points: &PointSet, params: &Params) -> Result<Mesh> {
             "an empty cloud has no surface".into(),
         ));
     }
+    let _bounded = crate::resident::bounded(params.memory_budget());
     let temporary = tempfile::tempdir().map_err(|e| Error::io(std::env::temp_dir(), e))?;
     // A temporary job is removed at the end: flushing its store would only cost time.
     let job = Job::create(&temporary.path().join("job"))?

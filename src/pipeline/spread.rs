@@ -1,6 +1,7 @@
 //! What a job's points span, looked at before a fresh solve: points that all lie within a
-//! finest cell of one position, or of one line, span no surface, and the mesh the solver
-//! then gives is its extrapolation (a blob or a sheet), not a surface of the input. The
+//! finest cell of one position, or of one line, span no surface, and points within a finest
+//! cell of one plane (any three points, a flat patch) enclose no volume; the closed mesh the
+//! solver then gives is its extrapolation (a blob or a sheet), not a surface of the input. The
 //! solve still runs; [`Job::solve`](super::Job::solve) warns, naming what is degenerate.
 //!
 //! The measure is the spread (standard deviation) of the store's unit-cube positions along
@@ -18,7 +19,9 @@ pub enum Spread {
     Point,
     /// Every point within about a finest cell of one line.
     Line,
-    /// A plane or more: a surface can be found.
+    /// Every point within about a finest cell of one plane (three points always are).
+    Plane,
+    /// More than a plane: a closed surface can be found.
     Surface,
 }
 
@@ -58,6 +61,8 @@ pub fn spread_of(positions: &[[f32; 3]], cell: f64) -> Spread {
         Spread::Point
     } else if deviation(values[1]) < within {
         Spread::Line
+    } else if deviation(values[0]) < within {
+        Spread::Plane
     } else {
         Spread::Surface
     }
@@ -71,14 +76,23 @@ pub fn spread(store: &OctreeStore) -> Spread {
 
 /// What to warn about a cloud of `count` points of spread `spread`, if anything.
 pub fn degenerate_warning(spread: Spread, count: u64, depth: u8) -> Option<String> {
-    let what = match spread {
+    let (what, span) = match spread {
         Spread::Surface | Spread::Empty => return None,
-        Spread::Point => "lie within a finest cell of one position",
-        Spread::Line => "lie within a finest cell of one line",
+        Spread::Point => (
+            "lie within a finest cell of one position",
+            "span no surface",
+        ),
+        Spread::Line => ("lie within a finest cell of one line", "span no surface"),
+        Spread::Plane => ("lie within a finest cell of one plane", "enclose no volume"),
     };
     let (points, they) = match count {
-        1 => ("usable point".to_string(), "it spans"),
-        _ => (format!("{count} usable points"), "they span"),
+        1 => ("usable point".to_string(), "it"),
+        _ => (format!("{count} usable points"), "they"),
+    };
+    let span = if count == 1 {
+        span.replacen("span", "spans", 1)
+    } else {
+        span.to_string()
     };
     let what = if count == 1 {
         what.replacen("lie", "lies", 1)
@@ -86,7 +100,7 @@ pub fn degenerate_warning(spread: Spread, count: u64, depth: u8) -> Option<Strin
         what.to_string()
     };
     Some(format!(
-        "the {points} {what} at depth {depth}: {they} no surface, and the mesh will be the \
+        "the {points} {what} at depth {depth}: {they} {span}, and the mesh will be the \
          solver's extrapolation (a blob or a sheet), not a surface of the input"
     ))
 }
@@ -120,10 +134,25 @@ mod tests {
                 ])
             })
             .collect();
-        assert_eq!(spread_of(&plane, cell), Spread::Surface);
+        assert_eq!(spread_of(&plane, cell), Spread::Plane);
+        let three = [
+            at([0.1, 0.2, 0.3]),
+            at([0.5, 0.5, 0.5]),
+            at([0.9, 0.1, 0.4]),
+        ];
+        assert_eq!(spread_of(&three, cell), Spread::Plane);
+        let mut slab = plane.clone();
+        slab.extend(plane.iter().map(|p| [p[0], p[1], p[2] + 0.2]));
+        assert_eq!(spread_of(&slab, cell), Spread::Surface);
         assert_eq!(spread_of(&[], cell), Spread::Empty);
         assert!(degenerate_warning(Spread::Line, 500, 5).is_some_and(|w| w.contains("one line")));
         assert!(degenerate_warning(Spread::Surface, 500, 5).is_none());
+        assert!(
+            degenerate_warning(Spread::Plane, 3, 5).is_some_and(|w| w.starts_with(
+                "the 3 usable points lie within a finest cell of one plane at depth 5: \
+                          they enclose no volume"
+            ))
+        );
         assert!(degenerate_warning(Spread::Point, 1, 5)
             .is_some_and(|w| w.starts_with("the usable point lies within a finest cell")));
     }

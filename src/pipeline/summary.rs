@@ -166,7 +166,7 @@ pub fn describe(dir: &Path) -> Result<JobSummary> {
                 FlushState::Pending { flush_wanted: true } => "pending (the solve flushes it)",
                 FlushState::Pending {
                     flush_wanted: false,
-                } => "left to the kernel (--sync never)",
+                } => "left to the kernel (sync policy: never)",
                 FlushState::Stale { .. } => "lost in a restart",
             }
             .to_string(),

@@ -60,13 +60,13 @@ impl PoissonParams {
     pub fn validate(&self) -> Result<()> {
         if !self.point_weight.is_finite() || self.point_weight < 0.0 {
             return Err(Error::InvalidArgument(format!(
-                "--point-weight must be a finite number ≥ 0, not {}",
+                "point_weight must be a finite number ≥ 0, not {}",
                 self.point_weight
             )));
         }
         if !self.samples_per_node.is_finite() || self.samples_per_node <= 0.0 {
             return Err(Error::InvalidArgument(format!(
-                "--samples-per-node must be a finite number > 0, not {}",
+                "samples_per_node must be a finite number > 0, not {}",
                 self.samples_per_node
             )));
         }

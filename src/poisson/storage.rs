@@ -341,7 +341,7 @@ pub fn load_solution_within(job: &Path, memory: Option<u64>) -> Result<Solution>
     let dir = SolveDir::in_job(job);
     let unfinished = |why: &str| Error::Job {
         path: job.to_path_buf(),
-        message: format!("{why}; run `octosurf solve --job {}`", job.display()),
+        message: format!("{why}; solve the job (again) first"),
     };
     let state = dir
         .load_state()
@@ -372,7 +372,7 @@ fn load_finished(
     let dir = SolveDir::in_job(job);
     let unfinished = |why: &str| Error::Job {
         path: job.to_path_buf(),
-        message: format!("{why}; run `octosurf solve --job {}`", job.display()),
+        message: format!("{why}; solve the job (again) first"),
     };
     let input = TreeInput::from_store(store);
     let scratch = scratch_for(&dir, memory)?;

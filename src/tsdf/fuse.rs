@@ -274,7 +274,7 @@ fn open_job(
         return Err(Error::Job {
             path: job.to_path_buf(),
             message: format!(
-                "was fused with other inputs or options:\n  job:  {}\n  now:  {fingerprint}\n(use a new --job folder, or delete {})",
+                "was fused with other inputs or options:\n  job:  {}\n  now:  {fingerprint}\n(use a new job folder, or delete {})",
                 state.fingerprint,
                 dir.display()
             ),

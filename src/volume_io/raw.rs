@@ -52,7 +52,7 @@ pub fn read_raw(path: &Path, spec: &RawSpec) -> Result<Volume> {
         return Err(Error::format(
             path,
             format!(
-                "file has {} bytes but {:?} {} samples are {expected}: check --dims and --type",
+                "file has {} bytes but {:?} {} samples are {expected}: check the dimensions and the sample type",
                 body.len(),
                 spec.dims,
                 spec.scalar.ply_name()

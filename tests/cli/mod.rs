@@ -104,6 +104,10 @@ fn options_out_of_their_range_are_refused_naming_the_bound() {
     let deepest = octosurf::octree::build::MAX_BUILD_DEPTH;
     let depth_300 = format!("300 is not in 1..={deepest}");
     let depth_0 = format!("0 is not in 1..={deepest}");
+    // Threads: eight per core this process may use, named with the count and the cores.
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let threads_bound = format!("at most {} here (8 per core, {cores} cores", 8 * cores);
+    let one_too_many = (8 * cores + 1).to_string();
     for (args, expected) in [
         (
             vec![
@@ -120,11 +124,15 @@ fn options_out_of_their_range_are_refused_naming_the_bound() {
         ),
         (
             vec!["--threads", "100000", "info", tet],
-            "threads: expected 1 to",
+            threads_bound.as_str(),
+        ),
+        (
+            vec!["--threads", &one_too_many, "info", tet],
+            threads_bound.as_str(),
         ),
         (
             vec!["--threads", "-2", "info", tet],
-            "threads: expected 1 to",
+            "threads: expected at least 1",
         ),
         (
             vec!["ingest", cloud, "--job", job, "--depth", "300"],
@@ -182,6 +190,8 @@ fn options_out_of_their_range_are_refused_naming_the_bound() {
         assert!(!said.contains("panicked"), "{args:?}: {said}");
     }
     assert!(!Path::new(out).exists(), "a refused run wrote its output");
+    // The bound itself is accepted.
+    octosurf_ok(&["-q", "--threads", &(8 * cores).to_string(), "info", tet]);
 }
 
 #[test]
@@ -397,7 +407,7 @@ fn degenerate_clouds_give_a_mesh_and_a_warning_naming_what_is_degenerate() {
                 "three.xyz",
                 &[[0.1, 0.2, 0.3], [0.5, 0.5, 0.5], [0.9, 0.1, 0.4]],
             ),
-            "",
+            "one plane",
         ),
         (cloud("line.xyz", &line), "one line"),
         (

@@ -8,8 +8,8 @@ mod trim;
 
 use glam::DVec3;
 use octosurf::core::PolyMesh;
-use octosurf::dmc::trim::{trim, TrimOptions};
 use octosurf::dmc::{extract, extract_unsplit, ExtractOptions, ImplicitField};
+use octosurf::dmc::{trim, TrimOptions};
 use octosurf::mesh::check;
 use octosurf::octree::build::{write_store, Frame};
 use octosurf::octree::store::OctreeStore;
@@ -806,4 +806,61 @@ fn cli_the_deepest_supported_depth_reconstructs_and_one_deeper_is_refused() {
     let said = String::from_utf8_lossy(&deeper.stderr);
     assert!(!deeper.status.success());
     assert!(said.contains("20") && said.contains("19"), "{said}");
+}
+
+/// An asked chunk depth that would make more chunk files than the tree warrants
+/// (`dmc::chunk_count_limit`: 65,536, or 8 × the default depth's chunks) is refused before
+/// any chunk is written, with a message naming the option, the value, the count, the limit
+/// and the deepest depth within it, which is right: its chunks fit, one deeper do not.
+#[test]
+fn cli_a_chunk_depth_with_too_many_chunks_is_refused_naming_the_deepest_that_fits() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let job = dir.path().join("job");
+    let job_arg = job.to_str().expect("utf-8 path");
+    let out = dir.path().join("mesh.ply");
+    let out_arg = out.to_str().expect("utf-8 path");
+    let cloud = "synthetic:sphere:5000";
+    crate::common::octosurf_ok(&["-q", "ingest", cloud, "--job", job_arg, "--depth", "7"]);
+    crate::common::octosurf_ok(&["-q", "solve", "--job", job_arg]);
+    let run = crate::common::octosurf(&[
+        "extract",
+        "--job",
+        job_arg,
+        "-o",
+        out_arg,
+        "--chunk-depth",
+        "7",
+    ]);
+    let said = String::from_utf8_lossy(&run.stderr);
+    assert!(!run.status.success(), "{said}");
+    let paths = octosurf::job::JobDir::new(&job);
+    let store = octosurf::octree::OctreeStore::open(&paths.store()).expect("store");
+    let limit = octosurf::dmc::chunk_count_limit(&store);
+    assert!(
+        said.contains("--chunk-depth 7: at least ")
+            && said.contains(&format!("more than the {limit} allowed")),
+        "{said}"
+    );
+    let deepest: u8 = said
+        .split("give --chunk-depth ")
+        .nth(1)
+        .and_then(|rest| rest.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no depth suggested: {said}"));
+    let grid = octosurf::dmc::DualGrid::new(&store);
+    assert!(
+        grid.occupied_chunks(deepest).len() as u64 <= limit,
+        "{said}"
+    );
+    assert!(
+        grid.occupied_chunks(deepest + 1).len() as u64 > limit,
+        "{said}"
+    );
+    assert!(!out.exists(), "a refused extraction wrote its output");
+    let chunks = std::fs::read_dir(paths.extract_dir()).map_or(0, |d| {
+        d.flatten()
+            .filter(|e| e.file_name().to_string_lossy().starts_with("chunk-"))
+            .count()
+    });
+    assert_eq!(chunks, 0, "a refused extraction wrote chunk files");
 }

@@ -14,7 +14,7 @@
 //! `OCTOSURF_SPARSE_FULL=1 PROPTEST_CASES=200 cargo test --release --test tests dmc::sparse`.
 
 use glam::DVec3;
-use octosurf::dmc::trim::TrimOptions;
+use octosurf::dmc::TrimOptions;
 use octosurf::dmc::{extract, ExtractOptions, ImplicitField};
 use octosurf::octree::store::OctreeStore;
 use octosurf::poisson::{solve, PoissonParams};

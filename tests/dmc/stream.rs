@@ -5,9 +5,9 @@
 
 use std::path::Path;
 
-use octosurf::dmc::job::{ExtractDir, ExtractState};
-use octosurf::dmc::stream::output_schema;
+use octosurf::dmc::output_schema;
 use octosurf::dmc::{extract, extract_with_report, DualGrid, ExtractOptions, ImplicitField};
+use octosurf::dmc::{ExtractDir, ExtractState};
 use octosurf::io::create_sink;
 use octosurf::octree::store::OctreeStore;
 use octosurf::sample::Rng;

@@ -7,11 +7,11 @@
 use std::path::Path;
 
 use glam::DVec3;
-use octosurf::dmc::components::CleanReport;
-use octosurf::dmc::job::{CacheStats, ExtractDir, ExtractState};
-use octosurf::dmc::stream::output_schema;
-use octosurf::dmc::trim::{trim, TrimOptions};
+use octosurf::dmc::output_schema;
+use octosurf::dmc::CleanReport;
 use octosurf::dmc::{extract, DualGrid, ExtractOptions, ImplicitField};
+use octosurf::dmc::{trim, TrimOptions};
+use octosurf::dmc::{CacheStats, ExtractDir, ExtractState};
 use octosurf::io::create_sink;
 use octosurf::mesh::check;
 use octosurf::octree::store::OctreeStore;

@@ -274,3 +274,171 @@ fn wait_for_kept_job(dir: &Path) -> PathBuf {
         .find(|job| job.join("manifest.bin").exists())
         .expect("a kept job")
 }
+
+/// The files under `dir` (recursively) named as temporaries (`.NAME.tmp-PID`).
+fn temporaries_under(dir: &Path) -> Vec<PathBuf> {
+    let mut found = Vec::new();
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return found;
+    };
+    for entry in entries.flatten() {
+        let path = entry.path();
+        if entry.file_name().to_string_lossy().contains(".tmp-") {
+            found.push(path.clone());
+        }
+        if entry.file_type().is_ok_and(|t| t.is_dir()) {
+            found.extend(temporaries_under(&path));
+        }
+    }
+    found
+}
+
+/// Runs `args`, and once it is writing a temporary of its own under `watch` (or after
+/// `patience` without one) sends it `signal`; returns what it said, its exit code and
+/// whether a temporary of its own was live when the signal went.
+fn interrupted(
+    args: &[&str],
+    watch: &Path,
+    signal: i32,
+    patience: Duration,
+) -> (String, Option<i32>, bool) {
+    let mut child = bin()
+        .args(args)
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn");
+    let own = format!(".tmp-{}", child.id());
+    let start = Instant::now();
+    let seen = loop {
+        let live = temporaries_under(watch)
+            .iter()
+            .any(|t| t.to_string_lossy().ends_with(&own));
+        if live || start.elapsed() > patience {
+            break live;
+        }
+        assert!(
+            child.try_wait().expect("wait").is_none(),
+            "{args:?} ended before it was signalled"
+        );
+        std::thread::sleep(Duration::from_millis(1));
+    };
+    // SAFETY: signals the child this test spawned and still waits for.
+    assert_eq!(unsafe { libc::kill(child.id() as i32, signal) }, 0);
+    let run = child.wait_with_output().expect("wait");
+    (text(&run.stderr), run.status.code(), seen)
+}
+
+/// The command a stopped run printed to resume it (the line after "resume with").
+fn printed_resume_command(said: &str) -> Vec<String> {
+    said.lines()
+        .skip_while(|l| !l.contains("is kept: resume with"))
+        .nth(1)
+        .unwrap_or_else(|| panic!("no resume command in: {said}"))
+        .split_whitespace()
+        .skip(1) // "octosurf"
+        .map(str::to_string)
+        .collect()
+}
+
+/// SIGINT or SIGTERM during `ingest`, `solve` and `extract` of a job: each stops with 128 +
+/// the signal, removes the files it was writing (none of its temporaries is left, in the job
+/// or beside the output), keeps the job and prints the command that resumes it; running
+/// that command finishes the stage, and the mesh is the bytes of an uninterrupted run.
+#[test]
+fn interrupted_stages_leave_no_partial_file_and_the_printed_command_resumes_them() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let cloud = "synthetic:sphere:150000";
+    let stages = |job: &Path, out: &Path| -> [Vec<String>; 3] {
+        let (j, o) = (job.to_str().unwrap(), out.to_str().unwrap());
+        let words = |w: &[&str]| w.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+        [
+            words(&[
+                "ingest", cloud, "--job", j, "--depth", "7", "--memory", "2M",
+            ]),
+            words(&["solve", "--job", j]),
+            words(&["extract", "--job", j, "-o", o]),
+        ]
+    };
+    let whole = dir.path().join("whole");
+    let reference = dir.path().join("whole.ply");
+    for args in stages(&whole, &reference) {
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        octosurf_ok(&[&["-q"], &args[..]].concat());
+    }
+    let job = dir.path().join("job");
+    let out_dir = dir.path().join("out");
+    std::fs::create_dir(&out_dir).expect("out");
+    let out = out_dir.join("mesh.ply");
+    let signals = [
+        (libc::SIGINT, 130),
+        (libc::SIGTERM, 143),
+        (libc::SIGINT, 130),
+    ];
+    let mut live_when_signalled = 0;
+    for (args, (signal, code)) in stages(&job, &out).iter().zip(signals) {
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        let (said, exit, seen) = interrupted(&args, dir.path(), signal, Duration::from_secs(2));
+        assert_eq!(exit, Some(code), "{args:?}: {said}");
+        live_when_signalled += usize::from(seen);
+        let left = temporaries_under(dir.path());
+        assert!(left.is_empty(), "{args:?} left {left:?}: {said}");
+        assert!(!out.exists(), "{args:?} wrote the output");
+        let resume = printed_resume_command(&said);
+        assert_eq!(resume, args, "{said}");
+        let resume: Vec<&str> = resume.iter().map(String::as_str).collect();
+        octosurf_ok(&[&["-q"], &resume[..]].concat());
+    }
+    assert!(
+        live_when_signalled >= 2,
+        "only {live_when_signalled} of the 3 signals landed while a file was being written"
+    );
+    assert!(
+        std::fs::read(&out).expect("mesh") == std::fs::read(&reference).expect("reference"),
+        "the interrupted and resumed stages made other bytes than an uninterrupted run"
+    );
+}
+
+/// A verb outside the pipeline (`convert`) signalled while it writes its output removes the
+/// unfinished file and says so: no output, no temporary, exit 128 + the signal. The input
+/// is a FIFO (XYZ, read as a stream) whose writer sends half a cloud and waits, so the
+/// output is surely being written when signalled.
+#[test]
+fn an_interrupted_convert_removes_its_unfinished_output() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    for (signal, code) in [(libc::SIGINT, 130), (libc::SIGTERM, 143)] {
+        let fifo = dir.path().join(format!("half-{signal}.xyz"));
+        let name = std::ffi::CString::new(fifo.to_str().unwrap()).expect("path");
+        // SAFETY: `name` is a NUL-terminated path that outlives the call.
+        assert_eq!(unsafe { libc::mkfifo(name.as_ptr(), 0o600) }, 0);
+        let out = dir.path().join(format!("out-{signal}.ply"));
+        let feeder = {
+            let fifo = fifo.clone();
+            std::thread::spawn(move || {
+                use std::io::Write;
+                let mut w = std::fs::OpenOptions::new()
+                    .write(true)
+                    .open(&fifo)
+                    .expect("fifo");
+                for i in 0..500 {
+                    writeln!(w, "{i} 0 0").expect("vertex");
+                }
+                w.flush().expect("flush");
+                // Held open, the other half never comes: the reader waits for it.
+                std::thread::sleep(Duration::from_secs(30));
+            })
+        };
+        let args = ["convert", fifo.to_str().unwrap(), out.to_str().unwrap()];
+        let (said, exit, seen) = interrupted(&args, dir.path(), signal, Duration::from_secs(20));
+        assert!(seen, "the output's temporary never appeared: {said}");
+        assert_eq!(exit, Some(code), "{said}");
+        assert!(said.contains("unfinished file removed"), "{said}");
+        assert!(
+            !out.exists(),
+            "an interrupted convert wrote {}",
+            out.display()
+        );
+        let left = temporaries_under(dir.path());
+        assert!(left.is_empty(), "left {left:?}");
+        drop(feeder);
+    }
+}

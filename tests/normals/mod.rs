@@ -15,8 +15,8 @@ use crate::common::{octosurf, shared_file};
 use octosurf::core::{PointChunk, PointSchema, ScalarType};
 use octosurf::io::{self, WriteOptions};
 use octosurf::normals::{
-    chunked, estimate_chunked, estimate_oriented, prepare_inputs, reorient, ChunkedParams,
-    NormalParams, NormalsMode, Orientation, PrepareOptions,
+    bytes_per_point, estimate_chunked, estimate_oriented, output_schema, prepare_inputs, reorient,
+    ChunkStats, ChunkedParams, NormalParams, NormalsMode, Orientation, PrepareOptions,
 };
 use octosurf::sample::{sample_points, Noise, Rng, SampleOptions, Shape};
 
@@ -142,13 +142,7 @@ fn chunked_and_in_memory(
     positions: &[DVec3],
     memory: u64,
     orientation: Orientation,
-) -> (
-    Vec<DVec3>,
-    Vec<DVec3>,
-    Vec<f64>,
-    PointChunk,
-    chunked::ChunkStats,
-) {
+) -> (Vec<DVec3>, Vec<DVec3>, Vec<f64>, PointChunk, ChunkStats) {
     let dir = tempfile::tempdir().expect("temp dir");
     let input = dir.path().join("in.ply");
     write_positions(&input, positions);
@@ -161,7 +155,7 @@ fn chunked_and_in_memory(
         keep_directions: false,
     };
     let output = dir.path().join("out.ply");
-    let schema = chunked::output_schema(&PointSchema::positions(ScalarType::F32));
+    let schema = output_schema(&PointSchema::positions(ScalarType::F32));
     let sink = io::create_sink(&output, &schema, &WriteOptions::default()).expect("sink");
     let stats = estimate_chunked(&[input], &params, sink).expect("chunked");
     let whole = estimate_oriented(&stored, &params.normals, &orientation).expect("in memory");
@@ -879,7 +873,7 @@ fn out_of_core_regions_stay_within_the_memory_budget() {
     let positions = clean_samples(&shape, 30_000, 15);
     for memory in [600_000u64, 2_000_000] {
         let (_, _, _, cloud, stats) = chunked_and_in_memory(&positions, memory, Orientation::Mst);
-        let per_point = chunked::bytes_per_point(&NormalParams::default());
+        let per_point = bytes_per_point(&NormalParams::default());
         eprintln!(
             "memory {memory}: {stats:?}, largest region {} bytes",
             stats.max_region as u64 * per_point

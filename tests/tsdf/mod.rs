@@ -3,11 +3,11 @@
 
 use glam::{DMat4, DVec3};
 
-use octosurf::tsdf::blocks::BlockStore;
-use octosurf::tsdf::fuse::integrate_frame;
-use octosurf::tsdf::lookup::VoxelLookup;
+use octosurf::tsdf::integrate_frame;
 use octosurf::tsdf::raycast::{look_at, render_depth, SdfShape};
-use octosurf::tsdf::volume::FrameView;
+use octosurf::tsdf::BlockStore;
+use octosurf::tsdf::FrameView;
+use octosurf::tsdf::VoxelLookup;
 use octosurf::tsdf::{FusionParams, Intrinsics};
 
 const INTRINSICS: Intrinsics = Intrinsics {
@@ -125,7 +125,7 @@ fn fused_sphere_meshes_watertight_and_on_the_surface() {
     };
     let params = FusionParams::with_voxel(0.01);
     let mut store = fuse_shape(&shape, &params, 60);
-    let mesh = octosurf::tsdf::mesh::extract_mesh(&mut store, params.voxel).expect("mesh");
+    let mesh = octosurf::tsdf::extract_mesh(&mut store, params.voxel).expect("mesh");
     let report = octosurf::mesh::check(&mesh);
     assert!(report.watertight, "{report:?}");
     assert!(report.oriented, "{report:?}");
@@ -160,7 +160,7 @@ fn spilling_blocks_does_not_change_the_mesh() {
         }
         let spilled = store.spill_count();
         (
-            octosurf::tsdf::mesh::extract_mesh(&mut store, params.voxel).expect("mesh"),
+            octosurf::tsdf::extract_mesh(&mut store, params.voxel).expect("mesh"),
             spilled,
         )
     };
@@ -229,7 +229,7 @@ fn a_job_stopped_between_frames_resumes_to_the_same_mesh() {
     let mut options = FuseOptions::with_voxel(0.02);
     let (mut store, report) = fuse_sequence(&sequence, &options).expect("fuse");
     assert!(report.complete);
-    let uninterrupted = octosurf::tsdf::mesh::extract_mesh(&mut store, 0.02).expect("mesh");
+    let uninterrupted = octosurf::tsdf::extract_mesh(&mut store, 0.02).expect("mesh");
 
     options.job = Some(dir.path().join("job"));
     options.checkpoint_every = 3;
@@ -239,7 +239,7 @@ fn a_job_stopped_between_frames_resumes_to_the_same_mesh() {
         let (mut store, report) = fuse_sequence(&sequence, &options).expect("fuse");
         runs += 1;
         if report.complete {
-            break octosurf::tsdf::mesh::extract_mesh(&mut store, 0.02).expect("mesh");
+            break octosurf::tsdf::extract_mesh(&mut store, 0.02).expect("mesh");
         }
     };
     assert!(runs >= 3, "{runs} runs");
@@ -357,7 +357,7 @@ fn seven_scenes_frames_fuse_into_an_edge_and_vertex_manifold_room() {
     options.max_frames = Some(150);
     let (mut store, report) = fuse_sequence(&sequence, &options).expect("fuse");
     assert_eq!(report.frames_fused, 150);
-    let mesh = octosurf::tsdf::mesh::extract_mesh(&mut store, 0.02).expect("mesh");
+    let mesh = octosurf::tsdf::extract_mesh(&mut store, 0.02).expect("mesh");
     let check = octosurf::mesh::check(&mesh);
     assert_eq!(check.nonmanifold_edges, 0, "{:?}", check.pinched_vertices);
     assert_eq!(
@@ -444,7 +444,7 @@ fn colour_images_give_vertices_the_colour_of_what_they_saw() {
     let (mut store, report) =
         fuse_sequence(&sequence, &FuseOptions::with_voxel(voxel)).expect("fuse");
     assert!(report.with_color);
-    let mesh = octosurf::tsdf::mesh::extract_mesh(&mut store, voxel).expect("mesh");
+    let mesh = octosurf::tsdf::extract_mesh(&mut store, voxel).expect("mesh");
     assert!(mesh.schema.has_colors);
     assert_eq!(mesh.vertices.colors.len(), mesh.vertex_count());
     let (mut red, mut blue) = (0, 0);
@@ -463,7 +463,7 @@ fn colour_images_give_vertices_the_colour_of_what_they_saw() {
     options.color = false;
     let (mut store, report) = fuse_sequence(&sequence, &options).expect("fuse");
     assert!(!report.with_color);
-    let plain = octosurf::tsdf::mesh::extract_mesh(&mut store, voxel).expect("mesh");
+    let plain = octosurf::tsdf::extract_mesh(&mut store, voxel).expect("mesh");
     assert!(!plain.schema.has_colors);
     assert_eq!(
         plain.positions(),
@@ -530,7 +530,7 @@ fn a_tum_folder_fuses_to_the_surface_of_the_same_frames_in_seven_scenes_layout()
     let seven_sequence = open_sequence(&seven).expect("7-scenes");
     let mesh = |sequence: &octosurf::tsdf::Sequence, options: &FuseOptions| {
         let (mut store, _) = fuse_sequence(sequence, options).expect("fuse");
-        octosurf::tsdf::mesh::extract_mesh(&mut store, voxel).expect("mesh")
+        octosurf::tsdf::extract_mesh(&mut store, voxel).expect("mesh")
     };
     let tum_options = FuseOptions::with_voxel(voxel);
     let from_tum = mesh(&tum_sequence, &tum_options);
