@@ -288,7 +288,13 @@ fn changed_inputs_or_options_are_refused_and_force_starts_over() {
     ingest::ingest(&job, &spheres(&[2000]), &small_params(5), &often()).expect("first");
     let err =
         ingest::ingest(&job, &spheres(&[2000]), &small_params(6), &often()).expect_err("depth");
-    assert!(err.to_string().contains("--depth 5, not 6"), "{err}");
+    // The library names the option's field; the command line says `--depth` (cli::words).
+    assert!(
+        err.to_string()
+            .contains("made with depth 5, not 6; ingest with force")
+            && !err.to_string().contains("--"),
+        "{err}"
+    );
     let err =
         ingest::ingest(&job, &spheres(&[2001]), &small_params(5), &often()).expect_err("input");
     assert!(

@@ -337,7 +337,13 @@ fn unusable_parameters_are_refused() {
         },
     ] {
         let error = poisson::solve(&store, &params).expect_err("refused");
-        assert!(error.to_string().contains("--"), "{error}");
+        // The library names the parameter's field, not a command-line flag.
+        let said = error.to_string();
+        assert!(
+            (said.contains("point_weight") || said.contains("samples_per_node"))
+                && !said.contains("--"),
+            "{error}"
+        );
     }
 }
 
