@@ -95,7 +95,7 @@ pub struct ExtractState {
     pub options: ExtractOptions,
     /// The store's finest depth.
     pub finest: u8,
-    /// A fingerprint of the field (e.g. [`fingerprint`] of the solve's state file).
+    /// A fingerprint of the field (e.g. `fingerprint` of the solve's state file).
     pub field_fingerprint: u64,
 }
 
@@ -443,7 +443,7 @@ struct CacheState {
     stats: CacheStats,
 }
 
-/// What a [`PartCache`] did.
+/// What the extraction's cache of decoded chunk parts did.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct CacheStats {
     /// Parts read from their files and decoded.

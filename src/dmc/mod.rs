@@ -42,7 +42,7 @@ pub(crate) mod trim;
 
 pub use components::CleanReport;
 pub use job::{CacheStats, ExtractDir, ExtractState, TaskReport};
-pub use stream::output_schema;
+pub use stream::{output_schema, MeshOut};
 pub use trim::{trim, TrimOptions};
 
 pub use chunks::{contour_chunk, extract, extract_unsplit, extract_with_report, ExtractReport};
