@@ -91,7 +91,7 @@ pub fn reconstruct<'py>(
 
 /// The bound in bytes that the library keeps this process's resident set within now, or
 /// None: while a call with a `memory` budget works (`reconstruct`, `fuse`, a `Job`'s
-/// stages: every call has one, a quarter of RAM by default), that budget, as the command
+/// stages: every call has one, 512M by default), that budget, as the command
 /// line's `--memory`; none between calls.
 #[pyfunction]
 pub fn resident_bound() -> Option<u64> {

@@ -28,8 +28,7 @@ const _: () = assert!(DEFAULT_DEPTH == 10);
 /// `Job(path, *, memory=None, progress=None)`: `memory` is the budget of every stage in
 /// bytes or text ("4G"; default 512M, less on a small machine), which also bounds the
 /// process's resident set while a stage runs (as the command line's `--memory`); `progress` an
-/// optional callable given
-/// each progress event as a dict.
+/// optional callable given each progress event as a dict.
 #[pyclass(module = "octosurf", frozen)]
 pub struct Job {
     job: octosurf::Job,
