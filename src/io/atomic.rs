@@ -2,9 +2,12 @@
 //! and renamed over the target only when complete, so a crash or an error never leaves a
 //! half-written file under the real name and an existing file is replaced only on success.
 //! A target that is a symbolic link is written through: the file it points to is replaced
-//! and the link kept. Temporaries are named `.NAME.tmp-PID`; the ones a killed process left
-//! (its PID no longer running) are removed when the same target is written again, and by
-//! `remove_stale_temporaries` for a whole folder. The temporaries this process is writing
+//! and the link kept. Temporaries are named `.NAME.tmp-PID@HOST` (`.NAME.tmp-PID` where the
+//! host has no name); the ones a killed process left (its PID no longer running on this host)
+//! are removed when the same target is written again, and by `remove_stale_temporaries` for a
+//! whole folder. Another host's are left alone (its PIDs mean nothing here: the tasks of a
+//! cluster job share the folder), except by `remove_stale_temporaries_of_all_hosts`, for a
+//! process that holds a job alone. The temporaries this process is writing
 //! are recorded while they live ([`create_temporary`], [`rename_temporary`]), so that a
 //! process stopped by a signal removes them before it exits ([`stop_writing`]): an
 //! interrupted run leaves no partial file behind, under any name.
@@ -185,7 +188,10 @@ pub fn temp_path_for(target: &Path) -> PathBuf {
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_else(|| "output".to_string());
-    let temp_name = format!(".{name}.tmp-{}", std::process::id());
+    let temp_name = match this_host() {
+        Some(host) => format!(".{name}.tmp-{}@{host}", std::process::id()),
+        None => format!(".{name}.tmp-{}", std::process::id()),
+    };
     match target.parent() {
         Some(dir) if !dir.as_os_str().is_empty() => dir.join(temp_name),
         _ => PathBuf::from(temp_name),
@@ -209,11 +215,53 @@ pub fn resolve_link(path: &Path) -> PathBuf {
     at
 }
 
-/// The PID in a temporary's name `.NAME.tmp-PID`, with `NAME`.
-fn temporary_owner(file_name: &str) -> Option<(&str, u32)> {
+/// This host's name as temporaries carry it (`None` when it has none a file name can hold).
+fn this_host() -> Option<&'static str> {
+    static HOST: std::sync::OnceLock<Option<String>> = std::sync::OnceLock::new();
+    HOST.get_or_init(|| {
+        let name = fs::read_to_string("/proc/sys/kernel/hostname").ok()?;
+        let name = name.trim();
+        let usable = !name.is_empty()
+            && name
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c));
+        usable.then(|| name.to_string())
+    })
+    .as_deref()
+}
+
+/// Who wrote a temporary: its target's `NAME`, the PID and the host (`None`: a name without
+/// one, taken as this host's).
+struct Owner<'a> {
+    name: &'a str,
+    pid: u32,
+    host: Option<&'a str>,
+}
+
+/// The owner in a temporary's name `.NAME.tmp-PID@HOST` or `.NAME.tmp-PID`.
+fn temporary_owner(file_name: &str) -> Option<Owner<'_>> {
     let rest = file_name.strip_prefix('.')?;
-    let (name, pid) = rest.rsplit_once(".tmp-")?;
-    Some((name, pid.parse().ok()?))
+    let (name, owner) = rest.rsplit_once(".tmp-")?;
+    let (pid, host) = match owner.split_once('@') {
+        Some((pid, host)) => (pid, Some(host)),
+        None => (owner, None),
+    };
+    Some(Owner {
+        name,
+        pid: pid.parse().ok()?,
+        host,
+    })
+}
+
+impl Owner<'_> {
+    /// True when this temporary's writer is gone: a PID of this host that no longer runs,
+    /// or (`all_hosts`) any other host's.
+    fn is_gone(&self, all_hosts: bool) -> bool {
+        match self.host {
+            Some(host) if Some(host) != this_host() => all_hosts,
+            _ => !is_running(self.pid),
+        }
+    }
 }
 
 /// True when process `pid` is running (on this machine).
@@ -221,9 +269,9 @@ fn is_running(pid: u32) -> bool {
     pid == std::process::id() || Path::new(&format!("/proc/{pid}")).exists()
 }
 
-/// True for a temporary (`.NAME.tmp-PID`) whose process no longer runs.
+/// True for a temporary (`.NAME.tmp-PID[@HOST]`) of this host whose process no longer runs.
 pub fn is_stale_temporary(file_name: &str) -> bool {
-    temporary_owner(file_name).is_some_and(|(_, pid)| !is_running(pid))
+    temporary_owner(file_name).is_some_and(|o| o.is_gone(false))
 }
 
 /// Removes the temporaries of `target` that killed processes left (best effort).
@@ -242,18 +290,32 @@ fn remove_stale_temporaries_of(target: &Path) {
     for entry in entries.flatten() {
         let file = entry.file_name();
         let file = file.to_string_lossy();
-        if temporary_owner(&file).is_some_and(|(n, pid)| n == name && !is_running(pid)) {
+        if temporary_owner(&file).is_some_and(|o| o.name == name && o.is_gone(false)) {
             let _ = fs::remove_file(entry.path());
         }
     }
 }
 
-/// Removes, in `dir` and the folders below it, the temporaries of processes that no longer
-/// run (`.NAME.tmp-PID` files and folders); returns how many. A live process's are kept.
+/// Removes, in `dir` and the folders below it, the temporaries of this host's processes that
+/// no longer run (`.NAME.tmp-PID[@HOST]` files and folders); returns how many. A live
+/// process's are kept, and other hosts'.
 ///
 /// # Errors
 /// `Error::Io` when a folder cannot be listed or a temporary removed.
 pub fn remove_stale_temporaries(dir: &Path) -> Result<u64> {
+    remove_temporaries(dir, false)
+}
+
+/// [`remove_stale_temporaries`], and every other host's temporaries too: for a process that
+/// holds the folder alone (a job's exclusive lock), so that no process anywhere writes there.
+///
+/// # Errors
+/// As [`remove_stale_temporaries`].
+pub fn remove_stale_temporaries_of_all_hosts(dir: &Path) -> Result<u64> {
+    remove_temporaries(dir, true)
+}
+
+fn remove_temporaries(dir: &Path, all_hosts: bool) -> Result<u64> {
     let mut removed = 0;
     let Ok(entries) = fs::read_dir(dir) else {
         return Ok(0);
@@ -262,7 +324,9 @@ pub fn remove_stale_temporaries(dir: &Path) -> Result<u64> {
         let entry = entry.map_err(|e| Error::io(dir, e))?;
         let path = entry.path();
         let is_dir = entry.file_type().is_ok_and(|t| t.is_dir());
-        if is_stale_temporary(&entry.file_name().to_string_lossy()) {
+        let name = entry.file_name();
+        let owner = temporary_owner(&name.to_string_lossy()).map(|o| o.is_gone(all_hosts));
+        if owner == Some(true) {
             if is_dir {
                 fs::remove_dir_all(&path).map_err(|e| Error::io(&path, e))?;
             } else {
@@ -270,7 +334,7 @@ pub fn remove_stale_temporaries(dir: &Path) -> Result<u64> {
             }
             removed += 1;
         } else if is_dir {
-            removed += remove_stale_temporaries(&path)?;
+            removed += remove_temporaries(&path, all_hosts)?;
         }
     }
     Ok(removed)
@@ -336,6 +400,33 @@ mod tests {
         fs::write(sub.join(".a.part.tmp-4294967294"), b"x").expect("nested");
         assert_eq!(remove_stale_temporaries(dir.path()).expect("sweep"), 1);
         assert!(live.exists());
+    }
+
+    #[test]
+    fn another_hosts_temporaries_are_left_to_a_process_holding_the_folder_alone() {
+        let Some(host) = this_host() else {
+            eprintln!("skipped: this host has no name");
+            return;
+        };
+        let dir = tempfile::tempdir().expect("tempdir");
+        let temp = temp_path_for(&dir.path().join("a.bin"));
+        let name = temp
+            .file_name()
+            .expect("name")
+            .to_string_lossy()
+            .into_owned();
+        assert_eq!(name, format!(".a.bin.tmp-{}@{host}", std::process::id()));
+        let elsewhere = dir.path().join(".b.bin.tmp-4294967294@another-node");
+        let here = dir.path().join(format!(".c.bin.tmp-4294967294@{host}"));
+        fs::write(&elsewhere, b"x").expect("write");
+        fs::write(&here, b"x").expect("write");
+        assert_eq!(remove_stale_temporaries(dir.path()).expect("sweep"), 1);
+        assert!(elsewhere.exists() && !here.exists());
+        assert_eq!(
+            remove_stale_temporaries_of_all_hosts(dir.path()).expect("sweep"),
+            1
+        );
+        assert!(!elsewhere.exists());
     }
 
     #[test]

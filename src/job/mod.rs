@@ -139,9 +139,10 @@ impl JobDir {
         Ok(())
     }
 
-    /// Removes the temporaries (`.NAME.tmp-PID`) that killed processes left anywhere in the
-    /// job (a live process's are kept, so it is safe beside running tasks); every lock does
-    /// it once taken, so a rerun clears what `kill -9` or a full disk left.
+    /// Removes the temporaries (`.NAME.tmp-PID@HOST`) that this host's killed processes left
+    /// anywhere in the job (a live process's are kept, and other hosts', so it is safe beside
+    /// running tasks on any node); every lock does it once taken, the exclusive one for
+    /// every host's, so a rerun clears what `kill -9` or a full disk left.
     ///
     /// # Errors
     /// `Error::Io` when a folder cannot be listed or a temporary removed.
@@ -178,7 +179,12 @@ impl JobDir {
 
     fn take_lock(&self, mode: Mode) -> Result<JobLock> {
         let lock = self.flock_lock_file(mode)?;
-        self.remove_stale_temporaries()?;
+        if mode == Mode::Exclusive {
+            // No task runs anywhere: other hosts' temporaries are stale too.
+            crate::io::atomic::remove_stale_temporaries_of_all_hosts(&self.root)?;
+        } else {
+            self.remove_stale_temporaries()?;
+        }
         Ok(lock)
     }
 
