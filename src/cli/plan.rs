@@ -1,7 +1,7 @@
 //! `octosurf plan INPUT... --job DIR -o OUT [options] --slurm|--local`: a job's whole run as
 //! stages of tasks on a shared job directory: the ingest's scan and spill tasks and its
-//! finish, the solve, the extraction's chunk tasks, the component tasks (with --trim or
-//! --min-component) and the assembly into OUT. `--slurm` writes batch scripts into
+//! finish, the solve's slab tasks and their assembly (or one solve), the extraction's chunk
+//! tasks, the component tasks (with --trim or --min-component) and the assembly into OUT. `--slurm` writes batch scripts into
 //! `DIR/slurm/` (`octosurf::plan::slurm`) and prints the one `sbatch` command that submits
 //! the chain; `--local` prints the same plan as shell commands for one machine. This file
 //! turns the options into each stage's command line; it runs nothing.
@@ -17,11 +17,6 @@ use octosurf::plan::{Plan, PlanStage, TASK};
 use octosurf::poisson::{Boundary, Degree};
 
 use super::solve::SolverArgs;
-
-/// The solve's stage: one process until the slab solve (`solve --task K --tasks N`, then a
-/// plain `solve` that assembles the slabs) is in this build; set to true to run it as N
-/// slab tasks. THE ONE PLACE TO SWITCH.
-const SLAB_SOLVE_TASKS: bool = false;
 
 #[derive(Debug, clap::Args)]
 #[command(group = clap::ArgGroup::new("where").required(true).args(["slurm", "local"]))]
@@ -75,6 +70,11 @@ pub struct Args {
     /// Tasks per stage (the scan tasks: at most one per input).
     #[arg(long, default_value_t = 4, value_name = "N", value_parser = clap::value_parser!(u64).range(1..=100_000), help_heading = "Plan")]
     pub tasks: u64,
+    /// Slab tasks of the solve (the coarse levels once, the fine levels on z-slabs with
+    /// halos; default: --tasks); 1 solves in one process, and the mesh is then the bytes of
+    /// one `reconstruct` (slab tasks agree with it within 1.02 × its error).
+    #[arg(long, value_name = "S", value_parser = clap::value_parser!(u32).range(1..=65_536), help_heading = "Plan")]
+    pub solve_tasks: Option<u32>,
     /// Write Slurm batch scripts into DIR/slurm/ and print the sbatch command that submits
     /// them as one chain of array jobs.
     #[arg(long, help_heading = "Plan")]
@@ -238,13 +238,14 @@ fn stages(args: &Args, job: &Path, memory: Option<u64>) -> anyhow::Result<Vec<Pl
         ]
         .concat(),
     );
-    if SLAB_SOLVE_TASKS {
+    let slabs = args.solve_tasks.map_or(n, u64::from);
+    if slabs > 1 {
         stages.push(PlanStage {
             name: "solve-slabs".into(),
-            what: "the coarse levels, and the fine levels on z-slabs with halos".into(),
-            tasks: Some(n),
+            what: "the coarse levels, and the fine levels on z-slab K with its halo".into(),
+            tasks: Some(slabs),
             args: tasks_of(
-                n,
+                slabs,
                 with_memory([program("solve"), solver_args(&args.solver)].concat()),
             ),
         });

@@ -66,10 +66,11 @@ fn plan_slurm_writes_a_chain_of_requeueable_array_jobs_with_the_memory_asked() {
         "01-ingest-scan.sbatch",
         "02-ingest-spill.sbatch",
         "03-ingest.sbatch",
-        "04-solve.sbatch",
-        "05-extract.sbatch",
-        "06-components.sbatch",
-        "07-assemble.sbatch",
+        "04-solve-slabs.sbatch",
+        "05-solve.sbatch",
+        "06-extract.sbatch",
+        "07-components.sbatch",
+        "08-assemble.sbatch",
     ];
     for name in names {
         let script = read(name);
@@ -95,13 +96,17 @@ fn plan_slurm_writes_a_chain_of_requeueable_array_jobs_with_the_memory_asked() {
     assert!(read(names[0]).contains("#SBATCH --array=0-0"));
     assert!(read(names[0]).contains("--task \"$task\" --tasks 1 --scan-tasks"));
     assert!(read(names[1]).contains("#SBATCH --array=0-2"));
-    assert!(read(names[4]).contains("--task \"$task\" --tasks 3"));
+    assert!(read(names[3]).contains("solve --job") && read(names[3]).contains("--tasks 3"));
+    assert!(read(names[5]).contains("--task \"$task\" --tasks 3"));
+    for single in [2, 4, 7] {
+        assert!(
+            !read(names[single]).contains("--array"),
+            "{} is one process",
+            names[single]
+        );
+    }
     assert!(
-        !read(names[2]).contains("--array"),
-        "the finish is one process"
-    );
-    assert!(
-        read(names[6]).contains("-o "),
+        read(names[7]).contains("-o "),
         "the assembly writes the output"
     );
     // The submit script, run against a stand-in sbatch that logs its arguments.
@@ -135,23 +140,19 @@ fn plan_slurm_writes_a_chain_of_requeueable_array_jobs_with_the_memory_asked() {
     );
     let calls = std::fs::read_to_string(&log).expect("log");
     let calls: Vec<&str> = calls.lines().collect();
-    assert_eq!(calls.len(), 7, "{calls:?}");
-    assert_eq!(calls[0], "--parsable 01-ingest-scan.sbatch");
+    let after = |ids: &str, file: &str| format!("--parsable --dependency=afterok:{ids} {file}");
     assert_eq!(
-        calls[1],
-        "--parsable --dependency=afterok:100_0 02-ingest-spill.sbatch"
-    );
-    assert_eq!(
-        calls[2],
-        "--parsable --dependency=afterok:101_0:101_1:101_2 03-ingest.sbatch"
-    );
-    assert_eq!(
-        calls[3],
-        "--parsable --dependency=afterok:102 04-solve.sbatch"
-    );
-    assert_eq!(
-        calls[6],
-        "--parsable --dependency=afterok:105_0:105_1:105_2 07-assemble.sbatch"
+        calls,
+        [
+            "--parsable 01-ingest-scan.sbatch".to_string(),
+            after("100_0", names[1]),
+            after("101_0:101_1:101_2", names[2]),
+            after("102", names[3]),
+            after("103_0:103_1:103_2", names[4]),
+            after("104", names[5]),
+            after("105_0:105_1:105_2", names[6]),
+            after("106_0:106_1:106_2", names[7]),
+        ]
     );
     let jobs = std::fs::read_to_string(slurm.join("jobs.txt")).expect("jobs.txt");
     assert!(jobs.contains("02-ingest-spill.sbatch 101 3"), "{jobs}");
@@ -182,14 +183,13 @@ fn plan_slurm_needs_a_memory_and_refuses_a_bad_partition() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("--partition"));
 }
 
-#[test]
-fn plan_local_runs_end_to_end_and_gives_the_mesh_of_reconstruct() {
-    let dir = tempfile::tempdir().expect("tempdir");
-    let cloud = sphere(dir.path(), "20000");
-    let job = dir.path().join("job");
-    let planned = dir.path().join("planned.ply");
-    let out = plan(&[
-        &cloud,
+/// Runs `plan --local` with `extra` for a 20,000-point sphere at depth 6 in `dir/job`, then
+/// the plan's commands; returns the planned mesh.
+fn run_local_plan(dir: &Path, cloud: &str, extra: &[&str]) -> std::path::PathBuf {
+    let job = dir.join("job");
+    let planned = dir.join("planned.ply");
+    let mut args = vec![
+        cloud,
         "--job",
         job.to_str().expect("utf-8"),
         "-o",
@@ -201,17 +201,15 @@ fn plan_local_runs_end_to_end_and_gives_the_mesh_of_reconstruct() {
         "--local",
         "--tasks",
         "3",
-    ]);
+    ];
+    args.extend(extra);
+    let out = plan(&args);
     assert!(
         out.status.success(),
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
     let script = String::from_utf8_lossy(&out.stdout).into_owned();
-    let commands = script
-        .lines()
-        .filter(|l| l.contains("octosurf") && !l.starts_with('#'));
-    assert_eq!(commands.count(), 1 + 3 + 1 + 1 + 3 + 3 + 1, "{script}");
     let ran = Command::new("sh")
         .arg("-c")
         .arg(&script)
@@ -222,16 +220,100 @@ fn plan_local_runs_end_to_end_and_gives_the_mesh_of_reconstruct() {
         "{}",
         String::from_utf8_lossy(&ran.stderr)
     );
-    let single = dir.path().join("single.ply");
+    planned
+}
+
+/// `reconstruct` of `cloud` at depth 6, keeping its job in `dir/single`; returns the mesh.
+fn reconstruct(dir: &Path, cloud: &str) -> std::path::PathBuf {
+    let single = dir.join("single.ply");
+    let job = dir.join("single");
     octosurf_ok(&[
         "-q",
         "reconstruct",
-        &cloud,
+        cloud,
         "--depth",
         "6",
+        "--job",
+        job.to_str().expect("utf-8"),
         "-o",
         single.to_str().expect("utf-8"),
     ]);
+    single
+}
+
+/// The mean distance of a watertight mesh's vertices to the unit sphere `octosurf sample`
+/// samples.
+fn sphere_error(mesh: &Path) -> f64 {
+    let mesh = octosurf::io::read_mesh(mesh).expect("mesh");
+    let check = octosurf::mesh::check(&mesh);
+    assert!(check.watertight, "{check:?}");
+    let p = &mesh.vertices.positions;
+    p.iter().map(|v| (v.length() - 1.0).abs()).sum::<f64>() / p.len() as f64
+}
+
+/// The point and level files of a job's store.
+fn store_files(job: &Path) -> Vec<(String, Vec<u8>)> {
+    let dir = job.join("octree");
+    let mut files: Vec<(String, Vec<u8>)> = std::fs::read_dir(&dir)
+        .expect("store")
+        .map(|e| e.expect("entry").file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with("points.") || n.starts_with("level-"))
+        .map(|n| {
+            let bytes = std::fs::read(dir.join(&n)).expect("read");
+            (n, bytes)
+        })
+        .collect();
+    files.sort();
+    files
+}
+
+#[test]
+fn plan_local_with_slab_tasks_gives_the_store_of_one_process_and_a_mesh_within_the_agreement() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let cloud = sphere(dir.path(), "20000");
+    let planned = run_local_plan(dir.path(), &cloud, &[]);
+    let single = reconstruct(dir.path(), &cloud);
+    let planned_store = store_files(&dir.path().join("job"));
+    assert!(
+        planned_store.len() > 10,
+        "{} store files",
+        planned_store.len()
+    );
+    assert!(
+        planned_store == store_files(&dir.path().join("single")),
+        "the ingest tasks' store is one process's"
+    );
+    let (slabs, one) = (sphere_error(&planned), sphere_error(&single));
+    eprintln!("3 slab tasks: mean error {slabs:.4e}, one process {one:.4e}");
+    assert!(
+        slabs <= 1.02 * one,
+        "3 slabs: {slabs:.3e}, one process {one:.3e}"
+    );
+}
+
+#[test]
+fn plan_local_runs_end_to_end_and_gives_the_mesh_of_reconstruct() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let cloud = sphere(dir.path(), "20000");
+    let out = plan(&[
+        &cloud,
+        "--job",
+        "j",
+        "-o",
+        "m.ply",
+        "--tasks",
+        "3",
+        "--solve-tasks",
+        "1",
+        "--local",
+    ]);
+    let script = String::from_utf8_lossy(&out.stdout).into_owned();
+    let commands = script
+        .lines()
+        .filter(|l| l.contains("octosurf") && !l.starts_with('#'));
+    assert_eq!(commands.count(), 1 + 3 + 1 + 1 + 3 + 3 + 1, "{script}");
+    let planned = run_local_plan(dir.path(), &cloud, &["--solve-tasks", "1"]);
+    let single = reconstruct(dir.path(), &cloud);
     let (a, b) = (
         std::fs::read(&planned).expect("planned"),
         std::fs::read(&single).expect("single"),

@@ -3,9 +3,11 @@
 # (tools/slurm/cluster.sh: munged, slurmctld, slurmd), the plan of a 1M-point torus at depth 9
 # with 4 tasks per stage written by `octosurf plan --slurm` and submitted with the one sbatch
 # command it prints; while the chain runs, one running extraction task is cancelled
-# (scancel JOBID_K): it requeues itself and the chain goes on. The mesh must be the bytes of
-# one `octosurf reconstruct` with the same options (every stage runs the same algorithm as
-# the single process; the solve is one task until slab tasks replace it in the plan).
+# (scancel JOBID_K): it requeues itself and the chain goes on. Compared with one
+# `octosurf reconstruct` of the same options: the octree store is the same bytes (the ingest
+# tasks run the single process's algorithm), and the mesh of the 4 slab tasks of the solve
+# is watertight with a mean vertex distance to the torus within 1.02 x the single process's
+# (tools/surface_error.py).
 # Skips, with a message, only when slurm-wlm and munge cannot be installed.
 #
 # usage: tools/slurm/ci.sh [OCTOSURF_BINARY]   (default target/debug/octosurf, which
@@ -49,7 +51,7 @@ echo "slurm ci: cluster up in $(($(date +%s) - started)) s: $(sinfo -h -o '%P %D
 cloud=$work/torus.ply
 "$bin" -q sample torus -n 1000000 -o "$cloud"
 # The single process, meanwhile, for the comparison.
-"$bin" -q reconstruct "$cloud" --depth 9 --memory 1G -o "$work/single.ply" &
+"$bin" -q reconstruct "$cloud" --depth 9 --memory 1G --job "$work/single" -o "$work/single.ply" &
 single=$!
 
 job=$work/job
@@ -106,9 +108,23 @@ log=$(ls "$job"/slurm/logs/extract-*_"${cancelled#*_}".out)
 grep -q "requeueing $cancelled" "$log" || { echo "slurm ci: $cancelled did not requeue itself ($log)" >&2; exit 1; }
 grep -q "restart 1" "$log" || { echo "slurm ci: $cancelled was not run again ($log)" >&2; exit 1; }
 [ -s "$work/planned.ply" ] || { echo "slurm ci: the chain wrote no mesh" >&2; exit 1; }
-if ! cmp "$work/planned.ply" "$work/single.ply"; then
-    echo "slurm ci: the cluster's mesh differs from the single process's" >&2
+for file in "$work"/single/octree/points.* "$work"/single/octree/level-*; do
+    cmp "$file" "$job/octree/$(basename "$file")" ||
+        { echo "slurm ci: the ingest tasks' store differs from the single process's" >&2; exit 1; }
+done
+"$bin" -q check --require watertight "$work/planned.ply" >/dev/null ||
+    { echo "slurm ci: the cluster's mesh is not watertight" >&2; exit 1; }
+python3 tools/surface_error.py "$work/planned.ply" torus >"$work/planned.err" &
+python3 tools/surface_error.py "$work/single.ply" torus >"$work/single.err"
+wait $!
+mean() { sed -n 's/^vertices: .*mean|d|=\([^ ]*\) .*/\1/p' "$1"; }
+planned_error=$(mean "$work/planned.err")
+single_error=$(mean "$work/single.err")
+[ -n "$planned_error" ] && [ -n "$single_error" ] ||
+    { echo "slurm ci: tools/surface_error.py gave no mean error" >&2; exit 1; }
+if ! awk -v a="$planned_error" -v b="$single_error" 'BEGIN { exit !(a <= 1.02 * b) }'; then
+    echo "slurm ci: mean error $planned_error with 4 slab tasks, over 1.02 x $single_error" >&2
     exit 1
 fi
-echo "slurm ci: passed in $(($(date +%s) - started)) s: the mesh of 4 tasks per stage (task $cancelled cancelled and requeued) is reconstruct's, $(stat -c %s "$work/planned.ply") bytes"
+echo "slurm ci: passed in $(($(date +%s) - started)) s: 4 tasks per stage (task $cancelled cancelled and requeued): the store is reconstruct's, the mesh watertight with mean error $planned_error (one process: $single_error, of the bounding box's diagonal)"
 ok=1
