@@ -310,9 +310,11 @@ fn interrupted(
     let own = format!(".tmp-{}", child.id());
     let start = Instant::now();
     let seen = loop {
-        let live = temporaries_under(watch)
-            .iter()
-            .any(|t| t.to_string_lossy().ends_with(&own));
+        // `.NAME.tmp-PID@HOST` (`.NAME.tmp-PID` on a host without a name).
+        let live = temporaries_under(watch).iter().any(|t| {
+            let name = t.to_string_lossy();
+            name.ends_with(&own) || name.contains(&format!("{own}@"))
+        });
         if live || start.elapsed() > patience {
             break live;
         }
