@@ -2,7 +2,7 @@
 # The real-cluster test, run by .ci/run: a one-node Slurm cluster on this machine
 # (tools/slurm/cluster.sh: munged, slurmctld, slurmd), the plan of a 1M-point torus at depth 9
 # with 4 tasks per stage written by `octosurf plan --slurm` and submitted with the one sbatch
-# command it prints; while the chain runs, one running extraction task is cancelled
+# command it prints; while the chain runs, one running slab task of the solve is cancelled
 # (scancel JOBID_K): it requeues itself and the chain goes on. Compared with one
 # `octosurf reconstruct` of the same options: the octree store is the same bytes (the ingest
 # tasks run the single process's algorithm), and the mesh of the 4 slab tasks of the solve
@@ -66,10 +66,13 @@ for _ in $(seq 600); do
 done
 [ -s "$jobs_file" ] || { echo "slurm ci: the submit job wrote no $jobs_file" >&2; exit 1; }
 ids=$(awk '{ print $2 }' "$jobs_file" | paste -sd,)
-extract_id=$(awk '$1 ~ /-extract\.sbatch$/ { print $2 }' "$jobs_file")
+# The task cancelled is a slab task of the solve: the longest tasks of the chain (about 12 s
+# each here), so it is still running when the cancel arrives (an extraction task of this
+# torus takes about a second on a quiet machine and may finish first).
+cancel_id=$(awk '$1 ~ /-solve-slabs\.sbatch$/ { print $2 }' "$jobs_file")
 echo "slurm ci: chain submitted: $(tr '\n' ' ' <"$jobs_file")"
 
-# Cancel one extraction task once it is running; it requeues itself (Slurm holds a requeued
+# Cancel one slab task of the solve once it is running; it requeues itself (Slurm holds a requeued
 # job back for a while: release it at once).
 cancelled=""
 deadline=$(($(date +%s) + 1200))
@@ -80,7 +83,7 @@ while [ -n "$(squeue -h -j "$ids" -o %i 2>/dev/null)" ]; do
         exit 1
     fi
     if [ -z "$cancelled" ]; then
-        running=$(squeue -h -j "$extract_id" -t R -o %i 2>/dev/null | head -n 1)
+        running=$(squeue -h -j "$cancel_id" -t R -o %i 2>/dev/null | head -n 1)
         if [ -n "$running" ]; then
             sleep 1
             echo "slurm ci: scancel $running (running)"
@@ -103,8 +106,8 @@ done
 wait "$single"
 echo "slurm ci: the chain's jobs (sacct -c, from the job completion log):"
 sacct -c -j "$ids" -o JobID,JobName%22,State,ExitCode 2>/dev/null || true
-[ -n "$cancelled" ] || { echo "slurm ci: no extraction task was seen running to cancel" >&2; exit 1; }
-log=$(ls "$job"/slurm/logs/extract-*_"${cancelled#*_}".out)
+[ -n "$cancelled" ] || { echo "slurm ci: no slab task was seen running to cancel" >&2; exit 1; }
+log=$(ls "$job"/slurm/logs/solve-slabs-*_"${cancelled#*_}".out)
 grep -q "requeueing $cancelled" "$log" || { echo "slurm ci: $cancelled did not requeue itself ($log)" >&2; exit 1; }
 grep -q "restart 1" "$log" || { echo "slurm ci: $cancelled was not run again ($log)" >&2; exit 1; }
 [ -s "$work/planned.ply" ] || { echo "slurm ci: the chain wrote no mesh" >&2; exit 1; }
