@@ -150,24 +150,7 @@ impl ExtractDir {
     /// `Error::Io` when the folder or the state cannot be written or a stale file removed;
     /// `Error::InvalidArgument` when the state is not of this store's depth.
     pub fn prepare(job: &Path, state: ExtractState, store: &OctreeStore) -> Result<ExtractDir> {
-        if state.finest != store.depth() {
-            return Err(Error::InvalidArgument(format!(
-                "an extraction state of depth {} for a store of depth {}",
-                state.finest,
-                store.depth()
-            )));
-        }
-        let job = JobDir::new(job);
-        let root = job.extract_dir();
-        std::fs::create_dir_all(&root).map_err(|e| Error::io(&root, e))?;
-        let chunks = DualGrid::new(store).occupied_chunks(state.options.chunk_depth);
-        let dir = ExtractDir {
-            job,
-            root,
-            state,
-            chunks,
-            shared: false,
-        };
+        let dir = ExtractDir::open(job, state, store, false)?;
         // Compared as encoded bytes: the state holds floats (the iso-value), and a state read
         // back one ulp off would throw away every chunk file on each run.
         let current = EXTRACT_KIND.encode(&dir.state_path(), &dir.state)?;
@@ -191,24 +174,7 @@ impl ExtractDir {
         state: ExtractState,
         store: &OctreeStore,
     ) -> Result<ExtractDir> {
-        if state.finest != store.depth() {
-            return Err(Error::InvalidArgument(format!(
-                "an extraction state of depth {} for a store of depth {}",
-                state.finest,
-                store.depth()
-            )));
-        }
-        let job = JobDir::new(job);
-        let root = job.extract_dir();
-        std::fs::create_dir_all(&root).map_err(|e| Error::io(&root, e))?;
-        let chunks = DualGrid::new(store).occupied_chunks(state.options.chunk_depth);
-        let dir = ExtractDir {
-            job,
-            root,
-            state,
-            chunks,
-            shared: true,
-        };
+        let dir = ExtractDir::open(job, state, store, true)?;
         let current = EXTRACT_KIND.encode(&dir.state_path(), &dir.state)?;
         let _gate = StateGate::enter(&dir.root.join(STATE_GATE))?;
         match std::fs::read(dir.state_path()).ok() {
@@ -221,6 +187,34 @@ impl ExtractDir {
             Some(_) => return Err(dir.other_options("chunks")),
         }
         Ok(dir)
+    }
+
+    /// The folder for `state` (made if missing) with the store's occupied chunks; the
+    /// part `prepare` and `prepare_shared` share.
+    fn open(
+        job: &Path,
+        state: ExtractState,
+        store: &OctreeStore,
+        shared: bool,
+    ) -> Result<ExtractDir> {
+        if state.finest != store.depth() {
+            return Err(Error::InvalidArgument(format!(
+                "an extraction state of depth {} for a store of depth {}",
+                state.finest,
+                store.depth()
+            )));
+        }
+        let job = JobDir::new(job);
+        let root = job.extract_dir();
+        std::fs::create_dir_all(&root).map_err(|e| Error::io(&root, e))?;
+        let chunks = DualGrid::new(store).occupied_chunks(state.options.chunk_depth);
+        Ok(ExtractDir {
+            job,
+            root,
+            state,
+            chunks,
+            shared,
+        })
     }
 
     /// The error of a task that finds files made with other options.
