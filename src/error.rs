@@ -190,6 +190,18 @@ pub enum ExtractError {
     /// Colours asked of points that have none.
     #[error("the job's points have no colours (none of its inputs had red/green/blue)")]
     NoColours,
+    /// Float coordinates cannot keep a vertex apart from the vertices it shares triangles
+    /// with (`dmc::precision`): coordinates too large for floats at this depth.
+    #[error(
+        "float coordinates cannot keep output vertex {vertex} (at {position:?}) apart from the \
+         vertices it shares triangles with; write double coordinates"
+    )]
+    FloatsCollide {
+        /// The output index of the vertex.
+        vertex: u64,
+        /// Its position.
+        position: [f64; 3],
+    },
     /// A task found the files of other tasks made with other extraction options.
     #[error(
         "its {what} in {} were made with other options (chunk_depth, normals, density, \

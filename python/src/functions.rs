@@ -65,6 +65,7 @@ pub fn reconstruct<'py>(
         trim,
         min_island,
         min_component,
+        double: false,
     };
     let params = options::params(
         depth,

@@ -157,10 +157,10 @@ impl Job {
     }
 
     /// Extracts the solved surface: into the file `output` (format by extension, written
-    /// chunk by chunk; returns the report as a dict), or with `output=None` into memory as
-    /// (vertices, faces).
+    /// chunk by chunk, coordinates as floats, as doubles with `double=True`; returns the
+    /// report as a dict), or with `output=None` into memory as (vertices, faces), float64.
     #[pyo3(signature = (output=None, *, vertex_normals=false, density=false, colors=false,
-        trim=None, min_island=None, min_component=None, ascii=false))]
+        trim=None, min_island=None, min_component=None, ascii=false, double=false))]
     #[allow(clippy::too_many_arguments)]
     fn extract<'py>(
         &self,
@@ -173,6 +173,7 @@ impl Job {
         min_island: Option<f64>,
         min_component: Option<f64>,
         ascii: bool,
+        double: bool,
     ) -> PyResult<Bound<'py, PyAny>> {
         let params = Extract {
             vertex_normals,
@@ -181,6 +182,7 @@ impl Job {
             trim,
             min_island,
             min_component,
+            double,
         }
         .params();
         let Some(output) = output else {
@@ -199,12 +201,13 @@ impl Job {
     }
 
     /// The whole pipeline (normals, ingest, solve, extract) from point files into the mesh
-    /// file `output`, as `octosurf reconstruct --job`; returns each stage's measurements
-    /// (the `stages` of the job's stats.json).
+    /// file `output`, as `octosurf reconstruct --job` (coordinates as floats, as doubles with
+    /// `double=True`); returns each stage's measurements (the `stages` of the job's
+    /// stats.json).
     #[pyo3(signature = (inputs, output, depth=10, *, point_weight=None,
         samples_per_node=None, normals_k=None, viewpoint=None, normals="auto",
         confidence="auto", vertex_normals=false, density=false, colors=false, trim=None,
-        min_island=None, min_component=None, ascii=false))]
+        min_island=None, min_component=None, ascii=false, double=false))]
     #[allow(clippy::too_many_arguments)]
     fn reconstruct<'py>(
         &self,
@@ -225,6 +228,7 @@ impl Job {
         min_island: Option<f64>,
         min_component: Option<f64>,
         ascii: bool,
+        double: bool,
     ) -> PyResult<Bound<'py, PyAny>> {
         let input = RunInput::Files(options::paths(&inputs)?);
         let extract = Extract {
@@ -234,6 +238,7 @@ impl Job {
             trim,
             min_island,
             min_component,
+            double,
         };
         let params = options::params(
             depth,

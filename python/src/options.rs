@@ -5,6 +5,7 @@
 use std::path::PathBuf;
 
 use glam::DVec3;
+use octosurf::dmc::Precision;
 use octosurf::ingest::Confidence;
 use octosurf::normals::NormalsMode;
 use octosurf::pipeline::{ExtractParams, Params};
@@ -52,6 +53,8 @@ pub struct Extract {
     pub min_island: Option<f64>,
     /// Components dropped, as a fraction of the largest one's area.
     pub min_component: Option<f64>,
+    /// Write coordinates as doubles (f64) rather than floats (f32).
+    pub double: bool,
 }
 
 impl Extract {
@@ -65,6 +68,11 @@ impl Extract {
             trim: self.trim,
             min_island: self.min_island.unwrap_or(defaults.min_island),
             min_component: self.min_component.unwrap_or(defaults.min_component),
+            precision: if self.double {
+                Precision::Double
+            } else {
+                Precision::Single
+            },
             ..defaults
         }
     }

@@ -311,6 +311,14 @@ def test_job_reconstruct_estimates_normals_and_writes_the_mesh(tmp_path):
     assert [s["name"] for s in stages] == ["normals", "ingest", "solve", "extract"]
     report = octosurf.check(tmp_path / "mesh.obj")
     assert report["watertight"] and report["genus"] == 1
+    # Files get float coordinates, doubles with double=True; the same triangles either way.
+    job.extract(tmp_path / "float.ply")
+    job.extract(tmp_path / "double.ply", double=True)
+    assert b"property float x" in (tmp_path / "float.ply").read_bytes()[:400]
+    assert b"property double x" in (tmp_path / "double.ply").read_bytes()[:400]
+    f, d = (octosurf.read(tmp_path / n) for n in ("float.ply", "double.ply"))
+    assert np.array_equal(f["faces"], d["faces"])
+    assert np.array_equal(f["vertices"], d["vertices"].astype(np.float32).astype(np.float64))
     # A job folder under a file cannot be made: the error names it.
     with pytest.raises(octosurf.Error, match="torus.xyz/job"):
         octosurf.Job(cloud / "job")

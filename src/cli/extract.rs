@@ -11,6 +11,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
 
+use octosurf::dmc::Precision;
 use octosurf::io::WriteOptions;
 use octosurf::memory;
 use octosurf::pipeline::params::{DEFAULT_MIN_COMPONENT, DEFAULT_MIN_ISLAND};
@@ -58,6 +59,12 @@ pub struct Args {
     /// Write ASCII where the format has both encodings.
     #[arg(long)]
     pub ascii: bool,
+    /// Write the mesh's coordinates as doubles (f64). By default they are floats (f32), as
+    /// PoissonRecon writes them and viewers expect, in half the bytes; a vertex that would
+    /// round onto another corner of one of its triangles is moved one float step, so no
+    /// triangle degenerates.
+    #[arg(long)]
+    pub double: bool,
     /// Write the output even when it is one of the job's inputs.
     #[arg(long)]
     pub force: bool,
@@ -93,7 +100,17 @@ impl Args {
             trim: self.trim,
             min_island: self.min_island,
             min_component: self.min_component,
+            precision: precision(self.double),
         }
+    }
+}
+
+/// The output precision `--double` asks for.
+pub fn precision(double: bool) -> Precision {
+    if double {
+        Precision::Double
+    } else {
+        Precision::Single
     }
 }
 

@@ -67,6 +67,9 @@ pub struct Args {
     /// Write ASCII where the format has both encodings.
     #[arg(long)]
     pub ascii: bool,
+    /// As `extract --double`: the mesh's coordinates as doubles (f64), not floats.
+    #[arg(long)]
+    pub double: bool,
     /// Tasks per stage (the scan tasks: at most one per input).
     #[arg(long, default_value_t = 4, value_name = "N", value_parser = clap::value_parser!(u64).range(1..=100_000), help_heading = "Plan")]
     pub tasks: u64,
@@ -295,6 +298,9 @@ fn stages(args: &Args, job: &Path, memory: Option<u64>) -> anyhow::Result<Vec<Pl
     .concat();
     if args.ascii {
         assemble.push("--ascii".into());
+    }
+    if args.double {
+        assemble.push("--double".into());
     }
     stages.push(PlanStage {
         name: "assemble".into(),

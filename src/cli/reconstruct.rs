@@ -111,6 +111,12 @@ pub struct Args {
     /// Write ASCII where the format has both encodings.
     #[arg(long)]
     pub ascii: bool,
+    /// Write the mesh's coordinates as doubles (f64). By default they are floats (f32), as
+    /// PoissonRecon writes them and viewers expect, in half the bytes; a vertex that would
+    /// round onto another corner of one of its triangles is moved one float step, so no
+    /// triangle degenerates. (Poisson; hoppe and pu write doubles.)
+    #[arg(long)]
+    pub double: bool,
     /// Hoppe: distance beyond which the field is unknown (default: 2 × sample spacing + 1 cell).
     #[arg(long, value_parser = super::values::positive, help_heading = "Hoppe")]
     pub rho: Option<f64>,
@@ -229,6 +235,7 @@ fn run_poisson(args: &Args) -> anyhow::Result<ExitCode> {
             trim: args.trim,
             min_island: args.min_island,
             min_component: args.min_component,
+            precision: super::extract::precision(args.double),
             ..ExtractParams::default()
         },
         sync,

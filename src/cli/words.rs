@@ -79,6 +79,7 @@ fn extract_said(error: &ExtractError, job: &std::path::Path) -> String {
             folder.display(),
             job.display()
         ),
+        ExtractError::FloatsCollide { .. } => format!("{error}: give --double"),
         other => other.to_string(),
     }
 }

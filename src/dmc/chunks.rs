@@ -102,7 +102,7 @@ fn extract_in_memory<F: ImplicitField + ?Sized>(
         .map(|&chunk| Arc::new(contour_part(&grid, field, options, chunk, split)))
         .collect();
     let parts = MemoryParts::new(chunks, parts)?;
-    let schema = output_schema(options);
+    let schema = output_schema(options, super::Precision::Double);
     let mut mesh = PolyMesh {
         vertices: PointChunk::for_schema(&schema),
         schema,

@@ -53,6 +53,7 @@ use glam::DVec3;
 use serde::{Deserialize, Serialize};
 
 use super::contour::{vertex_owner_key, FaceKey, VertexId};
+use super::precision::{has_near_corners, FloatGuard, Precision};
 use super::stream::{ChunkLayout, ChunkPart, MeshOut, PartSource};
 use crate::core::{FaceList, PointChunk, PointSchema};
 use crate::error::{Error, Result};
@@ -748,26 +749,69 @@ fn push_vertex(
     }
 }
 
-/// Streams the kept part of the mesh into `out` (schema `schema`; its density column only
-/// when `schema` has one), in the order of the module docs.
+/// Streams the kept part of the mesh into `out` (schema `schema`, whose position type is
+/// `precision`'s; its density column only when `schema` has one), in the order of the module
+/// docs: the faces first, then the vertices (rounded as `dmc::precision` says, once its
+/// guard has seen every face).
 ///
 /// # Errors
-/// The errors of the sources and of `out`.
+/// The errors of the sources and of `out`; the stage error `ExtractError::FloatsCollide` of
+/// `job` when floats cannot keep a triangle's corners apart.
+#[allow(clippy::too_many_arguments)]
 pub fn assemble_trimmed(
     parts: &(dyn PartSource + Sync),
     source: &(dyn ComponentSource + Sync),
     plan: &TrimPlan,
     layout: ChunkLayout,
     schema: &PointSchema,
+    precision: Precision,
+    job: &std::path::Path,
     map: &(dyn Fn(DVec3) -> DVec3 + Sync),
     out: &mut dyn MeshOut,
-) -> Result<u64> {
+) -> Result<(u64, u64)> {
     let chunks = &plan.chunks;
     let density = !schema.extras.is_empty();
+    // Pinch copies by output vertex: index of its first copy and its moved faces.
+    let mut copies: HashMap<Slot, Copies<'_>> = HashMap::new();
+    for (i, &k) in chunks.iter().enumerate() {
+        let mut next = plan.copy_base[i];
+        for s in &plan.splits[i] {
+            copies.insert((k, s.slot), (next, &s.moved));
+            next += u64::from(s.fans) - 1;
+        }
+    }
+    let mut triangles = 0u64;
+    let mut guard = FloatGuard::new(precision);
+    let single = precision == Precision::Single;
+    let faces_of = |i| {
+        kept_faces(
+            parts,
+            source,
+            plan,
+            layout,
+            &copies,
+            single.then_some(map),
+            i,
+        )
+    };
+    in_windows(chunks.len(), faces_of, |(faces, near)| {
+        for (corners, positions) in near {
+            guard.record(corners, positions);
+        }
+        triangles += faces.len() as u64;
+        out.faces(&faces)
+    })?;
+    let positions = guard.resolve().map_err(|e| Error::stage(job, e))?;
+    let mut written = 0u64;
+    let mut write = |mut chunk: PointChunk| {
+        positions.apply(&mut chunk, written);
+        written += chunk.len() as u64;
+        out.vertices(&chunk)
+    };
     in_windows(
         chunks.len(),
         |i| kept_vertices(parts, source, plan, schema, map, i),
-        |chunk| out.vertices(&chunk),
+        &mut write,
     )?;
     for (i, &k) in chunks.iter().enumerate() {
         if plan.splits[i].is_empty() {
@@ -780,24 +824,9 @@ pub fn assemble_trimmed(
                 push_vertex(&mut chunk, &part, s.slot, map, density);
             }
         }
-        out.vertices(&chunk)?;
+        write(chunk)?;
     }
-    // Pinch copies by output vertex: index of its first copy and its moved faces.
-    let mut copies: HashMap<Slot, Copies<'_>> = HashMap::new();
-    for (i, &k) in chunks.iter().enumerate() {
-        let mut next = plan.copy_base[i];
-        for s in &plan.splits[i] {
-            copies.insert((k, s.slot), (next, &s.moved));
-            next += u64::from(s.fans) - 1;
-        }
-    }
-    let mut triangles = 0u64;
-    let faces_of = |i| kept_faces(parts, source, plan, layout, &copies, i);
-    in_windows(chunks.len(), faces_of, |faces| {
-        triangles += faces.len() as u64;
-        out.faces(&faces)
-    })?;
-    Ok(triangles)
+    Ok((triangles, positions.moved() as u64))
 }
 
 /// Pinch copies of an output vertex: the index of its first copy and its moved faces.
@@ -854,16 +883,21 @@ fn kept_vertices(
     Ok(chunk)
 }
 
+/// The faces of a chunk with their output vertex indices, and those of them two of whose
+/// corners are near in floats (`dmc::precision`) with their corners' output positions.
+type KeptFaces = (FaceList, Vec<([u32; 3], [DVec3; 3])>);
+
 /// The kept faces of the chunk at `position` among the plan's chunks, with their output
-/// vertex indices.
+/// vertex indices; with `map` (float output), also the faces with near corners.
 fn kept_faces(
     parts: &dyn PartSource,
     source: &dyn ComponentSource,
     plan: &TrimPlan,
     layout: ChunkLayout,
     copies: &HashMap<Slot, Copies<'_>>,
+    map: Option<&(dyn Fn(DVec3) -> DVec3 + Sync)>,
     position: usize,
-) -> Result<FaceList> {
+) -> Result<KeptFaces> {
     type Held = (Arc<ChunkPart>, Vec<u32>);
     let k = plan.chunks[position];
     let part = parts.load(k)?;
@@ -876,12 +910,14 @@ fn kept_faces(
     let indices = kept_indices(plan, &c)?;
     let mut neighbours: HashMap<u64, Held> = HashMap::new();
     let mut faces = FaceList::new();
+    let mut near = Vec::new();
     for ((triangle, key), &node) in part.faces.iter().zip(&part.face_keys).zip(&c.face_node) {
         if !plan.node_kept(position, node) {
             continue;
         }
         let mut corners = [0u32; 3];
-        for (slot, &id) in corners.iter_mut().zip(triangle) {
+        let mut positions = [DVec3::ZERO; 3];
+        for ((slot, position), &id) in corners.iter_mut().zip(&mut positions).zip(triangle) {
             let owner = layout.chunk_of(vertex_owner_key(id));
             let (holder, held_indices): (&ChunkPart, &[u32]) = if owner == k {
                 (&part, &indices)
@@ -921,8 +957,15 @@ fn kept_faces(
                 )));
             }
             *slot = index;
+            if let Some(map) = map {
+                let rank = holder.first.partition_point(|&f| f <= local) - 1;
+                *position = map(holder.positions[rank]);
+            }
+        }
+        if map.is_some() && has_near_corners(&positions) {
+            near.push((corners, positions));
         }
         faces.push(&corners);
     }
-    Ok(faces)
+    Ok((faces, near))
 }

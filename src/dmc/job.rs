@@ -36,8 +36,9 @@ use super::components::{
 };
 use super::dual_grid::DualGrid;
 use super::files;
+use super::precision::Precision;
 use super::stream::{
-    assemble, contour_part, AssemblyReport, ChunkLayout, ChunkPart, MeshOut, PartSource,
+    assemble_as, contour_part, AssemblyReport, ChunkLayout, ChunkPart, MeshOut, PartSource,
 };
 use super::{ExtractOptions, ImplicitField};
 use crate::error::{Error, Result};
@@ -381,18 +382,21 @@ impl ExtractDir {
         })
     }
 
-    /// Streams the saved chunks into `out` (positions mapped by `map`); every chunk must
-    /// have a valid file.
+    /// Streams the saved chunks into `out` (positions mapped by `map`, written in
+    /// `precision`); every chunk must have a valid file.
     ///
     /// # Errors
     /// `Error::Io`/`Error::Format` for a missing or damaged chunk file, and the errors of
-    /// [`assemble`].
+    /// [`assemble_as`].
     pub fn assemble_into(
         &self,
+        precision: Precision,
         map: &dyn Fn(DVec3) -> DVec3,
         out: &mut dyn MeshOut,
     ) -> Result<AssemblyReport> {
-        assemble(self, self.state.layout(), &self.state.options, map, out)
+        let (layout, options) = (self.state.layout(), &self.state.options);
+        let job = self.job.root();
+        assemble_as(self, layout, options, precision, job, map, out)
     }
 }
 
@@ -695,6 +699,7 @@ impl<'d> ComponentsDir<'d> {
         min_island: f64,
         min_component: f64,
         density: bool,
+        precision: Precision,
         map: &(dyn Fn(DVec3) -> DVec3 + Sync),
         out: &mut dyn MeshOut,
     ) -> Result<(CleanReport, AssemblyReport)> {
@@ -702,14 +707,26 @@ impl<'d> ComponentsDir<'d> {
         let plan = TrimPlan::join(self, &self.extract.chunks, min_island, min_component)?;
         let mut options = self.extract.state.options;
         options.density = density && options.density;
-        let schema = super::stream::output_schema(&options);
-        let triangles = assemble_trimmed(self.parts(), self, &plan, layout, &schema, map, out)?;
+        let schema = super::stream::output_schema(&options, precision);
+        let job = self.extract.job.root();
+        let (triangles, float_moved) = assemble_trimmed(
+            self.parts(),
+            self,
+            &plan,
+            layout,
+            &schema,
+            precision,
+            job,
+            map,
+            out,
+        )?;
         Ok((
             plan.report,
             AssemblyReport {
                 vertices: plan.vertices,
                 triangles,
                 split_vertices: plan.report.split_vertices,
+                float_moved,
             },
         ))
     }

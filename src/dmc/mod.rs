@@ -34,6 +34,7 @@ pub(crate) mod contour;
 pub(crate) mod dual_grid;
 pub(crate) mod files;
 pub(crate) mod job;
+pub(crate) mod precision;
 pub(crate) mod sampling_depth;
 /// Vertex splitting lives with the meshes (`mesh::split`); re-exported where it always was.
 pub use crate::mesh::split;
@@ -42,11 +43,12 @@ pub(crate) mod trim;
 
 pub use components::CleanReport;
 pub use job::{CacheStats, ExtractDir, ExtractState, TaskReport};
+pub use precision::Precision;
 pub use stream::{output_schema, MeshOut};
 pub use trim::{trim, TrimOptions};
 
 pub use chunks::{contour_chunk, extract, extract_unsplit, extract_with_report, ExtractReport};
-pub use stream::{assemble, contour_part, AssemblyReport, ChunkLayout, ChunkPart};
+pub use stream::{assemble, assemble_as, contour_part, AssemblyReport, ChunkLayout, ChunkPart};
 
 /// The name of the per-vertex density property.
 pub const DENSITY: &str = "density";

@@ -48,6 +48,7 @@ use serde::{Deserialize, Serialize};
 
 use super::contour::{vertex_owner_key, CellContourer, CellTriangles, FaceKey, VertexId};
 use super::dual_grid::{chunk_of_order_key, DualGrid};
+use super::precision::{FloatGuard, Precision};
 use super::{ExtractOptions, ImplicitField, DENSITY};
 use crate::core::{FaceList, PointChunk, PointSchema, PolyMesh, ScalarType};
 use crate::error::{Error, Result};
@@ -268,10 +269,10 @@ pub fn contour_part<F: ImplicitField + ?Sized>(
     part
 }
 
-/// The vertex schema of the extracted mesh: `f64` positions, `f32` normals when asked for,
-/// a `density` extra when asked for.
-pub fn output_schema(options: &ExtractOptions) -> PointSchema {
-    let mut schema = PointSchema::positions(ScalarType::F64);
+/// The vertex schema of the extracted mesh: positions of `precision`, `f32` normals when
+/// asked for, a `density` extra when asked for.
+pub fn output_schema(options: &ExtractOptions, precision: Precision) -> PointSchema {
+    let mut schema = PointSchema::positions(precision.scalar());
     if options.normals {
         schema.normal_type = Some(ScalarType::F32);
     }
@@ -390,19 +391,43 @@ pub struct AssemblyReport {
     pub triangles: u64,
     /// Vertices added by splitting pinches.
     pub split_vertices: u64,
+    /// Vertices moved one float step off their rounded position so that a triangle's
+    /// corners stay apart (`dmc::precision`; 0 for doubles).
+    pub float_moved: u64,
 }
 
-/// Streams the parts of `parts` into `out`: all vertices chunk by chunk (positions mapped by
-/// `map`), then all faces chunk by chunk.
+/// Streams the parts of `parts` into `out` with `f64` positions (mapped by `map`): all
+/// faces chunk by chunk, then all vertices chunk by chunk. See [`assemble_as`].
 ///
 /// # Errors
-/// `Error::InvalidArgument` when the mesh would have more than `u32::MAX` vertices or a part
-/// does not fit the others (a face using a vertex its owner does not list); the errors of
-/// `parts` and `out`.
+/// As [`assemble_as`].
 pub fn assemble(
     parts: &dyn PartSource,
     layout: ChunkLayout,
     options: &ExtractOptions,
+    map: &dyn Fn(DVec3) -> DVec3,
+    out: &mut dyn MeshOut,
+) -> Result<AssemblyReport> {
+    let job = std::path::Path::new("(in memory)");
+    assemble_as(parts, layout, options, Precision::Double, job, map, out)
+}
+
+/// Streams the parts of `parts` into `out`: all faces chunk by chunk, then all vertices
+/// chunk by chunk (positions mapped by `map`, then rounded to `precision` as
+/// `dmc::precision` says; the faces first so that its guard has seen every face before a
+/// vertex is written).
+///
+/// # Errors
+/// `Error::InvalidArgument` when the mesh would have more than `u32::MAX` vertices or a part
+/// does not fit the others (a face using a vertex its owner does not list); the stage error
+/// `ExtractError::FloatsCollide` of `job` when floats cannot keep a triangle's corners
+/// apart; the errors of `parts` and `out`.
+pub fn assemble_as(
+    parts: &dyn PartSource,
+    layout: ChunkLayout,
+    options: &ExtractOptions,
+    precision: Precision,
+    job: &std::path::Path,
     map: &dyn Fn(DVec3) -> DVec3,
     out: &mut dyn MeshOut,
 ) -> Result<AssemblyReport> {
@@ -418,24 +443,22 @@ pub fn assemble(
             "the mesh would have {total} vertices, more than a u32 index holds"
         )));
     }
-    let schema = output_schema(options);
+    let schema = output_schema(options, precision);
     let mut report = AssemblyReport {
         vertices: total,
         ..AssemblyReport::default()
     };
-    for &k in chunks {
-        let part = parts.load(k)?;
-        report.split_vertices += part.split_vertices();
-        out.vertices(&expand_vertices(&part, &schema, map))?;
-    }
+    let mut guard = FloatGuard::new(precision);
     let mut neighbours: HashMap<u64, Arc<ChunkPart>> = HashMap::new();
     for &k in chunks {
         let part = parts.load(k)?;
+        report.split_vertices += part.split_vertices();
         let mut faces = FaceList::new();
         let mut used: Vec<u64> = Vec::new();
         for (triangle, key) in part.faces.iter().zip(&part.face_keys) {
             let mut indices = [0u32; 3];
-            for (slot, &id) in indices.iter_mut().zip(triangle) {
+            let mut positions = [DVec3::ZERO; 3];
+            for ((slot, position), &id) in indices.iter_mut().zip(&mut positions).zip(triangle) {
                 let owner = layout.chunk_of(vertex_owner_key(id));
                 if !used.contains(&owner) {
                     used.push(owner);
@@ -452,19 +475,33 @@ pub fn assemble(
                         }
                     }
                 };
-                let local = holder.local_index(id, key).ok_or_else(|| {
+                let rank = holder.ids.binary_search(&id).map_err(|_| {
                     Error::InvalidArgument(format!(
                         "chunk {k}: a face uses vertex {id:#x}, which chunk {owner} does not list"
                     ))
                 })?;
+                let local = holder.local_index_at(rank, id, key);
                 *slot = (bases[parts.position(owner)?] + u64::from(local)) as u32;
+                if precision == Precision::Single {
+                    *position = map(holder.positions[rank]);
+                }
             }
+            guard.face(indices, positions);
             faces.push(&indices);
         }
         report.triangles += faces.len() as u64;
         out.faces(&faces)?;
         // The next chunk reaches into mostly the same neighbours; keep only those.
         neighbours.retain(|owner, _| used.contains(owner));
+    }
+    drop(neighbours);
+    let positions = guard.resolve().map_err(|e| Error::stage(job, e))?;
+    report.float_moved = positions.moved() as u64;
+    for (&k, &base) in chunks.iter().zip(&bases) {
+        let part = parts.load(k)?;
+        let mut vertices = expand_vertices(&part, &schema, map);
+        positions.apply(&mut vertices, base);
+        out.vertices(&vertices)?;
     }
     Ok(report)
 }

@@ -33,7 +33,7 @@ use crate::core::{FaceList, PointChunk, PointSchema, ScalarType};
 use crate::error::{Error, Result};
 use crate::io::atomic::{spool_beside, AtomicFile};
 use crate::io::off::append_spool;
-use crate::io::xyz::{check_chunk, push_f64, push_vec3, Line, TextLines};
+use crate::io::xyz::{check_chunk, push_f64, push_vec3, push_vec3_as, Line, TextLines};
 use crate::io::{ElementInfo, MeshSink, MeshSource, PointSource, SourceInfo, WriteOptions};
 
 /// Marks a vertex without a normal in the scan's table.
@@ -557,7 +557,11 @@ impl MeshSink for ObjWriter {
         for i in 0..vertices.len() {
             self.line.clear();
             self.line.push('v');
-            push_vec3(&mut self.line, vertices.positions[i]);
+            push_vec3_as(
+                &mut self.line,
+                self.schema.position_type,
+                vertices.positions[i],
+            );
             if self.schema.has_colors {
                 for c in vertices.colors[i] {
                     self.line.push(' ');

@@ -24,7 +24,7 @@ use std::path::Path;
 use crate::core::{FaceList, PointChunk, PointSchema, ScalarType};
 use crate::error::{Error, Result};
 use crate::io::atomic::{spool_beside, AtomicFile};
-use crate::io::xyz::{check_chunk, push_vec3, Line, TextLines};
+use crate::io::xyz::{check_chunk, push_vec3, push_vec3_as, Line, TextLines};
 use crate::io::{ElementInfo, MeshSink, MeshSource, PointSource, SourceInfo, WriteOptions};
 
 /// Which optional columns an OFF file's vertices have, from its keyword.
@@ -403,7 +403,11 @@ impl MeshSink for OffWriter {
         check_chunk(self.file.target(), &self.schema, vertices)?;
         for i in 0..vertices.len() {
             self.line.clear();
-            push_vec3(&mut self.line, vertices.positions[i]);
+            push_vec3_as(
+                &mut self.line,
+                self.schema.position_type,
+                vertices.positions[i],
+            );
             if self.schema.has_normals() {
                 push_vec3(&mut self.line, vertices.normals[i]);
             }

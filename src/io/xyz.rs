@@ -197,6 +197,18 @@ pub(crate) fn push_vec3(out: &mut String, v: DVec3) {
     }
 }
 
+/// As [`push_vec3`], each value written as `ty` stores it: an `f32` schema's values in the
+/// shortest text that reads back as the same `f32`.
+pub(crate) fn push_vec3_as(out: &mut String, ty: ScalarType, v: DVec3) {
+    if ty != ScalarType::F32 {
+        return push_vec3(out, v);
+    }
+    use std::fmt::Write as _;
+    for value in v.to_array() {
+        let _ = write!(out, " {:?}", value as f32);
+    }
+}
+
 /// Checks that `chunk` has the optional columns `schema` promises.
 pub(crate) fn check_chunk(path: &Path, schema: &PointSchema, chunk: &PointChunk) -> Result<()> {
     let n = chunk.len();

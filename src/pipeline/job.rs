@@ -18,7 +18,7 @@ use crate::core::{PointSchema, PolyMesh};
 use crate::dmc::components::CleanReport;
 use crate::dmc::job::{fingerprint, CacheStats, ExtractDir, ExtractState, TaskReport};
 use crate::dmc::stream::{output_schema, MeshOut};
-use crate::dmc::{default_chunk_depth, DualGrid, ExtractOptions};
+use crate::dmc::{default_chunk_depth, DualGrid, ExtractOptions, Precision};
 use crate::error::{Error, ExtractError, Result};
 use crate::ingest::{self, Confidence, Control, FileInputs, IngestParams, Inputs, Outcome};
 use crate::io::{create_sink, WriteOptions};
@@ -158,6 +158,9 @@ pub struct ExtractReport {
     pub triangles: u64,
     /// Vertices added by splitting pinches.
     pub split_vertices: u64,
+    /// Vertices moved one float step off their rounded position so that every triangle's
+    /// corners stay apart (`dmc::precision`; 0 with doubles).
+    pub float_moved: u64,
     /// The contouring tasks: chunks contoured now, reused, recomputed for damage.
     pub chunks: TaskReport,
     /// The component tasks, with trimming or small-component removal.
@@ -702,6 +705,10 @@ impl Job {
     pub fn extract_mesh(&self, params: &ExtractParams) -> Result<(PolyMesh, ExtractReport)> {
         let _lock = self.exclusive()?;
         let name = Path::new("(in memory)");
+        let params = &ExtractParams {
+            precision: Precision::Double,
+            ..*params
+        };
         let (mesh, report) = self.extract_into(params, name, |schema| {
             Ok(PolyMesh {
                 schema: schema.clone(),
@@ -759,11 +766,15 @@ impl Job {
         let sink = match params.trim_options() {
             None => {
                 let _stage = progress::stage(Stage::Assembly);
-                let mut sink = open(&output_schema(&solved.dir.state().options))?;
-                let assembly = solved.dir.assemble_into(&map, &mut sink)?;
+                let options = solved.dir.state().options;
+                let mut sink = open(&output_schema(&options, params.precision))?;
+                let assembly = solved
+                    .dir
+                    .assemble_into(params.precision, &map, &mut sink)?;
                 report.vertices = assembly.vertices;
                 report.triangles = assembly.triangles;
                 report.split_vertices = assembly.split_vertices;
+                report.float_moved = assembly.float_moved;
                 sink
             }
             Some(trim) => {
@@ -784,17 +795,19 @@ impl Job {
                 let _stage = progress::stage(Stage::Assembly);
                 let mut options = solved.dir.state().options;
                 options.density = params.density;
-                let mut sink = open(&output_schema(&options))?;
+                let mut sink = open(&output_schema(&options, params.precision))?;
                 let (clean, assembly) = components.assemble_into(
                     trim.min_island,
                     trim.min_component,
                     params.density,
+                    params.precision,
                     &map,
                     &mut sink,
                 )?;
                 report.vertices = assembly.vertices;
                 report.triangles = assembly.triangles;
                 report.split_vertices = assembly.split_vertices;
+                report.float_moved = assembly.float_moved;
                 log_clean(&clean, trim.threshold.is_some());
                 report.clean = Some(clean);
                 report.part_cache = components.cache_stats();
@@ -812,6 +825,13 @@ impl Job {
         report.peak_anonymous_bytes = sampler.finish();
         if report.split_vertices > 0 {
             log::info!("split {} pinched vertices", report.split_vertices);
+        }
+        if report.float_moved > 0 {
+            log::info!(
+                "moved {} vertices one float step off their rounded position, to keep every \
+                 triangle's corners apart",
+                report.float_moved
+            );
         }
         Ok((sink, report))
     }

@@ -6,6 +6,7 @@
 use glam::DVec3;
 
 use crate::dmc::trim::TrimOptions;
+use crate::dmc::Precision;
 use crate::ingest::Confidence;
 use crate::normals::NormalsMode;
 use crate::octree::flush::SyncPolicy;
@@ -72,6 +73,11 @@ pub struct ExtractParams {
     /// Drop whole components with less than this fraction of the largest one's area
     /// (0 keeps them all).
     pub min_component: f64,
+    /// The coordinate type of a mesh written to a file: `f32` by default (as PoissonRecon
+    /// writes, half the bytes), `f64` with [`Precision::Double`]. A mesh extracted into
+    /// memory keeps `f64` either way. See `dmc::precision` for how rounding keeps every
+    /// triangle's corners apart.
+    pub precision: Precision,
 }
 
 impl Default for ExtractParams {
@@ -84,6 +90,7 @@ impl Default for ExtractParams {
             trim: None,
             min_island: DEFAULT_MIN_ISLAND,
             min_component: DEFAULT_MIN_COMPONENT,
+            precision: Precision::Single,
         }
     }
 }

@@ -2,6 +2,7 @@
 //! octrees built from samples of those shapes; random octrees with random fields; output
 //! independent of the chunk depth and the thread count.
 
+mod precision;
 mod sparse;
 mod stream;
 mod trim;

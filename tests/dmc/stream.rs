@@ -5,8 +5,8 @@
 
 use std::path::Path;
 
-use octosurf::dmc::output_schema;
 use octosurf::dmc::{extract, extract_with_report, DualGrid, ExtractOptions, ImplicitField};
+use octosurf::dmc::{output_schema, Precision};
 use octosurf::dmc::{ExtractDir, ExtractState};
 use octosurf::io::create_sink;
 use octosurf::octree::store::OctreeStore;
@@ -24,9 +24,9 @@ fn job_dir(job: &Path, store: &OctreeStore, options: &ExtractOptions) -> Extract
 fn assembled_bytes(dir: &ExtractDir) -> octosurf::Result<Vec<u8>> {
     let out_dir = tempfile::tempdir().expect("tempdir");
     let path = out_dir.path().join("streamed.ply");
-    let schema = output_schema(&dir.state().options);
+    let schema = output_schema(&dir.state().options, Precision::Double);
     let mut sink = create_sink(&path, &schema, &Default::default())?;
-    dir.assemble_into(&|p| p, &mut sink)?;
+    dir.assemble_into(Precision::Double, &|p| p, &mut sink)?;
     sink.finish()?;
     Ok(std::fs::read(&path).expect("read the streamed output"))
 }

@@ -7,9 +7,9 @@
 use std::path::Path;
 
 use glam::DVec3;
-use octosurf::dmc::output_schema;
 use octosurf::dmc::CleanReport;
 use octosurf::dmc::{extract, DualGrid, ExtractOptions, ImplicitField};
+use octosurf::dmc::{output_schema, Precision};
 use octosurf::dmc::{trim, TrimOptions};
 use octosurf::dmc::{CacheStats, ExtractDir, ExtractState};
 use octosurf::io::create_sink;
@@ -51,11 +51,16 @@ fn chunked_bytes_cached<F: ImplicitField>(
     components.run_tasks(&|p| p, select)?;
     let out_dir = tempfile::tempdir().expect("tempdir");
     let path = out_dir.path().join("trimmed.ply");
-    let mut sink = create_sink(&path, &output_schema(opts), &Default::default())?;
+    let mut sink = create_sink(
+        &path,
+        &output_schema(opts, Precision::Double),
+        &Default::default(),
+    )?;
     let (report, _) = components.assemble_into(
         trim.min_island,
         trim.min_component,
         opts.density,
+        Precision::Double,
         &|p| p,
         &mut sink,
     )?;

@@ -309,11 +309,14 @@ fn the_library_pipeline_gives_the_mesh_of_the_command_line() {
     let cli = octosurf::io::read_mesh(&cli_out).expect("cli mesh");
     assert_eq!(mesh.face_count() as u64, report.triangles);
     assert_eq!(mesh.faces, cli.faces);
-    let bits = |m: &octosurf::Mesh| -> Vec<[u64; 3]> {
+    // The command line writes floats; the mesh in memory keeps doubles, which round to them
+    // (the torus near the origin needs no guard move, `dmc::precision`).
+    assert_eq!(report.float_moved, 0);
+    let bits = |m: &octosurf::Mesh| -> Vec<[u32; 3]> {
         m.vertices
             .positions
             .iter()
-            .map(|p| p.to_array().map(f64::to_bits))
+            .map(|p| p.as_vec3().to_array().map(f32::to_bits))
             .collect()
     };
     assert_eq!(bits(&mesh), bits(&cli));
