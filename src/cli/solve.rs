@@ -204,13 +204,19 @@ fn run_task(
         .with_context(|| format!("slab task {task} of {tasks} of job {}", args.job.display()))?;
     for l in &report.levels {
         note!(
-            "level {:2}: {:>9} nodes  residual {:.3e} -> {:.3e}  {:.2}s",
+            "level {:2}: {:>9} nodes  residual {:.3e} -> {:.3e} (own nodes)  {:.2}s (correct \
+             {:.2}s, relax {:.2}s)",
             l.depth,
             l.nodes,
             l.residual_before,
             l.residual_after,
-            l.seconds
+            l.seconds,
+            l.seconds_correct,
+            l.seconds_relax
         );
+    }
+    for phase in &report.phases {
+        note!("{}: {:.2}s", phase.name, phase.seconds);
     }
     note!(
         "octosurf: slab task {task} of {tasks} done in {:.2} s (set-up {:.2} s, coarse levels \

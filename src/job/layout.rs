@@ -15,7 +15,7 @@
 //! DIR/solve/state.bin                    the solve's state; level-DD.coef, refined-DD.coef
 //! DIR/solve/scratch/                     memory-mapped scratch arrays under a budget
 //! DIR/solve/hierarchy/                   the kept tree (`poisson::kept`)
-//! DIR/solve/slabs/                       slab tasks: coarse.bin, slab-K-of-N.bin, scratch-K/
+//! DIR/solve/slabs/                       slab tasks: coarse.bin (+ .lock), slab-K-of-N.bin, scratch-K/
 //! DIR/extract/state.bin                  the extraction's state; chunk-KKKKKKK.part
 //! DIR/extract/components/state.bin       the component tasks' state; chunk-KKKKKKK.comp
 //! DIR/extract/assembly.bin               the last assembly: output, counts, finished or not
@@ -105,9 +105,16 @@ impl JobDir {
         self.solve_dir().join("slabs")
     }
 
-    /// `solve/slabs/coarse.bin`: the coarse levels every slab task starts from.
+    /// `solve/slabs/coarse.bin`: what every slab task starts from (the coarse levels and
+    /// the levels the tasks share).
     pub fn solve_coarse(&self) -> PathBuf {
         self.solve_slabs_dir().join("coarse.bin")
+    }
+
+    /// `solve/slabs/coarse.lock`: taken by the slab task solving the coarse levels, waited
+    /// on by the others.
+    pub fn solve_coarse_gate(&self) -> PathBuf {
+        self.solve_slabs_dir().join("coarse.lock")
     }
 
     /// `solve/slabs/slab-K-of-N.bin`: slab task `task` of `tasks`'s fine coefficients.

@@ -113,6 +113,7 @@ fn point_range(input: &TreeInput<'_>, depth: u8, index: usize) -> Result<std::op
 /// Splats every sample's normal at its depth. The samples' weights are computed on all
 /// threads, a batch of whole nodes at a time, and added into the field in sample order, so
 /// every sum runs in the same order whatever the thread count.
+#[cfg(test)]
 pub(crate) fn splat_normals(
     tree: &Hierarchy,
     elements: &Elements,
@@ -120,24 +121,54 @@ pub(crate) fn splat_normals(
     samples_per_node: f64,
     scratch: &Scratch,
 ) -> Result<Splat> {
+    splat_normals_within(tree, elements, input, samples_per_node, scratch, None)
+}
+
+/// A slab task's part of the splat (`poisson::slab`): the samples of the finest nodes whose
+/// z-cell is in `leaves` (`lo..hi`), splatted only at the depths from `from_depth` on, their
+/// densities read from the whole cloud's kernel `counts` ([`smoothed_counts`]).
+pub(crate) struct SplatCut<'a> {
+    pub leaves: (u32, u32),
+    pub from_depth: u8,
+    pub counts: &'a [MappedVec<f64>],
+}
+
+/// [`splat_normals`], or with `cut` a slab task's part of it (its `area`, histogram and
+/// used levels are then the part's).
+pub(crate) fn splat_normals_within(
+    tree: &Hierarchy,
+    elements: &Elements,
+    input: &TreeInput<'_>,
+    samples_per_node: f64,
+    scratch: &Scratch,
+    cut: Option<&SplatCut<'_>>,
+) -> Result<Splat> {
     let depth = tree.depth();
     let mut field = (0..=depth)
         .map(|d| scratch.zeroed(tree.len(d), "field"))
         .collect::<Result<Vec<MappedVec<[f64; 3]>>>>()?;
     let mut histogram = vec![0u64; usize::from(depth) + 1];
     let mut area = 0.0;
-    let counts = smoothed_counts(tree, elements, input, samples_per_node, scratch)?;
+    let own_counts;
+    let counts = match cut {
+        Some(cut) => cut.counts,
+        None => {
+            own_counts = smoothed_counts(tree, elements, input, samples_per_node, scratch)?;
+            &own_counts[..]
+        }
+    };
     let splatter = Splatter {
         tree,
         elements,
         input,
         samples_per_node,
-        counts: &counts,
+        counts,
         kappa: plane_kernel_integral(elements),
+        from_depth: cut.map_or(0, |c| c.from_depth),
     };
     in_batches(
-        input,
-        depth,
+        (tree, input),
+        cut.map(|c| c.leaves),
         scratch,
         1,
         |leaf, record| splatter.node(leaf, record),
@@ -170,12 +201,12 @@ pub(crate) fn splat_normals(
 /// their weights would take more than the scratch's batch bytes).
 const SPLAT_BATCH: usize = 1 << 15;
 
-/// Runs `compute` on every occupied finest node, on all threads a batch of whole nodes at a
-/// time, and hands its items to `add` in node order: sums over samples run in the same order
-/// whatever the thread count.
+/// Runs `compute` on every occupied finest node (whose z-cell is in `leaves` when given), on
+/// all threads a batch of whole nodes at a time, and hands its items to `add` in node order:
+/// sums over samples run in the same order whatever the thread count.
 fn in_batches<T: Send>(
-    input: &TreeInput<'_>,
-    depth: u8,
+    (tree, input): (&Hierarchy, &TreeInput<'_>),
+    leaves: Option<(u32, u32)>,
     scratch: &Scratch,
     items_per_sample: usize,
     compute: impl Fn(usize, &NodeRecord) -> Result<Vec<T>> + Sync,
@@ -185,7 +216,12 @@ fn in_batches<T: Send>(
     let batch_samples = (scratch.batch_bytes() / item_bytes).clamp(256, SPLAT_BATCH as u64);
     let batch_samples = batch_samples as usize;
     let mut batch: Vec<(usize, &NodeRecord)> = Vec::new();
-    let mut leaves = level_records(input, depth).occupied_nodes().peekable();
+    let depth = tree.depth();
+    let coords = &tree.level(depth).coords;
+    let mut leaves = level_records(input, depth)
+        .occupied_nodes()
+        .filter(|&(leaf, _)| leaves.map_or(true, |(lo, hi)| (lo..hi).contains(&coords[leaf][2])))
+        .peekable();
     while leaves.peek().is_some() {
         batch.clear();
         let mut samples = 0;
@@ -228,6 +264,8 @@ struct Splatter<'a> {
     samples_per_node: f64,
     counts: &'a [MappedVec<f64>],
     kappa: f64,
+    /// Depths below this are not splatted (a slab task's cut).
+    from_depth: u8,
 }
 
 impl Splatter<'_> {
@@ -265,7 +303,7 @@ impl Splatter<'_> {
             let per_sample = wk * wk * self.kappa / local.max(f64::MIN_POSITIVE);
             let (lower, upper_share) = fractional_depth(depth, per_sample, self.samples_per_node);
             let part = |d: u8, share: f64| {
-                if share <= 0.0 || d > depth {
+                if share <= 0.0 || d > depth || d < self.from_depth {
                     return None;
                 }
                 let node = tree.ancestor(depth, leaf as u32, d);
@@ -299,7 +337,7 @@ impl Splatter<'_> {
 /// empty. A
 /// sample's smoothed count `Σ_q m_q B_q(s)` is the number of samples near it, weighted by a
 /// kernel about two cells wide, so it varies smoothly where a per-node count jumps.
-fn smoothed_counts(
+pub(crate) fn smoothed_counts(
     tree: &Hierarchy,
     elements: &Elements,
     input: &TreeInput<'_>,
@@ -363,8 +401,8 @@ fn counts_with(
         Ok(out)
     };
     in_batches(
-        input,
-        depth,
+        (tree, input),
+        None,
         scratch,
         counted.len(),
         weights,

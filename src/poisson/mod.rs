@@ -75,7 +75,7 @@ use crate::octree::store::{LevelKeys, LevelView};
 use crate::octree::OctreeStore;
 use crate::poisson::bspline::Basis1d;
 use crate::poisson::density::{ScreenSamples, Splat};
-use crate::poisson::elements::Elements;
+use crate::poisson::elements::{Elements, RingFactors};
 use crate::poisson::scratch::MappedVec;
 
 /// The solver's input: the nodes of every level (index = depth, sorted by key) and the
@@ -166,23 +166,73 @@ impl PoissonSolver {
         let mut clock = PhaseClock::default();
         let tree = Hierarchy::build_in(&input.level_keys(), &scratch)?;
         clock.lap("hierarchy");
+        PoissonSolver::with_tree(input, params, scratch, tree, None, clock)
+    }
+
+    /// A slab task's solver (`slab`) on the built `tree`: the set-up of
+    /// [`PoissonSolver::new_in`] cut to `window` (its leaves' samples splatted at its fine
+    /// depths, its z-cells' constraints of those depths), the rest taken from what the tasks
+    /// `share` (the coarser field, densities, constraints and the solved coarse levels).
+    pub(crate) fn new_within(
+        input: &TreeInput<'_>,
+        params: &PoissonParams,
+        scratch: Scratch,
+        tree: Hierarchy,
+        (window, share): (&slab::SetupWindow, slab::Shared),
+    ) -> Result<PoissonSolver> {
+        params.validate()?;
+        let clock = PhaseClock::default();
+        PoissonSolver::with_tree(input, params, scratch, tree, Some((window, share)), clock)
+    }
+
+    /// The set-up after the hierarchy (a slab task's with `slab`).
+    fn with_tree(
+        input: &TreeInput<'_>,
+        params: &PoissonParams,
+        scratch: Scratch,
+        tree: Hierarchy,
+        slab: Option<(&slab::SetupWindow, slab::Shared)>,
+        mut clock: PhaseClock,
+    ) -> Result<PoissonSolver> {
+        let (window, mut share) = slab.unzip();
         let basis = Basis1d {
             degree: params.degree,
             boundary: params.boundary,
         };
         let elements = Elements::new(basis, tree.depth());
         clock.lap("elements");
-        let splat =
-            density::splat_normals(&tree, &elements, input, params.samples_per_node, &scratch)?;
+        let counts = share.as_mut().map(|s| s.counts(&scratch)).transpose()?;
+        let cut = window
+            .zip(counts.as_deref())
+            .map(|(w, counts)| density::SplatCut {
+                leaves: w.leaves,
+                from_depth: w.shared_depth + 1,
+                counts,
+            });
+        let mut splat = density::splat_normals_within(
+            &tree,
+            &elements,
+            input,
+            params.samples_per_node,
+            &scratch,
+            cut.as_ref(),
+        )?;
+        drop(counts);
+        if let Some(share) = share.as_mut() {
+            share.install_field(&mut splat, &scratch)?;
+        }
         clock.lap("splat");
         let screen = density::screen_samples(&tree, input, &scratch)?;
         clock.lap("screening samples");
-        let constraints = system::divergence(&tree, &elements, &splat, &scratch)?;
+        let mut constraints = system::divergence(&tree, &elements, &splat, &scratch, window)?;
+        if let Some(share) = share.as_mut() {
+            share.install_constraints(&mut constraints, &scratch)?;
+        }
         clock.lap("divergence");
         let solution = (0..=tree.depth())
             .map(|d| scratch.zeroed(tree.len(d), "coefficients"))
             .collect::<Result<Vec<_>>>()?;
-        Ok(PoissonSolver {
+        let mut solver = PoissonSolver {
             params: params.clone(),
             tree,
             elements,
@@ -194,7 +244,13 @@ impl PoissonSolver {
             reports: Vec::new(),
             scratch,
             setup_phases: clock.laps,
-        })
+        };
+        if let Some(share) = share {
+            for (x, report) in share.coarse {
+                solver.restore_next_level(x, report)?;
+            }
+        }
+        Ok(solver)
     }
 
     /// Each set-up phase (hierarchy, splatting, constraints...), in order: wall time and
@@ -293,6 +349,24 @@ impl PoissonSolver {
         )
     }
 
+    /// The ring factors of level `depth`'s samples that the rows and constraints of the
+    /// nodes in `z_cells` read (those within two cells; all without a region).
+    fn sample_rings_near(
+        &self,
+        depth: u8,
+        z_cells: Option<(u32, u32)>,
+    ) -> Result<MappedVec<RingFactors>> {
+        let near = z_cells.map(|(lo, hi)| (lo.saturating_sub(2), hi.saturating_add(2)));
+        system::sample_rings_within(
+            &self.tree,
+            &self.elements,
+            &self.screen,
+            depth,
+            &self.scratch,
+            near,
+        )
+    }
+
     /// Solves the next level given all coarser ones and returns its report.
     ///
     /// # Errors
@@ -304,16 +378,19 @@ impl PoissonSolver {
         self.solve_next_level_within(None)
     }
 
-    /// As [`PoissonSolver::solve_next_level`], relaxing on a Gauss–Seidel level only the
-    /// nodes whose z-cell is in `z_cells` (`lo..hi`, a slab task's region, `slab`); the
-    /// others stay zero. `None` (or the whole level) is the plain solve, bit for bit.
+    /// As [`PoissonSolver::solve_next_level`], on a Gauss–Seidel level correcting and
+    /// relaxing only the nodes of a slab task's region (`slab`); the others stay zero, and
+    /// the residuals are those of the region's owned nodes. `None` (or the whole level) is
+    /// the plain solve, bit for bit.
     pub(crate) fn solve_next_level_within(
         &mut self,
-        z_cells: Option<(u32, u32)>,
+        region: Option<slab::Region>,
     ) -> Result<LevelReport> {
         let d = self
             .next_level()
             .expect("solve_next_level called with every level solved");
+        let region = region.filter(|_| d > self.params.full_depth);
+        let z_cells = region.map(|r| r.relaxed);
         let start = Instant::now();
         let mut clock = PhaseClock::default();
         let alpha = self.alpha(d);
@@ -329,10 +406,9 @@ impl PoissonSolver {
             let empty = self.scratch.zeroed(0, "constraints")?;
             std::mem::replace(&mut self.constraints[usize::from(d)], empty)
         };
-        let rings =
-            system::sample_rings(&self.tree, &self.elements, &self.screen, d, &self.scratch)?;
+        let rings = self.sample_rings_near(d, z_cells)?;
         clock.lap("sample rings");
-        system::correct_for_coarser(
+        system::correct_for_coarser_within(
             &self.tree,
             &self.elements,
             &self.screen,
@@ -341,9 +417,13 @@ impl PoissonSolver {
             d,
             &self.solution,
             &mut rhs,
+            z_cells,
         );
         clock.lap("correct");
-        let before = multigrid::dot(&rhs, &rhs).sqrt();
+        let before = match region {
+            Some(r) => r.owned_norm(self.tree.level(d), &rhs),
+            None => multigrid::dot(&rhs, &rhs).sqrt(),
+        };
         let mut x: MappedVec<f64> = self.scratch.zeroed(self.tree.len(d), "coefficients")?;
         let (method, iterations, nonzeros, on_disk, after) = if d <= self.params.full_depth {
             let scratch = self.scratch.dir_for(self.row_bytes_bound(d));
@@ -379,8 +459,10 @@ impl PoissonSolver {
                 &self.screen.index_of[usize::from(d)],
                 &rings,
             );
-            let operator = match z_cells {
-                Some((lo, hi)) => operator.within_z(lo, hi),
+            let operator = match region {
+                Some(r) => operator
+                    .within_z(r.relaxed.0, r.relaxed.1)
+                    .measuring_z(r.owned.0, r.owned.1),
                 None => operator,
             };
             clock.lap("operator");
@@ -442,6 +524,15 @@ impl PoissonSolver {
     /// `Error::InvalidArgument` when some level is not solved yet; `Error::Io` from scratch
     /// files.
     pub fn refine(&mut self) -> Result<()> {
+        self.refine_within(|_| None)
+    }
+
+    /// [`PoissonSolver::refine`], each level re-solved on `region(level)` only (a slab task's,
+    /// `slab`; `None`: the whole level).
+    pub(crate) fn refine_within(
+        &mut self,
+        region: impl Fn(u8) -> Option<slab::Region>,
+    ) -> Result<()> {
         if self.next_level().is_some() {
             return Err(Error::InvalidArgument(
                 "the refinement passes need every level solved".into(),
@@ -453,7 +544,7 @@ impl PoissonSolver {
         let mut clock = PhaseClock::default();
         for _ in 0..self.params.refine_passes {
             for l in self.refined_levels() {
-                self.resolve_level(l)?;
+                self.resolve_level(l, region(l))?;
             }
         }
         clock.lap("refine");
@@ -482,15 +573,16 @@ impl PoissonSolver {
         Ok(())
     }
 
-    /// Re-solves level `l` (above `full_depth`) with every other level fixed.
-    fn resolve_level(&mut self, l: u8) -> Result<()> {
+    /// Re-solves level `l` (above `full_depth`) with every other level fixed (on `region`
+    /// only, when given).
+    fn resolve_level(&mut self, l: u8, region: Option<slab::Region>) -> Result<()> {
         let kept = &self.constraints[usize::from(l)];
         let mut rhs: MappedVec<f64> = self.scratch.zeroed(kept.len(), "constraints")?;
         rhs.copy_from_slice(kept);
         let alpha = self.alpha(l);
-        let rings =
-            system::sample_rings(&self.tree, &self.elements, &self.screen, l, &self.scratch)?;
-        system::correct_for_coarser(
+        let z_cells = region.map(|r| r.relaxed);
+        let rings = self.sample_rings_near(l, z_cells)?;
+        system::correct_for_coarser_within(
             &self.tree,
             &self.elements,
             &self.screen,
@@ -499,6 +591,7 @@ impl PoissonSolver {
             l,
             &self.solution,
             &mut rhs,
+            z_cells,
         );
         system::correct_for_finer(
             &self.tree,
@@ -509,6 +602,7 @@ impl PoissonSolver {
             l,
             &self.solution,
             &mut rhs,
+            z_cells,
         );
         let empty = self.scratch.zeroed(0, "coefficients")?;
         let mut x = std::mem::replace(&mut self.solution[usize::from(l)], empty);
@@ -521,6 +615,10 @@ impl PoissonSolver {
             &self.screen.index_of[usize::from(l)],
             &rings,
         );
+        let operator = match z_cells {
+            Some((lo, hi)) => operator.within_z(lo, hi),
+            None => operator,
+        };
         let relaxed = operator.gauss_seidel(&rhs, &mut x, self.params.iters, &self.scratch);
         self.solution[usize::from(l)] = x;
         relaxed.map(|_| ())

@@ -62,6 +62,8 @@ pub(crate) struct LevelOperator<'a> {
     /// The z-cells `lo..hi` whose nodes are relaxed (every node without it); the others keep
     /// their values (a slab task's region, `poisson::slab`).
     z_cells: Option<(i64, i64)>,
+    /// The z-cells whose nodes the residual sums (every relaxed node without it).
+    measured: Option<(i64, i64)>,
 }
 
 /// A block: its Z-order node range and the cell range it covers (`origin`, `side` cells a
@@ -378,6 +380,7 @@ impl<'a> LevelOperator<'a> {
             stencil_diag,
             blocks,
             z_cells: None,
+            measured: None,
         }
     }
 
@@ -387,6 +390,26 @@ impl<'a> LevelOperator<'a> {
     pub(crate) fn within_z(mut self, lo: u32, hi: u32) -> LevelOperator<'a> {
         self.z_cells = Some((i64::from(lo), i64::from(hi)));
         self
+    }
+
+    /// The same operator summing the residual over the relaxed nodes whose z-cell is in
+    /// `lo..hi` only (a slab task's own nodes).
+    pub(crate) fn measuring_z(mut self, lo: u32, hi: u32) -> LevelOperator<'a> {
+        self.measured = Some((i64::from(lo), i64::from(hi)));
+        self
+    }
+
+    /// True when node `n`'s residual is summed.
+    #[inline]
+    fn node_measured(&self, n: usize) -> bool {
+        self.node_active(n)
+            && match self.measured {
+                Some((lo, hi)) => {
+                    let z = i64::from(self.tree.level(self.depth).coords[n][2]);
+                    lo <= z && z < hi
+                }
+                None => true,
+            }
     }
 
     /// True when `block` holds nodes of the relaxed region.
@@ -665,7 +688,7 @@ impl<'a> LevelOperator<'a> {
         self.fill_grid(block, grid, read_x);
         let mut near = NearSamples::new();
         (block.first..block.end)
-            .filter(|&n| self.node_active(n))
+            .filter(|&n| self.node_measured(n))
             .map(|n| {
                 let (off, diag) = self.row_parts(n, grid, read_chi, &mut near);
                 let r = b[n] - off - diag * read_x(n);
@@ -737,13 +760,15 @@ fn block_pieces<'b>(all: &[Block], b: &'b mut [f64]) -> Vec<(Block, &'b mut [f64
 /// coefficients with `∫ ∇B_n·∇B_q` (correction for coarser levels). Walked block by block
 /// through dense grids of the values at the block's cells (and their ancestors') and a halo
 /// of 2, with precomputed stencils for interior nodes; blocks are independent, so they run
-/// in parallel and the sums do not depend on the thread count.
+/// in parallel and the sums do not depend on the thread count. With `z_cells` (`lo..hi`, a
+/// slab task's region) only the blocks holding nodes of those z-cells are done.
 pub(crate) fn subtract_near_couplings<V: Pairing>(
     tree: &Hierarchy,
     elements: &Elements,
     depth: u8,
     fields: &[(u8, &[V])],
     out: &mut [f64],
+    z_cells: Option<(u32, u32)>,
 ) {
     let level = tree.level(depth);
     let near: Vec<AncestorField<'_, V>> = fields
@@ -756,8 +781,14 @@ pub(crate) fn subtract_near_couplings<V: Pairing>(
     }
     let blocks = LevelBlocks::new(&level.keys, &level.coords, depth);
     let all = blocks.in_key_order();
+    let wanted = |block: &Block| {
+        z_cells.map_or(true, |(lo, hi)| {
+            block.origin[2] < i64::from(hi) && block.origin[2] + block.side > i64::from(lo)
+        })
+    };
     block_pieces(&all, out)
         .into_par_iter()
+        .filter(|(block, _)| wanted(block))
         .for_each_init(Vec::new, |grid, (block, out)| {
             for field in &near {
                 field.add(tree, elements, &block, grid, out);

@@ -6,10 +6,10 @@
 //! across slabs: there is one global field, not one per slab.
 //!
 //! ```text
-//! DIR/solve/slabs/coarse.bin        the coarse levels (written by the first task to finish
-//!                                   them; any task that finds none or a damaged one solves
-//!                                   them itself: they are deterministic, so every copy has
-//!                                   the same bytes and a rename over another is harmless)
+//! DIR/solve/slabs/coarse.bin        what the tasks share (below), made by the first task to
+//!                                   come, under solve/slabs/coarse.lock, which the others
+//!                                   wait on; a task that finds it missing or damaged once it
+//!                                   holds the lock (its maker was killed) makes it itself
 //! DIR/solve/slabs/slab-K-of-N.bin   task K's fine levels: per level the indices of the nodes
 //!                                   it owns and their coefficients (`job::columns`), with
 //!                                   the options' fingerprint and the slab plan; FNV-1a at the end
@@ -25,11 +25,31 @@
 //! correct its constraints as in the one-process cascade. With `N = 1` the region is the
 //! whole level and the result is the plain solve's, bit for bit.
 //!
-//! Every task builds the whole hierarchy, splat and constraints (as a one-process solve
-//! does: they are not cut by slab), so what the tasks share out is the relaxation of the
-//! fine levels. A task's file depends only on the store, the options, `K` and `N`: a task
-//! run again, in any order, at once with the others or on another thread count, writes the
-//! same bytes.
+//! What the tasks share, made once with the whole set-up (`coarse.bin`): the solved coarse
+//! levels; of every level up to the *shared depth* (two above the finest, at least the
+//! coarse depth; together about a sixteenth of the finest level's nodes) the splatted
+//! field, the samples' density counts and the constraints; the cloud's surface area and
+//! splat histogram. A task's own set-up is then cut to its slab: it splats, at the two
+//! finest levels only, the samples of the finest nodes within its region of the shallower
+//! of them plus a margin (`SETUP_MARGIN`: every sample whose splat meets a region node's
+//! support), computes those two levels' constraints for its region's nodes only, and
+//! corrects and relaxes each fine level over its region only. Every number a task computes
+//! for its region is the number the whole set-up gives there, bit for bit (tested: the slab
+//! files are those of tasks that set up the whole tree), so the cut changes the cost, not
+//! the result. What stays whole in every task is the tree's topology (`Hierarchy`) and the
+//! screening samples.
+//!
+//! With `--refine-passes P` a task makes, after its cascade, the P passes over its regions
+//! (each fine level re-solved on its region with every other level fixed, the finer ones'
+//! regions narrower) and keeps its own nodes' refined coefficients too; the assembly saves
+//! them as the solve's `refined-DD.coef`.
+//!
+//! A task's file depends only on the store, the options, `K` and `N`: a task run again, in
+//! any order, at once with the others or on another thread count, writes the same bytes.
+//!
+//! The residuals a task reports are those of its own nodes (with its halo's values); the
+//! assembled level's are their root sum of squares over the tasks, a whole-level figure of
+//! the patchwork, not recomputed on the assembled field.
 //!
 //! # References
 //! - M. Kazhdan, H. Hoppe, "Distributed Poisson Surface Reconstruction", Computer Graphics
@@ -42,22 +62,32 @@ use crate::error::{Error, Result};
 use crate::io::atomic::AtomicFile;
 use crate::job::columns::{ColumnReader, ColumnWriter};
 use crate::job::identity::{fnv1a, FNV_OFFSET};
-use crate::job::JobDir;
+use crate::job::{JobDir, StateGate};
 use crate::octree::OctreeStore;
+use crate::poisson::density::Splat;
 use crate::poisson::scratch::{MappedVec, Scratch};
 use crate::poisson::storage::{self, SolveDir, SolveState};
-use crate::poisson::{iso_value, LevelReport, PoissonParams, PoissonSolver, Solution, TreeInput};
+use crate::poisson::{
+    iso_value, LevelReport, PhaseReport, PoissonParams, PoissonSolver, Solution, TreeInput,
+};
 
 /// Halo of a slab at each fine level, in cells of that level (measured in
 /// `benches/results/2026-12-24-slab-solve.md`).
 pub const DEFAULT_HALO: u32 = 8;
+
+/// Cells of level `shared_depth + 1` by which a task's samples reach beyond its region there
+/// (the widest of the levels it sets up): every sample whose splat at those levels meets the
+/// support of a region node's function is splatted (a splat reaches 1.5 cells of its depth
+/// beyond the sample, moved by at most half a cell, `median.rs`; a function's support 1.5
+/// cells beyond its node).
+const SETUP_MARGIN: u32 = 6;
 
 /// First word of a slab file.
 const SLAB_MAGIC: u64 = u64::from_le_bytes(*b"OCTSLAB1");
 /// First word of the coarse levels' file.
 const COARSE_MAGIC: u64 = u64::from_le_bytes(*b"OCTCOAR1");
 /// Version of both layouts.
-const SLAB_VERSION: u64 = 1;
+const SLAB_VERSION: u64 = 2;
 
 /// How the fine levels are cut into slabs.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -125,15 +155,114 @@ impl SlabPlan {
     /// The z-cells of level `depth` that slab `task` relaxes: its own, widened by the halo
     /// (an empty slab relaxes nothing).
     pub fn region_z(&self, task: u32, depth: u8) -> (u32, u32) {
+        self.widened(task, depth, self.halo)
+    }
+
+    /// Slab `task`'s own z-cells of level `depth` widened by `cells` (empty for an empty slab).
+    fn widened(&self, task: u32, depth: u8, cells: u32) -> (u32, u32) {
         let (lo, hi) = self.owned_z(task, depth);
         if lo == hi {
             return (lo, lo);
         }
         let side = 1u32 << depth;
-        (
-            lo.saturating_sub(self.halo),
-            hi.saturating_add(self.halo).min(side),
-        )
+        (lo.saturating_sub(cells), hi.saturating_add(cells).min(side))
+    }
+
+    /// Slab `task`'s region and own nodes at fine level `depth`.
+    pub(crate) fn region(&self, task: u32, depth: u8) -> Region {
+        Region {
+            relaxed: self.region_z(task, depth),
+            owned: self.owned_z(task, depth),
+        }
+    }
+
+    /// The deepest level whose field, densities and constraints the tasks share (solved once
+    /// with the whole set-up): two above the finest, at least the coarse depth. The levels
+    /// below hold about a sixteenth of the finest level's nodes.
+    pub fn shared_depth(&self) -> u8 {
+        self.coarse_depth
+            .max(self.depth.saturating_sub(2))
+            .min(self.depth)
+    }
+
+    /// What slab `task`'s set-up computes: the regions of the levels below the shared depth,
+    /// from the samples of the finest nodes within [`SETUP_MARGIN`] cells of the widest of
+    /// them (the shallowest's).
+    pub(crate) fn window(&self, task: u32) -> SetupWindow {
+        let shared_depth = self.shared_depth();
+        let levels = (0..=self.depth)
+            .map(|d| {
+                if d > shared_depth {
+                    self.region_z(task, d)
+                } else {
+                    (0, 0)
+                }
+            })
+            .collect();
+        let leaves = if shared_depth < self.depth {
+            let widest = shared_depth + 1;
+            let (lo, hi) = self.widened(task, widest, self.halo.saturating_add(SETUP_MARGIN));
+            let shift = self.depth - widest;
+            (lo << shift, hi << shift)
+        } else {
+            (0, 0)
+        };
+        SetupWindow {
+            leaves,
+            shared_depth,
+            levels,
+        }
+    }
+}
+
+/// What a slab task's solver set-up computes (`PoissonSolver::new_within`).
+#[derive(Clone, Debug)]
+pub(crate) struct SetupWindow {
+    /// The finest z-cells `lo..hi` of the nodes whose samples are splatted.
+    pub leaves: (u32, u32),
+    /// The levels `0..=shared_depth` come from the tasks' shared file.
+    pub shared_depth: u8,
+    /// Per depth, the z-cells `lo..hi` whose constraints are computed (`lo == hi`: none).
+    levels: Vec<(u32, u32)>,
+}
+
+impl SetupWindow {
+    /// The z-cells of level `depth` whose constraints are computed.
+    pub(crate) fn level(&self, depth: u8) -> (u32, u32) {
+        self.levels
+            .get(usize::from(depth))
+            .copied()
+            .unwrap_or((0, 0))
+    }
+
+    /// True when some constraints of level `depth` are computed.
+    pub(crate) fn wants_level(&self, depth: u8) -> bool {
+        let (lo, hi) = self.level(depth);
+        lo < hi
+    }
+}
+
+/// A slab task's part of a fine level: the z-cells it relaxes and those it owns.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Region {
+    /// Relaxed: its own widened by the halo.
+    pub relaxed: (u32, u32),
+    /// Its own (the nodes whose coefficients it keeps and whose residuals it reports).
+    pub owned: (u32, u32),
+}
+
+impl Region {
+    /// `‖v‖₂` over the owned nodes of `level` (`v`: a value per node), summed in node order.
+    pub(crate) fn owned_norm(&self, level: &super::tree::Level, v: &[f64]) -> f64 {
+        let (lo, hi) = self.owned;
+        level
+            .coords
+            .iter()
+            .zip(v)
+            .filter(|(c, _)| (lo..hi).contains(&c[2]))
+            .map(|(_, x)| x * x)
+            .sum::<f64>()
+            .sqrt()
     }
 }
 
@@ -148,11 +277,15 @@ pub struct SlabTaskReport {
     pub plan: SlabPlan,
     /// True when the coarse levels were read from `coarse.bin`, false when solved here.
     pub coarse_loaded: bool,
-    /// Seconds of the set-up (hierarchy, splat, constraints), the same in every task.
+    /// Seconds of the set-up (hierarchy, then splat and constraints of the task's window).
     pub setup_seconds: f64,
-    /// Seconds solving (or reading) the coarse levels.
+    /// Seconds solving (with the whole set-up), reading or waiting for the coarse levels.
     pub coarse_seconds: f64,
-    /// The fine levels as this task solved them (its region only).
+    /// The set-up's phases (hierarchy, then the window's splat, screening samples and
+    /// constraints), wall time each.
+    pub phases: Vec<PhaseReport>,
+    /// The fine levels as this task solved them (its region only; the residuals are its own
+    /// nodes').
     pub levels: Vec<LevelReport>,
     /// Nodes of the fine levels this task owns.
     pub owned_nodes: u64,
@@ -178,30 +311,22 @@ fn fingerprint(params: &PoissonParams, store: &OctreeStore) -> u64 {
     hash
 }
 
-/// Checks the task numbers and the options a slab solve supports.
-fn check_task(job: &Path, params: &PoissonParams, task: u32, tasks: u32) -> Result<()> {
+/// Checks the task numbers.
+fn check_task(task: u32, tasks: u32) -> Result<()> {
     if tasks == 0 || task >= tasks {
         return Err(Error::InvalidArgument(format!(
             "--task {task} --tasks {tasks}: K must be below N"
         )));
     }
-    if params.refine_passes > 0 {
-        return Err(job_error(
-            job,
-            "--refine-passes is not available with slab tasks (--task K --tasks N); \
-             solve in one process for it"
-                .into(),
-        ));
-    }
     Ok(())
 }
 
 /// Runs slab task `task` of `tasks` of job `job`'s solve (see the module doc) with a halo of
-/// `halo` cells, writing `solve/slabs/slab-K-of-N.bin` (and `coarse.bin` when it is missing).
+/// `halo` cells, writing `solve/slabs/slab-K-of-N.bin` (and `coarse.bin` when it is missing:
+/// the first task to come makes it while the others wait for it).
 ///
 /// # Errors
-/// `Error::InvalidArgument` unless `task < tasks`; `Error::Job` with `--refine-passes`; the
-/// errors of the solve and of the files.
+/// `Error::InvalidArgument` unless `task < tasks`; the errors of the solve and of the files.
 pub fn solve_slab_task(
     job: &Path,
     params: &PoissonParams,
@@ -211,7 +336,7 @@ pub fn solve_slab_task(
     halo: u32,
 ) -> Result<SlabTaskReport> {
     let start = Instant::now();
-    check_task(job, params, task, tasks)?;
+    check_task(task, tasks)?;
     let dir = JobDir::new(job);
     let store = OctreeStore::open(&dir.store())?;
     let slabs = dir.solve_slabs_dir();
@@ -224,29 +349,68 @@ pub fn solve_slab_task(
         )?,
     };
     let input = TreeInput::from_store(&store);
-    let mut solver = PoissonSolver::new_in(&input, params, scratch)?;
-    let setup_seconds = start.elapsed().as_secs_f64();
-    let plan = SlabPlan::new(solver.tree(), params.full_depth, tasks, halo);
-    let print = fingerprint(params, &store);
-    let coarse_start = Instant::now();
-    let coarse_loaded = restore_coarse(&dir.solve_coarse(), &mut solver, &plan, print)?;
-    if !coarse_loaded {
-        for _ in 0..=plan.coarse_depth {
-            solver.solve_next_level()?;
+    let tree = super::Hierarchy::build_in(&input.level_keys(), &scratch)?;
+    let plan = SlabPlan::new(&tree, params.full_depth, tasks, halo);
+    let hierarchy_seconds = start.elapsed().as_secs_f64();
+    let file = SharedFile {
+        path: dir.solve_coarse(),
+        plan: &plan,
+        print: fingerprint(params, &store),
+    };
+    let clock = Instant::now();
+    let (share, coarse_loaded) = match file.read(&tree)? {
+        Some(share) => (share, true),
+        None => {
+            // One task solves the shared levels; the others wait here for its file (a
+            // killed holder's lock is released and the next one solves them).
+            let _gate = StateGate::enter(&dir.solve_coarse_gate())?;
+            match file.read(&tree)? {
+                Some(share) => (share, true),
+                None => (file.solve(&input, params, &scratch)?, false),
+            }
         }
-        save_coarse(&dir.solve_coarse(), &solver, &plan, print)?;
-    }
-    let coarse_seconds = coarse_start.elapsed().as_secs_f64();
+    };
+    let coarse_seconds = clock.elapsed().as_secs_f64();
+    let clock = Instant::now();
+    let window = plan.window(task);
+    let mut solver =
+        PoissonSolver::new_within(&input, params, scratch.clone(), tree, (&window, share))?;
+    let setup_seconds = hierarchy_seconds + clock.elapsed().as_secs_f64();
+    let mut phases = vec![PhaseReport {
+        name: "hierarchy".into(),
+        seconds: hierarchy_seconds,
+        bytes_read: 0,
+        bytes_written: 0,
+    }];
+    phases.extend(solver.setup_phases().iter().cloned());
     let mut levels = Vec::new();
     for d in plan.fine_levels() {
-        levels.push(solver.solve_next_level_within(Some(plan.region_z(task, d)))?);
+        levels.push(solver.solve_next_level_within(Some(plan.region(task, d)))?);
+    }
+    let mut owned = plan
+        .fine_levels()
+        .map(|d| {
+            let indices = owned_indices(solver.tree(), &plan, task, d);
+            let values = pick(&solver, d, &indices)?;
+            Ok(OwnedLevel {
+                indices,
+                values,
+                refined: Vec::new(),
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    if params.refine_passes > 0 {
+        solver.refine_within(|l| Some(plan.region(task, l)))?;
+        for (level, d) in owned.iter_mut().zip(plan.fine_levels()) {
+            level.refined = pick(&solver, d, &level.indices)?;
+        }
     }
     let owned_nodes = save_slab(
         &dir.solve_slab(task, tasks),
-        &solver,
+        &owned,
         &plan,
         task,
-        print,
+        file.print,
         &levels,
     )?;
     Ok(SlabTaskReport {
@@ -256,10 +420,145 @@ pub fn solve_slab_task(
         coarse_loaded,
         setup_seconds,
         coarse_seconds,
+        phases,
         levels,
         owned_nodes,
         seconds: start.elapsed().as_secs_f64(),
     })
+}
+
+/// A coarse level's coefficients and report.
+type CoarseLevel = (Vec<f64>, LevelReport);
+
+/// What the slab tasks of a plan share (`coarse.bin`), made once with the whole set-up: the
+/// solved coarse levels, and of every level up to the shared depth the splatted field, the
+/// density counts (kernel levels) and the constraints, with the whole cloud's area and
+/// splat histogram. A task's own set-up then needs only the samples near its slab.
+pub(crate) struct Shared {
+    /// Levels `0..=coarse_depth`, solved.
+    pub coarse: Vec<CoarseLevel>,
+    area: f64,
+    histogram: Vec<u64>,
+    /// Per level `0..=shared_depth`.
+    field: Vec<Vec<[f64; 3]>>,
+    /// Per level `0..=shared_depth` (empty where no sample's kernel is).
+    counts: Vec<Vec<f64>>,
+    /// Per level `coarse_depth + 1..=shared_depth`.
+    constraints: Vec<Vec<f64>>,
+    coarse_depth: u8,
+}
+
+impl Shared {
+    /// The density counts (every level; empty past the shared depth), placed by `scratch`.
+    pub(crate) fn counts(&mut self, scratch: &Scratch) -> Result<Vec<MappedVec<f64>>> {
+        std::mem::take(&mut self.counts)
+            .iter()
+            .map(|c| placed(scratch, c, "counts"))
+            .collect()
+    }
+
+    /// Replaces the levels of `splat` up to the shared depth with the whole cloud's, and its
+    /// area and histogram.
+    pub(crate) fn install_field(&mut self, splat: &mut Splat, scratch: &Scratch) -> Result<()> {
+        for (d, field) in std::mem::take(&mut self.field).into_iter().enumerate() {
+            splat.field[d] = placed(scratch, &field, "field")?;
+        }
+        splat.area = self.area;
+        splat.level_used = self.histogram.iter().map(|&h| h > 0).collect();
+        splat.depth_histogram = std::mem::take(&mut self.histogram);
+        Ok(())
+    }
+
+    /// Sets the constraints of the fine levels up to the shared depth.
+    pub(crate) fn install_constraints(
+        &mut self,
+        constraints: &mut [MappedVec<f64>],
+        scratch: &Scratch,
+    ) -> Result<()> {
+        let first = usize::from(self.coarse_depth) + 1;
+        for (i, b) in std::mem::take(&mut self.constraints)
+            .into_iter()
+            .enumerate()
+        {
+            constraints[first + i] = placed(scratch, &b, "constraints")?;
+        }
+        Ok(())
+    }
+}
+
+/// `values` in an array placed by `scratch`.
+fn placed<T: bytemuck::Pod>(scratch: &Scratch, values: &[T], what: &str) -> Result<MappedVec<T>> {
+    let mut mapped = scratch.zeroed(values.len(), what)?;
+    mapped.copy_from_slice(values);
+    Ok(mapped)
+}
+
+/// The tasks' shared file of a plan and fingerprint.
+struct SharedFile<'a> {
+    path: PathBuf,
+    plan: &'a SlabPlan,
+    print: u64,
+}
+
+impl SharedFile<'_> {
+    /// The shared levels when the file holds this plan's (`None`: missing, made for
+    /// something else, or damaged: logged).
+    fn read(&self, tree: &super::Hierarchy) -> Result<Option<Shared>> {
+        match read_shared(&self.path, tree, self.plan, self.print) {
+            Ok(shared) => Ok(shared),
+            Err(e) => {
+                log::warn!("{e}; solving the coarse levels again");
+                Ok(None)
+            }
+        }
+    }
+
+    /// Makes the shared levels with the whole set-up (every sample splatted, every
+    /// constraint), solves the coarse levels, writes the file and returns them.
+    fn solve(
+        &self,
+        input: &TreeInput<'_>,
+        params: &PoissonParams,
+        scratch: &Scratch,
+    ) -> Result<Shared> {
+        let plan = self.plan;
+        let mut whole = PoissonSolver::new_in(input, params, scratch.clone())?;
+        let counts = super::density::smoothed_counts(
+            &whole.tree,
+            &whole.elements,
+            input,
+            params.samples_per_node,
+            scratch,
+        )?;
+        for _ in 0..=plan.coarse_depth {
+            whole.solve_next_level()?;
+        }
+        let shared_depth = usize::from(plan.shared_depth());
+        let coarse = (0..=plan.coarse_depth)
+            .zip(&whole.reports)
+            .map(|(d, report)| {
+                let x = whole.level_solution(d).unwrap_or_default().to_vec();
+                (x, report.clone())
+            })
+            .collect();
+        let shared = Shared {
+            coarse,
+            area: whole.splat.area,
+            histogram: whole.splat.depth_histogram.clone(),
+            field: whole.splat.field[..=shared_depth]
+                .iter()
+                .map(|f| f.to_vec())
+                .collect(),
+            counts: counts[..=shared_depth].iter().map(|c| c.to_vec()).collect(),
+            constraints: whole.constraints[usize::from(plan.coarse_depth) + 1..=shared_depth]
+                .iter()
+                .map(|b| b.to_vec())
+                .collect(),
+            coarse_depth: plan.coarse_depth,
+        };
+        save_shared(&self.path, &shared, plan, self.print)?;
+        Ok(shared)
+    }
 }
 
 /// Appends the FNV-1a of `body` and writes it to `path` atomically.
@@ -318,94 +617,136 @@ fn read_report(
     })
 }
 
-/// Writes the solved coarse levels of `solver` to `path`.
-fn save_coarse(path: &Path, solver: &PoissonSolver, plan: &SlabPlan, print: u64) -> Result<()> {
+/// Writes the tasks' shared levels to `path`.
+fn save_shared(path: &Path, shared: &Shared, plan: &SlabPlan, print: u64) -> Result<()> {
     let mut w = ColumnWriter::new();
     w.word(COARSE_MAGIC)
         .word(SLAB_VERSION)
         .word(print)
-        .word(u64::from(plan.coarse_depth));
-    for (d, report) in (0..=plan.coarse_depth).zip(&solver.reports) {
-        let x = solver
-            .level_solution(d)
-            .ok_or_else(|| Error::InvalidArgument(format!("coarse level {d} is not solved")))?;
+        .word(u64::from(plan.coarse_depth))
+        .word(u64::from(plan.shared_depth()))
+        .word(shared.area.to_bits());
+    w.column(&shared.histogram);
+    for (x, report) in &shared.coarse {
         w.column(x);
         report_words(&mut w, report);
+    }
+    for field in &shared.field {
+        w.column(field);
+    }
+    for counts in &shared.counts {
+        w.column(counts);
+    }
+    for b in &shared.constraints {
+        w.column(b);
     }
     write_checked(path, w.finish())
 }
 
-/// A coarse level's coefficients and report.
-type CoarseLevel = (Vec<f64>, LevelReport);
-
-/// The coarse levels and their reports from `path` when it holds those of this plan and
-/// fingerprint; `None` when it is missing or made for something else.
-fn read_coarse(
+/// The shared levels from `path` when it holds those of this plan and fingerprint; `None`
+/// when it is missing or made for something else.
+fn read_shared(
     path: &Path,
     tree: &super::Hierarchy,
     plan: &SlabPlan,
     print: u64,
-) -> Result<Option<Vec<CoarseLevel>>> {
+) -> Result<Option<Shared>> {
     let Some(body) = read_checked(path)? else {
         return Ok(None);
     };
     let mut r = ColumnReader::new(&body);
-    let head = [r.word(), r.word(), r.word(), r.word()];
+    let head = [r.word(), r.word(), r.word(), r.word(), r.word()];
     if head
         != [
             Some(COARSE_MAGIC),
             Some(SLAB_VERSION),
             Some(print),
             Some(u64::from(plan.coarse_depth)),
+            Some(u64::from(plan.shared_depth())),
         ]
     {
         return Ok(None);
     }
-    let mut levels = Vec::new();
+    let misfit = |what: String| Error::format(path, format!("{what} does not fit the tree"));
+    let area = r.word().map(f64::from_bits);
+    let histogram = r.column_of::<u64>(usize::from(tree.depth()) + 1);
+    let (Some(area), Some(histogram)) = (area, histogram) else {
+        return Err(misfit("the head".into()));
+    };
+    let mut coarse = Vec::new();
     for d in 0..=plan.coarse_depth {
         let n = tree.len(d);
         let level = r
             .column_of::<f64>(n)
             .and_then(|x| read_report(&mut r, d, n, "cg").map(|rep| (x, rep)));
-        match level {
-            Some(level) => levels.push(level),
-            None => {
-                return Err(Error::format(
-                    path,
-                    format!("level {d} does not fit the tree"),
-                ))
-            }
-        }
+        coarse.push(level.ok_or_else(|| misfit(format!("coarse level {d}")))?);
     }
-    Ok(Some(levels))
+    let shared_depth = plan.shared_depth();
+    let mut field = Vec::new();
+    for d in 0..=shared_depth {
+        field.push(
+            r.column_of::<[f64; 3]>(tree.len(d))
+                .ok_or_else(|| misfit(format!("the field of level {d}")))?,
+        );
+    }
+    let mut counts = Vec::new();
+    for d in 0..=shared_depth {
+        let c = r
+            .column::<f64>()
+            .filter(|c| c.is_empty() || c.len() == tree.len(d))
+            .ok_or_else(|| misfit(format!("the counts of level {d}")))?;
+        counts.push(c);
+    }
+    let mut constraints = Vec::new();
+    for d in (plan.coarse_depth + 1)..=shared_depth {
+        constraints.push(
+            r.column_of::<f64>(tree.len(d))
+                .ok_or_else(|| misfit(format!("the constraints of level {d}")))?,
+        );
+    }
+    if !r.is_done() {
+        return Err(misfit("the end".into()));
+    }
+    Ok(Some(Shared {
+        coarse,
+        area,
+        histogram,
+        field,
+        counts,
+        constraints,
+        coarse_depth: plan.coarse_depth,
+    }))
 }
 
-/// Installs the coarse levels of `path` into `solver`; false (nothing installed) when the
-/// file is missing, damaged (logged) or of other options.
-fn restore_coarse(
-    path: &Path,
-    solver: &mut PoissonSolver,
-    plan: &SlabPlan,
-    print: u64,
-) -> Result<bool> {
-    let levels = match read_coarse(path, solver.tree(), plan, print) {
-        Ok(Some(levels)) => levels,
-        Ok(None) => return Ok(false),
-        Err(e) => {
-            log::warn!("{e}; solving the coarse levels again");
-            return Ok(false);
-        }
-    };
-    for (x, report) in levels {
-        solver.restore_next_level(x, report)?;
-    }
-    Ok(true)
+/// A task's own nodes of a fine level and their coefficients: after the cascade, and after
+/// the refinement passes (empty without).
+struct OwnedLevel {
+    indices: Vec<u32>,
+    values: Vec<f64>,
+    refined: Vec<f64>,
+}
+
+/// The nodes of fine level `depth` that slab `task` owns, ascending.
+fn owned_indices(tree: &super::Hierarchy, plan: &SlabPlan, task: u32, depth: u8) -> Vec<u32> {
+    let (lo, hi) = plan.owned_z(task, depth);
+    let coords = &tree.level(depth).coords;
+    (0..coords.len() as u32)
+        .filter(|&i| (lo..hi).contains(&coords[i as usize][2]))
+        .collect()
+}
+
+/// The coefficients of `indices` of solved level `depth`.
+fn pick(solver: &PoissonSolver, depth: u8, indices: &[u32]) -> Result<Vec<f64>> {
+    let x = solver
+        .level_solution(depth)
+        .ok_or_else(|| Error::InvalidArgument(format!("fine level {depth} is not solved")))?;
+    Ok(indices.iter().map(|&i| x[i as usize]).collect())
 }
 
 /// Writes slab `task`'s owned coefficients of every fine level to `path`; returns how many.
 fn save_slab(
     path: &Path,
-    solver: &PoissonSolver,
+    owned: &[OwnedLevel],
     plan: &SlabPlan,
     task: u32,
     print: u64,
@@ -420,23 +761,13 @@ fn save_slab(
         .word(u64::from(plan.coarse_depth))
         .word(u64::from(plan.halo));
     w.column(&plan.bounds);
-    let mut owned = 0;
-    for (d, report) in plan.fine_levels().zip(levels) {
-        let x = solver
-            .level_solution(d)
-            .ok_or_else(|| Error::InvalidArgument(format!("fine level {d} is not solved")))?;
-        let (lo, hi) = plan.owned_z(task, d);
-        let coords = &solver.tree().level(d).coords;
-        let mine: Vec<u32> = (0..coords.len() as u32)
-            .filter(|&i| (lo..hi).contains(&coords[i as usize][2]))
-            .collect();
-        let values: Vec<f64> = mine.iter().map(|&i| x[i as usize]).collect();
-        owned += mine.len() as u64;
-        w.column(&mine).column(&values);
+    for (level, report) in owned.iter().zip(levels) {
+        w.column(&level.indices).column(&level.values);
         report_words(&mut w, report);
+        w.column(&level.refined);
     }
     write_checked(path, w.finish())?;
-    Ok(owned)
+    Ok(owned.iter().map(|l| l.indices.len() as u64).sum())
 }
 
 /// The slab files in `slabs`: `(K, N, path)` of each `slab-K-of-N.bin`, by N then K.
@@ -521,7 +852,7 @@ pub(crate) fn assemble(
             ),
         ));
     }
-    check_task(job, params, 0, tasks)?;
+    check_task(0, tasks)?;
     let sdir = SolveDir::in_job(job);
     let scratch = storage::scratch_for(&sdir, memory)?;
     let input = TreeInput::from_store(store);
@@ -529,7 +860,7 @@ pub(crate) fn assemble(
     let print = fingerprint(params, store);
     let first_halo = read_slab_head(&dir.solve_slab(0, tasks))?.halo;
     let plan = SlabPlan::new(&tree, params.full_depth, tasks, first_halo);
-    let Some(coarse) = read_coarse(&dir.solve_coarse(), &tree, &plan, print)? else {
+    let Some(shared) = read_shared(&dir.solve_coarse(), &tree, &plan, print)? else {
         return Err(rerun(format!(
             "{} is missing or was made with other options",
             dir.solve_coarse().display()
@@ -537,15 +868,20 @@ pub(crate) fn assemble(
     };
     let mut coefficients: Vec<MappedVec<f64>> = Vec::new();
     let mut reports = Vec::new();
-    for (x, report) in coarse {
+    for (x, report) in shared.coarse {
         let mut mapped = scratch.zeroed(x.len(), "coefficients")?;
         mapped.copy_from_slice(&x);
         coefficients.push(mapped);
         reports.push(report);
     }
+    let refining = params.refine_passes > 0;
     let mut seen: Vec<Vec<bool>> = Vec::new();
+    let mut refined: Vec<MappedVec<f64>> = Vec::new();
     for d in plan.fine_levels() {
         coefficients.push(scratch.zeroed(tree.len(d), "coefficients")?);
+        if refining {
+            refined.push(scratch.zeroed(tree.len(d), "coefficients")?);
+        }
         seen.push(vec![false; tree.len(d)]);
         reports.push(LevelReport {
             depth: d,
@@ -557,16 +893,13 @@ pub(crate) fn assemble(
     }
     for k in 0..tasks {
         let path = dir.solve_slab(k, tasks);
-        fill_from_slab(
-            &path,
-            &plan,
-            k,
-            print,
-            &mut coefficients,
-            &mut seen,
-            &mut reports,
-        )
-        .map_err(|e| match e {
+        let into = SlabTargets {
+            coefficients: &mut coefficients,
+            refined: &mut refined,
+            seen: &mut seen,
+            reports: &mut reports,
+        };
+        fill_from_slab(&path, &plan, k, print, into).map_err(|e| match e {
             SlabProblem::Stale(what) => rerun(format!("{}: {what}", path.display())),
             SlabProblem::Damaged(what) => Error::format(&path, what),
         })?;
@@ -584,6 +917,17 @@ pub(crate) fn assemble(
         boundary: params.boundary,
     };
     let elements = super::elements::Elements::new(basis, tree.depth());
+    // The cascade's levels are saved as `level-DD.coef`; the field is the refined one.
+    std::fs::create_dir_all(sdir.root()).map_err(|e| Error::io(sdir.root(), e))?;
+    for (d, x) in coefficients.iter().enumerate() {
+        sdir.save_level(d as u8, x)?;
+    }
+    let first_fine = usize::from(plan.coarse_depth) + 1;
+    for (i, x) in refined.into_iter().enumerate() {
+        let d = (first_fine + i) as u8;
+        sdir.save_coefficients(&sdir.refined_path(d), &x)?;
+        coefficients[first_fine + i] = x;
+    }
     let mut solution = Solution {
         tree,
         elements,
@@ -598,7 +942,8 @@ pub(crate) fn assemble(
     Ok(Some(solution))
 }
 
-/// Writes the assembled levels and a finished state (the same files as a one-process solve).
+/// Writes a finished state for the assembled levels (saved already: the same files as a
+/// one-process solve).
 fn save_assembled(
     sdir: &SolveDir,
     store: &OctreeStore,
@@ -607,10 +952,6 @@ fn save_assembled(
     reports: Vec<LevelReport>,
     on_level: &mut impl FnMut(&LevelReport, bool),
 ) -> Result<()> {
-    std::fs::create_dir_all(sdir.root()).map_err(|e| Error::io(sdir.root(), e))?;
-    for (d, x) in solution.coefficients.iter().enumerate() {
-        sdir.save_level(d as u8, x)?;
-    }
     for report in &reports {
         on_level(report, false);
     }
@@ -624,7 +965,7 @@ fn save_assembled(
         levels_done: store.depth() + 1,
         reports,
         iso_bits: Some(solution.iso.to_bits()),
-        refined: false,
+        refined: params.refine_passes > 0 && params.full_depth < store.depth(),
     };
     sdir.save_state(&state)
 }
@@ -667,16 +1008,24 @@ fn read_slab_head(path: &Path) -> Result<SlabHead> {
         .ok_or_else(|| Error::format(path, "not a slab solve file of this version"))
 }
 
-/// Copies slab `task`'s coefficients from `path` into `coefficients` (index = depth),
-/// marking them in `seen` (index = fine level) and folding its residuals into `reports`.
+/// Where [`fill_from_slab`] puts a slab file's values: the coefficients by depth, the
+/// refined ones by fine level (empty without refinement), per fine level which nodes are
+/// filled, and the reports by depth.
+struct SlabTargets<'a> {
+    coefficients: &'a mut [MappedVec<f64>],
+    refined: &'a mut [MappedVec<f64>],
+    seen: &'a mut [Vec<bool>],
+    reports: &'a mut [LevelReport],
+}
+
+/// Copies slab `task`'s coefficients from `path` into `into`, folding its residuals into the
+/// reports.
 fn fill_from_slab(
     path: &Path,
     plan: &SlabPlan,
     task: u32,
     print: u64,
-    coefficients: &mut [MappedVec<f64>],
-    seen: &mut [Vec<bool>],
-    reports: &mut [LevelReport],
+    into: SlabTargets<'_>,
 ) -> std::result::Result<(), SlabProblem> {
     let damaged = |what: &str| SlabProblem::Damaged(what.to_string());
     let body = read_checked(path)
@@ -701,26 +1050,140 @@ fn fill_from_slab(
         ));
     }
     for (i, d) in plan.fine_levels().enumerate() {
-        let x = &mut coefficients[usize::from(d)];
+        let x = &mut into.coefficients[usize::from(d)];
         let indices = r.column::<u32>().ok_or_else(|| damaged("cut short"))?;
         let values = r
             .column_of::<f64>(indices.len())
             .ok_or_else(|| damaged("cut short"))?;
         for (&n, &v) in indices.iter().zip(&values) {
             let n = n as usize;
-            if n >= x.len() || seen[i][n] {
+            if n >= x.len() || into.seen[i][n] {
                 return Err(damaged(&format!("node {n} of level {d} out of place")));
             }
             x[n] = v;
-            seen[i][n] = true;
+            into.seen[i][n] = true;
         }
         let level = read_report(&mut r, d, 0, "").ok_or_else(|| damaged("cut short"))?;
-        let report = &mut reports[usize::from(d)];
-        report.residual_before = report.residual_before.max(level.residual_before);
-        report.residual_after = report.residual_after.max(level.residual_after);
+        let refined = r.column::<f64>().ok_or_else(|| damaged("cut short"))?;
+        match into.refined.get_mut(i) {
+            Some(y) if refined.len() == indices.len() => {
+                for (&n, &v) in indices.iter().zip(&refined) {
+                    y[n as usize] = v;
+                }
+            }
+            None if refined.is_empty() => {}
+            _ => return Err(damaged(&format!("refined level {d} does not fit"))),
+        }
+        // Each task's residuals are its own nodes'; the level's is their root sum of squares.
+        let report = &mut into.reports[usize::from(d)];
+        report.residual_before = report.residual_before.hypot(level.residual_before);
+        report.residual_after = report.residual_after.hypot(level.residual_after);
     }
     if !r.is_done() {
         return Err(damaged("longer than its levels"));
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::octree::build::{write_store, Frame};
+    use glam::DVec3;
+
+    /// A job folder holding the store of `n` samples of a torus at `depth`.
+    fn torus_job(n: u64, depth: u8) -> tempfile::TempDir {
+        let shape = crate::sample::Shape::standard("torus", 1.0).expect("torus");
+        let options = crate::sample::SampleOptions {
+            count: n,
+            seed: 5,
+            ..Default::default()
+        };
+        let cloud = crate::sample::sample_points(&shape, &options).expect("samples");
+        let points: Vec<(DVec3, DVec3, u16)> = cloud
+            .positions
+            .iter()
+            .zip(&cloud.normals)
+            .map(|(p, n)| (*p * 0.35 + DVec3::splat(0.5), *n, 0))
+            .collect();
+        let dir = tempfile::tempdir().expect("tempdir");
+        let store = JobDir::new(dir.path()).store();
+        std::fs::create_dir_all(&store).expect("folder");
+        write_store(&store, &points, depth, &Frame::identity()).expect("store");
+        dir
+    }
+
+    /// Slab task `task`'s owned coefficients per fine level, from its file.
+    fn owned_values(path: &Path, levels: usize) -> Vec<(Vec<u32>, Vec<f64>)> {
+        let body = read_checked(path).expect("read").expect("present");
+        let mut r = ColumnReader::new(&body);
+        slab_head(&mut r).expect("head");
+        r.column::<u32>().expect("bounds");
+        (0..levels)
+            .map(|_| {
+                let indices = r.column::<u32>().expect("indices");
+                let values = r.column_of::<f64>(indices.len()).expect("values");
+                read_report(&mut r, 0, 0, "").expect("report");
+                r.column::<f64>().expect("refined values");
+                (indices, values)
+            })
+            .collect()
+    }
+
+    /// A task's set-up cut to its slab (only the samples near it splatted, only its region's
+    /// constraints, the shared levels read from `coarse.bin`) gives the coefficients that the
+    /// whole set-up relaxed over the same regions gives, bit for bit, on every fine level;
+    /// and the cut leaves out samples (the window is narrower than the level).
+    #[test]
+    fn a_task_cut_to_its_slab_computes_what_the_whole_set_up_gives_there() {
+        let depth = 8;
+        let dir = torus_job(20_000, depth);
+        let params = PoissonParams::default();
+        let (tasks, halo) = (3, 2);
+        for task in [1, 0] {
+            solve_slab_task(dir.path(), &params, None, task, tasks, halo).expect("slab task");
+        }
+        let store = OctreeStore::open(&JobDir::new(dir.path()).store()).expect("store");
+        let input = TreeInput::from_store(&store);
+        let mut whole = PoissonSolver::new(&input, &params).expect("whole set-up");
+        let plan = SlabPlan::new(whole.tree(), params.full_depth, tasks, halo);
+        let (lo, hi) = plan.window(1).leaves;
+        assert!(
+            lo > 0 || hi < 1 << depth,
+            "window {lo}..{hi} is the whole level"
+        );
+        for _ in 0..=plan.coarse_depth {
+            whole.solve_next_level().expect("coarse level");
+        }
+        let checkpoint: Vec<Vec<f64>> = (0..=plan.coarse_depth)
+            .map(|d| whole.level_solution(d).expect("solved").to_vec())
+            .collect();
+        for task in [0, 1] {
+            let mut solver = PoissonSolver::new(&input, &params).expect("whole set-up");
+            for (x, report) in checkpoint.iter().zip(&whole.reports) {
+                solver
+                    .restore_next_level(x.clone(), report.clone())
+                    .expect("restore");
+            }
+            for d in plan.fine_levels() {
+                solver
+                    .solve_next_level_within(Some(plan.region(task, d)))
+                    .expect("fine level");
+            }
+            let path = JobDir::new(dir.path()).solve_slab(task, tasks);
+            let levels = plan.fine_levels().count();
+            for ((indices, values), d) in owned_values(&path, levels).iter().zip(plan.fine_levels())
+            {
+                let x = solver.level_solution(d).expect("solved");
+                assert!(!indices.is_empty(), "task {task} owns nodes of level {d}");
+                for (&i, &v) in indices.iter().zip(values) {
+                    assert_eq!(
+                        x[i as usize].to_bits(),
+                        v.to_bits(),
+                        "task {task}, level {d}, node {i}"
+                    );
+                }
+            }
+        }
+    }
 }

@@ -124,7 +124,7 @@ impl SolveDir {
     }
 
     /// Writes the coefficients of `path` atomically.
-    fn save_coefficients(&self, path: &Path, coefficients: &[f64]) -> Result<()> {
+    pub(crate) fn save_coefficients(&self, path: &Path, coefficients: &[f64]) -> Result<()> {
         let mut file = AtomicFile::create(path)?;
         for chunk in coefficients.chunks(1 << 16) {
             let bytes: Vec<u8> = chunk.iter().flat_map(|c| c.to_le_bytes()).collect();

@@ -21,6 +21,7 @@ use crate::poisson::density::{ScreenSamples, Splat};
 use crate::poisson::elements::{Elements, RingFactors, Window};
 use crate::poisson::prolong::{DenseCoarse, MAX_DENSE_DEPTH, MAX_DENSE_VECTOR_DEPTH};
 use crate::poisson::relax;
+use crate::poisson::slab::SetupWindow;
 use crate::poisson::tree::{ring_slot, Hierarchy, NONE};
 
 /// Rows of nodes processed per parallel batch (bounds the temporary ring storage).
@@ -271,6 +272,14 @@ fn for_window(
     }
 }
 
+/// True when z-cell `z` is in `z_cells` (`lo..hi`, a slab task's region) widened by `by`
+/// cells; always without a region.
+pub(crate) fn in_z(z_cells: Option<(u32, u32)>, by: u32, z: u32) -> bool {
+    z_cells.map_or(true, |(lo, hi)| {
+        lo.saturating_sub(by) <= z && z < hi.saturating_add(by)
+    })
+}
+
 /// Field nodes read per step of [`push_to_coarser`]'s stream over a level.
 const PUSH_CHUNK: usize = 1 << 16;
 
@@ -284,7 +293,7 @@ fn push_to_coarser(
     elements: &Elements,
     splat: &Splat,
     far_depth: Option<u8>,
-    used: &(impl Fn(u8) -> bool + Sync),
+    (used, wanted): (&(impl Fn(u8) -> bool + Sync), &(impl Fn(u8) -> bool + Sync)),
     rhs: &mut [MappedVec<f64>],
 ) {
     let depth = tree.depth();
@@ -304,7 +313,7 @@ fn push_to_coarser(
             rhs.par_iter_mut()
                 .zip(caches.par_iter_mut())
                 .enumerate()
-                .filter(|(d, _)| (*d as u8) < e && e <= last(*d as u8))
+                .filter(|(d, _)| (*d as u8) < e && e <= last(*d as u8) && wanted(*d as u8))
                 .for_each(|(d, (target, cache))| {
                     let d = d as u8;
                     // Siblings (stored together) share their ancestors.
@@ -332,14 +341,18 @@ fn push_to_coarser(
 }
 
 /// The divergence constraints of every level from the field splatted at every depth, in
-/// arrays placed by `scratch`.
+/// arrays placed by `scratch`; with a slab task's `window`, only those of the nodes in its
+/// z-cells of each level (the others are left unfinished, the levels it has none of zero).
 pub(crate) fn divergence(
     tree: &Hierarchy,
     elements: &Elements,
     splat: &Splat,
     scratch: &Scratch,
+    window: Option<&SetupWindow>,
 ) -> Result<Vec<MappedVec<f64>>> {
     let depth = tree.depth();
+    let wanted = |d: u8| window.map_or(true, |w| w.wants_level(d));
+    let z_cells = |d: u8| window.map(|w| w.level(d));
     let mut rhs = (0..=depth)
         .map(|d| scratch.zeroed::<f64>(tree.len(d), "constraints"))
         .collect::<Result<Vec<_>>>()?;
@@ -356,11 +369,12 @@ pub(crate) fn divergence(
     // push from each field node into the ring around its ancestor at d (few nodes overlap).
     // Each target level is its own task, its entries summed in (e, field node) order, as a
     // sequential push would, and the far grid's part is added last.
-    let far_grid = far_push_grid(elements.basis(), depth, &used);
+    let far_grid =
+        far_push_grid(elements.basis(), depth, &used).filter(|&(g, _)| (0..=g).any(wanted));
     let far_depth = far_grid.map(|(g, _)| g);
     let (far, ()) = rayon::join(
         || far_grid.map(|(g, sign)| far_pushed(tree, elements, splat, g, sign, &used)),
-        || push_to_coarser(tree, elements, splat, far_depth, &used, &mut rhs),
+        || push_to_coarser(tree, elements, splat, far_depth, (&used, &wanted), &mut rhs),
     );
     for (grid, target) in far.iter().flatten().zip(rhs.iter_mut()) {
         let d = grid.depth();
@@ -390,7 +404,11 @@ pub(crate) fn divergence(
     let mut grid: Option<(DenseCoarse<[f64; 3]>, Vec<bool>)> = None;
     for (d, target) in rhs.iter_mut().enumerate() {
         let d = d as u8;
+        if !wanted(d) {
+            continue;
+        }
         let coords = &tree.level(d).coords;
+        let in_window = |z: u32| in_z(z_cells(d), 0, z);
         let far_end = d - relax::dense_ancestor_depths(d);
         let top = far_end
             .checked_sub(1)
@@ -416,6 +434,9 @@ pub(crate) fn divergence(
             || RingCache::new(tree),
             |cache, (n, b)| {
                 let cn = coords[n];
+                if !in_window(cn[2]) {
+                    return;
+                }
                 let mut total = 0.0;
                 if let Some((g, near)) = &grid {
                     let gd = g.depth();
@@ -450,7 +471,7 @@ pub(crate) fn divergence(
             .filter(|&k| used(d - k))
             .map(|k| (k, &splat.field[usize::from(d - k)][..]))
             .collect();
-        relax::subtract_near_couplings(tree, elements, d, &near, target);
+        relax::subtract_near_couplings(tree, elements, d, &near, target, z_cells(d));
     }
     Ok(rhs)
 }
@@ -535,12 +556,26 @@ fn field_near(tree: &Hierarchy, depth: u8, field: &[[f64; 3]]) -> Vec<bool> {
 
 /// Values at each screening sample of `depth` of the 27 nodes around its node, as per-axis
 /// factors ([`RingFactors`]).
+#[cfg(test)]
 pub(crate) fn sample_rings(
     tree: &Hierarchy,
     elements: &Elements,
     screen: &ScreenSamples,
     depth: u8,
     scratch: &Scratch,
+) -> Result<MappedVec<RingFactors>> {
+    sample_rings_within(tree, elements, screen, depth, scratch, None)
+}
+
+/// [`sample_rings`] of the samples whose node's z-cell is in `z_cells` (`lo..hi`; `None`:
+/// all); the others' stay zero.
+pub(crate) fn sample_rings_within(
+    tree: &Hierarchy,
+    elements: &Elements,
+    screen: &ScreenSamples,
+    depth: u8,
+    scratch: &Scratch,
+    z_cells: Option<(u32, u32)>,
 ) -> Result<MappedVec<RingFactors>> {
     let coords = &tree.level(depth).coords;
     let samples = &screen.samples[usize::from(depth)];
@@ -549,7 +584,10 @@ pub(crate) fn sample_rings(
         .par_iter_mut()
         .zip(samples.par_iter())
         .for_each(|(r, s)| {
-            *r = elements.ring_factors(depth, coords[s.node as usize], s.position);
+            let c = coords[s.node as usize];
+            if in_z(z_cells, 0, c[2]) {
+                *r = elements.ring_factors(depth, c, s.position);
+            }
         });
     Ok(rings)
 }
@@ -689,6 +727,7 @@ pub(crate) fn coarser_value(
 
 /// Subtracts from `rhs` (the constraints of `depth`) what the coarser levels' solution
 /// already accounts for: `Σ_{c<d} (L + α S)_{d,c} x_c`.
+#[cfg(test)]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn correct_for_coarser(
     tree: &Hierarchy,
@@ -699,6 +738,25 @@ pub(crate) fn correct_for_coarser(
     depth: u8,
     solution: &[MappedVec<f64>],
     rhs: &mut [f64],
+) {
+    correct_for_coarser_within(
+        tree, elements, screen, rings, alpha, depth, solution, rhs, None,
+    );
+}
+
+/// [`correct_for_coarser`] of the nodes whose z-cell is in `z_cells` (`lo..hi`, a slab task's
+/// region; `None`: all); the others' constraints are left unfinished.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn correct_for_coarser_within(
+    tree: &Hierarchy,
+    elements: &Elements,
+    screen: &ScreenSamples,
+    rings: &[RingFactors],
+    alpha: f64,
+    depth: u8,
+    solution: &[MappedVec<f64>],
+    rhs: &mut [f64],
+    z_cells: Option<(u32, u32)>,
 ) {
     if depth == 0 {
         return;
@@ -716,6 +774,10 @@ pub(crate) fn correct_for_coarser(
         samples
             .par_iter()
             .map(|s| {
+                // Only the samples of the region's nodes' rings are read.
+                if !in_z(z_cells, 1, level.coords[s.node as usize][2]) {
+                    return 0.0;
+                }
                 coarser_value(
                     tree,
                     elements,
@@ -735,6 +797,9 @@ pub(crate) fn correct_for_coarser(
         || RingCache::new(tree),
         |cache, (n, b)| {
             let cn = level.coords[n];
+            if !in_z(z_cells, 0, cn[2]) {
+                return;
+            }
             let mut stiff = 0.0;
             if let Some(g) = &grid {
                 let gd = g.depth();
@@ -773,7 +838,7 @@ pub(crate) fn correct_for_coarser(
     let near: Vec<(u8, &[f64])> = (1..=relax::dense_ancestor_depths(depth))
         .map(|k| (k, &solution[usize::from(depth - k)][..]))
         .collect();
-    relax::subtract_near_couplings(tree, elements, depth, &near, rhs);
+    relax::subtract_near_couplings(tree, elements, depth, &near, rhs, z_cells);
 }
 
 /// χ of the levels finer than `depth` at `p`, a point inside node `node` of `depth`.
@@ -808,7 +873,8 @@ pub(crate) fn finer_value(
 
 /// Subtracts from `rhs` (the constraints of `depth`) what the finer levels' solution
 /// accounts for: `Σ_{f>d} (L + α_d S_d)_{d,f} x_f` (the screening with level `depth`'s own
-/// samples and weight).
+/// samples and weight). With `z_cells` (`lo..hi`, a slab task's region) the screening part
+/// is done for the nodes of those z-cells only.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn correct_for_finer(
     tree: &Hierarchy,
@@ -819,8 +885,10 @@ pub(crate) fn correct_for_finer(
     depth: u8,
     solution: &[MappedVec<f64>],
     rhs: &mut [f64],
+    z_cells: Option<(u32, u32)>,
 ) {
     let d = depth;
+    let coords = &tree.level(d).coords;
     let mut cache = RingCache::new(tree);
     for f in (d + 1)..=tree.depth() {
         let level = tree.level(f);
@@ -839,10 +907,18 @@ pub(crate) fn correct_for_finer(
         let samples = &screen.samples[usize::from(d)];
         let fine: Vec<f64> = samples
             .par_iter()
-            .map(|s| finer_value(tree, elements, solution, d, s.node, s.position))
+            .map(|s| {
+                if !in_z(z_cells, 1, coords[s.node as usize][2]) {
+                    return 0.0;
+                }
+                finer_value(tree, elements, solution, d, s.node, s.position)
+            })
             .collect();
         let index = &screen.index_of[usize::from(d)];
         rhs.par_iter_mut().enumerate().for_each(|(n, b)| {
+            if !in_z(z_cells, 0, coords[n][2]) {
+                return;
+            }
             let mut screening = 0.0;
             for (slot_k, &k) in tree.ring(d, n as u32).iter().enumerate() {
                 if k == NONE || index[k as usize] == NONE {

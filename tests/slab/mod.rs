@@ -166,9 +166,9 @@ fn one_slab_task_is_the_plain_solve() {
     }
 }
 
-/// Bad task numbers and options a slab solve lacks are refused with a message.
+/// Bad task numbers are refused with a message.
 #[test]
-fn slab_tasks_refuse_bad_numbers_and_refinement_passes() {
+fn slab_tasks_refuse_bad_numbers() {
     let dir = tempfile::tempdir().expect("tempdir");
     let cloud = torus_cloud(dir.path(), 2_000);
     let job = ingested(&dir.path().join("job"), &cloud);
@@ -177,12 +177,50 @@ fn slab_tasks_refuse_bad_numbers_and_refinement_passes() {
         .solve_task(&params, 4, 4, DEFAULT_HALO)
         .expect_err("K = N");
     assert!(bad.to_string().contains("K must be below N"), "{bad}");
-    let refine = octosurf::poisson::PoissonParams {
-        refine_passes: 2,
-        ..params
+}
+
+/// With refinement passes, one slab task is the plain refined solve bit for bit (the
+/// cascade's and the refined levels' files, the iso-value), and three slab tasks, each
+/// refining over its regions, assemble a watertight torus within 1.02 × the one-process
+/// refined mesh's error.
+#[test]
+fn slab_tasks_make_the_refinement_passes() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let cloud = torus_cloud(dir.path(), 8_000);
+    let params = octosurf::poisson::PoissonParams {
+        refine_passes: 1,
+        ..octosurf::Params::default().solver
     };
-    let bad = job
-        .solve_task(&refine, 0, 2, DEFAULT_HALO)
-        .expect_err("refine");
-    assert!(bad.to_string().contains("--refine-passes"), "{bad}");
+    let plain = ingested(&dir.path().join("plain"), &cloud);
+    let plain_report = plain.solve(&params).expect("plain solve");
+    let single = ingested(&dir.path().join("single"), &cloud);
+    single
+        .solve_task(&params, 0, 1, DEFAULT_HALO)
+        .expect("slab task");
+    let report = single.solve(&params).expect("finish");
+    assert_eq!(report.iso_value.to_bits(), plain_report.iso_value.to_bits());
+    let files = |job: &Job, d: u8| {
+        let dir = job.dir();
+        let refined = std::fs::read(dir.solve_refined(d)).ok();
+        (std::fs::read(dir.solve_level(d)).expect("level"), refined)
+    };
+    for d in 0..=DEPTH {
+        assert!(files(&plain, d) == files(&single, d), "level {d} differs");
+    }
+    assert!(files(&single, DEPTH).1.is_some(), "no refined level saved");
+    let plain_error = torus_error(&plain);
+
+    let slabs = ingested(&dir.path().join("slabs"), &cloud);
+    for k in [1, 2, 0] {
+        slabs
+            .solve_task(&params, k, 3, DEFAULT_HALO)
+            .expect("slab task");
+    }
+    slabs.solve(&params).expect("finish");
+    let slab_error = torus_error(&slabs);
+    eprintln!("3 refined slabs: mean error {slab_error:.4e}, one process {plain_error:.4e}");
+    assert!(
+        slab_error <= 1.02 * plain_error,
+        "3 refined slabs: mean error {slab_error:.3e}, one process {plain_error:.3e}"
+    );
 }
