@@ -7,7 +7,8 @@ Owns: running both solves on copies of one job (the plain solve and the slab tas
 alternating per repetition, so a change in machine load hits both), extracting both meshes,
 their distance to the truth (mean |d| over the vertices and over 200k area-uniform samples
 of the mesh, over the truth's bounding-box diagonal: `octobench.surface_error`), their
-watertightness (`octosurf check --json`), and each slab task's wall time and peak memory.
+watertightness (`octosurf check --json`), and each slab task's wall time, CPU time and peak
+memory (the first task also makes the tasks' shared `coarse.bin`, with the whole set-up).
 
 Truths: `--shape torus|sphere|...` samples `--points` of the analytic shape (exact signed
 distance); `--input CLOUD --truth MESH` uses an existing cloud and the distance to a mesh
@@ -100,7 +101,9 @@ def main():
                 "extract")
             reference = errors(binary, mesh, distance, diagonal)
             rows.append([label, args.depth, 1, "-", ob.fmt(solve["wall"], 3),
-                         f"{ob.mib(solve['max_rss_kib']):.0f}", ob.fmt(reference[0]), ob.fmt(reference[2]),
+                         ob.fmt(solve["cpu"], 3),
+                         f"{ob.mib(solve['max_rss_kib']):.0f}",
+                         f"{ob.mib(solve['peak_anon_kib']):.0f}", ob.fmt(reference[0]), ob.fmt(reference[2]),
                          ob.fmt(reference[1]), "1", watertight(binary, mesh)])
             for halo in args.halo.split(","):
                 slabs = os.path.join(work, f"slabs-{halo}")
@@ -117,9 +120,14 @@ def main():
                     "extract")
                 got = errors(binary, mesh, distance, diagonal)
                 times = "/".join(ob.fmt(t["wall"], 3) for t in tasks)
-                peak = max(t["max_rss_kib"] for t in tasks)
+                cpus = "/".join(ob.fmt(t["cpu"], 3) for t in tasks)
+                peaks = "/".join(f"{ob.mib(t['max_rss_kib']):.0f}" for t in tasks)
                 rows.append([label, args.depth, args.tasks, halo,
-                             f"{times} + {ob.fmt(finish['wall'], 3)}", f"{ob.mib(peak):.0f}",
+                             f"{times} + {ob.fmt(finish['wall'], 3)}",
+                             f"{cpus} + {ob.fmt(finish['cpu'], 3)}",
+                             f"{peaks} + {ob.mib(finish['max_rss_kib']):.0f}",
+                             "/".join(f"{ob.mib(t['peak_anon_kib']):.0f}" for t in tasks)
+                             + f" + {ob.mib(finish['peak_anon_kib']):.0f}",
                              ob.fmt(got[0]), ob.fmt(got[2]), ob.fmt(got[1]),
                              f"{got[0] / reference[0]:.4f} / {got[2] / reference[2]:.4f}",
                              watertight(binary, mesh)])
@@ -127,7 +135,9 @@ def main():
                        f" ({got[0] / reference[0]:.4f}), by area {got[2]:.4e} vs "
                        f"{reference[2]:.4e} ({got[2] / reference[2]:.4f})")
         header = ["input", "depth", "tasks", "halo", "solve wall s (tasks + finish)",
-                  "peak MiB", "mean |d| vertices", "mean |d| by area", "max |d|",
+                  "solve CPU s (tasks + finish)", "peak RSS MiB (tasks + finish)",
+                  "peak anonymous MiB (tasks + finish)",
+                  "mean |d| vertices", "mean |d| by area", "max |d|",
                   "ratio (vertices / area)", "watertight"]
         table = ob.markdown_table(header, rows)
         print(table)
