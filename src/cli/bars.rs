@@ -67,13 +67,34 @@ fn draw_target() -> ProgressDrawTarget {
     }
 }
 
+/// What a bar shows after its message: a rate and an ETA (units of work), or nothing (a
+/// bar over a command's stages, whose "stages per second" would mean nothing).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Tail {
+    RateEta,
+    Nothing,
+}
+
+/// The indicatif template of a bar with a length (`Some`) or a spinner.
+fn template(total: Option<u64>, tail: Tail) -> &'static str {
+    match (total, tail) {
+        (Some(_), Tail::RateEta) => {
+            "{prefix:>10} [{bar:30}] {human_pos}/{human_len} {msg}{rate_eta}"
+        }
+        (Some(_), Tail::Nothing) => "{prefix:>10} [{bar:30}] {human_pos}/{human_len} {msg}",
+        (None, Tail::RateEta) => "{prefix:>10} {spinner} {human_pos} {msg}{rate_eta}",
+        (None, Tail::Nothing) => "{prefix:>10} {spinner} {human_pos} {msg}",
+    }
+}
+
 /// A bar over `total` units named `what` (`None`: a spinner), in the shared display.
 fn new_bar(total: Option<u64>, what: &str) -> ProgressBar {
+    new_bar_with(total, what, Tail::RateEta)
+}
+
+fn new_bar_with(total: Option<u64>, what: &str, tail: Tail) -> ProgressBar {
     let bar = display().add(ProgressBar::with_draw_target(total, draw_target()));
-    let template = match total {
-        Some(_) => "{prefix:>10} [{bar:30}] {human_pos}/{human_len} {msg}{rate_eta}",
-        None => "{prefix:>10} {spinner} {human_pos} {msg}{rate_eta}",
-    };
+    let template = template(total, tail);
     let style = ProgressStyle::with_template(template)
         .map(|style| {
             style.with_key(
@@ -212,7 +233,8 @@ pub fn install() {
 /// Shows a bar over `count` stages named `what`, advanced as the library finishes stages.
 pub fn show_stages(count: u64, what: &str) {
     if let Some(bars) = BARS.get() {
-        *bars.stages.lock().unwrap_or_else(|e| e.into_inner()) = Some(new_bar(Some(count), what));
+        *bars.stages.lock().unwrap_or_else(|e| e.into_inner()) =
+            Some(new_bar_with(Some(count), what, Tail::Nothing));
     }
 }
 
@@ -252,5 +274,19 @@ mod tests {
         assert_eq!(rate_and_eta(4, Some(10), 2.0, eta), " (2/s, ETA 75s)");
         assert_eq!(rate_and_eta(10, Some(10), 2.0, Duration::ZERO), " (2/s)");
         assert_eq!(rate_and_eta(4, None, 2.0, eta), " (2/s)");
+    }
+
+    /// The bar over a command's stages shows where it is, never "stages per second".
+    #[test]
+    fn only_bars_of_work_units_show_a_rate() {
+        for total in [Some(6), None] {
+            assert!(template(total, Tail::RateEta).contains("{rate_eta}"));
+            assert!(!template(total, Tail::Nothing).contains("rate"));
+            assert!(template(total, Tail::Nothing).contains("{msg}"));
+        }
+        let stages = new_bar_with(Some(6), "reconstruct", Tail::Nothing);
+        stages.set_position(2);
+        stages.set_message("solve");
+        assert_eq!(stages.position(), 2);
     }
 }

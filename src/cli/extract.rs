@@ -77,10 +77,10 @@ pub struct Args {
     /// run at once (they share the job's lock and write only their own chunks' files; other
     /// stages wait for none and refuse while tasks run), and a last run without --task
     /// assembles.
-    #[arg(long, value_name = "K", requires = "tasks", conflicts_with = "output")]
+    #[arg(long, value_name = "K", requires = "tasks", conflicts_with = "output", value_parser = super::values::whole(0, u64::MAX))]
     pub task: Option<u64>,
     /// With --task: the number of tasks N (at least 1).
-    #[arg(long, value_name = "N", requires = "task", value_parser = clap::value_parser!(u64).range(1..))]
+    #[arg(long, value_name = "N", requires = "task", value_parser = super::values::whole(1, u64::MAX))]
     pub tasks: Option<u64>,
     /// With --task: run the component tasks of --trim / --min-component (chunks K mod N)
     /// instead of the contouring tasks; every chunk must be contoured first (a second

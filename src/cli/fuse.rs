@@ -32,13 +32,13 @@ pub struct Args {
     #[arg(long, default_value_t = 128.0, value_parser = super::values::positive, help_heading = "Fusion")]
     pub max_weight: f64,
     /// Fuse only the first N frames.
-    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..), help_heading = "Fusion")]
+    #[arg(long, value_name = "N", value_parser = super::values::whole(1, u64::MAX), help_heading = "Fusion")]
     pub max_frames: Option<u64>,
     /// Job directory: the run is resumable there (frames already fused are not fused again).
     #[arg(long, help_heading = "Job")]
     pub job: Option<PathBuf>,
     /// Checkpoint the job every N frames.
-    #[arg(long, value_name = "N", default_value_t = 25, value_parser = clap::value_parser!(u64).range(1..), help_heading = "Job")]
+    #[arg(long, value_name = "N", default_value_t = 25, value_parser = super::values::whole(1, u64::MAX), help_heading = "Job")]
     pub checkpoint_every: u64,
     /// Memory for resident voxel blocks, e.g. 512M or 2G; others spill to disk.
     #[arg(long, default_value = "1G", value_parser = super::values::memory, allow_hyphen_values = true, help_heading = "Job")]

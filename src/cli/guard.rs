@@ -1,5 +1,6 @@
-//! Checks on a verb's output path, made before any work: the folder exists and takes new
-//! files, the path is not a folder, and it is not one of the verb's inputs (the same file
+//! Checks made before any work: every input exists and is not a folder (so that a mistyped
+//! name stops the run before a job is made for it); the output's folder exists and takes new
+//! files, the output is not a folder, and it is not one of the verb's inputs (the same file
 //! after following links) unless `--force` says to replace it. A symbolic link as output is
 //! written through (its target is replaced, the link kept), and said so.
 //!
@@ -53,6 +54,29 @@ pub fn check_output(output: &Path, inputs: &[&Path], force: bool) -> anyhow::Res
                 input.display()
             );
         }
+    }
+    Ok(())
+}
+
+/// Checks that every input of a job (`ingest`, `reconstruct`) can be opened for reading:
+/// it exists and is not a folder. `synthetic:` names (test clouds made on the fly) are no
+/// files and pass.
+///
+/// # Errors
+/// Naming the first input that is missing, unreadable or a folder.
+pub fn check_inputs(inputs: &[&Path]) -> anyhow::Result<()> {
+    for input in inputs {
+        if input.to_string_lossy().starts_with("synthetic:") {
+            continue;
+        }
+        if input.is_dir() {
+            bail!(
+                "the input {} is a folder; give a point file",
+                input.display()
+            );
+        }
+        std::fs::metadata(input)
+            .with_context(|| format!("cannot read the input {}", input.display()))?;
     }
     Ok(())
 }
@@ -161,5 +185,22 @@ mod tests {
         }
         assert!(check_output(&input, &[&input], true).is_ok());
         assert!(check_output(&link, &[&input], true).is_ok());
+    }
+
+    #[test]
+    fn missing_inputs_and_folders_are_refused_naming_them() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let input = dir.path().join("in.ply");
+        std::fs::write(&input, "x").expect("write");
+        let synthetic = Path::new("synthetic:sphere:10");
+        assert!(check_inputs(&[&input, synthetic]).is_ok());
+        let missing = dir.path().join("missing.ply");
+        let said = format!("{:#}", check_inputs(&[&input, &missing]).unwrap_err());
+        assert!(
+            said.contains("cannot read the input") && said.contains("missing.ply"),
+            "{said}"
+        );
+        let said = format!("{:#}", check_inputs(&[dir.path()]).unwrap_err());
+        assert!(said.contains("is a folder"), "{said}");
     }
 }

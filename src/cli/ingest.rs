@@ -1,7 +1,7 @@
 //! `octosurf ingest INPUT... --job DIR`: stream point clouds into a job's octree store,
 //! resumably, under a memory budget (see `octosurf::ingest`).
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use octosurf::ingest::{self, Confidence, FileInputs, Outcome};
@@ -20,12 +20,12 @@ pub struct NormalsArgs {
     #[arg(long, value_enum, default_value_t = NormalsChoice::Auto, help_heading = "Normals")]
     pub normals: NormalsChoice,
     /// Neighbours per plane fit when estimating normals, 3 to 1024.
-    #[arg(long, default_value_t = DEFAULT_NORMALS_K as u64, value_name = "K", value_parser = clap::value_parser!(u64).range(3..=1024), help_heading = "Normals")]
+    #[arg(long, default_value_t = DEFAULT_NORMALS_K as u64, value_name = "K", value_parser = super::values::whole(3, 1024), help_heading = "Normals")]
     pub normals_k: u64,
     /// Sensor position that estimated or reoriented normals face: once for all inputs, or
     /// repeated, one per input in order. Without it, per-point sensor properties
     /// (sensor_x/y/z, vp_x/y/z, viewpoint_x/y/z) or a PCD VIEWPOINT are used, else MST.
-    #[arg(long, value_name = "X,Y,Z", value_parser = super::normals::parse_point, help_heading = "Normals")]
+    #[arg(long, value_name = "X,Y,Z", value_parser = super::normals::parse_point, allow_hyphen_values = true, help_heading = "Normals")]
     pub viewpoint: Vec<glam::DVec3>,
     /// Per-point sample weight for the solver (PoissonRecon's --confidence): auto = a float
     /// vertex property `confidence` where an input has one (estimated normals always do),
@@ -101,11 +101,12 @@ pub struct Args {
         value_name = "K",
         requires = "tasks",
         conflicts_with = "force",
+        value_parser = super::values::whole(0, u64::MAX),
         help_heading = "Job"
     )]
     pub task: Option<u64>,
     /// With --task: the number of tasks N (at least 1).
-    #[arg(long, value_name = "N", requires = "task", value_parser = clap::value_parser!(u64).range(1..), help_heading = "Job")]
+    #[arg(long, value_name = "N", requires = "task", value_parser = super::values::whole(1, u64::MAX), help_heading = "Job")]
     pub tasks: Option<u64>,
     /// With --task: run the scan tasks (the first array: counts and bounds of the inputs
     /// K mod N) instead of the spill tasks.
@@ -113,12 +114,14 @@ pub struct Args {
     pub scan_tasks: bool,
 }
 
-/// `--depth D`: 1 to the deepest store octosurf builds (16).
+/// `--depth D`: 1 to the deepest store octosurf builds (`MAX_BUILD_DEPTH`, 19).
 pub fn depth_parser() -> clap::builder::RangedI64ValueParser<u8> {
     clap::value_parser!(u8).range(1..=i64::from(octosurf::octree::build::MAX_BUILD_DEPTH))
 }
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
+    let inputs: Vec<&Path> = args.inputs.iter().map(PathBuf::as_path).collect();
+    super::guard::check_inputs(&inputs)?;
     let _interrupt = super::resume::on_interrupt_keep(&args.job, false);
     if let (Some(task), Some(tasks)) = (args.task, args.tasks) {
         return run_task(args, task, tasks);

@@ -76,16 +76,16 @@ pub struct Args {
     pub ascii: bool,
 
     /// Raw volume: samples along x, y and z.
-    #[arg(long, value_name = "X,Y,Z", value_parser = parse_dims, help_heading = "Raw volumes")]
+    #[arg(long, value_name = "X,Y,Z", value_parser = parse_dims, allow_hyphen_values = true, help_heading = "Raw volumes")]
     pub dims: Option<[usize; 3]>,
     /// Raw volume: sample type.
     #[arg(long = "type", value_enum, help_heading = "Raw volumes")]
     pub sample_type: Option<RawType>,
     /// Raw volume: voxel spacing (mm).
-    #[arg(long, value_name = "SX,SY,SZ", value_parser = parse_vec3, help_heading = "Raw volumes")]
+    #[arg(long, value_name = "SX,SY,SZ", value_parser = parse_vec3, allow_hyphen_values = true, help_heading = "Raw volumes")]
     pub spacing: Option<DVec3>,
     /// Raw volume: world position of voxel (0, 0, 0) (mm).
-    #[arg(long, value_name = "X,Y,Z", value_parser = parse_vec3, allow_negative_numbers = true, help_heading = "Raw volumes")]
+    #[arg(long, value_name = "X,Y,Z", value_parser = parse_vec3, allow_hyphen_values = true, help_heading = "Raw volumes")]
     pub origin: Option<DVec3>,
     /// Raw volume: samples are big-endian.
     #[arg(long, help_heading = "Raw volumes")]
@@ -110,8 +110,17 @@ fn parse_triple<T: std::str::FromStr>(text: &str) -> Result<[T; 3], String> {
         .map_err(|_| format!("expected three comma-separated values, got {text:?}"))
 }
 
+/// `X,Y,Z` sample counts, each a whole number of at least 1.
 fn parse_dims(text: &str) -> Result<[usize; 3], String> {
-    parse_triple(text)
+    let dims: [i128; 3] = parse_triple(text)?;
+    let mut counts = [0usize; 3];
+    for (count, n) in counts.iter_mut().zip(dims) {
+        *count = usize::try_from(n)
+            .ok()
+            .filter(|&c| c >= 1)
+            .ok_or_else(|| format!("{n} in {text:?} is not a sample count (at least 1)"))?;
+    }
+    Ok(counts)
 }
 
 fn parse_vec3(text: &str) -> Result<DVec3, String> {

@@ -44,7 +44,7 @@ pub struct Args {
     pub output: PathBuf,
     /// Neighbours per plane fit, the point included, 3 to 1024 (as `--normals-k` of ingest
     /// and reconstruct; `--k` is the old name).
-    #[arg(long = "normals-k", alias = "k", default_value_t = 16, value_name = "K", value_parser = clap::value_parser!(u64).range(3..=1024), help_heading = "Estimation")]
+    #[arg(long = "normals-k", alias = "k", default_value_t = 16, value_name = "K", value_parser = super::values::whole(3, 1024), help_heading = "Estimation")]
     pub k: u64,
     /// Use only neighbours within this distance (still at most K).
     #[arg(long, value_name = "R", value_parser = super::values::positive, help_heading = "Estimation")]
@@ -58,7 +58,7 @@ pub struct Args {
     #[arg(long, value_enum, help_heading = "Orientation")]
     pub orient: Option<OrientMode>,
     /// Sensor position for viewpoint orientation.
-    #[arg(long, value_name = "X,Y,Z", value_parser = parse_point, help_heading = "Orientation")]
+    #[arg(long, value_name = "X,Y,Z", value_parser = parse_point, allow_hyphen_values = true, help_heading = "Orientation")]
     pub viewpoint: Option<DVec3>,
     /// Memory budget, e.g. 512M or 2G; larger clouds are processed out of core in chunks.
     #[arg(long, default_value = "1G", value_parser = parse_memory, allow_hyphen_values = true, help_heading = "Resources")]

@@ -71,7 +71,7 @@ pub struct Args {
     #[arg(long)]
     pub double: bool,
     /// Tasks per stage (the scan tasks: at most one per input).
-    #[arg(long, default_value_t = 4, value_name = "N", value_parser = clap::value_parser!(u64).range(1..=100_000), help_heading = "Plan")]
+    #[arg(long, default_value_t = 4, value_name = "N", value_parser = super::values::whole(1, 100_000), help_heading = "Plan")]
     pub tasks: u64,
     /// Slab tasks of the solve (the coarse levels once, the fine levels on z-slabs with
     /// halos; default: --tasks); 1 solves in one process, and the mesh is then the bytes of

@@ -57,7 +57,7 @@ pub struct Args {
     /// and kept, with the command to resume, when the run fails late or is interrupted.
     #[arg(long, value_name = "DIR", help_heading = "Poisson")]
     pub job: Option<PathBuf>,
-    /// Poisson: finest octree depth, 1 to 16 (default 10, or 7 for the built-in double
+    /// Poisson: finest octree depth, 1 to 19 (default 10, or 7 for the built-in double
     /// torus).
     #[arg(long, short, value_name = "D", value_parser = super::ingest::depth_parser(), help_heading = "Poisson")]
     pub depth: Option<u8>,
@@ -106,7 +106,7 @@ pub struct Args {
     #[command(flatten)]
     pub input_normals: super::ingest::NormalsArgs,
     /// Grid cells along the longest side of the cloud's box (Hoppe, PU), 2 to 1024.
-    #[arg(long, default_value_t = 128, value_parser = clap::value_parser!(u64).range(2..=1024))]
+    #[arg(long, default_value_t = 128, value_parser = super::values::whole(2, 1024))]
     pub resolution: u64,
     /// Write ASCII where the format has both encodings.
     #[arg(long)]
@@ -122,7 +122,7 @@ pub struct Args {
     pub rho: Option<f64>,
     /// Partition of unity: neighbours blended per grid point, 1 to 1024 (`--k` is the old
     /// name).
-    #[arg(long = "pu-k", alias = "k", default_value_t = 12, value_parser = clap::value_parser!(u64).range(1..=1024), help_heading = "Partition of unity")]
+    #[arg(long = "pu-k", alias = "k", default_value_t = 12, value_parser = super::values::whole(1, 1024), help_heading = "Partition of unity")]
     pub pu_k: u64,
     /// Partition of unity: support radius (default: 4 × sample spacing + 2 cells).
     #[arg(long, value_parser = super::values::positive, help_heading = "Partition of unity")]
@@ -136,6 +136,8 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         .map(PathBuf::as_path)
         .chain(args.scans.as_deref())
         .collect();
+    // A missing input stops the run here, before a (temporary) job is made for it.
+    super::guard::check_inputs(&inputs)?;
     super::guard::check_output(&args.output, &inputs, args.force)?;
     if let Some(stats) = &args.stats {
         super::guard::check_output(stats, &inputs, args.force)?;

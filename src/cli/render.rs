@@ -47,7 +47,7 @@ pub struct Args {
     #[arg(long, value_enum, default_value_t = ViewArg::All)]
     pub view: ViewArg,
     /// Size of each view, in pixels (with --view all the picture is 4W x H).
-    #[arg(long, value_name = "WxH", default_value = "512x512", value_parser = parse_size)]
+    #[arg(long, value_name = "WxH", default_value = "512x512", value_parser = parse_size, allow_hyphen_values = true)]
     pub size: (u32, u32),
     /// Overlay the polygon edges.
     #[arg(long)]

@@ -114,7 +114,8 @@ pub fn worth_resuming(job: &Path, error: &anyhow::Error) -> bool {
     ingested || file_error
 }
 
-/// What to say when a run stopped with its job at `job` kept.
+/// What to say when a run stopped with its job at `job` kept. A temporary job lives in a
+/// folder of its own (`TMPDIR/.tmpXXXX/job`): removing that folder leaves nothing behind.
 pub fn resume_message(job: &Path, temporary: bool) -> String {
     let size = folder_size(job);
     let what = if temporary { "temporary job" } else { "job" };
@@ -122,11 +123,15 @@ pub fn resume_message(job: &Path, temporary: bool) -> String {
         0..1024 => format!("{size} bytes"),
         _ => format!("{}B", octosurf::memory::format_size(size)),
     };
+    let removed = match job.parent() {
+        Some(folder) if temporary && !folder.as_os_str().is_empty() => folder,
+        _ => job,
+    };
     format!(
         "the {what} {} ({size}) is kept: resume with\n    {}\nor remove it with `rm -r {}`",
         job.display(),
         command_with_job(job),
-        quoted(&job.display().to_string())
+        quoted(&removed.display().to_string())
     )
 }
 

@@ -59,11 +59,11 @@ pub struct Args {
         long = "count",
         default_value_t = 100_000,
         value_name = "N",
-        value_parser = clap::value_parser!(u64).range(1..)
+        value_parser = super::values::whole(1, u64::MAX)
     )]
     pub count: u64,
     /// Seed: the same seed gives the same bytes, whatever the thread count.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = 0, value_parser = super::values::whole(0, u64::MAX))]
     pub seed: u64,
     /// Size of the analytic shape (sphere radius, torus major radius, cube half side).
     #[arg(long, default_value_t = 1.0, value_parser = super::values::positive)]
@@ -106,7 +106,7 @@ pub struct Args {
     /// Instead of area-uniform samples, a virtual range scan from this many sensors around the
     /// shape or mesh (rays sphere-traced on a shape, cast on a mesh; occluded parts unsampled,
     /// --noise along the rays); --count is then the number of rays, so fewer points come out.
-    #[arg(long, value_name = "K", value_parser = clap::value_parser!(u64).range(1..=10_000), help_heading = "Scan")]
+    #[arg(long, value_name = "K", value_parser = super::values::whole(1, 10_000), help_heading = "Scan")]
     pub scan_views: Option<u64>,
     /// Store positions as doubles (default: floats). Normals are always floats.
     #[arg(long, help_heading = "Output")]

@@ -43,7 +43,7 @@ pub struct Args {
     pub scheme: SchemeArg,
     /// Number of subdivision steps (each multiplies the faces by about 4; at most what the
     /// memory budget holds for this input).
-    #[arg(long, default_value_t = 1, value_name = "K", value_parser = clap::value_parser!(u64).range(0..=64))]
+    #[arg(long, default_value_t = 1, value_name = "K", value_parser = super::values::whole(0, 64))]
     pub levels: u64,
     /// Memory budget for the result, e.g. 512M or 4G (default: 512M, less on a small machine or in a small cgroup).
     #[arg(long, value_name = "SIZE", value_parser = super::values::memory, allow_hyphen_values = true)]

@@ -3,8 +3,9 @@
 //! than "unexpected argument"), and the largest counts this machine can take (threads: eight
 //! per core available to the process, grid resolutions, subdivision levels). Each message says what was expected.
 //!
-//! Integer options with fixed bounds use clap's ranged parsers in the verbs' definitions;
-//! this file holds the rest.
+//! Small integer options with fixed bounds (`u8`, `u32`) use clap's ranged parsers, which
+//! already say "-3 is not in 1..=1000"; 64-bit counts use [`whole`], which says the same
+//! for negative values (clap's own 64-bit parser only says "invalid digit found in string").
 
 /// Worker threads per available core at most: enough to cover threads waiting on the disk,
 /// beyond which more threads only add memory and switching (results never depend on them).
@@ -87,6 +88,26 @@ pub fn fraction(text: &str) -> Result<f64, String> {
     }
 }
 
+/// A whole number from `min` to `max` (`u64::MAX`: no upper bound) for a 64-bit count:
+/// a negative or fractional value is refused saying what was expected.
+pub fn whole(
+    min: u64,
+    max: u64,
+) -> impl Fn(&str) -> Result<u64, String> + Clone + Send + Sync + 'static {
+    move |text: &str| {
+        let range = if max == u64::MAX {
+            format!("{min}..")
+        } else {
+            format!("{min}..={max}")
+        };
+        match text.trim().parse::<i128>() {
+            Ok(n) if (i128::from(min)..=i128::from(max)).contains(&n) => Ok(n as u64),
+            Ok(n) => Err(format!("{n} is not in {range}")),
+            Err(_) => Err(format!("expected a whole number in {range}, got {text:?}")),
+        }
+    }
+}
+
 /// A memory size (`512M`, `4G`); negative or zero sizes are refused with the parser's
 /// message. Options using it take values starting with `-`.
 pub fn memory(text: &str) -> Result<u64, String> {
@@ -112,6 +133,12 @@ mod tests {
         assert_eq!(threads("1"), Ok(1));
         assert!(threads("-2").unwrap_err().contains("expected at least 1"));
         assert!(threads("many").unwrap_err().contains("whole number"));
+        let count = whole(1, u64::MAX);
+        assert_eq!(count("7"), Ok(7));
+        assert_eq!(count("-5").unwrap_err(), "-5 is not in 1..");
+        assert!(count("2.5").unwrap_err().contains("whole number in 1.."));
+        assert_eq!(whole(3, 1024)("2").unwrap_err(), "2 is not in 3..=1024");
+        assert_eq!(whole(0, u64::MAX)(&u64::MAX.to_string()), Ok(u64::MAX));
     }
 
     /// The bound follows the cores this process may use: eight per core, whatever else.

@@ -99,9 +99,12 @@ pub fn chunk_depth_for_levels(sizes: &[u64]) -> u8 {
 }
 
 /// The fewest chunks an asked chunk depth may always make (a file each in `DIR/extract/`):
-/// 65,536, a folder any file system lists quickly. An asked depth may make more when the
-/// default depth already makes nearly that many ([`CHUNKS_PER_DEFAULT_CHUNK`]).
-pub const MIN_CHUNK_LIMIT: u64 = 1 << 16;
+/// 4,096. Each chunk has a fixed cost of a few milliseconds (its file, its state, its
+/// neighbourhood) whatever it holds: 63,624 chunks of a 5,000-point sphere at depth 6 took
+/// 41 minutes on the loaded two-core machine (about 220 a second when quiet), so a floor of
+/// 65,536 let a small input "hang" for minutes; 4,096 take seconds. An asked depth may make
+/// more when the default depth already makes nearly that many ([`CHUNKS_PER_DEFAULT_CHUNK`]).
+pub const MIN_CHUNK_LIMIT: u64 = 1 << 12;
 
 /// How many times the default chunk depth's chunk count an asked depth may make: one depth
 /// deeper than the default (eight times the chunks, an eighth of the nodes each) is the

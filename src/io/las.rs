@@ -90,7 +90,7 @@ fn header_error(path: &Path, size: u64, e: las::Error) -> Error {
         return Error::format(
             path,
             format!(
-                "not a {what} file: {found}, and a {what} header takes at least {SMALLEST_HEADER}"
+                "not a {what} file: {found}, and a {what} header takes at least {SMALLEST_HEADER} bytes"
             ),
         );
     }

@@ -19,6 +19,7 @@
 //! DIR/extract/state.bin                  the extraction's state; chunk-KKKKKKK.part
 //! DIR/extract/components/state.bin       the component tasks' state; chunk-KKKKKKK.comp
 //! DIR/extract/assembly.bin               the last assembly: output, counts, finished or not
+//! DIR/tsdf/state.bin  DIR/tsdf/blocks.log `fuse --job`: the fusion's state and spill log
 //! ```
 //!
 //! It only names paths; it creates nothing.
@@ -177,6 +178,21 @@ impl JobDir {
     /// `extract/assembly.bin`: the last assembly of the chunk files into an output.
     pub fn assembly_state(&self) -> PathBuf {
         self.extract_dir().join("assembly.bin")
+    }
+
+    /// `tsdf/`: a depth-image fusion's job files (`fuse --job`).
+    pub fn tsdf_dir(&self) -> PathBuf {
+        self.root().join("tsdf")
+    }
+
+    /// `tsdf/state.bin`: what was fused with which options, and the spill log's length.
+    pub fn tsdf_state(&self) -> PathBuf {
+        self.tsdf_dir().join("state.bin")
+    }
+
+    /// `tsdf/blocks.log`: the fusion's spill log.
+    pub fn tsdf_blocks(&self) -> PathBuf {
+        self.tsdf_dir().join("blocks.log")
     }
 }
 

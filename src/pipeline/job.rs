@@ -550,7 +550,11 @@ impl Job {
             Some(self.memory),
             |report, restored| {
                 resumed += usize::from(restored);
-                bar.set_length(u64::from(report.depth) + 1);
+                // The bar's length is every level of the store, known up front; only a store
+                // that could not be opened above leaves it to grow with the levels.
+                if levels_in_all.is_none() {
+                    bar.set_length(u64::from(report.depth) + 1);
+                }
                 bar.set_position(u64::from(report.depth) + 1);
                 bar.set_message(format!(
                     "level {} ({} nodes{}): residual {:.3e} -> {:.3e}",

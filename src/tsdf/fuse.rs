@@ -15,6 +15,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::io::atomic::AtomicFile;
+use crate::job::{JobDir, JobLock};
 use crate::tsdf::blocks::{self, BlockStore};
 use crate::tsdf::frames::{self, ColorImage, DepthImage, Sequence};
 use crate::tsdf::volume::{integrate_block, touched_blocks, FrameView, FusionParams};
@@ -114,6 +115,9 @@ pub fn fuse_sequence(
         .max_frames
         .map_or(sequence.frames.len(), |m| m.min(sequence.frames.len()));
     let fingerprint = fingerprint(sequence, options, frame_total, with_color);
+    // A job is driven by one process at a time: a second `fuse --job` would append to the
+    // same spill log.
+    let _lock = options.job.as_deref().map(lock_job).transpose()?;
     let (mut store, first_frame) = match &options.job {
         Some(job) => open_job(job, &fingerprint, with_color, budget_blocks)?,
         None => (BlockStore::temporary(None, with_color, budget_blocks)?, 0),
@@ -247,7 +251,14 @@ fn fingerprint(
 }
 
 fn state_path(job: &Path) -> PathBuf {
-    job.join("tsdf").join("state.bin")
+    JobDir::new(job).tsdf_state()
+}
+
+/// Creates the job folder when missing and takes its lock (exclusive, as every stage that
+/// writes a job's shared state).
+fn lock_job(job: &Path) -> Result<JobLock> {
+    std::fs::create_dir_all(job).map_err(|e| Error::io(job, e))?;
+    JobDir::new(job).lock()
 }
 
 fn open_job(
@@ -256,9 +267,10 @@ fn open_job(
     with_color: bool,
     budget: usize,
 ) -> Result<(BlockStore, usize)> {
-    let dir = job.join("tsdf");
+    let paths = JobDir::new(job);
+    let dir = paths.tsdf_dir();
     std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
-    let log = dir.join("blocks.log");
+    let log = paths.tsdf_blocks();
     let path = state_path(job);
     if !path.exists() {
         return Ok((BlockStore::open_log(&log, 0, with_color, budget)?, 0));

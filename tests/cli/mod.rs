@@ -1,5 +1,6 @@
 //! The command line as a user meets it: a closed pipe, options out of range, an output that
-//! is an input, outputs that cannot be written, empty results, `-q`, and `check --require`.
+//! is an input, outputs that cannot be written, missing inputs, `iso` levels, empty results,
+//! `-q`, and `check --require`.
 
 use std::os::fd::{FromRawFd, OwnedFd};
 use std::path::{Path, PathBuf};
@@ -179,6 +180,38 @@ fn options_out_of_their_range_are_refused_naming_the_bound() {
             vec!["sample", "sphere", "--outliers", "-0.5", "-o", out],
             "from 0 to 1",
         ),
+        // Negative counts are named as such, whatever the option's integer type.
+        (
+            vec!["sample", "sphere", "-n", "-5", "-o", out],
+            "-5 is not in 1..",
+        ),
+        (
+            vec!["normals", cloud, "-o", out, "--normals-k", "-3"],
+            "-3 is not in 3..=1024",
+        ),
+        (
+            vec![
+                "subdivide",
+                tet,
+                "--scheme",
+                "loop",
+                "--levels",
+                "-1",
+                "-o",
+                out,
+            ],
+            "-1 is not in 0..=64",
+        ),
+        (
+            vec!["render", tet, "-o", "x.png", "--size", "-5x5"],
+            "bad size \"-5\"",
+        ),
+        (
+            vec![
+                "iso", tet, "--dims", "-8,8,8", "--type", "u8", "--level", "1", "-o", out,
+            ],
+            "-8 in \"-8,8,8\" is not a sample count",
+        ),
     ] {
         let run = octosurf(&args);
         let said = text(&run.stderr);
@@ -190,6 +223,8 @@ fn options_out_of_their_range_are_refused_naming_the_bound() {
         assert!(!said.contains("panicked"), "{args:?}: {said}");
     }
     assert!(!Path::new(out).exists(), "a refused run wrote its output");
+    // A point whose first coordinate is negative is a value, not an option.
+    octosurf_ok(&["-q", "normals", cloud, "-o", out, "--viewpoint", "-1,2,3"]);
     // The bound itself is accepted.
     octosurf_ok(&["-q", "--threads", &(8 * cores).to_string(), "info", tet]);
 }
@@ -276,6 +311,100 @@ fn an_output_folder_that_is_missing_stops_the_run_before_any_work() {
         0,
         "a temporary job was made"
     );
+    // A folder that takes no new file, even for root (tests run as root in CI, where a
+    // chmod would not stop a write): refused before any work too.
+    let run = bin()
+        .args([
+            "reconstruct",
+            cloud.to_str().unwrap(),
+            "-o",
+            "/proc/octosurf-mesh.ply",
+        ])
+        .env("TMPDIR", &temp)
+        .output()
+        .expect("runs");
+    let said = text(&run.stderr);
+    assert!(!run.status.success());
+    assert!(said.contains("does not take new files"), "{said}");
+    assert_eq!(std::fs::read_dir(&temp).expect("tmp").count(), 0, "{said}");
+}
+
+/// A missing input stops `reconstruct` and `ingest` before a job is made: no temporary job
+/// is left behind to "resume", and no job folder is created.
+#[test]
+fn a_missing_input_stops_the_run_before_a_job_is_made() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let (cloud, _) = inputs(dir.path());
+    let temp = dir.path().join("tmp");
+    std::fs::create_dir(&temp).expect("tmp");
+    let missing = dir.path().join("missing.ply");
+    let out = dir.path().join("mesh.ply");
+    let job = dir.path().join("job");
+    let (c, m, o, j) = (
+        cloud.to_str().unwrap(),
+        missing.to_str().unwrap(),
+        out.to_str().unwrap(),
+        job.to_str().unwrap(),
+    );
+    for args in [
+        vec!["reconstruct", c, m, "-o", o],
+        vec!["reconstruct", dir.path().to_str().unwrap(), "-o", o],
+        vec!["ingest", c, m, "--job", j],
+    ] {
+        let run = bin()
+            .args(&args)
+            .env("TMPDIR", &temp)
+            .output()
+            .expect("runs");
+        let said = text(&run.stderr);
+        assert_eq!(run.status.code(), Some(1), "{args:?}: {said}");
+        assert!(
+            said.contains("missing.ply") || said.contains("is a folder"),
+            "{args:?}: {said}"
+        );
+        assert!(!said.contains("is kept"), "{args:?}: {said}");
+        assert_eq!(
+            std::fs::read_dir(&temp).expect("tmp").count(),
+            0,
+            "{args:?}: a temporary job was made"
+        );
+    }
+    assert!(!job.exists(), "a job folder was made for a missing input");
+    assert!(!out.exists());
+}
+
+/// `iso --level` must be a finite number within the volume's values: NaN, infinities and a
+/// level outside the data are refused before anything is written.
+#[test]
+fn iso_levels_that_are_not_finite_or_outside_the_values_are_refused() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let volume = dir.path().join("ramp.raw");
+    let values: Vec<u8> = (0..4 * 4 * 4).map(|i| (i * 3) as u8).collect();
+    std::fs::write(&volume, &values).expect("volume");
+    let out = dir.path().join("iso.ply");
+    let (v, o) = (volume.to_str().unwrap(), out.to_str().unwrap());
+    let iso = |level: &str| {
+        octosurf(&[
+            "iso", v, "--dims", "4,4,4", "--type", "u8", "--level", level, "-o", o,
+        ])
+    };
+    for (level, code, expected) in [
+        ("NaN", 2, "expected a finite number"),
+        ("inf", 2, "expected a finite number"),
+        ("1000", 1, "--level 1000 is outside the values of"),
+        ("-5", 1, "(0 to 189)"),
+    ] {
+        let run = iso(level);
+        let said = text(&run.stderr);
+        assert_eq!(run.status.code(), Some(code), "{level}: {said}");
+        assert!(said.contains(expected), "{level}: {said}");
+        assert!(!out.exists(), "{level}: an output was written");
+    }
+    let run = iso("90");
+    assert!(run.status.success(), "{}", text(&run.stderr));
+    let report = octosurf(&["check", "--json", o]);
+    let report: serde_json::Value = serde_json::from_slice(&report.stdout).expect("json");
+    assert!(report["faces"].as_u64() > Some(0), "{report}");
 }
 
 #[test]

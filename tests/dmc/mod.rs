@@ -810,7 +810,7 @@ fn cli_the_deepest_supported_depth_reconstructs_and_one_deeper_is_refused() {
 }
 
 /// An asked chunk depth that would make more chunk files than the tree warrants
-/// (`dmc::chunk_count_limit`: 65,536, or 8 × the default depth's chunks) is refused before
+/// (`dmc::chunk_count_limit`: 4,096, or 8 × the default depth's chunks) is refused before
 /// any chunk is written, with a message naming the option, the value, the count, the limit
 /// and the deepest depth within it, which is right: its chunks fit, one deeper do not.
 #[test]

@@ -921,7 +921,7 @@ fn info_refuses_what_check_refuses_and_says_what_is_wrong_with_which_file() {
         ),
         (
             write("short.las", b"LASF"),
-            "short.las: not a LAS file: the file has 4 bytes",
+            "short.las: not a LAS file: the file has 4 bytes, and a LAS header takes at least 227 bytes",
         ),
         (dir.path().join("missing"), "missing: No such file"),
         (dir.path().join("missing.ply"), "missing.ply: No such file"),

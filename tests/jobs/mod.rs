@@ -215,7 +215,12 @@ fn an_interrupted_reconstruct_without_job_keeps_it_and_says_how_to_resume() {
             said.contains("is kept: resume with") && said.contains(&resume),
             "{said}"
         );
-        assert!(said.contains(&format!("rm -r {}", job.display())), "{said}");
+        // Removing the temporary job's own folder leaves nothing behind.
+        let folder = job.parent().expect("the temporary folder");
+        assert!(
+            said.contains(&format!("rm -r {}`", folder.display())),
+            "{said}"
+        );
     }
 }
 

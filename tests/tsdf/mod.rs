@@ -245,6 +245,22 @@ fn a_job_stopped_between_frames_resumes_to_the_same_mesh() {
     assert!(runs >= 3, "{runs} runs");
     assert_eq!(resumed, uninterrupted);
 
+    // The job is driven by one process at a time: while another holds its lock, a fusion
+    // into it is refused, naming the holder, and writes nothing.
+    let job = options.job.clone().expect("job");
+    let state = std::fs::read(job.join("tsdf/state.bin")).expect("state");
+    let held = octosurf::job::JobDir::new(&job).lock().expect("lock");
+    options.frame_budget = None;
+    let busy = fuse_sequence(&sequence, &options)
+        .err()
+        .expect("a held job is refused");
+    assert!(busy.to_string().contains("in use by process"), "{busy}");
+    assert_eq!(
+        std::fs::read(job.join("tsdf/state.bin")).expect("state"),
+        state
+    );
+    drop(held);
+
     options.params.voxel = 0.03;
     let refused = fuse_sequence(&sequence, &options)
         .err()
