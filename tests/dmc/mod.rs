@@ -718,7 +718,8 @@ fn chunk_boxes_bound_the_chunk_leaves() {
 
 /// The command that failed with "chunk 131800: a face uses vertex …, which chunk 131835 does
 /// not list" after 4.5 minutes: 100 points at depth 12 give one closed sphere, the same
-/// bytes with chunks of depth 5 as with the default (sized to the sparse tree), and a
+/// bytes with chunks of depth 4 (at most 8^4 = 4,096, within `dmc::MIN_CHUNK_LIMIT`) as
+/// with the default (sized to the sparse tree), and a
 /// chunk depth deeper than the tree is refused with a message naming the limit.
 #[test]
 fn cli_sparse_cloud_at_depth_12_reconstructs_a_closed_sphere_in_any_chunking() {
@@ -750,7 +751,7 @@ fn cli_sparse_cloud_at_depth_12_reconstructs_a_closed_sphere_in_any_chunking() {
         "-o",
         again_arg,
         "--chunk-depth",
-        "5",
+        "4",
     ]);
     assert!(std::fs::read(&out).expect("read") == std::fs::read(&again).expect("read"));
     let deep = crate::common::octosurf(&[
