@@ -36,6 +36,9 @@ use crate::poisson::scratch::{MappedVec, Scratch};
 use crate::poisson::system::offset125;
 use crate::poisson::tree::{Hierarchy, NONE};
 
+mod row_major;
+use row_major::RowMajorLevel;
+
 /// Radius of the same-level couplings, in cells (degree 2; degree 1 uses part of it).
 const REACH: i64 = 2;
 
@@ -48,6 +51,8 @@ pub(crate) struct LevelOperator<'a> {
     elements: &'a Elements,
     depth: u8,
     alpha: f64,
+    /// The level's node cells (the tree's, or their copy in walk order).
+    coords: &'a [[u32; 3]],
     samples: &'a [ScreenSample],
     index_of: &'a [u32],
     rings: &'a [RingFactors],
@@ -74,6 +79,9 @@ struct Block {
     end: usize,
     origin: [i64; 3],
     side: i64,
+    /// Where the block's nodes start in the level's key order (`first`, unless the level's
+    /// arrays were copied in walk order, `RowMajorLevel`): residual sums run in this order.
+    rank: usize,
 }
 
 /// The level's blocks, in the order a sweep relaxes them.
@@ -102,6 +110,7 @@ impl LevelBlocks {
                     end: coords.len(),
                     origin: [0; 3],
                     side: size,
+                    rank: 0,
                 }]]],
                 ranges: Vec::new(),
                 span,
@@ -119,6 +128,7 @@ impl LevelBlocks {
                 end,
                 origin: b.map(|v| v * side),
                 side,
+                rank: first,
             });
         }
         let rows = (1usize << depth) >> span;
@@ -372,6 +382,7 @@ impl<'a> LevelOperator<'a> {
             elements,
             depth,
             alpha,
+            coords: &level.coords,
             samples,
             index_of,
             rings,
@@ -425,7 +436,7 @@ impl<'a> LevelOperator<'a> {
     fn node_active(&self, n: usize) -> bool {
         match self.z_cells {
             Some((lo, hi)) => {
-                let z = i64::from(self.tree.level(self.depth).coords[n][2]);
+                let z = i64::from(self.coords[n][2]);
                 lo <= z && z < hi
             }
             None => true,
@@ -442,7 +453,6 @@ impl<'a> LevelOperator<'a> {
     /// Fills `grid` with the node indices of `block` and its halo, their coefficients (from
     /// `read_x`) and their samples.
     fn fill_grid(&self, block: &Block, grid: &mut LocalGrid, read_x: &impl Fn(usize) -> f64) {
-        let level = self.tree.level(self.depth);
         grid.side = block.side + 2 * REACH;
         grid.origin = block.origin.map(|v| v - REACH);
         let n = (grid.side * grid.side * grid.side) as usize;
@@ -456,7 +466,7 @@ impl<'a> LevelOperator<'a> {
         let hi = grid.origin.map(|v| v + grid.side);
         let place = |range: std::ops::Range<usize>| {
             for i in range {
-                let c = level.coords[i].map(i64::from);
+                let c = self.coords[i].map(i64::from);
                 if (0..3).all(|a| lo[a] <= c[a] && c[a] < hi[a]) {
                     let at = grid.index(c);
                     grid.cells[at] = i as u32;
@@ -466,7 +476,7 @@ impl<'a> LevelOperator<'a> {
             }
         };
         self.blocks
-            .for_halo_ranges(self.depth, block, level.keys.len(), place);
+            .for_halo_ranges(self.depth, block, self.coords.len(), place);
     }
 
     /// Row `n` of the operator split as (off-diagonal part times `x`, diagonal), with the
@@ -481,8 +491,7 @@ impl<'a> LevelOperator<'a> {
         read_chi: &impl Fn(usize) -> f64,
         near: &mut NearSamples,
     ) -> (f64, f64) {
-        let level = self.tree.level(self.depth);
-        let c = level.coords[n];
+        let c = self.coords[n];
         let base = grid.index(c.map(i64::from)) as isize;
         let mut off = 0.0;
         let mut diag;
@@ -547,7 +556,10 @@ impl<'a> LevelOperator<'a> {
     /// residual norm `‖b − A x‖₂` (what [`LevelOperator::residual_norm`] gives, bit for bit).
     /// The sweeps and the residual's pass are fused into walks along z (`LevelBlocks::fused`)
     /// of as many passes as `scratch`'s window allows, so out of core the level's arrays are
-    /// read about once per walk instead of once per sweep; the values do not depend on it.
+    /// read about once per walk instead of once per sweep. A level whose arrays do not fit
+    /// in the window is first copied in walk order (`RowMajorLevel`), so that each walk
+    /// reads them front to back instead of a block here and there; the values do not depend
+    /// on either.
     ///
     /// # Errors
     /// `Error::Io` from the scratch file.
@@ -559,11 +571,16 @@ impl<'a> LevelOperator<'a> {
         residual: bool,
         scratch: &Scratch,
     ) -> Result<(MappedVec<f64>, Option<f64>)> {
-        let group = self.passes_per_walk(scratch.window_bytes());
+        let window = scratch.window_bytes();
+        let group = self.passes_per_walk(window);
+        if !self.blocks.single && self.walk_bytes() > window {
+            return self.relax_row_major(b, x, sweeps, residual, group, scratch);
+        }
         self.relax_in_walks(b, x, sweeps, residual, group, scratch)
     }
 
-    /// [`LevelOperator::relax`] with walks of at most `group` sweeps.
+    /// [`LevelOperator::relax`] with walks of at most `group` sweeps, over the arrays in
+    /// key order.
     pub(crate) fn relax_in_walks(
         &self,
         b: &[f64],
@@ -573,11 +590,76 @@ impl<'a> LevelOperator<'a> {
         group: u32,
         scratch: &Scratch,
     ) -> Result<(MappedVec<f64>, Option<f64>)> {
-        let group = group.max(1);
         let mut chi_values: MappedVec<f64> = scratch.zeroed(self.samples.len(), "sample-values")?;
         self.initial_chi(x, &mut chi_values);
+        let residual = self.walks(b, x, &mut chi_values, sweeps, residual, group);
+        Ok((chi_values, residual))
+    }
+
+    /// [`LevelOperator::relax_in_walks`] over a copy of the level's arrays in walk order:
+    /// the same values, bit for bit, and the same residual.
+    pub(crate) fn relax_row_major(
+        &self,
+        b: &[f64],
+        x: &mut [f64],
+        sweeps: u32,
+        residual: bool,
+        group: u32,
+        scratch: &Scratch,
+    ) -> Result<(MappedVec<f64>, Option<f64>)> {
+        let mut chi_values: MappedVec<f64> = scratch.zeroed(self.samples.len(), "sample-values")?;
+        self.initial_chi(x, &mut chi_values);
+        let level = RowMajorLevel::new(self, b, x, &chi_values, scratch)?;
+        let RowMajorLevel {
+            moves,
+            blocks,
+            coords,
+            index_of,
+            samples,
+            rings,
+            b: walk_b,
+            x: mut walk_x,
+            chi: mut walk_chi,
+        } = level;
+        let operator = LevelOperator {
+            tree: self.tree,
+            elements: self.elements,
+            depth: self.depth,
+            alpha: self.alpha,
+            coords: &coords,
+            samples: &samples,
+            index_of: &index_of,
+            rings: &rings,
+            stencil: self.stencil.clone(),
+            near: self.near,
+            stencil_diag: self.stencil_diag,
+            blocks,
+            z_cells: self.z_cells,
+        };
+        let residual = operator.walks(&walk_b, &mut walk_x, &mut walk_chi, sweeps, residual, group);
+        for m in &moves {
+            x[m.node_from..m.node_from + m.nodes]
+                .copy_from_slice(&walk_x[m.node_to..m.node_to + m.nodes]);
+            chi_values[m.sample_from..m.sample_from + m.samples]
+                .copy_from_slice(&walk_chi[m.sample_to..m.sample_to + m.samples]);
+        }
+        Ok((chi_values, residual))
+    }
+
+    /// `sweeps` sweeps from `x` with `chi` the samples' values for it, in walks of at most
+    /// `group` passes, and the residual's pass after the last sweep when `residual`.
+    fn walks(
+        &self,
+        b: &[f64],
+        x: &mut [f64],
+        chi_values: &mut [f64],
+        sweeps: u32,
+        residual: bool,
+        group: u32,
+    ) -> Option<f64> {
+        let group = group.max(1);
         let shared = as_atomic(bytemuck::cast_slice_mut(x));
-        let chi = as_atomic(bytemuck::cast_slice_mut(&mut chi_values[..]));
+        let chi = as_atomic(bytemuck::cast_slice_mut(chi_values));
         let read_x = |j: usize| f64::from_bits(shared[j].load(Ordering::Relaxed));
         let read_chi = |s: usize| f64::from_bits(chi[s].load(Ordering::Relaxed));
         let squares = std::sync::Mutex::new(Vec::new());
@@ -599,7 +681,7 @@ impl<'a> LevelOperator<'a> {
                         .par_iter()
                         .map_init(LocalGrid::new, |grid, block| {
                             (
-                                block.first,
+                                block.rank,
                                 self.block_squares(block, grid, b, &read_x, &read_chi),
                             )
                         })
@@ -615,12 +697,17 @@ impl<'a> LevelOperator<'a> {
                 break;
             }
         }
-        let residual = residual.then(|| {
+        residual.then(|| {
             let mut sums = squares.into_inner().unwrap_or_else(|e| e.into_inner());
-            sums.sort_unstable_by_key(|&(first, _)| first);
+            sums.sort_unstable_by_key(|&(rank, _)| rank);
             sums.iter().map(|&(_, squares)| squares).sum::<f64>().sqrt()
-        });
-        Ok((chi_values, residual))
+        })
+    }
+
+    /// Bytes of the level's arrays one walk reads: `x`, `b`, coordinates, keys and the sample
+    /// index per node; the sample, its ring factors and χ per sample.
+    fn walk_bytes(&self) -> u64 {
+        self.coords.len() as u64 * 40 + self.samples.len() as u64 * 120
     }
 
     /// How many passes one walk along z may fuse so that the rows in flight (about twice
@@ -628,10 +715,7 @@ impl<'a> LevelOperator<'a> {
     /// `window` bytes; at least one.
     fn passes_per_walk(&self, window: u64) -> u32 {
         let rows = self.blocks.steps.len().max(1) as u64 * 2;
-        let nodes = self.tree.level(self.depth).keys.len() as u64;
-        // x, b, coordinates, keys, sample index per node; sample, ring factors, χ per sample.
-        let level_bytes = nodes * 40 + self.samples.len() as u64 * 120;
-        let per_row = (level_bytes / rows).max(1);
+        let per_row = (self.walk_bytes() / rows).max(1);
         let rows_fitting = window / per_row;
         u32::try_from(rows_fitting.saturating_sub(4) / 2)
             .unwrap_or(u32::MAX)
@@ -651,7 +735,7 @@ impl<'a> LevelOperator<'a> {
         let read_x = |j: usize| f64::from_bits(shared[j].load(Ordering::Relaxed));
         let read_chi = |s: usize| f64::from_bits(chi[s].load(Ordering::Relaxed));
         self.fill_grid(block, grid, &read_x);
-        let coords = &self.tree.level(self.depth).coords;
+        let coords = self.coords;
         let mut near = NearSamples::new();
         for n in block.first..block.end {
             if !self.node_active(n) {
@@ -730,10 +814,10 @@ impl<'a> LevelOperator<'a> {
             .par_iter()
             .map_init(LocalGrid::new, |grid, block| {
                 let squares = self.block_squares(block, grid, b, &read_x, &read_chi);
-                (block.first, squares)
+                (block.rank, squares)
             })
             .collect();
-        sums.sort_unstable_by_key(|&(first, _)| first);
+        sums.sort_unstable_by_key(|&(rank, _)| rank);
         sums.iter().map(|&(_, squares)| squares).sum::<f64>().sqrt()
     }
 }

@@ -319,6 +319,25 @@ fn matrix_free_sweeps_match_sweeps_over_assembled_rows() {
                     Some(alone.to_bits()),
                     "level {d}"
                 );
+                // The same walks over the arrays copied in walk order: the same
+                // coefficients, sample values and residual, from zero and from the result.
+                for start in [vec![0.0; b.len()], free.clone()] {
+                    let (mut plain, mut copied) = (start.clone(), start);
+                    let (chi_plain, r_plain) = op
+                        .relax_in_walks(b, &mut plain, 2, true, group, &scratch)
+                        .expect("sweeps");
+                    let (chi_copied, r_copied) = op
+                        .relax_row_major(b, &mut copied, 2, true, group, &scratch)
+                        .expect("row-major sweeps");
+                    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                    assert_eq!(bits(&plain), bits(&copied), "level {d}, walks of {group}");
+                    assert_eq!(
+                        bits(&chi_plain),
+                        bits(&chi_copied),
+                        "level {d}: sample values"
+                    );
+                    assert_eq!(r_plain.map(f64::to_bits), r_copied.map(f64::to_bits));
+                }
             }
             let r_free = op.residual_norm(b, &free, &chi);
             let r_stored = multigrid::residual_norm(&rows, &stored, b);
@@ -472,6 +491,7 @@ fn coloured_blocks(
                     end: first + 1,
                     origin: [x * side, y * side, z * side],
                     side,
+                    rank: first,
                 });
             }
         }
