@@ -609,7 +609,6 @@ impl<'a> LevelOperator<'a> {
     ) -> Result<(MappedVec<f64>, Option<f64>)> {
         let mut chi_values: MappedVec<f64> = scratch.zeroed(self.samples.len(), "sample-values")?;
         self.initial_chi(x, &mut chi_values);
-        let level = RowMajorLevel::new(self, b, x, &chi_values, scratch)?;
         let RowMajorLevel {
             moves,
             blocks,
@@ -620,7 +619,7 @@ impl<'a> LevelOperator<'a> {
             b: walk_b,
             x: mut walk_x,
             chi: mut walk_chi,
-        } = level;
+        } = RowMajorLevel::new(self, b, x, &chi_values, scratch)?;
         let operator = LevelOperator {
             tree: self.tree,
             elements: self.elements,
@@ -637,12 +636,7 @@ impl<'a> LevelOperator<'a> {
             z_cells: self.z_cells,
         };
         let residual = operator.walks(&walk_b, &mut walk_x, &mut walk_chi, sweeps, residual, group);
-        for m in &moves {
-            x[m.node_from..m.node_from + m.nodes]
-                .copy_from_slice(&walk_x[m.node_to..m.node_to + m.nodes]);
-            chi_values[m.sample_from..m.sample_from + m.samples]
-                .copy_from_slice(&walk_chi[m.sample_to..m.sample_to + m.samples]);
-        }
+        row_major::copy_back(&moves, &walk_x, &walk_chi, x, &mut chi_values);
         Ok((chi_values, residual))
     }
 

@@ -57,68 +57,91 @@ impl RowMajorLevel {
         scratch: &Scratch,
     ) -> Result<RowMajorLevel> {
         let (moves, blocks) = walk_order(&op.blocks, op.samples);
-        let nodes = op.coords.len();
-        let sample_count = op.samples.len();
-        let gather_nodes =
-            |what: &str, src: &[f64]| scratch.collect(nodes, node_items(&moves, src), what);
-        let coords = scratch.collect(nodes, node_items(&moves, op.coords), "walk-coords")?;
-        let index_of = scratch.collect(
-            nodes,
-            moves.iter().flat_map(|m| {
-                op.index_of[m.node_from..m.node_from + m.nodes]
-                    .iter()
-                    .map(move |&s| {
-                        if s == NONE {
-                            NONE
-                        } else {
-                            (s as usize - m.sample_from + m.sample_to) as u32
-                        }
-                    })
-            }),
-            "walk-sample-index",
-        )?;
-        let samples = scratch.collect(
-            sample_count,
-            moves.iter().flat_map(|m| {
-                op.samples[m.sample_from..m.sample_from + m.samples]
-                    .iter()
-                    .map(move |s| ScreenSample {
-                        node: (s.node as usize - m.node_from + m.node_to) as u32,
-                        ..*s
-                    })
-            }),
-            "walk-samples",
-        )?;
-        let rings = scratch.collect(sample_count, sample_items(&moves, op.rings), "walk-rings")?;
-        let chi = scratch.collect(sample_count, sample_items(&moves, chi), "walk-values")?;
+        // The copies are written block by block in key order, so that the level's arrays are
+        // read front to back (a block at a time in walk order would read a block from every
+        // part of them, each read dragging in its neighbourhood); the copies are new files,
+        // and writing them anywhere reads nothing.
+        let in_key_order = key_order(&moves);
+        let (nodes, sample_count) = (op.coords.len(), op.samples.len());
+        let node_copy = |what: &str, src: &[f64]| -> Result<MappedVec<f64>> {
+            let mut dst = scratch.zeroed(nodes, what)?;
+            for m in &in_key_order {
+                dst[m.node_to..m.node_to + m.nodes]
+                    .copy_from_slice(&src[m.node_from..m.node_from + m.nodes]);
+            }
+            Ok(dst)
+        };
+        let mut coords: MappedVec<[u32; 3]> = scratch.zeroed(nodes, "walk-coords")?;
+        let mut index_of: MappedVec<u32> = scratch.zeroed(nodes, "walk-sample-index")?;
+        let mut samples: MappedVec<ScreenSample> = scratch.zeroed(sample_count, "walk-samples")?;
+        let mut rings: MappedVec<RingFactors> = scratch.zeroed(sample_count, "walk-rings")?;
+        let mut values: MappedVec<f64> = scratch.zeroed(sample_count, "walk-values")?;
+        for m in &in_key_order {
+            let (from, to) = (
+                m.node_from..m.node_from + m.nodes,
+                m.node_to..m.node_to + m.nodes,
+            );
+            coords[to.clone()].copy_from_slice(&op.coords[from.clone()]);
+            for (dst, &s) in index_of[to].iter_mut().zip(&op.index_of[from]) {
+                *dst = if s == NONE {
+                    NONE
+                } else {
+                    (s as usize - m.sample_from + m.sample_to) as u32
+                };
+            }
+            let (from, to) = (
+                m.sample_from..m.sample_from + m.samples,
+                m.sample_to..m.sample_to + m.samples,
+            );
+            for (dst, s) in samples[to.clone()]
+                .iter_mut()
+                .zip(&op.samples[from.clone()])
+            {
+                *dst = ScreenSample {
+                    node: (s.node as usize - m.node_from + m.node_to) as u32,
+                    ..*s
+                };
+            }
+            rings[to.clone()].copy_from_slice(&op.rings[from.clone()]);
+            values[to].copy_from_slice(&chi[from]);
+        }
         Ok(RowMajorLevel {
-            b: gather_nodes("walk-rhs", b)?,
-            x: gather_nodes("walk-coefficients", x)?,
+            b: node_copy("walk-rhs", b)?,
+            x: node_copy("walk-coefficients", x)?,
             moves,
             blocks,
             coords,
             index_of,
             samples,
             rings,
-            chi,
+            chi: values,
         })
     }
 }
 
-/// The items of `src` of every move's nodes, in walk order.
-fn node_items<'s, T: Copy>(moves: &'s [Move], src: &'s [T]) -> impl Iterator<Item = T> + 's {
-    moves
-        .iter()
-        .flat_map(move |m| src[m.node_from..m.node_from + m.nodes].iter().copied())
+/// Copies the walked coefficients `walk_x` and sample values `walk_chi` back into the
+/// level's `x` and `chi`, in key order as the copies were made (reading the copies here and
+/// there, and writing the level's arrays front to back).
+pub(super) fn copy_back(
+    moves: &[Move],
+    walk_x: &[f64],
+    walk_chi: &[f64],
+    x: &mut [f64],
+    chi: &mut [f64],
+) {
+    for m in &key_order(moves) {
+        x[m.node_from..m.node_from + m.nodes]
+            .copy_from_slice(&walk_x[m.node_to..m.node_to + m.nodes]);
+        chi[m.sample_from..m.sample_from + m.samples]
+            .copy_from_slice(&walk_chi[m.sample_to..m.sample_to + m.samples]);
+    }
 }
 
-/// The items of `src` of every move's samples, in walk order.
-fn sample_items<'s, T: Copy>(moves: &'s [Move], src: &'s [T]) -> impl Iterator<Item = T> + 's {
-    moves.iter().flat_map(move |m| {
-        src[m.sample_from..m.sample_from + m.samples]
-            .iter()
-            .copied()
-    })
+/// `moves` sorted by where their blocks are in the level's key order.
+fn key_order(moves: &[Move]) -> Vec<Move> {
+    let mut sorted = moves.to_vec();
+    sorted.sort_unstable_by_key(|m| m.node_from);
+    sorted
 }
 
 /// The blocks of `blocks` placed one after another in the order a sweep visits them, with

@@ -498,3 +498,71 @@ fn coloured_blocks(
     }
     colours
 }
+
+/// What keeps the out-of-core relaxation sequential: over the copies `RowMajorLevel` makes,
+/// every pass of a fused walk visits the blocks front to back (increasing node and sample
+/// ranges), and the passes in flight stay within a few rows of each other; over the
+/// level's key order the same walk jumps back and forth. A change that sent the walks back
+/// to key order (to random access out of core) fails here.
+#[test]
+fn walks_over_the_row_major_copies_read_them_front_to_back() {
+    let params = PoissonParams::default();
+    let solver = sphere_solver(20_000, 7, &params);
+    let d = 7u8;
+    let scratch = Scratch::in_memory();
+    let rings = system::sample_rings(&solver.tree, &solver.elements, &solver.screen, d, &scratch)
+        .expect("rings");
+    let op = super::LevelOperator::new(
+        &solver.tree,
+        &solver.elements,
+        d,
+        solver.alpha(d),
+        &solver.screen.samples[usize::from(d)],
+        &solver.screen.index_of[usize::from(d)],
+        &rings,
+    );
+    let n = solver.tree.len(d);
+    let zeros = vec![0.0; n];
+    let chi = vec![0.0; op.samples.len()];
+    let copies = super::RowMajorLevel::new(&op, &zeros, &zeros, &chi, &scratch).expect("copies");
+    let rows = copies.blocks.steps.len();
+    assert!(rows >= 4, "the level has {rows} steps along z");
+    // Whether each pass's blocks come in increasing node order.
+    let in_order = |blocks: &super::LevelBlocks, passes: usize| {
+        let mut last = vec![0usize; passes];
+        blocks.fused(passes).iter().all(|&(pass, phase)| {
+            phase.iter().all(|b| {
+                let ok = b.first >= last[pass];
+                last[pass] = b.end;
+                ok
+            })
+        })
+    };
+    for passes in 1..=4 {
+        assert!(
+            in_order(&copies.blocks, passes),
+            "{passes} passes over the copies"
+        );
+        // Passes in flight: when pass p starts a block, pass 0 is at most 2p + 3 rows
+        // ahead (two rows per step, one step per pass, and the step being done).
+        let row_of = |b: &super::Block| (b.origin[2] / b.side) as usize;
+        let mut ahead = 0usize;
+        for &(pass, phase) in &copies.blocks.fused(passes) {
+            for b in phase {
+                if pass == 0 {
+                    ahead = ahead.max(row_of(b));
+                } else {
+                    assert!(ahead <= row_of(b) + 2 * pass + 3, "pass {pass} lags");
+                }
+            }
+        }
+        assert!(
+            !in_order(&op.blocks, passes),
+            "key order is the walk order here"
+        );
+    }
+    // The copies hold every node and sample once.
+    let moved: usize = copies.moves.iter().map(|m| m.nodes).sum();
+    let samples: usize = copies.moves.iter().map(|m| m.samples).sum();
+    assert_eq!((moved, samples), (n, op.samples.len()));
+}
