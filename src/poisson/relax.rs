@@ -17,7 +17,8 @@
 //! block, node) order, whatever the thread count.
 //!
 //! Memory: the level's vectors (`x`, `b`, per-sample values) plus a 20³ grid per thread;
-//! nothing grows with the number of couplings.
+//! nothing grows with the number of couplings. Out of core, a level whose arrays exceed the
+//! walk window is relaxed over copies in walk order (`row_major`), read front to back.
 //!
 //! The same blocks also serve the constraints (`subtract_near_couplings`, with
 //! `AncestorField` and its `Pairing`s, after the operator): a level's couplings to the
