@@ -417,7 +417,7 @@ impl<'a> LevelOperator<'a> {
         self.node_active(n)
             && match self.measured {
                 Some((lo, hi)) => {
-                    let z = i64::from(self.tree.level(self.depth).coords[n][2]);
+                    let z = i64::from(self.coords[n][2]);
                     lo <= z && z < hi
                 }
                 None => true,
@@ -635,6 +635,7 @@ impl<'a> LevelOperator<'a> {
             stencil_diag: self.stencil_diag,
             blocks,
             z_cells: self.z_cells,
+            measured: self.measured,
         };
         let residual = operator.walks(&walk_b, &mut walk_x, &mut walk_chi, sweeps, residual, group);
         row_major::copy_back(&moves, &walk_x, &walk_chi, x, &mut chi_values);

@@ -565,4 +565,32 @@ fn walks_over_the_row_major_copies_read_them_front_to_back() {
     let moved: usize = copies.moves.iter().map(|m| m.nodes).sum();
     let samples: usize = copies.moves.iter().map(|m| m.samples).sum();
     assert_eq!((moved, samples), (n, op.samples.len()));
+    // A slab task's region (relaxed z-cells, measured z-cells) over the copies: the same
+    // coefficients and residual as over the level's arrays.
+    let b = &solver.constraints[usize::from(d)];
+    let slab = super::LevelOperator::new(
+        &solver.tree,
+        &solver.elements,
+        d,
+        solver.alpha(d),
+        &solver.screen.samples[usize::from(d)],
+        &solver.screen.index_of[usize::from(d)],
+        &rings,
+    )
+    .within_z(40, 90)
+    .measuring_z(48, 80);
+    let (mut plain, mut copied) = (vec![0.0; n], vec![0.0; n]);
+    let (_, r_plain) = slab
+        .relax_in_walks(b, &mut plain, 3, true, 2, &scratch)
+        .expect("sweeps");
+    let (_, r_copied) = slab
+        .relax_row_major(b, &mut copied, 3, true, 2, &scratch)
+        .expect("row-major sweeps");
+    assert!(plain.iter().any(|&v| v != 0.0) && plain.iter().any(|&v| v == 0.0));
+    let same = plain
+        .iter()
+        .zip(&copied)
+        .all(|(a, b)| a.to_bits() == b.to_bits());
+    assert!(same, "a slab's region relaxed over the copies differs");
+    assert_eq!(r_plain.map(f64::to_bits), r_copied.map(f64::to_bits));
 }
