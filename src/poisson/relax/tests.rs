@@ -586,7 +586,7 @@ fn walks_over_the_row_major_copies_read_them_front_to_back() {
     let (_, r_copied) = slab
         .relax_row_major(b, &mut copied, 3, true, 2, &scratch)
         .expect("row-major sweeps");
-    assert!(plain.iter().any(|&v| v != 0.0) && plain.iter().any(|&v| v == 0.0));
+    assert!(plain.iter().any(|&v| v != 0.0) && plain.contains(&0.0));
     let same = plain
         .iter()
         .zip(&copied)
