@@ -591,8 +591,7 @@ impl<'a> LevelOperator<'a> {
         group: u32,
         scratch: &Scratch,
     ) -> Result<(MappedVec<f64>, Option<f64>)> {
-        let mut chi_values: MappedVec<f64> = scratch.zeroed(self.samples.len(), "sample-values")?;
-        self.initial_chi(x, &mut chi_values);
+        let mut chi_values = self.initial_values(x, scratch)?;
         let residual = self.walks(b, x, &mut chi_values, sweeps, residual, group);
         Ok((chi_values, residual))
     }
@@ -608,8 +607,7 @@ impl<'a> LevelOperator<'a> {
         group: u32,
         scratch: &Scratch,
     ) -> Result<(MappedVec<f64>, Option<f64>)> {
-        let mut chi_values: MappedVec<f64> = scratch.zeroed(self.samples.len(), "sample-values")?;
-        self.initial_chi(x, &mut chi_values);
+        let mut chi_values = self.initial_values(x, scratch)?;
         let RowMajorLevel {
             moves,
             blocks,
@@ -640,6 +638,13 @@ impl<'a> LevelOperator<'a> {
         let residual = operator.walks(&walk_b, &mut walk_x, &mut walk_chi, sweeps, residual, group);
         row_major::copy_back(&moves, &walk_x, &walk_chi, x, &mut chi_values);
         Ok((chi_values, residual))
+    }
+
+    /// The samples' values `χ_d(s)` for `x`, in an array placed by `scratch`.
+    fn initial_values(&self, x: &[f64], scratch: &Scratch) -> Result<MappedVec<f64>> {
+        let mut chi_values: MappedVec<f64> = scratch.zeroed(self.samples.len(), "sample-values")?;
+        self.initial_chi(x, &mut chi_values);
+        Ok(chi_values)
     }
 
     /// `sweeps` sweeps from `x` with `chi` the samples' values for it, in walks of at most
