@@ -19,7 +19,8 @@
 //! The splatting depth is fractional and comes from the same smooth estimate
 //! ([`fractional_depth`]): PoissonRecon's, the depth at which each node-face area (`w²`) of
 //! surface holds `--samples-per-node` of weight; a sample splats at the two depths around
-//! it, in shares.
+//! it, in shares, and no finer than the depth whose cell width is the samples' scatter off
+//! the surface (`noise::capped_splat_depth`).
 //! The kernel level `k` is two above the *count* depth, the deepest ancestor whose own
 //! `weight_sum` reaches `--samples-per-node`. Taking the depth from the node counts instead,
 //! as before 2026-12-24, let neighbouring samples splat one or two levels apart by the luck of
@@ -119,9 +120,18 @@ pub(crate) fn splat_normals(
     elements: &Elements,
     input: &TreeInput<'_>,
     samples_per_node: f64,
+    scatter: &[f64],
     scratch: &Scratch,
 ) -> Result<Splat> {
-    splat_normals_within(tree, elements, input, samples_per_node, scratch, None)
+    splat_normals_within(
+        tree,
+        elements,
+        input,
+        samples_per_node,
+        scatter,
+        scratch,
+        None,
+    )
 }
 
 /// A slab task's part of the splat (`poisson::slab`): the samples of the finest nodes whose
@@ -134,12 +144,14 @@ pub(crate) struct SplatCut<'a> {
 }
 
 /// [`splat_normals`], or with `cut` a slab task's part of it (its `area`, histogram and
-/// used levels are then the part's).
+/// used levels are then the part's). `scatter` is `noise::leaf_scatter`'s, of every occupied
+/// finest node (a slab task's too: it bounds the depths of its samples as the whole set-up's).
 pub(crate) fn splat_normals_within(
     tree: &Hierarchy,
     elements: &Elements,
     input: &TreeInput<'_>,
     samples_per_node: f64,
+    scatter: &[f64],
     scratch: &Scratch,
     cut: Option<&SplatCut<'_>>,
 ) -> Result<Splat> {
@@ -158,6 +170,7 @@ pub(crate) fn splat_normals_within(
         }
     };
     let splatter = Splatter {
+        scatter,
         tree,
         elements,
         input,
@@ -258,6 +271,8 @@ struct SplatPart {
 
 /// The read-only inputs of the splat.
 struct Splatter<'a> {
+    /// Per occupied finest node, its samples' scatter σ² (`noise::leaf_scatter`).
+    scatter: &'a [f64],
     tree: &'a Hierarchy,
     elements: &'a Elements,
     input: &'a TreeInput<'a>,
@@ -282,6 +297,11 @@ impl Splatter<'_> {
         let k_centre = tree.level(k).coords[k_node as usize];
         let count = &self.counts[usize::from(k)];
         let weight = mean_weight(record);
+        let sigma2 = level_records(input, depth)
+            .slot(leaf)
+            .and_then(|slot| self.scatter.get(slot))
+            .copied()
+            .unwrap_or(0.0);
         let degree = self.elements.basis().degree;
         let mut out = Vec::with_capacity(range.len());
         for s in range {
@@ -302,6 +322,7 @@ impl Splatter<'_> {
             // Area per unit of weight: the stored normal carries the sample's weight.
             let per_sample = wk * wk * self.kappa / local.max(f64::MIN_POSITIVE);
             let (lower, upper_share) = fractional_depth(depth, per_sample, self.samples_per_node);
+            let (lower, upper_share) = noise::capped_splat_depth(lower, upper_share, sigma2);
             let part = |d: u8, share: f64| {
                 if share <= 0.0 || d > depth || d < self.from_depth {
                     return None;
@@ -527,9 +548,10 @@ fn splat_depth(
 pub(crate) fn screen_samples(
     tree: &Hierarchy,
     input: &TreeInput<'_>,
+    scatter: &[f64],
     scratch: &Scratch,
 ) -> Result<ScreenSamples> {
-    let confidence = noise::screening_confidence(tree, input, scratch)?;
+    let confidence = noise::screening_confidence(tree, input, scatter, scratch)?;
     let mut samples = Vec::new();
     let mut index_of = Vec::new();
     for d in 0..=tree.depth() {
@@ -712,7 +734,10 @@ mod tests {
                 boundary: Boundary::Neumann,
             };
             let elements = Elements::new(basis, 7);
-            let splat = super::splat_normals(&tree, &elements, &input, 1.5, &Scratch::in_memory())
+            let scratch = Scratch::in_memory();
+            let scatter =
+                crate::poisson::noise::leaf_scatter(&tree, &input, &scratch).expect("scatter");
+            let splat = super::splat_normals(&tree, &elements, &input, 1.5, &scatter, &scratch)
                 .expect("splat");
             let ratio = splat.area / truth;
             assert!(

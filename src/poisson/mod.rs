@@ -10,8 +10,8 @@
 //! Files: `bspline` (1-D splines and exact integral tables), `elements` (3-D tensor
 //! products), `tree` (topology and neighbour rings), `density` (splatting depths, area
 //! weights, the normal field, screening samples), `median` (where a sample splats from, so
-//! the field's profile has its median on it), `noise` (the screening samples' weights under
-//! noise), `system` (rows of the coarse levels,
+//! the field's profile has its median on it), `noise` (the screening samples' weights and
+//! the splatting depth's bound under noise), `system` (rows of the coarse levels,
 //! constraints, coarse-level correction), `multigrid` (CG over stored rows), `relax`
 //! (matrix-free block Gauss–Seidel on the fine levels), `evaluate` (the solution),
 //! `fast_eval` (χ at cell centres for extraction), `scratch` (where per-node arrays live),
@@ -201,6 +201,8 @@ impl PoissonSolver {
         };
         let elements = Elements::new(basis, tree.depth());
         clock.lap("elements");
+        let scatter = noise::leaf_scatter(&tree, input, &scratch)?;
+        clock.lap("noise");
         let counts = share.as_mut().map(|s| s.counts(&scratch)).transpose()?;
         let cut = window
             .zip(counts.as_deref())
@@ -214,6 +216,7 @@ impl PoissonSolver {
             &elements,
             input,
             params.samples_per_node,
+            &scatter,
             &scratch,
             cut.as_ref(),
         )?;
@@ -222,7 +225,7 @@ impl PoissonSolver {
             share.install_field(&mut splat, &scratch)?;
         }
         clock.lap("splat");
-        let screen = density::screen_samples(&tree, input, &scratch)?;
+        let screen = density::screen_samples(&tree, input, &scatter, &scratch)?;
         clock.lap("screening samples");
         let mut constraints = system::divergence(&tree, &elements, &splat, &scratch, window)?;
         if let Some(share) = share.as_mut() {

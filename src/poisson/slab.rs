@@ -36,8 +36,9 @@
 //! corrects and relaxes each fine level over its region only. Every number a task computes
 //! for its region is the number the whole set-up gives there, bit for bit (tested: the slab
 //! files are those of tasks that set up the whole tree), so the cut changes the cost, not
-//! the result. What stays whole in every task is the tree's topology (`Hierarchy`) and the
-//! screening samples.
+//! the result. What stays whole in every task is the tree's topology (`Hierarchy`), the
+//! samples' noise scatter (`noise::leaf_scatter`, which bounds the splatting depths and
+//! weighs the screening samples) and the screening samples.
 //!
 //! With `--refine-passes P` a task makes, after its cascade, the P passes over its regions
 //! (each fine level re-solved on its region with every other level fixed, the finer ones'
