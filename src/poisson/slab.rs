@@ -1092,13 +1092,14 @@ mod tests {
     use crate::octree::build::{write_store, Frame};
     use glam::DVec3;
 
-    /// A job folder holding the store of `n` samples of a torus at `depth`.
-    fn torus_job(n: u64, depth: u8) -> tempfile::TempDir {
+    /// A job folder holding the store of `n` samples of a torus at `depth`, their positions
+    /// perturbed by `noise`.
+    fn torus_job(n: u64, depth: u8, noise: crate::sample::Noise) -> tempfile::TempDir {
         let shape = crate::sample::Shape::standard("torus", 1.0).expect("torus");
         let options = crate::sample::SampleOptions {
             count: n,
             seed: 5,
-            ..Default::default()
+            noise,
         };
         let cloud = crate::sample::sample_points(&shape, &options).expect("samples");
         let points: Vec<(DVec3, DVec3, u16)> = cloud
@@ -1138,13 +1139,39 @@ mod tests {
     #[test]
     fn a_task_cut_to_its_slab_computes_what_the_whole_set_up_gives_there() {
         let depth = 8;
-        let dir = torus_job(20_000, depth);
+        let dir = torus_job(20_000, depth, crate::sample::Noise::NONE);
+        cut_and_whole_agree(dir.path(), depth);
+    }
+
+    /// The same with noise whose scatter bounds the splatting depths (`noise`, σ about 2^-6.6
+    /// of the cube): no sample splats at the finest level any more (19 of the clean cloud's
+    /// do), some splat at depth 5, and the task's share at its coarser fine level is bounded
+    /// as in the whole set-up.
+    #[test]
+    fn a_task_cut_to_its_slab_splats_noisy_samples_at_the_whole_set_up_s_depths() {
+        let depth = 8;
+        let noise = crate::sample::Noise {
+            position_sigma: 0.03,
+            ..crate::sample::Noise::NONE
+        };
+        let dir = torus_job(20_000, depth, noise);
+        let whole = cut_and_whole_agree(dir.path(), depth);
+        let splats = whole.splat_depths();
+        assert!(
+            splats[5] > 0 && splats[7] > 0 && splats[8] == 0,
+            "{splats:?}"
+        );
+    }
+
+    /// Runs slab tasks 1 and 0 of 3 on the job at `dir` and checks their files against the
+    /// whole set-up relaxed over their regions; returns that whole set-up.
+    fn cut_and_whole_agree(dir: &Path, depth: u8) -> PoissonSolver {
         let params = PoissonParams::default();
         let (tasks, halo) = (3, 2);
         for task in [1, 0] {
-            solve_slab_task(dir.path(), &params, None, task, tasks, halo).expect("slab task");
+            solve_slab_task(dir, &params, None, task, tasks, halo).expect("slab task");
         }
-        let store = OctreeStore::open(&JobDir::new(dir.path()).store()).expect("store");
+        let store = OctreeStore::open(&JobDir::new(dir).store()).expect("store");
         let input = TreeInput::from_store(&store);
         let mut whole = PoissonSolver::new(&input, &params).expect("whole set-up");
         let plan = SlabPlan::new(whole.tree(), params.full_depth, tasks, halo);
@@ -1171,7 +1198,7 @@ mod tests {
                     .solve_next_level_within(Some(plan.region(task, d)))
                     .expect("fine level");
             }
-            let path = JobDir::new(dir.path()).solve_slab(task, tasks);
+            let path = JobDir::new(dir).solve_slab(task, tasks);
             let levels = plan.fine_levels().count();
             for ((indices, values), d) in owned_values(&path, levels).iter().zip(plan.fine_levels())
             {
@@ -1186,5 +1213,6 @@ mod tests {
                 }
             }
         }
+        whole
     }
 }
