@@ -15,7 +15,7 @@ use octosurf::io::{self, WriteOptions};
 use octosurf::normals::{NormalParams, Orientation};
 use octosurf::pipeline::params::{DEFAULT_DEPTH, DEFAULT_NORMALS_K};
 use octosurf::progress;
-use octosurf::tsdf::{self, FuseOptions, FusionParams};
+use octosurf::tsdf::{self, FuseOptions, FusionParams, DEFAULT_VOXEL};
 
 use crate::arrays::{self, Indices, Reals};
 use crate::errors::{value_error, OrRaise};
@@ -254,7 +254,7 @@ pub fn iso<'py>(
 /// truncated signed distance field of `voxel` metres and returns its surface as (vertices,
 /// faces), as `octosurf fuse`. With `job` (a folder) the fusion is resumable there.
 #[pyfunction]
-#[pyo3(signature = (frames, *, voxel=0.01, truncation=None, depth_scale=None, max_depth=None,
+#[pyo3(signature = (frames, *, voxel=DEFAULT_VOXEL, truncation=None, depth_scale=None, max_depth=None,
     max_weight=None, max_frames=None, job=None, memory=None, color=true))]
 #[allow(clippy::too_many_arguments)]
 pub fn fuse<'py>(

@@ -17,7 +17,7 @@ pub struct Args {
     #[arg(short, long)]
     pub output: PathBuf,
     /// Voxel edge length in metres.
-    #[arg(long, default_value_t = 0.01, value_parser = super::values::positive, help_heading = "Fusion")]
+    #[arg(long, default_value_t = tsdf::DEFAULT_VOXEL, value_parser = super::values::positive, help_heading = "Fusion")]
     pub voxel: f64,
     /// Truncation distance in metres (default: 3 voxels).
     #[arg(long, value_parser = super::values::positive, help_heading = "Fusion")]
@@ -26,10 +26,10 @@ pub struct Args {
     #[arg(long, value_parser = super::values::positive, help_heading = "Fusion")]
     pub depth_scale: Option<f64>,
     /// Ignore depths beyond this many metres.
-    #[arg(long, default_value_t = 4.0, value_parser = super::values::positive, help_heading = "Fusion")]
+    #[arg(long, default_value_t = FusionParams::default().max_depth, value_parser = super::values::positive, help_heading = "Fusion")]
     pub max_depth: f64,
     /// Cap on a voxel's weight (lower lets a changing scene update faster).
-    #[arg(long, default_value_t = 128.0, value_parser = super::values::positive, help_heading = "Fusion")]
+    #[arg(long, default_value_t = f64::from(FusionParams::default().max_weight), value_parser = super::values::positive, help_heading = "Fusion")]
     pub max_weight: f64,
     /// Fuse only the first N frames.
     #[arg(long, value_name = "N", value_parser = super::values::whole(1, u64::MAX), help_heading = "Fusion")]
@@ -38,11 +38,12 @@ pub struct Args {
     #[arg(long, help_heading = "Job")]
     pub job: Option<PathBuf>,
     /// Checkpoint the job every N frames.
-    #[arg(long, value_name = "N", default_value_t = 25, value_parser = super::values::whole(1, u64::MAX), help_heading = "Job")]
+    #[arg(long, value_name = "N", default_value_t = FuseOptions::default().checkpoint_every as u64, value_parser = super::values::whole(1, u64::MAX), help_heading = "Job")]
     pub checkpoint_every: u64,
-    /// Memory for resident voxel blocks, e.g. 512M or 2G; others spill to disk.
-    #[arg(long, default_value = "1G", value_parser = super::values::memory, allow_hyphen_values = true, help_heading = "Job")]
-    pub memory: u64,
+    /// Memory for resident voxel blocks, e.g. 512M or 2G; others spill to disk (default:
+    /// 512M, less on a small machine or in a small cgroup, as every stage's).
+    #[arg(long, value_name = "SIZE", value_parser = super::values::memory, allow_hyphen_values = true, help_heading = "Job")]
+    pub memory: Option<u64>,
     /// Do not fuse colours even when the frames have colour images.
     #[arg(long = "no-colors", alias = "no-color", help_heading = "Fusion")]
     pub no_color: bool,
@@ -68,15 +69,16 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     if !(params.voxel > 0.0 && params.truncation > 0.0) {
         anyhow::bail!("--voxel and --truncation must be positive");
     }
+    let defaults = FuseOptions::with_voxel(args.voxel);
     let options = FuseOptions {
         params,
         depth_scale: args.depth_scale,
-        memory: args.memory,
+        memory: args.memory.unwrap_or(defaults.memory),
         job: args.job.clone(),
         max_frames: args.max_frames.map(|n| n as usize),
         checkpoint_every: args.checkpoint_every as usize,
-        frame_budget: None,
         color: !args.no_color,
+        ..defaults
     };
     let tsdf::Fused { mesh, report } = tsdf::fuse(&args.frames, &options)
         .with_context(|| format!("fusing {}", args.frames.display()))?;

@@ -44,7 +44,7 @@ pub struct Args {
     pub output: PathBuf,
     /// Neighbours per plane fit, the point included, 3 to 1024 (as `--normals-k` of ingest
     /// and reconstruct; `--k` is the old name).
-    #[arg(long = "normals-k", alias = "k", default_value_t = 16, value_name = "K", value_parser = super::values::whole(3, 1024), help_heading = "Estimation")]
+    #[arg(long = "normals-k", alias = "k", default_value_t = NormalParams::default().k as u64, value_name = "K", value_parser = super::values::whole(3, 1024), help_heading = "Estimation")]
     pub k: u64,
     /// Use only neighbours within this distance (still at most K).
     #[arg(long, value_name = "R", value_parser = super::values::positive, help_heading = "Estimation")]
@@ -60,9 +60,10 @@ pub struct Args {
     /// Sensor position for viewpoint orientation.
     #[arg(long, value_name = "X,Y,Z", value_parser = parse_point, allow_hyphen_values = true, help_heading = "Orientation")]
     pub viewpoint: Option<DVec3>,
-    /// Memory budget, e.g. 512M or 2G; larger clouds are processed out of core in chunks.
-    #[arg(long, default_value = "1G", value_parser = parse_memory, allow_hyphen_values = true, help_heading = "Resources")]
-    pub memory: u64,
+    /// Memory budget, e.g. 512M or 2G; larger clouds are processed out of core in chunks
+    /// (default: 512M, less on a small machine or in a small cgroup, as every stage's).
+    #[arg(long, value_name = "SIZE", value_parser = parse_memory, allow_hyphen_values = true, help_heading = "Resources")]
+    pub memory: Option<u64>,
     /// Folder for temporary chunk files (default: the system's temporary folder).
     #[arg(long, value_name = "DIR", help_heading = "Resources")]
     pub workdir: Option<PathBuf>,
@@ -130,7 +131,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         normals: params,
         orientation: orientation.clone(),
         keep_directions: args.reorient,
-        memory: args.memory,
+        memory: args.memory.unwrap_or_else(octosurf::memory::default_budget),
         workdir: args.workdir.clone(),
         write,
     };

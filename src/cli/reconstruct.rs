@@ -106,7 +106,7 @@ pub struct Args {
     #[command(flatten)]
     pub input_normals: super::ingest::NormalsArgs,
     /// Grid cells along the longest side of the cloud's box (Hoppe, PU), 2 to 1024.
-    #[arg(long, default_value_t = 128, value_parser = super::values::whole(2, 1024))]
+    #[arg(long, default_value_t = octosurf::implicit::DEFAULT_RESOLUTION as u64, value_parser = super::values::whole(2, 1024))]
     pub resolution: u64,
     /// Write ASCII where the format has both encodings.
     #[arg(long)]
@@ -122,7 +122,7 @@ pub struct Args {
     pub rho: Option<f64>,
     /// Partition of unity: neighbours blended per grid point, 1 to 1024 (`--k` is the old
     /// name).
-    #[arg(long = "pu-k", alias = "k", default_value_t = 12, value_parser = super::values::whole(1, 1024), help_heading = "Partition of unity")]
+    #[arg(long = "pu-k", alias = "k", default_value_t = PuParams::default().k as u64, value_parser = super::values::whole(1, 1024), help_heading = "Partition of unity")]
     pub pu_k: u64,
     /// Partition of unity: support radius (default: 4 × sample spacing + 2 cells).
     #[arg(long, value_parser = super::values::positive, help_heading = "Partition of unity")]

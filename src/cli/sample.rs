@@ -57,13 +57,13 @@ pub struct Args {
     #[arg(
         short = 'n',
         long = "count",
-        default_value_t = 100_000,
+        default_value_t = SampleOptions::default().count,
         value_name = "N",
         value_parser = super::values::whole(1, u64::MAX)
     )]
     pub count: u64,
     /// Seed: the same seed gives the same bytes, whatever the thread count.
-    #[arg(long, default_value_t = 0, value_parser = super::values::whole(0, u64::MAX))]
+    #[arg(long, default_value_t = SampleOptions::default().seed, value_parser = super::values::whole(0, u64::MAX))]
     pub seed: u64,
     /// Size of the analytic shape (sphere radius, torus major radius, cube half side).
     #[arg(long, default_value_t = 1.0, value_parser = super::values::positive)]

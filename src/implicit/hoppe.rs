@@ -32,7 +32,7 @@ pub struct HoppeParams {
 impl Default for HoppeParams {
     fn default() -> Self {
         HoppeParams {
-            resolution: 64,
+            resolution: super::samples::DEFAULT_RESOLUTION,
             rho: None,
             margin: 3,
         }

@@ -13,4 +13,4 @@ mod samples;
 
 pub use hoppe::{hoppe_field, hoppe_surface, HoppeParams};
 pub use pu::{pu_field, pu_surface, wendland, PuParams};
-pub use samples::{fit_grid, OrientedSamples};
+pub use samples::{fit_grid, OrientedSamples, DEFAULT_RESOLUTION};

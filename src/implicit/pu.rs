@@ -34,7 +34,7 @@ pub struct PuParams {
 impl Default for PuParams {
     fn default() -> Self {
         PuParams {
-            resolution: 64,
+            resolution: super::samples::DEFAULT_RESOLUTION,
             k: 12,
             support: None,
             margin: 3,

@@ -13,6 +13,10 @@ use crate::core::{Aabb, PointChunk};
 use crate::error::{Error, Result};
 use crate::grid::VoxelGeometry;
 
+/// Grid cells along the longest side of the cloud's box when none is given (both methods;
+/// `octosurf reconstruct --resolution`).
+pub const DEFAULT_RESOLUTION: usize = 128;
+
 /// Oriented points (unit normals) indexed for nearest-neighbour queries.
 pub struct OrientedSamples {
     positions: Vec<DVec3>,

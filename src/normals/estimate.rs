@@ -33,6 +33,10 @@ const LEAF: usize = 16;
 /// The kd-tree type used for neighbour queries: positions as `f64`, items are indices.
 pub type PointTree = ImmutableKdTree<f64, u32, 3, LEAF>;
 
+/// Neighbours per plane fit, the point included, when none is given (`--normals-k` of
+/// `octosurf normals`, `ingest` and `reconstruct`; Python's `k`/`normals_k`).
+pub const DEFAULT_K: usize = 16;
+
 /// How the neighbourhood of a point is chosen.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct NormalParams {
@@ -45,7 +49,7 @@ pub struct NormalParams {
 impl Default for NormalParams {
     fn default() -> Self {
         NormalParams {
-            k: 16,
+            k: DEFAULT_K,
             radius: None,
         }
     }

@@ -18,8 +18,8 @@ pub const DEFAULT_DEPTH: u8 = crate::ingest::DEFAULT_DEPTH;
 /// The finest depth of the built-in virtual scan (`reconstruct` without inputs).
 pub const BUILTIN_DEPTH: u8 = 7;
 
-/// Neighbours per plane fit when estimating normals.
-pub const DEFAULT_NORMALS_K: usize = 16;
+/// Neighbours per plane fit when estimating normals (the normals stage's own default).
+pub const DEFAULT_NORMALS_K: usize = crate::normals::estimate::DEFAULT_K;
 
 /// With trimming: components with less than this fraction of the kept area are dropped.
 pub const DEFAULT_MIN_ISLAND: f64 = 0.001;

@@ -43,18 +43,27 @@ pub struct FuseOptions {
 }
 
 impl FuseOptions {
-    /// Defaults for a voxel size: 1 GiB for blocks, no job, all frames, checkpoint every 25.
+    /// Defaults for a voxel size: the shared memory budget for blocks
+    /// ([`crate::memory::default_budget`], as every stage's), no job, all frames, colour
+    /// when there is some, a checkpoint every 25 frames.
     pub fn with_voxel(voxel: f64) -> FuseOptions {
         FuseOptions {
             params: FusionParams::with_voxel(voxel),
             depth_scale: None,
-            memory: 1 << 30,
+            memory: crate::memory::default_budget(),
             job: None,
             max_frames: None,
             checkpoint_every: 25,
             frame_budget: None,
             color: true,
         }
+    }
+}
+
+impl Default for FuseOptions {
+    /// [`FuseOptions::with_voxel`] of [`super::DEFAULT_VOXEL`].
+    fn default() -> Self {
+        FuseOptions::with_voxel(super::volume::DEFAULT_VOXEL)
     }
 }
 

@@ -30,7 +30,7 @@ pub use volume::{touched_blocks, FrameView};
 pub use frames::{open_sequence, DepthImage, Intrinsics, Sequence};
 pub use fuse::{fuse_sequence, FuseOptions, FuseReport};
 pub use mesh::extract_mesh;
-pub use volume::{FusionParams, BLOCK};
+pub use volume::{FusionParams, BLOCK, DEFAULT_VOXEL};
 
 use std::path::Path;
 

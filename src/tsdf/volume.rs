@@ -78,12 +78,16 @@ pub fn voxel_index(x: usize, y: usize, z: usize) -> usize {
     x + BLOCK * (y + BLOCK * z)
 }
 
+/// The voxel edge length (metres) when none is given (`octosurf fuse --voxel`, Python's
+/// `fuse(voxel=...)`, [`FusionParams::default`]).
+pub const DEFAULT_VOXEL: f64 = 0.01;
+
 /// Fusion parameters.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct FusionParams {
     /// Voxel edge length (metres).
     pub voxel: f64,
-    /// Truncation distance T (metres); default 4 voxels.
+    /// Truncation distance T (metres); default 3 voxels.
     pub truncation: f64,
     /// Depths beyond this are ignored (metres).
     pub max_depth: f64,
@@ -100,6 +104,13 @@ impl FusionParams {
             max_depth: 4.0,
             max_weight: 128.0,
         }
+    }
+}
+
+impl Default for FusionParams {
+    /// [`FusionParams::with_voxel`] of [`DEFAULT_VOXEL`].
+    fn default() -> Self {
+        FusionParams::with_voxel(DEFAULT_VOXEL)
     }
 }
 
