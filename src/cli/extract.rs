@@ -119,7 +119,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let memory = super::memory_budget(args.memory);
     let job = Job::open(&args.job)?.with_memory(memory);
     if let Some(output) = &args.output {
-        let inputs = job_inputs(&job);
+        let inputs = job.inputs();
         let inputs: Vec<&Path> = inputs.iter().map(PathBuf::as_path).collect();
         super::guard::check_output(output, &inputs, args.force)?;
     }
@@ -189,11 +189,4 @@ pub fn empty_mesh_reason(params: &ExtractParams) -> String {
                  points that span no surface)"
             .into(),
     }
-}
-
-/// The input files a job was made from (none when it has no readable manifest).
-fn job_inputs(job: &Job) -> Vec<PathBuf> {
-    octosurf::job::Manifest::load(&job.dir().manifest())
-        .map(|m| m.inputs.iter().map(|i| PathBuf::from(&i.path)).collect())
-        .unwrap_or_default()
 }

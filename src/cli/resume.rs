@@ -103,8 +103,7 @@ impl std::fmt::Display for Kept {
 /// file operation (a full disk, a folder gone) that may go away. A run stopped by its inputs
 /// or options (no usable points, a malformed file) would stop the same way again.
 pub fn worth_resuming(job: &Path, error: &anyhow::Error) -> bool {
-    let ingested = octosurf::job::Manifest::load(&octosurf::job::JobDir::new(job).manifest())
-        .is_ok_and(|m| m.ingest.finished);
+    let ingested = octosurf::Job::open(job).is_ok_and(|job| job.ingest_finished());
     let file_error = error.chain().any(|cause| {
         matches!(
             cause.downcast_ref::<octosurf::Error>(),

@@ -22,7 +22,7 @@ use crate::dmc::{default_chunk_depth, DualGrid, ExtractOptions, Precision};
 use crate::error::{Error, ExtractError, Result};
 use crate::ingest::{self, Confidence, Control, FileInputs, IngestParams, Inputs, Outcome};
 use crate::io::{create_sink, WriteOptions};
-use crate::job::{JobDir, JobLock};
+use crate::job::{JobDir, JobLock, Manifest};
 use crate::memory;
 use crate::normals::{self, Estimated, NormalParams};
 use crate::octree::flush::SyncPolicy;
@@ -270,8 +270,8 @@ impl Job {
         )
     }
 
-    /// The same job with a memory budget of `bytes` for every stage (default: a quarter
-    /// of RAM).
+    /// The same job with a memory budget of `bytes` for every stage (default:
+    /// [`memory::default_budget`], 512M or less on a small machine or in a small cgroup).
     pub fn with_memory(mut self, bytes: u64) -> Job {
         self.memory = bytes;
         self
@@ -302,6 +302,20 @@ impl Job {
     /// Every stage's progress (what `octosurf info DIR` shows).
     pub fn status(&self) -> JobStatus {
         status(self.path())
+    }
+
+    /// The input files the job's ingest was given, in order, as they were named (none
+    /// before an ingest began, or when the job's manifest is unreadable).
+    pub fn inputs(&self) -> Vec<PathBuf> {
+        Manifest::load(&self.dir.manifest())
+            .map(|m| m.inputs.iter().map(|i| PathBuf::from(&i.path)).collect())
+            .unwrap_or_default()
+    }
+
+    /// True when the job's ingest has finished: its octree store is made, and a rerun
+    /// continues from it (or from a later stage) instead of ingesting again.
+    pub fn ingest_finished(&self) -> bool {
+        Manifest::load(&self.dir.manifest()).is_ok_and(|m| m.ingest.finished)
     }
 
     /// Gives the inputs without normals (or all of them, as `options.mode` says) companions
