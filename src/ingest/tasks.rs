@@ -16,7 +16,10 @@
 //! writer wins and every task reads the same one). A piece is a stretch of one input, the
 //! pieces in input order: merged by (key, run index), their runs give the order of the
 //! one-process spill, so the store is the same bytes. A task rerun after a kill redoes only
-//! its files that are missing; a task of a finished ingest does nothing.
+//! its files that are missing; a task of a finished ingest does nothing. Inputs without
+//! normals are read through their companions in `DIR/normals/`, each made by the scan task
+//! of its input (`normals::prepare_inputs_task`, called by the front end before the task).
+//! [`task_progress`] tells `info` which task files are saved and which are missing.
 
 use std::path::{Path, PathBuf};
 
@@ -75,12 +78,14 @@ struct ScanRecord {
     confidence: Confidence,
     /// The number of scan tasks of the array that made it.
     tasks: u64,
+    /// The number of inputs of the ingest (so that `info` can name the missing ones).
+    inputs: u64,
     scan: InputScan,
 }
 
 const SCAN_KIND: StateKind = StateKind {
     magic: *b"OSTSCAN1",
-    version: 1,
+    version: 2,
     what: "ingest scan task record",
 };
 
@@ -240,6 +245,7 @@ fn scan_task(
             identity: prepared.identities[input].clone(),
             confidence: prepared.options.confidence.clone(),
             tasks,
+            inputs: inputs.len() as u64,
             scan: found,
         };
         SCAN_KIND.write(&path, &record, true)?;
@@ -638,6 +644,79 @@ pub(crate) fn adopt(ctx: &mut super::Context<'_>, prepared: &Prepared) -> Result
     spill.done = true;
     ctx.unit_done()?;
     Ok(adopted)
+}
+
+/// The ingest tasks' files, saved and missing, for `info`.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub(crate) struct TaskProgress {
+    /// Inputs whose scan task file is saved, and the inputs in all (`None`: no scan file
+    /// says).
+    pub scans: (u64, Option<u64>),
+    /// The missing scan files, each with the task that makes it.
+    pub missing_scans: Vec<String>,
+    /// Once the pieces are laid out: runs saved and pieces in all.
+    pub runs: Option<(u64, u64)>,
+    /// The missing runs, each with the task that makes it.
+    pub missing_runs: Vec<String>,
+}
+
+/// The progress of the ingest's tasks in job `job`; `None` when no task ran there.
+pub(crate) fn task_progress(job: &JobDir) -> Option<TaskProgress> {
+    if !any_task_files(job) {
+        return None;
+    }
+    let mut progress = TaskProgress::default();
+    let found: Vec<usize> = std::fs::read_dir(tasks_dir(job))
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter_map(|e| {
+            let name = e.file_name().to_string_lossy().into_owned();
+            name.strip_prefix("scan-")?
+                .strip_suffix(".bin")?
+                .parse()
+                .ok()
+        })
+        .collect();
+    let record = found
+        .iter()
+        .find_map(|&i| SCAN_KIND.read::<ScanRecord>(&scan_path(job, i)).ok());
+    let inputs = record.as_ref().map(|r| r.inputs);
+    let scanned = found
+        .iter()
+        .filter(|&&i| inputs.map_or(true, |n| (i as u64) < n))
+        .count() as u64;
+    progress.scans = (scanned, inputs);
+    if let Some(record) = &record {
+        progress.missing_scans = (0..record.inputs as usize)
+            .filter(|i| !found.contains(i))
+            .map(|i| {
+                let by = i as u64 % record.tasks.max(1);
+                format!(
+                    "{} (scan task {by} of {})",
+                    shown(job, &scan_path(job, i)),
+                    record.tasks
+                )
+            })
+            .collect();
+    }
+    if let Ok(Some(layout)) = read_layout(job) {
+        let pieces = layout.pieces.len();
+        progress.missing_runs = (0..pieces)
+            .filter(|&r| !run_path(job, r).is_file())
+            .map(|r| {
+                let by = r as u64 % layout.tasks.max(1);
+                format!(
+                    "{} (spill task {by} of {})",
+                    shown(job, &run_path(job, r)),
+                    layout.tasks
+                )
+            })
+            .collect();
+        let saved = (pieces - progress.missing_runs.len()) as u64;
+        progress.runs = Some((saved, pieces as u64));
+    }
+    Some(progress)
 }
 
 /// True when some task file of the ingest is in the job (so a manifest without scans is not

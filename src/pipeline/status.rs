@@ -240,12 +240,25 @@ fn normals_progress(job: &Path, ingest_started: bool) -> StageProgress {
 
 fn ingest_progress(job: &JobDir, manifest: Option<&Manifest>) -> StageProgress {
     let new = |state, detail: String| StageProgress::new(Stage::Ingest, state, "level", detail);
+    let tasks = crate::ingest::tasks::task_progress(job);
     let Some(m) = manifest else {
         if job.exists() {
             let why = Manifest::load(&job.manifest())
                 .err()
                 .map_or_else(String::new, |e| e.to_string());
             return new(StageState::Stale, format!("unreadable manifest: {why}"));
+        }
+        if let Some(tasks) = &tasks {
+            // Tasks ran but no finish yet (tasks never write the manifest).
+            let (done, total) = tasks.runs.map_or(tasks.scans, |(d, t)| (d, Some(t)));
+            let unit = if tasks.runs.is_some() { "run" } else { "input" };
+            return StageProgress::new(
+                Stage::Ingest,
+                StageState::InProgress,
+                unit,
+                ingest_tasks_detail(tasks),
+            )
+            .counted(done, total, None);
         }
         return new(StageState::NotStarted, "not started".into());
     };
@@ -271,7 +284,40 @@ fn ingest_progress(job: &JobDir, manifest: Option<&Manifest>) -> StageProgress {
         let levels = s.levels_done.len() as u64;
         return new(StageState::Done, "done".into()).counted(levels, Some(levels), None);
     }
-    ingest_in_progress(s)
+    let mut progress = ingest_in_progress(s);
+    if let Some(tasks) = tasks.filter(|_| !s.spill.done) {
+        progress.state = StageState::InProgress;
+        progress.detail = format!("{}; {}", progress.detail, ingest_tasks_detail(&tasks));
+    }
+    progress
+}
+
+/// The ingest tasks' files in words: how many saved of how many, and the missing ones with
+/// the task that makes each (the first few).
+fn ingest_tasks_detail(tasks: &crate::ingest::tasks::TaskProgress) -> String {
+    let named = |missing: &[String]| {
+        const SHOWN: usize = 4;
+        let mut words = missing[..missing.len().min(SHOWN)].join(", ");
+        if missing.len() > SHOWN {
+            words += &format!(" and {} more", missing.len() - SHOWN);
+        }
+        words
+    };
+    let (scanned, inputs) = tasks.scans;
+    let mut detail = match inputs {
+        Some(n) => format!("scan tasks: {scanned} of {n} inputs scanned"),
+        None => format!("scan tasks: {scanned} inputs scanned"),
+    };
+    if !tasks.missing_scans.is_empty() {
+        detail += &format!(", missing {}", named(&tasks.missing_scans));
+    }
+    if let Some((saved, pieces)) = tasks.runs {
+        detail += &format!("; spill tasks: {saved} of {pieces} runs saved");
+        if !tasks.missing_runs.is_empty() {
+            detail += &format!(", missing {}", named(&tasks.missing_runs));
+        }
+    }
+    detail
 }
 
 /// An unfinished ingest's phase, its units and the next one.

@@ -10,7 +10,7 @@ use octosurf::ingest::{self, Control, IngestParams, IngestPhase, SourceInputs};
 use octosurf::io::PointSource;
 use octosurf::job::JobDir;
 
-use super::{assert_same_store, ingest_cli};
+use super::assert_same_store;
 
 /// Three inputs of different sizes, some points invalid.
 const INPUTS: [&str; 3] = [
@@ -41,6 +41,22 @@ fn task_args(k: u64, n: u64, scan: bool) -> Vec<String> {
         args.push("--scan-tasks".into());
     }
     args
+}
+
+/// What `octosurf info JOB` prints.
+fn info(job: &Path) -> String {
+    let out = Command::new(env!("CARGO_BIN_EXE_octosurf"))
+        .arg("info")
+        .arg(job)
+        .output()
+        .expect("runs");
+    let said = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(
+        out.status.success(),
+        "{said}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    said
 }
 
 fn ok(out: Output) -> String {
@@ -213,8 +229,13 @@ fn the_finish_refuses_naming_the_missing_task_files() {
         said.contains("work/tasks/scan-000000.bin") && said.contains("--scan-tasks"),
         "{said}"
     );
-    // Scan task 1 of 2 is missing: input 1's scan.
+    // Scan task 1 of 2 is missing: input 1's scan. `info` says so before any finish ran.
     ok(ingest(&job, &task_args(0, 2, true)).output().expect("runs"));
+    let said = info(&job);
+    assert!(
+        said.contains("scan tasks: 2 of 3 inputs scanned, missing work/tasks/scan-000001.bin (scan task 1 of 2)"),
+        "{said}"
+    );
     let out = ingest(&job, &[]).output().expect("runs");
     assert!(!out.status.success(), "the finish refuses");
     let said = String::from_utf8_lossy(&out.stderr);
@@ -238,6 +259,13 @@ fn the_finish_refuses_naming_the_missing_task_files() {
         said.contains("run-000001.bin (spill task 1 of 3)") && !said.contains("task 0 of 3"),
         "{said}"
     );
+    let said = info(&job);
+    assert!(
+        said.contains("scan tasks: 3 of 3 inputs scanned")
+            && said.contains("runs saved, missing work/run-000001.bin (spill task 1 of 3)")
+            && !said.contains("(spill task 0 of 3)"),
+        "{said}"
+    );
     // Another number of spill tasks than the pieces were dealt to is refused.
     let other = ingest(&job, &task_args(1, 2, false))
         .output()
@@ -255,17 +283,105 @@ fn the_finish_refuses_naming_the_missing_task_files() {
     assert!(job.join("octree").is_dir());
 }
 
+/// An XYZ cloud of `n` samples of `shape`, positions only (no normals).
+fn cloud_without_normals(path: &Path, shape: &str, n: u64) {
+    let shape = octosurf::sample::Shape::standard(shape, 1.0).expect("shape");
+    let options = octosurf::sample::SampleOptions {
+        count: n,
+        seed: 3,
+        ..Default::default()
+    };
+    let cloud = octosurf::sample::sample_points(&shape, &options).expect("samples");
+    let text: String = cloud
+        .positions
+        .iter()
+        .map(|p| format!("{} {} {}\n", p.x, p.y, p.z))
+        .collect();
+    std::fs::write(path, text).expect("write");
+}
+
+/// Inputs without normals: each scan task estimates its inputs' normals into DIR/normals/
+/// (tasks at once), the spill tasks and the finish read them, and the store and the
+/// companions are the bytes of one process's ingest (which estimates them itself).
 #[test]
-fn an_ingest_task_refuses_to_estimate_normals() {
+fn ingest_tasks_estimate_the_normals_of_inputs_without_them() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let job = dir.path().join("job");
-    let out = ingest_cli(
-        &job,
-        &["--task", "0", "--tasks", "2", "--normals", "estimate"],
-    )
-    .output()
-    .expect("runs");
+    let inputs = [dir.path().join("a.xyz"), dir.path().join("b.xyz")];
+    cloud_without_normals(&inputs[0], "sphere", 3000);
+    cloud_without_normals(&inputs[1], "torus", 2000);
+    let run = |job: &Path, extra: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_octosurf"))
+            .arg("ingest")
+            .args(&inputs)
+            .arg("--job")
+            .arg(job)
+            .args(["--depth", "6", "--memory", "64M"])
+            .args(extra)
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .expect("spawn")
+    };
+    let one = dir.path().join("one");
+    ok(run(&one, &[]).wait_with_output().expect("wait"));
+    let tasks = dir.path().join("tasks");
+    let scans: Vec<_> = [1, 0]
+        .iter()
+        .map(|k| {
+            let k = k.to_string();
+            run(&tasks, &["--task", &k, "--tasks", "2", "--scan-tasks"])
+        })
+        .collect();
+    for scan in scans {
+        ok(scan.wait_with_output().expect("wait"));
+    }
+    for k in ["0", "1"] {
+        ok(run(&tasks, &["--task", k, "--tasks", "2"])
+            .wait_with_output()
+            .expect("wait"));
+    }
+    ok(run(&tasks, &[]).wait_with_output().expect("wait"));
+    assert_same_store(&one.join("octree"), &tasks.join("octree"));
+    let companions = |job: &Path| {
+        let mut files: Vec<(String, Vec<u8>)> = std::fs::read_dir(job.join("normals"))
+            .expect("normals folder")
+            .flatten()
+            .filter(|e| e.file_name().to_string_lossy().ends_with(".ply"))
+            .map(|e| {
+                let bytes = std::fs::read(e.path()).expect("companion");
+                (e.file_name().to_string_lossy().into_owned(), bytes)
+            })
+            .collect();
+        files.sort();
+        files
+    };
+    let made = companions(&tasks);
+    assert_eq!(made.len(), 2, "one companion per input");
+    assert!(made == companions(&one), "the companions differ");
+}
+
+/// With `--normals keep` an input without normals is refused, saying what to do.
+#[test]
+fn an_ingest_task_keeping_normals_refuses_an_input_without_them() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let input = dir.path().join("a.xyz");
+    cloud_without_normals(&input, "sphere", 500);
+    let out = Command::new(env!("CARGO_BIN_EXE_octosurf"))
+        .arg("ingest")
+        .arg(&input)
+        .arg("--job")
+        .arg(dir.path().join("job"))
+        .args([
+            "--task",
+            "0",
+            "--tasks",
+            "1",
+            "--scan-tasks",
+            "--normals",
+            "keep",
+        ])
+        .output()
+        .expect("runs");
     assert!(!out.status.success());
     let said = String::from_utf8_lossy(&out.stderr);
-    assert!(said.contains("octosurf normals"), "{said}");
+    assert!(said.contains("--normals keep"), "{said}");
 }
