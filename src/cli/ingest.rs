@@ -94,8 +94,9 @@ pub struct Args {
     /// shared job directory): with --scan-tasks the inputs to scan, else the pieces of the
     /// inputs to spill as sorted runs (every input scanned first). Tasks may run at once and
     /// in any order; a last run without --task merges, closes the levels and finishes the
-    /// store (refusing, naming them, while some task's files are missing). Inputs must have
-    /// normals.
+    /// store (refusing, naming them, while some task's files are missing). A scan task first
+    /// estimates the normals of its inputs that need them (--normals), into DIR/normals/ as
+    /// one process does; the spill tasks and the finish read them.
     #[arg(
         long,
         value_name = "K",
@@ -181,15 +182,6 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
 /// `--task K --tasks N`: one scan or spill task, under the job's shared lock.
 fn run_task(args: &Args, task: u64, tasks: u64) -> anyhow::Result<ExitCode> {
     use octosurf::ingest::IngestPhase;
-    if !matches!(
-        args.normals.normals,
-        NormalsChoice::Auto | NormalsChoice::Keep
-    ) {
-        anyhow::bail!(
-            "--task: ingest tasks read the inputs' own normals; estimate or reorient them first \
-             (`octosurf normals IN -o OUT`) and ingest OUT"
-        );
-    }
     if task >= tasks {
         anyhow::bail!("--task {task} --tasks {tasks}: K must be below N");
     }
@@ -200,7 +192,11 @@ fn run_task(args: &Args, task: u64, tasks: u64) -> anyhow::Result<ExitCode> {
     };
     let start = std::time::Instant::now();
     let job = Job::create(&args.job)?.with_memory(super::memory_budget(args.memory));
-    let inputs = FileInputs::new(args.inputs.clone());
+    // A scan task makes the normals of its own inputs that lack them; the spill tasks and
+    // the finish read those companions.
+    let own = args.scan_tasks.then_some((task, tasks));
+    let paths = job.normals_task(&args.inputs, &args.normals.options(), own)?;
+    let inputs = FileInputs::new(paths);
     let report = job
         .ingest_task(
             &inputs,
@@ -229,14 +225,16 @@ fn run_task(args: &Args, task: u64, tasks: u64) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// A task's error, with what to do for an input without normals.
+/// A task's error, with what to do for an input without normals (only under
+/// `--normals keep`: otherwise its scan task estimates them).
 fn in_task_words(error: octosurf::Error, args: &Args) -> anyhow::Error {
     if matches!(error, octosurf::Error::Unsupported { .. })
         && error.to_string().contains("no normals")
     {
         return anyhow::anyhow!(
-            "{error}\n--task: ingest tasks do not estimate normals; estimate them first \
-             (`octosurf normals IN -o OUT`) and ingest OUT, or ingest {} without --task",
+            "{error}\n--task with --normals keep reads the inputs' own normals; leave --normals \
+             at auto for the scan tasks to estimate them (every task of job {} with the same \
+             --normals options)",
             args.job.display()
         );
     }

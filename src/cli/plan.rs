@@ -11,17 +11,17 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 
-use octosurf::ingest::Confidence;
 use octosurf::plan::slurm::{self, SlurmOptions};
 use octosurf::plan::{Plan, PlanStage, TASK};
 use octosurf::poisson::{Boundary, Degree};
 
+use super::ingest::{NormalsArgs, NormalsChoice};
 use super::solve::SolverArgs;
 
 #[derive(Debug, clap::Args)]
 #[command(group = clap::ArgGroup::new("where").required(true).args(["slurm", "local"]))]
 pub struct Args {
-    /// Point clouds with normals (as `ingest`; ingest tasks do not estimate normals).
+    /// Point clouds (as `ingest`: the scan tasks estimate the normals of inputs without them).
     #[arg(required = true, value_name = "INPUT")]
     pub inputs: Vec<PathBuf>,
     /// The job directory every task shares (on a file system all nodes see).
@@ -38,14 +38,14 @@ pub struct Args {
     /// the commands' default (512M, less on a small machine or in a small cgroup) when left out.
     #[arg(long, value_name = "SIZE", value_parser = super::values::memory)]
     pub memory: Option<u64>,
-    /// Per-point sample weight, as `ingest --confidence`.
-    #[arg(long, default_value = "auto", value_name = "auto|none|PROPERTY", value_parser = Confidence::parse)]
-    pub confidence: Confidence,
+    /// The inputs' normals and sample weights, as `ingest`'s.
+    #[command(flatten)]
+    pub normals: NormalsArgs,
     #[command(flatten)]
     pub solver: SolverArgs,
     /// Write per-vertex normals (as `extract --vertex-normals`).
     #[arg(long = "vertex-normals")]
-    pub normals: bool,
+    pub vertex_normals: bool,
     /// Write each vertex's sampling density (as `extract --density`).
     #[arg(long)]
     pub density: bool,
@@ -108,7 +108,6 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         (_, Some(m), _) | (true, None, Some(m)) => Some(m),
         (false, None, _) => None,
     };
-    require_normals(&args.inputs)?;
     let job = absolute(&args.job)?;
     let plan = Plan {
         job: job.clone(),
@@ -133,25 +132,6 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     );
     println!("{command}");
     Ok(ExitCode::SUCCESS)
-}
-
-/// Refuses inputs without normals now rather than in the first task.
-fn require_normals(inputs: &[PathBuf]) -> anyhow::Result<()> {
-    for input in inputs {
-        if input.to_string_lossy().starts_with("synthetic:") {
-            continue;
-        }
-        let source = octosurf::io::open_points(input)?;
-        if !source.schema().has_normals() {
-            anyhow::bail!(
-                "{}: has no normals; the ingest tasks read the inputs' own normals: estimate \
-                 them first (`octosurf normals {} -o WITH_NORMALS.ply`) and plan with that",
-                input.display(),
-                input.display()
-            );
-        }
-    }
-    Ok(())
 }
 
 fn absolute(path: &Path) -> anyhow::Result<PathBuf> {
@@ -201,12 +181,8 @@ fn stages(args: &Args, job: &Path, memory: Option<u64>) -> anyhow::Result<Vec<Pl
             text(&absolute(input)?)
         });
     }
-    ingest.extend([
-        "--depth".into(),
-        args.depth.to_string(),
-        "--confidence".into(),
-        args.confidence.to_string(),
-    ]);
+    ingest.extend(["--depth".into(), args.depth.to_string()]);
+    ingest.extend(normals_args(&args.normals));
     let ingest = with_memory(ingest);
     let scan_tasks = n.min(args.inputs.len() as u64);
     let mut stages = vec![
@@ -338,11 +314,34 @@ fn solver_args(solver: &SolverArgs) -> Vec<String> {
     .collect()
 }
 
+/// The normals options as `ingest` arguments (every one, as [`solver_args`]).
+fn normals_args(normals: &NormalsArgs) -> Vec<String> {
+    let mode = match normals.normals {
+        NormalsChoice::Auto => "auto",
+        NormalsChoice::Estimate => "estimate",
+        NormalsChoice::Keep => "keep",
+        NormalsChoice::Reorient => "reorient",
+    };
+    let mut out = vec![
+        "--normals".to_string(),
+        mode.to_string(),
+        "--normals-k".into(),
+        normals.normals_k.to_string(),
+        "--confidence".into(),
+        normals.confidence.to_string(),
+    ];
+    for v in &normals.viewpoint {
+        // One word, so that a negative coordinate is not read as a flag.
+        out.push(format!("--viewpoint={},{},{}", v.x, v.y, v.z));
+    }
+    out
+}
+
 /// The extraction's options as `extract` arguments (the same for its tasks and assembly).
 fn extract_args(args: &Args) -> Vec<String> {
     let mut out = Vec::new();
     for (flag, on) in [
-        ("--vertex-normals", args.normals),
+        ("--vertex-normals", args.vertex_normals),
         ("--density", args.density),
         ("--colors", args.colors),
     ] {

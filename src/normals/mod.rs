@@ -46,7 +46,8 @@ pub use orient::{
     Orientation, SENSOR_PREFIXES,
 };
 pub use pipeline::{
-    file_viewpoint, prepare_inputs, sensor_for, Estimated, NormalsMode, PrepareOptions,
+    file_viewpoint, prepare_inputs, prepare_inputs_task, sensor_for, Estimated, NormalsMode,
+    PrepareOptions,
 };
 pub use scans::{estimate_scans, read_conf, read_positions, scan_schema, ScanEntry, ScanSet};
 

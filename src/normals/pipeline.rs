@@ -253,6 +253,45 @@ pub fn prepare_inputs(
     job: &Path,
     options: &PrepareOptions,
 ) -> Result<(Vec<PathBuf>, Vec<Estimated>)> {
+    prepare(inputs, job, options, None)
+}
+
+/// The normals stage as a cluster task (an ingest scan task's, `ingest::tasks`): every
+/// input's path as [`prepare_inputs`] gives it (the companion for an input that gets one),
+/// with the companions of the inputs `I` with `I mod N = K` (`own = (K, N)`; `None`: no
+/// input) made where they are missing or were made otherwise, each written then renamed.
+/// Tasks of different inputs may run at once: this writes no `normals/state.bin` (the
+/// stage's record, which the finish's [`prepare_inputs`] writes) and discards nothing.
+///
+/// # Errors
+/// As [`prepare_inputs`]; `Error::InvalidArgument` with `options.force`.
+pub fn prepare_inputs_task(
+    inputs: &[PathBuf],
+    job: &Path,
+    options: &PrepareOptions,
+    own: Option<(u64, u64)>,
+) -> Result<(Vec<PathBuf>, Vec<Estimated>)> {
+    if options.force {
+        return Err(Error::InvalidArgument(
+            "the normals of a task cannot discard the companions (force)".into(),
+        ));
+    }
+    let own = own.unwrap_or((0, 0));
+    prepare(
+        inputs,
+        job,
+        options,
+        Some(&|i| own.1 > 0 && i as u64 % own.1 == own.0),
+    )
+}
+
+/// [`prepare_inputs`], or a task's part of it when `task` says which inputs it makes.
+fn prepare(
+    inputs: &[PathBuf],
+    job: &Path,
+    options: &PrepareOptions,
+    task: Option<&dyn Fn(usize) -> bool>,
+) -> Result<(Vec<PathBuf>, Vec<Estimated>)> {
     let viewpoints = &options.viewpoints;
     if viewpoints.len() > 1 && viewpoints.len() != inputs.len() {
         return Err(Error::InvalidArgument(format!(
@@ -284,7 +323,9 @@ pub fn prepare_inputs(
     };
     if plans.iter().any(Option::is_some) {
         std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
-        state.save(job)?;
+        if task.is_none() {
+            state.save(job)?;
+        }
     }
     let mut paths = Vec::with_capacity(inputs.len());
     let mut estimated = Vec::new();
@@ -293,7 +334,8 @@ pub fn prepare_inputs(
             paths.push(input.clone());
             continue;
         };
-        let computed_now = plan.computed_now();
+        let mine = task.map_or(true, |own| own(index));
+        let computed_now = plan.computed_now() && mine;
         if computed_now {
             let old_record = record_path(&plan.companion);
             match std::fs::remove_file(&old_record) {
@@ -316,9 +358,14 @@ pub fn prepare_inputs(
             )?;
             plan.record.save(&plan.companion)?;
             state.inputs[index].done = true;
-            state.save(job)?;
+            if task.is_none() {
+                state.save(job)?;
+            }
         }
         paths.push(plan.companion.clone());
+        if !mine {
+            continue;
+        }
         estimated.push(Estimated {
             input: input.clone(),
             companion: plan.companion,

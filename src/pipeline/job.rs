@@ -373,6 +373,46 @@ impl Job {
         Ok(NormalsReport { paths, estimated })
     }
 
+    /// The normals of an ingest task (`ingest --task K --tasks N`), under the job's shared
+    /// lock: every input's path for the ingest (an input without normals: its companion in
+    /// `DIR/normals/`), the companions of the inputs `K mod N` made first when `own` is
+    /// `Some((K, N))` (a scan task's; the spill tasks and the finish find them made). See
+    /// [`normals::prepare_inputs_task`].
+    ///
+    /// # Errors
+    /// As [`normals::prepare_inputs_task`].
+    pub fn normals_task(
+        &self,
+        inputs: &[PathBuf],
+        options: &NormalsOptions,
+        own: Option<(u64, u64)>,
+    ) -> Result<Vec<PathBuf>> {
+        let prepare = normals::PrepareOptions {
+            mode: options.mode,
+            normals: NormalParams {
+                k: options.k,
+                ..NormalParams::default()
+            },
+            viewpoints: options.viewpoints.clone(),
+            memory: self.memory,
+            force: false,
+        };
+        let _lock = self.shared()?;
+        let _observed = self.observed();
+        let _stage = progress::stage(Stage::Normals);
+        let (paths, estimated) = normals::prepare_inputs_task(inputs, self.path(), &prepare, own)?;
+        for e in estimated.iter().filter(|e| e.computed_now) {
+            log::info!(
+                "estimated normals for {} (k = {}, {}) in {}",
+                e.input.display(),
+                options.k,
+                e.orientation,
+                e.companion.display()
+            );
+        }
+        Ok(paths)
+    }
+
     /// Merges the registered range scans of `conf` (a `.conf` of `bmesh FILE tx ty tz qx qy
     /// qz qw` lines) into one cloud with normals estimated in each scan's frame (`k`
     /// neighbours) and turned toward its sensor, in `DIR/normals/scans.ply` (made once).

@@ -183,6 +183,48 @@ fn plan_slurm_needs_a_memory_and_refuses_a_bad_partition() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("--partition"));
 }
 
+/// An input without normals is planned (the scan tasks estimate them): every ingest stage
+/// gets the normals options, negative viewpoint coordinates in one word.
+#[test]
+fn plan_takes_inputs_without_normals_and_passes_the_normals_options() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let cloud = dir.path().join("bare.xyz");
+    std::fs::write(&cloud, "0 0 0\n1 0 0\n0 1 0\n0 0 1\n").expect("write");
+    let j = dir.path().join("job");
+    let out = plan(&[
+        cloud.to_str().expect("utf-8"),
+        "--job",
+        j.to_str().expect("utf-8"),
+        "-o",
+        "m.ply",
+        "--local",
+        "--normals-k",
+        "12",
+        "--viewpoint=-1,2,3",
+    ]);
+    let said = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let ingest: Vec<&str> = said
+        .lines()
+        .filter(|l| !l.starts_with('#') && l.contains(" ingest "))
+        .collect();
+    assert_eq!(
+        ingest.len(),
+        6,
+        "a scan task, 4 spill tasks, the finish:\n{said}"
+    );
+    for line in ingest {
+        assert!(
+            line.contains("--normals auto --normals-k 12 --confidence auto --viewpoint=-1,2,3"),
+            "{line}"
+        );
+    }
+}
+
 /// Runs `plan --local` with `extra` for a 20,000-point sphere at depth 6 in `dir/job`, then
 /// the plan's commands; returns the planned mesh.
 fn run_local_plan(dir: &Path, cloud: &str, extra: &[&str]) -> std::path::PathBuf {
