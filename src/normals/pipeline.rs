@@ -362,10 +362,17 @@ fn prepare(
                 state.save(job)?;
             }
         }
-        paths.push(plan.companion.clone());
         if !mine {
+            // Another task's input: its companion once made; before, the input itself (its
+            // scan task records the companion; this task only needs a readable identity).
+            paths.push(if plan.exists {
+                plan.companion
+            } else {
+                input.clone()
+            });
             continue;
         }
+        paths.push(plan.companion.clone());
         estimated.push(Estimated {
             input: input.clone(),
             companion: plan.companion,

@@ -89,8 +89,13 @@ pub fn describe(dir: &Path) -> Result<JobSummary> {
         .map(|s| (s.stage.name().to_string(), s.detail.clone()))
         .collect();
     if !job.exists() {
-        if status.stages[0].state != StageState::NotStarted {
-            // Killed while estimating normals, before the ingest made the manifest.
+        if status
+            .stages
+            .iter()
+            .any(|s| s.state != StageState::NotStarted)
+        {
+            // Killed while estimating normals, or ingest tasks ran: before the ingest's
+            // finish made the manifest.
             return Ok(JobSummary {
                 job: dir.display().to_string(),
                 depth: 0,

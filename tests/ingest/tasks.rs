@@ -383,5 +383,8 @@ fn an_ingest_task_keeping_normals_refuses_an_input_without_them() {
         .expect("runs");
     assert!(!out.status.success());
     let said = String::from_utf8_lossy(&out.stderr);
-    assert!(said.contains("--normals keep"), "{said}");
+    assert!(
+        said.contains("has no normals") && said.contains("--normals auto"),
+        "{said}"
+    );
 }
