@@ -301,6 +301,18 @@ impl Prepared {
     /// Opens every input's header: refuses one without normals or without the weight
     /// property `params.confidence` names.
     fn of(inputs: &dyn Inputs, params: &IngestParams) -> Result<Prepared> {
+        Prepared::of_some(inputs, params, &|_| true)
+    }
+
+    /// As [`Prepared::of`], checking the normals and weights of the inputs `read` names
+    /// only (a scan task's own): of the others only the identity is taken (an input whose
+    /// scan task has not estimated its normals yet is named by its own path; see
+    /// `normals::prepare_inputs_task`), with no weight column.
+    fn of_some(
+        inputs: &dyn Inputs,
+        params: &IngestParams,
+        read: &dyn Fn(usize) -> bool,
+    ) -> Result<Prepared> {
         let identities = (0..inputs.len())
             .map(|i| inputs.identity(i))
             .collect::<Result<Vec<_>>>()?;
@@ -316,6 +328,11 @@ impl Prepared {
             memory: params.memory,
         };
         for i in 0..inputs.len() {
+            if !read(i) {
+                prepared.weight_properties.push(None);
+                prepared.weight_columns.push(None);
+                continue;
+            }
             let source = inputs.open(i)?;
             scan::require_normals(source.as_ref(), &inputs.name(i))?;
             prepared.colors |= source.schema().has_colors;
@@ -347,7 +364,13 @@ pub fn ingest_task(
     (task, tasks): (u64, u64),
 ) -> Result<IngestTaskReport> {
     check_request(inputs, params)?;
-    let prepared = Prepared::of(inputs, params)?;
+    // A scan task reads only its own inputs; a spill task reads pieces of every input.
+    let prepared = match phase {
+        IngestPhase::Scan => {
+            Prepared::of_some(inputs, params, &|i| i as u64 % tasks.max(1) == task)?
+        }
+        IngestPhase::Spill => Prepared::of(inputs, params)?,
+    };
     let stop = control.stop_after_units;
     tasks::run_task(dir, inputs, &prepared, phase, (task, tasks), stop)
 }

@@ -14,6 +14,7 @@ use crate::job::JobDir;
 use crate::octree::flush::FlushState;
 use crate::octree::OctreeStore;
 use crate::pipeline::status::{status, JobStatus, StageState};
+use crate::progress::Stage;
 
 /// What `octosurf info DIR` prints.
 #[derive(Clone, Debug, Serialize)]
@@ -89,11 +90,13 @@ pub fn describe(dir: &Path) -> Result<JobSummary> {
         .map(|s| (s.stage.name().to_string(), s.detail.clone()))
         .collect();
     if !job.exists() {
-        if status
-            .stages
-            .iter()
-            .any(|s| s.state != StageState::NotStarted)
-        {
+        let started = |stage: Stage| {
+            status
+                .stages
+                .iter()
+                .any(|s| s.stage == stage && s.state != StageState::NotStarted)
+        };
+        if started(Stage::Normals) || started(Stage::Ingest) {
             // Killed while estimating normals, or ingest tasks ran: before the ingest's
             // finish made the manifest.
             return Ok(JobSummary {
