@@ -13,7 +13,7 @@ use octosurf::dmc::{
     contour_chunk, contour_part, extract, DualGrid, ExtractOptions, ImplicitField,
 };
 use octosurf::octree::build::{write_store, Frame};
-use octosurf::octree::store::OctreeStore;
+use octosurf::octree::OctreeStore;
 use octosurf::sample::{Rng, Shape};
 
 struct TorusField(Shape);

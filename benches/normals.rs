@@ -8,7 +8,8 @@
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 
 use glam::DVec3;
-use octosurf::normals::estimate::{build_tree, neighbourhoods, neighbourhoods_in, spatial_order};
+use octosurf::bench_support::{build_tree, neighbourhoods_in, spatial_order};
+use octosurf::normals::neighbourhoods;
 use octosurf::normals::{estimate_from, estimate_oriented, NormalParams, Orientation};
 use octosurf::sample::{Rng, Shape};
 

@@ -18,8 +18,8 @@
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion, Throughput};
 use glam::DVec3;
+use octosurf::bench_support::{radix_sort_by_key, sort_unique};
 use octosurf::core::{PointChunk, PointSchema, PolyMesh, ScalarType};
-use octosurf::ingest::sort::{radix_sort_by_key, sort_unique};
 use octosurf::io::{self, WriteOptions};
 use octosurf::octree::build::{write_store, Frame};
 use octosurf::octree::{NodeKey, OctreeStore};

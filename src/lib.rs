@@ -51,6 +51,14 @@ pub mod subdivision;
 pub mod tsdf;
 pub mod volume_io;
 
+/// The few internals the crate's benchmarks (`benches/`) time on their own: not part of the
+/// API (hidden from the documentation; they may change or go at any time).
+#[doc(hidden)]
+pub mod bench_support {
+    pub use crate::ingest::sort::{radix_sort_by_key, sort_unique};
+    pub use crate::normals::estimate::{build_tree, neighbourhoods_in, spatial_order};
+}
+
 pub use crate::error::{Error, Result};
 pub use crate::pipeline::{
     reconstruct, ExtractParams, Job, JobStatus, Mesh, NormalsOptions, Params, PointSet,

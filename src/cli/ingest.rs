@@ -7,7 +7,7 @@ use std::process::ExitCode;
 use octosurf::ingest::{self, Confidence, FileInputs, Outcome};
 use octosurf::memory;
 use octosurf::normals::NormalsMode;
-use octosurf::octree::flush::SyncPolicy;
+use octosurf::octree::SyncPolicy;
 use octosurf::pipeline::params::DEFAULT_NORMALS_K;
 use octosurf::pipeline::{Job, NormalsOptions};
 
@@ -117,7 +117,7 @@ pub struct Args {
 
 /// `--depth D`: 1 to the deepest store octosurf builds (`MAX_BUILD_DEPTH`, 19).
 pub fn depth_parser() -> clap::builder::RangedI64ValueParser<u8> {
-    clap::value_parser!(u8).range(1..=i64::from(octosurf::octree::build::MAX_BUILD_DEPTH))
+    clap::value_parser!(u8).range(1..=i64::from(octosurf::octree::MAX_BUILD_DEPTH))
 }
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {

@@ -18,7 +18,7 @@ use anyhow::Context;
 use octosurf::core::PointChunk;
 use octosurf::implicit::{hoppe_surface, pu_surface, HoppeParams, OrientedSamples, PuParams};
 use octosurf::io::{open_points, write_mesh, WriteOptions, DEFAULT_CHUNK};
-use octosurf::octree::flush::SyncPolicy;
+use octosurf::octree::SyncPolicy;
 use octosurf::pipeline::params::{
     BUILTIN_DEPTH, DEFAULT_DEPTH, DEFAULT_MIN_COMPONENT, DEFAULT_MIN_ISLAND,
 };

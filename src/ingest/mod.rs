@@ -26,7 +26,7 @@ pub(crate) mod inputs;
 mod mapped;
 pub(crate) mod merge;
 pub(crate) mod scan;
-pub mod sort;
+pub(crate) mod sort;
 pub(crate) mod spill;
 pub mod tasks;
 pub(crate) mod weights;

@@ -161,6 +161,7 @@ fn push_reference(out: &mut Vec<u8>, offset: usize, len: usize) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
 
     #[test]
     fn repetitive_data_shrinks_and_comes_back() {
@@ -181,5 +182,39 @@ mod tests {
     fn empty_input_round_trips() {
         assert!(compress(&[]).is_empty());
         assert_eq!(decompress(&[], 0), Ok(Vec::new()));
+    }
+
+    #[test]
+    fn lzf_malformed_streams_give_errors() {
+        // A reference before any output.
+        assert!(decompress(&[0x20, 0x00], 3).is_err());
+        // A literal run longer than the input.
+        assert!(decompress(&[5, b'a'], 6).is_err());
+        // A reference cut off before its offset byte.
+        assert!(decompress(&[0, b'a', 0x20], 4).is_err());
+        // The right bytes but the wrong expected size.
+        let packed = compress(b"hello hello hello");
+        assert!(decompress(&packed, 16).is_err());
+        assert!(decompress(&packed, 18).is_err());
+    }
+
+    proptest! {
+        #[test]
+        fn lzf_round_trips_any_bytes(data in proptest::collection::vec(
+            prop_oneof![any::<u8>(), 0u8..3], 0..5000)
+        ) {
+            let packed = compress(&data);
+            prop_assert_eq!(decompress(&packed, data.len()), Ok(data));
+        }
+
+        #[test]
+        fn lzf_rejects_garbage_without_panicking(
+            data in proptest::collection::vec(any::<u8>(), 0..200),
+            expected in 0usize..2000,
+        ) {
+            if let Ok(out) = decompress(&data, expected) {
+                prop_assert_eq!(out.len(), expected);
+            }
+        }
     }
 }

@@ -9,12 +9,20 @@
 
 pub mod atomic;
 pub mod las;
-pub mod lzf;
+pub(crate) mod lzf;
 pub mod obj;
 pub mod off;
 pub mod pcd;
 pub mod ply;
 pub mod xyz;
+
+pub use atomic::AtomicFile;
+pub use las::{LasReader, LasWriter};
+pub use obj::{ObjReader, ObjWriter};
+pub use off::{OffReader, OffWriter};
+pub use pcd::{PcdEncoding, PcdReader, PcdWriter};
+pub use ply::{PlyReader, PlyWriter};
+pub use xyz::{XyzReader, XyzWriter};
 
 use std::path::Path;
 

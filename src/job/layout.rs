@@ -66,6 +66,12 @@ impl JobDir {
             .join(format!("input-{index:03}{suffix}.ply"))
     }
 
+    /// What made the companion of input `index` (its options and input's identity), beside
+    /// it: `input-NNN[-reoriented].state`.
+    pub fn normals_record(&self, index: usize, reoriented: bool) -> PathBuf {
+        crate::normals::pipeline::record_path(&self.normals_companion(index, reoriented))
+    }
+
     /// `normals/scans.ply`: registered range scans merged into one oriented cloud.
     pub fn scans_cloud(&self) -> PathBuf {
         self.normals_dir().join("scans.ply")

@@ -16,7 +16,7 @@
 
 pub(crate) mod columns;
 pub(crate) mod identity;
-pub mod layout;
+pub(crate) mod layout;
 pub(crate) mod manifest;
 pub(crate) mod state;
 

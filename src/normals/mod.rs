@@ -22,11 +22,11 @@
 //! reconstruction from unorganized points", SIGGRAPH 1992.
 
 pub(crate) mod chunked;
-pub mod estimate;
+pub(crate) mod estimate;
 mod file;
 mod grid;
 pub(crate) mod orient;
-pub mod pipeline;
+pub(crate) mod pipeline;
 pub(crate) mod scans;
 
 use glam::DVec3;
@@ -38,7 +38,7 @@ pub use chunked::{
 };
 pub use estimate::{
     estimate_from, estimate_normals, neighbourhoods, plane_fit, symmetric_eigen3, Estimate,
-    Neighbourhoods, NormalParams,
+    Neighbourhoods, NormalParams, PointTree, DEFAULT_K,
 };
 pub use file::{estimate_file, estimate_scans_file, FileOptions, FileReport};
 pub use orient::{

@@ -12,5 +12,7 @@ pub mod record;
 pub mod store;
 pub(crate) mod writer;
 
+pub use flush::SyncPolicy;
 pub use key::{NodeKey, MAX_DEPTH};
+pub use record::MAX_BUILD_DEPTH;
 pub use store::{NodeRecord, OctreeStore, StoreHeader};

@@ -258,7 +258,7 @@ fn ingest_progress(job: &JobDir, manifest: Option<&Manifest>) -> StageProgress {
                 unit,
                 ingest_tasks_detail(tasks),
             )
-            .counted(done, total, None);
+            .counted(done, total, Some(ingest_tasks_next(tasks)));
         }
         return new(StageState::NotStarted, "not started".into());
     };
@@ -288,6 +288,9 @@ fn ingest_progress(job: &JobDir, manifest: Option<&Manifest>) -> StageProgress {
     if let Some(tasks) = tasks.filter(|_| !s.spill.done) {
         progress.state = StageState::InProgress;
         progress.detail = format!("{}; {}", progress.detail, ingest_tasks_detail(&tasks));
+        if progress.next.is_none() {
+            progress.next = Some(ingest_tasks_next(&tasks));
+        }
     }
     progress
 }
@@ -320,6 +323,22 @@ fn ingest_tasks_detail(tasks: &crate::ingest::tasks::TaskProgress) -> String {
     detail
 }
 
+/// The ingest tasks' next unit, where `info` says they stopped: the first missing scan file
+/// (with the task that makes it), else the spill tasks, else the first missing run, else the
+/// finish.
+fn ingest_tasks_next(tasks: &crate::ingest::tasks::TaskProgress) -> String {
+    if let Some(scan) = tasks.missing_scans.first() {
+        return scan.clone();
+    }
+    if tasks.runs.is_none() {
+        return "the spill tasks".into();
+    }
+    match tasks.missing_runs.first() {
+        Some(run) => run.clone(),
+        None => "the finish (a plain `octosurf ingest`)".into(),
+    }
+}
+
 /// An unfinished ingest's phase, its units and the next one.
 fn ingest_in_progress(s: &IngestState) -> StageProgress {
     let scanned = s.scans.iter().filter(|x| x.is_some()).count();
@@ -337,10 +356,11 @@ fn ingest_in_progress(s: &IngestState) -> StageProgress {
             )
             .counted(0, Some(inputs as u64), None);
         }
+        let next = s.scans.iter().position(Option::is_none).unwrap_or(scanned);
         return progress("input", format!("scanning ({scanned} of {inputs} inputs)")).counted(
             scanned as u64,
             Some(inputs as u64),
-            Some(format!("the scan of input {scanned}")),
+            Some(format!("the scan of input {next}")),
         );
     }
     if !s.spill.done {
@@ -383,19 +403,7 @@ fn solve_progress(job: &JobDir, store: Option<&OctreeStore>) -> StageProgress {
                 "made by an older build (solve/state.json): solving again redoes it".into(),
             )
         }
-        Err(StateProblem::Missing) => {
-            return match crate::poisson::slab::tasks_saved(job) {
-                Some((saved, tasks)) => new(
-                    StageState::InProgress,
-                    format!(
-                        "{saved} of {tasks} slab tasks saved in {}; a plain `octosurf solve` \
-                         assembles them once all are",
-                        job.solve_slabs_dir().display()
-                    ),
-                ),
-                None => new(StageState::NotStarted, "not started".into()),
-            }
-        }
+        Err(StateProblem::Missing) => return slab_progress(job),
         Err(problem) => {
             return new(
                 StageState::Stale,
@@ -450,6 +458,44 @@ fn solve_progress(job: &JobDir, store: Option<&OctreeStore>) -> StageProgress {
         )
         .counted(done, Some(total), next),
     }
+}
+
+/// A solve with no state yet: its slab tasks' progress (`poisson::slab`) when the job holds
+/// some of their files, else not started.
+fn slab_progress(job: &JobDir) -> StageProgress {
+    let progress = |state, detail: String| StageProgress::new(Stage::Solve, state, "slab", detail);
+    let Some((saved, tasks)) = crate::poisson::slab::tasks_saved(job) else {
+        if job.solve_coarse().is_file() {
+            return progress(
+                StageState::InProgress,
+                "slab tasks: the coarse levels are solved, no slab saved yet".into(),
+            )
+            .counted(0, None, Some("the slab tasks".into()));
+        }
+        return StageProgress::new(
+            Stage::Solve,
+            StageState::NotStarted,
+            "level",
+            "not started".into(),
+        );
+    };
+    let next = (0..tasks).find(|&k| !job.solve_slab(k, tasks).is_file());
+    progress(
+        StageState::InProgress,
+        format!(
+            "slab tasks: {saved} of {tasks} slabs saved in {}; a plain `octosurf solve` \
+             assembles them once all are",
+            job.solve_slabs_dir().display()
+        ),
+    )
+    .counted(
+        saved as u64,
+        Some(u64::from(tasks)),
+        Some(next.map_or_else(
+            || "the assembly of the slabs (a plain `octosurf solve`)".into(),
+            |k| format!("slab task {k}"),
+        )),
+    )
 }
 
 /// The fingerprint extraction states record of the job's solve (its state file's bytes).
@@ -593,6 +639,11 @@ fn assembly_progress(job: &JobDir, extract: StageState) -> StageProgress {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::ingest::Confidence;
+    use crate::io::WriteOptions;
+    use crate::normals::pipeline::{NormalsUnit, NORMALS_KIND};
+    use crate::pipeline::params::ExtractParams;
+    use crate::poisson::PoissonParams;
 
     #[test]
     fn units_are_counted_and_the_first_gap_named() {
@@ -615,5 +666,132 @@ mod tests {
             assert_ne!(s.state, StageState::InProgress, "{s:?}");
         }
         assert_eq!(status.summary(), None);
+    }
+
+    const CONTINUE: &str = "(no process holds the job; run it again to continue)";
+
+    /// A small solved job (8000 points on a sphere, depth 5).
+    fn solved_job(dir: &Path) -> crate::Job {
+        let job = crate::Job::create(&dir.join("job"))
+            .expect("job")
+            .with_memory(256 << 20);
+        job.ingest(&["synthetic:sphere:8000".into()], 5, &Confidence::default())
+            .expect("ingest");
+        job.solve(&PoissonParams::default()).expect("solve");
+        job
+    }
+
+    /// A solve killed after its third level leaves a state saying three levels are done and
+    /// their coefficient files; a contouring killed midway leaves some chunk files. Both are
+    /// made here exactly (no timing): the status names the unit each stopped before, and a
+    /// rerun continues from there to the bytes of an uninterrupted run.
+    #[test]
+    fn a_killed_solve_or_extraction_is_named_at_its_unit_and_a_rerun_continues() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let job = solved_job(dir.path());
+        let paths = JobDir::new(job.path());
+        let extract = ExtractParams::default();
+        let out = dir.path().join("whole.ply");
+        job.extract_to(&extract, &out, &WriteOptions::default())
+            .expect("extract");
+        let whole = std::fs::read(&out).expect("mesh");
+
+        let mut state: SolveState = SOLVE_KIND.read(&paths.solve_state()).expect("state");
+        state.levels_done = 3;
+        state.reports.truncate(3);
+        state.iso_bits = None;
+        SOLVE_KIND
+            .write(&paths.solve_state(), &state, false)
+            .expect("write");
+        for d in 3..6 {
+            std::fs::remove_file(paths.solve_level(d)).expect("remove a level");
+        }
+        let killed = status(job.path());
+        let solve = killed.stage(Stage::Solve).expect("solve");
+        assert_eq!(
+            (solve.state, solve.next.as_deref()),
+            (StageState::InProgress, Some("level 3"))
+        );
+        assert_eq!(
+            killed.summary(),
+            Some(format!("stopped in solve at level 3 {CONTINUE}"))
+        );
+        // The chunk files belong to the finished solve's state, not to this one.
+        assert_eq!(
+            killed.stage(Stage::Extract).map(|s| s.state),
+            Some(StageState::Stale)
+        );
+        let job = crate::Job::open(job.path())
+            .expect("job")
+            .with_memory(256 << 20);
+        let resumed = job.solve(&PoissonParams::default()).expect("resumed");
+        assert_eq!(resumed.levels_resumed, 3);
+        let again = dir.path().join("again.ply");
+        job.extract_to(&extract, &again, &WriteOptions::default())
+            .expect("extract");
+        assert!(std::fs::read(&again).expect("mesh") == whole);
+
+        // Only the occupied chunks have files; take three of them away.
+        let chunks = chunk_files(&paths.extract_dir(), "part");
+        assert!(chunks.len() >= 6, "only {} chunks", chunks.len());
+        let removed = [chunks[1], chunks[3], chunks[chunks.len() - 1]];
+        for k in removed {
+            std::fs::remove_file(paths.chunk_part(k)).expect("remove a chunk file");
+        }
+        std::fs::remove_file(paths.assembly_state()).expect("remove the assembly record");
+        let killed = status(job.path());
+        let stage = killed.stage(Stage::Extract).expect("extract");
+        assert_eq!(stage.state, StageState::InProgress);
+        assert_eq!(
+            (stage.done, stage.total),
+            (chunks.len() as u64 - 3, Some(chunks.len() as u64))
+        );
+        assert_eq!(
+            killed.summary(),
+            Some(format!(
+                "stopped in extract at chunk {} {CONTINUE}",
+                removed[0]
+            ))
+        );
+        job.extract_to(&extract, &again, &WriteOptions::default())
+            .expect("extract");
+        assert!(std::fs::read(&again).expect("mesh") == whole);
+        let done = status(job.path());
+        assert_eq!(
+            done.stage(Stage::Assembly).map(|s| s.state),
+            Some(StageState::Done)
+        );
+        assert_eq!(done.summary(), None);
+    }
+
+    /// A job killed while the normals stage estimated its inputs' normals has no manifest
+    /// yet; its status still names the input it stopped at.
+    #[test]
+    fn a_job_stopped_in_the_normals_stage_is_named_at_its_input() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let job = JobDir::new(&dir.path().join("job"));
+        let unit = |input: &str, companion: Option<&str>, done| NormalsUnit {
+            input: input.into(),
+            companion: companion.map(Into::into),
+            done,
+        };
+        let state = NormalsState {
+            inputs: vec![
+                unit("a.ply", Some("normals/input-000.ply"), true),
+                unit("b.ply", None, true),
+                unit("c.ply", Some("normals/input-002.ply"), false),
+            ],
+        };
+        std::fs::create_dir_all(job.normals_dir()).expect("folder");
+        NORMALS_KIND
+            .write(&job.normals_state(), &state, false)
+            .expect("write");
+        let status = status(job.root());
+        let normals = status.stage(Stage::Normals).expect("normals");
+        assert_eq!((normals.done, normals.total), (1, Some(2)));
+        assert_eq!(
+            status.summary(),
+            Some(format!("stopped in normals at input 2 (c.ply) {CONTINUE}"))
+        );
     }
 }

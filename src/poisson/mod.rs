@@ -54,7 +54,7 @@ mod prolong;
 mod relax;
 pub(crate) mod scratch;
 pub mod slab;
-pub mod storage;
+pub(crate) mod storage;
 mod system;
 mod tree;
 

@@ -102,7 +102,7 @@ fn options_out_of_their_range_are_refused_naming_the_bound() {
     let job = dir.path().join("job");
     let job = job.to_str().unwrap();
     // The deepest supported depth is the library's, whatever it is.
-    let deepest = octosurf::octree::build::MAX_BUILD_DEPTH;
+    let deepest = octosurf::octree::MAX_BUILD_DEPTH;
     let depth_300 = format!("300 is not in 1..={deepest}");
     let depth_0 = format!("0 is not in 1..={deepest}");
     // Threads: eight per core this process may use, named with the count and the cores.

@@ -13,7 +13,7 @@ use octosurf::dmc::{extract, extract_unsplit, ExtractOptions, ImplicitField};
 use octosurf::dmc::{trim, TrimOptions};
 use octosurf::mesh::check;
 use octosurf::octree::build::{write_store, Frame};
-use octosurf::octree::store::OctreeStore;
+use octosurf::octree::OctreeStore;
 use octosurf::sample::{Rng, Shape};
 
 /// A shape's signed distance, with the shape scaled by `1 / stretch` into the unit cube

@@ -16,7 +16,7 @@
 use glam::DVec3;
 use octosurf::dmc::TrimOptions;
 use octosurf::dmc::{extract, ExtractOptions, ImplicitField};
-use octosurf::octree::store::OctreeStore;
+use octosurf::octree::OctreeStore;
 use octosurf::poisson::{solve, PoissonParams};
 use octosurf::sample::Rng;
 use proptest::prelude::*;

@@ -9,7 +9,7 @@ use octosurf::dmc::{extract, extract_with_report, DualGrid, ExtractOptions, Impl
 use octosurf::dmc::{output_schema, Precision};
 use octosurf::dmc::{ExtractDir, ExtractState};
 use octosurf::io::create_sink;
-use octosurf::octree::store::OctreeStore;
+use octosurf::octree::OctreeStore;
 use octosurf::sample::Rng;
 
 use super::{assert_closed_manifold, options, ply_bytes, store_of, Blobs, ShapeField};

@@ -14,7 +14,7 @@ use octosurf::dmc::{trim, TrimOptions};
 use octosurf::dmc::{CacheStats, ExtractDir, ExtractState};
 use octosurf::io::create_sink;
 use octosurf::mesh::check;
-use octosurf::octree::store::OctreeStore;
+use octosurf::octree::OctreeStore;
 use octosurf::sample::Rng;
 
 use super::{assert_closed_manifold, options, ply_bytes, store_of, ShapeField};

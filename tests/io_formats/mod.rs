@@ -10,7 +10,6 @@ use glam::DVec3;
 use proptest::prelude::*;
 
 use octosurf::core::{FaceList, PointChunk, PointSchema, PolyMesh, ScalarType};
-use octosurf::io::lzf;
 use octosurf::io::pcd::{PcdEncoding, PcdReader, PcdWriter};
 use octosurf::io::{self, MeshSink, WriteOptions};
 use octosurf::Error;
@@ -607,38 +606,6 @@ proptest! {
             prop_assert!((*p - *q).abs().max_element() <= 0.0005 + 1e-9, "{} vs {}", p, q);
         }
     }
-
-    #[test]
-    fn lzf_round_trips_any_bytes(data in proptest::collection::vec(
-        prop_oneof![any::<u8>(), 0u8..3], 0..5000)
-    ) {
-        let packed = lzf::compress(&data);
-        prop_assert_eq!(lzf::decompress(&packed, data.len()), Ok(data));
-    }
-
-    #[test]
-    fn lzf_rejects_garbage_without_panicking(
-        data in proptest::collection::vec(any::<u8>(), 0..200),
-        expected in 0usize..2000,
-    ) {
-        if let Ok(out) = lzf::decompress(&data, expected) {
-            prop_assert_eq!(out.len(), expected);
-        }
-    }
-}
-
-#[test]
-fn lzf_malformed_streams_give_errors() {
-    // A reference before any output.
-    assert!(lzf::decompress(&[0x20, 0x00], 3).is_err());
-    // A literal run longer than the input.
-    assert!(lzf::decompress(&[5, b'a'], 6).is_err());
-    // A reference cut off before its offset byte.
-    assert!(lzf::decompress(&[0, b'a', 0x20], 4).is_err());
-    // The right bytes but the wrong expected size.
-    let packed = lzf::compress(b"hello hello hello");
-    assert!(lzf::decompress(&packed, 16).is_err());
-    assert!(lzf::decompress(&packed, 18).is_err());
 }
 
 #[test]

@@ -14,6 +14,7 @@ use crate::common::{octosurf, shared_file};
 
 use octosurf::core::{PointChunk, PointSchema, ScalarType};
 use octosurf::io::{self, WriteOptions};
+use octosurf::job::JobDir;
 use octosurf::normals::{
     bytes_per_point, estimate_chunked, estimate_oriented, output_schema, prepare_inputs, reorient,
     ChunkStats, ChunkedParams, NormalParams, NormalsMode, Orientation, PrepareOptions,
@@ -295,7 +296,8 @@ fn bunny_range_scans_agree_with_the_scanner_grid_normals() {
     let ours = read_cloud(&output);
     let theirs = read_cloud(&reference);
     assert_eq!(ours.len(), 362_272);
-    let tree = octosurf::normals::estimate::build_tree(&ours.positions).expect("tree");
+    let coords: Vec<[f64; 3]> = ours.positions.iter().map(|p| p.to_array()).collect();
+    let tree = octosurf::normals::PointTree::new_from_slice(&coords);
     let cos10 = 10f64.to_radians().cos();
     let (mut matched, mut close, mut wrong) = (0usize, 0usize, 0usize);
     for (p, n) in theirs.positions.iter().zip(&theirs.normals) {
@@ -906,7 +908,8 @@ fn stale_companions_are_estimated_again_when_their_options_or_input_change() {
     // Made, then reused as long as nothing changes.
     let (cloud, e) = prepare(&options);
     assert!(e.computed_now && e.redone.is_none());
-    assert!(octosurf::normals::pipeline::record_path(&e.companion).is_file());
+    let record = JobDir::new(&job).normals_record(0, false);
+    assert!(record.is_file());
     let (_, right) = agreement(&cloud.positions, &cloud.normals, |p| shape.normal(p));
     assert_eq!(right, 1.0, "facing the viewpoint above: outward");
     let (again, e) = prepare(&options);
@@ -949,7 +952,7 @@ fn stale_companions_are_estimated_again_when_their_options_or_input_change() {
     let (cloud, e) = prepare(&options);
     assert!(e.redone.expect("redone for the input").contains("changed"));
     assert_eq!(cloud.len(), fewer.len());
-    std::fs::remove_file(octosurf::normals::pipeline::record_path(&e.companion)).expect("rm");
+    std::fs::remove_file(&record).expect("rm");
     let why = prepare(&options).1.redone.expect("redone without a record");
     assert!(why.contains("no record"), "{why}");
     assert!(!prepare(&options).1.computed_now);

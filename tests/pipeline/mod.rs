@@ -1,13 +1,14 @@
 //! The pipeline as a library and its job state: `octosurf info DIR` reports every stage's
 //! progress (normals, ingest, solve levels, extraction chunks, component tasks, assembly)
-//! and, on a job a killed run left, the stage and the unit it stopped at; continuing from
-//! there gives the bytes of an uninterrupted run.
+//! and, on a job a killed run left, the stage and the unit it stopped at (here the ingest's
+//! phases and the ingest's and solve's cluster tasks, killed through the public API; the
+//! normals stage, the solve's levels and the extraction's chunks are unit tests of
+//! `pipeline::status`, which write the stages' state records themselves).
 
 use std::path::Path;
 
 use crate::common::{octosurf, octosurf_ok};
 use octosurf::job::JobDir;
-use octosurf::poisson::storage::{SolveState, SOLVE_KIND};
 
 fn info(job: &Path) -> serde_json::Value {
     let job = job.to_str().expect("utf-8");
@@ -101,134 +102,6 @@ fn info_reports_every_stage_of_a_finished_job() {
     ] {
         assert!(text.contains(&format!("stage:     {name}: ")), "{text}");
     }
-}
-
-/// A solve killed after its third level leaves a state saying three levels are done and
-/// their coefficient files; a contouring killed midway leaves some chunk files. Both are
-/// made here exactly (no timing), and `info` must name the unit each stopped before.
-#[test]
-fn info_names_the_unit_a_killed_solve_or_extraction_stopped_at_and_a_rerun_continues() {
-    let dir = tempfile::tempdir().expect("tempdir");
-    let job = solved_job(dir.path());
-    let out = dir.path().join("whole.ply");
-    octosurf_ok(&[
-        "-q",
-        "extract",
-        "--job",
-        &job,
-        "-o",
-        out.to_str().expect("utf-8"),
-    ]);
-    let whole = std::fs::read(&out).expect("mesh");
-
-    let job_dir = JobDir::new(Path::new(&job));
-    let mut state: SolveState = SOLVE_KIND.read(&job_dir.solve_state()).expect("state");
-    state.levels_done = 3;
-    state.reports.truncate(3);
-    state.iso_bits = None;
-    SOLVE_KIND
-        .write(&job_dir.solve_state(), &state, false)
-        .expect("write");
-    for d in 3..6 {
-        std::fs::remove_file(job_dir.solve_level(d)).expect("remove a level");
-    }
-    let killed = info(Path::new(&job));
-    assert_eq!(stage(&killed, "solve")["state"], "in-progress");
-    assert_eq!(stage(&killed, "solve")["next"], "level 3");
-    assert_eq!(
-        killed["position"],
-        "stopped in solve at level 3 (no process holds the job; run it again to continue)"
-    );
-    // The chunk files belong to the finished solve's state, not to this one.
-    assert_eq!(stage(&killed, "extract")["state"], "stale");
-    let said = octosurf_ok(&["solve", "--job", &job]);
-    assert!(said.contains("(3 levels resumed)"), "{said}");
-
-    let again = dir.path().join("again.ply");
-    octosurf_ok(&[
-        "-q",
-        "extract",
-        "--job",
-        &job,
-        "-o",
-        again.to_str().expect("utf-8"),
-    ]);
-    assert!(std::fs::read(&again).expect("mesh") == whole);
-    // Only the occupied chunks have files; take three of them away.
-    let chunks = octosurf::job::layout::chunk_files(&job_dir.extract_dir(), "part");
-    assert!(chunks.len() >= 6, "only {} chunks", chunks.len());
-    let removed = [chunks[1], chunks[3], chunks[chunks.len() - 1]];
-    for k in removed {
-        std::fs::remove_file(job_dir.chunk_part(k)).expect("remove a chunk file");
-    }
-    std::fs::remove_file(job_dir.assembly_state()).expect("remove the assembly record");
-    let killed = info(Path::new(&job));
-    let extract = stage(&killed, "extract");
-    assert_eq!(extract["state"], "in-progress");
-    assert_eq!(
-        (&extract["done"], &extract["total"]),
-        (&(chunks.len() - 3).into(), &chunks.len().into())
-    );
-    assert_eq!(
-        killed["position"],
-        format!(
-            "stopped in extract at chunk {} (no process holds the job; run it again to \
-             continue)",
-            removed[0]
-        )
-    );
-    octosurf_ok(&[
-        "-q",
-        "extract",
-        "--job",
-        &job,
-        "-o",
-        again.to_str().expect("utf-8"),
-    ]);
-    assert!(std::fs::read(&again).expect("mesh") == whole);
-    assert_eq!(stage(&info(Path::new(&job)), "assembly")["state"], "done");
-}
-
-/// A job killed while the normals stage estimated its inputs' normals has no manifest yet;
-/// `info` still reports it, naming the input it stopped at.
-#[test]
-fn info_reports_a_job_stopped_in_the_normals_stage() {
-    let dir = tempfile::tempdir().expect("tempdir");
-    let job = dir.path().join("job");
-    let state = octosurf::normals::pipeline::NormalsState {
-        inputs: vec![
-            octosurf::normals::pipeline::NormalsUnit {
-                input: "a.ply".into(),
-                companion: Some("normals/input-000.ply".into()),
-                done: true,
-            },
-            octosurf::normals::pipeline::NormalsUnit {
-                input: "b.ply".into(),
-                companion: None,
-                done: true,
-            },
-            octosurf::normals::pipeline::NormalsUnit {
-                input: "c.ply".into(),
-                companion: Some("normals/input-002.ply".into()),
-                done: false,
-            },
-        ],
-    };
-    std::fs::create_dir_all(JobDir::new(&job).normals_dir()).expect("folder");
-    octosurf::normals::pipeline::NORMALS_KIND
-        .write(&JobDir::new(&job).normals_state(), &state, false)
-        .expect("write");
-    let info = info(&job);
-    let normals = stage(&info, "normals");
-    assert_eq!(
-        (&normals["done"], &normals["total"]),
-        (&1.into(), &2.into())
-    );
-    assert_eq!(
-        info["position"],
-        "stopped in normals at input 2 (c.ply) (no process holds the job; run it again to \
-         continue)"
-    );
 }
 
 /// A torus cloud of `n` points with exact normals, as a binary PLY of floats.
@@ -434,4 +307,173 @@ fn a_job_observer_hears_every_stage_and_the_chunks() {
             h.tasks
         );
     }
+}
+
+/// Where `status` says a job no process holds stopped: the stage in progress and its next
+/// unit, which the one-line summary (`octosurf info`'s position) names.
+fn stopped_at(job: &Path) -> (octosurf::pipeline::StageProgress, String) {
+    let status = octosurf::Job::open(job).expect("job").status();
+    let Some(current) = status.current().cloned() else {
+        panic!("no stage in progress: {status:?}");
+    };
+    let next = current.next.clone().expect("the unit it stopped before");
+    assert_eq!(
+        status.summary().expect("a position"),
+        format!(
+            "stopped in {} at {next} (no process holds the job; run it again to continue)",
+            current.stage
+        )
+    );
+    (current, next)
+}
+
+/// An ingest killed after each of its units in turn (scans of the inputs, sorted runs
+/// spilled, merge checkpoints, levels written): every time, `status` names the ingest and
+/// the unit it stopped before, of the phase it was in, and the next run continues there.
+#[test]
+fn info_names_the_unit_a_killed_ingest_stopped_at_in_every_phase() {
+    use octosurf::ingest::{self, Control, FileInputs, IngestParams};
+    let dir = tempfile::tempdir().expect("tempdir");
+    let job = dir.path().join("job");
+    let inputs = FileInputs::new(vec![
+        "synthetic:sphere:30000".into(),
+        "synthetic:sphere:20000".into(),
+    ]);
+    // A budget of 1M spills the 50,000 points' records in several sorted runs.
+    let params = IngestParams {
+        depth: 5,
+        memory: 1 << 20,
+        ..IngestParams::default()
+    };
+    let control = Control {
+        stop_after_units: Some(1),
+        merge_checkpoint_points: Some(10_000),
+        ..Control::default()
+    };
+    let mut units = std::collections::BTreeSet::new();
+    let mut stops = 0;
+    while let Err(e) = ingest::ingest(&job, &inputs, &params, &control) {
+        assert!(e.to_string().contains("stopped after"), "{e}");
+        stops += 1;
+        assert!(stops < 100, "no progress");
+        let status = octosurf::Job::open(&job).expect("job").status();
+        if status
+            .stage(octosurf::pipeline::Stage::Ingest)
+            .map(|s| s.state)
+            == Some(octosurf::pipeline::StageState::Done)
+        {
+            break; // stopped right after its last unit: complete
+        }
+        let (current, next) = stopped_at(&job);
+        assert_eq!(current.stage, octosurf::pipeline::Stage::Ingest);
+        let prefix = match current.unit {
+            "input" => "the scan of input ",
+            "run" => "run ",
+            "point" => "the merge from point ",
+            // After the last level, the header that puts the store in place.
+            "level" if current.done == current.total.expect("levels") => "the store's header",
+            "level" => "level ",
+            other => panic!("unit {other}: {current:?}"),
+        };
+        assert!(next.starts_with(prefix), "{next}: {current:?}");
+        units.insert(current.unit);
+    }
+    assert_eq!(
+        units.into_iter().collect::<Vec<_>>(),
+        ["input", "level", "point", "run"],
+        "a kill in every phase"
+    );
+    let status = octosurf::Job::open(&job).expect("job").status();
+    let ingest = status
+        .stage(octosurf::pipeline::Stage::Ingest)
+        .expect("ingest");
+    assert_eq!(ingest.state, octosurf::pipeline::StageState::Done);
+    assert_eq!(
+        status.summary().as_deref(),
+        Some("stopped after ingest; solve is next")
+    );
+}
+
+/// The ingest's and the solve's cluster tasks leave only their own files (no manifest, no
+/// solve state): `status` counts them and names the first missing one (with the task that
+/// makes it), and once all are there the finish that is next.
+#[test]
+fn info_names_the_missing_unit_of_ingest_and_slab_tasks() {
+    use octosurf::ingest::{self, Control, FileInputs, IngestParams, IngestPhase};
+    let dir = tempfile::tempdir().expect("tempdir");
+    let job = dir.path().join("job");
+    let inputs = FileInputs::new(vec![
+        "synthetic:sphere:9000".into(),
+        "synthetic:sphere:30000".into(),
+        "synthetic:sphere:6000".into(),
+    ]);
+    let params = IngestParams {
+        depth: 5,
+        memory: 1 << 20,
+        ..IngestParams::default()
+    };
+    std::fs::create_dir_all(&job).expect("job folder");
+    let task = |phase, k, n, stop| {
+        let lock = JobDir::new(&job).lock_shared().expect("lock");
+        let control = Control {
+            stop_after_units: stop,
+            ..Control::default()
+        };
+        ingest::ingest_task(&lock, &job, &inputs, &params, &control, phase, (k, n))
+    };
+    // Scan task 0 of 2 scans inputs 0 and 2; input 1's scan file is scan task 1's.
+    task(IngestPhase::Scan, 0, 2, None).expect("scan task 0");
+    let (current, next) = stopped_at(&job);
+    assert_eq!(
+        (current.unit, current.done, current.total),
+        ("input", 2, Some(3))
+    );
+    assert_eq!(next, "work/tasks/scan-000001.bin (scan task 1 of 2)");
+    task(IngestPhase::Scan, 1, 2, None).expect("scan task 1");
+    assert_eq!(stopped_at(&job).1, "the spill tasks");
+    // Spill task 0 of 2, killed after its first piece: piece 1 is task 1's.
+    task(IngestPhase::Spill, 0, 2, Some(1)).expect_err("stopped");
+    let (current, next) = stopped_at(&job);
+    let pieces = current.total.expect("the pieces are laid out");
+    assert!(pieces >= 3, "{current:?}");
+    assert_eq!((current.unit, current.done), ("run", 1));
+    assert_eq!(next, "work/run-000001.bin (spill task 1 of 2)");
+    task(IngestPhase::Spill, 0, 2, None).expect("spill task 0");
+    task(IngestPhase::Spill, 1, 2, None).expect("spill task 1");
+    assert_eq!(stopped_at(&job).1, "the finish (a plain `octosurf ingest`)");
+    ingest::ingest(&job, &inputs, &params, &Control::default()).expect("finish");
+
+    // Slab task 2 of 3 only: the solve stopped before slab task 0; all three, the assembly.
+    let solver = octosurf::poisson::PoissonParams::default();
+    let halo = octosurf::poisson::slab::DEFAULT_HALO;
+    let solve_task = |k| {
+        octosurf::Job::open(&job)
+            .expect("job")
+            .solve_task(&solver, k, 3, halo)
+            .expect("slab task")
+    };
+    solve_task(2);
+    let (current, next) = stopped_at(&job);
+    assert_eq!(current.stage, octosurf::pipeline::Stage::Solve);
+    assert_eq!(
+        (current.unit, current.done, current.total),
+        ("slab", 1, Some(3))
+    );
+    assert_eq!(next, "slab task 0");
+    solve_task(0);
+    assert_eq!(stopped_at(&job).1, "slab task 1");
+    solve_task(1);
+    assert!(stopped_at(&job).1.starts_with("the assembly of the slabs"));
+    octosurf::Job::open(&job)
+        .expect("job")
+        .solve(&solver)
+        .expect("assembled");
+    assert_eq!(
+        octosurf::Job::open(&job)
+            .expect("job")
+            .status()
+            .summary()
+            .as_deref(),
+        Some("stopped after solve; extract is next")
+    );
 }

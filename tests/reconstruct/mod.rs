@@ -8,7 +8,7 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 use octosurf::mesh::check;
-use octosurf::octree::store::OctreeStore;
+use octosurf::octree::OctreeStore;
 use octosurf::sample::Shape;
 
 fn reconstruct(job: &Path, out: &Path, extra: &[&str]) -> Command {
