@@ -19,7 +19,7 @@
 //! its files that are missing; a task of a finished ingest does nothing. Inputs without
 //! normals are read through their companions in `DIR/normals/`, each made by the scan task
 //! of its input (`normals::prepare_inputs_task`, called by the front end before the task).
-//! [`task_progress`] tells `info` which task files are saved and which are missing.
+//! `task_progress` tells `info` which task files are saved and which are missing.
 
 use std::path::{Path, PathBuf};
 
