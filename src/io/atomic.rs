@@ -4,8 +4,8 @@
 //! A target that is a symbolic link is written through: the file it points to is replaced
 //! and the link kept. Temporaries are named `.NAME.tmp-PID@HOST` (`.NAME.tmp-PID` where the
 //! host has no name); the ones a killed process left (its PID no longer running on this host)
-//! are removed when the same target is written again, and by `remove_stale_temporaries` for a
-//! whole folder. Another host's are left alone (its PIDs mean nothing here: the tasks of a
+//! are removed when a process first writes into their folder, and by
+//! `remove_stale_temporaries` for a whole tree of folders. Another host's are left alone (its PIDs mean nothing here: the tasks of a
 //! cluster job share the folder), except by `remove_stale_temporaries_of_all_hosts`, for a
 //! process that holds a job alone. The temporaries this process is writing
 //! are recorded while they live ([`create_temporary`], [`rename_temporary`]), so that a
@@ -274,23 +274,50 @@ pub fn is_stale_temporary(file_name: &str) -> bool {
     temporary_owner(file_name).is_some_and(|o| o.is_gone(false))
 }
 
-/// Removes the temporaries of `target` that killed processes left (best effort).
+/// The folders (by device, inode and birth time) this process has already swept of dead processes'
+/// temporaries: each is listed once, at the first file this process writes there, not at
+/// every file (an extraction writes tens of thousands of chunk files into one folder, and
+/// listing it at each made the writes quadratic: a third of the depth-12 terrain's
+/// extraction time went to `readdir`). A folder removed and made again at the same path is
+/// born anew (file systems reuse inode numbers at once, so the inode alone would not tell),
+/// so it is swept again.
+static SWEPT: Mutex<Option<HashSet<(u64, u64, u128)>>> = Mutex::new(None);
+
+/// Removes the temporaries that this host's killed processes left in `target`'s folder, the
+/// first time this process writes there (best effort).
 fn remove_stale_temporaries_of(target: &Path) {
-    let (Some(name), dir) = (target.file_name(), target.parent()) else {
-        return;
-    };
-    let name = name.to_string_lossy();
-    let dir = match dir {
+    use std::os::unix::fs::MetadataExt;
+    let dir = match target.parent() {
         Some(d) if !d.as_os_str().is_empty() => d,
         _ => Path::new("."),
     };
+    let Ok(meta) = fs::metadata(dir) else {
+        return;
+    };
+    // Where the file system keeps no birth time, every sweep after the first is skipped for
+    // the inode, as for a folder that was never made anew.
+    let born = meta
+        .created()
+        .ok()
+        .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
+        .map_or(0, |d| d.as_nanos());
+    {
+        // Every update is one insertion: a panic elsewhere leaves the set whole.
+        let mut swept = SWEPT.lock().unwrap_or_else(|e| e.into_inner());
+        if !swept
+            .get_or_insert_with(HashSet::new)
+            .insert((meta.dev(), meta.ino(), born))
+        {
+            return;
+        }
+    }
     let Ok(entries) = fs::read_dir(dir) else {
         return;
     };
     for entry in entries.flatten() {
+        let is_file = entry.file_type().is_ok_and(|t| t.is_file());
         let file = entry.file_name();
-        let file = file.to_string_lossy();
-        if temporary_owner(&file).is_some_and(|o| o.name == name && o.is_gone(false)) {
+        if is_file && temporary_owner(&file.to_string_lossy()).is_some_and(|o| o.is_gone(false)) {
             let _ = fs::remove_file(entry.path());
         }
     }
@@ -400,6 +427,37 @@ mod tests {
         fs::write(sub.join(".a.part.tmp-4294967294"), b"x").expect("nested");
         assert_eq!(remove_stale_temporaries(dir.path()).expect("sweep"), 1);
         assert!(live.exists());
+    }
+
+    #[test]
+    fn a_folder_is_swept_at_its_first_write_and_again_when_made_anew() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let folder = dir.path().join("parts");
+        let write = |name: &str| {
+            let mut f = AtomicFile::create(&folder.join(name)).expect("create");
+            f.write_all(b"x").expect("write");
+            f.commit().expect("commit");
+        };
+        let dead_of = |name: &str| folder.join(format!(".{name}.tmp-4294967294"));
+        fs::create_dir(&folder).expect("folder");
+        fs::write(dead_of("b.part"), b"x").expect("dead");
+        // The first write into the folder removes every dead temporary there, not only its
+        // own target's.
+        write("a.part");
+        assert!(!dead_of("b.part").exists());
+        // Later writes do not list the folder again: a temporary that appears now is left
+        // to the next process (or to the job's own sweep when it opens).
+        fs::write(dead_of("c.part"), b"x").expect("dead");
+        write("c.part");
+        assert!(dead_of("c.part").exists());
+        assert_eq!(remove_stale_temporaries(&folder).expect("sweep"), 1);
+        // A folder removed and made again at the same path is swept again.
+        fs::remove_dir_all(&folder).expect("remove");
+        fs::create_dir(&folder).expect("again");
+        fs::write(dead_of("d.part"), b"x").expect("dead");
+        write("a.part");
+        assert!(!dead_of("d.part").exists());
+        assert_eq!(fs::read(folder.join("a.part")).expect("read"), b"x");
     }
 
     #[test]
