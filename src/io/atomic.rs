@@ -230,10 +230,9 @@ fn this_host() -> Option<&'static str> {
     .as_deref()
 }
 
-/// Who wrote a temporary: its target's `NAME`, the PID and the host (`None`: a name without
-/// one, taken as this host's).
+/// Who wrote a temporary: the PID and the host (`None`: a name without one, taken as this
+/// host's).
 struct Owner<'a> {
-    name: &'a str,
     pid: u32,
     host: Option<&'a str>,
 }
@@ -241,13 +240,12 @@ struct Owner<'a> {
 /// The owner in a temporary's name `.NAME.tmp-PID@HOST` or `.NAME.tmp-PID`.
 fn temporary_owner(file_name: &str) -> Option<Owner<'_>> {
     let rest = file_name.strip_prefix('.')?;
-    let (name, owner) = rest.rsplit_once(".tmp-")?;
+    let (_target, owner) = rest.rsplit_once(".tmp-")?;
     let (pid, host) = match owner.split_once('@') {
         Some((pid, host)) => (pid, Some(host)),
         None => (owner, None),
     };
     Some(Owner {
-        name,
         pid: pid.parse().ok()?,
         host,
     })

@@ -158,10 +158,22 @@ impl Solution {
         coords: [u32; 3],
         value: &mut f64,
     ) {
+        let ring = self.tree.ring(d, node);
+        self.add_ring_at_centre(d, &ring, cell_depth, coords, value);
+    }
+
+    /// [`Solution::add_level_at_centre`] with the node's ring given.
+    fn add_ring_at_centre(
+        &self,
+        d: u8,
+        ring: &Ring27,
+        cell_depth: u8,
+        coords: [u32; 3],
+        value: &mut f64,
+    ) {
         let basis = self.elements.basis();
         let table = CentreTable::of(basis.degree);
         let coarse = CoarseTable::of(basis);
-        let ring = &self.tree.ring(d, node);
         let k = cell_depth - d;
         let size = 1i64 << d;
         let axis: [[f64; 3]; 3] = std::array::from_fn(|a| {
@@ -229,7 +241,11 @@ impl Solution {
     /// as `value_in_node` walks them: rings derived from the parent's, stopping at the first
     /// empty one.
     fn add_finer_levels(&self, depth: u8, node: u32, p: [f64; 3], value: &mut f64) {
-        let mut ring: Ring27 = self.tree.ring(depth, node);
+        self.add_finer_levels_from(depth, self.tree.ring(depth, node), p, value);
+    }
+
+    /// [`Solution::add_finer_levels`] from the node's ring.
+    fn add_finer_levels_from(&self, depth: u8, mut ring: Ring27, p: [f64; 3], value: &mut f64) {
         for d in depth + 1..=self.tree.depth() {
             // No node of the ring has a child: the next ring is empty (the common case, a
             // leaf among leaves), known without deriving it.
@@ -304,6 +320,10 @@ type Triquadratic = [f64; 27];
 /// Slots per level of [`CentreEvaluator`]'s cache (direct-mapped by node index).
 const POLY_CACHE_SLOTS: usize = 256;
 
+/// Slots per level of [`CentreEvaluator`]'s cache of derived rings (direct-mapped by node
+/// index): the eight children of a node, and the leaves of a chunk, share their parents'.
+const RING_CACHE_SLOTS: usize = 512;
+
 /// χ at many cell centres, with the coarse levels summed once per node as a polynomial.
 ///
 /// With quadratic B-splines every function is one quadratic per axis inside each cell of
@@ -322,6 +342,12 @@ pub struct CentreEvaluator<'s> {
     solution: &'s Solution,
     /// `cache[level][node % POLY_CACHE_SLOTS]`: a node and its polynomial (`NONE`: empty).
     cache: Vec<Vec<(u32, Triquadratic)>>,
+    /// `rings[level][node % RING_CACHE_SLOTS]`: a node and its ring, for the levels whose
+    /// rings are derived on demand (`Hierarchy::ring` derives a node's from its parent's,
+    /// and that one from its parent's, up to a level that stores them: at depth 12 under the
+    /// default budget that chain was derived twice per leaf and was a fifth of the
+    /// extraction's time). The same rings as `Hierarchy::ring`'s, whatever the cache holds.
+    rings: Vec<Vec<(u32, Ring27)>>,
 }
 
 impl Solution {
@@ -331,6 +357,7 @@ impl Solution {
         CentreEvaluator {
             solution: self,
             cache: Vec::new(),
+            rings: Vec::new(),
         }
     }
 }
@@ -357,9 +384,36 @@ impl CentreEvaluator<'_> {
         let scale = 0.5f64.powi(i32::from(k));
         let uvw = coords.map(|c| (f64::from(c & ((1u32 << k) - 1)) + 0.5) * scale);
         let mut value = horner(&poly, uvw);
-        solution.add_level_at_centre(depth, node, cell_depth, coords, &mut value);
-        solution.add_finer_levels(depth, node, cell_centre(cell_depth, coords), &mut value);
+        let ring = self.ring(depth, node);
+        solution.add_ring_at_centre(depth, &ring, cell_depth, coords, &mut value);
+        solution.add_finer_levels_from(depth, ring, cell_centre(cell_depth, coords), &mut value);
         value
+    }
+
+    /// The 3×3×3 ring of node `node` of level `depth`: `Hierarchy::ring`'s, with derived
+    /// rings (and their parents') cached.
+    fn ring(&mut self, depth: u8, node: u32) -> Ring27 {
+        let tree = &self.solution.tree;
+        if depth == 0 || tree.stores_rings(depth) {
+            return tree.ring(depth, node);
+        }
+        if self.rings.len() <= usize::from(depth) {
+            self.rings.resize(
+                usize::from(depth) + 1,
+                vec![(NONE, [NONE; 27]); RING_CACHE_SLOTS],
+            );
+        }
+        let slot = node as usize % RING_CACHE_SLOTS;
+        let cached = &self.rings[usize::from(depth)][slot];
+        if cached.0 == node {
+            return cached.1;
+        }
+        let level = tree.level(depth);
+        let parent_ring = self.ring(depth - 1, level.parent[node as usize]);
+        let cell = level.coords[node as usize].map(i64::from);
+        let ring = tree.ring_below(depth, cell, &parent_ring);
+        self.rings[usize::from(depth)][slot] = (node, ring);
+        ring
     }
 
     /// χ at any point `p` inside node `node` of level `depth`, as [`CentreEvaluator::value`]
@@ -379,15 +433,15 @@ impl CentreEvaluator<'_> {
         let cell = solution.tree.level(depth - 1).coords[parent as usize];
         let uvw: [f64; 3] = std::array::from_fn(|a| p[a] * size - f64::from(cell[a]));
         let mut value = horner(&poly, uvw);
-        let ring = &solution.tree.ring(depth, node);
+        let ring = self.ring(depth, node);
         let axis = solution.axis_values(depth, p);
         add_ring(
             &solution.coefficients[usize::from(depth)],
-            ring,
+            &ring,
             &axis,
             &mut value,
         );
-        solution.add_finer_levels(depth, node, p, &mut value);
+        solution.add_finer_levels_from(depth, ring, p, &mut value);
         value
     }
 
@@ -405,7 +459,8 @@ impl CentreEvaluator<'_> {
         if cached.0 == node {
             return cached.1;
         }
-        let own = solution.level_polynomial(level, node);
+        let ring = self.ring(level, node);
+        let own = solution.level_polynomial(level, node, &ring);
         let poly = if level == 0 {
             own
         } else {
@@ -425,9 +480,8 @@ impl CentreEvaluator<'_> {
 impl Solution {
     /// Level `d`'s functions around node `node` of that level, as a triquadratic in the
     /// node's cell (quadratic B-splines only).
-    fn level_polynomial(&self, d: u8, node: u32) -> Triquadratic {
+    fn level_polynomial(&self, d: u8, node: u32, ring: &Ring27) -> Triquadratic {
         let level = self.tree.level(d);
-        let ring = &self.tree.ring(d, node);
         let x = &self.coefficients[usize::from(d)];
         let cell = level.coords[node as usize];
         let basis = self.elements.basis();

@@ -189,7 +189,6 @@ impl Hierarchy {
     }
 
     /// True when the rings of `depth` are stored (not derived on demand).
-    #[cfg(test)]
     pub(crate) fn stores_rings(&self, depth: u8) -> bool {
         let level = self.level(depth);
         level.ring.len() == level.keys.len()

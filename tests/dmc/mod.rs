@@ -664,6 +664,65 @@ fn centre_evaluator_is_value_in_node_within_rounding_in_any_order() {
     }
 }
 
+/// `CentreEvaluator` over a solution whose rings are derived on demand (scratch files with
+/// no room for rings: every level but the root derives its rings from its parent's, and the
+/// evaluator caches them) gives the bits of the same solution with every ring stored, in
+/// either order of the questions.
+#[test]
+fn centre_evaluator_with_derived_rings_is_the_stored_rings_bit_for_bit() {
+    use octosurf::poisson::{PoissonParams, PoissonSolver, Scratch, TreeInput};
+    let field = ShapeField::new("torus", 0.36);
+    let (_dir, store) = store_of(&field.samples(6000, 3), 6);
+    let input = TreeInput::from_store(&store);
+    let params = PoissonParams::default();
+    let solve = |scratch: Scratch| {
+        let mut solver = PoissonSolver::new_in(&input, &params, scratch).expect("set up");
+        while solver.next_level().is_some() {
+            solver.solve_next_level().expect("level");
+        }
+        solver.finish(&input)
+    };
+    let stored = solve(Scratch::in_memory());
+    let files = tempfile::tempdir().expect("tempdir");
+    let derived = solve(Scratch::files(files.path(), 0).expect("scratch"));
+    let mut cells = Vec::new();
+    for depth in 0..=store.depth() {
+        for (i, node) in store.level(depth).iter().enumerate() {
+            cells.push((depth, node.key.coords(), depth, i as u32));
+            if depth < store.depth() {
+                for o in 0..8 {
+                    let k = node.key.child(o);
+                    if store.find(depth + 1, k).is_none() {
+                        cells.push((depth + 1, k.coords(), depth, i as u32));
+                    }
+                }
+            }
+        }
+    }
+    let mut from_stored = stored.centre_evaluator();
+    let mut from_derived = derived.centre_evaluator();
+    let values: Vec<u64> = cells
+        .iter()
+        .map(|&(cd, c, d, n)| from_stored.value(cd, c, d, n).to_bits())
+        .collect();
+    for (&(cd, c, d, n), &v) in cells.iter().zip(&values) {
+        assert_eq!(
+            from_derived.value(cd, c, d, n).to_bits(),
+            v,
+            "cell {c:?} of depth {cd}"
+        );
+    }
+    let mut backward = derived.centre_evaluator();
+    for (&(cd, c, d, n), &v) in cells.iter().zip(&values).rev() {
+        assert_eq!(
+            backward.value(cd, c, d, n).to_bits(),
+            v,
+            "cell {c:?} of depth {cd}"
+        );
+    }
+    assert!(cells.len() > 10_000, "only {} centres", cells.len());
+}
+
 /// `DualGrid::chunk_box` is the box of `DualGrid::chunk_leaves` (or `None` when there are
 /// none) for every chunk of random adaptive octrees at every chunk depth, and
 /// `DualGrid::occupied_chunks` lists exactly the chunks with leaves.
