@@ -12,7 +12,7 @@ cloud, the pipeline in a temporary job, writing the mesh); Python's is the wall 
 `octosurf.reconstruct(points, normals, depth=D)` on arrays read beforehand (writing the
 cloud into its temporary job, the pipeline, the mesh back as arrays), and, reported beside
 it, the same call followed by `octosurf.write` of the mesh. Both use the default memory
-budget (a quarter of RAM).
+budget (`memory::default_budget`: 512M, less on a small machine).
 """
 
 import argparse
