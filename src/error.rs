@@ -173,14 +173,6 @@ pub enum ExtractError {
         /// The octree's depth.
         max: u8,
     },
-    /// A task index not below the number of tasks.
-    #[error("task {task} of {tasks}: the task must be below the number of tasks")]
-    BadTask {
-        /// The task asked for.
-        task: u64,
-        /// The number of tasks.
-        tasks: u64,
-    },
     /// Component tasks asked for without trimming or component removal.
     #[error(
         "there are no component tasks without a density threshold or a minimum component \

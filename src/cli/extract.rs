@@ -23,7 +23,7 @@ pub struct Args {
     #[arg(long, value_name = "DIR")]
     pub job: PathBuf,
     /// Output mesh, by extension (not with --task).
-    #[arg(short, long, required_unless_present = "task")]
+    #[arg(short, long, required_unless_present = "task", conflicts_with = "task")]
     pub output: Option<PathBuf>,
     /// Depth of the parallel chunks, at most the octree's depth (the output does not depend
     /// on it); default: the depth whose chunks hold about 1536 nodes each, from the tree's
@@ -72,20 +72,12 @@ pub struct Args {
     /// per-node arrays go to scratch files in DIR/solve/scratch/ to stay within it.
     #[arg(long, value_name = "SIZE", value_parser = super::values::memory, allow_hyphen_values = true)]
     pub memory: Option<u64>,
-    /// Only contour the chunks at positions K modulo N of the job's list of occupied chunks
-    /// (saved in DIR/extract/), write no output: one task of a cluster array job. Tasks may
-    /// run at once (they share the job's lock and write only their own chunks' files; other
-    /// stages wait for none and refuse while tasks run), and a last run without --task
-    /// assembles.
-    #[arg(long, value_name = "K", requires = "tasks", conflicts_with = "output", value_parser = super::values::whole(0, u64::MAX))]
-    pub task: Option<u64>,
-    /// With --task: the number of tasks N (at least 1).
-    #[arg(long, value_name = "N", requires = "task", value_parser = super::values::whole(1, u64::MAX))]
-    pub tasks: Option<u64>,
+    #[command(flatten)]
+    pub cluster: super::tasks::TaskArgs,
     /// With --task: run the component tasks of --trim / --min-component (chunks K mod N)
     /// instead of the contouring tasks; every chunk must be contoured first (a second
     /// array job after the first), and a last run without --task assembles.
-    #[arg(long, requires = "task")]
+    #[arg(long, requires = "task", help_heading = "Cluster")]
     pub component_tasks: bool,
 }
 
@@ -115,6 +107,7 @@ pub fn precision(double: bool) -> Precision {
 }
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
+    let task = args.cluster.pair()?;
     let _interrupt = super::resume::on_interrupt_keep(&args.job, false);
     let memory = super::memory_budget(args.memory);
     let job = Job::open(&args.job)?.with_memory(memory);
@@ -124,12 +117,17 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         super::guard::check_output(output, &inputs, args.force)?;
     }
     let params = args.params();
-    Ok(extract(args, &job, &params)?)
+    Ok(extract(args, &job, &params, task)?)
 }
 
-fn extract(args: &Args, job: &Job, params: &ExtractParams) -> octosurf::Result<ExitCode> {
+fn extract(
+    args: &Args,
+    job: &Job,
+    params: &ExtractParams,
+    task: Option<(u64, u64)>,
+) -> octosurf::Result<ExitCode> {
     let start = Instant::now();
-    if let (Some(task), Some(tasks)) = (args.task, args.tasks) {
+    if let Some((task, tasks)) = task {
         if args.component_tasks {
             let report = job.component_task(params, task, tasks)?;
             note!(

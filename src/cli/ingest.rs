@@ -69,8 +69,8 @@ pub struct Args {
     /// The job directory (created if missing; an existing job is continued).
     #[arg(long, value_name = "DIR", help_heading = "Job")]
     pub job: PathBuf,
-    /// Discard an existing job in DIR and start over.
-    #[arg(long, help_heading = "Job")]
+    /// Discard an existing job in DIR and start over (not with --task).
+    #[arg(long, help_heading = "Job", conflicts_with = "task")]
     pub force: bool,
     /// Finest octree depth, 1 to 19 (the ingest closure packs a parent key and its child
     /// mask in 64 bits).
@@ -90,28 +90,12 @@ pub struct Args {
     pub no_sync: bool,
     #[command(flatten)]
     pub normals: NormalsArgs,
-    /// Only do the units at positions K modulo N (one task of a cluster array job on a
-    /// shared job directory): with --scan-tasks the inputs to scan, else the pieces of the
-    /// inputs to spill as sorted runs (every input scanned first). Tasks may run at once and
-    /// in any order; a last run without --task merges, closes the levels and finishes the
-    /// store (refusing, naming them, while some task's files are missing). A scan task first
-    /// estimates the normals of its inputs that need them (--normals), into DIR/normals/ as
-    /// one process does; the spill tasks and the finish read them.
-    #[arg(
-        long,
-        value_name = "K",
-        requires = "tasks",
-        conflicts_with = "force",
-        value_parser = super::values::whole(0, u64::MAX),
-        help_heading = "Job"
-    )]
-    pub task: Option<u64>,
-    /// With --task: the number of tasks N (at least 1).
-    #[arg(long, value_name = "N", requires = "task", value_parser = super::values::whole(1, u64::MAX), help_heading = "Job")]
-    pub tasks: Option<u64>,
-    /// With --task: run the scan tasks (the first array: counts and bounds of the inputs
-    /// K mod N) instead of the spill tasks.
-    #[arg(long, requires = "task", help_heading = "Job")]
+    #[command(flatten)]
+    pub cluster: super::tasks::TaskArgs,
+    /// With --task: run the scan tasks instead (the first array: the counts and bounds of
+    /// the inputs K mod N, each first given estimated normals when it has none and --normals
+    /// asks, into DIR/normals/ as one process does; the spill tasks and the finish read them).
+    #[arg(long, requires = "task", help_heading = "Cluster")]
     pub scan_tasks: bool,
 }
 
@@ -124,7 +108,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let inputs: Vec<&Path> = args.inputs.iter().map(PathBuf::as_path).collect();
     super::guard::check_inputs(&inputs)?;
     let _interrupt = super::resume::on_interrupt_keep(&args.job, false);
-    if let (Some(task), Some(tasks)) = (args.task, args.tasks) {
+    if let Some((task, tasks)) = args.cluster.pair()? {
         return run_task(args, task, tasks);
     }
     let memory = super::memory_budget(args.memory);
@@ -182,9 +166,6 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
 /// `--task K --tasks N`: one scan or spill task, under the job's shared lock.
 fn run_task(args: &Args, task: u64, tasks: u64) -> anyhow::Result<ExitCode> {
     use octosurf::ingest::IngestPhase;
-    if task >= tasks {
-        anyhow::bail!("--task {task} --tasks {tasks}: K must be below N");
-    }
     let phase = if args.scan_tasks {
         IngestPhase::Scan
     } else {

@@ -31,6 +31,7 @@ mod resume;
 mod sample;
 mod solve;
 mod subdivide;
+mod tasks;
 mod values;
 mod voronoi;
 mod words;
@@ -69,10 +70,26 @@ pub enum Command {
     /// double torus): ingest, solve and extract in one resumable run.
     Reconstruct(reconstruct::Args),
     /// Stream point clouds into a job's on-disk octree, resumably, under a memory budget.
+    ///
+    /// With --task K --tasks N --scan-tasks: scan task K (the counts and bounds of the inputs
+    /// K mod N, each first given estimated normals when it has none and --normals asks);
+    /// with --task K --tasks N: spill task K (the pieces of the inputs K mod N, each sorted
+    /// into a run; every input scanned first); a last run without --task merges the runs,
+    /// closes the levels and finishes the store.
     Ingest(ingest::Args),
     /// Solve the screened Poisson equation over a job's octree (resumable per level).
+    ///
+    /// With --task K --tasks N: slab task K, the fine levels on the K-th z-slab and a halo,
+    /// saved in DIR/solve/slabs/ (the coarse levels read from DIR/solve/slabs/coarse.bin,
+    /// made by --coarse-levels or by the first task to need it); a last run without --task
+    /// assembles the slabs.
     Solve(solve::Args),
     /// Extract the mesh of a solved job by dual marching cubes over its octree.
+    ///
+    /// With --task K --tasks N: contour only the chunks at positions K mod N of the job's
+    /// list of occupied chunks (saved in DIR/extract/) and write no output; with
+    /// --component-tasks, the component tasks of --trim / --min-component instead. A last
+    /// run without --task assembles the output.
     Extract(extract::Args),
     /// Plan a job's run as stages of tasks for Slurm (batch scripts chained by dependencies)
     /// or for this machine (shell commands).

@@ -1,6 +1,6 @@
 //! `octosurf plan INPUT... --job DIR -o OUT [options] --slurm|--local`: a job's whole run as
 //! stages of tasks on a shared job directory: the ingest's scan and spill tasks and its
-//! finish, the solve's slab tasks and their assembly (or one solve), the extraction's chunk
+//! finish, the solve's coarse levels, its slab tasks and their assembly (or one solve), the extraction's chunk
 //! tasks, the component tasks (with --trim or --min-component) and the assembly into OUT. `--slurm` writes batch scripts into
 //! `DIR/slurm/` (`octosurf::plan::slurm`) and prints the one `sbatch` command that submits
 //! the chain; `--local` prints the same plan as shell commands for one machine. This file
@@ -220,8 +220,21 @@ fn stages(args: &Args, job: &Path, memory: Option<u64>) -> anyhow::Result<Vec<Pl
     let slabs = args.solve_tasks.map_or(n, u64::from);
     if slabs > 1 {
         stages.push(PlanStage {
+            name: "solve-coarse".into(),
+            what: "the coarse levels the slab tasks share, solved once".into(),
+            tasks: None,
+            args: with_memory(
+                [
+                    program("solve"),
+                    solver_args(&args.solver),
+                    vec!["--coarse-levels".into()],
+                ]
+                .concat(),
+            ),
+        });
+        stages.push(PlanStage {
             name: "solve-slabs".into(),
-            what: "the coarse levels, and the fine levels on z-slab K with its halo".into(),
+            what: "the fine levels on z-slab K with its halo".into(),
             tasks: Some(slabs),
             args: tasks_of(
                 slabs,

@@ -34,22 +34,16 @@ pub struct Args {
     /// Keep the octree's topology arrays in DIR/solve/hierarchy/ (about 140 bytes per node),
     /// so that every later `extract` process, each `extract --task` of a cluster array job,
     /// maps them instead of building them from the store again.
-    #[arg(long, help_heading = "Job")]
+    #[arg(long, help_heading = "Job", conflicts_with = "task")]
     pub keep_hierarchy: bool,
-    /// Run slab task K of N (one task of a cluster array job): the fine levels on the K-th
-    /// z-slab and a halo, saved in DIR/solve/slabs/. Tasks may run in any order and at
-    /// once; a last run without --task assembles them into the solve.
-    #[arg(
-        long,
-        value_name = "K",
-        requires = "tasks",
-        conflicts_with = "keep_hierarchy",
-        help_heading = "Cluster"
-    )]
-    pub task: Option<u32>,
-    /// With --task: the number of slab tasks N (at least 1).
-    #[arg(long, value_name = "N", requires = "task", value_parser = clap::value_parser!(u32).range(1..), help_heading = "Cluster")]
-    pub tasks: Option<u32>,
+    #[command(flatten)]
+    pub cluster: super::tasks::TaskArgs,
+    /// Only solve the coarse levels the slab tasks share, into DIR/solve/slabs/coarse.bin
+    /// (made once for these options), then stop: the step before the slab tasks in a plan,
+    /// so that none of them waits for another. Without it the first slab task to come makes
+    /// the file while the others wait.
+    #[arg(long, conflicts_with_all = ["task", "keep_hierarchy"], help_heading = "Cluster")]
+    pub coarse_levels: bool,
     /// With --task: the slabs' halo, in cells of each fine level (every task of a solve
     /// must use the same).
     #[arg(long, value_name = "CELLS", requires = "task", default_value_t = octosurf::poisson::slab::DEFAULT_HALO, help_heading = "Cluster")]
@@ -130,8 +124,32 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let _interrupt = super::resume::on_interrupt_keep(&args.job, false);
     let params = args.solver.params();
     let budget = super::memory_budget(args.memory);
-    if let (Some(task), Some(tasks)) = (args.task, args.tasks) {
-        return run_task(args, &params, budget, task, tasks);
+    if args.coarse_levels {
+        let job = Job::open(&args.job)?.with_memory(budget);
+        let report = job
+            .solve_coarse_levels(&params)
+            .with_context(|| format!("the coarse levels of job {}", args.job.display()))?;
+        note!(
+            "octosurf: the slab tasks' coarse levels {} {} in {:.2} s",
+            if report.made {
+                "solved into"
+            } else {
+                "already in"
+            },
+            report.file.display(),
+            report.seconds
+        );
+        return Ok(ExitCode::SUCCESS);
+    }
+    if let Some((task, tasks)) = args.cluster.pair()? {
+        let tasks = u32::try_from(tasks).map_err(|_| {
+            anyhow::anyhow!(
+                "--tasks {tasks}: a solve has at most {} slab tasks",
+                u32::MAX
+            )
+        })?;
+        // K < N, so K fits too.
+        return run_task(args, &params, budget, task as u32, tasks);
     }
     // One lock over the solve and the kept hierarchy.
     let job = Job::open(&args.job)?.with_memory(budget).locked()?;

@@ -62,9 +62,6 @@ fn extract_said(error: &ExtractError, job: &std::path::Path) -> String {
              more than the {limit} allowed; give --chunk-depth {deepest} or less, or leave it \
              out for chunks sized to the tree"
         ),
-        ExtractError::BadTask { task, tasks } => {
-            format!("--task {task} --tasks {tasks}: K must be below N")
-        }
         ExtractError::NoComponentTasks => "--component-tasks: there are no component tasks \
              without --trim or --min-component above 0"
             .into(),

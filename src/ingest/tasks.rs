@@ -156,11 +156,7 @@ pub(crate) fn run_task(
     (task, tasks): (u64, u64),
     stop_after: Option<u64>,
 ) -> Result<IngestTaskReport> {
-    if tasks == 0 || task >= tasks {
-        return Err(Error::InvalidArgument(format!(
-            "ingest task {task} of {tasks}: the task must be below the number of tasks"
-        )));
-    }
+    crate::job::check_task(task, tasks)?;
     let job = JobDir::new(dir);
     if job.exists() {
         let manifest = Manifest::load(&job.manifest())?;

@@ -136,6 +136,12 @@ impl JobDir {
         self.solve_slabs_dir().join(format!("scratch-{task}"))
     }
 
+    /// `solve/slabs/scratch-coarse/`: the scratch arrays of the coarse step
+    /// (`solve --coarse-levels`) under a memory budget.
+    pub fn solve_coarse_scratch(&self) -> PathBuf {
+        self.solve_slabs_dir().join("scratch-coarse")
+    }
+
     /// `solve/hierarchy/`: the tree a `--keep-hierarchy` solve kept.
     pub fn hierarchy_dir(&self) -> PathBuf {
         self.solve_dir().join("hierarchy")

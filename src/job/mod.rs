@@ -364,6 +364,20 @@ impl JobLock {
     }
 }
 
+/// Refuses task `task` of `tasks` of a stage's array unless `task < tasks`: the check of
+/// every stage's tasks (ingest, solve, extraction, components).
+///
+/// # Errors
+/// `Error::InvalidArgument`.
+pub(crate) fn check_task(task: u64, tasks: u64) -> Result<()> {
+    if task < tasks {
+        return Ok(());
+    }
+    Err(Error::InvalidArgument(format!(
+        "task {task} of {tasks}: K must be below N, the number of tasks"
+    )))
+}
+
 /// A blocking exclusive `flock` on a small file beside some state (e.g.
 /// `extract/state.lock`), serialising the shared holders of a job that may create that
 /// state; released when dropped.

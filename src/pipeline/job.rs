@@ -80,6 +80,14 @@ impl StageLock<'_> {
     }
 }
 
+/// What a task of a stage's array job holds while it runs: the job's lock shared with the
+/// other tasks, the observer and the memory bound, and the stage's progress (`Job::task_run`).
+struct TaskRun<'a> {
+    lock: StageLock<'a>,
+    _observed: (progress::ObserveGuard, crate::resident::Bounded),
+    _stage: progress::StageGuard,
+}
+
 impl std::fmt::Debug for Job {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Job")
@@ -397,9 +405,7 @@ impl Job {
             memory: self.memory,
             force: false,
         };
-        let _lock = self.shared()?;
-        let _observed = self.observed();
-        let _stage = progress::stage(Stage::Normals);
+        let _run = self.task_run(Stage::Normals, own)?;
         let (paths, estimated) = normals::prepare_inputs_task(inputs, self.path(), &prepare, own)?;
         for e in estimated.iter().filter(|e| e.computed_now) {
             log::info!(
@@ -560,11 +566,9 @@ impl Job {
             force: false,
             confidence: confidence.clone(),
         };
-        let _observed = self.observed();
-        let _stage = progress::stage(Stage::Ingest);
-        let lock = self.shared()?;
+        let run = self.task_run(Stage::Ingest, Some((task, tasks)))?;
         ingest::ingest_task(
-            lock.lock(),
+            run.lock.lock(),
             self.path(),
             inputs,
             &params,
@@ -658,10 +662,22 @@ impl Job {
         tasks: u32,
         halo: u32,
     ) -> Result<poisson::slab::SlabTaskReport> {
-        let _lock = self.shared()?;
-        let _observed = self.observed();
-        let _stage = progress::stage(Stage::Solve);
+        let _run = self.task_run(Stage::Solve, Some((u64::from(task), u64::from(tasks))))?;
         poisson::slab::solve_slab_task(self.path(), params, Some(self.memory), task, tasks, halo)
+    }
+
+    /// The step before the slab tasks (`poisson::slab::solve_coarse_levels`): the coarse
+    /// levels they share, solved once into `DIR/solve/slabs/coarse.bin`, under the job's
+    /// shared lock (as a task).
+    ///
+    /// # Errors
+    /// As [`poisson::slab::solve_coarse_levels`].
+    pub fn solve_coarse_levels(
+        &self,
+        params: &PoissonParams,
+    ) -> Result<poisson::slab::CoarseReport> {
+        let _run = self.task_run(Stage::Solve, None)?;
+        poisson::slab::solve_coarse_levels(self.path(), params, Some(self.memory))
     }
 
     /// Keeps the solved tree's topology arrays in `DIR/solve/hierarchy/`, so that every later
@@ -721,11 +737,18 @@ impl Job {
         Error::stage(self.path(), error)
     }
 
-    fn check_task(&self, task: u64, tasks: u64) -> Result<()> {
-        if tasks == 0 || task >= tasks {
-            return Err(self.extract_error(ExtractError::BadTask { task, tasks }));
+    /// The preamble of every stage's task (`task`: `(K, N)`, checked): the job's shared
+    /// lock, then the observer and the stage's progress, held while the returned value lives.
+    fn task_run(&self, stage: Stage, task: Option<(u64, u64)>) -> Result<TaskRun<'_>> {
+        if let Some((task, tasks)) = task {
+            crate::job::check_task(task, tasks)?;
         }
-        Ok(())
+        let lock = self.shared()?;
+        Ok(TaskRun {
+            lock,
+            _observed: self.observed(),
+            _stage: progress::stage(stage),
+        })
     }
 
     fn error(&self, message: &str) -> Error {
@@ -919,10 +942,7 @@ impl Job {
         task: u64,
         tasks: u64,
     ) -> Result<TaskReport> {
-        self.check_task(task, tasks)?;
-        let _lock = self.shared()?;
-        let _observed = self.observed();
-        let _stage = progress::stage(Stage::Extract);
+        let _run = self.task_run(Stage::Extract, Some((task, tasks)))?;
         let solved = self.open_solved(params, NeedsField::Yes, None, true)?;
         run_chunks(&solved, |k| k % tasks == task)
     }
@@ -940,13 +960,10 @@ impl Job {
         task: u64,
         tasks: u64,
     ) -> Result<TaskReport> {
-        self.check_task(task, tasks)?;
+        let _run = self.task_run(Stage::Components, Some((task, tasks)))?;
         let Some(trim) = params.trim_options() else {
             return Err(self.extract_error(ExtractError::NoComponentTasks));
         };
-        let _lock = self.shared()?;
-        let _observed = self.observed();
-        let _stage = progress::stage(Stage::Components);
         let solved = self.open_solved(params, NeedsField::No, None, true)?;
         let header = solved.store.header();
         let map = |p| header.to_input(p);

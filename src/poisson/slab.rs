@@ -6,10 +6,14 @@
 //! across slabs: there is one global field, not one per slab.
 //!
 //! ```text
-//! DIR/solve/slabs/coarse.bin        what the tasks share (below), made by the first task to
-//!                                   come, under solve/slabs/coarse.lock, which the others
-//!                                   wait on; a task that finds it missing or damaged once it
-//!                                   holds the lock (its maker was killed) makes it itself
+//! DIR/solve/slabs/coarse.bin        what the tasks share (below), made by the coarse step
+//!                                   (`solve_coarse_levels`, a plan's job before the slab
+//!                                   tasks), else by the first task to come, under
+//!                                   solve/slabs/coarse.lock, which the others wait on before
+//!                                   they allocate anything; a task that finds it missing or
+//!                                   damaged once it holds the lock (its maker was killed)
+//!                                   makes it itself
+//! DIR/solve/slabs/scratch-coarse/   the coarse step's scratch arrays under a memory budget
 //! DIR/solve/slabs/slab-K-of-N.bin   task K's fine levels: per level the indices of the nodes
 //!                                   it owns and their coefficients (`job::columns`), with
 //!                                   the options' fingerprint and the slab plan; FNV-1a at the end
@@ -25,7 +29,8 @@
 //! correct its constraints as in the one-process cascade. With `N = 1` the region is the
 //! whole level and the result is the plain solve's, bit for bit.
 //!
-//! What the tasks share, made once with the whole set-up (`coarse.bin`): the solved coarse
+//! What the tasks share, made once with the whole set-up (`coarse.bin`, written straight
+//! from the set-up's arrays, which its maker drops before a task's own set-up): the solved coarse
 //! levels; of every level up to the *shared depth* (two above the finest, at least the
 //! coarse depth; together about a sixteenth of the finest level's nodes) the splatted
 //! field, the samples' density counts and the constraints; the cloud's surface area and
@@ -110,7 +115,7 @@ impl SlabPlan {
     /// balanced by the finest level's nodes.
     pub(crate) fn new(tree: &super::Hierarchy, full_depth: u8, tasks: u32, halo: u32) -> SlabPlan {
         let depth = tree.depth();
-        let coarse_depth = full_depth.min(depth);
+        let coarse_depth = SharedLevels::of(full_depth, depth).coarse_depth;
         let mut bounds = vec![0u32; tasks as usize + 1];
         if coarse_depth < depth {
             let bins = 1u32 << (coarse_depth + 1);
@@ -181,9 +186,15 @@ impl SlabPlan {
     /// with the whole set-up): two above the finest, at least the coarse depth. The levels
     /// below hold about a sixteenth of the finest level's nodes.
     pub fn shared_depth(&self) -> u8 {
-        self.coarse_depth
-            .max(self.depth.saturating_sub(2))
-            .min(self.depth)
+        shared_depth_of(self.coarse_depth, self.depth)
+    }
+
+    /// The levels of the tasks' shared file.
+    fn shared_levels(&self) -> SharedLevels {
+        SharedLevels {
+            coarse_depth: self.coarse_depth,
+            shared_depth: self.shared_depth(),
+        }
     }
 
     /// What slab `task`'s set-up computes: the regions of the levels below the shared depth,
@@ -212,6 +223,32 @@ impl SlabPlan {
             leaves,
             shared_depth,
             levels,
+        }
+    }
+}
+
+/// [`SlabPlan::shared_depth`] of a tree of depth `depth` whose levels up to `coarse_depth`
+/// are solved whole.
+fn shared_depth_of(coarse_depth: u8, depth: u8) -> u8 {
+    coarse_depth.max(depth.saturating_sub(2)).min(depth)
+}
+
+/// The levels of the tasks' shared file (`coarse.bin`): solved whole up to `coarse_depth`,
+/// set up whole up to `shared_depth`. They depend only on the store's depth and the options,
+/// not on the tree or the number of tasks, so the file can be made before either is known.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct SharedLevels {
+    coarse_depth: u8,
+    shared_depth: u8,
+}
+
+impl SharedLevels {
+    /// The shared levels of a store of depth `depth` solved with `--full-depth full_depth`.
+    fn of(full_depth: u8, depth: u8) -> SharedLevels {
+        let coarse_depth = full_depth.min(depth);
+        SharedLevels {
+            coarse_depth,
+            shared_depth: shared_depth_of(coarse_depth, depth),
         }
     }
 }
@@ -312,14 +349,50 @@ fn fingerprint(params: &PoissonParams, store: &OctreeStore) -> u64 {
     hash
 }
 
-/// Checks the task numbers.
-fn check_task(task: u32, tasks: u32) -> Result<()> {
-    if tasks == 0 || task >= tasks {
-        return Err(Error::InvalidArgument(format!(
-            "--task {task} --tasks {tasks}: K must be below N"
-        )));
-    }
-    Ok(())
+/// What the coarse step of the slab tasks did (`solve_coarse_levels`).
+#[derive(Clone, Debug)]
+pub struct CoarseReport {
+    /// True when this call made `coarse.bin`, false when it was there already.
+    pub made: bool,
+    /// The file, `solve/slabs/coarse.bin`.
+    pub file: PathBuf,
+    /// Wall time, seconds.
+    pub seconds: f64,
+}
+
+/// The step before the slab tasks of job `job`'s solve: makes what they share,
+/// `solve/slabs/coarse.bin` (the coarse levels solved and the shared levels set up, with the
+/// whole set-up), unless it is there for these options and this store. A plan runs it as
+/// its own job so that no slab task waits for another; a slab task that finds the file
+/// missing makes it itself.
+///
+/// # Errors
+/// The errors of the solve and of the files.
+pub fn solve_coarse_levels(
+    job: &Path,
+    params: &PoissonParams,
+    memory: Option<u64>,
+) -> Result<CoarseReport> {
+    let start = Instant::now();
+    params.validate()?;
+    let dir = JobDir::new(job);
+    let store = OctreeStore::open(&dir.store())?;
+    let slabs = dir.solve_slabs_dir();
+    std::fs::create_dir_all(&slabs).map_err(|e| Error::io(&slabs, e))?;
+    let scratch = match memory {
+        None => Scratch::in_memory(),
+        Some(budget) => {
+            Scratch::files(&dir.solve_coarse_scratch(), budget / storage::SCRATCH_SHARE)?
+        }
+    };
+    let input = TreeInput::from_store(&store);
+    let file = SharedFile::of(&dir, params, &store);
+    let made = file.make_unless_ready(&input, params, &scratch)?;
+    Ok(CoarseReport {
+        made,
+        file: file.path,
+        seconds: start.elapsed().as_secs_f64(),
+    })
 }
 
 /// Runs slab task `task` of `tasks` of job `job`'s solve (see the module doc) with a halo of
@@ -337,7 +410,7 @@ pub fn solve_slab_task(
     halo: u32,
 ) -> Result<SlabTaskReport> {
     let start = Instant::now();
-    check_task(task, tasks)?;
+    crate::job::check_task(u64::from(task), u64::from(tasks))?;
     let dir = JobDir::new(job);
     let store = OctreeStore::open(&dir.store())?;
     let slabs = dir.solve_slabs_dir();
@@ -350,28 +423,26 @@ pub fn solve_slab_task(
         )?,
     };
     let input = TreeInput::from_store(&store);
+    let file = SharedFile::of(&dir, params, &store);
+    // The shared levels first, before this task allocates anything of its own: the first
+    // task to come makes them (and drops that whole set-up before its slab's), the others
+    // wait for its file holding nothing but the store's map.
+    let clock = Instant::now();
+    let coarse_loaded = !file.make_unless_ready(&input, params, &scratch)?;
+    let coarse_seconds = clock.elapsed().as_secs_f64();
+    let clock = Instant::now();
     let tree = super::Hierarchy::build_in(&input.level_keys(), &scratch)?;
     let plan = SlabPlan::new(&tree, params.full_depth, tasks, halo);
-    let hierarchy_seconds = start.elapsed().as_secs_f64();
-    let file = SharedFile {
-        path: dir.solve_coarse(),
-        plan: &plan,
-        print: fingerprint(params, &store),
-    };
-    let clock = Instant::now();
-    let (share, coarse_loaded) = match file.read(&tree)? {
-        Some(share) => (share, true),
-        None => {
-            // One task solves the shared levels; the others wait here for its file (a
-            // killed holder's lock is released and the next one solves them).
-            let _gate = StateGate::enter(&dir.solve_coarse_gate())?;
-            match file.read(&tree)? {
-                Some(share) => (share, true),
-                None => (file.solve(&input, params, &scratch)?, false),
-            }
-        }
-    };
-    let coarse_seconds = clock.elapsed().as_secs_f64();
+    let hierarchy_seconds = clock.elapsed().as_secs_f64();
+    let share = file.read(&tree)?.ok_or_else(|| {
+        job_error(
+            job,
+            format!(
+                "{} does not fit the store's tree: remove it and run the slab tasks again",
+                file.path.display()
+            ),
+        )
+    })?;
     let clock = Instant::now();
     let window = plan.window(task);
     let mut solver =
@@ -494,18 +565,30 @@ fn placed<T: bytemuck::Pod>(scratch: &Scratch, values: &[T], what: &str) -> Resu
     Ok(mapped)
 }
 
-/// The tasks' shared file of a plan and fingerprint.
-struct SharedFile<'a> {
+/// The tasks' shared file (`coarse.bin`) of a solve's options and store, and its gate
+/// (`coarse.lock`).
+struct SharedFile {
     path: PathBuf,
-    plan: &'a SlabPlan,
+    gate: PathBuf,
+    levels: SharedLevels,
     print: u64,
 }
 
-impl SharedFile<'_> {
-    /// The shared levels when the file holds this plan's (`None`: missing, made for
+impl SharedFile {
+    /// The shared file of job `dir`'s slab tasks with `params` over `store`.
+    fn of(dir: &JobDir, params: &PoissonParams, store: &OctreeStore) -> SharedFile {
+        SharedFile {
+            path: dir.solve_coarse(),
+            gate: dir.solve_coarse_gate(),
+            levels: SharedLevels::of(params.full_depth, store.depth()),
+            print: fingerprint(params, store),
+        }
+    }
+
+    /// The shared levels when the file holds this solve's (`None`: missing, made for
     /// something else, or damaged: logged).
     fn read(&self, tree: &super::Hierarchy) -> Result<Option<Shared>> {
-        match read_shared(&self.path, tree, self.plan, self.print) {
+        match read_shared(&self.path, tree, self.levels, self.print) {
             Ok(shared) => Ok(shared),
             Err(e) => {
                 log::warn!("{e}; solving the coarse levels again");
@@ -514,15 +597,44 @@ impl SharedFile<'_> {
         }
     }
 
-    /// Makes the shared levels with the whole set-up (every sample splatted, every
-    /// constraint), solves the coarse levels, writes the file and returns them.
-    fn solve(
+    /// True when the file is there, whole (its checksum holds), and made for this solve.
+    fn ready(&self) -> bool {
+        match read_checked(&self.path) {
+            Ok(Some(body)) => {
+                shared_head_matches(&mut ColumnReader::new(&body), self.levels, self.print)
+            }
+            _ => false,
+        }
+    }
+
+    /// Makes the file unless it is ready; true when this call made it. Callers wait here,
+    /// one at a time, while another makes it (a killed maker's gate is released by the
+    /// kernel, and the next one makes it).
+    fn make_unless_ready(
         &self,
         input: &TreeInput<'_>,
         params: &PoissonParams,
         scratch: &Scratch,
-    ) -> Result<Shared> {
-        let plan = self.plan;
+    ) -> Result<bool> {
+        if self.ready() {
+            return Ok(false);
+        }
+        let _gate = StateGate::enter(&self.gate)?;
+        if self.ready() {
+            return Ok(false);
+        }
+        self.make(input, params, scratch)?;
+        Ok(true)
+    }
+
+    /// Makes the shared levels with the whole set-up (every sample splatted, every
+    /// constraint), solves the coarse levels and writes the file straight from the set-up's
+    /// arrays (no copy of them is held); all of it is dropped on return.
+    fn make(&self, input: &TreeInput<'_>, params: &PoissonParams, scratch: &Scratch) -> Result<()> {
+        let SharedLevels {
+            coarse_depth,
+            shared_depth,
+        } = self.levels;
         let mut whole = PoissonSolver::new_in(input, params, scratch.clone())?;
         let counts = super::density::smoothed_counts(
             &whole.tree,
@@ -531,34 +643,28 @@ impl SharedFile<'_> {
             params.samples_per_node,
             scratch,
         )?;
-        for _ in 0..=plan.coarse_depth {
+        for _ in 0..=coarse_depth {
             whole.solve_next_level()?;
         }
-        let shared_depth = usize::from(plan.shared_depth());
-        let coarse = (0..=plan.coarse_depth)
-            .zip(&whole.reports)
-            .map(|(d, report)| {
-                let x = whole.level_solution(d).unwrap_or_default().to_vec();
-                (x, report.clone())
-            })
-            .collect();
-        let shared = Shared {
-            coarse,
-            area: whole.splat.area,
-            histogram: whole.splat.depth_histogram.clone(),
-            field: whole.splat.field[..=shared_depth]
-                .iter()
-                .map(|f| f.to_vec())
-                .collect(),
-            counts: counts[..=shared_depth].iter().map(|c| c.to_vec()).collect(),
-            constraints: whole.constraints[usize::from(plan.coarse_depth) + 1..=shared_depth]
-                .iter()
-                .map(|b| b.to_vec())
-                .collect(),
-            coarse_depth: plan.coarse_depth,
-        };
-        save_shared(&self.path, &shared, plan, self.print)?;
-        Ok(shared)
+        let mut w = ColumnWriter::new();
+        shared_head(&mut w, self.levels, self.print);
+        w.word(whole.splat.area.to_bits());
+        w.column(&whole.splat.depth_histogram);
+        for (d, report) in (0..=coarse_depth).zip(&whole.reports) {
+            w.column(whole.level_solution(d).unwrap_or_default());
+            report_words(&mut w, report);
+        }
+        let shared = 0..=usize::from(shared_depth);
+        for field in &whole.splat.field[shared.clone()] {
+            w.column(field);
+        }
+        for c in &counts[shared] {
+            w.column(c);
+        }
+        for b in &whole.constraints[usize::from(coarse_depth) + 1..=usize::from(shared_depth)] {
+            w.column(b);
+        }
+        write_checked(&self.path, w.finish())
     }
 }
 
@@ -618,54 +724,40 @@ fn read_report(
     })
 }
 
-/// Writes the tasks' shared levels to `path`.
-fn save_shared(path: &Path, shared: &Shared, plan: &SlabPlan, print: u64) -> Result<()> {
-    let mut w = ColumnWriter::new();
+/// The first words of the tasks' shared file.
+fn shared_head(w: &mut ColumnWriter, levels: SharedLevels, print: u64) {
     w.word(COARSE_MAGIC)
         .word(SLAB_VERSION)
         .word(print)
-        .word(u64::from(plan.coarse_depth))
-        .word(u64::from(plan.shared_depth()))
-        .word(shared.area.to_bits());
-    w.column(&shared.histogram);
-    for (x, report) in &shared.coarse {
-        w.column(x);
-        report_words(&mut w, report);
-    }
-    for field in &shared.field {
-        w.column(field);
-    }
-    for counts in &shared.counts {
-        w.column(counts);
-    }
-    for b in &shared.constraints {
-        w.column(b);
-    }
-    write_checked(path, w.finish())
+        .word(u64::from(levels.coarse_depth))
+        .word(u64::from(levels.shared_depth));
 }
 
-/// The shared levels from `path` when it holds those of this plan and fingerprint; `None`
+/// True when `r` starts with the head [`shared_head`] writes for `levels` and `print`.
+fn shared_head_matches(r: &mut ColumnReader<'_>, levels: SharedLevels, print: u64) -> bool {
+    let head = [r.word(), r.word(), r.word(), r.word(), r.word()];
+    head == [
+        Some(COARSE_MAGIC),
+        Some(SLAB_VERSION),
+        Some(print),
+        Some(u64::from(levels.coarse_depth)),
+        Some(u64::from(levels.shared_depth)),
+    ]
+}
+
+/// The shared levels from `path` when it holds those of `levels` and fingerprint; `None`
 /// when it is missing or made for something else.
 fn read_shared(
     path: &Path,
     tree: &super::Hierarchy,
-    plan: &SlabPlan,
+    levels: SharedLevels,
     print: u64,
 ) -> Result<Option<Shared>> {
     let Some(body) = read_checked(path)? else {
         return Ok(None);
     };
     let mut r = ColumnReader::new(&body);
-    let head = [r.word(), r.word(), r.word(), r.word(), r.word()];
-    if head
-        != [
-            Some(COARSE_MAGIC),
-            Some(SLAB_VERSION),
-            Some(print),
-            Some(u64::from(plan.coarse_depth)),
-            Some(u64::from(plan.shared_depth())),
-        ]
-    {
+    if !shared_head_matches(&mut r, levels, print) {
         return Ok(None);
     }
     let misfit = |what: String| Error::format(path, format!("{what} does not fit the tree"));
@@ -674,15 +766,18 @@ fn read_shared(
     let (Some(area), Some(histogram)) = (area, histogram) else {
         return Err(misfit("the head".into()));
     };
+    let SharedLevels {
+        coarse_depth,
+        shared_depth,
+    } = levels;
     let mut coarse = Vec::new();
-    for d in 0..=plan.coarse_depth {
+    for d in 0..=coarse_depth {
         let n = tree.len(d);
         let level = r
             .column_of::<f64>(n)
             .and_then(|x| read_report(&mut r, d, n, "cg").map(|rep| (x, rep)));
         coarse.push(level.ok_or_else(|| misfit(format!("coarse level {d}")))?);
     }
-    let shared_depth = plan.shared_depth();
     let mut field = Vec::new();
     for d in 0..=shared_depth {
         field.push(
@@ -699,7 +794,7 @@ fn read_shared(
         counts.push(c);
     }
     let mut constraints = Vec::new();
-    for d in (plan.coarse_depth + 1)..=shared_depth {
+    for d in (coarse_depth + 1)..=shared_depth {
         constraints.push(
             r.column_of::<f64>(tree.len(d))
                 .ok_or_else(|| misfit(format!("the constraints of level {d}")))?,
@@ -715,7 +810,7 @@ fn read_shared(
         field,
         counts,
         constraints,
-        coarse_depth: plan.coarse_depth,
+        coarse_depth,
     }))
 }
 
@@ -853,7 +948,7 @@ pub(crate) fn assemble(
             ),
         ));
     }
-    check_task(0, tasks)?;
+    crate::job::check_task(0, u64::from(tasks))?;
     let sdir = SolveDir::in_job(job);
     let scratch = storage::scratch_for(&sdir, memory)?;
     let input = TreeInput::from_store(store);
@@ -861,7 +956,7 @@ pub(crate) fn assemble(
     let print = fingerprint(params, store);
     let first_halo = read_slab_head(&dir.solve_slab(0, tasks))?.halo;
     let plan = SlabPlan::new(&tree, params.full_depth, tasks, first_halo);
-    let Some(shared) = read_shared(&dir.solve_coarse(), &tree, &plan, print)? else {
+    let Some(shared) = read_shared(&dir.solve_coarse(), &tree, plan.shared_levels(), print)? else {
         return Err(rerun(format!(
             "{} is missing or was made with other options",
             dir.solve_coarse().display()

@@ -66,11 +66,12 @@ fn plan_slurm_writes_a_chain_of_requeueable_array_jobs_with_the_memory_asked() {
         "01-ingest-scan.sbatch",
         "02-ingest-spill.sbatch",
         "03-ingest.sbatch",
-        "04-solve-slabs.sbatch",
-        "05-solve.sbatch",
-        "06-extract.sbatch",
-        "07-components.sbatch",
-        "08-assemble.sbatch",
+        "04-solve-coarse.sbatch",
+        "05-solve-slabs.sbatch",
+        "06-solve.sbatch",
+        "07-extract.sbatch",
+        "08-components.sbatch",
+        "09-assemble.sbatch",
     ];
     for name in names {
         let script = read(name);
@@ -96,9 +97,10 @@ fn plan_slurm_writes_a_chain_of_requeueable_array_jobs_with_the_memory_asked() {
     assert!(read(names[0]).contains("#SBATCH --array=0-0"));
     assert!(read(names[0]).contains("--task \"$task\" --tasks 1 --scan-tasks"));
     assert!(read(names[1]).contains("#SBATCH --array=0-2"));
-    assert!(read(names[3]).contains("solve --job") && read(names[3]).contains("--tasks 3"));
-    assert!(read(names[5]).contains("--task \"$task\" --tasks 3"));
-    for single in [2, 4, 7] {
+    assert!(read(names[3]).contains("solve --job") && read(names[3]).contains("--coarse-levels"));
+    assert!(read(names[4]).contains("solve --job") && read(names[4]).contains("--tasks 3"));
+    assert!(read(names[6]).contains("--task \"$task\" --tasks 3"));
+    for single in [2, 3, 5, 8] {
         assert!(
             !read(names[single]).contains("--array"),
             "{} is one process",
@@ -106,7 +108,7 @@ fn plan_slurm_writes_a_chain_of_requeueable_array_jobs_with_the_memory_asked() {
         );
     }
     assert!(
-        read(names[7]).contains("-o "),
+        read(names[8]).contains("-o "),
         "the assembly writes the output"
     );
     // The submit script, run against a stand-in sbatch that logs its arguments.
@@ -148,10 +150,11 @@ fn plan_slurm_writes_a_chain_of_requeueable_array_jobs_with_the_memory_asked() {
             after("100_0", names[1]),
             after("101_0:101_1:101_2", names[2]),
             after("102", names[3]),
-            after("103_0:103_1:103_2", names[4]),
-            after("104", names[5]),
-            after("105_0:105_1:105_2", names[6]),
+            after("103", names[4]),
+            after("104_0:104_1:104_2", names[5]),
+            after("105", names[6]),
             after("106_0:106_1:106_2", names[7]),
+            after("107_0:107_1:107_2", names[8]),
         ]
     );
     let jobs = std::fs::read_to_string(slurm.join("jobs.txt")).expect("jobs.txt");

@@ -112,6 +112,19 @@ fn slab_tasks_are_deterministic_and_assemble_a_mesh_within_the_agreement() {
     ]);
     assert!(out.status.success(), "{out:?}");
     let first = slab_bytes(&slabs, 4);
+    // The coarse step of a plan (`solve --coarse-levels`) makes the file the first slab task
+    // made, byte for byte, and only once.
+    let coarse = slabs.dir().solve_coarse();
+    let made_by_a_task = std::fs::read(&coarse).expect("coarse.bin");
+    std::fs::remove_file(&coarse).expect("remove coarse.bin");
+    for made in [true, false] {
+        let report = slabs.solve_coarse_levels(&params).expect("coarse levels");
+        assert_eq!(report.made, made, "made only when missing");
+    }
+    assert!(
+        std::fs::read(&coarse).expect("coarse.bin") == made_by_a_task,
+        "the coarse step's file differs from the slab task's"
+    );
     let one_thread = rayon::ThreadPoolBuilder::new()
         .num_threads(1)
         .build()
