@@ -607,6 +607,26 @@ fn centre_values_are_value_in_node_bit_for_bit() {
     }
 }
 
+/// Every node's cell and every virtual leaf's (an absent child of a node with children), as
+/// `(cell depth, cell coordinates, node depth, node index)`: the cells extraction evaluates.
+fn centre_cells(store: &OctreeStore) -> Vec<(u8, [u32; 3], u8, u32)> {
+    let mut cells = Vec::new();
+    for depth in 0..=store.depth() {
+        for (i, node) in store.level(depth).iter().enumerate() {
+            cells.push((depth, node.key.coords(), depth, i as u32));
+            if depth < store.depth() {
+                for o in 0..8 {
+                    let k = node.key.child(o);
+                    if store.find(depth + 1, k).is_none() {
+                        cells.push((depth + 1, k.coords(), depth, i as u32));
+                    }
+                }
+            }
+        }
+    }
+    cells
+}
+
 /// `CentreEvaluator` (the coarse levels as one polynomial per node) against `value_in_node`
 /// at every node's centre and every virtual leaf's, for both degrees and all boundaries:
 /// equal within rounding; and the same bits whatever the order of the questions (a cell's
@@ -628,20 +648,7 @@ fn centre_evaluator_is_value_in_node_within_rounding_in_any_order() {
             ..PoissonParams::default()
         };
         let solution = poisson::solve(&store, &params).expect("solves");
-        let mut cells = Vec::new();
-        for depth in 0..=store.depth() {
-            for (i, node) in store.level(depth).iter().enumerate() {
-                cells.push((depth, node.key.coords(), depth, i as u32));
-                if depth < store.depth() {
-                    for o in 0..8 {
-                        let k = node.key.child(o);
-                        if store.find(depth + 1, k).is_none() {
-                            cells.push((depth + 1, k.coords(), depth, i as u32));
-                        }
-                    }
-                }
-            }
-        }
+        let cells = centre_cells(&store);
         let mut forward = solution.centre_evaluator();
         let values: Vec<f64> = cells
             .iter()
@@ -685,20 +692,7 @@ fn centre_evaluator_with_derived_rings_is_the_stored_rings_bit_for_bit() {
     let stored = solve(Scratch::in_memory());
     let files = tempfile::tempdir().expect("tempdir");
     let derived = solve(Scratch::files(files.path(), 0).expect("scratch"));
-    let mut cells = Vec::new();
-    for depth in 0..=store.depth() {
-        for (i, node) in store.level(depth).iter().enumerate() {
-            cells.push((depth, node.key.coords(), depth, i as u32));
-            if depth < store.depth() {
-                for o in 0..8 {
-                    let k = node.key.child(o);
-                    if store.find(depth + 1, k).is_none() {
-                        cells.push((depth + 1, k.coords(), depth, i as u32));
-                    }
-                }
-            }
-        }
-    }
+    let cells = centre_cells(&store);
     let mut from_stored = stored.centre_evaluator();
     let mut from_derived = derived.centre_evaluator();
     let values: Vec<u64> = cells
