@@ -341,16 +341,7 @@ impl Job {
         confidence: &Confidence,
         force: bool,
     ) -> Result<NormalsReport> {
-        let prepare = normals::PrepareOptions {
-            mode: options.mode,
-            normals: NormalParams {
-                k: options.k,
-                ..NormalParams::default()
-            },
-            viewpoints: options.viewpoints.clone(),
-            memory: self.memory,
-            force,
-        };
+        let prepare = self.prepare_options(options, force);
         let _lock = self.exclusive()?;
         let _observed = self.observed();
         let _stage = progress::stage(Stage::Normals);
@@ -381,6 +372,20 @@ impl Job {
         Ok(NormalsReport { paths, estimated })
     }
 
+    /// What the normals stage is asked to do, from the job's options and budget.
+    fn prepare_options(&self, options: &NormalsOptions, force: bool) -> normals::PrepareOptions {
+        normals::PrepareOptions {
+            mode: options.mode,
+            normals: NormalParams {
+                k: options.k,
+                ..NormalParams::default()
+            },
+            viewpoints: options.viewpoints.clone(),
+            memory: self.memory,
+            force,
+        }
+    }
+
     /// The normals of an ingest task (`ingest --task K --tasks N`), under the job's shared
     /// lock: every input's path for the ingest (an input without normals: its companion in
     /// `DIR/normals/`), the companions of the inputs `K mod N` made first when `own` is
@@ -395,16 +400,7 @@ impl Job {
         options: &NormalsOptions,
         own: Option<(u64, u64)>,
     ) -> Result<Vec<PathBuf>> {
-        let prepare = normals::PrepareOptions {
-            mode: options.mode,
-            normals: NormalParams {
-                k: options.k,
-                ..NormalParams::default()
-            },
-            viewpoints: options.viewpoints.clone(),
-            memory: self.memory,
-            force: false,
-        };
+        let prepare = self.prepare_options(options, false);
         let _run = self.task_run(Stage::Normals, own)?;
         let (paths, estimated) = normals::prepare_inputs_task(inputs, self.path(), &prepare, own)?;
         for e in estimated.iter().filter(|e| e.computed_now) {
