@@ -12,8 +12,8 @@ use std::hint::black_box;
 use criterion::{Criterion, Throughput};
 use glam::DVec3;
 use octosurf::tsdf::integrate_frame;
-use octosurf::tsdf::raycast::{look_at, render_depth, SdfShape};
 use octosurf::tsdf::BlockStore;
+use octosurf::tsdf::{look_at, render_depth, SdfShape};
 use octosurf::tsdf::{touched_blocks, FrameView};
 use octosurf::tsdf::{FusionParams, Intrinsics};
 

@@ -119,7 +119,7 @@ fn check(reader: Reader, path: &Path, scratch: &Path) -> Result<Verdict, String>
             Ok(_) => Ok(Verdict::Accepted),
             Err(e) => refused(e),
         },
-        Reader::DepthPng => match octosurf::tsdf::frames::read_depth_png(path, 1000.0) {
+        Reader::DepthPng => match octosurf::tsdf::read_depth_png(path, 1000.0) {
             Ok(_) => Ok(Verdict::Accepted),
             Err(e) => refused(e),
         },

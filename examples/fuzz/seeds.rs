@@ -193,7 +193,7 @@ pub fn all(dir: &Path) -> Vec<Case> {
             height: 4,
             metres: (0..20).map(|i| 0.5 + i as f32 * 0.01).collect(),
         };
-        octosurf::tsdf::frames::write_depth_png(&path, &image, 1000.0).expect("png");
+        octosurf::tsdf::write_depth_png(&path, &image, 1000.0).expect("png");
         depth.extend(std::fs::read(&path).expect("png read back"));
     }
     let scan = written(dir, "scan.ply", &cloud, true);

@@ -9,7 +9,7 @@ use std::process::ExitCode;
 
 use anyhow::{bail, Context};
 use octosurf::grid::{contour, image2d, Grid2, Polyline, SquareMethod};
-use octosurf::io::atomic::AtomicFile;
+use octosurf::io::AtomicFile;
 
 /// How cells are cut.
 #[derive(Clone, Copy, Debug, clap::ValueEnum)]

@@ -12,7 +12,7 @@ use glam::DVec3;
 
 use octosurf::core::PointChunk;
 use octosurf::delaunay::{self, svg};
-use octosurf::io::atomic::AtomicFile;
+use octosurf::io::AtomicFile;
 use octosurf::io::{self, WriteOptions, DEFAULT_CHUNK};
 use octosurf::{Error, Result};
 

@@ -27,7 +27,7 @@ pub struct Overwrite {
 /// When the output is a folder, its folder is missing or does not take new files, or it is
 /// the same file as an input and `force` is off.
 pub fn check_output(output: &Path, inputs: &[&Path], force: bool) -> anyhow::Result<()> {
-    let target = octosurf::io::atomic::resolve_link(output);
+    let target = octosurf::io::resolve_link(output);
     if target != output {
         super::bars::note(&format!(
             "octosurf: {} is a symbolic link: writing to its target {}",

@@ -199,7 +199,7 @@ fn answer_signals(read_end: RawFd) {
     } else {
         "interrupted"
     };
-    let removed = octosurf::io::atomic::stop_writing();
+    let removed = octosurf::io::stop_writing();
     let unfinished = match removed {
         0 => String::new(),
         1 => " (1 unfinished file removed)".to_string(),

@@ -46,7 +46,7 @@ pub struct Args {
     pub coarse_levels: bool,
     /// With --task: the slabs' halo, in cells of each fine level (every task of a solve
     /// must use the same).
-    #[arg(long, value_name = "CELLS", requires = "task", default_value_t = octosurf::poisson::slab::DEFAULT_HALO, help_heading = "Cluster")]
+    #[arg(long, value_name = "CELLS", requires = "task", default_value_t = octosurf::poisson::DEFAULT_SLAB_HALO, help_heading = "Cluster")]
     pub slab_halo: u32,
 }
 

@@ -28,7 +28,7 @@ pub(crate) mod merge;
 pub(crate) mod scan;
 pub(crate) mod sort;
 pub(crate) mod spill;
-pub mod tasks;
+pub(crate) mod tasks;
 pub(crate) mod weights;
 
 use std::path::Path;

@@ -267,11 +267,6 @@ fn is_running(pid: u32) -> bool {
     pid == std::process::id() || Path::new(&format!("/proc/{pid}")).exists()
 }
 
-/// True for a temporary (`.NAME.tmp-PID[@HOST]`) of this host whose process no longer runs.
-pub fn is_stale_temporary(file_name: &str) -> bool {
-    temporary_owner(file_name).is_some_and(|o| o.is_gone(false))
-}
-
 /// The folders (by device, inode and birth time) this process has already swept of dead processes'
 /// temporaries: each is listed once, at the first file this process writes there, not at
 /// every file (an extraction writes tens of thousands of chunk files into one folder, and

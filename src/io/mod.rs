@@ -7,7 +7,7 @@
 //!
 //! This module owns file formats. It knows nothing of octrees, solvers or meshing.
 
-pub mod atomic;
+pub(crate) mod atomic;
 pub mod las;
 pub(crate) mod lzf;
 pub mod obj;
@@ -16,7 +16,7 @@ pub mod pcd;
 pub mod ply;
 pub mod xyz;
 
-pub use atomic::AtomicFile;
+pub use atomic::{resolve_link, stop_writing, AtomicFile};
 pub use las::{LasReader, LasWriter};
 pub use obj::{ObjReader, ObjWriter};
 pub use off::{OffReader, OffWriter};

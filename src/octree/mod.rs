@@ -9,7 +9,7 @@ pub mod flush;
 pub mod key;
 pub mod leaf;
 pub mod record;
-pub mod store;
+pub(crate) mod store;
 pub(crate) mod writer;
 
 pub use flush::SyncPolicy;

@@ -291,7 +291,7 @@ impl<'a> LevelKeys<'a> {
     }
 
     /// The keys as a vector.
-    pub fn to_vec(&self) -> Vec<NodeKey> {
+    pub fn to_vec(self) -> Vec<NodeKey> {
         self.iter().collect()
     }
 

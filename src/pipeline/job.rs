@@ -650,28 +650,26 @@ impl Job {
     /// assembles them.
     ///
     /// # Errors
-    /// As [`poisson::slab::solve_slab_task`].
+    /// `Error::InvalidArgument` unless `task < tasks`; the errors of the solve and of the
+    /// files.
     pub fn solve_task(
         &self,
         params: &PoissonParams,
         task: u32,
         tasks: u32,
         halo: u32,
-    ) -> Result<poisson::slab::SlabTaskReport> {
+    ) -> Result<poisson::SlabTaskReport> {
         let _run = self.task_run(Stage::Solve, Some((u64::from(task), u64::from(tasks))))?;
         poisson::slab::solve_slab_task(self.path(), params, Some(self.memory), task, tasks, halo)
     }
 
-    /// The step before the slab tasks (`poisson::slab::solve_coarse_levels`): the coarse
-    /// levels they share, solved once into `DIR/solve/slabs/coarse.bin`, under the job's
-    /// shared lock (as a task).
+    /// The step before the slab tasks (`poisson::slab`): the coarse levels they share,
+    /// solved once into `DIR/solve/slabs/coarse.bin` (unless it is there for these options
+    /// and this store), under the job's shared lock (as a task).
     ///
     /// # Errors
-    /// As [`poisson::slab::solve_coarse_levels`].
-    pub fn solve_coarse_levels(
-        &self,
-        params: &PoissonParams,
-    ) -> Result<poisson::slab::CoarseReport> {
+    /// The errors of the solve and of the files.
+    pub fn solve_coarse_levels(&self, params: &PoissonParams) -> Result<poisson::CoarseReport> {
         let _run = self.task_run(Stage::Solve, None)?;
         poisson::slab::solve_coarse_levels(self.path(), params, Some(self.memory))
     }

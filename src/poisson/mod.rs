@@ -53,7 +53,7 @@ pub mod params;
 mod prolong;
 mod relax;
 pub(crate) mod scratch;
-pub mod slab;
+pub(crate) mod slab;
 pub(crate) mod storage;
 mod system;
 mod tree;
@@ -64,6 +64,7 @@ pub use bspline::{Boundary, Degree};
 pub use evaluate::{LevelReport, PhaseReport, Solution};
 pub use params::PoissonParams;
 pub use scratch::Scratch;
+pub use slab::{CoarseReport, SlabTaskReport, DEFAULT_HALO as DEFAULT_SLAB_HALO};
 pub use storage::{
     keep_hierarchy, load_solution, load_solution_within, solve_job, SolveDir, SolveState,
 };

@@ -15,11 +15,11 @@
 //! to a mesh.
 
 pub(crate) mod blocks;
-pub mod frames;
+pub(crate) mod frames;
 pub(crate) mod fuse;
 pub(crate) mod lookup;
 pub(crate) mod mesh;
-pub mod raycast;
+pub(crate) mod raycast;
 pub(crate) mod volume;
 
 pub use blocks::BlockStore;
@@ -27,9 +27,13 @@ pub use fuse::integrate_frame;
 pub use lookup::VoxelLookup;
 pub use volume::{touched_blocks, FrameView};
 
-pub use frames::{open_sequence, DepthImage, Intrinsics, Sequence};
+pub use frames::{
+    open_sequence, read_depth_png, write_color_png, write_depth_png, ColorImage, DepthImage,
+    Intrinsics, Layout, Sequence,
+};
 pub use fuse::{fuse_sequence, FuseOptions, FuseReport};
 pub use mesh::extract_mesh;
+pub use raycast::{look_at, render_depth, write_sequence, SdfShape};
 pub use volume::{FusionParams, BLOCK, DEFAULT_VOXEL};
 
 use std::path::Path;

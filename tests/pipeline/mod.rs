@@ -445,7 +445,7 @@ fn info_names_the_missing_unit_of_ingest_and_slab_tasks() {
 
     // Slab task 2 of 3 only: the solve stopped before slab task 0; all three, the assembly.
     let solver = octosurf::poisson::PoissonParams::default();
-    let halo = octosurf::poisson::slab::DEFAULT_HALO;
+    let halo = octosurf::poisson::DEFAULT_SLAB_HALO;
     let solve_task = |k| {
         octosurf::Job::open(&job)
             .expect("job")

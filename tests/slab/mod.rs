@@ -5,7 +5,7 @@
 
 use std::path::{Path, PathBuf};
 
-use octosurf::poisson::slab::DEFAULT_HALO;
+use octosurf::poisson::DEFAULT_SLAB_HALO as DEFAULT_HALO;
 use octosurf::Job;
 
 use crate::common::octosurf;

@@ -4,10 +4,10 @@
 use glam::{DMat4, DVec3};
 
 use octosurf::tsdf::integrate_frame;
-use octosurf::tsdf::raycast::{look_at, render_depth, SdfShape};
 use octosurf::tsdf::BlockStore;
 use octosurf::tsdf::FrameView;
 use octosurf::tsdf::VoxelLookup;
+use octosurf::tsdf::{look_at, render_depth, SdfShape};
 use octosurf::tsdf::{FusionParams, Intrinsics};
 
 const INTRINSICS: Intrinsics = Intrinsics {
@@ -209,14 +209,8 @@ fn synthetic_sequence(dir: &std::path::Path, frames: usize) {
         major: 0.25,
         minor: 0.1,
     };
-    octosurf::tsdf::raycast::write_sequence(
-        dir,
-        &shape,
-        INTRINSICS,
-        (320, 240),
-        &orbit(frames, 1.0),
-    )
-    .expect("write sequence");
+    octosurf::tsdf::write_sequence(dir, &shape, INTRINSICS, (320, 240), &orbit(frames, 1.0))
+        .expect("write sequence");
 }
 
 #[test]
@@ -416,7 +410,7 @@ fn fused_bytes_do_not_depend_on_the_thread_count() {
 /// Writes colour images beside a synthetic sequence's depth images: each pixel gets the
 /// colour of the world point it sees (red where x > 0, blue elsewhere).
 fn paint_sequence(dir: &std::path::Path, poses: &[DMat4]) {
-    use octosurf::tsdf::frames::{read_depth_png, write_color_png, ColorImage};
+    use octosurf::tsdf::{read_depth_png, write_color_png, ColorImage};
     let k = INTRINSICS;
     for (i, pose) in poses.iter().enumerate() {
         let depth =
@@ -452,7 +446,7 @@ fn colour_images_give_vertices_the_colour_of_what_they_saw() {
         radius: 0.3,
     };
     let poses = orbit(16, 1.0);
-    octosurf::tsdf::raycast::write_sequence(dir.path(), &shape, INTRINSICS, (320, 240), &poses)
+    octosurf::tsdf::write_sequence(dir.path(), &shape, INTRINSICS, (320, 240), &poses)
         .expect("write sequence");
     paint_sequence(dir.path(), &poses);
     let sequence = open_sequence(dir.path()).expect("sequence");
@@ -490,9 +484,9 @@ fn colour_images_give_vertices_the_colour_of_what_they_saw() {
 
 #[test]
 fn a_tum_folder_fuses_to_the_surface_of_the_same_frames_in_seven_scenes_layout() {
-    use octosurf::tsdf::frames::{write_depth_png, Layout};
-    use octosurf::tsdf::raycast::render_depth;
+    use octosurf::tsdf::render_depth;
     use octosurf::tsdf::{fuse_sequence, open_sequence, FuseOptions};
+    use octosurf::tsdf::{write_depth_png, Layout};
     let dir = tempfile::tempdir().expect("tempdir");
     let shape = SdfShape::Torus {
         center: DVec3::ZERO,
@@ -503,7 +497,7 @@ fn a_tum_folder_fuses_to_the_surface_of_the_same_frames_in_seven_scenes_layout()
     let (seven, tum) = (dir.path().join("seven"), dir.path().join("tum"));
     std::fs::create_dir_all(tum.join("depth")).expect("mkdir");
     // The 7-Scenes folder stores depth at the TUM scale too, so both hold the same numbers.
-    octosurf::tsdf::raycast::write_sequence(&seven, &shape, INTRINSICS, (320, 240), &poses)
+    octosurf::tsdf::write_sequence(&seven, &shape, INTRINSICS, (320, 240), &poses)
         .expect("write sequence");
     let k = INTRINSICS;
     let intrinsics = format!("{} 0 {}\n0 {} {}\n0 0 1\n", k.fx, k.cx, k.fy, k.cy);
