@@ -184,7 +184,9 @@ fn run_job(args: &Args) -> anyhow::Result<ExitCode> {
         }
     }
     for stage in &summary.status.stages {
+        let begun = stage.state != octosurf::pipeline::StageState::NotStarted;
         let next = match (&stage.next, summary.status.running) {
+            (Some(next), _) if !begun => format!("; starts at {next}"),
             (Some(next), None) => format!("; stopped before {next}"),
             (Some(next), Some(_)) => format!("; next {next}"),
             (None, _) => String::new(),

@@ -152,12 +152,18 @@ impl JobStatus {
         let last = self.stages[..next]
             .iter()
             .rposition(|s| s.state == StageState::Done);
+        let stage = &self.stages[next];
+        // The unit the next stage starts at, when it is known before it begins.
+        let from = stage
+            .next
+            .as_ref()
+            .map_or_else(String::new, |n| format!(", from {n}"));
         Some(match last {
             Some(last) => format!(
-                "stopped after {}; {} is next",
-                self.stages[last].stage, self.stages[next].stage
+                "stopped after {}; {} is next{from}",
+                self.stages[last].stage, stage.stage
             ),
-            None => format!("stopped before {} began", self.stages[next].stage),
+            None => format!("stopped before {} began{from}", stage.stage),
         })
     }
 }
@@ -403,7 +409,7 @@ fn solve_progress(job: &JobDir, store: Option<&OctreeStore>) -> StageProgress {
                 "made by an older build (solve/state.json): solving again redoes it".into(),
             )
         }
-        Err(StateProblem::Missing) => return slab_progress(job),
+        Err(StateProblem::Missing) => return slab_progress(job, store),
         Err(problem) => {
             return new(
                 StageState::Stale,
@@ -461,8 +467,10 @@ fn solve_progress(job: &JobDir, store: Option<&OctreeStore>) -> StageProgress {
 }
 
 /// A solve with no state yet: its slab tasks' progress (`poisson::slab`) when the job holds
-/// some of their files, else not started.
-fn slab_progress(job: &JobDir) -> StageProgress {
+/// some of their files (or their folder: the coarse step was killed before it saved), else
+/// a solve whose first unit is level 0: begun when its folder is there (a solve makes it,
+/// then writes its state: one killed in between left no record), not started otherwise.
+fn slab_progress(job: &JobDir, store: Option<&OctreeStore>) -> StageProgress {
     let progress = |state, detail: String| StageProgress::new(Stage::Solve, state, "slab", detail);
     let Some((saved, tasks)) = crate::poisson::slab::tasks_saved(job) else {
         if job.solve_coarse().is_file() {
@@ -472,12 +480,31 @@ fn slab_progress(job: &JobDir) -> StageProgress {
             )
             .counted(0, None, Some("the slab tasks".into()));
         }
+        if job.solve_slabs_dir().is_dir() {
+            return progress(
+                StageState::InProgress,
+                "slab tasks: begun, the coarse levels not saved yet".into(),
+            )
+            .counted(0, None, Some("the coarse levels (coarse.bin)".into()));
+        }
+        let levels = store.map(|s| u64::from(s.depth()) + 1);
+        let first = Some("level 0".to_string());
+        if job.solve_dir().is_dir() {
+            return StageProgress::new(
+                Stage::Solve,
+                StageState::InProgress,
+                "level",
+                "begun, no level solved yet".into(),
+            )
+            .counted(0, levels, first);
+        }
         return StageProgress::new(
             Stage::Solve,
             StageState::NotStarted,
             "level",
             "not started".into(),
-        );
+        )
+        .counted(0, levels, first);
     };
     let next = (0..tasks).find(|&k| !job.solve_slab(k, tasks).is_file());
     progress(

@@ -390,8 +390,92 @@ fn info_names_the_unit_a_killed_ingest_stopped_at_in_every_phase() {
     assert_eq!(ingest.state, octosurf::pipeline::StageState::Done);
     assert_eq!(
         status.summary().as_deref(),
-        Some("stopped after ingest; solve is next")
+        Some("stopped after ingest; solve is next, from level 0")
     );
+}
+
+/// A solve killed before its first level or between levels (here by an observer that panics
+/// when the solve starts, then when it reports its first level: the solve unwinds as a killed
+/// one stops, leaving what it wrote): `status` names the level it stopped before, never
+/// just the stage, and the rerun continues there to the coefficients of an uninterrupted solve.
+#[test]
+fn info_names_the_level_a_killed_solve_stopped_at() {
+    use octosurf::ingest::Confidence;
+    use octosurf::pipeline::{Stage, StageState};
+    use octosurf::poisson::PoissonParams;
+    use octosurf::progress::{Event, Observer};
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::sync::Arc;
+
+    /// Panics once, at the first event `kill` picks.
+    struct Killer(fn(&Event<'_>) -> bool, AtomicBool);
+    impl Observer for Killer {
+        fn event(&self, event: &Event<'_>) {
+            if (self.0)(event) && !self.1.swap(true, Ordering::Relaxed) {
+                panic!("killed");
+            }
+        }
+    }
+    let killed_solve = |job: &Path, kill: fn(&Event<'_>) -> bool| {
+        let job = octosurf::Job::open(job)
+            .expect("job")
+            .with_observer(Arc::new(Killer(kill, AtomicBool::new(false))));
+        let run = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            job.solve(&PoissonParams::default())
+        }));
+        assert!(run.is_err(), "the solve was not killed");
+    };
+    let dir = tempfile::tempdir().expect("tempdir");
+    let ingested = |name: &str| {
+        let job = dir.path().join(name);
+        octosurf::Job::create(&job)
+            .expect("job")
+            .ingest(&["synthetic:sphere:8000".into()], 5, &Confidence::default())
+            .expect("ingest");
+        job
+    };
+    let job = ingested("job");
+    let status = octosurf::Job::open(&job).expect("job").status();
+    let solve = status.stage(Stage::Solve).expect("solve");
+    assert_eq!(
+        (solve.state, solve.next.as_deref(), solve.total),
+        (StageState::NotStarted, Some("level 0"), Some(6))
+    );
+    assert_eq!(
+        status.summary().as_deref(),
+        Some("stopped after ingest; solve is next, from level 0")
+    );
+
+    // Killed as the solve stage begins: nothing of it is on disk.
+    killed_solve(&job, |e| matches!(e, Event::StageStarted(Stage::Solve)));
+    assert_eq!(
+        octosurf::Job::open(&job)
+            .expect("job")
+            .status()
+            .summary()
+            .as_deref(),
+        Some("stopped after ingest; solve is next, from level 0")
+    );
+    // Killed once level 0 is saved (the solve's message about it): at level 1.
+    killed_solve(&job, |e| matches!(e, Event::TaskMessage { .. }));
+    let (current, next) = stopped_at(&job);
+    assert_eq!((current.stage, current.done), (Stage::Solve, 1));
+    assert_eq!(next, "level 1");
+
+    let resumed = octosurf::Job::open(&job)
+        .expect("job")
+        .solve(&PoissonParams::default())
+        .expect("resumed");
+    assert_eq!(resumed.levels_resumed, 1);
+    let whole = ingested("whole");
+    octosurf::Job::open(&whole)
+        .expect("job")
+        .solve(&PoissonParams::default())
+        .expect("solve");
+    for d in 0..=5 {
+        let level = |job: &Path| std::fs::read(JobDir::new(job).solve_level(d)).expect("level");
+        assert!(level(&job) == level(&whole), "level {d} differs");
+    }
 }
 
 /// The ingest's and the solve's cluster tasks leave only their own files (no manifest, no
