@@ -69,7 +69,7 @@ impl JobDir {
     /// What made the companion of input `index` (its options and input's identity), beside
     /// it: `input-NNN[-reoriented].state`.
     pub fn normals_record(&self, index: usize, reoriented: bool) -> PathBuf {
-        crate::normals::pipeline::record_path(&self.normals_companion(index, reoriented))
+        companion_record(&self.normals_companion(index, reoriented))
     }
 
     /// `normals/scans.ply`: registered range scans merged into one oriented cloud.
@@ -206,6 +206,11 @@ impl JobDir {
     pub fn tsdf_blocks(&self) -> PathBuf {
         self.tsdf_dir().join("blocks.log")
     }
+}
+
+/// Where the record of a normals companion is kept: beside it, `.state` for `.ply`.
+pub fn companion_record(companion: &Path) -> PathBuf {
+    companion.with_extension("state")
 }
 
 /// `chunk-KKKKKKK.EXT`.

@@ -32,6 +32,7 @@ use serde::{Deserialize, Serialize};
 use crate::core::PointSchema;
 use crate::error::{Error, Result};
 use crate::io::{self, pcd::PcdReader, Format};
+use crate::job::layout::companion_record;
 use crate::job::state::StateKind;
 use crate::job::{InputIdentity, JobDir};
 use crate::normals::{estimate_to_file, sensor_columns, ChunkedParams, NormalParams, Orientation};
@@ -183,7 +184,7 @@ impl CompanionRecord {
     /// The record beside `companion`, `None` when there is none or it cannot be read as one
     /// (a record from another version is read, and then differs by `format`).
     pub fn load(companion: &Path) -> Option<CompanionRecord> {
-        COMPANION_KIND.read_ok(&record_path(companion))
+        COMPANION_KIND.read_ok(&companion_record(companion))
     }
 
     /// Writes the record beside `companion` (write-then-rename).
@@ -191,7 +192,7 @@ impl CompanionRecord {
     /// # Errors
     /// I/O errors, naming the record's path.
     pub fn save(&self, companion: &Path) -> Result<()> {
-        COMPANION_KIND.write(&record_path(companion), self, true)
+        COMPANION_KIND.write(&companion_record(companion), self, true)
     }
 
     /// What differs between `self` (recorded) and `now`, in words, or `None` when equal.
@@ -235,11 +236,6 @@ impl CompanionRecord {
         }
         None
     }
-}
-
-/// Where the record of `companion` is kept: beside it, `.state` for `.ply`.
-pub fn record_path(companion: &Path) -> PathBuf {
-    companion.with_extension("state")
 }
 
 /// Returns the paths ingest should read, estimating companions under `job/normals/` as
@@ -337,7 +333,7 @@ fn prepare(
         let mine = task.map_or(true, |own| own(index));
         let computed_now = plan.computed_now() && mine;
         if computed_now {
-            let old_record = record_path(&plan.companion);
+            let old_record = companion_record(&plan.companion);
             match std::fs::remove_file(&old_record) {
                 Ok(()) => {}
                 Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
