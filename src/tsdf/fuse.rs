@@ -4,8 +4,11 @@
 //!
 //! # Job files (`JOB/tsdf/`)
 //! - `blocks.log`: the spill log (see `blocks`);
-//! - `state.bin`: bincode [`FuseState`]: what was fused with which options, and the log length
-//!   at the last checkpoint. Written by write-then-rename after the log is synced.
+//! - `state.bin`: [`FuseState`] in the job's one state format (`job::state`: magic, version,
+//!   checksum): what was fused with which options, and the log length at the last
+//!   checkpoint. Written by write-then-rename after the log is synced. A state of another
+//!   version (an older build's, or version 1's bare bincode record) or a damaged one is
+//!   not trusted: the fusion starts again from the first frame, saying why.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -14,7 +17,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
-use crate::io::atomic::AtomicFile;
+use crate::job::state::{StateKind, StateProblem};
 use crate::job::{JobDir, JobLock};
 use crate::tsdf::blocks::{self, BlockStore};
 use crate::tsdf::frames::{self, ColorImage, DepthImage, Sequence};
@@ -91,10 +94,6 @@ pub struct FuseReport {
 /// The resumable state of a job's fusion.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct FuseState {
-    /// `STATE_MAGIC`.
-    pub magic: [u8; 8],
-    /// `STATE_VERSION`.
-    pub version: u32,
     /// What was fused: folder, frame count, options (a readable fingerprint).
     pub fingerprint: String,
     /// Frames fused so far.
@@ -103,8 +102,16 @@ pub struct FuseState {
     pub log_len: u64,
 }
 
-const STATE_MAGIC: [u8; 8] = *b"OCTTSDF1";
-const STATE_VERSION: u32 = 1;
+/// The fusion's state record (version 2: in the job's state format; version 1 was a bare
+/// bincode record starting `OCTTSDF1`).
+const FUSE_KIND: StateKind = StateKind {
+    magic: *b"OCTTSDF2",
+    version: 2,
+    what: "fusion state",
+};
+
+/// The first bytes of a version-1 state (an older build's).
+const VERSION_1_MAGIC: &[u8; 8] = b"OCTTSDF1";
 
 /// Fuses the frames of `sequence` and returns the volume's blocks.
 ///
@@ -281,16 +288,18 @@ fn open_job(
     std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
     let log = paths.tsdf_blocks();
     let path = state_path(job);
-    if !path.exists() {
-        return Ok((BlockStore::open_log(&log, 0, with_color, budget)?, 0));
-    }
-    let bytes = std::fs::read(&path).map_err(|e| Error::io(&path, e))?;
-    let (state, _): (FuseState, usize) =
-        bincode::serde::decode_from_slice(&bytes, bincode::config::standard())
-            .map_err(|e| Error::format(&path, format!("bad fusion state: {e}")))?;
-    if state.magic != STATE_MAGIC || state.version != STATE_VERSION {
-        return Err(Error::format(&path, "not a fusion state of this version"));
-    }
+    let state: FuseState = match FUSE_KIND.read(&path) {
+        Ok(state) => state,
+        Err(problem) => {
+            if problem != StateProblem::Missing {
+                log::warn!(
+                    "{}: fusing again from the first frame",
+                    describe_state_problem(&path, &problem)
+                );
+            }
+            return Ok((BlockStore::open_log(&log, 0, with_color, budget)?, 0));
+        }
+    };
     if state.fingerprint != fingerprint {
         return Err(Error::Job {
             path: job.to_path_buf(),
@@ -313,15 +322,56 @@ fn checkpoint(
 ) -> Result<()> {
     let log_len = store.flush()?;
     let state = FuseState {
-        magic: STATE_MAGIC,
-        version: STATE_VERSION,
         fingerprint: fingerprint.to_string(),
         frames_done,
         log_len,
     };
-    let bytes = bincode::serde::encode_to_vec(&state, bincode::config::standard())
-        .map_err(|e| Error::format(state_path(job), format!("cannot encode state: {e}")))?;
-    let mut file = AtomicFile::create(&state_path(job))?;
-    file.write_all(&bytes)?;
-    file.commit()
+    FUSE_KIND.write(&state_path(job), &state, true)
+}
+
+/// The message for a state that cannot be used: an older build's (version 1) by name.
+fn describe_state_problem(path: &Path, problem: &StateProblem) -> String {
+    let version_1 = std::fs::read(path).is_ok_and(|b| b.starts_with(VERSION_1_MAGIC));
+    if version_1 {
+        return format!(
+            "{}: a fusion state of version 1, written by an older build (this build reads \
+             version {})",
+            path.display(),
+            FUSE_KIND.version
+        );
+    }
+    FUSE_KIND.describe(path, problem)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A checkpoint is read back as written; an older build's state (version 1, a bare
+    /// bincode record) or a damaged one makes the fusion start again from the first frame.
+    #[test]
+    fn a_state_of_another_version_restarts_the_fusion() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let job = dir.path();
+        let (mut store, first) = open_job(job, "inputs A", false, 16).expect("open");
+        assert_eq!(first, 0);
+        checkpoint(job, &mut store, "inputs A", 7).expect("checkpoint");
+        drop(store);
+        assert_eq!(open_job(job, "inputs A", false, 16).expect("open").1, 7);
+        match open_job(job, "inputs B", false, 16) {
+            Err(other) => assert!(other.to_string().contains("other inputs"), "{other}"),
+            Ok(_) => panic!("a job of other inputs was opened"),
+        }
+
+        let mut old = VERSION_1_MAGIC.to_vec();
+        old.extend_from_slice(&[1, 8, b'i', b'n', b'p', b'u', b't', b's', b' ', b'A', 7, 0]);
+        std::fs::write(state_path(job), &old).expect("write");
+        assert!(
+            describe_state_problem(&state_path(job), &StateProblem::Missing)
+                .contains("version 1, written by an older build")
+        );
+        assert_eq!(open_job(job, "inputs A", false, 16).expect("open").1, 0);
+        std::fs::write(state_path(job), b"OCTTSDF2 damaged").expect("write");
+        assert_eq!(open_job(job, "inputs A", false, 16).expect("open").1, 0);
+    }
 }
