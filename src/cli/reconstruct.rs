@@ -240,7 +240,6 @@ fn run_poisson(args: &Args) -> anyhow::Result<ExitCode> {
             precision: super::extract::precision(args.double),
             ..ExtractParams::default()
         },
-        sync,
         force: args.force,
     };
     let input = match &args.scans {

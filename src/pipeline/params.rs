@@ -9,7 +9,6 @@ use crate::dmc::trim::TrimOptions;
 use crate::dmc::Precision;
 use crate::ingest::Confidence;
 use crate::normals::NormalsMode;
-use crate::octree::flush::SyncPolicy;
 use crate::poisson::PoissonParams;
 
 /// The finest octree depth of a reconstruction when none is given.
@@ -112,7 +111,8 @@ impl ExtractParams {
 }
 
 /// Everything a reconstruction needs: the ingest's depth and weights, the normals, the
-/// solver, the extraction, and the resources.
+/// solver, the extraction, and the memory budget (when the store is flushed is the job's:
+/// [`crate::Job::with_sync`]).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Params {
     /// Finest octree depth.
@@ -127,8 +127,6 @@ pub struct Params {
     pub solver: PoissonParams,
     /// The extraction.
     pub extract: ExtractParams,
-    /// When the finished store reaches stable storage (a temporary job never needs it).
-    pub sync: SyncPolicy,
     /// Start the job over when it holds the work of other inputs or options (estimated
     /// normals, the store and everything made from it), instead of refusing.
     pub force: bool,
@@ -143,7 +141,6 @@ impl Default for Params {
             normals: NormalsOptions::default(),
             solver: PoissonParams::default(),
             extract: ExtractParams::default(),
-            sync: SyncPolicy::Later,
             force: false,
         }
     }
