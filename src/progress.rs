@@ -135,6 +135,27 @@ pub fn set_observer(observer: Option<Arc<dyn Observer>>) {
 
 /// Makes `observer` (when `Some`) hear the stages and tasks this thread starts until the
 /// guard drops; the one before comes back then.
+///
+/// ```
+/// use std::sync::{Arc, Mutex};
+/// use octosurf::progress::{self, Event, Observer, Stage};
+///
+/// # fn main() -> octosurf::Result<()> {
+/// let finished = Arc::new(Mutex::new(Vec::new()));
+/// let heard = finished.clone();
+/// let observer: Arc<dyn Observer> = Arc::new(move |event: &Event<'_>| {
+///     if let Event::StageFinished(stage) = event {
+///         heard.lock().expect("not poisoned").push(*stage);
+///     }
+/// });
+/// let _observed = progress::observe(Some(observer));
+/// let dir = tempfile::tempdir().expect("a temporary folder");
+/// let job = octosurf::Job::create(&dir.path().join("job"))?;
+/// job.ingest(&["synthetic:sphere:2000".into()], 4, &Default::default())?;
+/// assert_eq!(*finished.lock().expect("not poisoned"), [Stage::Ingest]);
+/// # Ok(())
+/// # }
+/// ```
 pub fn observe(observer: Option<Arc<dyn Observer>>) -> ObserveGuard {
     let before = observer.map(|o| SCOPED.with(|s| s.borrow_mut().replace(o)));
     ObserveGuard { before }
