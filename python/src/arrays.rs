@@ -178,11 +178,17 @@ pub fn point_set(
     })
 }
 
-/// `(vertices, faces)` of a mesh.
-pub fn mesh_tuple<'py>(py: Python<'py>, mesh: &PolyMesh) -> PyResult<Bound<'py, PyAny>> {
-    let vertices = vectors_array(py, mesh.positions());
-    let faces = faces_array(py, &mesh.faces)?;
-    Ok((vertices, faces).into_pyobject(py)?.into_any())
+/// `(vertices, faces)` of a mesh, taken by value: each part of it is freed as soon as its
+/// array is made, so that the mesh and its arrays are never all in memory at once.
+pub fn mesh_tuple(py: Python<'_>, mesh: PolyMesh) -> PyResult<Bound<'_, PyAny>> {
+    let PolyMesh {
+        vertices, faces, ..
+    } = mesh;
+    let vertex_array = vectors_array(py, &vertices.positions);
+    drop(vertices);
+    let face_array = faces_array(py, &faces)?;
+    drop(faces);
+    Ok((vertex_array, face_array).into_pyobject(py)?.into_any())
 }
 
 /// A mesh or cloud as a dict: `vertices`, and when present `faces`, `normals`, `colors` and

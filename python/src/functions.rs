@@ -14,6 +14,7 @@ use octosurf::grid::{closed_isosurface, marching_cubes, Inside, IsoParams, Volum
 use octosurf::io::{self, WriteOptions};
 use octosurf::normals::{NormalParams, Orientation};
 use octosurf::pipeline::params::{DEFAULT_DEPTH, DEFAULT_NORMALS_K};
+use octosurf::pipeline::StageStats;
 use octosurf::progress;
 use octosurf::tsdf::{self, FuseOptions, FusionParams, DEFAULT_VOXEL};
 
@@ -34,11 +35,14 @@ const _: () = assert!(DEFAULT_DEPTH == 10);
 /// which also bounds the process's resident set while the call works (see `resident_bound`);
 /// `point_weight` and `samples_per_node` are the solver's; `trim`, `min_island` and
 /// `min_component` as for the command line; `progress` an optional callable given each
-/// progress event as a dict. Returns (vertices (V, 3) float64, faces (F, 3) int64).
+/// progress event as a dict; `stats` a path where the stages' measurements are written as
+/// JSON (`{"stages": [...]}`: each stage's wall and CPU seconds, peak memory, bytes read
+/// and written, counts, as the command line's `reconstruct --stats` records them). Returns
+/// (vertices (V, 3) float64, faces (F, 3) int64).
 #[pyfunction]
 #[pyo3(signature = (points, normals=None, depth=10, *, colors=None, memory=None,
     point_weight=None, samples_per_node=None, normals_k=None, viewpoint=None, trim=None,
-    min_island=None, min_component=None, progress=None))]
+    min_island=None, min_component=None, progress=None, stats=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn reconstruct<'py>(
     py: Python<'py>,
@@ -55,6 +59,7 @@ pub fn reconstruct<'py>(
     min_island: Option<f64>,
     min_component: Option<f64>,
     progress: Option<Py<PyAny>>,
+    stats: Option<PathBuf>,
 ) -> PyResult<Bound<'py, PyAny>> {
     let colors = colors.map(|c| arrays::colors(&c, "colors")).transpose()?;
     let cloud = arrays::point_set(&points, normals.as_ref(), colors)?;
@@ -80,14 +85,31 @@ pub fn reconstruct<'py>(
     )?;
     let observer = Callback::new(progress);
     let listener = observer.clone();
-    let mesh = py.detach(move || {
+    let report = py.detach(move || {
         let _observed = progress::observe(listener.map(|o| o as _));
-        octosurf::reconstruct(&cloud, &params)
+        let report = octosurf::pipeline::reconstruct_report(cloud, &params)?;
+        if let Some(path) = &stats {
+            write_stats(path, &report.stages)?;
+        }
+        Ok::<_, octosurf::Error>(report)
     });
     if let Some(observer) = observer {
         observer.raise()?;
     }
-    arrays::mesh_tuple(py, &mesh.or_raise()?)
+    let mesh = report
+        .or_raise()?
+        .mesh
+        .ok_or_else(|| value_error("the run made no mesh"))?;
+    arrays::mesh_tuple(py, mesh)
+}
+
+/// Writes `{"stages": [...]}` to `path` (replaced only once complete).
+fn write_stats(path: &std::path::Path, stages: &[StageStats]) -> octosurf::Result<()> {
+    let text = serde_json::to_vec_pretty(&serde_json::json!({ "stages": stages }))
+        .map_err(|e| octosurf::Error::format(path, format!("cannot encode stats: {e}")))?;
+    let mut file = io::AtomicFile::create(path)?;
+    file.write_all(&text)?;
+    file.commit()
 }
 
 /// The bound in bytes that the library keeps this process's resident set within now, or
@@ -247,7 +269,7 @@ pub fn iso<'py>(
             marching_cubes(&volume, &params)
         }
     });
-    arrays::mesh_tuple(py, &mesh)
+    arrays::mesh_tuple(py, mesh)
 }
 
 /// Fuses a folder of depth frames with poses (7-Scenes or TUM RGB-D layout) into a sparse
@@ -292,7 +314,7 @@ pub fn fuse<'py>(
     let mesh = py
         .detach(|| tsdf::fuse(&frames, &options).map(|fused| fused.mesh))
         .or_raise()?;
-    arrays::mesh_tuple(py, &mesh)
+    arrays::mesh_tuple(py, mesh)
 }
 
 /// Unit normals (N, 3) of `points` (N, 3) by plane fits to the `k` nearest neighbours

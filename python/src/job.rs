@@ -187,7 +187,7 @@ impl Job {
         .params();
         let Some(output) = output else {
             let (mesh, _report) = self.run(py, |job| job.extract_mesh(&params))?;
-            return arrays::mesh_tuple(py, &mesh);
+            return arrays::mesh_tuple(py, mesh);
         };
         let write = WriteOptions { ascii };
         let report = self.run(py, |job| job.extract_to(&params, &output, &write))?;

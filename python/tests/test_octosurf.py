@@ -2,6 +2,7 @@
 format and through Open3D and trimesh, the Job stages, iso, fuse, normals, progress, errors
 and the GIL. Small inputs (depth 5-6), so that the suite runs in seconds on a debug build."""
 
+import json
 import threading
 import time
 from pathlib import Path
@@ -76,10 +77,18 @@ def test_reconstruct_estimates_missing_normals_and_takes_float32_lists():
     assert torus_distance(vertices).mean() < 2e-3
 
 
-def test_reconstruct_reports_progress_through_the_callback():
+def test_reconstruct_reports_progress_through_the_callback_and_its_stages_in_stats(tmp_path):
     points, normals = torus(5_000)
     events = []
-    octosurf.reconstruct(points, normals, depth=5, progress=events.append)
+    stats = tmp_path / "stats.json"
+    _, faces = octosurf.reconstruct(
+        points, normals, depth=5, progress=events.append, stats=stats
+    )
+    stages = json.loads(stats.read_text())["stages"]
+    assert [s["name"] for s in stages] == ["normals", "ingest", "solve", "extract"]
+    assert stages[1]["counts"]["points"] == len(points)
+    assert stages[3]["counts"]["triangles"] == len(faces)
+    assert all(s["wall_seconds"] > 0 and s["cpu_seconds"] >= 0 for s in stages)
     started = [e["stage"] for e in events if e["kind"] == "stage_started"]
     finished = [e["stage"] for e in events if e["kind"] == "stage_finished"]
     for stage in ("ingest", "solve", "extract"):

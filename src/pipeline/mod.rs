@@ -20,7 +20,9 @@ pub(crate) mod summary;
 
 pub use job::{BuiltinReport, ExtractReport, Job, NormalsReport, ScansReport, SolveReport};
 pub use params::{ExtractParams, NormalsOptions, Params};
-pub use runner::{reconstruct, run, Mesh, PointSet, Prepared, RunInput, RunOutput, RunReport};
+pub use runner::{
+    reconstruct, reconstruct_report, run, Mesh, PointSet, Prepared, RunInput, RunOutput, RunReport,
+};
 pub use stats::StageStats;
 pub use status::{status, JobStatus, Stage, StageProgress, StageState};
 pub use summary::{describe, InputSummary, JobSummary};

@@ -264,45 +264,85 @@ pub fn run(
 /// `Error::InvalidArgument` for an empty cloud; the stages' errors (e.g. a point without a
 /// finite position is dropped, a cloud whose normals cannot be estimated is refused).
 pub fn reconstruct(points: &PointSet, params: &Params) -> Result<Mesh> {
-    if points.is_empty() {
-        return Err(Error::InvalidArgument(
-            "an empty cloud has no surface".into(),
-        ));
-    }
     let _bounded = crate::resident::bounded(params.memory_budget());
-    let temporary = tempfile::tempdir().map_err(|e| Error::io(std::env::temp_dir(), e))?;
-    // A temporary job is removed at the end: flushing its store would only cost time.
-    let job = Job::create(&temporary.path().join("job"))?
-        .with_memory(params.memory_budget())
-        .with_sync(SyncPolicy::Never);
-    let cloud = job.dir().given_input();
-    let dir = job.dir().input_dir();
-    std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
-    let mut schema = crate::core::PointSchema::positions(crate::core::ScalarType::F64);
-    if !points.normals.is_empty() {
-        schema.normal_type = Some(crate::core::ScalarType::F64);
-    }
-    schema.has_colors = !points.colors.is_empty();
-    let mut sink = create_sink(&cloud, &schema, &WriteOptions::default())?;
-    if points.extras.is_empty() {
-        sink.write_vertices(points)?;
-    } else {
-        // Extra properties have no names here: the cloud is written without them.
-        sink.write_vertices(&PointChunk {
-            positions: points.positions.clone(),
-            normals: points.normals.clone(),
-            colors: points.colors.clone(),
-            extras: Vec::new(),
-        })?;
-    }
-    sink.finish()?;
-    let report = run(
-        &job,
-        &RunInput::Files(vec![cloud]),
-        params,
-        RunOutput::Memory,
-    )?;
-    report
+    let temporary = TemporaryJob::with_cloud(points, params)?;
+    temporary
+        .run(params)?
         .mesh
         .ok_or_else(|| Error::InvalidArgument("the run made no mesh".into()))
+}
+
+/// [`reconstruct`] with the run's report: the mesh (in [`RunReport::mesh`]) and what each
+/// stage did and took ([`RunReport::stages`], as the command line's `reconstruct --stats`
+/// records them), for a caller that measures or logs the run. The cloud is taken by value
+/// and dropped once it is written into the job, so that the run does not hold it in memory
+/// beside its own working set (the Python package hands over its copy of the arrays).
+///
+/// # Errors
+/// As [`reconstruct`].
+pub fn reconstruct_report(points: PointSet, params: &Params) -> Result<RunReport> {
+    let _bounded = crate::resident::bounded(params.memory_budget());
+    let temporary = TemporaryJob::with_cloud(&points, params)?;
+    drop(points);
+    temporary.run(params)
+}
+
+/// A throw-away job holding a cloud given in memory, removed when dropped.
+struct TemporaryJob {
+    job: Job,
+    cloud: PathBuf,
+    /// Removes the folder when dropped (after `job`).
+    _folder: tempfile::TempDir,
+}
+
+impl TemporaryJob {
+    /// A temporary job with `points` written into it once (a PLY of doubles).
+    fn with_cloud(points: &PointSet, params: &Params) -> Result<TemporaryJob> {
+        if points.is_empty() {
+            return Err(Error::InvalidArgument(
+                "an empty cloud has no surface".into(),
+            ));
+        }
+        let folder = tempfile::tempdir().map_err(|e| Error::io(std::env::temp_dir(), e))?;
+        // A temporary job is removed at the end: flushing its store would only cost time.
+        let job = Job::create(&folder.path().join("job"))?
+            .with_memory(params.memory_budget())
+            .with_sync(SyncPolicy::Never);
+        let cloud = job.dir().given_input();
+        let dir = job.dir().input_dir();
+        std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
+        let mut schema = crate::core::PointSchema::positions(crate::core::ScalarType::F64);
+        if !points.normals.is_empty() {
+            schema.normal_type = Some(crate::core::ScalarType::F64);
+        }
+        schema.has_colors = !points.colors.is_empty();
+        let mut sink = create_sink(&cloud, &schema, &WriteOptions::default())?;
+        if points.extras.is_empty() {
+            sink.write_vertices(points)?;
+        } else {
+            // Extra properties have no names here: the cloud is written without them.
+            sink.write_vertices(&PointChunk {
+                positions: points.positions.clone(),
+                normals: points.normals.clone(),
+                colors: points.colors.clone(),
+                extras: Vec::new(),
+            })?;
+        }
+        sink.finish()?;
+        Ok(TemporaryJob {
+            job,
+            cloud,
+            _folder: folder,
+        })
+    }
+
+    /// The pipeline on the job's cloud, the mesh kept in memory.
+    fn run(&self, params: &Params) -> Result<RunReport> {
+        run(
+            &self.job,
+            &RunInput::Files(vec![self.cloud.clone()]),
+            params,
+            RunOutput::Memory,
+        )
+    }
 }

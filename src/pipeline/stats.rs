@@ -19,6 +19,7 @@ pub struct StageMeter {
     start: Instant,
     cpu_start: f64,
     io_start: IoCounters,
+    releases_start: u64,
     sampler: PeakSampler,
 }
 
@@ -41,6 +42,9 @@ pub struct StageStats {
     pub bytes_read: u64,
     /// Bytes the stage wrote to storage (`write_bytes`).
     pub bytes_written: u64,
+    /// Times the resident-set bound released the mapped files' pages during the stage
+    /// (`resident`): many mean the stage worked near its budget and faulted pages back in.
+    pub resident_releases: u64,
     /// True when the stage found its work already done in the job (a rerun).
     pub already_done: bool,
     /// Stage-specific counts (points, nodes, levels, vertices, triangles ...).
@@ -55,6 +59,7 @@ impl StageMeter {
             start: Instant::now(),
             cpu_start: memory::cpu_seconds(),
             io_start: IoCounters::now(),
+            releases_start: crate::resident::releases().releases,
             sampler: PeakSampler::start(Duration::from_millis(20)),
         }
     }
@@ -71,6 +76,7 @@ impl StageMeter {
             peak_resident_bytes: peaks.resident,
             bytes_read: io.read_bytes,
             bytes_written: io.write_bytes,
+            resident_releases: crate::resident::releases().releases - self.releases_start,
             already_done,
             counts,
         }
