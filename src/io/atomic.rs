@@ -67,7 +67,7 @@ pub fn discard_temporary(temp: &Path) {
 }
 
 /// For a process about to exit on a signal: removes every live temporary and makes every
-/// later [`create_temporary`], [`rename_temporary`] and [`discard_temporary`] wait for the
+/// later `create_temporary`, `rename_temporary` and `discard_temporary` wait for the
 /// exit, so that no file appears or is completed after this; returns how many were removed.
 /// A unit a thread was writing is simply not done, as after `kill -9`, and a rerun does it.
 pub fn stop_writing() -> usize {

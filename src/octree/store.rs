@@ -701,7 +701,7 @@ impl OctreeStore {
     }
 
     /// The record of node `index` of level `depth` (a zero record with its key for a node
-    /// without points, see [`LevelView::record`]).
+    /// without points, see `LevelView::record`).
     ///
     /// # Panics
     /// When `index` is past the level.
