@@ -1,7 +1,9 @@
 //! `octosurf extract --job DIR -o OUT`: the mesh of χ = iso over the job's octree, by dual
 //! marching cubes (`octosurf::dmc`), after `octosurf ingest` and `octosurf solve`; each chunk
 //! saved in `DIR/extract/` (resumable), then streamed into the output's writer.
-//! `--task K --tasks N` only contours chunks `K mod N` (one task of an array job). With
+//! `--task K --tasks N` only contours chunks `K mod N` (one task of an array job;
+//! `--assembly-tasks`: assembles the K-th of N ranges of chunks into a piece, and the run with
+//! `-o` streams the pieces). With
 //! `--trim` or `--min-component`, a component task per chunk (`octosurf::dmc::components`,
 //! saved in `DIR/extract/components/`) follows, then the kept mesh is streamed: never held
 //! whole. This file only turns arguments into calls; the output goes through the writers'
@@ -79,6 +81,18 @@ pub struct Args {
     /// array job after the first), and a last run without --task assembles.
     #[arg(long, requires = "task", help_heading = "Cluster")]
     pub component_tasks: bool,
+    /// With --task: run the assembly tasks (the K-th of N contiguous ranges of the chunks,
+    /// each into DIR/extract/pieces/piece-K-of-N.bin) instead of the contouring tasks; every
+    /// chunk (and, with --trim / --min-component, its components) must be done first, and
+    /// a last run with -o OUT streams the pieces into OUT: the bytes of one process's
+    /// assembly. Give them --double when the last run has it.
+    #[arg(
+        long,
+        requires = "task",
+        conflicts_with = "component_tasks",
+        help_heading = "Cluster"
+    )]
+    pub assembly_tasks: bool,
 }
 
 impl Args {
@@ -136,6 +150,18 @@ fn extract(
                 start.elapsed().as_secs_f64(),
                 report.contoured,
                 report.reused
+            );
+            return Ok(ExitCode::SUCCESS);
+        }
+        if args.assembly_tasks {
+            let report = job.assembly_task(params, task, tasks)?;
+            note!(
+                "octosurf: assembly task {task} of {tasks} done in {:.2} s ({} chunks: {} \
+                 vertices, {} triangles)",
+                start.elapsed().as_secs_f64(),
+                report.chunks,
+                report.vertices,
+                report.triangles
             );
             return Ok(ExitCode::SUCCESS);
         }

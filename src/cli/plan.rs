@@ -1,7 +1,8 @@
 //! `octosurf plan INPUT... --job DIR -o OUT [options] --slurm|--local`: a job's whole run as
 //! stages of tasks on a shared job directory: the ingest's scan and spill tasks and its
 //! finish, the solve's coarse levels, its slab tasks and their assembly (or one solve), the extraction's chunk
-//! tasks, the component tasks (with --trim or --min-component) and the assembly into OUT. `--slurm` writes batch scripts into
+//! tasks, the component tasks (with --trim or --min-component), the assembly tasks (a piece of the
+//! mesh each) and their finish into OUT. `--slurm` writes batch scripts into
 //! `DIR/slurm/` (`octosurf::plan::slurm`) and prints the one `sbatch` command that submits
 //! the chain; `--local` prints the same plan as shell commands for one machine. This file
 //! turns the options into each stage's command line; it runs nothing.
@@ -279,6 +280,16 @@ fn stages(args: &Args, job: &Path, memory: Option<u64>) -> anyhow::Result<Vec<Pl
             .concat(),
         });
     }
+    let mut pieces = [tasks_of(n, extract), vec!["--assembly-tasks".into()]].concat();
+    if args.double {
+        pieces.push("--double".into());
+    }
+    stages.push(PlanStage {
+        name: "assemble-pieces".into(),
+        what: "the mesh's part of the chunks in range K of N, into a piece".into(),
+        tasks: Some(n),
+        args: pieces,
+    });
     let mut assemble = [
         program("extract"),
         vec!["-o".into(), text(&absolute(&args.output)?)],
@@ -293,7 +304,7 @@ fn stages(args: &Args, job: &Path, memory: Option<u64>) -> anyhow::Result<Vec<Pl
     }
     stages.push(PlanStage {
         name: "assemble".into(),
-        what: "the chunks streamed into the output mesh".into(),
+        what: "the assembly tasks' pieces streamed into the output mesh".into(),
         tasks: None,
         args: with_memory(assemble),
     });

@@ -3,7 +3,7 @@
 //!
 //! This module owns the per-chunk component task ([`chunk_components`]), the join of the
 //! chunks' components over a small graph ([`TrimPlan`]) and the streamed output of the kept
-//! faces and vertices ([`assemble_trimmed`]). It does not contour (`stream`) and does not
+//! faces and vertices ([`Trimmed`]). It does not contour (`stream`) and does not
 //! touch files (`job` saves the tasks' results next to the chunk files).
 //!
 //! # Method
@@ -53,8 +53,8 @@ use glam::DVec3;
 use serde::{Deserialize, Serialize};
 
 use super::contour::{vertex_owner_key, FaceKey, VertexId};
-use super::precision::{has_near_corners, FloatGuard, Precision};
-use super::stream::{ChunkLayout, ChunkPart, MeshOut, PartSource};
+use super::precision::{has_near_corners, Precision};
+use super::stream::{AssemblyOut, ChunkLayout, ChunkPart, NearFace, PartSource};
 use crate::core::{FaceList, PointChunk, PointSchema};
 use crate::error::{Error, Result};
 use crate::mesh::split::vertex_fans;
@@ -749,84 +749,87 @@ fn push_vertex(
     }
 }
 
-/// Streams the kept part of the mesh into `out` (schema `schema`, whose position type is
-/// `precision`'s; its density column only when `schema` has one), in the order of the module
-/// docs: the faces first, then the vertices (rounded as `dmc::precision` says, once its
-/// guard has seen every face).
-///
-/// # Errors
-/// The errors of the sources and of `out`; the stage error `ExtractError::FloatsCollide` of
-/// `job` when floats cannot keep a triangle's corners apart.
-#[allow(clippy::too_many_arguments)]
-pub fn assemble_trimmed(
-    parts: &(dyn PartSource + Sync),
-    source: &(dyn ComponentSource + Sync),
-    plan: &TrimPlan,
-    layout: ChunkLayout,
-    schema: &PointSchema,
-    precision: Precision,
-    job: &std::path::Path,
-    map: &(dyn Fn(DVec3) -> DVec3 + Sync),
-    out: &mut dyn MeshOut,
-) -> Result<(u64, u64)> {
-    let chunks = &plan.chunks;
-    let density = !schema.extras.is_empty();
-    // Pinch copies by output vertex: index of its first copy and its moved faces.
-    let mut copies: HashMap<Slot, Copies<'_>> = HashMap::new();
-    for (i, &k) in chunks.iter().enumerate() {
-        let mut next = plan.copy_base[i];
-        for s in &plan.splits[i] {
-            copies.insert((k, s.slot), (next, &s.moved));
-            next += u64::from(s.fans) - 1;
-        }
-    }
-    let mut triangles = 0u64;
-    let mut guard = FloatGuard::new(precision);
-    let single = precision == Precision::Single;
-    let faces_of = |i| {
-        kept_faces(
+/// The streamed output of the kept part of the mesh ([`Trimmed::assemble_range`]): what it
+/// reads, the parts, the components, their join, the chunking and the output's schema (whose
+/// position type is the precision's; its density column only when the schema has one).
+pub(crate) struct Trimmed<'a> {
+    pub parts: &'a (dyn PartSource + Sync),
+    pub source: &'a (dyn ComponentSource + Sync),
+    pub plan: &'a TrimPlan,
+    pub layout: ChunkLayout,
+    pub schema: &'a PointSchema,
+}
+
+impl Trimmed<'_> {
+    /// The kept part of the chunks at positions `range` of the plan's chunks, into `out` in
+    /// the order of the module docs: their faces, their kept vertices, their pinch copies
+    /// (indices into the whole kept mesh; one process streams them, rounding the vertices once
+    /// the float guard has seen every face, `stream::Streamed`).
+    ///
+    /// # Errors
+    /// The errors of the sources and of `out` (`Streamed`'s: the stage error
+    /// `ExtractError::FloatsCollide` when floats cannot keep a triangle's corners apart).
+    pub(crate) fn assemble_range(
+        &self,
+        precision: Precision,
+        map: &(dyn Fn(DVec3) -> DVec3 + Sync),
+        range: std::ops::Range<usize>,
+        out: &mut dyn AssemblyOut,
+    ) -> Result<()> {
+        let Trimmed {
             parts,
             source,
             plan,
             layout,
-            &copies,
-            single.then_some(map),
-            i,
-        )
-    };
-    in_windows(chunks.len(), faces_of, |(faces, near)| {
-        for (corners, positions) in near {
-            guard.record(corners, positions);
-        }
-        triangles += faces.len() as u64;
-        out.faces(&faces)
-    })?;
-    let positions = guard.resolve().map_err(|e| Error::stage(job, e))?;
-    let mut written = 0u64;
-    let mut write = |mut chunk: PointChunk| {
-        positions.apply(&mut chunk, written);
-        written += chunk.len() as u64;
-        out.vertices(&chunk)
-    };
-    in_windows(
-        chunks.len(),
-        |i| kept_vertices(parts, source, plan, schema, map, i),
-        &mut write,
-    )?;
-    for (i, &k) in chunks.iter().enumerate() {
-        if plan.splits[i].is_empty() {
-            continue;
-        }
-        let part = parts.load(k)?;
-        let mut chunk = PointChunk::for_schema(schema);
-        for s in &plan.splits[i] {
-            for _ in 1..s.fans {
-                push_vertex(&mut chunk, &part, s.slot, map, density);
+            schema,
+        } = *self;
+        let chunks = &plan.chunks;
+        let density = !schema.extras.is_empty();
+        // Pinch copies by output vertex: index of its first copy and its moved faces.
+        let mut copies: HashMap<Slot, Copies<'_>> = HashMap::new();
+        for (i, &k) in chunks.iter().enumerate() {
+            let mut next = plan.copy_base[i];
+            for s in &plan.splits[i] {
+                copies.insert((k, s.slot), (next, &s.moved));
+                next += u64::from(s.fans) - 1;
             }
         }
-        write(chunk)?;
+        let single = precision == Precision::Single;
+        let first = range.start;
+        let faces_of = |i| {
+            kept_faces(
+                parts,
+                source,
+                plan,
+                layout,
+                &copies,
+                single.then_some(map),
+                first + i,
+            )
+        };
+        in_windows(range.len(), faces_of, |(faces, near)| {
+            out.faces(&faces, &near)
+        })?;
+        in_windows(
+            range.len(),
+            |i| kept_vertices(parts, source, plan, schema, map, first + i),
+            |chunk| out.vertices(chunk),
+        )?;
+        for i in range {
+            if plan.splits[i].is_empty() {
+                continue;
+            }
+            let part = parts.load(chunks[i])?;
+            let mut chunk = PointChunk::for_schema(schema);
+            for s in &plan.splits[i] {
+                for _ in 1..s.fans {
+                    push_vertex(&mut chunk, &part, s.slot, map, density);
+                }
+            }
+            out.copies(chunk)?;
+        }
+        Ok(())
     }
-    Ok((triangles, positions.moved() as u64))
 }
 
 /// Pinch copies of an output vertex: the index of its first copy and its moved faces.
@@ -885,7 +888,7 @@ fn kept_vertices(
 
 /// The faces of a chunk with their output vertex indices, and those of them two of whose
 /// corners are near in floats (`dmc::precision`) with their corners' output positions.
-type KeptFaces = (FaceList, Vec<([u32; 3], [DVec3; 3])>);
+type KeptFaces = (FaceList, Vec<NearFace>);
 
 /// The kept faces of the chunk at `position` among the plan's chunks, with their output
 /// vertex indices; with `map` (float output), also the faces with near corners.

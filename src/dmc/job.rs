@@ -32,13 +32,14 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::components::{
-    assemble_trimmed, chunk_components, ChunkComponents, CleanReport, ComponentSource, TrimPlan,
+    chunk_components, ChunkComponents, CleanReport, ComponentSource, TrimPlan, Trimmed,
 };
 use super::dual_grid::DualGrid;
 use super::files;
 use super::precision::Precision;
 use super::stream::{
-    assemble_as, contour_part, AssemblyReport, ChunkLayout, ChunkPart, MeshOut, PartSource,
+    assemble_as, assemble_range, contour_part, AssemblyOut, AssemblyReport, ChunkLayout, ChunkPart,
+    MeshOut, PartSource, Streamed,
 };
 use super::{ExtractOptions, ImplicitField};
 use crate::error::{Error, Result};
@@ -398,6 +399,32 @@ impl ExtractDir {
         let job = self.job.root();
         assemble_as(self, layout, options, precision, job, map, out)
     }
+
+    /// The positions in [`ExtractDir::chunks`] that assembly task `task` of `tasks`
+    /// assembles: a contiguous range, so that the pieces in task order are the mesh's order.
+    pub fn assembly_range(&self, task: u64, tasks: u64) -> std::ops::Range<usize> {
+        let n = self.chunks.len() as u128;
+        let at = |k: u64| (n * u128::from(k) / u128::from(tasks.max(1))) as usize;
+        at(task)..at(task + 1)
+    }
+
+    /// The chunks at positions `range` of [`ExtractDir::chunks`] assembled (untrimmed) into
+    /// `out`, as the one-process assembly hands them on (an assembly task's piece,
+    /// `dmc::pieces`); every chunk must have a file. The report's vertices are the whole
+    /// mesh's, its split vertices the range's.
+    ///
+    /// # Errors
+    /// As [`ExtractDir::assemble_into`].
+    pub(crate) fn assemble_range_into(
+        &self,
+        precision: Precision,
+        map: &dyn Fn(DVec3) -> DVec3,
+        range: std::ops::Range<usize>,
+        out: &mut dyn AssemblyOut,
+    ) -> Result<AssemblyReport> {
+        let (layout, options) = (self.state.layout(), &self.state.options);
+        assemble_range(self, layout, options, precision, map, range, out)
+    }
 }
 
 /// What `components/state.bin` records: everything the component files depend on.
@@ -693,7 +720,8 @@ impl<'d> ComponentsDir<'d> {
     /// `map`; the density column only when `density`); every chunk must have both files.
     ///
     /// # Errors
-    /// As [`TrimPlan::join`] and [`assemble_trimmed`].
+    /// As [`TrimPlan::join`]; the stage error `ExtractError::FloatsCollide` when floats cannot
+    /// keep a triangle's corners apart; the errors of `out`.
     pub fn assemble_into(
         &self,
         min_island: f64,
@@ -703,32 +731,61 @@ impl<'d> ComponentsDir<'d> {
         map: &(dyn Fn(DVec3) -> DVec3 + Sync),
         out: &mut dyn MeshOut,
     ) -> Result<(CleanReport, AssemblyReport)> {
-        let layout = self.extract.state.layout();
+        let mut streamed = Streamed::new(precision, self.extract.job.root(), out);
+        let all = 0..self.extract.chunks.len();
+        let (vertices, clean) = self.assemble_range_into(
+            min_island,
+            min_component,
+            density,
+            precision,
+            map,
+            all,
+            &mut streamed,
+        )?;
+        let (triangles, float_moved) = streamed.finish();
+        Ok((
+            clean,
+            AssemblyReport {
+                vertices,
+                triangles,
+                split_vertices: clean.split_vertices,
+                float_moved,
+            },
+        ))
+    }
+}
+
+impl ComponentsDir<'_> {
+    /// The join of every chunk's components, then the kept part of the chunks at positions
+    /// `range` of `ExtractDir::chunks` into `out` (an assembly task's piece); every chunk
+    /// must have both files. Returns the kept mesh's vertex count and what was removed.
+    ///
+    /// # Errors
+    /// As [`ComponentsDir::assemble_into`].
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn assemble_range_into(
+        &self,
+        min_island: f64,
+        min_component: f64,
+        density: bool,
+        precision: Precision,
+        map: &(dyn Fn(DVec3) -> DVec3 + Sync),
+        range: std::ops::Range<usize>,
+        out: &mut dyn AssemblyOut,
+    ) -> Result<(u64, CleanReport)> {
         let plan = TrimPlan::join(self, &self.extract.chunks, min_island, min_component)?;
         let mut options = self.extract.state.options;
         options.density = density && options.density;
         let schema = super::stream::output_schema(&options, precision);
-        let job = self.extract.job.root();
-        let (triangles, float_moved) = assemble_trimmed(
-            self.parts(),
-            self,
-            &plan,
-            layout,
-            &schema,
-            precision,
-            job,
-            map,
-            out,
-        )?;
-        Ok((
-            plan.report,
-            AssemblyReport {
-                vertices: plan.vertices,
-                triangles,
-                split_vertices: plan.report.split_vertices,
-                float_moved,
-            },
-        ))
+        let trimmed = Trimmed {
+            parts: self.parts(),
+            source: self,
+            plan: &plan,
+            layout: self.extract.state.layout(),
+            schema: &schema,
+        };
+        trimmed.assemble_range(precision, map, range, out)?;
+        Ok((plan.vertices, plan.report))
     }
 }
 

@@ -6,7 +6,8 @@
 //! `dual_grid` the leaves and dual cells, `contour` the per-cell triangles and global vertex and face ids, `stream` the chunk parts
 //! (a chunk with its halo) and their canonical, streamed assembly, `chunks` the in-memory
 //! driver, `job` the resumable extraction in a job directory (a file per chunk, chunks as
-//! independent tasks), `split` (re-exported from `mesh::split`) the vertex splitting of the
+//! independent tasks), `pieces` the assembly as tasks (a piece of the mesh per task, streamed
+//! into the output by the finish), `split` (re-exported from `mesh::split`) the vertex splitting of the
 //! rare pinches degenerate cells make (measured: 13 of 1468 random adaptive octrees with random blob fields needed
 //! it, `tests/dmc` `pinch_frequency_over_2000_random_cases`), `sampling_depth` the
 //! per-vertex density (PoissonRecon's sampling depth), `trim` the density-trimming
@@ -34,6 +35,7 @@ pub(crate) mod contour;
 pub(crate) mod dual_grid;
 pub(crate) mod files;
 pub(crate) mod job;
+pub(crate) mod pieces;
 pub(crate) mod precision;
 pub(crate) mod sampling_depth;
 /// Vertex splitting lives with the meshes (`mesh::split`); re-exported where it always was.

@@ -122,7 +122,10 @@ impl FloatGuard {
         }
     }
 
-    /// Looks at a face: output indices `corners` at output positions `positions`.
+    /// Looks at a face: output indices `corners` at output positions `positions` (records
+    /// it when its corners are near; the assemblies find those faces as they resolve them and
+    /// hand them to [`FloatGuard::record`]).
+    #[cfg(test)]
     pub(crate) fn face(&mut self, corners: [u32; 3], positions: [DVec3; 3]) {
         if self.precision == Precision::Single && has_near_corners(&positions) {
             self.record(corners, positions);

@@ -48,7 +48,7 @@ use serde::{Deserialize, Serialize};
 
 use super::contour::{vertex_owner_key, CellContourer, CellTriangles, FaceKey, VertexId};
 use super::dual_grid::{chunk_of_order_key, DualGrid};
-use super::precision::{FloatGuard, Precision};
+use super::precision::{has_near_corners, FloatGuard, OutputPositions, Precision};
 use super::{ExtractOptions, ImplicitField, DENSITY};
 use crate::core::{FaceList, PointChunk, PointSchema, PolyMesh, ScalarType};
 use crate::error::{Error, Result};
@@ -431,6 +431,127 @@ pub fn assemble_as(
     map: &dyn Fn(DVec3) -> DVec3,
     out: &mut dyn MeshOut,
 ) -> Result<AssemblyReport> {
+    let mut streamed = Streamed::new(precision, job, out);
+    let all = 0..parts.chunks().len();
+    let mut report = assemble_range(parts, layout, options, precision, map, all, &mut streamed)?;
+    (report.triangles, report.float_moved) = streamed.finish();
+    Ok(report)
+}
+
+/// A face two of whose corners are near once rounded to floats (`dmc::precision`): its
+/// output indices and its corners' output positions, for the float guard.
+pub(crate) type NearFace = ([u32; 3], [DVec3; 3]);
+
+/// Where an assembly of a range of chunks hands its output, in this order: every chunk's
+/// faces (with those of them whose corners are near in floats), then every chunk's vertices
+/// (positions not rounded yet), then the pinch copies of a trimmed mesh. One process streams
+/// them into a mesh output ([`Streamed`]); an assembly task saves them in its piece file
+/// (`dmc::pieces`), and the finish streams the pieces in task order.
+pub(crate) trait AssemblyOut {
+    /// One chunk's faces, by output vertex index.
+    ///
+    /// # Errors
+    /// The output's write errors.
+    fn faces(&mut self, faces: &FaceList, near: &[NearFace]) -> Result<()>;
+
+    /// One chunk's output vertices, in index order.
+    ///
+    /// # Errors
+    /// As `faces`, and the float guard's when it resolves.
+    fn vertices(&mut self, vertices: PointChunk) -> Result<()>;
+
+    /// One chunk's pinch copies (after all chunks' vertices).
+    ///
+    /// # Errors
+    /// As `vertices`.
+    fn copies(&mut self, copies: PointChunk) -> Result<()>;
+}
+
+/// The assembly's output in one process: faces streamed into a mesh output while the float
+/// guard records the near ones, resolved before the first vertex, then every vertex rounded
+/// (and moved where the guard says) in output order.
+pub(crate) struct Streamed<'o> {
+    guard: Option<FloatGuard>,
+    positions: Option<OutputPositions>,
+    job: &'o std::path::Path,
+    out: &'o mut dyn MeshOut,
+    written: u64,
+    triangles: u64,
+}
+
+impl<'o> Streamed<'o> {
+    /// Streams into `out` in `precision`; `job` names the job in the guard's error.
+    pub(crate) fn new(
+        precision: Precision,
+        job: &'o std::path::Path,
+        out: &'o mut dyn MeshOut,
+    ) -> Streamed<'o> {
+        Streamed {
+            guard: Some(FloatGuard::new(precision)),
+            positions: None,
+            job,
+            out,
+            written: 0,
+            triangles: 0,
+        }
+    }
+
+    /// Records near faces for the guard without writing faces (the finish of assembly tasks
+    /// reads every piece's near faces first). Must come before the first vertex.
+    pub(crate) fn record(&mut self, near: &[NearFace]) {
+        if let Some(guard) = &mut self.guard {
+            for &(corners, positions) in near {
+                guard.record(corners, positions);
+            }
+        }
+    }
+
+    /// Triangles written and vertices the guard moved.
+    pub(crate) fn finish(self) -> (u64, u64) {
+        let moved = self.positions.as_ref().map_or(0, OutputPositions::moved);
+        (self.triangles, moved as u64)
+    }
+}
+
+impl AssemblyOut for Streamed<'_> {
+    fn faces(&mut self, faces: &FaceList, near: &[NearFace]) -> Result<()> {
+        self.record(near);
+        self.triangles += faces.len() as u64;
+        self.out.faces(faces)
+    }
+
+    fn vertices(&mut self, mut vertices: PointChunk) -> Result<()> {
+        if let Some(guard) = self.guard.take() {
+            let positions = guard.resolve().map_err(|e| Error::stage(self.job, e))?;
+            self.positions = Some(positions);
+        }
+        if let Some(positions) = &self.positions {
+            positions.apply(&mut vertices, self.written);
+        }
+        self.written += vertices.len() as u64;
+        self.out.vertices(&vertices)
+    }
+
+    fn copies(&mut self, copies: PointChunk) -> Result<()> {
+        self.vertices(copies)
+    }
+}
+
+/// The chunks at positions `range` of `parts`' list assembled into `out`: their faces chunk
+/// by chunk (indices into the whole mesh's vertices), then their vertices chunk by chunk.
+/// The report's vertices are the whole mesh's, its triangles and moves left to `out`.
+///
+/// # Errors
+/// As [`assemble_as`].
+pub(crate) fn assemble_range(
+    parts: &dyn PartSource,
+    layout: ChunkLayout,
+    options: &ExtractOptions,
+    precision: Precision,
+    map: &dyn Fn(DVec3) -> DVec3,
+    range: std::ops::Range<usize>,
+    out: &mut dyn AssemblyOut,
+) -> Result<AssemblyReport> {
     let chunks = parts.chunks();
     let mut bases = Vec::with_capacity(chunks.len());
     let mut total = 0u64;
@@ -448,12 +569,13 @@ pub fn assemble_as(
         vertices: total,
         ..AssemblyReport::default()
     };
-    let mut guard = FloatGuard::new(precision);
+    let single = precision == Precision::Single;
     let mut neighbours: HashMap<u64, Arc<ChunkPart>> = HashMap::new();
-    for &k in chunks {
+    for &k in &chunks[range.clone()] {
         let part = parts.load(k)?;
         report.split_vertices += part.split_vertices();
         let mut faces = FaceList::new();
+        let mut near = Vec::new();
         let mut used: Vec<u64> = Vec::new();
         for (triangle, key) in part.faces.iter().zip(&part.face_keys) {
             let mut indices = [0u32; 3];
@@ -482,26 +604,23 @@ pub fn assemble_as(
                 })?;
                 let local = holder.local_index_at(rank, id, key);
                 *slot = (bases[parts.position(owner)?] + u64::from(local)) as u32;
-                if precision == Precision::Single {
+                if single {
                     *position = map(holder.positions[rank]);
                 }
             }
-            guard.face(indices, positions);
+            if single && has_near_corners(&positions) {
+                near.push((indices, positions));
+            }
             faces.push(&indices);
         }
-        report.triangles += faces.len() as u64;
-        out.faces(&faces)?;
+        out.faces(&faces, &near)?;
         // The next chunk reaches into mostly the same neighbours; keep only those.
         neighbours.retain(|owner, _| used.contains(owner));
     }
     drop(neighbours);
-    let positions = guard.resolve().map_err(|e| Error::stage(job, e))?;
-    report.float_moved = positions.moved() as u64;
-    for (&k, &base) in chunks.iter().zip(&bases) {
+    for &k in &chunks[range] {
         let part = parts.load(k)?;
-        let mut vertices = expand_vertices(&part, &schema, map);
-        positions.apply(&mut vertices, base);
-        out.vertices(&vertices)?;
+        out.vertices(expand_vertices(&part, &schema, map))?;
     }
     Ok(report)
 }

@@ -309,7 +309,7 @@ fn all_scans(
                 tasks = Some(record.tasks);
                 scans.push(record.scan);
             }
-            None => missing.push((input, path)),
+            None => missing.push(input),
         }
     }
     if missing.is_empty() {
@@ -318,16 +318,35 @@ fn all_scans(
     Ok(Err(Missing {
         files: missing
             .into_iter()
-            .map(|(input, path)| {
-                let by = match tasks {
-                    Some(n) => format!("scan task {} of {n}", input as u64 % n),
-                    None => format!("the scan task of input {input}"),
-                };
-                format!("{} ({by})", shown(job, &path))
-            })
+            .map(|input| missing_scan(job, input, tasks))
             .collect(),
         found_any: tasks.is_some(),
     }))
+}
+
+/// Input `input`'s missing scan file and the task that makes it (of `tasks`, when a scan
+/// file says how many), in words.
+fn missing_scan(job: &JobDir, input: usize, tasks: Option<u64>) -> String {
+    let by = match tasks {
+        Some(n) => format!("scan task {} of {n}", input as u64 % n.max(1)),
+        None => format!("the scan task of input {input}"),
+    };
+    format!("{} ({by})", shown(job, &scan_path(job, input)))
+}
+
+/// The runs of `layout` that are missing, each with the spill task that makes it, in words.
+fn missing_runs(job: &JobDir, layout: &PieceLayout) -> Vec<String> {
+    (0..layout.pieces.len())
+        .filter(|&r| !run_path(job, r).is_file())
+        .map(|r| {
+            format!(
+                "{} (spill task {} of {})",
+                shown(job, &run_path(job, r)),
+                r as u64 % layout.tasks.max(1),
+                layout.tasks
+            )
+        })
+        .collect()
 }
 
 /// Task files a step needs that are not there, in words.
@@ -584,17 +603,7 @@ pub(crate) fn adopt(ctx: &mut super::Context<'_>, prepared: &Prepared) -> Result
         return Ok(adopted);
     };
     check_layout(&job, &layout, prepared)?;
-    let missing: Vec<String> = (0..layout.pieces.len())
-        .filter(|&r| !run_path(&job, r).is_file())
-        .map(|r| {
-            format!(
-                "{} (spill task {} of {})",
-                shown(&job, &run_path(&job, r)),
-                r as u64 % layout.tasks,
-                layout.tasks
-            )
-        })
-        .collect();
+    let missing = missing_runs(&job, &layout);
     if !missing.is_empty() {
         let missing = Missing {
             files: missing,
@@ -686,29 +695,12 @@ pub(crate) fn task_progress(job: &JobDir) -> Option<TaskProgress> {
     if let Some(record) = &record {
         progress.missing_scans = (0..record.inputs as usize)
             .filter(|i| !found.contains(i))
-            .map(|i| {
-                let by = i as u64 % record.tasks.max(1);
-                format!(
-                    "{} (scan task {by} of {})",
-                    shown(job, &scan_path(job, i)),
-                    record.tasks
-                )
-            })
+            .map(|i| missing_scan(job, i, Some(record.tasks)))
             .collect();
     }
     if let Ok(Some(layout)) = read_layout(job) {
         let pieces = layout.pieces.len();
-        progress.missing_runs = (0..pieces)
-            .filter(|&r| !run_path(job, r).is_file())
-            .map(|r| {
-                let by = r as u64 % layout.tasks.max(1);
-                format!(
-                    "{} (spill task {by} of {})",
-                    shown(job, &run_path(job, r)),
-                    layout.tasks
-                )
-            })
-            .collect();
+        progress.missing_runs = missing_runs(job, &layout);
         let saved = (pieces - progress.missing_runs.len()) as u64;
         progress.runs = Some((saved, pieces as u64));
     }

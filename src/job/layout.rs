@@ -19,6 +19,7 @@
 //! DIR/extract/state.bin                  the extraction's state; chunk-KKKKKKK.part
 //! DIR/extract/components/state.bin       the component tasks' state; chunk-KKKKKKK.comp
 //! DIR/extract/assembly.bin               the last assembly: output, counts, finished or not
+//! DIR/extract/pieces/piece-K-of-N.bin    assembly task K's part of the mesh (`dmc::pieces`)
 //! DIR/tsdf/state.bin  DIR/tsdf/blocks.log `fuse --job`: the fusion's state and spill log
 //! ```
 //!
@@ -190,6 +191,17 @@ impl JobDir {
     /// `extract/assembly.bin`: the last assembly of the chunk files into an output.
     pub fn assembly_state(&self) -> PathBuf {
         self.extract_dir().join("assembly.bin")
+    }
+
+    /// `extract/pieces/`: the assembly tasks' files (`dmc::pieces`).
+    pub fn assembly_pieces_dir(&self) -> PathBuf {
+        self.extract_dir().join("pieces")
+    }
+
+    /// `extract/pieces/piece-K-of-N.bin`: assembly task `task` of `tasks`'s part of the mesh.
+    pub fn assembly_piece(&self, task: u64, tasks: u64) -> PathBuf {
+        self.assembly_pieces_dir()
+            .join(format!("piece-{task}-of-{tasks}.bin"))
     }
 
     /// `tsdf/`: a depth-image fusion's job files (`fuse --job`).

@@ -378,6 +378,28 @@ pub(crate) fn check_task(task: u64, tasks: u64) -> Result<()> {
     )))
 }
 
+/// The task files `PREFIX-K-of-N.bin` in `dir` (a stage's tasks' outputs: slab files,
+/// assembly pieces): `(K, N, path)` of each, by N then K; none when `dir` is missing.
+pub(crate) fn task_files(dir: &Path, prefix: &str) -> Vec<(u64, u64, PathBuf)> {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return Vec::new();
+    };
+    let mut found: Vec<(u64, u64, PathBuf)> = entries
+        .flatten()
+        .filter_map(|e| {
+            let name = e.file_name().to_string_lossy().into_owned();
+            let (k, n) = name
+                .strip_prefix(prefix)?
+                .strip_prefix('-')?
+                .strip_suffix(".bin")?
+                .split_once("-of-")?;
+            Some((k.parse().ok()?, n.parse().ok()?, e.path()))
+        })
+        .collect();
+    found.sort_by_key(|&(k, n, _)| (n, k));
+    found
+}
+
 /// A blocking exclusive `flock` on a small file beside some state (e.g.
 /// `extract/state.lock`), serialising the shared holders of a job that may create that
 /// state; released when dropped.

@@ -17,6 +17,7 @@ use serde::Serialize;
 use crate::core::{PointSchema, PolyMesh};
 use crate::dmc::components::CleanReport;
 use crate::dmc::job::{fingerprint, CacheStats, ExtractDir, ExtractState, TaskReport};
+use crate::dmc::pieces::{assemble_pieces, find_pieces, pieces_fingerprint, Piece, PieceWriter};
 use crate::dmc::stream::{output_schema, MeshOut};
 use crate::dmc::{default_chunk_depth, DualGrid, ExtractOptions, Precision};
 use crate::error::{Error, ExtractError, Result};
@@ -182,6 +183,17 @@ pub struct ExtractReport {
     pub loaded_anonymous_bytes: u64,
     /// Peak anonymous memory while contouring and writing.
     pub peak_anonymous_bytes: u64,
+}
+
+/// What an assembly task ([`Job::assembly_task`]) put in its piece.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct AssemblyTaskReport {
+    /// Chunks assembled.
+    pub chunks: u64,
+    /// Vertices (and pinch copies) in the piece.
+    pub vertices: u64,
+    /// Triangles in the piece.
+    pub triangles: u64,
 }
 
 /// A solved job, ready to extract from (`solution` is `None` when it was not loaded).
@@ -817,6 +829,9 @@ impl Job {
         output: &Path,
         open: impl FnOnce(&PointSchema) -> Result<S>,
     ) -> Result<(S, ExtractReport)> {
+        if let Some(found) = self.finished_pieces(params)? {
+            return self.extract_from_pieces(params, output, found, open);
+        }
         let given = self.lock_solution().take();
         let _observed = self.observed();
         let extract_stage = progress::stage(Stage::Extract);
@@ -911,7 +926,88 @@ impl Job {
         Ok((sink, report))
     }
 
-    /// Records that the assembly into `output` is complete.
+    /// The assembly tasks' pieces of this extraction when every task's is there (`None`
+    /// without any of these options: one process assembles).
+    fn finished_pieces(&self, params: &ExtractParams) -> Result<Option<(Solved, Vec<Piece>)>> {
+        if !self.dir.assembly_pieces_dir().is_dir() {
+            return Ok(None);
+        }
+        let solved = self.open_solved(params, NeedsField::No, None, false)?;
+        let print = self.pieces_fingerprint(&solved, params)?;
+        Ok(find_pieces(&self.dir, print)?.map(|pieces| (solved, pieces)))
+    }
+
+    /// The fingerprint of the assembly pieces of `params` over `solved`'s chunk files: their
+    /// state, the component files' state and the trimming with it, the output's columns.
+    fn pieces_fingerprint(&self, solved: &Solved, params: &ExtractParams) -> Result<u64> {
+        let read = |path: PathBuf| std::fs::read(&path).map_err(|e| Error::io(&path, e));
+        let extract = read(self.dir.extract_state())?;
+        let (components, trim) = match params.trim_options() {
+            Some(trim) => {
+                solved.dir.components(trim.threshold)?;
+                let words = [trim.min_island.to_bits(), trim.min_component.to_bits()];
+                let words: Vec<u8> = words.iter().flat_map(|w| w.to_le_bytes()).collect();
+                (read(self.dir.components_state())?, words)
+            }
+            None => (Vec::new(), Vec::new()),
+        };
+        let precision = match params.precision {
+            Precision::Single => 0u8,
+            Precision::Double => 1,
+        };
+        let output = [u8::from(params.density), precision];
+        Ok(pieces_fingerprint(&[&extract, &components, &trim, &output]))
+    }
+
+    /// The finish of the assembly tasks: their pieces streamed into the sink `open` makes.
+    fn extract_from_pieces<S: MeshOut>(
+        &self,
+        params: &ExtractParams,
+        output: &Path,
+        (solved, mut pieces): (Solved, Vec<Piece>),
+        open: impl FnOnce(&PointSchema) -> Result<S>,
+    ) -> Result<(S, ExtractReport)> {
+        let _observed = self.observed();
+        let _stage = progress::stage(Stage::Assembly);
+        let sampler = memory::PeakSampler::start(Duration::from_millis(10));
+        AssemblyRecord::start(&self.dir, output)?;
+        let mut options = solved.dir.state().options;
+        if params.trim_options().is_some() {
+            options.density = params.density;
+        }
+        let schema = output_schema(&options, params.precision);
+        let mut sink = open(&schema)?;
+        let made = assemble_pieces(
+            &mut pieces,
+            &schema,
+            params.precision,
+            self.path(),
+            &mut sink,
+        )?;
+        let report = ExtractReport {
+            vertices: made.assembly.vertices,
+            triangles: made.assembly.triangles,
+            split_vertices: made.assembly.split_vertices,
+            float_moved: made.assembly.float_moved,
+            clean: made.clean,
+            peak_anonymous_bytes: sampler.finish(),
+            ..ExtractReport::default()
+        };
+        log::debug!("assembled from {} pieces of assembly tasks", pieces.len());
+        Ok((sink, report))
+    }
+
+    /// Removes the assembly tasks' pieces once their mesh is written.
+    fn remove_pieces(&self) -> Result<()> {
+        let dir = self.dir.assembly_pieces_dir();
+        match std::fs::remove_dir_all(&dir) {
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(Error::io(&dir, e)),
+            _ => Ok(()),
+        }
+    }
+
+    /// Records that the assembly into `output` is complete; the assembly tasks' pieces, if
+    /// any, are no longer needed.
     fn finish_assembly(&self, output: &Path, report: &ExtractReport) -> Result<()> {
         let state = std::fs::read(self.dir.extract_state()).unwrap_or_default();
         AssemblyRecord {
@@ -921,7 +1017,8 @@ impl Job {
             vertices: 0,
             triangles: 0,
         }
-        .finish(&self.dir, report.vertices, report.triangles)
+        .finish(&self.dir, report.vertices, report.triangles)?;
+        self.remove_pieces()
     }
 
     /// One task of a cluster array job: contours the chunks at positions `task` modulo
@@ -939,6 +1036,63 @@ impl Job {
         let _run = self.task_run(Stage::Extract, Some((task, tasks)))?;
         let solved = self.open_solved(params, NeedsField::Yes, None, true)?;
         run_chunks(&solved, |k| k % tasks == task)
+    }
+
+    /// One assembly task of a cluster array job: the chunks of the `task`-th of `tasks`
+    /// contiguous ranges of the occupied list assembled into `DIR/extract/pieces/` (the kept
+    /// mesh's with trimming); every chunk (and component) file must be saved first, and a last
+    /// extraction (`extract_to`) streams the pieces into the output: the bytes of one
+    /// process's assembly.
+    ///
+    /// # Errors
+    /// `Error::InvalidArgument` unless `task < tasks`; as [`Job::extract_to`], for the
+    /// assembly.
+    pub fn assembly_task(
+        &self,
+        params: &ExtractParams,
+        task: u64,
+        tasks: u64,
+    ) -> Result<AssemblyTaskReport> {
+        let _run = self.task_run(Stage::Assembly, Some((task, tasks)))?;
+        let solved = self.open_solved(params, NeedsField::No, None, true)?;
+        let print = self.pieces_fingerprint(&solved, params)?;
+        let header = solved.store.header();
+        let map = |p| header.to_input(p);
+        let range = solved.dir.assembly_range(task, tasks);
+        let path = self.dir.assembly_piece(task, tasks);
+        let mut out = PieceWriter::create(&path, print, task, tasks)?;
+        let piece = match params.trim_options() {
+            None => {
+                let made = solved.dir.assemble_range_into(
+                    params.precision,
+                    &map,
+                    range.clone(),
+                    &mut out,
+                )?;
+                out.finish(made.vertices, made.split_vertices, None)?
+            }
+            Some(trim) => {
+                let (vertices, clean) = solved
+                    .dir
+                    .components(trim.threshold)?
+                    .with_part_cache(part_cache_bytes(self.memory))
+                    .assemble_range_into(
+                        trim.min_island,
+                        trim.min_component,
+                        params.density,
+                        params.precision,
+                        &map,
+                        range.clone(),
+                        &mut out,
+                    )?;
+                out.finish(vertices, 0, Some(clean))?
+            }
+        };
+        Ok(AssemblyTaskReport {
+            chunks: range.len() as u64,
+            vertices: piece.vertices,
+            triangles: piece.triangles,
+        })
     }
 
     /// One component task of a cluster array job (trimming or small-component removal):

@@ -18,7 +18,9 @@ pub(crate) mod stats;
 pub(crate) mod status;
 pub(crate) mod summary;
 
-pub use job::{BuiltinReport, ExtractReport, Job, NormalsReport, ScansReport, SolveReport};
+pub use job::{
+    AssemblyTaskReport, BuiltinReport, ExtractReport, Job, NormalsReport, ScansReport, SolveReport,
+};
 pub use params::{ExtractParams, NormalsOptions, Params};
 pub use runner::{
     reconstruct, reconstruct_report, run, Mesh, PointSet, Prepared, RunInput, RunOutput, RunReport,

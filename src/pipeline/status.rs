@@ -627,6 +627,16 @@ fn components_progress(
 
 fn assembly_progress(job: &JobDir, extract: StageState) -> StageProgress {
     let new = |state, detail: String| StageProgress::new(Stage::Assembly, state, "output", detail);
+    if let Some((saved, tasks)) = crate::dmc::pieces::pieces_saved(job) {
+        return new(
+            StageState::InProgress,
+            format!(
+                "{saved} of {tasks} assembly tasks' pieces saved (`extract -o OUT` streams them \
+                 into OUT once all are)"
+            ),
+        )
+        .counted(saved as u64, Some(tasks), None);
+    }
     let Some(record) = AssemblyRecord::load(job) else {
         return new(StageState::NotStarted, "not started".into());
     };

@@ -376,15 +376,7 @@ pub fn solve_coarse_levels(
     let start = Instant::now();
     params.validate()?;
     let dir = JobDir::new(job);
-    let store = OctreeStore::open(&dir.store())?;
-    let slabs = dir.solve_slabs_dir();
-    std::fs::create_dir_all(&slabs).map_err(|e| Error::io(&slabs, e))?;
-    let scratch = match memory {
-        None => Scratch::in_memory(),
-        Some(budget) => {
-            Scratch::files(&dir.solve_coarse_scratch(), budget / storage::SCRATCH_SHARE)?
-        }
-    };
+    let (store, scratch) = open_for_slabs(&dir, memory, &dir.solve_coarse_scratch())?;
     let input = TreeInput::from_store(&store);
     let file = SharedFile::of(&dir, params, &store);
     let made = file.make_unless_ready(&input, params, &scratch)?;
@@ -395,9 +387,27 @@ pub fn solve_coarse_levels(
     })
 }
 
+/// Job `dir`'s store, its slab folder (made when missing) and scratch arrays in
+/// `scratch_dir` under `memory` (in memory without a budget).
+fn open_for_slabs(
+    dir: &JobDir,
+    memory: Option<u64>,
+    scratch_dir: &Path,
+) -> Result<(OctreeStore, Scratch)> {
+    let store = OctreeStore::open(&dir.store())?;
+    let slabs = dir.solve_slabs_dir();
+    std::fs::create_dir_all(&slabs).map_err(|e| Error::io(&slabs, e))?;
+    let scratch = match memory {
+        None => Scratch::in_memory(),
+        Some(budget) => Scratch::files(scratch_dir, budget / storage::SCRATCH_SHARE)?,
+    };
+    Ok((store, scratch))
+}
+
 /// Runs slab task `task` of `tasks` of job `job`'s solve (see the module doc) with a halo of
 /// `halo` cells, writing `solve/slabs/slab-K-of-N.bin` (and `coarse.bin` when it is missing:
-/// the first task to come makes it while the others wait for it).
+/// the first task to come makes it while the others wait for it, before they allocate
+/// anything).
 ///
 /// # Errors
 /// `Error::InvalidArgument` unless `task < tasks`; the errors of the solve and of the files.
@@ -412,16 +422,7 @@ pub fn solve_slab_task(
     let start = Instant::now();
     crate::job::check_task(u64::from(task), u64::from(tasks))?;
     let dir = JobDir::new(job);
-    let store = OctreeStore::open(&dir.store())?;
-    let slabs = dir.solve_slabs_dir();
-    std::fs::create_dir_all(&slabs).map_err(|e| Error::io(&slabs, e))?;
-    let scratch = match memory {
-        None => Scratch::in_memory(),
-        Some(budget) => Scratch::files(
-            &dir.solve_slab_scratch(task),
-            budget / storage::SCRATCH_SHARE,
-        )?,
-    };
+    let (store, scratch) = open_for_slabs(&dir, memory, &dir.solve_slab_scratch(task))?;
     let input = TreeInput::from_store(&store);
     let file = SharedFile::of(&dir, params, &store);
     // The shared levels first, before this task allocates anything of its own: the first
@@ -868,22 +869,10 @@ fn save_slab(
 
 /// The slab files in `slabs`: `(K, N, path)` of each `slab-K-of-N.bin`, by N then K.
 fn slab_files(slabs: &Path) -> Vec<(u32, u32, PathBuf)> {
-    let Ok(entries) = std::fs::read_dir(slabs) else {
-        return Vec::new();
-    };
-    let mut found: Vec<(u32, u32, PathBuf)> = entries
-        .flatten()
-        .filter_map(|e| {
-            let name = e.file_name().to_string_lossy().into_owned();
-            let (k, n) = name
-                .strip_prefix("slab-")?
-                .strip_suffix(".bin")?
-                .split_once("-of-")?;
-            Some((k.parse().ok()?, n.parse().ok()?, e.path()))
-        })
-        .collect();
-    found.sort_by_key(|&(k, n, _)| (n, k));
-    found
+    crate::job::task_files(slabs, "slab")
+        .into_iter()
+        .filter_map(|(k, n, path)| Some((u32::try_from(k).ok()?, u32::try_from(n).ok()?, path)))
+        .collect()
 }
 
 /// How many slab task files of how many tasks job `job` holds (the largest `N` when files of

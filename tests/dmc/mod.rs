@@ -325,9 +325,25 @@ fn cli_extract_after_ingest_and_solve_gives_a_closed_sphere() {
     assert!(std::fs::read(&out).expect("read") == std::fs::read(&again).expect("read"));
 }
 
+/// Ingests 20,000 points of a sphere at depth 6 into the job `job` and solves it.
+fn solved_sphere(job: &str) {
+    let ingest = [
+        "ingest",
+        "synthetic:sphere:20000",
+        "--job",
+        job,
+        "--depth",
+        "6",
+    ];
+    crate::common::octosurf_ok(&ingest);
+    crate::common::octosurf_ok(&["solve", "--job", job]);
+}
+
 /// A cluster run: contouring tasks `K mod 2`, then component tasks `K mod 2`
-/// (`--component-tasks`, which need no solution), then the assembly, gives the bytes of one
-/// plain run; a component task before the chunks are contoured fails naming a chunk file.
+/// (`--component-tasks`, which need no solution), then assembly tasks (`--assembly-tasks`,
+/// task 1 first, run twice: the same piece) and their finish, gives the bytes of one plain
+/// run; a component task before the chunks are contoured fails naming a chunk file, the
+/// finish before every piece is there names the missing one.
 #[test]
 fn cli_contour_and_component_tasks_then_assembly_equal_one_run() {
     let dir = tempfile::tempdir().expect("tempdir");
@@ -335,22 +351,9 @@ fn cli_contour_and_component_tasks_then_assembly_equal_one_run() {
     let job_arg = job.to_str().expect("utf-8 path");
     let run = |args: &[&str]| crate::common::octosurf(args);
     let ok = |args: &[&str]| {
-        let out = run(args);
-        assert!(
-            out.status.success(),
-            "{args:?}: {}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        crate::common::octosurf_ok(args);
     };
-    ok(&[
-        "ingest",
-        "synthetic:sphere:20000",
-        "--job",
-        job_arg,
-        "--depth",
-        "6",
-    ]);
-    ok(&["solve", "--job", job_arg]);
+    solved_sphere(job_arg);
     let trim = ["--trim", "0.5", "--chunk-depth", "2"];
     let task = |k: &str, components: bool| {
         let mut args = vec!["extract", "--job", job_arg, "--task", k, "--tasks", "2"];
@@ -387,6 +390,11 @@ fn cli_contour_and_component_tasks_then_assembly_equal_one_run() {
         })
         .count();
     assert_eq!(comp_files, 64, "one component file per chunk");
+    let assembly_task = |k: &str| {
+        let mut args = task(k, false);
+        args.push("--assembly-tasks".into());
+        ok(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    };
     let tasks_out = dir.path().join("tasks.ply");
     let mut args = vec![
         "extract",
@@ -396,7 +404,24 @@ fn cli_contour_and_component_tasks_then_assembly_equal_one_run() {
         tasks_out.to_str().expect("utf-8"),
     ];
     args.extend(trim);
+    let pieces = job.join("extract").join("pieces");
+    assembly_task("1");
+    let first = std::fs::read(pieces.join("piece-1-of-2.bin")).expect("piece 1");
+    assembly_task("1");
+    assert!(
+        std::fs::read(pieces.join("piece-1-of-2.bin")).expect("piece 1") == first,
+        "a rerun of an assembly task writes the same piece"
+    );
+    let early = run(&args);
+    let stderr = String::from_utf8_lossy(&early.stderr);
+    assert!(
+        !early.status.success() && stderr.contains("piece-0-of-2.bin"),
+        "the finish with a piece missing: {stderr}"
+    );
+    assert!(!tasks_out.exists(), "no output while a piece is missing");
+    assembly_task("0");
     ok(&args);
+    assert!(!pieces.exists(), "the finish removes the pieces");
     std::fs::remove_dir_all(job.join("extract")).expect("remove extract");
     let plain_out = dir.path().join("plain.ply");
     let mut args = vec![
@@ -411,6 +436,63 @@ fn cli_contour_and_component_tasks_then_assembly_equal_one_run() {
     assert!(
         std::fs::read(&tasks_out).expect("read") == std::fs::read(&plain_out).expect("read"),
         "the task-by-task run differs from the plain one"
+    );
+}
+
+/// Assembly tasks of an untrimmed mesh (`--min-component 0`, 3 tasks run in the order
+/// task 2, task 0, task 1) and their finish into a text format (OFF) give the bytes of one
+/// process's assembly into the same file.
+#[test]
+fn cli_assembly_tasks_of_an_untrimmed_mesh_equal_one_run_in_a_text_format() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let job = dir.path().join("job");
+    let job_arg = job.to_str().expect("utf-8 path");
+    let ok = |args: &[&str]| {
+        crate::common::octosurf_ok(args);
+    };
+    solved_sphere(job_arg);
+    let options = [
+        "--min-component",
+        "0",
+        "--chunk-depth",
+        "2",
+        "--vertex-normals",
+    ];
+    for (k, pieces) in [
+        ("0", false),
+        ("1", false),
+        ("2", false),
+        ("2", true),
+        ("0", true),
+        ("1", true),
+    ] {
+        let mut args = vec!["extract", "--job", job_arg, "--task", k, "--tasks", "3"];
+        args.extend(options);
+        if pieces {
+            args.push("--assembly-tasks");
+        }
+        ok(&args);
+    }
+    let extract_to = |name: &str| {
+        let out = dir.path().join(name);
+        let mut args = vec![
+            "extract",
+            "--job",
+            job_arg,
+            "-o",
+            out.to_str().expect("utf-8"),
+        ];
+        args.extend(options);
+        ok(&args);
+        std::fs::read(&out).expect("read the mesh")
+    };
+    let from_pieces = extract_to("tasks.off");
+    assert!(!job.join("extract").join("pieces").exists());
+    let plain = extract_to("plain.off");
+    assert!(from_pieces.len() > 10_000, "a real mesh");
+    assert!(
+        from_pieces == plain,
+        "the assembly tasks' mesh differs from one process's"
     );
 }
 

@@ -1,7 +1,7 @@
 //! `octosurf plan`: the Slurm scripts (a chain of array jobs, each stage `afterok` on every
 //! task of the one before, `--requeue`, the per-task memory) and the submit script run
-//! against a stand-in `sbatch`; the `--local` plan run end to end gives the mesh of one
-//! `reconstruct`, byte for byte.
+//! against a stand-in `sbatch`; the `--local` plan run end to end (its assembly as tasks too)
+//! gives the mesh of one `reconstruct`, byte for byte.
 
 use std::path::Path;
 use std::process::Command;
@@ -71,7 +71,8 @@ fn plan_slurm_writes_a_chain_of_requeueable_array_jobs_with_the_memory_asked() {
         "06-solve.sbatch",
         "07-extract.sbatch",
         "08-components.sbatch",
-        "09-assemble.sbatch",
+        "09-assemble-pieces.sbatch",
+        "10-assemble.sbatch",
     ];
     for name in names {
         let script = read(name);
@@ -100,7 +101,8 @@ fn plan_slurm_writes_a_chain_of_requeueable_array_jobs_with_the_memory_asked() {
     assert!(read(names[3]).contains("solve --job") && read(names[3]).contains("--coarse-levels"));
     assert!(read(names[4]).contains("solve --job") && read(names[4]).contains("--tasks 3"));
     assert!(read(names[6]).contains("--task \"$task\" --tasks 3"));
-    for single in [2, 3, 5, 8] {
+    assert!(read(names[8]).contains("--task \"$task\" --tasks 3 --assembly-tasks"));
+    for single in [2, 3, 5, 9] {
         assert!(
             !read(names[single]).contains("--array"),
             "{} is one process",
@@ -108,8 +110,8 @@ fn plan_slurm_writes_a_chain_of_requeueable_array_jobs_with_the_memory_asked() {
         );
     }
     assert!(
-        read(names[8]).contains("-o "),
-        "the assembly writes the output"
+        read(names[9]).contains("-o "),
+        "the assembly's finish writes the output"
     );
     // The submit script, run against a stand-in sbatch that logs its arguments.
     let bin = dir.path().join("bin");
@@ -155,6 +157,7 @@ fn plan_slurm_writes_a_chain_of_requeueable_array_jobs_with_the_memory_asked() {
             after("105", names[6]),
             after("106_0:106_1:106_2", names[7]),
             after("107_0:107_1:107_2", names[8]),
+            after("108_0:108_1:108_2", names[9]),
         ]
     );
     let jobs = std::fs::read_to_string(slurm.join("jobs.txt")).expect("jobs.txt");
@@ -356,7 +359,7 @@ fn plan_local_runs_end_to_end_and_gives_the_mesh_of_reconstruct() {
     let commands = script
         .lines()
         .filter(|l| l.contains("octosurf") && !l.starts_with('#'));
-    assert_eq!(commands.count(), 1 + 3 + 1 + 1 + 3 + 3 + 1, "{script}");
+    assert_eq!(commands.count(), 1 + 3 + 1 + 1 + 3 + 3 + 3 + 1, "{script}");
     let planned = run_local_plan(dir.path(), &cloud, &["--solve-tasks", "1"]);
     let single = reconstruct(dir.path(), &cloud);
     let (a, b) = (

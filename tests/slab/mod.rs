@@ -237,3 +237,61 @@ fn slab_tasks_make_the_refinement_passes() {
         "3 refined slabs: mean error {slab_error:.3e}, one process {plain_error:.3e}"
     );
 }
+
+/// A field of `/proc/PID/status` in kB (`RssAnon`, `VmRSS`); `None` once the process is gone.
+fn status_kb(pid: u32, field: &str) -> Option<u64> {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let line = status.lines().find(|l| l.starts_with(field))?;
+    line.split_whitespace().nth(1)?.parse().ok()
+}
+
+/// True when process `pid` waits for a `flock` (a blocked request in `/proc/locks`).
+fn waits_on_a_lock(pid: u32) -> bool {
+    let locks = std::fs::read_to_string("/proc/locks").unwrap_or_default();
+    locks.lines().any(|l| {
+        let words: Vec<&str> = l.split_whitespace().collect();
+        words.get(1) == Some(&"->") && words.get(5) == Some(&pid.to_string().as_str())
+    })
+}
+
+/// A slab task that finds the coarse levels being made (here: the test holds
+/// `coarse.lock`) waits holding nothing of its own: its anonymous resident memory while it
+/// waits is under a quarter of what it holds once it solves its slab.
+#[cfg(target_os = "linux")]
+#[test]
+fn a_slab_task_waiting_for_the_coarse_levels_holds_no_allocation() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let cloud = torus_cloud(dir.path(), 30_000);
+    let job = ingested(&dir.path().join("job"), &cloud);
+    std::fs::create_dir_all(job.dir().solve_slabs_dir()).expect("slabs folder");
+    let gate = octosurf::job::StateGate::enter(&job.dir().solve_coarse_gate()).expect("gate");
+    let mut task = std::process::Command::new(env!("CARGO_BIN_EXE_octosurf"))
+        .args(["-q", "solve", "--job"])
+        .arg(job.path())
+        .args(["--task", "1", "--tasks", "4", "--memory", "256M"])
+        .spawn()
+        .expect("spawn the slab task");
+    let pid = task.id();
+    let start = std::time::Instant::now();
+    while !waits_on_a_lock(pid) {
+        assert!(
+            start.elapsed().as_secs() < 120 && task.try_wait().expect("wait").is_none(),
+            "the slab task never waited on coarse.lock"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    let waiting = status_kb(pid, "RssAnon:").expect("the waiting task's RssAnon");
+    drop(gate);
+    let mut working = 0;
+    while task.try_wait().expect("wait").is_none() {
+        working = working.max(status_kb(pid, "RssAnon:").unwrap_or(0));
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    assert!(task.wait().expect("wait").success(), "the slab task failed");
+    eprintln!("slab task RssAnon: {waiting} kB waiting, at most {working} kB solving");
+    assert!(
+        4 * waiting < working,
+        "{waiting} kB anonymous while waiting, {working} kB while solving"
+    );
+}

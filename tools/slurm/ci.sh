@@ -5,9 +5,10 @@
 # command it prints; while the chain runs, one running slab task of the solve is cancelled
 # (scancel JOBID_K): it requeues itself and the chain goes on. Compared with one
 # `octosurf reconstruct` of the same options: the octree store is the same bytes (the ingest
-# tasks run the single process's algorithm), and the mesh of the 4 slab tasks of the solve
-# is watertight with a mean vertex distance to the torus within 1.02 x the single process's
-# (tools/surface_error.py).
+# tasks run the single process's algorithm), the mesh the assembly tasks' pieces make is the
+# bytes of one process's assembly of the same job, and the mesh of the 4 slab tasks of the
+# solve is watertight with a mean vertex distance to the torus within 1.02 x the single
+# process's (tools/surface_error.py).
 # Skips, with a message, only when slurm-wlm and munge cannot be installed.
 #
 # usage: tools/slurm/ci.sh [OCTOSURF_BINARY]   (default target/debug/octosurf, which
@@ -115,6 +116,11 @@ for file in "$work"/single/octree/points.* "$work"/single/octree/level-*; do
     cmp "$file" "$job/octree/$(basename "$file")" ||
         { echo "slurm ci: the ingest tasks' store differs from the single process's" >&2; exit 1; }
 done
+# The chain's mesh came from the assembly tasks' pieces; one process's assembly of the same
+# chunk files (the pieces are gone: a plain extract) must give the same bytes.
+"$bin" -q extract --job "$job" -o "$work/assembled.ply" --memory 1G
+cmp "$work/planned.ply" "$work/assembled.ply" ||
+    { echo "slurm ci: the assembly tasks' mesh differs from one process's assembly" >&2; exit 1; }
 "$bin" -q check --require watertight "$work/planned.ply" >/dev/null ||
     { echo "slurm ci: the cluster's mesh is not watertight" >&2; exit 1; }
 python3 tools/surface_error.py "$work/planned.ply" torus >"$work/planned.err" &
@@ -129,5 +135,5 @@ if ! awk -v a="$planned_error" -v b="$single_error" 'BEGIN { exit !(a <= 1.02 * 
     echo "slurm ci: mean error $planned_error with 4 slab tasks, over 1.02 x $single_error" >&2
     exit 1
 fi
-echo "slurm ci: passed in $(($(date +%s) - started)) s: 4 tasks per stage (task $cancelled cancelled and requeued): the store is reconstruct's, the mesh watertight with mean error $planned_error (one process: $single_error, of the bounding box's diagonal)"
+echo "slurm ci: passed in $(($(date +%s) - started)) s: 4 tasks per stage (task $cancelled cancelled and requeued): the store is reconstruct's, the assembly tasks' mesh one process's assembly, the mesh watertight with mean error $planned_error (one process: $single_error, of the bounding box's diagonal)"
 ok=1
