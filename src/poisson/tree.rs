@@ -7,6 +7,9 @@
 //! and rings around cells that are not in the tree (point evaluation) are found. This module
 //! reads the levels' key slices; it does not open files and knows nothing of B-splines.
 
+use std::cell::RefCell;
+use std::sync::atomic::{AtomicU64, Ordering};
+
 use crate::error::{Error, Result};
 use crate::octree::store::LevelKeys;
 use crate::octree::NodeKey;
@@ -50,6 +53,26 @@ pub(crate) struct Level {
 pub struct Hierarchy {
     depth: u8,
     pub(crate) levels: Vec<Level>,
+    /// This tree's number among all built in the process (never 0), which keys the
+    /// thread's cache of derived rings (`DERIVED_RINGS`).
+    id: u64,
+}
+
+/// The numbers of built trees (see `Hierarchy::id`).
+static NEXT_TREE_ID: AtomicU64 = AtomicU64::new(1);
+
+/// A fresh tree number.
+fn next_tree_id() -> u64 {
+    NEXT_TREE_ID.fetch_add(1, Ordering::Relaxed)
+}
+
+thread_local! {
+    /// Per depth, the ring this thread derived last there: `(tree id, node, ring)`. Passes
+    /// visit nodes in key order, so siblings ask for the same parent ring one after another
+    /// and a node's ring is often asked for twice in a row; without this every derived ring
+    /// is derived again along the whole chain of levels whose rings are not stored (at depth
+    /// 11 of a 5M-point terrain, 13% of the solve's CPU).
+    static DERIVED_RINGS: RefCell<Vec<(u64, u32, Ring27)>> = const { RefCell::new(Vec::new()) };
 }
 
 impl Hierarchy {
@@ -124,6 +147,7 @@ impl Hierarchy {
         Ok(Hierarchy {
             depth: (levels.len() - 1) as u8,
             levels: built,
+            id: next_tree_id(),
         })
     }
 
@@ -132,6 +156,7 @@ impl Hierarchy {
         Hierarchy {
             depth: levels.len().saturating_sub(1) as u8,
             levels,
+            id: next_tree_id(),
         }
     }
 
@@ -178,7 +203,40 @@ impl Hierarchy {
     /// either way).
     #[inline]
     pub(crate) fn ring(&self, depth: u8, n: u32) -> Ring27 {
-        ring_in(&self.levels, depth, n)
+        let level = self.level(depth);
+        if level.ring.len() == level.keys.len() {
+            return level.ring[n as usize];
+        }
+        self.derived_ring(depth, n)
+    }
+
+    /// [`Hierarchy::ring`] of a level whose rings are not stored: the thread's last derived
+    /// ring of `depth` when it is node `n`'s of this tree, else derived from the parent's ring
+    /// (itself through here) and remembered.
+    fn derived_ring(&self, depth: u8, n: u32) -> Ring27 {
+        let d = usize::from(depth);
+        let cached = DERIVED_RINGS.with(|cache| {
+            cache
+                .borrow()
+                .get(d)
+                .filter(|&&(id, node, _)| id == self.id && node == n)
+                .map(|&(_, _, ring)| ring)
+        });
+        if let Some(ring) = cached {
+            return ring;
+        }
+        let level = self.level(depth);
+        let parent_ring = self.ring(depth - 1, level.parent[n as usize]);
+        let cell = level.coords[n as usize].map(i64::from);
+        let ring = ring_below(self.level(depth - 1), depth, cell, &parent_ring);
+        DERIVED_RINGS.with(|cache| {
+            let mut cache = cache.borrow_mut();
+            if cache.len() <= d {
+                cache.resize(d + 1, (0, NONE, [NONE; 27]));
+            }
+            cache[d] = (self.id, n, ring);
+        });
+        ring
     }
 
     /// The 3×3×3 ring at level `depth ≥ 1` around `cell` (which need not be a node) from
@@ -596,6 +654,53 @@ mod tests {
                 stored.children_grid(d, parent, &mut a);
                 derived.children_grid(d, parent, &mut b);
                 assert_eq!(a, b, "level {d} parent {parent}: children grid");
+            }
+        }
+    }
+
+    /// Two trees that derive their rings, asked in turns for the same nodes on one thread
+    /// (its cache of derived rings holds one ring per depth): each gives its own rings, the
+    /// ones its storing twin gives, whichever was asked last.
+    #[test]
+    fn derived_rings_of_two_trees_asked_in_turns_are_each_their_own() {
+        let depth = 5u8;
+        let clouds: Vec<Vec<NodeKey>> = [11u64, 29]
+            .iter()
+            .map(|&seed| {
+                let mut state = seed;
+                (0..800)
+                    .map(|_| {
+                        state = state
+                            .wrapping_mul(6364136223846793005)
+                            .wrapping_add(1442695040888963407);
+                        NodeKey((state >> 20) % (1 << 15))
+                    })
+                    .collect()
+            })
+            .collect();
+        let files = tempfile::tempdir().expect("tempdir");
+        let trees: Vec<(Hierarchy, Hierarchy)> = clouds
+            .iter()
+            .map(|finest| {
+                let levels = levels_of(finest, depth);
+                let keys: Vec<LevelKeys<'_>> =
+                    levels.iter().map(|k| LevelKeys::listed(k)).collect();
+                let stored = Hierarchy::build_in(&keys, &Scratch::in_memory()).expect("stored");
+                let scratch = Scratch::files(files.path(), 0).expect("dir");
+                let derived = Hierarchy::build_in(&keys, &scratch).expect("derived");
+                (stored, derived)
+            })
+            .collect();
+        for d in 1..=depth {
+            let common = trees.iter().map(|(s, _)| s.len(d)).min().unwrap_or(0) as u32;
+            assert!(common > 0, "level {d} has nodes in both trees");
+            for n in 0..common {
+                for _ in 0..2 {
+                    for (stored, derived) in &trees {
+                        assert!(!derived.stores_rings(d));
+                        assert_eq!(stored.ring(d, n), derived.ring(d, n), "level {d} node {n}");
+                    }
+                }
             }
         }
     }
