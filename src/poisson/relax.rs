@@ -871,14 +871,21 @@ pub(crate) fn subtract_near_couplings<V: Pairing>(
             block.origin[2] < i64::from(hi) && block.origin[2] + block.side > i64::from(lo)
         })
     };
-    block_pieces(&all, out)
-        .into_par_iter()
-        .filter(|(block, _)| wanted(block))
-        .for_each_init(Vec::new, |grid, (block, out)| {
-            for field in &near {
-                field.add(tree, elements, &block, grid, out);
-            }
-        });
+    let mut pieces = block_pieces(&all, out);
+    pieces.retain(|(block, _)| wanted(block));
+    // Row by row along z: a block reads the blocks beside it, which in key order are far
+    // apart (the rows above and below), so out of core a walk in key order would need the
+    // whole level resident; row by row it needs about three rows (each block's values are
+    // its own sums, so the order changes no bit).
+    pieces.sort_by_key(|(block, _)| (block.origin[2], block.first));
+    for row in pieces.chunk_by_mut(|a, b| a.0.origin[2] == b.0.origin[2]) {
+        row.par_iter_mut()
+            .for_each_init(Vec::new, |grid, (block, out)| {
+                for field in &near {
+                    field.add(tree, elements, block, grid, out);
+                }
+            });
+    }
 }
 
 /// Per run of `keys` sharing `key >> shift`: that prefix and the run's range, in key order.
