@@ -12,6 +12,7 @@ mod io_ply;
 mod jobs;
 mod mesh;
 mod normals;
+mod ooc;
 mod pipeline;
 mod plan;
 mod poisson;
