@@ -294,7 +294,6 @@ impl NearSamples {
 
 /// A thread's dense grid of node indices around one block.
 struct LocalGrid {
-    cells: Vec<u32>,
     /// The current coefficient of each cell's node (zero where there is none).
     x: Vec<f64>,
     /// The screening sample of each cell's node (`NONE` where there is none).
@@ -307,7 +306,6 @@ struct LocalGrid {
 impl LocalGrid {
     fn new() -> LocalGrid {
         LocalGrid {
-            cells: Vec::new(),
             x: Vec::new(),
             sample: Vec::new(),
             origin: [0; 3],
@@ -457,8 +455,6 @@ impl<'a> LevelOperator<'a> {
         grid.side = block.side + 2 * REACH;
         grid.origin = block.origin.map(|v| v - REACH);
         let n = (grid.side * grid.side * grid.side) as usize;
-        grid.cells.clear();
-        grid.cells.resize(n, NONE);
         grid.x.clear();
         grid.x.resize(n, 0.0);
         grid.sample.clear();
@@ -470,7 +466,6 @@ impl<'a> LevelOperator<'a> {
                 let c = self.coords[i].map(i64::from);
                 if (0..3).all(|a| lo[a] <= c[a] && c[a] < hi[a]) {
                     let at = grid.index(c);
-                    grid.cells[at] = i as u32;
                     grid.x[at] = read_x(i);
                     grid.sample[at] = self.index_of[i];
                 }
