@@ -97,6 +97,22 @@ pub struct Args {
     /// asks, into DIR/normals/ as one process does; the spill tasks and the finish read them).
     #[arg(long, requires = "task", help_heading = "Cluster")]
     pub scan_tasks: bool,
+    /// With --task: run the merge tasks instead (the third array, after the spill tasks: the
+    /// runs' points of the K-th of N ranges of keys merged into the point columns and the
+    /// nodes of the finer levels, a part per task in DIR/work/tasks/).
+    #[arg(long, requires = "task", conflicts_with_all = ["scan_tasks", "closure_tasks"], help_heading = "Cluster")]
+    pub merge_tasks: bool,
+    /// With --task: run the closure tasks instead (the fourth array, after the merge tasks:
+    /// the levels at positions K mod N, the finest at position 0, each joined from the merge
+    /// tasks' parts and closed under its neighbourhoods, and at the last position the point
+    /// columns joined); the finish then writes the store's header.
+    #[arg(
+        long,
+        requires = "task",
+        conflicts_with = "scan_tasks",
+        help_heading = "Cluster"
+    )]
+    pub closure_tasks: bool,
 }
 
 /// `--depth D`: 1 to the deepest store octosurf builds (`MAX_BUILD_DEPTH`, 19).
@@ -163,11 +179,15 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// `--task K --tasks N`: one scan or spill task, under the job's shared lock.
+/// `--task K --tasks N`: one scan, spill, merge or closure task, under the job's shared lock.
 fn run_task(args: &Args, task: u64, tasks: u64) -> anyhow::Result<ExitCode> {
     use octosurf::ingest::IngestPhase;
     let phase = if args.scan_tasks {
         IngestPhase::Scan
+    } else if args.merge_tasks {
+        IngestPhase::Merge
+    } else if args.closure_tasks {
+        IngestPhase::Closure
     } else {
         IngestPhase::Spill
     };

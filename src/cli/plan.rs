@@ -1,6 +1,6 @@
 //! `octosurf plan INPUT... --job DIR -o OUT [options] --slurm|--local`: a job's whole run as
-//! stages of tasks on a shared job directory: the ingest's scan and spill tasks and its
-//! finish, the solve's coarse levels, its slab tasks and their assembly (or one solve), the extraction's chunk
+//! stages of tasks on a shared job directory: the ingest's scan, spill, merge and closure
+//! tasks and its finish, the solve's coarse levels, its slab tasks and their assembly (or one solve), the extraction's chunk
 //! tasks, the component tasks (with --trim or --min-component), the assembly tasks (a piece of the
 //! mesh each) and their finish into OUT. `--slurm` writes batch scripts into
 //! `DIR/slurm/` (`octosurf::plan::slurm`) and prints the one `sbatch` command that submits
@@ -204,8 +204,20 @@ fn stages(args: &Args, job: &Path, memory: Option<u64>) -> anyhow::Result<Vec<Pl
             args: tasks_of(n, ingest.clone()),
         },
         PlanStage {
+            name: "ingest-merge".into(),
+            what: "the runs' points of range K of the keys merged into a part".into(),
+            tasks: Some(n),
+            args: [tasks_of(n, ingest.clone()), vec!["--merge-tasks".into()]].concat(),
+        },
+        PlanStage {
+            name: "ingest-closure".into(),
+            what: "the levels K mod N closed (and the point columns joined)".into(),
+            tasks: Some(n),
+            args: [tasks_of(n, ingest.clone()), vec!["--closure-tasks".into()]].concat(),
+        },
+        PlanStage {
             name: "ingest".into(),
-            what: "the merge of the runs and the levels' closure: the octree store".into(),
+            what: "the tasks' files adopted: the octree store".into(),
             tasks: None,
             args: ingest,
         },

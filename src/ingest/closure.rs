@@ -41,6 +41,7 @@ use crate::ingest::files::{
 use crate::ingest::merge::samples_name;
 use crate::ingest::sort::radix_sort_by_key;
 use crate::ingest::Context;
+use crate::job::JobDir;
 use crate::octree::store::{closure_radius, files, NodeRecord};
 use crate::octree::writer::RankBuilder;
 use crate::octree::NodeKey;
@@ -97,7 +98,8 @@ pub(crate) fn run(ctx: &mut Context<'_>) -> Result<()> {
         }
     }
     for d in todo {
-        write_level(ctx, d, ctx.memory)?;
+        let samples = ctx.job.work().join(samples_name(d));
+        write_level(&ctx.job, (ctx.depth, d), ctx.memory, &samples)?;
         for name in [
             files::level_groups(d),
             files::level_rank(d),
@@ -113,25 +115,32 @@ pub(crate) fn run(ctx: &mut Context<'_>) -> Result<()> {
     Ok(())
 }
 
-/// Builds and writes level `d`: its group and rank files, then its record file, which is
-/// the merge's sample file of the level renamed into the store (the same records, already
-/// in key order), last, so that a level whose record file is in place is complete.
-fn write_level(ctx: &Context<'_>, d: u8, memory: u64) -> Result<()> {
-    let samples_path = ctx.job.work().join(samples_name(d));
-    let store = ctx.job.partial_store();
+/// Builds and writes level `d` of the store of finest depth `finest` in `job`: its group and
+/// rank files, then its record file, which is the merge's sample file of the level
+/// (`samples_path`) renamed into the store (the same records, already in key order), last,
+/// so that a level whose record file is in place is complete. Writes only level `d`'s files
+/// (and its own spilled items, `work/closure-DD-*.bin`), so the levels may be written by
+/// separate processes at once (`merge_tasks`).
+pub(crate) fn write_level(
+    job: &JobDir,
+    (finest, d): (u8, u8),
+    memory: u64,
+    samples_path: &Path,
+) -> Result<()> {
+    let store = job.partial_store();
     {
-        let mapped = MappedRecords::<NodeRecord>::open(&samples_path)?;
+        let mapped = MappedRecords::<NodeRecord>::open(samples_path)?;
         let samples = mapped.records();
         let occupied = if d == 0 {
             // The root alone, without a group file.
             let root = u64::from(samples.first().is_some_and(|s| s.key.0 == 0));
             write_rank(&store, d, &[root])?
         } else {
-            close_level(ctx, d, memory, samples, &store)?
+            close_level(job, (finest, d), memory, samples)?
         };
         if occupied != samples.len() as u64 {
             return Err(Error::format(
-                &samples_path,
+                samples_path,
                 format!(
                     "level {d}: {} nodes with points, but the closure found {occupied} of them",
                     samples.len()
@@ -140,20 +149,21 @@ fn write_level(ctx: &Context<'_>, d: u8, memory: u64) -> Result<()> {
         }
     }
     let target = store.join(files::level(d));
-    std::fs::rename(&samples_path, &target).map_err(|e| Error::io(&target, e))
+    std::fs::rename(samples_path, &target).map_err(|e| Error::io(&target, e))
 }
 
 /// The closure of level `d > 0`: writes its group and rank files; returns the number of
 /// nodes it found holding points.
 fn close_level(
-    ctx: &Context<'_>,
-    d: u8,
+    job: &JobDir,
+    (finest, d): (u8, u8),
     memory: u64,
     samples: &[NodeRecord],
-    store: &Path,
 ) -> Result<u64> {
+    let partial = job.partial_store();
+    let store = partial.as_path();
     let groups = PositionedFile::create(&store.join(files::level_groups(d)))?;
-    let radius = closure_radius(d, ctx.depth);
+    let radius = closure_radius(d, finest);
     // A bitmap per thread, of at most four words per sample, all of them in a quarter of
     // the budget: dense enough that setting and scanning them beats sorting the items.
     let maps = rayon::current_num_threads().clamp(1, 8);
@@ -167,7 +177,7 @@ fn close_level(
         return Ok(occupied);
     }
     let capacity = (memory / 2 / BYTES_PER_ITEM).max(1 << 12) as usize;
-    let mut items = Items::new(ctx, d, capacity, samples.len());
+    let mut items = Items::new(job, (finest, d), capacity, samples.len());
     let mut start = 0;
     while start < samples.len() {
         let mut room = capacity.saturating_sub(items.items.len());
@@ -414,11 +424,11 @@ struct Items {
 }
 
 impl Items {
-    fn new(ctx: &Context<'_>, depth: u8, capacity: usize, samples: usize) -> Items {
+    fn new(job: &JobDir, (finest, depth): (u8, u8), capacity: usize, samples: usize) -> Items {
         Items {
-            dir: ctx.job.work(),
+            dir: job.work(),
             depth,
-            radius: closure_radius(depth, ctx.depth),
+            radius: closure_radius(depth, finest),
             capacity,
             items: Vec::with_capacity(capacity.min(samples.saturating_mul(ITEMS_PER_GROUP))),
             scratch: Vec::new(),

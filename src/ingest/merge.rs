@@ -124,8 +124,9 @@ pub(crate) fn run(ctx: &mut Context<'_>) -> Result<()> {
 
 /// Records split into column bytes at a time by `run_in_memory`.
 const MEMORY_BATCH: usize = 1 << 16;
-/// `run_in_memory` builds the nodes at this level and below piece by piece in parallel.
-const SPLIT_LEVEL: u8 = 5;
+/// `run_in_memory` builds the nodes at this level and below piece by piece in parallel (and
+/// the merge tasks of `merge_tasks` those of their own range of keys).
+pub(crate) const SPLIT_LEVEL: u8 = 5;
 /// Points per piece of `run_in_memory` (pieces end where a node of `SPLIT_LEVEL` ends).
 pub const PIECE_POINTS: usize = 1 << 16;
 /// Node records a piece buffers per level before writing them.
@@ -379,21 +380,26 @@ fn write_all_columns(dir: &std::path::Path, records: &[PointRecord], colors: boo
 }
 
 /// The point column files being appended to.
-struct ColumnFiles {
+pub(crate) struct ColumnFiles {
     columns: [Appender; 4],
     colors: Option<Appender>,
 }
 
 /// Reused byte buffers, one per column.
 #[derive(Default)]
-struct ColumnBytes {
+pub(crate) struct ColumnBytes {
     columns: [Vec<u8>; 4],
     colors: Vec<u8>,
 }
 
 impl ColumnFiles {
     /// Opens the columns in `dir` at `points` points (`buffer` bytes of buffering each).
-    fn open(dir: &std::path::Path, points: u64, colors: bool, buffer: usize) -> Result<Self> {
+    pub(crate) fn open(
+        dir: &std::path::Path,
+        points: u64,
+        colors: bool,
+        buffer: usize,
+    ) -> Result<Self> {
         let open =
             |name: &str, size: u64| Appender::open_at(&dir.join(name), points * size, buffer);
         Ok(ColumnFiles {
@@ -423,7 +429,7 @@ impl ColumnFiles {
     }
 
     /// Splits `batch` into the columns' bytes and appends them.
-    fn write(&mut self, batch: &[PointRecord], bytes: &mut ColumnBytes) -> Result<()> {
+    pub(crate) fn write(&mut self, batch: &[PointRecord], bytes: &mut ColumnBytes) -> Result<()> {
         let [k, p, n, s] = &mut bytes.columns;
         for b in [&mut *k, &mut *p, &mut *n, &mut *s] {
             b.clear();
@@ -440,7 +446,7 @@ impl ColumnFiles {
         Ok(())
     }
 
-    fn flush(&mut self) -> Result<()> {
+    pub(crate) fn flush(&mut self) -> Result<()> {
         self.columns.iter_mut().try_for_each(Appender::flush)?;
         self.colors.as_mut().map_or(Ok(()), Appender::flush)
     }
@@ -542,8 +548,10 @@ impl Drop for Columns {
 }
 
 /// The nodes holding points at every level, built bottom-up as sorted points stream past.
-struct Cascade {
+pub(crate) struct Cascade {
     depth: u8,
+    /// The coarsest level written: its nodes are not added to parents.
+    first: usize,
     /// The store is weighted (`build::point_weight`).
     weighted: bool,
     open: Vec<Option<NodeRecord>>,
@@ -563,16 +571,42 @@ impl Cascade {
         checkpoint: &MergeCheckpoint,
         levels: usize,
     ) -> Result<Cascade> {
-        let depth = ctx.depth;
-        let paths: Vec<PathBuf> = (0..=depth)
-            .take(levels)
-            .map(|d| ctx.job.work().join(samples_name(d)))
-            .collect();
+        let shape = (ctx.depth, ctx.weighted);
+        Cascade::in_folder(&ctx.job.work(), shape, checkpoint, 0..levels)
+    }
+
+    /// A fresh cascade of a store of finest depth `depth` (`weighted` or not) that writes the
+    /// sample files of the levels `levels` into `dir` and adds nodes to parents down to the
+    /// coarsest of them only (`merge_tasks`: a task's levels from the split level down, or
+    /// the levels above it from the split level's nodes).
+    pub(crate) fn fresh(
+        dir: &std::path::Path,
+        (depth, weighted): (u8, bool),
+        levels: std::ops::Range<usize>,
+    ) -> Result<Cascade> {
+        let levels_in_all = usize::from(depth) + 1;
+        let fresh = MergeCheckpoint {
+            points: 0,
+            cursors: Vec::new(),
+            samples: vec![0; levels_in_all],
+            open: vec![None; levels_in_all],
+        };
+        Cascade::in_folder(dir, (depth, weighted), &fresh, levels)
+    }
+
+    fn in_folder(
+        dir: &std::path::Path,
+        (depth, weighted): (u8, bool),
+        checkpoint: &MergeCheckpoint,
+        levels: std::ops::Range<usize>,
+    ) -> Result<Cascade> {
         let size = std::mem::size_of::<NodeRecord>() as u64;
-        let writers = paths
-            .iter()
-            .zip(&checkpoint.samples)
-            .map(|(p, &n)| Appender::open_at(p, n * size, 1 << 16))
+        let writers = levels
+            .clone()
+            .map(|d| {
+                let path: PathBuf = dir.join(samples_name(d as u8));
+                Appender::open_at(&path, checkpoint.samples[d] * size, 1 << 16)
+            })
             .collect::<Result<Vec<_>>>()?;
         let open = checkpoint
             .open
@@ -585,7 +619,8 @@ impl Cascade {
             .collect();
         Ok(Cascade {
             depth,
-            weighted: ctx.weighted,
+            first: levels.start,
+            weighted,
             open,
             writers,
             counts: checkpoint.samples.clone(),
@@ -600,7 +635,7 @@ impl Cascade {
     }
 
     /// Adds point `index` (the next in key order).
-    fn push(&mut self, index: u64, r: &PointRecord) -> Result<()> {
+    pub(crate) fn push(&mut self, index: u64, r: &PointRecord) -> Result<()> {
         let d = usize::from(self.depth);
         if self.open[d].is_some_and(|n| n.key.0 != r.key) {
             self.close(d)?;
@@ -616,15 +651,15 @@ impl Cascade {
         let node = self.open[d]
             .take()
             .expect("close is called on an open node");
-        self.writers[d].write(bytemuck::bytes_of(&node))?;
+        self.writers[d - self.first].write(bytemuck::bytes_of(&node))?;
         self.counts[d] += 1;
         self.add_to_parent(d, &node)
     }
 
     /// Adds level `d`'s closed `node` to its parent (closing the parent first if the node
     /// belongs to another one).
-    fn add_to_parent(&mut self, d: usize, node: &NodeRecord) -> Result<()> {
-        if d > 0 {
+    pub(crate) fn add_to_parent(&mut self, d: usize, node: &NodeRecord) -> Result<()> {
+        if d > self.first {
             let parent_key = node.key.parent();
             if self.open[d - 1].is_some_and(|p| p.key != parent_key) {
                 self.close(d - 1)?;
@@ -640,7 +675,7 @@ impl Cascade {
         self.writers.iter_mut().try_for_each(Appender::flush)
     }
 
-    fn finish(&mut self) -> Result<()> {
+    pub(crate) fn finish(&mut self) -> Result<()> {
         for d in (0..=usize::from(self.depth)).rev() {
             if self.open[d].is_some() {
                 self.close(d)?;

@@ -25,6 +25,7 @@ pub(crate) mod files;
 pub(crate) mod inputs;
 mod mapped;
 pub(crate) mod merge;
+pub(crate) mod merge_tasks;
 pub(crate) mod scan;
 pub(crate) mod sort;
 pub(crate) mod spill;
@@ -369,7 +370,9 @@ pub fn ingest_task(
         IngestPhase::Scan => {
             Prepared::of_some(inputs, params, &|i| i as u64 % tasks.max(1) == task)?
         }
-        IngestPhase::Spill => Prepared::of(inputs, params)?,
+        IngestPhase::Spill | IngestPhase::Merge | IngestPhase::Closure => {
+            Prepared::of(inputs, params)?
+        }
     };
     let stop = control.stop_after_units;
     tasks::run_task(dir, inputs, &prepared, phase, (task, tasks), stop)
@@ -458,12 +461,13 @@ pub fn ingest_locked(
         base_cpu: manifest.ingest.cpu_seconds,
         manifest,
     };
-    let adopted = tasks::adopt(&mut ctx, &prepared)?;
+    let adopted = tasks::adopt_all(&mut ctx, &prepared)?;
     if adopted != tasks::Adopted::default() {
         log::info!(
-            "adopted {} inputs' scans and {} runs from the ingest tasks",
+            "adopted {} inputs' scans, {} runs and {} merge parts from the ingest tasks",
             adopted.scans,
-            adopted.runs
+            adopted.runs,
+            adopted.merge_parts
         );
     }
     let scan_seconds = timed(|| scan::run(&mut ctx))?;

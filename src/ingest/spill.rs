@@ -380,19 +380,14 @@ fn read_inputs(ctx: &mut Context<'_>, runs: &mut Runs, capacity: usize) -> Resul
     Ok(())
 }
 
-/// Reads and discards the first `count` points of `source`.
+/// Moves past the first `count` points of `source` (by a seek where its format allows:
+/// `PointSource::skip_points`).
 pub(crate) fn skip(source: &mut dyn PointSource, count: u64, name: &str) -> Result<()> {
-    let mut chunk = PointChunk::default();
-    let mut left = count;
-    while left > 0 {
-        let got = source.read_chunk(&mut chunk, (left as usize).min(READ_CHUNK))?;
-        if got == 0 {
-            return Err(Error::format(
-                name,
-                format!("holds fewer points than the {count} the job already read from it"),
-            ));
-        }
-        left -= got as u64;
+    if source.skip_points(count)? < count {
+        return Err(Error::format(
+            name,
+            format!("holds fewer points than the {count} the job already read from it"),
+        ));
     }
     Ok(())
 }

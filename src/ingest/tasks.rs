@@ -1,8 +1,8 @@
 //! The ingest as the tasks of cluster array jobs on a shared job directory: a first array of
 //! scan tasks (input `I` by task `I mod N`), a second of spill tasks (piece `R` of the
-//! inputs by task `R mod N`), and a finish (`ingest` without tasks: the merge and the
-//! per-level closure) that adopts the tasks' files and refuses, naming them, while some are
-//! missing.
+//! inputs by task `R mod N`), optionally the merge and closure tasks of `merge_tasks`, and a
+//! finish (`ingest` without tasks: the merge and the per-level closure, where no task made
+//! them) that adopts the tasks' files and refuses, naming them, while some are missing.
 //!
 //! ```text
 //! DIR/work/tasks/scan-IIIIII.bin   input I's scan (with its identity and --confidence)
@@ -43,6 +43,13 @@ pub enum IngestPhase {
     Scan,
     /// Pass 2: the pieces `R` with `R mod N = K` (every input must be scanned).
     Spill,
+    /// Pass 3: the merge of range `K` of `N` of the keys of every run (every run must be
+    /// spilled; see `merge_tasks`).
+    Merge,
+    /// Pass 4: the levels' closure (the finest level at position 0, then coarser ones) and
+    /// the joining of the point columns (the last position), positions `P mod N = K`
+    /// (every merge task's part must be there; see `merge_tasks`).
+    Closure,
 }
 
 impl IngestPhase {
@@ -51,6 +58,8 @@ impl IngestPhase {
         match self {
             IngestPhase::Scan => "scan",
             IngestPhase::Spill => "spill",
+            IngestPhase::Merge => "merge",
+            IngestPhase::Closure => "closure",
         }
     }
 }
@@ -102,12 +111,12 @@ pub struct Piece {
 
 /// The spill's pieces, fixed by the first spill task.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-struct PieceLayout {
+pub(super) struct PieceLayout {
     options: JobOptions,
     identities: Vec<InputIdentity>,
     /// The number of spill tasks the pieces are dealt to.
     tasks: u64,
-    pieces: Vec<Piece>,
+    pub(super) pieces: Vec<Piece>,
 }
 
 const PIECES_KIND: StateKind = StateKind {
@@ -117,7 +126,7 @@ const PIECES_KIND: StateKind = StateKind {
 };
 
 /// Paths of the task files.
-fn tasks_dir(job: &JobDir) -> PathBuf {
+pub(super) fn tasks_dir(job: &JobDir) -> PathBuf {
     job.work().join("tasks")
 }
 
@@ -129,12 +138,12 @@ fn pieces_path(job: &JobDir) -> PathBuf {
     tasks_dir(job).join("pieces.bin")
 }
 
-fn run_path(job: &JobDir, piece: usize) -> PathBuf {
+pub(super) fn run_path(job: &JobDir, piece: usize) -> PathBuf {
     job.work().join(run_name(piece))
 }
 
 /// The job's folder relative name of a task file, for messages.
-fn shown(job: &JobDir, path: &Path) -> String {
+pub(super) fn shown(job: &JobDir, path: &Path) -> String {
     path.strip_prefix(job.root())
         .unwrap_or(path)
         .display()
@@ -186,18 +195,24 @@ pub(crate) fn run_task(
     match phase {
         IngestPhase::Scan => scan_task(&job, inputs, prepared, task, tasks, &mut stop),
         IngestPhase::Spill => spill_task(&job, inputs, prepared, task, tasks, &mut stop),
+        IngestPhase::Merge => {
+            super::merge_tasks::merge_task(&job, prepared, (task, tasks), &mut stop)
+        }
+        IngestPhase::Closure => {
+            super::merge_tasks::closure_task(&job, prepared, (task, tasks), &mut stop)
+        }
     }
 }
 
 /// Counts units and stops as if killed where a test asks.
-struct Stop<'a> {
+pub(super) struct Stop<'a> {
     after: Option<u64>,
     units: u64,
     job: &'a JobDir,
 }
 
 impl Stop<'_> {
-    fn unit_done(&mut self) -> Result<()> {
+    pub(super) fn unit_done(&mut self) -> Result<()> {
         self.units += 1;
         if self.after == Some(self.units) {
             return Err(job_error(
@@ -209,7 +224,7 @@ impl Stop<'_> {
     }
 }
 
-fn job_error(job: &JobDir, message: String) -> Error {
+pub(super) fn job_error(job: &JobDir, message: String) -> Error {
     Error::Job {
         path: job.root().to_path_buf(),
         message,
@@ -290,7 +305,7 @@ fn read_scan(
 
 /// Every input's scan: from the manifest where an earlier one-process run recorded it, else
 /// from the scan tasks' files; the missing ones named in the error.
-fn all_scans(
+pub(super) fn all_scans(
     job: &JobDir,
     prepared: &Prepared,
     recorded: &[Option<InputScan>],
@@ -324,6 +339,23 @@ fn all_scans(
     }))
 }
 
+/// Every input's scan ([`all_scans`]) for `who` (the tasks of a later pass), refusing while
+/// some is missing.
+pub(super) fn every_scan(
+    job: &JobDir,
+    prepared: &Prepared,
+    recorded: &[Option<InputScan>],
+    who: &str,
+) -> Result<Vec<InputScan>> {
+    all_scans(job, prepared, recorded)?.map_err(|missing| {
+        missing.error(
+            job,
+            &format!("{who} need every input scanned"),
+            " --scan-tasks",
+        )
+    })
+}
+
 /// Input `input`'s missing scan file and the task that makes it (of `tasks`, when a scan
 /// file says how many), in words.
 fn missing_scan(job: &JobDir, input: usize, tasks: Option<u64>) -> String {
@@ -335,7 +367,7 @@ fn missing_scan(job: &JobDir, input: usize, tasks: Option<u64>) -> String {
 }
 
 /// The runs of `layout` that are missing, each with the spill task that makes it, in words.
-fn missing_runs(job: &JobDir, layout: &PieceLayout) -> Vec<String> {
+pub(super) fn missing_runs(job: &JobDir, layout: &PieceLayout) -> Vec<String> {
     (0..layout.pieces.len())
         .filter(|&r| !run_path(job, r).is_file())
         .map(|r| {
@@ -350,14 +382,14 @@ fn missing_runs(job: &JobDir, layout: &PieceLayout) -> Vec<String> {
 }
 
 /// Task files a step needs that are not there, in words.
-struct Missing {
-    files: Vec<String>,
+pub(super) struct Missing {
+    pub(super) files: Vec<String>,
     /// Some file of the same kind is there (so tasks were run).
-    found_any: bool,
+    pub(super) found_any: bool,
 }
 
 impl Missing {
-    fn error(&self, job: &JobDir, what: &str, flag: &str) -> Error {
+    pub(super) fn error(&self, job: &JobDir, what: &str, flag: &str) -> Error {
         job_error(
             job,
             format!(
@@ -389,16 +421,7 @@ fn spill_task(
     } else {
         Vec::new()
     };
-    let scans = match all_scans(job, prepared, &recorded)? {
-        Ok(scans) => scans,
-        Err(missing) => {
-            return Err(missing.error(
-                job,
-                "the spill tasks need every input scanned",
-                " --scan-tasks",
-            ))
-        }
-    };
+    let scans = every_scan(job, prepared, &recorded, "the spill tasks")?;
     let layout = pieces_for(job, prepared, &scans, tasks)?;
     let frame = scan::frame_of(&scans);
     let depth = prepared.options.depth;
@@ -481,7 +504,7 @@ fn pieces_for(
 }
 
 /// The recorded pieces (`None` when no spill task has run).
-fn read_layout(job: &JobDir) -> Result<Option<PieceLayout>> {
+pub(super) fn read_layout(job: &JobDir) -> Result<Option<PieceLayout>> {
     let path = pieces_path(job);
     match PIECES_KIND.read(&path) {
         Ok(layout) => Ok(Some(layout)),
@@ -497,7 +520,7 @@ fn read_layout(job: &JobDir) -> Result<Option<PieceLayout>> {
 }
 
 /// Refuses pieces laid out for other inputs or options.
-fn check_layout(job: &JobDir, layout: &PieceLayout, prepared: &Prepared) -> Result<()> {
+pub(super) fn check_layout(job: &JobDir, layout: &PieceLayout, prepared: &Prepared) -> Result<()> {
     let same = layout.options == prepared.options && layout.identities == prepared.identities;
     if same {
         return Ok(());
@@ -570,6 +593,8 @@ fn create_exclusively(path: &Path, bytes: &[u8]) -> Result<()> {
 pub(crate) struct Adopted {
     pub scans: usize,
     pub runs: usize,
+    /// Merge tasks' parts joined (0 when no merge task ran).
+    pub merge_parts: usize,
 }
 
 /// The finish's side: records the scan tasks' scans and, when spill tasks ran, their runs in
@@ -651,6 +676,13 @@ pub(crate) fn adopt(ctx: &mut super::Context<'_>, prepared: &Prepared) -> Result
     Ok(adopted)
 }
 
+/// [`adopt`], then the merge and closure tasks' files (`merge_tasks::adopt`).
+pub(crate) fn adopt_all(ctx: &mut super::Context<'_>, prepared: &Prepared) -> Result<Adopted> {
+    let mut adopted = adopt(ctx, prepared)?;
+    adopted.merge_parts = super::merge_tasks::adopt(ctx, prepared)?;
+    Ok(adopted)
+}
+
 /// The ingest tasks' files, saved and missing, for `info`.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub(crate) struct TaskProgress {
@@ -663,6 +695,10 @@ pub(crate) struct TaskProgress {
     pub runs: Option<(u64, u64)>,
     /// The missing runs, each with the task that makes it.
     pub missing_runs: Vec<String>,
+    /// Once a merge task ran: its array's parts saved, and its tasks.
+    pub merge_parts: Option<(u64, u64)>,
+    /// Once a closure task finished: its array's tasks finished, and its tasks.
+    pub closure_tasks: Option<(u64, u64)>,
 }
 
 /// The progress of the ingest's tasks in job `job`; `None` when no task ran there.
@@ -704,6 +740,7 @@ pub(crate) fn task_progress(job: &JobDir) -> Option<TaskProgress> {
         let saved = (pieces - progress.missing_runs.len()) as u64;
         progress.runs = Some((saved, pieces as u64));
     }
+    (progress.merge_parts, progress.closure_tasks) = super::merge_tasks::progress(job);
     Some(progress)
 }
 

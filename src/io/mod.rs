@@ -49,8 +49,35 @@ pub trait PointSource: Send {
     /// Clears `chunk` and fills it with up to `max` points. Returns how many; 0 at the end.
     fn read_chunk(&mut self, chunk: &mut PointChunk, max: usize) -> Result<usize>;
 
+    /// Moves past the next `count` points without handing them out; returns how many it
+    /// moved past (fewer only at the end). Reads and drops them, unless the format can seek
+    /// past them (a binary PLY body of fixed-size vertices).
+    ///
+    /// # Errors
+    /// As [`PointSource::read_chunk`].
+    fn skip_points(&mut self, count: u64) -> Result<u64> {
+        skip_by_reading(self, count)
+    }
+
     /// What the file's header says: format, encoding, elements and their properties.
     fn info(&self) -> SourceInfo;
+}
+
+/// [`PointSource::skip_points`] by reading the points and dropping them.
+///
+/// # Errors
+/// As [`PointSource::read_chunk`].
+pub fn skip_by_reading<S: PointSource + ?Sized>(source: &mut S, count: u64) -> Result<u64> {
+    let mut chunk = PointChunk::default();
+    let mut left = count;
+    while left > 0 {
+        let got = source.read_chunk(&mut chunk, left.min(1 << 14) as usize)?;
+        if got == 0 {
+            break;
+        }
+        left -= got as u64;
+    }
+    Ok(count - left)
 }
 
 /// A mesh read in chunks: all vertices first (through `PointSource::read_chunk`), then faces.

@@ -552,10 +552,11 @@ impl Job {
     }
 
     /// One task of the ingest's cluster array jobs on a shared job directory: `phase`'s
-    /// units `task` modulo `tasks` (inputs to scan, or pieces of the inputs to spill as
-    /// sorted runs; see `ingest::tasks`). Tasks of one array may run at once (they share
-    /// the job's lock and write only their own files); a last [`Job::ingest`] merges and
-    /// closes the levels, refusing while a task's file is missing.
+    /// units `task` modulo `tasks` (inputs to scan, pieces of the inputs to spill as
+    /// sorted runs, ranges of keys to merge, levels to close; see `ingest::tasks` and
+    /// `ingest::merge_tasks`). Tasks of one array may run at once (they share the job's
+    /// lock and write only their own files); a last [`Job::ingest`] merges and closes what
+    /// no task did and writes the store, refusing while a task's file is missing.
     ///
     /// # Errors
     /// As [`Job::ingest`]; `Error::InvalidArgument` unless `task < tasks`; `Error::Job` when

@@ -326,6 +326,12 @@ fn ingest_tasks_detail(tasks: &crate::ingest::tasks::TaskProgress) -> String {
             detail += &format!(", missing {}", named(&tasks.missing_runs));
         }
     }
+    if let Some((saved, n)) = tasks.merge_parts {
+        detail += &format!("; merge tasks: {saved} of {n} parts saved");
+    }
+    if let Some((finished, n)) = tasks.closure_tasks {
+        detail += &format!("; closure tasks: {finished} of {n} finished");
+    }
     detail
 }
 

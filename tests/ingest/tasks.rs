@@ -1,7 +1,8 @@
-//! The ingest as cluster array tasks (`ingest --task K --tasks N [--scan-tasks]`, then a
-//! finish without `--task`): tasks run in any order and at once give the store of one
-//! process, byte for byte; a task killed and run again gives the same bytes; the finish
-//! refuses, naming the missing task files, while some task has not run.
+//! The ingest as cluster array tasks (`ingest --task K --tasks N [--scan-tasks |
+//! --merge-tasks | --closure-tasks]`, then a finish without `--task`): tasks run in any
+//! order and at once give the store of one process, byte for byte; a task killed and run
+//! again gives the same bytes; the finish refuses, naming the missing task files, while some
+//! task has not run.
 
 use std::path::Path;
 use std::process::{Command, Output};
@@ -43,6 +44,18 @@ fn task_args(k: u64, n: u64, scan: bool) -> Vec<String> {
     args
 }
 
+/// `--task K --tasks N` with the flag of a phase (`--merge-tasks`, `--closure-tasks`).
+fn phase_args(k: u64, n: u64, flag: &str) -> Vec<String> {
+    let mut args = task_args(k, n, false);
+    args.push(flag.to_string());
+    args
+}
+
+/// Starts every task of one array of `flag`'s phase at once, in the order given, and waits.
+fn phase_at_once(job: &Path, order: &[u64], n: u64, flag: &str) {
+    at_once(job, order, |k| phase_args(k, n, flag));
+}
+
 /// What `octosurf info JOB` prints.
 fn info(job: &Path) -> String {
     let out = Command::new(env!("CARGO_BIN_EXE_octosurf"))
@@ -65,12 +78,12 @@ fn ok(out: Output) -> String {
     said
 }
 
-/// Starts every task of one array at once, in the order given, and waits for them all.
-fn array_at_once(job: &Path, order: &[u64], n: u64, scan: bool) {
+/// Starts the tasks `order` at once, in that order, each with `args(K)`, and waits for them.
+fn at_once(job: &Path, order: &[u64], args: impl Fn(u64) -> Vec<String>) {
     let children: Vec<_> = order
         .iter()
         .map(|&k| {
-            ingest(job, &task_args(k, n, scan))
+            ingest(job, &args(k))
                 .stderr(std::process::Stdio::piped())
                 .spawn()
                 .expect("spawn")
@@ -79,6 +92,11 @@ fn array_at_once(job: &Path, order: &[u64], n: u64, scan: bool) {
     for child in children {
         ok(child.wait_with_output().expect("wait"));
     }
+}
+
+/// Starts every task of one scan or spill array at once, in the order given, and waits.
+fn array_at_once(job: &Path, order: &[u64], n: u64, scan: bool) {
+    at_once(job, order, |k| task_args(k, n, scan));
 }
 
 /// The store of one process with the default budget (sorted in memory, no run files).
@@ -124,6 +142,87 @@ fn ingest_tasks_run_at_once_in_any_order_give_the_store_of_one_process() {
         .output()
         .expect("runs"));
     assert!(again.contains("nothing to do"), "{again}");
+    assert_same_store(&reference, &job.join("octree"));
+}
+
+/// The merge and the closure as tasks too: run at once out of order, then each again (as a
+/// requeue does), the finish (which then only writes the header) gives one process's store;
+/// before, the closure tasks and the finish name the merge part that is missing, and the
+/// finish the closure task's record that is missing.
+#[test]
+fn merge_and_closure_tasks_in_any_order_and_twice_give_the_store_of_one_process() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let reference = one_process(dir.path());
+    let job = dir.path().join("tasks");
+    array_at_once(&job, &[1, 0], 2, true);
+    array_at_once(&job, &[2, 0, 1], 3, false);
+    // Merge tasks 3, 0 and 2 of 4 at once.
+    phase_at_once(&job, &[3, 0, 2], 4, "--merge-tasks");
+    let said = info(&job);
+    assert!(said.contains("merge tasks: 3 of 4 parts saved"), "{said}");
+    for out in [
+        ingest(&job, &phase_args(0, 3, "--closure-tasks")).output(),
+        ingest(&job, &[]).output(),
+    ] {
+        let out = out.expect("runs");
+        let said = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "refused while a part is missing");
+        assert!(
+            said.contains("work/tasks/merge-000001-of-000004 (merge task 1 of 4)")
+                && !said.contains("merge task 0 of 4")
+                && said.contains("--merge-tasks"),
+            "{said}"
+        );
+    }
+    let other = ingest(&job, &phase_args(1, 3, "--merge-tasks"))
+        .output()
+        .expect("runs");
+    assert!(
+        !other.status.success()
+            && String::from_utf8_lossy(&other.stderr).contains("--tasks 4, not 3"),
+        "{}",
+        String::from_utf8_lossy(&other.stderr)
+    );
+    ok(ingest(&job, &phase_args(1, 4, "--merge-tasks"))
+        .output()
+        .expect("runs"));
+    // Closure tasks 2 and 0 of 3 at once; the finish names task 1's record.
+    phase_at_once(&job, &[2, 0], 3, "--closure-tasks");
+    let out = ingest(&job, &[]).output().expect("runs");
+    let said = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success()
+            && said.contains("work/tasks/closure-000001-of-000003.bin (closure task 1 of 3)")
+            && !said.contains("closure task 0 of 3"),
+        "{said}"
+    );
+    // Task 1; then merge task 2 and closure task 0 (the finest level's) again from scratch,
+    // as after a kill, and every task once more: the same bytes.
+    ok(ingest(&job, &phase_args(1, 3, "--closure-tasks"))
+        .output()
+        .expect("runs"));
+    let partial = job.join("octree.partial");
+    let finest = ["level-07.groups", "level-07.rank", "level-07.nodes"];
+    let before: Vec<Vec<u8>> = finest
+        .iter()
+        .map(|f| std::fs::read(partial.join(f)).expect("the finest level is closed"))
+        .collect();
+    let tasks_dir = job.join("work").join("tasks");
+    std::fs::remove_dir_all(tasks_dir.join("merge-000002-of-000004")).expect("rm part");
+    std::fs::remove_file(tasks_dir.join("closure-000000-of-000003.bin")).expect("rm record");
+    for f in finest {
+        std::fs::remove_file(partial.join(f)).expect("rm level");
+    }
+    phase_at_once(&job, &[2, 3], 4, "--merge-tasks");
+    phase_at_once(&job, &[0, 1, 2], 3, "--closure-tasks");
+    for (f, was) in finest.iter().zip(&before) {
+        assert!(
+            was == &std::fs::read(partial.join(f)).expect("level"),
+            "{f} rerun"
+        );
+    }
+    let said = ok(ingest(&job, &[]).output().expect("runs"));
+    assert!(said.contains("4 merge parts"), "{said}");
     assert_same_store(&reference, &job.join("octree"));
 }
 

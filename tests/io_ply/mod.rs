@@ -391,6 +391,83 @@ fn truncated_body_names_the_element_and_index() {
     }
 }
 
+/// A body of `n` vertices (x = index, y = 2 index, z = 0) and one face, binary or ASCII.
+fn counted_vertices(n: u32, binary: bool) -> Vec<u8> {
+    let format = if binary {
+        "binary_little_endian"
+    } else {
+        "ascii"
+    };
+    let mut bytes = format!(
+        "ply\nformat {format} 1.0\nelement vertex {n}\nproperty float x\nproperty float y\n\
+         property float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n"
+    )
+    .into_bytes();
+    for i in 0..n {
+        let v = [i as f32, 2.0 * i as f32, 0.0];
+        if binary {
+            v.iter()
+                .for_each(|c| bytes.extend_from_slice(&c.to_le_bytes()));
+        } else {
+            bytes.extend_from_slice(format!("{} {} {}\n", v[0], v[1], v[2]).as_bytes());
+        }
+    }
+    if binary {
+        bytes.push(3);
+        [0i32, 1, 2]
+            .iter()
+            .for_each(|i| bytes.extend_from_slice(&i.to_le_bytes()));
+    } else {
+        bytes.extend_from_slice(b"3 0 1 2\n");
+    }
+    bytes
+}
+
+/// `skip_points` (a seek over a binary body, reading an ASCII one) moves past exactly the
+/// points asked, fewer at the end, through any buffer size, and the vertices and faces read
+/// after it are the ones a reader that read those points gives.
+#[test]
+fn skipping_points_seeks_past_binary_vertices_and_keeps_the_rest() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    for binary in [true, false] {
+        let path = write_temp(dir.path(), "counted.ply", &counted_vertices(1000, binary));
+        for (first, skip) in [(0, 0), (0, 37), (10, 20), (0, 999), (3, 1000), (0, 1500)] {
+            for buffer in [16, 1 << 16] {
+                let mut reader = PlyReader::open_with_buffer(&path, buffer).expect("open");
+                let mut head = PointChunk::default();
+                assert_eq!(reader.read_chunk(&mut head, first).expect("read"), first);
+                let skipped = reader.skip_points(skip).expect("skip");
+                let start = (first as u64 + skip).min(1000);
+                assert_eq!(
+                    skipped,
+                    start - first as u64,
+                    "binary {binary}, {first}+{skip}"
+                );
+                let (rest, faces) = read_all(&mut reader, 100).expect("the rest");
+                assert_eq!(rest.len() as u64, 1000 - start);
+                assert!(rest.positions.iter().enumerate().all(|(i, p)| *p
+                    == DVec3::new(
+                        (start + i as u64) as f64,
+                        2.0 * (start + i as u64) as f64,
+                        0.0
+                    )));
+                assert_eq!(faces.len(), 1);
+            }
+        }
+    }
+    // A body cut inside the vertices: the seek is an error naming the vertex it ends in.
+    let mut cut = counted_vertices(1000, true);
+    cut.truncate(cut.len() - 13 - 12 * 500 - 5);
+    let path = write_temp(dir.path(), "cut.ply", &cut);
+    let mut reader = PlyReader::open(&path).expect("open");
+    match reader.skip_points(800) {
+        Err(Error::Element { element, index, .. }) => {
+            assert_eq!((element.as_str(), index), ("vertex", 499));
+        }
+        other => panic!("expected a truncation error, got {other:?}"),
+    }
+}
+
 #[test]
 fn face_index_out_of_range_is_an_element_error() {
     let dir = tempfile::tempdir().expect("tempdir");

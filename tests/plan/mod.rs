@@ -65,14 +65,16 @@ fn plan_slurm_writes_a_chain_of_requeueable_array_jobs_with_the_memory_asked() {
     let names = [
         "01-ingest-scan.sbatch",
         "02-ingest-spill.sbatch",
-        "03-ingest.sbatch",
-        "04-solve-coarse.sbatch",
-        "05-solve-slabs.sbatch",
-        "06-solve.sbatch",
-        "07-extract.sbatch",
-        "08-components.sbatch",
-        "09-assemble-pieces.sbatch",
-        "10-assemble.sbatch",
+        "03-ingest-merge.sbatch",
+        "04-ingest-closure.sbatch",
+        "05-ingest.sbatch",
+        "06-solve-coarse.sbatch",
+        "07-solve-slabs.sbatch",
+        "08-solve.sbatch",
+        "09-extract.sbatch",
+        "10-components.sbatch",
+        "11-assemble-pieces.sbatch",
+        "12-assemble.sbatch",
     ];
     for name in names {
         let script = read(name);
@@ -98,11 +100,13 @@ fn plan_slurm_writes_a_chain_of_requeueable_array_jobs_with_the_memory_asked() {
     assert!(read(names[0]).contains("#SBATCH --array=0-0"));
     assert!(read(names[0]).contains("--task \"$task\" --tasks 1 --scan-tasks"));
     assert!(read(names[1]).contains("#SBATCH --array=0-2"));
-    assert!(read(names[3]).contains("solve --job") && read(names[3]).contains("--coarse-levels"));
-    assert!(read(names[4]).contains("solve --job") && read(names[4]).contains("--tasks 3"));
-    assert!(read(names[6]).contains("--task \"$task\" --tasks 3"));
-    assert!(read(names[8]).contains("--task \"$task\" --tasks 3 --assembly-tasks"));
-    for single in [2, 3, 5, 9] {
+    assert!(read(names[2]).contains("--task \"$task\" --tasks 3 --merge-tasks"));
+    assert!(read(names[3]).contains("--task \"$task\" --tasks 3 --closure-tasks"));
+    assert!(read(names[5]).contains("solve --job") && read(names[5]).contains("--coarse-levels"));
+    assert!(read(names[6]).contains("solve --job") && read(names[6]).contains("--tasks 3"));
+    assert!(read(names[8]).contains("--task \"$task\" --tasks 3"));
+    assert!(read(names[10]).contains("--task \"$task\" --tasks 3 --assembly-tasks"));
+    for single in [4, 5, 7, 11] {
         assert!(
             !read(names[single]).contains("--array"),
             "{} is one process",
@@ -110,7 +114,7 @@ fn plan_slurm_writes_a_chain_of_requeueable_array_jobs_with_the_memory_asked() {
         );
     }
     assert!(
-        read(names[9]).contains("-o "),
+        read(names[11]).contains("-o "),
         "the assembly's finish writes the output"
     );
     // The submit script, run against a stand-in sbatch that logs its arguments.
@@ -151,13 +155,15 @@ fn plan_slurm_writes_a_chain_of_requeueable_array_jobs_with_the_memory_asked() {
             "--parsable 01-ingest-scan.sbatch".to_string(),
             after("100_0", names[1]),
             after("101_0:101_1:101_2", names[2]),
-            after("102", names[3]),
-            after("103", names[4]),
-            after("104_0:104_1:104_2", names[5]),
+            after("102_0:102_1:102_2", names[3]),
+            after("103_0:103_1:103_2", names[4]),
+            after("104", names[5]),
             after("105", names[6]),
             after("106_0:106_1:106_2", names[7]),
-            after("107_0:107_1:107_2", names[8]),
+            after("107", names[8]),
             after("108_0:108_1:108_2", names[9]),
+            after("109_0:109_1:109_2", names[10]),
+            after("110_0:110_1:110_2", names[11]),
         ]
     );
     let jobs = std::fs::read_to_string(slurm.join("jobs.txt")).expect("jobs.txt");
@@ -220,8 +226,8 @@ fn plan_takes_inputs_without_normals_and_passes_the_normals_options() {
         .collect();
     assert_eq!(
         ingest.len(),
-        6,
-        "a scan task, 4 spill tasks, the finish:\n{said}"
+        14,
+        "a scan task, 4 spill, 4 merge and 4 closure tasks, the finish:\n{said}"
     );
     for line in ingest {
         assert!(
@@ -359,7 +365,11 @@ fn plan_local_runs_end_to_end_and_gives_the_mesh_of_reconstruct() {
     let commands = script
         .lines()
         .filter(|l| l.contains("octosurf") && !l.starts_with('#'));
-    assert_eq!(commands.count(), 1 + 3 + 1 + 1 + 3 + 3 + 3 + 1, "{script}");
+    assert_eq!(
+        commands.count(),
+        1 + 3 + 3 + 3 + 1 + 1 + 3 + 3 + 3 + 1,
+        "{script}"
+    );
     let planned = run_local_plan(dir.path(), &cloud, &["--solve-tasks", "1"]);
     let single = reconstruct(dir.path(), &cloud);
     let (a, b) = (

@@ -2,8 +2,9 @@
 # The real-cluster test, run by .ci/run: a one-node Slurm cluster on this machine
 # (tools/slurm/cluster.sh: munged, slurmctld, slurmd), the plan of a 1M-point torus at depth 9
 # with 4 tasks per stage written by `octosurf plan --slurm` and submitted with the one sbatch
-# command it prints; while the chain runs, one running slab task of the solve is cancelled
-# (scancel JOBID_K): it requeues itself and the chain goes on. Compared with one
+# command it prints (the ingest as scan, spill, merge and closure tasks); while the chain runs,
+# one running slab task of the solve and one running assembly task are cancelled (scancel
+# JOBID_K): each requeues itself and the chain goes on. Compared with one
 # `octosurf reconstruct` of the same options: the octree store is the same bytes (the ingest
 # tasks run the single process's algorithm), the mesh the assembly tasks' pieces make is the
 # bytes of one process's assembly of the same job, and the mesh of the 4 slab tasks of the
@@ -71,11 +72,23 @@ ids=$(awk '{ print $2 }' "$jobs_file" | paste -sd,)
 # each here), so it is still running when the cancel arrives (an extraction task of this
 # torus takes about a second on a quiet machine and may finish first).
 cancel_id=$(awk '$1 ~ /-solve-slabs\.sbatch$/ { print $2 }' "$jobs_file")
+# An assembly task takes a second or two in a debug build: it is cancelled as soon as its log
+# says it started (after its script set the trap that requeues it).
+pieces_id=$(awk '$1 ~ /-assemble-pieces\.sbatch$/ { print $2 }' "$jobs_file")
 echo "slurm ci: chain submitted: $(tr '\n' ' ' <"$jobs_file")"
 
-# Cancel one slab task of the solve once it is running; it requeues itself (Slurm holds a requeued
-# job back for a while: release it at once).
+# Release a cancelled task at once (Slurm holds a requeued job back for a while).
+release() {
+    local reason
+    reason=$(squeue -h -j "$1" -o %r 2>/dev/null || true)
+    if [ "$reason" = BeginTime ]; then
+        scontrol update JobId="$1" StartTime=now
+    fi
+}
+# Cancel one slab task of the solve and one assembly task once they are running; each
+# requeues itself.
 cancelled=""
+cancelled_piece=""
 deadline=$(($(date +%s) + 1200))
 while [ -n "$(squeue -h -j "$ids" -o %i 2>/dev/null)" ]; do
     if [ "$(date +%s)" -gt "$deadline" ]; then
@@ -92,25 +105,38 @@ while [ -n "$(squeue -h -j "$ids" -o %i 2>/dev/null)" ]; do
             cancelled=$running
         fi
     else
-        reason=$(squeue -h -j "$cancelled" -o %r 2>/dev/null || true)
-        if [ "$reason" = BeginTime ]; then
-            scontrol update JobId="$cancelled" StartTime=now
-        fi
+        release "$cancelled"
+    fi
+    if [ -z "$cancelled_piece" ]; then
+        for running in $(squeue -h -j "$pieces_id" -t R -o %i 2>/dev/null); do
+            if grep -qs "assemble-pieces task" "$job"/slurm/logs/assemble-pieces-*_"${running#*_}".out; then
+                echo "slurm ci: scancel $running (a running assembly task)"
+                scancel "$running"
+                cancelled_piece=$running
+                break
+            fi
+        done
+    else
+        release "$cancelled_piece"
     fi
     if squeue -h -j "$ids" -o %r 2>/dev/null | grep -q DependencyNeverSatisfied; then
         echo "slurm ci: a stage's dependency can no longer be satisfied:" >&2
         squeue -j "$ids" >&2
         exit 1
     fi
-    sleep 0.5
+    sleep 0.1
 done
 wait "$single"
 echo "slurm ci: the chain's jobs (sacct -c, from the job completion log):"
 sacct -c -j "$ids" -o JobID,JobName%22,State,ExitCode 2>/dev/null || true
 [ -n "$cancelled" ] || { echo "slurm ci: no slab task was seen running to cancel" >&2; exit 1; }
-log=$(ls "$job"/slurm/logs/solve-slabs-*_"${cancelled#*_}".out)
-grep -q "requeueing $cancelled" "$log" || { echo "slurm ci: $cancelled did not requeue itself ($log)" >&2; exit 1; }
-grep -q "restart 1" "$log" || { echo "slurm ci: $cancelled was not run again ($log)" >&2; exit 1; }
+[ -n "$cancelled_piece" ] || { echo "slurm ci: no assembly task was seen running to cancel" >&2; exit 1; }
+for stage_id in "solve-slabs $cancelled" "assemble-pieces $cancelled_piece"; do
+    id=${stage_id#* }
+    log=$(ls "$job"/slurm/logs/"${stage_id% *}"-*_"${id#*_}".out)
+    grep -q "requeueing $id" "$log" || { echo "slurm ci: $id did not requeue itself ($log)" >&2; exit 1; }
+    grep -q "restart 1" "$log" || { echo "slurm ci: $id was not run again ($log)" >&2; exit 1; }
+done
 [ -s "$work/planned.ply" ] || { echo "slurm ci: the chain wrote no mesh" >&2; exit 1; }
 for file in "$work"/single/octree/points.* "$work"/single/octree/level-*; do
     cmp "$file" "$job/octree/$(basename "$file")" ||
@@ -135,5 +161,5 @@ if ! awk -v a="$planned_error" -v b="$single_error" 'BEGIN { exit !(a <= 1.02 * 
     echo "slurm ci: mean error $planned_error with 4 slab tasks, over 1.02 x $single_error" >&2
     exit 1
 fi
-echo "slurm ci: passed in $(($(date +%s) - started)) s: 4 tasks per stage (task $cancelled cancelled and requeued): the store is reconstruct's, the assembly tasks' mesh one process's assembly, the mesh watertight with mean error $planned_error (one process: $single_error, of the bounding box's diagonal)"
+echo "slurm ci: passed in $(($(date +%s) - started)) s: 4 tasks per stage (slab task $cancelled and assembly task $cancelled_piece cancelled and requeued): the store is reconstruct's, the assembly tasks' mesh one process's assembly, the mesh watertight with mean error $planned_error (one process: $single_error, of the bounding box's diagonal)"
 ok=1

@@ -413,6 +413,31 @@ impl PlyReader {
         Ok(want)
     }
 
+    /// Moves past up to `count` binary vertices of `size` bytes each by seeking; returns how
+    /// many (fewer only at the end of the element).
+    fn seek_past_vertices(&mut self, count: u64, size: u64) -> Result<u64> {
+        let Some(plan) = &self.vertices else {
+            return Ok(0);
+        };
+        let element = plan.element;
+        let skip = count.min(plan.count - self.vertex_progress.done);
+        if skip == 0 {
+            return Ok(0);
+        }
+        self.position_at(element, self.vertex_progress)?;
+        let bytes = skip.saturating_mul(size);
+        let skipped = self.stream.skip(bytes)?;
+        if skipped < bytes {
+            let index = self.vertex_progress.done + skipped / size.max(1);
+            return Err(self.truncated(element, index));
+        }
+        self.vertex_progress.done += skip;
+        self.vertex_progress.resume = Some(self.mark());
+        self.at_element = element;
+        self.at_index = self.vertex_progress.done;
+        Ok(skip)
+    }
+
     fn read_ascii_vertex(
         &mut self,
         slots: &[Slot],
@@ -735,6 +760,17 @@ impl PointSource for PlyReader {
 
     fn read_chunk(&mut self, chunk: &mut PointChunk, max: usize) -> Result<usize> {
         self.guarded(|r| r.read_vertices(chunk, max))
+    }
+
+    fn skip_points(&mut self, count: u64) -> Result<u64> {
+        let fixed = self.vertices.as_ref().and_then(|plan| {
+            plan.fixed.as_ref()?;
+            self.header.elements[plan.element].fixed_size()
+        });
+        match fixed {
+            Some(size) => self.guarded(|r| r.seek_past_vertices(count, size as u64)),
+            None => crate::io::skip_by_reading(self, count),
+        }
     }
 
     fn info(&self) -> SourceInfo {
