@@ -54,10 +54,10 @@ use crate::octree::NodeRecord;
 use crate::poisson::elements::Elements;
 use crate::poisson::median;
 use crate::poisson::noise;
+use crate::poisson::prolong;
 use crate::poisson::scratch::{MappedVec, Scratch};
-use crate::poisson::tree::{Hierarchy, NONE};
+use crate::poisson::tree::{offset27, Hierarchy, NONE};
 use crate::poisson::TreeInput;
-use crate::poisson::{prolong, system};
 use rayon::prelude::*;
 
 /// The splatted field and what the screening term needs.
@@ -432,7 +432,7 @@ fn counts_with(
                 if e == g {
                     let centre = tree.level(e).coords[node as usize].map(i64::from);
                     for (slot, &b) in values.iter().enumerate() {
-                        let o = system::offset27(slot);
+                        let o = offset27(slot);
                         grid.add([centre[0] + o[0], centre[1] + o[1], centre[2] + o[2]], b);
                     }
                     return;

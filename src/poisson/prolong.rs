@@ -18,8 +18,7 @@
 //! and the restriction; it does not know the system or which levels are near.
 
 use crate::poisson::bspline::{Basis1d, Boundary, Degree};
-use crate::poisson::elements::Window;
-use crate::poisson::relax::Pairing;
+use crate::poisson::elements::{Pairing, Window};
 use crate::poisson::scratch::MappedVec;
 use crate::poisson::tree::Hierarchy;
 

@@ -32,10 +32,9 @@ use rayon::prelude::*;
 use crate::error::Result;
 use crate::octree::NodeKey;
 use crate::poisson::density::ScreenSample;
-use crate::poisson::elements::{Elements, RingFactors, Window};
+use crate::poisson::elements::{Elements, Pairing, RingFactors};
 use crate::poisson::scratch::{MappedVec, Scratch};
-use crate::poisson::system::offset125;
-use crate::poisson::tree::{Hierarchy, NONE};
+use crate::poisson::tree::{offset125, Hierarchy, NONE};
 
 mod row_major;
 use row_major::RowMajorLevel;
@@ -927,54 +926,6 @@ struct AncestorField<'a, V: Pairing> {
     /// in a block's grid to the ancestor-depth offsets −2..=2 and the integrals, for an
     /// ancestor cell at least 3 cells from the faces.
     stencils: Vec<Vec<(isize, V::Coefficient)>>,
-}
-
-/// What an ancestor grid (or a `prolong::DenseCoarse` grid) holds and how a node's row pairs
-/// with it: the splatted field with `∫ B_q ∇B_n` (divergence), or coefficients with
-/// `∫ ∇B_n·∇B_q` (coarser-level correction).
-pub(crate) trait Pairing: bytemuck::Pod + Default + PartialEq + Send + Sync {
-    type Coefficient: Copy + Send + Sync;
-    fn coefficient(window: &Window, offset: [i64; 3]) -> Self::Coefficient;
-    fn is_zero(c: &Self::Coefficient) -> bool;
-    fn dot(self, c: Self::Coefficient) -> f64;
-    /// `a·x + b·y` (the prolongation's weights).
-    fn combine(a: f64, x: Self, b: f64, y: Self) -> Self;
-}
-
-impl Pairing for [f64; 3] {
-    type Coefficient = [f64; 3];
-    #[inline]
-    fn combine(a: f64, x: [f64; 3], b: f64, y: [f64; 3]) -> [f64; 3] {
-        [0, 1, 2].map(|i| a * x[i] + b * y[i])
-    }
-    fn coefficient(window: &Window, offset: [i64; 3]) -> [f64; 3] {
-        window.derivative_value(offset)
-    }
-    fn is_zero(c: &[f64; 3]) -> bool {
-        *c == [0.0; 3]
-    }
-    #[inline]
-    fn dot(self, g: [f64; 3]) -> f64 {
-        self[0] * g[0] + self[1] * g[1] + self[2] * g[2]
-    }
-}
-
-impl Pairing for f64 {
-    type Coefficient = f64;
-    #[inline]
-    fn combine(a: f64, x: f64, b: f64, y: f64) -> f64 {
-        a * x + b * y
-    }
-    fn coefficient(window: &Window, offset: [i64; 3]) -> f64 {
-        window.stiffness(offset)
-    }
-    fn is_zero(c: &f64) -> bool {
-        *c == 0.0
-    }
-    #[inline]
-    fn dot(self, g: f64) -> f64 {
-        self * g
-    }
 }
 
 impl<'a, V: Pairing> AncestorField<'a, V> {

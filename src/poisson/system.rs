@@ -22,7 +22,7 @@ use crate::poisson::elements::{Elements, RingFactors, Window};
 use crate::poisson::prolong::{DenseCoarse, MAX_DENSE_DEPTH, MAX_DENSE_VECTOR_DEPTH};
 use crate::poisson::relax;
 use crate::poisson::slab::SetupWindow;
-use crate::poisson::tree::{ring_slot, Hierarchy, NONE};
+use crate::poisson::tree::{offset125, offset27, ring_slot, Hierarchy, NONE};
 
 /// Rows of nodes processed per parallel batch (bounds the temporary ring storage).
 const BATCH: usize = 4096;
@@ -183,18 +183,6 @@ pub(crate) fn screening_weight(point_weight: f64, depth: u8, area: f64, total_we
         return 0.0;
     }
     point_weight * f64::from(depth).exp2() * area / total_weight
-}
-
-/// Offset of slot `slot` in a 5×5×5 ring.
-pub(crate) fn offset125(slot: usize) -> [i64; 3] {
-    let s = slot as i64;
-    [s % 5 - 2, (s / 5) % 5 - 2, s / 25 - 2]
-}
-
-/// Offset of slot `slot` in a 3×3×3 ring.
-pub(crate) fn offset27(slot: usize) -> [i64; 3] {
-    let s = slot as i64;
-    [s % 3 - 1, (s / 3) % 3 - 1, s / 9 - 1]
 }
 
 /// The full 5×5×5 ring of the last node asked for at each level: nodes visited in Z-order

@@ -28,6 +28,18 @@ pub(crate) fn ring_slot(offset: [i64; 3], radius: i64) -> usize {
         as usize
 }
 
+/// Offset of slot `slot` in a 5×5×5 ring.
+pub(crate) fn offset125(slot: usize) -> [i64; 3] {
+    let s = slot as i64;
+    [s % 5 - 2, (s / 5) % 5 - 2, s / 25 - 2]
+}
+
+/// Offset of slot `slot` in a 3×3×3 ring.
+pub(crate) fn offset27(slot: usize) -> [i64; 3] {
+    let s = slot as i64;
+    [s % 3 - 1, (s / 3) % 3 - 1, s / 9 - 1]
+}
+
 /// One level's topology (each array in anonymous memory or a scratch file, see
 /// [`Scratch`]).
 #[derive(Debug)]

@@ -41,7 +41,7 @@ use glam::{DVec2, DVec3};
 use crate::core::{Aabb, PointChunk};
 use crate::error::{Error, Result};
 use crate::sample::rng::Rng;
-use crate::sample::shapes::{positive, tube_angle, PointSampler, Surface};
+use crate::sample::surface::{positive, tube_angle, PointSampler, Surface};
 
 /// The genus-2 offset surface described in the module documentation.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -20,7 +20,7 @@ use glam::DVec3;
 use crate::core::{Aabb, PointChunk, PolyMesh};
 use crate::error::{Error, Result};
 use crate::sample::rng::Rng;
-use crate::sample::shapes::PointSampler;
+use crate::sample::surface::PointSampler;
 
 /// Draws area-uniform points from a borrowed mesh.
 #[derive(Clone, Debug)]

@@ -21,6 +21,7 @@ mod rng;
 mod scan;
 mod shapes;
 mod stream;
+mod surface;
 mod terrain;
 mod uneven;
 
@@ -30,7 +31,8 @@ pub use noise::Noise;
 pub use raycast::{MeshRayCaster, RayHit};
 pub use rng::Rng;
 pub use scan::{sensor_positions, virtual_scan, RayTarget, ScanOptions};
-pub use shapes::{Cuboid, PointSampler, Shape, Sphere, Surface, Torus, SHAPE_NAMES};
+pub use shapes::{Cuboid, Shape, Sphere, Torus, SHAPE_NAMES};
 pub use stream::{sample_chunk, sample_points, stream_samples, SampleOptions, SAMPLE_CHUNK};
+pub use surface::{PointSampler, Surface};
 pub use terrain::{Building, Terrain};
 pub use uneven::Uneven;

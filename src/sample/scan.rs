@@ -26,7 +26,7 @@ use crate::core::PointChunk;
 use crate::error::{Error, Result};
 use crate::sample::raycast::MeshRayCaster;
 use crate::sample::rng::Rng;
-use crate::sample::shapes::{PointSampler, Surface};
+use crate::sample::surface::{PointSampler, Surface};
 
 /// What a virtual scanner can look at: a bounded surface that rays meet.
 pub trait RayTarget: Sync {

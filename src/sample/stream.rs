@@ -12,7 +12,7 @@ use crate::core::PointChunk;
 use crate::error::Result;
 use crate::sample::noise::Noise;
 use crate::sample::rng::Rng;
-use crate::sample::shapes::PointSampler;
+use crate::sample::surface::PointSampler;
 
 /// Points per generated chunk (the unit of determinism and of parallel work).
 pub const SAMPLE_CHUNK: usize = 1 << 16;

@@ -23,7 +23,7 @@ use glam::{DVec2, DVec3};
 
 use crate::core::{Aabb, PointChunk};
 use crate::sample::rng::Rng;
-use crate::sample::shapes::PointSampler;
+use crate::sample::surface::PointSampler;
 
 /// Wall points per unit of wall area, relative to the ground's points per unit of area seen
 /// from above: airborne scans hit walls only with their oblique rays.

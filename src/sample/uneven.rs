@@ -8,7 +8,7 @@
 use crate::core::{Aabb, PointChunk};
 use crate::error::{Error, Result};
 use crate::sample::rng::Rng;
-use crate::sample::shapes::PointSampler;
+use crate::sample::surface::PointSampler;
 
 /// `inner`, with the half `x < split` kept at `1 / ratio` of its density.
 pub struct Uneven<'a> {
