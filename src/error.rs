@@ -110,6 +110,9 @@ pub enum StageError {
     /// The ingest's reasons.
     #[error(transparent)]
     Ingest(#[from] IngestError),
+    /// The solve's reasons.
+    #[error(transparent)]
+    Solve(#[from] SolveError),
     /// The extraction's reasons.
     #[error(transparent)]
     Extract(#[from] ExtractError),
@@ -142,6 +145,92 @@ pub enum IngestError {
     InputsChanged {
         /// What differs.
         difference: String,
+    },
+    /// A task of the ingest's arrays found the job, or one of its task files (`file`, in
+    /// the job), made with another value of an option. A task never removes the other
+    /// tasks' files: starting over is an ingest with force, not as a task.
+    #[error(
+        "{} made with {option} {was}, not {now}; ingest with force, not as a task, to start \
+         over",
+        file.as_ref().map_or("the job was".to_string(), |f| format!("{f} was"))
+    )]
+    TaskOptionChanged {
+        /// The task file, relative to the job (`None`: the job's manifest).
+        file: Option<String>,
+        /// The option's field name (`depth`, `confidence`).
+        option: &'static str,
+        /// Its value in the job or the file.
+        was: String,
+        /// The value asked for now.
+        now: String,
+    },
+    /// A task of the ingest's arrays, or the finish, found the job or the tasks' files at
+    /// odds with the inputs or with each other (`reason`); starting over is an ingest with
+    /// force, not as a task.
+    #[error("{reason}; ingest with force, not as a task, to start over")]
+    TaskConflict {
+        /// What is at odds, naming the file.
+        reason: String,
+    },
+    /// A step that needs every input scanned (the spill tasks, the finish) found scan task
+    /// files missing.
+    #[error("{step}: {}; run those scan tasks first", missing_files(files))]
+    ScansMissing {
+        /// The step refused (`the spill tasks need every input scanned`).
+        step: String,
+        /// Each missing file, relative to the job, with the task that makes it.
+        files: Vec<String>,
+    },
+    /// The finish found spill task files (runs) missing.
+    #[error("{step}: {}; run those spill tasks first", missing_files(files))]
+    RunsMissing {
+        /// The step refused (`the ingest cannot finish`).
+        step: String,
+        /// Each missing file, relative to the job, with the task that makes it.
+        files: Vec<String>,
+    },
+    /// A spill task run as one of another number of tasks than the first spill task dealt
+    /// the pieces to.
+    #[error(
+        "the spill's pieces were dealt to {was} tasks, not {now}: run the spill tasks as {was} \
+         tasks, or ingest with force, not as a task, to start over"
+    )]
+    PiecesDealtOtherwise {
+        /// The number of tasks the pieces were dealt to.
+        was: u64,
+        /// The number of tasks asked for now.
+        now: u64,
+    },
+}
+
+/// Why a solve cannot run as asked.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum SolveError {
+    /// The slab tasks' files in `folder` cannot be assembled as they are (`reason`: files of
+    /// several numbers of tasks, or the coarse levels missing or made otherwise).
+    #[error(
+        "{reason}: run the solve's slab tasks, every task of one number of tasks, with these \
+         options, or remove {} to solve in one process",
+        folder.display()
+    )]
+    SlabsUnusable {
+        /// What is wrong with them.
+        reason: String,
+        /// The slab tasks' folder.
+        folder: PathBuf,
+    },
+    /// Some of the slab tasks have not saved their slab.
+    #[error(
+        "{} of the {tasks} slab tasks have not finished; missing {}: run those slab tasks (of \
+         {tasks}), then this again",
+        missing.len(),
+        missing.join(", ")
+    )]
+    SlabsMissing {
+        /// The number of slab tasks.
+        tasks: u32,
+        /// The missing slab files.
+        missing: Vec<String>,
     },
 }
 
@@ -225,11 +314,57 @@ pub enum ExtractError {
         /// The deepest chunk depth within the limit.
         deepest: u8,
     },
+    /// An assembly task's piece that cannot be read (`reason`).
+    #[error(
+        "{reason}; run assembly task {task} of {tasks} with the same options again, or remove \
+         {} to assemble in one process",
+        folder.display()
+    )]
+    PieceUnreadable {
+        /// Why it cannot be read, naming the file.
+        reason: String,
+        /// The task that makes it.
+        task: u64,
+        /// Of how many tasks.
+        tasks: u64,
+        /// The assembly pieces' folder.
+        folder: PathBuf,
+    },
+    /// Some of the assembly tasks of this output have not saved their piece.
+    #[error(
+        "{} of the {tasks} assembly tasks have not finished; missing {}: run those assembly \
+         tasks (of {tasks}, with the same options), then this again, or remove {} to assemble \
+         in one process",
+        missing.len(),
+        missing.join(", "),
+        folder.display()
+    )]
+    PiecesMissing {
+        /// The number of assembly tasks.
+        tasks: u64,
+        /// The missing piece files.
+        missing: Vec<String>,
+        /// The assembly pieces' folder.
+        folder: PathBuf,
+    },
 }
 
 /// What a too-deep chunk depth should be instead.
 fn deepest_hint(deepest: u8) -> String {
     format!("ask for a chunk depth of at most {deepest}, or leave it unset for chunks sized to the tree")
+}
+
+/// Task files that are missing, in words: `1 task file is missing: A` or `2 task files are
+/// missing: A, B` (the stage errors' and their front ends' words).
+pub fn missing_files(files: &[String]) -> String {
+    match files {
+        [one] => format!("1 task file is missing: {one}"),
+        _ => format!(
+            "{} task files are missing: {}",
+            files.len(),
+            files.join(", ")
+        ),
+    }
 }
 
 /// The library's result type.

@@ -45,7 +45,7 @@ use super::job::fingerprint;
 use super::precision::Precision;
 use super::stream::{AssemblyOut, AssemblyReport, MeshOut, NearFace, Streamed};
 use crate::core::{FaceList, PointChunk, PointSchema};
-use crate::error::{Error, Result};
+use crate::error::{Error, ExtractError, Result};
 use crate::io::atomic::AtomicFile;
 use crate::job::columns::{ColumnReader, ColumnWriter};
 use crate::job::{task_files, JobDir};
@@ -526,22 +526,15 @@ pub(crate) fn pieces_saved(job: &JobDir) -> Option<(usize, u64)> {
     Some((files.iter().filter(|f| f.1 == tasks).count(), tasks))
 }
 
-/// The command that makes assembly piece `task` of `tasks` of job `job`.
-fn task_command(job: &JobDir, task: impl std::fmt::Display, tasks: u64) -> String {
-    format!(
-        "octosurf extract --job {} --task {task} --tasks {tasks} --assembly-tasks",
-        job.root().display()
-    )
-}
-
 /// The finish's pieces: those of output `fingerprint` in job `job`, opened in task order,
 /// when the pieces of every task of some `N` are there (the largest such `N`); `None` when
 /// there is none of this output (one process assembles). Pieces of other options are left
 /// alone (a finished assembly removes the folder).
 ///
 /// # Errors
-/// `Error::Job` naming the missing pieces when some of this output's are there but not all
-/// of any `N`, and a piece that cannot be read, with the task that makes it again.
+/// The stage error (`ExtractError`) naming the missing pieces when some of this output's are
+/// there but not all of any `N`, and a piece that cannot be read, with the task that makes it
+/// again.
 pub(crate) fn find_pieces(job: &JobDir, fingerprint: u64) -> Result<Option<Vec<Piece>>> {
     let dir = job.assembly_pieces_dir();
     let mut ours: Vec<Piece> = Vec::new();
@@ -549,14 +542,14 @@ pub(crate) fn find_pieces(job: &JobDir, fingerprint: u64) -> Result<Option<Vec<P
     let found = files.len();
     for (task, tasks, path) in files {
         let piece = Piece::open(&path).map_err(|e| {
-            job_error(
-                job,
-                format!(
-                    "{e}; run `{}` with the same options again, or remove {} to assemble in one \
-                     process",
-                    task_command(job, task, tasks),
-                    dir.display()
-                ),
+            Error::stage(
+                job.root(),
+                ExtractError::PieceUnreadable {
+                    reason: e.to_string(),
+                    task,
+                    tasks,
+                    folder: dir.clone(),
+                },
             )
         })?;
         let t = &piece.trailer;
@@ -592,25 +585,14 @@ pub(crate) fn find_pieces(job: &JobDir, fingerprint: u64) -> Result<Option<Vec<P
         })
         .map(|k| job.assembly_piece(k, largest).display().to_string())
         .collect();
-    Err(job_error(
-        job,
-        format!(
-            "{} of the {largest} assembly tasks have not finished; missing {}: run `{}` (with \
-             the same options) for each of them, then this again, or remove {} to assemble in \
-             one process",
-            missing.len(),
-            missing.join(", "),
-            task_command(job, "K", largest),
-            dir.display()
-        ),
+    Err(Error::stage(
+        job.root(),
+        ExtractError::PiecesMissing {
+            tasks: largest,
+            missing,
+            folder: dir,
+        },
     ))
-}
-
-fn job_error(job: &JobDir, message: String) -> Error {
-    Error::Job {
-        path: job.root().to_path_buf(),
-        message,
-    }
 }
 
 /// What the finish made of the pieces.
@@ -732,5 +714,51 @@ mod tests {
             let outcome = Piece::open(&path).and_then(|mut p| p.faces(|_| Ok(())));
             assert!(outcome.is_err(), "a flip at byte {at} went unseen");
         }
+    }
+
+    /// The finish names the missing pieces, and an unreadable one with its task, in the
+    /// library's words (no command-line flags: `cli/words.rs` adds the command).
+    #[test]
+    fn missing_and_damaged_pieces_are_typed_reasons_without_flags() {
+        let dir = tempfile::tempdir().expect("a temporary folder");
+        let job = JobDir::new(dir.path());
+        let mut w = PieceWriter::create(&job.assembly_piece(1, 3), 77, 1, 3).expect("create");
+        w.faces(&FaceList::from_triangles(&[[0, 1, 2]]), &[])
+            .expect("faces");
+        let schema = PointSchema::positions(crate::core::ScalarType::F32);
+        let mut chunk = PointChunk::for_schema(&schema);
+        chunk.positions = vec![DVec3::ZERO, DVec3::X, DVec3::Y];
+        w.vertices(chunk).expect("vertices");
+        w.finish(3, 0, None).expect("finish");
+        let Err(missing) = find_pieces(&job, 77) else {
+            panic!("two pieces are missing, the finish went on");
+        };
+        assert!(!missing.to_string().contains("--"), "{missing}");
+        let Some(ExtractError::PiecesMissing { tasks, missing, .. }) = missing.extract_error()
+        else {
+            panic!("not the missing pieces: {missing}");
+        };
+        let named = |k| job.assembly_piece(k, 3).display().to_string();
+        assert_eq!((*tasks, missing.clone()), (3, vec![named(0), named(2)]));
+        let path = job.assembly_piece(1, 3);
+        let mut bytes = std::fs::read(&path).expect("read");
+        let last = bytes.len() - 1;
+        bytes[last] ^= 1;
+        std::fs::write(&path, bytes).expect("write");
+        let Err(damaged) = find_pieces(&job, 77) else {
+            panic!("a damaged piece went unseen");
+        };
+        assert!(!damaged.to_string().contains("--"), "{damaged}");
+        assert!(
+            matches!(
+                damaged.extract_error(),
+                Some(ExtractError::PieceUnreadable {
+                    task: 1,
+                    tasks: 3,
+                    ..
+                })
+            ),
+            "{damaged}"
+        );
     }
 }

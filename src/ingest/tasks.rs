@@ -5,7 +5,7 @@
 //! missing.
 //!
 //! ```text
-//! DIR/work/tasks/scan-IIIIII.bin   input I's scan (with its identity and --confidence)
+//! DIR/work/tasks/scan-IIIIII.bin   input I's scan (with its identity and confidence option)
 //! DIR/work/tasks/pieces.bin        the spill's pieces: (input, first point, points) each,
 //!                                  made once by the first spill task (created exclusively)
 //! DIR/work/run-RRRRRR.bin          piece R's sorted run, under the merge's own name
@@ -26,7 +26,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use crate::core::PointChunk;
-use crate::error::{Error, Result};
+use crate::error::{Error, IngestError, Result};
 use crate::ingest::sort::bucket_sort_by_key;
 use crate::ingest::spill::{extend_records, run_capacity, run_name, skip};
 use crate::ingest::weights::column_of;
@@ -145,9 +145,10 @@ fn shown(job: &JobDir, path: &Path) -> String {
 /// the other tasks). `stop_after` fails like a kill after that many units (for tests).
 ///
 /// # Errors
-/// `Error::InvalidArgument` unless `task < tasks`; `Error::Job` when the job was made of
-/// other inputs or options, when a spill task finds inputs not scanned (naming the scan
-/// files) or pieces laid out for another number of tasks; the inputs' read errors.
+/// `Error::InvalidArgument` unless `task < tasks`; the stage error (`IngestError`) when the
+/// job was made of other inputs or options, when a spill task finds inputs not scanned
+/// (naming the scan files) or pieces laid out for another number of tasks; the inputs' read
+/// errors.
 pub(crate) fn run_task(
     dir: &Path,
     inputs: &dyn Inputs,
@@ -163,10 +164,7 @@ pub(crate) fn run_task(
         if let Some(difference) =
             super::differences(&manifest, &prepared.options, &prepared.identities)
         {
-            return Err(job_error(
-                &job,
-                format!("{difference}; use --force (without --task) to start over"),
-            ));
+            return Err(Error::stage(job.root(), as_task(difference)));
         }
         if manifest.ingest.finished {
             return Ok(IngestTaskReport {
@@ -206,6 +204,23 @@ impl Stop<'_> {
             ));
         }
         Ok(())
+    }
+}
+
+/// A difference between the job and a task, as the task says it: a task never removes the
+/// other tasks' files, so it asks for an ingest with force, not as a task.
+fn as_task(difference: IngestError) -> IngestError {
+    match difference {
+        IngestError::OptionChanged { option, was, now } => IngestError::TaskOptionChanged {
+            file: None,
+            option,
+            was,
+            now,
+        },
+        IngestError::InputsChanged { difference } => {
+            IngestError::TaskConflict { reason: difference }
+        }
+        other => other,
     }
 }
 
@@ -252,7 +267,7 @@ fn scan_task(
 }
 
 /// The scan in `path` when it is there and was made of input `input` as `prepared` says
-/// (a record of another file or another --confidence is an error).
+/// (a record of another file or another confidence is an error).
 fn read_scan(
     job: &JobDir,
     path: &Path,
@@ -266,23 +281,22 @@ fn read_scan(
         Err(StateProblem::Damaged(_) | StateProblem::OtherVersion(_)) => return Ok(None),
     };
     if let Some(difference) = record.identity.difference(&prepared.identities[input]) {
-        return Err(job_error(
-            job,
-            format!(
-                "{}: {difference} since its scan task ran; use --force (without --task) to start over",
-                shown(job, path)
-            ),
+        return Err(Error::stage(
+            job.root(),
+            IngestError::TaskConflict {
+                reason: format!("{}: {difference} since its scan task ran", shown(job, path)),
+            },
         ));
     }
     if record.confidence != prepared.options.confidence {
-        return Err(job_error(
-            job,
-            format!(
-                "{} was scanned with --confidence {}, not {}; use --force (without --task) to start over",
-                shown(job, path),
-                record.confidence,
-                prepared.options.confidence
-            ),
+        return Err(Error::stage(
+            job.root(),
+            IngestError::TaskOptionChanged {
+                file: Some(shown(job, path)),
+                option: "confidence",
+                was: record.confidence.to_string(),
+                now: prepared.options.confidence.to_string(),
+            },
         ));
     }
     Ok(Some(record))
@@ -357,21 +371,14 @@ struct Missing {
 }
 
 impl Missing {
-    fn error(&self, job: &JobDir, what: &str, flag: &str) -> Error {
-        job_error(
-            job,
-            format!(
-                "{what}: {} missing: {}; run those tasks (`octosurf ingest ... --job {} --task K \
-                 --tasks N{flag}`) first",
-                if self.files.len() == 1 {
-                    "1 task file is"
-                } else {
-                    "task files are"
-                },
-                self.files.join(", "),
-                job.root().display()
-            ),
-        )
+    /// The error of step `step` refused while these files of `phase`'s tasks are missing.
+    fn error(self, job: &JobDir, step: &str, phase: IngestPhase) -> Error {
+        let (step, files) = (step.to_string(), self.files);
+        let reason = match phase {
+            IngestPhase::Scan => IngestError::ScansMissing { step, files },
+            IngestPhase::Spill => IngestError::RunsMissing { step, files },
+        };
+        Error::stage(job.root(), reason)
     }
 }
 
@@ -395,7 +402,7 @@ fn spill_task(
             return Err(missing.error(
                 job,
                 "the spill tasks need every input scanned",
-                " --scan-tasks",
+                IngestPhase::Scan,
             ))
         }
     };
@@ -468,13 +475,12 @@ fn pieces_for(
         .ok_or_else(|| job_error(job, format!("{} vanished while read", shown(job, &path))))?;
     check_layout(job, &layout, prepared)?;
     if layout.tasks != tasks {
-        return Err(job_error(
-            job,
-            format!(
-                "the spill's pieces were dealt to --tasks {}, not {tasks}: run the spill tasks \
-                 with --tasks {}, or start over with --force (without --task)",
-                layout.tasks, layout.tasks
-            ),
+        return Err(Error::stage(
+            job.root(),
+            IngestError::PiecesDealtOtherwise {
+                was: layout.tasks,
+                now: tasks,
+            },
         ));
     }
     Ok(layout)
@@ -486,12 +492,11 @@ fn read_layout(job: &JobDir) -> Result<Option<PieceLayout>> {
     match PIECES_KIND.read(&path) {
         Ok(layout) => Ok(Some(layout)),
         Err(StateProblem::Missing) => Ok(None),
-        Err(problem) => Err(job_error(
-            job,
-            format!(
-                "{}; start over with --force (without --task)",
-                PIECES_KIND.describe(&path, &problem)
-            ),
+        Err(problem) => Err(Error::stage(
+            job.root(),
+            IngestError::TaskConflict {
+                reason: PIECES_KIND.describe(&path, &problem),
+            },
         )),
     }
 }
@@ -502,15 +507,16 @@ fn check_layout(job: &JobDir, layout: &PieceLayout, prepared: &Prepared) -> Resu
     if same {
         return Ok(());
     }
-    Err(job_error(
-        job,
-        format!(
-            "{} was made for other inputs or options (--depth {}, --confidence {}); start \
-             over with --force (without --task)",
-            shown(job, &pieces_path(job)),
-            layout.options.depth,
-            layout.options.confidence
-        ),
+    Err(Error::stage(
+        job.root(),
+        IngestError::TaskConflict {
+            reason: format!(
+                "{} was made for other inputs or options (depth {}, confidence {})",
+                shown(job, &pieces_path(job)),
+                layout.options.depth,
+                layout.options.confidence
+            ),
+        },
     ))
 }
 
@@ -590,7 +596,7 @@ pub(crate) fn adopt(ctx: &mut super::Context<'_>, prepared: &Prepared) -> Result
                 ctx.unit_done()?;
             }
             Err(missing) if missing.found_any => {
-                return Err(missing.error(&job, "the ingest cannot finish", " --scan-tasks"));
+                return Err(missing.error(&job, "the ingest cannot finish", IngestPhase::Scan));
             }
             // No scan task ran: the finish scans itself.
             Err(_) => return Ok(adopted),
@@ -609,7 +615,7 @@ pub(crate) fn adopt(ctx: &mut super::Context<'_>, prepared: &Prepared) -> Result
             files: missing,
             found_any: true,
         };
-        return Err(missing.error(&job, "the ingest cannot finish", ""));
+        return Err(missing.error(&job, "the ingest cannot finish", IngestPhase::Spill));
     }
     let record = std::mem::size_of::<PointRecord>() as u64;
     let runs = (0..layout.pieces.len())
@@ -633,12 +639,14 @@ pub(crate) fn adopt(ctx: &mut super::Context<'_>, prepared: &Prepared) -> Result
     let kept: u64 = ctx.scans().iter().map(InputScan::kept).sum();
     let spilled: u64 = runs.iter().sum();
     if spilled != kept {
-        return Err(job_error(
-            &job,
-            format!(
-                "the spill tasks' runs hold {spilled} points, not the {kept} the scans kept; were \
-                 the inputs changed during the ingest? start over with --force"
-            ),
+        return Err(Error::stage(
+            job.root(),
+            IngestError::InputsChanged {
+                difference: format!(
+                    "the spill tasks' runs hold {spilled} points, not the {kept} the scans kept \
+                     (were the inputs changed during the ingest?)"
+                ),
+            },
         ));
     }
     adopted.runs = runs.len();

@@ -341,7 +341,7 @@ fn ingest_tasks_next(tasks: &crate::ingest::tasks::TaskProgress) -> String {
     }
     match tasks.missing_runs.first() {
         Some(run) => run.clone(),
-        None => "the finish (a plain `octosurf ingest`)".into(),
+        None => "the finish (an ingest, not as a task)".into(),
     }
 }
 
@@ -510,7 +510,7 @@ fn slab_progress(job: &JobDir, store: Option<&OctreeStore>) -> StageProgress {
     progress(
         StageState::InProgress,
         format!(
-            "slab tasks: {saved} of {tasks} slabs saved in {}; a plain `octosurf solve` \
+            "slab tasks: {saved} of {tasks} slabs saved in {}; a solve, not as a task, \
              assembles them once all are",
             job.solve_slabs_dir().display()
         ),
@@ -519,7 +519,7 @@ fn slab_progress(job: &JobDir, store: Option<&OctreeStore>) -> StageProgress {
         saved as u64,
         Some(u64::from(tasks)),
         Some(next.map_or_else(
-            || "the assembly of the slabs (a plain `octosurf solve`)".into(),
+            || "the assembly of the slabs (a solve, not as a task)".into(),
             |k| format!("slab task {k}"),
         )),
     )
@@ -631,8 +631,8 @@ fn assembly_progress(job: &JobDir, extract: StageState) -> StageProgress {
         return new(
             StageState::InProgress,
             format!(
-                "{saved} of {tasks} assembly tasks' pieces saved (`extract -o OUT` streams them \
-                 into OUT once all are)"
+                "{saved} of {tasks} assembly tasks' pieces saved (an extraction, not as a task, \
+                 streams them into its output once all are)"
             ),
         )
         .counted(saved as u64, Some(tasks), None);

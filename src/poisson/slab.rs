@@ -64,7 +64,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use crate::error::{Error, Result};
+use crate::error::{Error, Result, SolveError};
 use crate::io::atomic::AtomicFile;
 use crate::job::columns::{ColumnReader, ColumnWriter};
 use crate::job::identity::{fnv1a, FNV_OFFSET};
@@ -889,8 +889,8 @@ pub(crate) fn tasks_saved(job: &JobDir) -> Option<(usize, u32)> {
 /// process). The slab folder is removed once the solve is saved.
 ///
 /// # Errors
-/// `Error::Job` naming the missing slab files, or those made with other options, another
-/// store or another number of tasks; `Error::Format` for a damaged file.
+/// The stage error (`SolveError`) naming the missing slab files, or those made with other
+/// options, another store or another number of tasks; `Error::Format` for a damaged file.
 pub(crate) fn assemble(
     job: &Path,
     store: &OctreeStore,
@@ -904,15 +904,13 @@ pub(crate) fn assemble(
     let Some(&(_, tasks, _)) = files.first() else {
         return Ok(None);
     };
-    let rerun = |what: String| {
-        job_error(
+    let rerun = |reason: String| {
+        Error::stage(
             job,
-            format!(
-                "{what}: run `octosurf solve --job {} --task K --tasks N` for every K with \
-                 these options, or remove {} to solve in one process",
-                job.display(),
-                slabs.display()
-            ),
+            SolveError::SlabsUnusable {
+                reason,
+                folder: slabs.clone(),
+            },
         )
     };
     if let Some((_, other, _)) = files.iter().find(|f| f.1 != tasks) {
@@ -926,15 +924,9 @@ pub(crate) fn assemble(
         .map(|k| dir.solve_slab(k, tasks).display().to_string())
         .collect();
     if !missing.is_empty() {
-        return Err(job_error(
+        return Err(Error::stage(
             job,
-            format!(
-                "{} of the {tasks} slab tasks have not finished; missing {}: run \
-                 `octosurf solve --job {} --task K --tasks {tasks}` for them, then this again",
-                missing.len(),
-                missing.join(", "),
-                job.display()
-            ),
+            SolveError::SlabsMissing { tasks, missing },
         ));
     }
     crate::job::check_task(0, u64::from(tasks))?;

@@ -415,7 +415,9 @@ fn cli_contour_and_component_tasks_then_assembly_equal_one_run() {
     let early = run(&args);
     let stderr = String::from_utf8_lossy(&early.stderr);
     assert!(
-        !early.status.success() && stderr.contains("piece-0-of-2.bin"),
+        !early.status.success()
+            && stderr.contains("piece-0-of-2.bin")
+            && stderr.contains("--task K --tasks 2 --assembly-tasks"),
         "the finish with a piece missing: {stderr}"
     );
     assert!(!tasks_out.exists(), "no output while a piece is missing");

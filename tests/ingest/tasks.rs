@@ -6,6 +6,7 @@
 use std::path::Path;
 use std::process::{Command, Output};
 
+use octosurf::error::{IngestError, StageError};
 use octosurf::ingest::{self, Control, IngestParams, IngestPhase, SourceInputs};
 use octosurf::io::PointSource;
 use octosurf::job::JobDir;
@@ -57,6 +58,20 @@ fn info(job: &Path) -> String {
         String::from_utf8_lossy(&out.stderr)
     );
     said
+}
+
+/// The ingest's reason of a library error, whose words name no command-line flag (the
+/// command line adds them: `cli/words.rs`).
+fn ingest_reason(error: octosurf::Error) -> IngestError {
+    let said = error.to_string();
+    assert!(!said.contains("--"), "{said}");
+    match error {
+        octosurf::Error::Stage {
+            error: StageError::Ingest(reason),
+            ..
+        } => reason,
+        other => panic!("not an ingest's reason: {other}"),
+    }
 }
 
 fn ok(out: Output) -> String {
@@ -231,6 +246,14 @@ fn the_finish_refuses_naming_the_missing_task_files() {
     );
     // Scan task 1 of 2 is missing: input 1's scan. `info` says so before any finish ran.
     ok(ingest(&job, &task_args(0, 2, true)).output().expect("runs"));
+    let early = spill_in_process(&job, 0, 2, None).expect_err("input 1 is not scanned");
+    assert_eq!(
+        ingest_reason(early),
+        IngestError::ScansMissing {
+            step: "the spill tasks need every input scanned".into(),
+            files: vec!["work/tasks/scan-000001.bin (scan task 1 of 2)".into()],
+        }
+    );
     let said = info(&job);
     assert!(
         said.contains("scan tasks: 2 of 3 inputs scanned, missing work/tasks/scan-000001.bin (scan task 1 of 2)"),
@@ -271,10 +294,15 @@ fn the_finish_refuses_naming_the_missing_task_files() {
         .output()
         .expect("runs");
     assert!(!other.status.success());
+    let said = String::from_utf8_lossy(&other.stderr);
     assert!(
-        String::from_utf8_lossy(&other.stderr).contains("--tasks 3, not 2"),
-        "{}",
-        String::from_utf8_lossy(&other.stderr)
+        said.contains("--tasks 3, not 2") && said.contains("--force (without --task)"),
+        "{said}"
+    );
+    let other = spill_in_process(&job, 1, 2, None).expect_err("dealt to 3 tasks");
+    assert_eq!(
+        ingest_reason(other),
+        IngestError::PiecesDealtOtherwise { was: 3, now: 2 }
     );
     ok(ingest(&job, &task_args(1, 3, false))
         .output()

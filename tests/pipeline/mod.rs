@@ -524,7 +524,7 @@ fn info_names_the_missing_unit_of_ingest_and_slab_tasks() {
     assert_eq!(next, "work/run-000001.bin (spill task 1 of 2)");
     task(IngestPhase::Spill, 0, 2, None).expect("spill task 0");
     task(IngestPhase::Spill, 1, 2, None).expect("spill task 1");
-    assert_eq!(stopped_at(&job).1, "the finish (a plain `octosurf ingest`)");
+    assert_eq!(stopped_at(&job).1, "the finish (an ingest, not as a task)");
     ingest::ingest(&job, &inputs, &params, &Control::default()).expect("finish");
 
     // Slab task 2 of 3 only: the solve stopped before slab task 0; all three, the assembly.

@@ -92,6 +92,28 @@ fn slab_tasks_are_deterministic_and_assemble_a_mesh_within_the_agreement() {
         message.contains("slab-3-of-4.bin") && !message.contains("slab-1-of-4.bin"),
         "{message}"
     );
+    assert!(
+        !message.contains("--")
+            && matches!(
+                refused,
+                octosurf::Error::Stage {
+                    error: octosurf::error::StageError::Solve(
+                        octosurf::error::SolveError::SlabsMissing { tasks: 4, .. }
+                    ),
+                    ..
+                }
+            ),
+        "the library's reason, without flags: {message}"
+    );
+    let job_arg = slabs.path().to_str().expect("utf-8");
+    let out = octosurf(&["-q", "solve", "--job", job_arg]);
+    let said = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success()
+            && said.contains("`octosurf solve --job ")
+            && said.contains(" --task K --tasks 4` for them"),
+        "the command line says what to run: {said}"
+    );
     let solve_stage = slabs
         .status()
         .stage(octosurf::pipeline::Stage::Solve)
