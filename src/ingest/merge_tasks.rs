@@ -38,13 +38,13 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::error::{Error, Result};
+use crate::error::{Error, IngestError, Result};
 use crate::ingest::closure::write_level;
 use crate::ingest::files::MappedRecords;
 use crate::ingest::merge::{samples_name, Cascade, ColumnBytes, ColumnFiles, SPLIT_LEVEL};
 use crate::ingest::tasks::{
     check_layout, every_scan, job_error, missing_runs, read_layout, run_path, shown, tasks_dir,
-    IngestTaskReport, Missing, Stop,
+    IngestPhase, IngestTaskReport, Missing, Stop,
 };
 use crate::ingest::{Context, Prepared};
 use crate::io::atomic::{create_temporary, discard_temporary, rename_temporary, temp_path_for};
@@ -125,31 +125,28 @@ fn listed(job: &JobDir, prefix: &str) -> Vec<(u64, u64)> {
 
 /// The one number of tasks the files of `prefix` were made by, when some are there;
 /// refuses files of two numbers, or of another number than `asked`.
-fn tasks_of(job: &JobDir, prefix: &str, asked: Option<u64>) -> Result<Option<u64>> {
+fn tasks_of(job: &JobDir, prefix: &'static str, asked: Option<u64>) -> Result<Option<u64>> {
     let found = listed(job, prefix);
     let mut counts: Vec<u64> = found.iter().map(|&(_, n)| n).collect();
     counts.sort_unstable();
     counts.dedup();
     match (counts.as_slice(), asked) {
         ([], _) => Ok(None),
-        ([n], Some(asked)) if *n != asked => Err(job_error(
-            job,
-            format!(
-                "the {prefix} tasks' files were made with --tasks {n}, not {asked}: run the \
-                 {prefix} tasks with --tasks {n}, or start over with --force (without --task)"
-            ),
+        ([n], Some(asked)) if *n != asked => Err(Error::stage(
+            job.root(),
+            IngestError::TaskFilesOfOtherCount {
+                phase: prefix,
+                was: *n,
+                now: asked,
+            },
         )),
         ([n], _) => Ok(Some(*n)),
-        (many, _) => Err(job_error(
-            job,
-            format!(
-                "work/tasks holds {prefix} tasks' files of --tasks {}; start over with --force \
-                 (without --task)",
-                many.iter()
-                    .map(u64::to_string)
-                    .collect::<Vec<_>>()
-                    .join(" and ")
-            ),
+        (many, _) => Err(Error::stage(
+            job.root(),
+            IngestError::TaskFilesOfSeveralCounts {
+                phase: prefix,
+                counts: many.to_vec(),
+            },
         )),
     }
 }
@@ -172,12 +169,11 @@ fn read_part(job: &JobDir, dir: &Path, prepared: &Prepared) -> Result<Option<Par
         }
     };
     if record.options != prepared.options || record.identities != prepared.identities {
-        return Err(job_error(
-            job,
-            format!(
-                "{} was made for other inputs or options; start over with --force (without --task)",
-                shown(job, dir)
-            ),
+        return Err(Error::stage(
+            job.root(),
+            IngestError::TaskConflict {
+                reason: format!("{} was made for other inputs or options", shown(job, dir)),
+            },
         ));
     }
     Ok(Some(record))
@@ -198,14 +194,7 @@ fn runs_to_merge(job: &JobDir, prepared: &Prepared) -> Result<Option<(usize, boo
     let scans = every_scan(job, prepared, &recorded, "the merge tasks")?;
     let weighted = scans.iter().any(|s| s.weighted);
     let Some(layout) = read_layout(job)? else {
-        return Err(job_error(
-            job,
-            format!(
-                "the merge tasks need the spill tasks' runs, and no spill task has run; run them \
-                 (`octosurf ingest ... --job {} --task K --tasks N`) first",
-                job.root().display()
-            ),
-        ));
+        return Err(Error::stage(job.root(), IngestError::NoSpill));
     };
     check_layout(job, &layout, prepared)?;
     let missing = missing_runs(job, &layout);
@@ -214,7 +203,7 @@ fn runs_to_merge(job: &JobDir, prepared: &Prepared) -> Result<Option<(usize, boo
             files: missing,
             found_any: true,
         };
-        return Err(missing.error(job, "the merge tasks need every run", ""));
+        return Err(missing.error(job, "the merge tasks need every run", IngestPhase::Spill));
     }
     Ok(Some((layout.pieces.len(), weighted)))
 }
@@ -395,7 +384,7 @@ fn all_parts(job: &JobDir, prepared: &Prepared, what: &str) -> Result<Option<Vec
             files: missing,
             found_any: true,
         };
-        return Err(missing.error(job, what, " --merge-tasks"));
+        return Err(missing.error(job, what, IngestPhase::Merge));
     }
     Ok(Some(parts))
 }
@@ -627,18 +616,19 @@ pub(crate) fn adopt(ctx: &mut Context<'_>, prepared: &Prepared) -> Result<usize>
                 files: missing,
                 found_any: true,
             };
-            return Err(missing.error(&job, "the ingest cannot finish", " --closure-tasks"));
+            return Err(missing.error(&job, "the ingest cannot finish", IngestPhase::Closure));
         }
     }
     let points: u64 = parts.iter().map(|p| p.points).sum();
     let spilled: u64 = ctx.manifest.ingest.spill.runs.iter().sum();
     if points != spilled {
-        return Err(job_error(
-            &job,
-            format!(
-                "the merge tasks' parts hold {points} points, not the {spilled} of the runs; \
-                 start over with --force"
-            ),
+        return Err(Error::stage(
+            job.root(),
+            IngestError::TaskConflict {
+                reason: format!(
+                    "the merge tasks' parts hold {points} points, not the {spilled} of the runs"
+                ),
+            },
         ));
     }
     for unit in closure_units(ctx.depth) {

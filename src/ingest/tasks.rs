@@ -5,7 +5,7 @@
 //! them) that adopts the tasks' files and refuses, naming them, while some are missing.
 //!
 //! ```text
-//! DIR/work/tasks/scan-IIIIII.bin   input I's scan (with its identity and --confidence)
+//! DIR/work/tasks/scan-IIIIII.bin   input I's scan (with its identity and confidence option)
 //! DIR/work/tasks/pieces.bin        the spill's pieces: (input, first point, points) each,
 //!                                  made once by the first spill task (created exclusively)
 //! DIR/work/run-RRRRRR.bin          piece R's sorted run, under the merge's own name
@@ -26,7 +26,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use crate::core::PointChunk;
-use crate::error::{Error, Result};
+use crate::error::{Error, IngestError, Result};
 use crate::ingest::sort::bucket_sort_by_key;
 use crate::ingest::spill::{extend_records, run_capacity, run_name, skip};
 use crate::ingest::weights::column_of;
@@ -154,9 +154,10 @@ pub(super) fn shown(job: &JobDir, path: &Path) -> String {
 /// the other tasks). `stop_after` fails like a kill after that many units (for tests).
 ///
 /// # Errors
-/// `Error::InvalidArgument` unless `task < tasks`; `Error::Job` when the job was made of
-/// other inputs or options, when a spill task finds inputs not scanned (naming the scan
-/// files) or pieces laid out for another number of tasks; the inputs' read errors.
+/// `Error::InvalidArgument` unless `task < tasks`; the stage error (`IngestError`) when the
+/// job was made of other inputs or options, when a spill task finds inputs not scanned
+/// (naming the scan files) or pieces laid out for another number of tasks; the inputs' read
+/// errors.
 pub(crate) fn run_task(
     dir: &Path,
     inputs: &dyn Inputs,
@@ -172,10 +173,7 @@ pub(crate) fn run_task(
         if let Some(difference) =
             super::differences(&manifest, &prepared.options, &prepared.identities)
         {
-            return Err(job_error(
-                &job,
-                format!("{difference}; use --force (without --task) to start over"),
-            ));
+            return Err(Error::stage(job.root(), as_task(difference)));
         }
         if manifest.ingest.finished {
             return Ok(IngestTaskReport {
@@ -224,6 +222,23 @@ impl Stop<'_> {
     }
 }
 
+/// A difference between the job and a task, as the task says it: a task never removes the
+/// other tasks' files, so it asks for an ingest with force, not as a task.
+fn as_task(difference: IngestError) -> IngestError {
+    match difference {
+        IngestError::OptionChanged { option, was, now } => IngestError::TaskOptionChanged {
+            file: None,
+            option,
+            was,
+            now,
+        },
+        IngestError::InputsChanged { difference } => {
+            IngestError::TaskConflict { reason: difference }
+        }
+        other => other,
+    }
+}
+
 pub(super) fn job_error(job: &JobDir, message: String) -> Error {
     Error::Job {
         path: job.root().to_path_buf(),
@@ -267,7 +282,7 @@ fn scan_task(
 }
 
 /// The scan in `path` when it is there and was made of input `input` as `prepared` says
-/// (a record of another file or another --confidence is an error).
+/// (a record of another file or another confidence is an error).
 fn read_scan(
     job: &JobDir,
     path: &Path,
@@ -281,23 +296,22 @@ fn read_scan(
         Err(StateProblem::Damaged(_) | StateProblem::OtherVersion(_)) => return Ok(None),
     };
     if let Some(difference) = record.identity.difference(&prepared.identities[input]) {
-        return Err(job_error(
-            job,
-            format!(
-                "{}: {difference} since its scan task ran; use --force (without --task) to start over",
-                shown(job, path)
-            ),
+        return Err(Error::stage(
+            job.root(),
+            IngestError::TaskConflict {
+                reason: format!("{}: {difference} since its scan task ran", shown(job, path)),
+            },
         ));
     }
     if record.confidence != prepared.options.confidence {
-        return Err(job_error(
-            job,
-            format!(
-                "{} was scanned with --confidence {}, not {}; use --force (without --task) to start over",
-                shown(job, path),
-                record.confidence,
-                prepared.options.confidence
-            ),
+        return Err(Error::stage(
+            job.root(),
+            IngestError::TaskOptionChanged {
+                file: Some(shown(job, path)),
+                option: "confidence",
+                was: record.confidence.to_string(),
+                now: prepared.options.confidence.to_string(),
+            },
         ));
     }
     Ok(Some(record))
@@ -351,7 +365,7 @@ pub(super) fn every_scan(
         missing.error(
             job,
             &format!("{who} need every input scanned"),
-            " --scan-tasks",
+            IngestPhase::Scan,
         )
     })
 }
@@ -389,21 +403,17 @@ pub(super) struct Missing {
 }
 
 impl Missing {
-    pub(super) fn error(&self, job: &JobDir, what: &str, flag: &str) -> Error {
-        job_error(
-            job,
-            format!(
-                "{what}: {} missing: {}; run those tasks (`octosurf ingest ... --job {} --task K \
-                 --tasks N{flag}`) first",
-                if self.files.len() == 1 {
-                    "1 task file is"
-                } else {
-                    "task files are"
-                },
-                self.files.join(", "),
-                job.root().display()
-            ),
-        )
+    /// The error of step `step` refused while these files, which `phase`'s tasks make, are
+    /// missing.
+    pub(super) fn error(self, job: &JobDir, step: &str, phase: IngestPhase) -> Error {
+        let (step, files) = (step.to_string(), self.files);
+        let reason = match phase {
+            IngestPhase::Scan => IngestError::ScansMissing { step, files },
+            IngestPhase::Spill => IngestError::RunsMissing { step, files },
+            IngestPhase::Merge => IngestError::PartsMissing { step, files },
+            IngestPhase::Closure => IngestError::ClosuresMissing { step, files },
+        };
+        Error::stage(job.root(), reason)
     }
 }
 
@@ -491,13 +501,12 @@ fn pieces_for(
         .ok_or_else(|| job_error(job, format!("{} vanished while read", shown(job, &path))))?;
     check_layout(job, &layout, prepared)?;
     if layout.tasks != tasks {
-        return Err(job_error(
-            job,
-            format!(
-                "the spill's pieces were dealt to --tasks {}, not {tasks}: run the spill tasks \
-                 with --tasks {}, or start over with --force (without --task)",
-                layout.tasks, layout.tasks
-            ),
+        return Err(Error::stage(
+            job.root(),
+            IngestError::PiecesDealtOtherwise {
+                was: layout.tasks,
+                now: tasks,
+            },
         ));
     }
     Ok(layout)
@@ -509,12 +518,11 @@ pub(super) fn read_layout(job: &JobDir) -> Result<Option<PieceLayout>> {
     match PIECES_KIND.read(&path) {
         Ok(layout) => Ok(Some(layout)),
         Err(StateProblem::Missing) => Ok(None),
-        Err(problem) => Err(job_error(
-            job,
-            format!(
-                "{}; start over with --force (without --task)",
-                PIECES_KIND.describe(&path, &problem)
-            ),
+        Err(problem) => Err(Error::stage(
+            job.root(),
+            IngestError::TaskConflict {
+                reason: PIECES_KIND.describe(&path, &problem),
+            },
         )),
     }
 }
@@ -525,15 +533,16 @@ pub(super) fn check_layout(job: &JobDir, layout: &PieceLayout, prepared: &Prepar
     if same {
         return Ok(());
     }
-    Err(job_error(
-        job,
-        format!(
-            "{} was made for other inputs or options (--depth {}, --confidence {}); start \
-             over with --force (without --task)",
-            shown(job, &pieces_path(job)),
-            layout.options.depth,
-            layout.options.confidence
-        ),
+    Err(Error::stage(
+        job.root(),
+        IngestError::TaskConflict {
+            reason: format!(
+                "{} was made for other inputs or options (depth {}, confidence {})",
+                shown(job, &pieces_path(job)),
+                layout.options.depth,
+                layout.options.confidence
+            ),
+        },
     ))
 }
 
@@ -615,7 +624,7 @@ pub(crate) fn adopt(ctx: &mut super::Context<'_>, prepared: &Prepared) -> Result
                 ctx.unit_done()?;
             }
             Err(missing) if missing.found_any => {
-                return Err(missing.error(&job, "the ingest cannot finish", " --scan-tasks"));
+                return Err(missing.error(&job, "the ingest cannot finish", IngestPhase::Scan));
             }
             // No scan task ran: the finish scans itself.
             Err(_) => return Ok(adopted),
@@ -634,7 +643,7 @@ pub(crate) fn adopt(ctx: &mut super::Context<'_>, prepared: &Prepared) -> Result
             files: missing,
             found_any: true,
         };
-        return Err(missing.error(&job, "the ingest cannot finish", ""));
+        return Err(missing.error(&job, "the ingest cannot finish", IngestPhase::Spill));
     }
     let record = std::mem::size_of::<PointRecord>() as u64;
     let runs = (0..layout.pieces.len())
@@ -658,12 +667,14 @@ pub(crate) fn adopt(ctx: &mut super::Context<'_>, prepared: &Prepared) -> Result
     let kept: u64 = ctx.scans().iter().map(InputScan::kept).sum();
     let spilled: u64 = runs.iter().sum();
     if spilled != kept {
-        return Err(job_error(
-            &job,
-            format!(
-                "the spill tasks' runs hold {spilled} points, not the {kept} the scans kept; were \
-                 the inputs changed during the ingest? start over with --force"
-            ),
+        return Err(Error::stage(
+            job.root(),
+            IngestError::InputsChanged {
+                difference: format!(
+                    "the spill tasks' runs hold {spilled} points, not the {kept} the scans kept \
+                     (were the inputs changed during the ingest?)"
+                ),
+            },
         ));
     }
     adopted.runs = runs.len();
