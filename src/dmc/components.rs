@@ -53,7 +53,7 @@ use glam::DVec3;
 use serde::{Deserialize, Serialize};
 
 use super::contour::{vertex_owner_key, FaceKey, VertexId};
-use super::precision::{has_near_corners, Precision};
+use super::precision::Pick;
 use super::stream::{AssemblyOut, ChunkLayout, ChunkPart, NearFace, PartSource};
 use crate::core::{FaceList, PointChunk, PointSchema};
 use crate::error::{Error, Result};
@@ -762,18 +762,18 @@ pub(crate) struct Trimmed<'a> {
 
 impl Trimmed<'_> {
     /// The kept part of the chunks at positions `range` of the plan's chunks, into `out` in
-    /// the order of the module docs: their faces, their kept vertices, their pinch copies
-    /// (indices into the whole kept mesh; one process streams them, rounding the vertices once
-    /// the float guard has seen every face, `stream::Streamed`).
+    /// the order of the module docs: their faces (with those `pick` picks for the float
+    /// guard), their kept vertices, their pinch copies (indices into the whole kept mesh;
+    /// unless `out` takes only faces). One process makes the guard's passes, then streams
+    /// them, `stream::Streamed`.
     ///
     /// # Errors
-    /// The errors of the sources and of `out` (`Streamed`'s: the stage error
-    /// `ExtractError::FloatsCollide` when floats cannot keep a triangle's corners apart).
+    /// The errors of the sources and of `out`.
     pub(crate) fn assemble_range(
         &self,
-        precision: Precision,
         map: &(dyn Fn(DVec3) -> DVec3 + Sync),
         range: std::ops::Range<usize>,
+        pick: Pick<'_>,
         out: &mut dyn AssemblyOut,
     ) -> Result<()> {
         let Trimmed {
@@ -794,22 +794,14 @@ impl Trimmed<'_> {
                 next += u64::from(s.fans) - 1;
             }
         }
-        let single = precision == Precision::Single;
         let first = range.start;
-        let faces_of = |i| {
-            kept_faces(
-                parts,
-                source,
-                plan,
-                layout,
-                &copies,
-                single.then_some(map),
-                first + i,
-            )
-        };
+        let faces_of = |i| kept_faces(parts, source, plan, layout, &copies, map, pick, first + i);
         in_windows(range.len(), faces_of, |(faces, near)| {
             out.faces(&faces, &near)
         })?;
+        if !out.wants_vertices() {
+            return Ok(());
+        }
         in_windows(
             range.len(),
             |i| kept_vertices(parts, source, plan, schema, map, first + i),
@@ -886,19 +878,21 @@ fn kept_vertices(
     Ok(chunk)
 }
 
-/// The faces of a chunk with their output vertex indices, and those of them two of whose
-/// corners are near in floats (`dmc::precision`) with their corners' output positions.
+/// The faces of a chunk with their output vertex indices, and those of them a pick picked
+/// (`dmc::precision::Pick`) with their corners' output positions.
 type KeptFaces = (FaceList, Vec<NearFace>);
 
 /// The kept faces of the chunk at `position` among the plan's chunks, with their output
-/// vertex indices; with `map` (float output), also the faces with near corners.
+/// vertex indices, and the faces `pick` picks with their corners' positions mapped by `map`.
+#[allow(clippy::too_many_arguments)]
 fn kept_faces(
     parts: &dyn PartSource,
     source: &dyn ComponentSource,
     plan: &TrimPlan,
     layout: ChunkLayout,
     copies: &HashMap<Slot, Copies<'_>>,
-    map: Option<&(dyn Fn(DVec3) -> DVec3 + Sync)>,
+    map: &(dyn Fn(DVec3) -> DVec3 + Sync),
+    pick: Pick<'_>,
     position: usize,
 ) -> Result<KeptFaces> {
     type Held = (Arc<ChunkPart>, Vec<u32>);
@@ -919,8 +913,8 @@ fn kept_faces(
             continue;
         }
         let mut corners = [0u32; 3];
-        let mut positions = [DVec3::ZERO; 3];
-        for ((slot, position), &id) in corners.iter_mut().zip(&mut positions).zip(triangle) {
+        let mut found = [(k, 0u32); 3];
+        for ((slot, found), &id) in corners.iter_mut().zip(&mut found).zip(triangle) {
             let owner = layout.chunk_of(vertex_owner_key(id));
             let (holder, held_indices): (&ChunkPart, &[u32]) = if owner == k {
                 (&part, &indices)
@@ -960,13 +954,24 @@ fn kept_faces(
                 )));
             }
             *slot = index;
-            if let Some(map) = map {
+            *found = (owner, local);
+        }
+        // Positions only for the faces the pick looks at (every face for damage, the faces
+        // touching a wanted vertex for stars): the look-up is most of a pass's time.
+        if pick.looks_at(&corners) {
+            let mut positions = [DVec3::ZERO; 3];
+            for (position, &(owner, local)) in positions.iter_mut().zip(&found) {
+                let holder: &ChunkPart = if owner == k {
+                    &part
+                } else {
+                    neighbours.get(&owner).map_or(&part, |(p, _)| &**p)
+                };
                 let rank = holder.first.partition_point(|&f| f <= local) - 1;
                 *position = map(holder.positions[rank]);
             }
-        }
-        if map.is_some() && has_near_corners(&positions) {
-            near.push((corners, positions));
+            if pick.picks(&corners, &positions) {
+                near.push((corners, positions));
+            }
         }
         faces.push(&corners);
     }

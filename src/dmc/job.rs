@@ -36,12 +36,13 @@ use super::components::{
 };
 use super::dual_grid::DualGrid;
 use super::files;
-use super::precision::Precision;
+use super::precision::{Pick, Precision};
 use super::stream::{
-    assemble_as, assemble_range, contour_part, AssemblyOut, AssemblyReport, ChunkLayout, ChunkPart,
-    MeshOut, PartSource, Streamed,
+    assemble_as, assemble_range, contour_part, guard_positions, AssemblyOut, AssemblyReport,
+    ChunkLayout, ChunkPart, MeshOut, PartSource, Streamed,
 };
 use super::{ExtractOptions, ImplicitField};
+use crate::core::PointSchema;
 use crate::error::{Error, Result};
 use crate::io::atomic::AtomicFile;
 use crate::job::state::StateKind;
@@ -409,9 +410,9 @@ impl ExtractDir {
     }
 
     /// The chunks at positions `range` of [`ExtractDir::chunks`] assembled (untrimmed) into
-    /// `out`, as the one-process assembly hands them on (an assembly task's piece,
-    /// `dmc::pieces`); every chunk must have a file. The report's vertices are the whole
-    /// mesh's, its split vertices the range's.
+    /// `out`, as the one-process assembly hands them on, with the faces floats damage (an
+    /// assembly task's piece, `dmc::pieces`); every chunk must have a file. The report's
+    /// vertices are the whole mesh's, its split vertices the range's.
     ///
     /// # Errors
     /// As [`ExtractDir::assemble_into`].
@@ -423,7 +424,8 @@ impl ExtractDir {
         out: &mut dyn AssemblyOut,
     ) -> Result<AssemblyReport> {
         let (layout, options) = (self.state.layout(), &self.state.options);
-        assemble_range(self, layout, options, precision, map, range, out)
+        let pick = Pick::damaged_for(precision);
+        assemble_range(self, layout, options, precision, map, range, pick, out)
     }
 }
 
@@ -731,25 +733,24 @@ impl<'d> ComponentsDir<'d> {
         map: &(dyn Fn(DVec3) -> DVec3 + Sync),
         out: &mut dyn MeshOut,
     ) -> Result<(CleanReport, AssemblyReport)> {
-        let mut streamed = Streamed::new(precision, self.extract.job.root(), out);
+        let plan = TrimPlan::join(self, &self.extract.chunks, min_island, min_component)?;
+        let schema = self.output_schema(density, precision);
+        let trimmed = self.trimmed(&plan, &schema);
         let all = 0..self.extract.chunks.len();
-        let (vertices, clean) = self.assemble_range_into(
-            min_island,
-            min_component,
-            density,
-            precision,
-            map,
-            all,
-            &mut streamed,
-        )?;
-        let (triangles, float_moved) = streamed.finish();
+        let positions = guard_positions(precision, self.extract.job.root(), &mut |pick, out| {
+            trimmed.assemble_range(map, all.clone(), pick, out)
+        })?;
+        let mut streamed = Streamed::new(positions, out);
+        trimmed.assemble_range(map, all, Pick::Nothing, &mut streamed)?;
+        let written = streamed.finish();
         Ok((
-            clean,
+            plan.report,
             AssemblyReport {
-                vertices,
-                triangles,
-                split_vertices: clean.split_vertices,
-                float_moved,
+                vertices: plan.vertices - written.float_merged,
+                triangles: written.triangles,
+                split_vertices: plan.report.split_vertices,
+                float_moved: written.float_moved,
+                float_merged: written.float_merged,
             },
         ))
     }
@@ -757,8 +758,9 @@ impl<'d> ComponentsDir<'d> {
 
 impl ComponentsDir<'_> {
     /// The join of every chunk's components, then the kept part of the chunks at positions
-    /// `range` of `ExtractDir::chunks` into `out` (an assembly task's piece); every chunk
-    /// must have both files. Returns the kept mesh's vertex count and what was removed.
+    /// `range` of `ExtractDir::chunks` into `out`, with the faces floats damage (an assembly
+    /// task's piece); every chunk must have both files. Returns the kept mesh's vertex count
+    /// and what was removed.
     ///
     /// # Errors
     /// As [`ComponentsDir::assemble_into`].
@@ -774,18 +776,30 @@ impl ComponentsDir<'_> {
         out: &mut dyn AssemblyOut,
     ) -> Result<(u64, CleanReport)> {
         let plan = TrimPlan::join(self, &self.extract.chunks, min_island, min_component)?;
+        let schema = self.output_schema(density, precision);
+        let pick = Pick::damaged_for(precision);
+        self.trimmed(&plan, &schema)
+            .assemble_range(map, range, pick, out)?;
+        Ok((plan.vertices, plan.report))
+    }
+
+    /// The output's schema of a trimmed mesh: the chunks' columns, the density column only
+    /// when `density`, positions in `precision`.
+    fn output_schema(&self, density: bool, precision: Precision) -> PointSchema {
         let mut options = self.extract.state.options;
         options.density = density && options.density;
-        let schema = super::stream::output_schema(&options, precision);
-        let trimmed = Trimmed {
+        super::stream::output_schema(&options, precision)
+    }
+
+    /// The streamed output of `plan`'s kept mesh in `schema`.
+    fn trimmed<'a>(&'a self, plan: &'a TrimPlan, schema: &'a PointSchema) -> Trimmed<'a> {
+        Trimmed {
             parts: self.parts(),
             source: self,
-            plan: &plan,
+            plan,
             layout: self.extract.state.layout(),
-            schema: &schema,
-        };
-        trimmed.assemble_range(precision, map, range, out)?;
-        Ok((plan.vertices, plan.report))
+            schema,
+        }
     }
 }
 

@@ -4,24 +4,25 @@
 //! writer as one process's assembly, so the same bytes in every format.
 //!
 //! ```text
-//! DIR/extract/pieces/piece-K-of-N.bin   task K's faces, vertices, pinch copies, near faces
+//! DIR/extract/pieces/piece-K-of-N.bin   task K's faces, vertices, pinch copies, damaged faces
 //! ```
 //!
 //! A piece holds what the assembly hands its output ([`AssemblyOut`]): its chunks' faces by
 //! output vertex index (into the whole mesh, known to every task from the chunk files' vertex
 //! counts or the join of the components), their vertices with positions not yet rounded, the
-//! pinch copies of a trimmed mesh, and the faces whose corners are near in floats
-//! (`dmc::precision`). The float guard needs every face before it places a vertex, so the
-//! tasks cannot round: the finish records every piece's near faces, streams the faces,
-//! resolves the guard once, then streams the vertices and the copies rounded. The finish does
-//! no lookup, join or decoding of chunk parts; it reads each piece front to back and hands
-//! the blocks on.
+//! pinch copies of a trimmed mesh, and the faces floats damage (`dmc::precision`). The float
+//! guard decides from the whole mesh before a face is written, so the tasks cannot round:
+//! the finish makes the guard's passes over the pieces (every piece's damaged faces; when
+//! there are any, the faces around their corners from the pieces' faces, with their corners'
+//! positions from the pieces' vertices), resolves it once, then streams the faces (renumbered
+//! past the collapses), the vertices and the copies rounded. The finish does no lookup, join
+//! or decoding of chunk parts; it reads the pieces front to back and hands the blocks on.
 //!
 //! # Layout
 //! Blocks, each a body length and a checksum (`u64` LE each) then the body (fixed
 //! little-endian columns, `job::columns`): a faces block per chunk (`[u32; 3]` triangles), a
 //! vertices block per chunk (positions and normals `[f64; 3]`, colours `[u8; 3]`, the extra
-//! columns `f64`), a copies block per chunk with pinch copies, one block of near faces
+//! columns `f64`), a copies block per chunk with pinch copies, one block of damaged faces
 //! (corners `[u32; 3]`, positions `[f64; 9]`); then the trailer: its words (below), their
 //! count, their checksum and the magic. Written under a temporary name and renamed; not
 //! synced (every block is checked on reading, and a damaged piece is refused, naming the
@@ -42,8 +43,8 @@ use glam::DVec3;
 
 use super::components::CleanReport;
 use super::job::fingerprint;
-use super::precision::Precision;
-use super::stream::{AssemblyOut, AssemblyReport, MeshOut, NearFace, Streamed};
+use super::precision::{Pick, Precision};
+use super::stream::{guard_positions, AssemblyOut, AssemblyReport, MeshOut, NearFace, Streamed};
 use crate::core::{FaceList, PointChunk, PointSchema};
 use crate::error::{Error, ExtractError, Result};
 use crate::io::atomic::AtomicFile;
@@ -53,8 +54,9 @@ use crate::job::{task_files, JobDir};
 /// Last bytes of a piece file.
 const MAGIC: [u8; 8] = *b"OSASMPC1";
 
-/// Version of the piece files, part of every piece's fingerprint.
-const VERSION: u64 = 1;
+/// Version of the piece files, part of every piece's fingerprint (2: the damaged faces, not
+/// only the near ones).
+const VERSION: u64 = 2;
 
 /// Words of a trailer (see [`Trailer::words`]).
 const TRAILER_WORDS: usize = 14 + CLEAN_WORDS;
@@ -424,7 +426,7 @@ impl Piece {
         Error::format(&self.path, format!("undecodable {what} block"))
     }
 
-    /// The near faces.
+    /// The damaged faces (the near section).
     fn near(&mut self) -> Result<Vec<NearFace>> {
         self.seek(self.trailer.near_offset)?;
         let body = self.block()?;
@@ -634,10 +636,20 @@ pub(crate) fn assemble_pieces(
             format!("the pieces hold {written} vertices of a mesh of {mesh_vertices}"),
         ));
     }
-    let mut streamed = Streamed::new(precision, job, out);
-    for piece in pieces.iter_mut() {
-        streamed.record(&piece.near()?);
-    }
+    let positions = guard_positions(precision, job, &mut |pick, out| match pick {
+        Pick::Nothing => Ok(()),
+        Pick::Damaged => {
+            for piece in pieces.iter_mut() {
+                out.faces(&FaceList::new(), &piece.near()?)?;
+            }
+            Ok(())
+        }
+        Pick::Touching(wanted) => {
+            let stars = faces_touching(pieces, schema, |c| wanted.touches(c))?;
+            out.faces(&FaceList::new(), &stars)
+        }
+    })?;
+    let mut streamed = Streamed::new(positions, out);
     for piece in pieces.iter_mut() {
         piece.faces(|faces| streamed.faces(faces, &[]))?;
     }
@@ -649,20 +661,67 @@ pub(crate) fn assemble_pieces(
             })?;
         }
     }
-    let (triangles, float_moved) = streamed.finish();
+    let written = streamed.finish();
     let split_vertices = match clean {
         Some(c) => c.split_vertices,
         None => pieces.iter().map(|p| p.trailer.split_vertices).sum(),
     };
     Ok(PiecesReport {
         assembly: AssemblyReport {
-            vertices: mesh_vertices,
-            triangles,
+            vertices: mesh_vertices - written.float_merged,
+            triangles: written.triangles,
             split_vertices,
-            float_moved,
+            float_moved: written.float_moved,
+            float_merged: written.float_merged,
         },
         clean,
     })
+}
+
+/// The faces of `pieces` (in output order) whose corners `touches`, with their corners'
+/// positions read from the pieces' vertices and copies (in output order too, as chunks of
+/// `schema`): what one process's pass of `Pick::Touching` hands the guard.
+///
+/// # Errors
+/// As [`assemble_pieces`], for reading the pieces.
+fn faces_touching(
+    pieces: &mut [Piece],
+    schema: &PointSchema,
+    touches: impl Fn(&[u32; 3]) -> bool,
+) -> Result<Vec<NearFace>> {
+    let mut corners: Vec<[u32; 3]> = Vec::new();
+    for piece in pieces.iter_mut() {
+        piece.faces(|faces| {
+            for face in faces.iter() {
+                let c = [face[0], face[1], face[2]];
+                if touches(&c) {
+                    corners.push(c);
+                }
+            }
+            Ok(())
+        })?;
+    }
+    let mut needed: Vec<u32> = corners.iter().flatten().copied().collect();
+    needed.sort_unstable();
+    needed.dedup();
+    let mut at = vec![DVec3::ZERO; needed.len()];
+    let mut first = 0u64;
+    for copies in [false, true] {
+        for piece in pieces.iter_mut() {
+            piece.points(copies, schema, |chunk| {
+                let end = first + chunk.len() as u64;
+                let from = needed.partition_point(|&v| u64::from(v) < first);
+                let to = needed.partition_point(|&v| u64::from(v) < end);
+                for (slot, &v) in at[from..to].iter_mut().zip(&needed[from..to]) {
+                    *slot = chunk.positions[(u64::from(v) - first) as usize];
+                }
+                first = end;
+                Ok(())
+            })?;
+        }
+    }
+    let position = |v: u32| at[needed.binary_search(&v).unwrap_or(0)];
+    Ok(corners.into_iter().map(|c| (c, c.map(position))).collect())
 }
 
 #[cfg(test)]

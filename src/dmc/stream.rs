@@ -48,7 +48,7 @@ use serde::{Deserialize, Serialize};
 
 use super::contour::{vertex_owner_key, CellContourer, CellTriangles, FaceKey, VertexId};
 use super::dual_grid::{chunk_of_order_key, DualGrid};
-use super::precision::{has_near_corners, FloatGuard, OutputPositions, Precision};
+use super::precision::{Face, FloatGuard, OutputPositions, Pick, Precision};
 use super::{ExtractOptions, ImplicitField, DENSITY};
 use crate::core::{FaceList, PointChunk, PointSchema, PolyMesh, ScalarType};
 use crate::error::{Error, Result};
@@ -391,9 +391,12 @@ pub struct AssemblyReport {
     pub triangles: u64,
     /// Vertices added by splitting pinches.
     pub split_vertices: u64,
-    /// Vertices moved one float step off their rounded position so that a triangle's
-    /// corners stay apart (`dmc::precision`; 0 for doubles).
+    /// Vertices written off their own rounded position: merged by a collapse, or moved a
+    /// float step so that a triangle's corners stay apart (`dmc::precision`; 0 for doubles).
     pub float_moved: u64,
+    /// Vertices removed by collapsing edges too short for floats, two faces each
+    /// (`dmc::precision`; 0 for doubles).
+    pub float_merged: u64,
 }
 
 /// Streams the parts of `parts` into `out` with `f64` positions (mapped by `map`): all
@@ -414,8 +417,9 @@ pub fn assemble(
 
 /// Streams the parts of `parts` into `out`: all faces chunk by chunk, then all vertices
 /// chunk by chunk (positions mapped by `map`, then rounded to `precision` as
-/// `dmc::precision` says; the faces first so that its guard has seen every face before a
-/// vertex is written).
+/// `dmc::precision` says: for floats its guard walks the faces once or twice before any is
+/// written, [`guard_positions`], and the faces and vertices written are those its collapses
+/// leave).
 ///
 /// # Errors
 /// `Error::InvalidArgument` when the mesh would have more than `u32::MAX` vertices or a part
@@ -431,28 +435,117 @@ pub fn assemble_as(
     map: &dyn Fn(DVec3) -> DVec3,
     out: &mut dyn MeshOut,
 ) -> Result<AssemblyReport> {
-    let mut streamed = Streamed::new(precision, job, out);
     let all = 0..parts.chunks().len();
-    let mut report = assemble_range(parts, layout, options, precision, map, all, &mut streamed)?;
-    (report.triangles, report.float_moved) = streamed.finish();
+    let positions = guard_positions(precision, job, &mut |pick, out| {
+        assemble_range(
+            parts,
+            layout,
+            options,
+            precision,
+            map,
+            all.clone(),
+            pick,
+            out,
+        )
+        .map(|_| ())
+    })?;
+    let mut streamed = Streamed::new(positions, out);
+    let mut report = assemble_range(
+        parts,
+        layout,
+        options,
+        precision,
+        map,
+        all,
+        Pick::Nothing,
+        &mut streamed,
+    )?;
+    let written = streamed.finish();
+    report.vertices -= written.float_merged;
+    (report.triangles, report.float_moved, report.float_merged) =
+        (written.triangles, written.float_moved, written.float_merged);
     Ok(report)
 }
 
-/// A face two of whose corners are near once rounded to floats (`dmc::precision`): its
-/// output indices and its corners' output positions, for the float guard.
-pub(crate) type NearFace = ([u32; 3], [DVec3; 3]);
+/// A face the float guard looks at (`dmc::precision`): its output indices and its corners'
+/// output positions.
+pub(crate) type NearFace = Face;
+
+/// The float guard's decision (`dmc::precision`) for the mesh whose faces `pass` walks: each
+/// call walks all of them in output order, handing `out` the faces its pick picks. For
+/// floats, a pass for the damaged faces, then, when there are any, one for the faces around
+/// their corners; no pass for doubles. `job` names the job in the guard's error.
+///
+/// # Errors
+/// The errors of `pass`; the stage error `ExtractError::FloatsCollide` of `job` when floats
+/// cannot keep a triangle's corners apart.
+pub(crate) fn guard_positions(
+    precision: Precision,
+    job: &std::path::Path,
+    pass: &mut dyn FnMut(Pick<'_>, &mut dyn AssemblyOut) -> Result<()>,
+) -> Result<OutputPositions> {
+    let mut guard = FloatGuard::new(precision);
+    if guard.looks() {
+        let mut damaged = Picked::default();
+        pass(Pick::Damaged, &mut damaged)?;
+        for (corners, positions) in damaged.0 {
+            guard.record(corners, positions);
+        }
+        let wanted = guard.wanted();
+        if !wanted.is_empty() {
+            let mut stars = Picked::default();
+            pass(Pick::Touching(&wanted), &mut stars)?;
+            for (corners, positions) in stars.0 {
+                guard.star_face(corners, positions);
+            }
+        }
+    }
+    guard.resolve().map_err(|e| Error::stage(job, e))
+}
+
+/// The faces a guard pass picked, in output order (it takes no vertices).
+#[derive(Default)]
+struct Picked(Vec<Face>);
+
+impl AssemblyOut for Picked {
+    fn faces(&mut self, _: &FaceList, picked: &[NearFace]) -> Result<()> {
+        self.0.extend_from_slice(picked);
+        Ok(())
+    }
+
+    fn wants_vertices(&self) -> bool {
+        false
+    }
+
+    fn vertices(&mut self, _: PointChunk) -> Result<()> {
+        Ok(())
+    }
+
+    fn copies(&mut self, _: PointChunk) -> Result<()> {
+        Ok(())
+    }
+}
 
 /// Where an assembly of a range of chunks hands its output, in this order: every chunk's
-/// faces (with those of them whose corners are near in floats), then every chunk's vertices
-/// (positions not rounded yet), then the pinch copies of a trimmed mesh. One process streams
-/// them into a mesh output ([`Streamed`]); an assembly task saves them in its piece file
-/// (`dmc::pieces`), and the finish streams the pieces in task order.
+/// faces (with those of them its pick picks, for the float guard), then every chunk's
+/// vertices (positions not rounded yet), then the pinch copies of a trimmed mesh. One
+/// process streams them into a mesh output ([`Streamed`]), after the guard's passes
+/// ([`guard_positions`]); an assembly task saves them, with the damaged faces, in its piece
+/// file (`dmc::pieces`), and the finish makes the guard's passes over the pieces, then streams
+/// them in task order.
 pub(crate) trait AssemblyOut {
-    /// One chunk's faces, by output vertex index.
+    /// One chunk's faces, by output vertex index, and those of them the pass picked
+    /// (`dmc::precision::Pick`), with their corners' output positions.
     ///
     /// # Errors
     /// The output's write errors.
-    fn faces(&mut self, faces: &FaceList, near: &[NearFace]) -> Result<()>;
+    fn faces(&mut self, faces: &FaceList, picked: &[NearFace]) -> Result<()>;
+
+    /// False when the output takes only faces (a float guard's pass): the assembly then
+    /// stops after them.
+    fn wants_vertices(&self) -> bool {
+        true
+    }
 
     /// One chunk's output vertices, in index order.
     ///
@@ -467,68 +560,58 @@ pub(crate) trait AssemblyOut {
     fn copies(&mut self, copies: PointChunk) -> Result<()>;
 }
 
-/// The assembly's output in one process: faces streamed into a mesh output while the float
-/// guard records the near ones, resolved before the first vertex, then every vertex rounded
-/// (and moved where the guard says) in output order.
+/// The assembly's output in one process, once the float guard has decided
+/// ([`guard_positions`]): faces renumbered past the vertices its collapses removed (those
+/// faces left out) and streamed into a mesh output, then every vertex rounded (merged, moved
+/// or left out where the guard says) in output order.
 pub(crate) struct Streamed<'o> {
-    guard: Option<FloatGuard>,
-    positions: Option<OutputPositions>,
-    job: &'o std::path::Path,
+    positions: OutputPositions,
     out: &'o mut dyn MeshOut,
-    written: u64,
+    /// Vertices handed on so far, in the numbering before the collapses.
+    handed: u64,
     triangles: u64,
 }
 
+/// What [`Streamed`] wrote: triangles, and the guard's moved and merged vertices.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub(crate) struct Written {
+    pub triangles: u64,
+    pub float_moved: u64,
+    pub float_merged: u64,
+}
+
 impl<'o> Streamed<'o> {
-    /// Streams into `out` in `precision`; `job` names the job in the guard's error.
-    pub(crate) fn new(
-        precision: Precision,
-        job: &'o std::path::Path,
-        out: &'o mut dyn MeshOut,
-    ) -> Streamed<'o> {
+    /// Streams into `out` what the guard's `positions` say.
+    pub(crate) fn new(positions: OutputPositions, out: &'o mut dyn MeshOut) -> Streamed<'o> {
         Streamed {
-            guard: Some(FloatGuard::new(precision)),
-            positions: None,
-            job,
+            positions,
             out,
-            written: 0,
+            handed: 0,
             triangles: 0,
         }
     }
 
-    /// Records near faces for the guard without writing faces (the finish of assembly tasks
-    /// reads every piece's near faces first). Must come before the first vertex.
-    pub(crate) fn record(&mut self, near: &[NearFace]) {
-        if let Some(guard) = &mut self.guard {
-            for &(corners, positions) in near {
-                guard.record(corners, positions);
-            }
+    /// What was written.
+    pub(crate) fn finish(self) -> Written {
+        Written {
+            triangles: self.triangles,
+            float_moved: self.positions.moved() as u64,
+            float_merged: self.positions.merged() as u64,
         }
-    }
-
-    /// Triangles written and vertices the guard moved.
-    pub(crate) fn finish(self) -> (u64, u64) {
-        let moved = self.positions.as_ref().map_or(0, OutputPositions::moved);
-        (self.triangles, moved as u64)
     }
 }
 
 impl AssemblyOut for Streamed<'_> {
-    fn faces(&mut self, faces: &FaceList, near: &[NearFace]) -> Result<()> {
-        self.record(near);
+    fn faces(&mut self, faces: &FaceList, _: &[NearFace]) -> Result<()> {
+        let faces = self.positions.faces(faces);
         self.triangles += faces.len() as u64;
-        self.out.faces(faces)
+        self.out.faces(&faces)
     }
 
     fn vertices(&mut self, mut vertices: PointChunk) -> Result<()> {
-        if let Some(guard) = self.guard.take() {
-            let positions = guard.resolve().map_err(|e| Error::stage(self.job, e))?;
-            self.positions = Some(positions);
-        }
-        if let Some(positions) = &self.positions {
-            positions.apply(&mut vertices, self.written);
-        }
-        self.written += vertices.len() as u64;
+        let first = self.handed;
+        self.handed += vertices.len() as u64;
+        self.positions.apply(&mut vertices, first);
         self.out.vertices(&vertices)
     }
 
@@ -538,11 +621,14 @@ impl AssemblyOut for Streamed<'_> {
 }
 
 /// The chunks at positions `range` of `parts`' list assembled into `out`: their faces chunk
-/// by chunk (indices into the whole mesh's vertices), then their vertices chunk by chunk.
-/// The report's vertices are the whole mesh's, its triangles and moves left to `out`.
+/// by chunk (indices into the whole mesh's vertices, with the faces `pick` picks for the
+/// float guard), then their vertices chunk by chunk (unless `out` takes only faces). The
+/// report's vertices are the whole mesh's before any collapse, its triangles and moves left
+/// to `out`.
 ///
 /// # Errors
 /// As [`assemble_as`].
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn assemble_range(
     parts: &dyn PartSource,
     layout: ChunkLayout,
@@ -550,6 +636,7 @@ pub(crate) fn assemble_range(
     precision: Precision,
     map: &dyn Fn(DVec3) -> DVec3,
     range: std::ops::Range<usize>,
+    pick: Pick<'_>,
     out: &mut dyn AssemblyOut,
 ) -> Result<AssemblyReport> {
     let chunks = parts.chunks();
@@ -569,7 +656,7 @@ pub(crate) fn assemble_range(
         vertices: total,
         ..AssemblyReport::default()
     };
-    let single = precision == Precision::Single;
+    let single = pick.needs_positions();
     let mut neighbours: HashMap<u64, Arc<ChunkPart>> = HashMap::new();
     for &k in &chunks[range.clone()] {
         let part = parts.load(k)?;
@@ -608,7 +695,7 @@ pub(crate) fn assemble_range(
                     *position = map(holder.positions[rank]);
                 }
             }
-            if single && has_near_corners(&positions) {
+            if single && pick.picks(&indices, &positions) {
                 near.push((indices, positions));
             }
             faces.push(&indices);
@@ -618,6 +705,9 @@ pub(crate) fn assemble_range(
         neighbours.retain(|owner, _| used.contains(owner));
     }
     drop(neighbours);
+    if !out.wants_vertices() {
+        return Ok(report);
+    }
     for &k in &chunks[range] {
         let part = parts.load(k)?;
         out.vertices(expand_vertices(&part, &schema, map))?;

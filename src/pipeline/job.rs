@@ -167,9 +167,13 @@ pub struct ExtractReport {
     pub triangles: u64,
     /// Vertices added by splitting pinches.
     pub split_vertices: u64,
-    /// Vertices moved one float step off their rounded position so that every triangle's
-    /// corners stay apart (`dmc::precision`; 0 with doubles).
+    /// Vertices written off their own rounded position: merged by a collapse, or moved a
+    /// float step so that every triangle's corners stay apart (`dmc::precision`; 0 with
+    /// doubles).
     pub float_moved: u64,
+    /// Vertices removed by collapsing edges too short for floats, two faces each
+    /// (`dmc::precision`; 0 with doubles).
+    pub float_merged: u64,
     /// The contouring tasks: chunks contoured now, reused, recomputed for damage.
     pub chunks: TaskReport,
     /// The component tasks, with trimming or small-component removal.
@@ -866,6 +870,7 @@ impl Job {
                 report.triangles = assembly.triangles;
                 report.split_vertices = assembly.split_vertices;
                 report.float_moved = assembly.float_moved;
+                report.float_merged = assembly.float_merged;
                 sink
             }
             Some(trim) => {
@@ -899,6 +904,7 @@ impl Job {
                 report.triangles = assembly.triangles;
                 report.split_vertices = assembly.split_vertices;
                 report.float_moved = assembly.float_moved;
+                report.float_merged = assembly.float_merged;
                 log_clean(&clean, trim.threshold.is_some());
                 report.clean = Some(clean);
                 report.part_cache = components.cache_stats();
@@ -914,16 +920,7 @@ impl Job {
             }
         };
         report.peak_anonymous_bytes = sampler.finish();
-        if report.split_vertices > 0 {
-            log::info!("split {} pinched vertices", report.split_vertices);
-        }
-        if report.float_moved > 0 {
-            log::info!(
-                "moved {} vertices one float step off their rounded position, to keep every \
-                 triangle's corners apart",
-                report.float_moved
-            );
-        }
+        log_assembly(&report);
         Ok((sink, report))
     }
 
@@ -990,11 +987,13 @@ impl Job {
             triangles: made.assembly.triangles,
             split_vertices: made.assembly.split_vertices,
             float_moved: made.assembly.float_moved,
+            float_merged: made.assembly.float_merged,
             clean: made.clean,
             peak_anonymous_bytes: sampler.finish(),
             ..ExtractReport::default()
         };
         log::debug!("assembled from {} pieces of assembly tasks", pieces.len());
+        log_assembly(&report);
         Ok((sink, report))
     }
 
@@ -1238,6 +1237,27 @@ fn weight_note(confidence: &Confidence) -> &'static str {
             "; their confidence is the sample weight"
         }
         _ => "",
+    }
+}
+
+/// Logs what an assembly did to the mesh: pinches split, float collapses and moves.
+fn log_assembly(report: &ExtractReport) {
+    if report.split_vertices > 0 {
+        log::info!("split {} pinched vertices", report.split_vertices);
+    }
+    if report.float_merged > 0 {
+        log::info!(
+            "collapsed {} edges too short for float coordinates ({} faces fewer)",
+            report.float_merged,
+            2 * report.float_merged
+        );
+    }
+    if report.float_moved > 0 {
+        log::info!(
+            "wrote {} vertices off their rounded position, to keep every triangle's corners \
+             apart and on its side",
+            report.float_moved
+        );
     }
 }
 

@@ -2,9 +2,11 @@
 //! doubles on request. A sphere far from the origin (at 40000 on every axis, where a float
 //! step is 1/256 and a finest cell about 1/30) makes crossings round onto the same float, so the
 //! test sees the guard at work: the float mesh reads back with every triangle's corners apart,
-//! watertight and manifold also when a reader welds equal positions, within one float step of
-//! the double mesh, whose faces it shares, with the plain and the trimmed assembly alike; and
-//! its bytes survive a read and a write.
+//! watertight, manifold and free of self-intersections (also when a reader welds equal
+//! positions), each vertex within a few float steps of one of the double mesh's, which has
+//! one vertex and two faces more for each edge the guard collapsed, with the plain and the
+//! trimmed assembly alike, and the same bytes from assembly tasks and their finish; and its
+//! bytes survive a read and a write.
 
 use std::path::{Path, PathBuf};
 
@@ -93,15 +95,33 @@ fn welded(mesh: &PolyMesh) -> PolyMesh {
     PolyMesh::from_triangles(positions, &triangles)
 }
 
-/// The largest distance on an axis between two meshes' vertices, in float steps at `OFFSET`.
-fn max_steps(a: &PolyMesh, b: &PolyMesh) -> f64 {
-    let step = f64::from(f32::from_bits((OFFSET.x as f32).to_bits() + 1)) - OFFSET.x;
+/// A float step at `OFFSET`.
+fn step() -> f64 {
+    f64::from(f32::from_bits((OFFSET.x as f32).to_bits() + 1)) - OFFSET.x
+}
+
+/// The largest distance on an axis from a vertex of `a` to the nearest vertex of `b`, in
+/// float steps at `OFFSET`.
+fn max_steps_to_nearest(a: &PolyMesh, b: &PolyMesh) -> f64 {
     a.vertices
         .positions
         .iter()
-        .zip(&b.vertices.positions)
-        .map(|(p, q)| (*p - *q).abs().max_element() / step)
+        .map(|p| {
+            b.vertices
+                .positions
+                .iter()
+                .map(|q| (*p - *q).abs().max_element())
+                .fold(f64::INFINITY, f64::min)
+                / step()
+        })
         .fold(0.0, f64::max)
+}
+
+/// One vertex and two faces fewer in `float` than in `double` for each collapsed edge.
+fn collapses(float: &PolyMesh, double: &PolyMesh) -> usize {
+    let merged = double.vertex_count() - float.vertex_count();
+    assert_eq!(double.faces.len() - float.faces.len(), 2 * merged);
+    merged
 }
 
 fn extract(job: &Job, params: &ExtractParams, out: &Path) -> octosurf::pipeline::ExtractReport {
@@ -133,8 +153,7 @@ fn float_meshes_keep_every_triangle_apart_and_read_back_watertight() {
         let double = read_mesh(&double_path).expect("double mesh");
         assert_eq!(float.schema.position_type, ScalarType::F32, "{name}");
         assert_eq!(double.schema.position_type, ScalarType::F64, "{name}");
-        assert_eq!(float.faces, double.faces, "{name}: the same triangles");
-        assert_eq!(double_report.float_moved, 0);
+        assert_eq!(double_report.float_moved + double_report.float_merged, 0);
 
         // Rounding alone would join corners: the case exercises the guard.
         let mut rounded = double.clone();
@@ -143,24 +162,43 @@ fn float_meshes_keep_every_triangle_apart_and_read_back_watertight() {
         }
         let joined = faces_with_equal_corners(&rounded);
         assert!(joined > 0, "{name}: no triangle's corners round together");
-        let moved = (0..float.vertex_count())
-            .filter(|&i| float.vertices.positions[i] != rounded.vertices.positions[i])
-            .count();
-        assert_eq!(moved as u64, report.float_moved, "{name}");
+        assert_eq!(
+            collapses(&float, &double) as u64,
+            report.float_merged,
+            "{name}"
+        );
+        assert!(report.float_merged > 0, "{name}: nothing collapsed");
+
+        // Assembly tasks (three, run out of order) and their finish make the same
+        // collapses: the bytes of one process's assembly.
+        let chunks = report.chunks.contoured + report.chunks.reused;
         assert!(
-            moved > 0 && moved <= joined,
-            "{name}: {moved} moved, {joined} joined"
+            chunks >= 3,
+            "{name}: {chunks} chunks, too few for three pieces"
+        );
+        for k in [2, 0, 1] {
+            job.assembly_task(&params, k, 3).expect("assembly task");
+        }
+        let tasks_path = dir.path().join(format!("{name}-tasks.ply"));
+        let from_pieces = extract(&job, &params, &tasks_path);
+        assert_eq!(from_pieces.float_merged, report.float_merged, "{name}");
+        assert_eq!(from_pieces.float_moved, report.float_moved, "{name}");
+        assert!(
+            std::fs::read(&tasks_path).expect("tasks") == std::fs::read(&float_path).expect("ply"),
+            "{name}: the assembly tasks' mesh differs from one process's"
         );
 
-        // What the guard gives: corners apart, within a float step (and a half) of doubles.
+        // What the guard gives: corners apart, no crossing, near the double vertices.
         assert_eq!(faces_with_equal_corners(&float), 0, "{name}");
-        assert!(max_steps(&float, &double) <= 1.5, "{name}");
+        assert!(max_steps_to_nearest(&float, &double) <= 3.0, "{name}");
         let report = check(&float);
         assert!(
             report.watertight && report.genus == Some(0),
             "{name}: {report:?}"
         );
         assert_eq!(report.degenerate_faces, 0);
+        let crossing = octosurf::mesh::self_intersections(&float);
+        assert_eq!(crossing.pairs, 0, "{name}: {crossing:?}");
         let welded = welded(&float);
         let report = check(&welded);
         assert!(
@@ -233,6 +271,6 @@ fn cli_extract_writes_floats_and_doubles_with_double() {
         read_mesh(&float).expect("f"),
         read_mesh(&double).expect("d"),
     );
-    assert_eq!(f.faces, d.faces);
-    assert!(max_steps(&f, &d) <= 1.5);
+    collapses(&f, &d);
+    assert!(max_steps_to_nearest(&f, &d) <= 3.0);
 }
