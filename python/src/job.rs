@@ -1,7 +1,9 @@
 //! `octosurf.Job`: a resumable job directory for clouds larger than RAM, stage by stage
 //! (`normals`, `ingest`, `solve`, `extract`) or in one call (`reconstruct`), with `status()`.
 //! Each method runs `octosurf::Job`'s with the GIL released; a stage interrupted (killed,
-//! out of disk) goes on from where it stopped when called again.
+//! out of disk) goes on from where it stopped when called again. With `task=K, tasks=N`
+//! `ingest`, `solve` and `extract` run one task of a cluster array job, as the command
+//! line's `--task K --tasks N` (each process its own `Job` on the shared folder).
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -9,13 +11,14 @@ use std::sync::Arc;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-use octosurf::ingest::Outcome;
+use octosurf::ingest::{FileInputs, Outcome};
 use octosurf::io::WriteOptions;
 use octosurf::pipeline::params::{DEFAULT_DEPTH, DEFAULT_NORMALS_K};
 use octosurf::pipeline::{self, NormalsOptions, RunInput, RunOutput};
+use octosurf::poisson::DEFAULT_SLAB_HALO;
 
 use crate::arrays;
-use crate::errors::OrRaise;
+use crate::errors::{value_error, OrRaise};
 use crate::observer::Callback;
 use crate::options::{self, Extract};
 use crate::values::{json_to_python, to_python};
@@ -118,16 +121,52 @@ impl Job {
     /// Streams point files (any format, with normals) into the job's octree of finest depth
     /// `depth`; returns the ingest's report as a dict, or None when the job was already
     /// ingested with these inputs and options.
-    #[pyo3(signature = (inputs, depth=10, *, confidence="auto"))]
+    ///
+    /// With `task=K, tasks=N`: task K of N of the ingest array `phase` (`scan`, `spill`, the
+    /// default, `merge` or `closure`, as `octosurf ingest --task K --tasks N` with
+    /// `--scan-tasks`, none, `--merge-tasks` or `--closure-tasks`); a scan task first
+    /// estimates the normals of its own inputs that have none. Returns the task's report
+    /// (`done`, `reused`, `points_read`, `finished`); a last call without a task finishes the
+    /// ingest, merging and closing what no task did.
+    #[pyo3(signature = (inputs, depth=10, *, confidence="auto", task=None, tasks=None,
+        phase="spill"))]
+    #[allow(clippy::too_many_arguments)]
     fn ingest<'py>(
         &self,
         py: Python<'py>,
         inputs: Bound<'py, PyAny>,
         depth: u8,
         confidence: &str,
+        task: Option<u64>,
+        tasks: Option<u64>,
+        phase: &str,
     ) -> PyResult<Bound<'py, PyAny>> {
         let inputs = options::paths(&inputs)?;
         let confidence = options::confidence(confidence)?;
+        let phase = options::ingest_phase(phase)?;
+        if let Some((task, tasks)) = options::task_pair(task, tasks)? {
+            let own = (phase == octosurf::ingest::IngestPhase::Scan).then_some((task, tasks));
+            let report = self.run(py, |job| {
+                let paths = job.normals_task(&inputs, &NormalsOptions::default(), own)?;
+                job.ingest_task(
+                    &FileInputs::new(paths),
+                    depth,
+                    &confidence,
+                    phase,
+                    (task, tasks),
+                )
+            })?;
+            let value = serde_json::json!({
+                "phase": phase.name(),
+                "task": task,
+                "tasks": tasks,
+                "done": report.done,
+                "reused": report.reused,
+                "points_read": report.points_read,
+                "finished": report.finished,
+            });
+            return json_to_python(py, &value);
+        }
         match self.run(py, |job| job.ingest(&inputs, depth, &confidence))? {
             Outcome::Built(report) => to_python(py, &*report),
             Outcome::AlreadyDone => Ok(py.None().into_bound(py)),
@@ -136,14 +175,68 @@ impl Job {
 
     /// Solves the screened Poisson equation over the ingested octree, level by level
     /// (resuming saved levels); returns the report as a dict (`levels`, `iso_value`, ...).
-    #[pyo3(signature = (*, point_weight=None, samples_per_node=None))]
+    ///
+    /// With `coarse_levels=True`: only the coarse levels the slab tasks share, once (the step
+    /// before them, `octosurf solve --coarse-levels`). With `task=K, tasks=N`: slab task K of
+    /// N with a halo of `halo` cells (default the command line's), writing only its own
+    /// files; a last `solve()` assembles the slabs. Both return their report as a dict.
+    #[pyo3(signature = (*, point_weight=None, samples_per_node=None, task=None, tasks=None,
+        halo=None, coarse_levels=false))]
+    #[allow(clippy::too_many_arguments)]
     fn solve<'py>(
         &self,
         py: Python<'py>,
         point_weight: Option<f64>,
         samples_per_node: Option<f64>,
+        task: Option<u64>,
+        tasks: Option<u64>,
+        halo: Option<u32>,
+        coarse_levels: bool,
     ) -> PyResult<Bound<'py, PyAny>> {
         let params = options::solver(point_weight, samples_per_node);
+        let pair = options::task_pair(task, tasks)?;
+        if coarse_levels {
+            if pair.is_some() {
+                return Err(value_error(
+                    "coarse_levels is the step before the slab tasks, not one of them: give it \
+                     without task and tasks"
+                        .to_string(),
+                ));
+            }
+            let report = self.run(py, |job| job.solve_coarse_levels(&params))?;
+            let value = serde_json::json!({
+                "made": report.made,
+                "file": report.file,
+                "seconds": report.seconds,
+            });
+            return json_to_python(py, &value);
+        }
+        if let Some((task, tasks)) = pair {
+            let (Ok(task), Ok(tasks)) = (u32::try_from(task), u32::try_from(tasks)) else {
+                return Err(value_error(format!(
+                    "tasks {tasks}: a solve has at most {} slab tasks",
+                    u32::MAX
+                )));
+            };
+            let halo = halo.unwrap_or(DEFAULT_SLAB_HALO);
+            let report = self.run(py, |job| job.solve_task(&params, task, tasks, halo))?;
+            let value = serde_json::json!({
+                "task": report.task,
+                "tasks": report.tasks,
+                "coarse_loaded": report.coarse_loaded,
+                "owned_nodes": report.owned_nodes,
+                "levels": report.levels,
+                "setup_seconds": report.setup_seconds,
+                "coarse_seconds": report.coarse_seconds,
+                "seconds": report.seconds,
+            });
+            return json_to_python(py, &value);
+        }
+        if halo.is_some() {
+            return Err(value_error(
+                "halo is the slab tasks' (give task and tasks with it)".to_string(),
+            ));
+        }
         let report = self.run(py, |job| job.solve(&params))?;
         let value = serde_json::json!({
             "levels": report.levels,
@@ -159,8 +252,16 @@ impl Job {
     /// Extracts the solved surface: into the file `output` (format by extension, written
     /// chunk by chunk, coordinates as floats, as doubles with `double=True`; returns the
     /// report as a dict), or with `output=None` into memory as (vertices, faces), float64.
+    ///
+    /// With `task=K, tasks=N` (and no output): task K of N of the extraction array `phase`:
+    /// `contour` (the default: the chunks K mod N), `components` (the component files of
+    /// `trim` / `min_component`, after every chunk is contoured) or `assembly` (the K-th of
+    /// N ranges of chunks into a piece), as `octosurf extract --task K --tasks N` with none,
+    /// `--component-tasks` or `--assembly-tasks`; every task of a job takes the same options,
+    /// and a last call with `output` writes the mesh. Returns the task's report as a dict.
     #[pyo3(signature = (output=None, *, vertex_normals=false, density=false, colors=false,
-        trim=None, min_island=None, min_component=None, ascii=false, double=false))]
+        trim=None, min_island=None, min_component=None, ascii=false, double=false, task=None,
+        tasks=None, phase="contour"))]
     #[allow(clippy::too_many_arguments)]
     fn extract<'py>(
         &self,
@@ -174,6 +275,9 @@ impl Job {
         min_component: Option<f64>,
         ascii: bool,
         double: bool,
+        task: Option<u64>,
+        tasks: Option<u64>,
+        phase: &str,
     ) -> PyResult<Bound<'py, PyAny>> {
         let params = Extract {
             vertex_normals,
@@ -185,6 +289,46 @@ impl Job {
             double,
         }
         .params();
+        if let Some((task, tasks)) = options::task_pair(task, tasks)? {
+            if output.is_some() {
+                return Err(value_error(
+                    "an extraction task writes no mesh: give output to the last call, \
+                     without task and tasks"
+                        .to_string(),
+                ));
+            }
+            let value = match phase {
+                "contour" => {
+                    let report = self.run(py, |job| job.extract_task(&params, task, tasks))?;
+                    serde_json::json!({
+                        "contoured": report.contoured,
+                        "reused": report.reused,
+                        "damaged": report.damaged,
+                    })
+                }
+                "components" => {
+                    let report = self.run(py, |job| job.component_task(&params, task, tasks))?;
+                    serde_json::json!({
+                        "contoured": report.contoured,
+                        "reused": report.reused,
+                        "damaged": report.damaged,
+                    })
+                }
+                "assembly" => {
+                    to_value(&self.run(py, |job| job.assembly_task(&params, task, tasks))?)?
+                }
+                other => {
+                    return Err(value_error(format!(
+                        "extraction phase {other:?}: expected contour, components or assembly"
+                    )))
+                }
+            };
+            let mut value = value;
+            value["phase"] = phase.into();
+            value["task"] = task.into();
+            value["tasks"] = tasks.into();
+            return json_to_python(py, &value);
+        }
         let Some(output) = output else {
             let (mesh, _report) = self.run(py, |job| job.extract_mesh(&params))?;
             return arrays::mesh_tuple(py, mesh);
@@ -261,4 +405,10 @@ impl Job {
     fn __repr__(&self) -> String {
         format!("octosurf.Job({:?})", self.job.path().display().to_string())
     }
+}
+
+/// A report as JSON.
+fn to_value<T: serde::Serialize>(report: &T) -> PyResult<serde_json::Value> {
+    serde_json::to_value(report)
+        .map_err(|e| crate::errors::Error::new_err(format!("cannot convert a report: {e}")))
 }

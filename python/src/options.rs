@@ -6,7 +6,7 @@ use std::path::PathBuf;
 
 use glam::DVec3;
 use octosurf::dmc::Precision;
-use octosurf::ingest::Confidence;
+use octosurf::ingest::{Confidence, IngestPhase};
 use octosurf::normals::NormalsMode;
 use octosurf::pipeline::{ExtractParams, Params};
 use octosurf::poisson::PoissonParams;
@@ -88,6 +88,36 @@ pub fn normals_mode(name: &str) -> PyResult<NormalsMode> {
         other => {
             return Err(value_error(format!(
                 "normals mode {other:?}: expected auto, estimate, keep or reorient"
+            )))
+        }
+    })
+}
+
+/// A task's place in its array, `(task, tasks)`, when `task` or `tasks` is given: both must
+/// be, with `task < tasks`.
+pub fn task_pair(task: Option<u64>, tasks: Option<u64>) -> PyResult<Option<(u64, u64)>> {
+    match (task, tasks) {
+        (None, None) => Ok(None),
+        (Some(k), Some(n)) if k < n => Ok(Some((k, n))),
+        (Some(k), Some(n)) => Err(value_error(format!(
+            "task {k} of {n}: a task is numbered from 0 to tasks - 1"
+        ))),
+        _ => Err(value_error(
+            "task and tasks go together: give both (task K of tasks N) or neither".to_string(),
+        )),
+    }
+}
+
+/// The ingest array a task belongs to by name: `scan`, `spill`, `merge` or `closure`.
+pub fn ingest_phase(name: &str) -> PyResult<IngestPhase> {
+    Ok(match name {
+        "scan" => IngestPhase::Scan,
+        "spill" => IngestPhase::Spill,
+        "merge" => IngestPhase::Merge,
+        "closure" => IngestPhase::Closure,
+        other => {
+            return Err(value_error(format!(
+                "ingest phase {other:?}: expected scan, spill, merge or closure"
             )))
         }
     })

@@ -311,6 +311,76 @@ def test_a_job_runs_stage_by_stage_resumes_and_reports_its_status(tmp_path):
     assert {"ingest", "solve", "extract"} <= {e.get("stage") for e in events}
 
 
+def test_a_job_run_as_cluster_tasks_writes_the_bytes_of_one_process(tmp_path):
+    """Every stage's tasks, each array out of order, as separate Job objects on the shared
+    folder (as separate processes would be): the mesh of the one-process run, byte for byte
+    (the solve in one process: slab tasks agree within a bound, not bytes)."""
+    points, normals = torus(30_000, seed=3)
+    clouds = []
+    for i, half in enumerate((slice(0, 15_000), slice(15_000, None))):
+        clouds.append(tmp_path / f"half{i}.ply")
+        octosurf.write(clouds[-1], points[half], normals=normals[half])
+    one = octosurf.Job(tmp_path / "one", memory="256M")
+    one.ingest(clouds, depth=7)
+    one.solve()
+    one.extract(tmp_path / "one.ply", min_component=0.01)
+
+    def job():
+        return octosurf.Job(tmp_path / "tasks", memory="256M")
+
+    for phase in ("scan", "spill", "merge", "closure"):
+        reports = [job().ingest(clouds, depth=7, task=k, tasks=2, phase=phase) for k in (1, 0)]
+        assert all(r["phase"] == phase and r["tasks"] == 2 for r in reports), reports
+    job().ingest(clouds, depth=7)
+    states = {s["stage"]: s["state"] for s in job().status()["stages"]}
+    assert states["ingest"] == "done", states
+    job().solve()
+    contoured = [job().extract(task=k, tasks=3, min_component=0.01) for k in (2, 0, 1)]
+    assert sum(r["contoured"] for r in contoured) > 0
+    for k in (1, 0):
+        job().extract(task=k, tasks=2, phase="components", min_component=0.01)
+    pieces = [job().extract(task=k, tasks=2, phase="assembly", min_component=0.01) for k in (1, 0)]
+    job().extract(tmp_path / "tasks.ply", min_component=0.01)
+    assert (tmp_path / "tasks.ply").read_bytes() == (tmp_path / "one.ply").read_bytes()
+    mesh = octosurf.read(tmp_path / "tasks.ply")
+    assert sum(p["triangles"] for p in pieces) == len(mesh["faces"])
+
+
+def test_slab_tasks_from_python_assemble_a_watertight_torus(tmp_path):
+    points, normals = torus(30_000, seed=4)
+    cloud = tmp_path / "torus.ply"
+    octosurf.write(cloud, points, normals=normals)
+    octosurf.Job(tmp_path / "job", memory="256M").ingest(cloud, depth=7)
+    coarse = octosurf.Job(tmp_path / "job").solve(coarse_levels=True)
+    assert coarse["made"]
+    for k in (2, 0, 3, 1):
+        report = octosurf.Job(tmp_path / "job").solve(task=k, tasks=4)
+        assert report["task"] == k and report["coarse_loaded"]
+    octosurf.Job(tmp_path / "job").solve()
+    octosurf.Job(tmp_path / "job").extract(tmp_path / "mesh.ply")
+    report = octosurf.check(tmp_path / "mesh.ply")
+    assert report["watertight"] and report["genus"] == 1, report
+    vertices = octosurf.read(tmp_path / "mesh.ply")["vertices"]
+    assert np.mean(torus_distance(vertices)) < 0.01
+
+
+def test_task_arguments_are_checked(tmp_path):
+    points, normals = torus(2_000)
+    cloud = tmp_path / "torus.ply"
+    octosurf.write(cloud, points, normals=normals)
+    job = octosurf.Job(tmp_path / "job")
+    with pytest.raises(ValueError, match="task and tasks go together"):
+        job.ingest(cloud, depth=5, task=0)
+    with pytest.raises(ValueError, match="task 2 of 2"):
+        job.ingest(cloud, depth=5, task=2, tasks=2)
+    with pytest.raises(ValueError, match='ingest phase "sort"'):
+        job.ingest(cloud, depth=5, task=0, tasks=2, phase="sort")
+    with pytest.raises(ValueError, match="writes no mesh"):
+        job.extract(tmp_path / "m.ply", task=0, tasks=2)
+    with pytest.raises(ValueError, match='extraction phase "mesh"'):
+        job.extract(task=0, tasks=2, phase="mesh")
+
+
 def test_job_reconstruct_estimates_normals_and_writes_the_mesh(tmp_path):
     points, _ = torus(20_000, seed=5)
     cloud = tmp_path / "torus.xyz"
