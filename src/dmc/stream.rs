@@ -418,7 +418,7 @@ pub fn assemble(
 /// Streams the parts of `parts` into `out`: all faces chunk by chunk, then all vertices
 /// chunk by chunk (positions mapped by `map`, then rounded to `precision` as
 /// `dmc::precision` says: for floats its guard walks the faces once or twice before any is
-/// written, [`guard_positions`], and the faces and vertices written are those its collapses
+/// written, `guard_positions`, and the faces and vertices written are those its collapses
 /// leave).
 ///
 /// # Errors
