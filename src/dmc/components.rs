@@ -913,7 +913,7 @@ fn kept_faces(
             continue;
         }
         let mut corners = [0u32; 3];
-        let mut found = [(k, 0u32); 3];
+        let mut found = [(k, 0usize); 3];
         for ((slot, found), &id) in corners.iter_mut().zip(&mut found).zip(triangle) {
             let owner = layout.chunk_of(vertex_owner_key(id));
             let (holder, held_indices): (&ChunkPart, &[u32]) = if owner == k {
@@ -929,11 +929,12 @@ fn kept_faces(
                 };
                 (&**p, &i[..])
             };
-            let local = holder.local_index(id, key).ok_or_else(|| {
+            let rank = holder.ids.binary_search(&id).map_err(|_| {
                 Error::InvalidArgument(format!(
                     "chunk {k}: a face uses vertex {id:#x}, which chunk {owner} does not list"
                 ))
             })?;
+            let local = holder.local_index_at(rank, id, key);
             let copy = if copies.is_empty() {
                 None
             } else {
@@ -954,19 +955,19 @@ fn kept_faces(
                 )));
             }
             *slot = index;
-            *found = (owner, local);
+            *found = (owner, rank);
         }
         // Positions only for the faces the pick looks at (every face for damage, the faces
         // touching a wanted vertex for stars): the look-up is most of a pass's time.
         if pick.looks_at(&corners) {
             let mut positions = [DVec3::ZERO; 3];
-            for (position, &(owner, local)) in positions.iter_mut().zip(&found) {
+            for (position, &(owner, rank)) in positions.iter_mut().zip(&found) {
+                // Every owner but this chunk was loaded into `neighbours` above.
                 let holder: &ChunkPart = if owner == k {
                     &part
                 } else {
                     neighbours.get(&owner).map_or(&part, |(p, _)| &**p)
                 };
-                let rank = holder.first.partition_point(|&f| f <= local) - 1;
                 *position = map(holder.positions[rank]);
             }
             if pick.picks(&corners, &positions) {
