@@ -77,9 +77,13 @@ cancel_id=$(awk '$1 ~ /-solve-slabs\.sbatch$/ { print $2 }' "$jobs_file")
 pieces_id=$(awk '$1 ~ /-assemble-pieces\.sbatch$/ { print $2 }' "$jobs_file")
 echo "slurm ci: chain submitted: $(tr '\n' ' ' <"$jobs_file")"
 
-# Release a cancelled task at once (Slurm holds a requeued job back for a while).
+# Release a cancelled task early (Slurm holds a requeued job back for a while), but not
+# within 3 s of its cancel ($2, epoch seconds): slurmd refuses a launch whose credential is
+# not newer than the revocation of the cancelled run's ("Job credential revoked"), at
+# one-second granularity, and the task would then fail instead of running again.
 release() {
     local reason
+    [ "$(date +%s)" -ge $(($2 + 3)) ] || return 0
     reason=$(squeue -h -j "$1" -o %r 2>/dev/null || true)
     if [ "$reason" = BeginTime ]; then
         scontrol update JobId="$1" StartTime=now
@@ -103,9 +107,10 @@ while [ -n "$(squeue -h -j "$ids" -o %i 2>/dev/null)" ]; do
             echo "slurm ci: scancel $running (running)"
             scancel "$running"
             cancelled=$running
+            cancelled_at=$(date +%s)
         fi
     else
-        release "$cancelled"
+        release "$cancelled" "$cancelled_at"
     fi
     if [ -z "$cancelled_piece" ]; then
         for running in $(squeue -h -j "$pieces_id" -t R -o %i 2>/dev/null); do
@@ -113,11 +118,12 @@ while [ -n "$(squeue -h -j "$ids" -o %i 2>/dev/null)" ]; do
                 echo "slurm ci: scancel $running (a running assembly task)"
                 scancel "$running"
                 cancelled_piece=$running
+                cancelled_piece_at=$(date +%s)
                 break
             fi
         done
     else
-        release "$cancelled_piece"
+        release "$cancelled_piece" "$cancelled_piece_at"
     fi
     if squeue -h -j "$ids" -o %r 2>/dev/null | grep -q DependencyNeverSatisfied; then
         echo "slurm ci: a stage's dependency can no longer be satisfied:" >&2
