@@ -298,16 +298,11 @@ impl Job {
                 ));
             }
             let value = match phase {
-                "contour" => {
-                    let report = self.run(py, |job| job.extract_task(&params, task, tasks))?;
-                    serde_json::json!({
-                        "contoured": report.contoured,
-                        "reused": report.reused,
-                        "damaged": report.damaged,
-                    })
-                }
-                "components" => {
-                    let report = self.run(py, |job| job.component_task(&params, task, tasks))?;
+                "contour" | "components" => {
+                    let report = self.run(py, |job| match phase {
+                        "contour" => job.extract_task(&params, task, tasks),
+                        _ => job.component_task(&params, task, tasks),
+                    })?;
                     serde_json::json!({
                         "contoured": report.contoured,
                         "reused": report.reused,
