@@ -231,7 +231,7 @@ pub enum IngestError {
         "work/tasks holds {phase} tasks' files of {} numbers of tasks ({}); ingest with \
          force, not as a task, to start over",
         counts.len(),
-        counts.iter().map(u64::to_string).collect::<Vec<_>>().join(" and ")
+        counts_in_words(counts)
     )]
     TaskFilesOfSeveralCounts {
         /// The array (`merge`, `closure`).
@@ -415,6 +415,12 @@ pub fn missing_files(files: &[String]) -> String {
             files.join(", ")
         ),
     }
+}
+
+/// Numbers of tasks in words: `2 and 4`.
+pub fn counts_in_words(counts: &[u64]) -> String {
+    let words: Vec<String> = counts.iter().map(u64::to_string).collect();
+    words.join(" and ")
 }
 
 /// The library's result type.

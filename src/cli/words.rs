@@ -5,7 +5,9 @@
 //! error `cli::report` prints goes through [`said`]; a reason without command-line words of
 //! its own is printed as the library says it.
 
-use octosurf::error::{missing_files, ExtractError, IngestError, JobError, SolveError, StageError};
+use octosurf::error::{
+    counts_in_words, missing_files, ExtractError, IngestError, JobError, SolveError, StageError,
+};
 use octosurf::Error;
 
 /// The flag of a library option field: `chunk_depth` is `--chunk-depth`.
@@ -88,11 +90,7 @@ fn ingest_said(error: &IngestError, job: &std::path::Path) -> String {
         ),
         IngestError::TaskFilesOfSeveralCounts { phase, counts } => format!(
             "work/tasks holds {phase} tasks' files of --tasks {}; {TASKS_START_OVER}",
-            counts
-                .iter()
-                .map(u64::to_string)
-                .collect::<Vec<_>>()
-                .join(" and ")
+            counts_in_words(counts)
         ),
         IngestError::PiecesDealtOtherwise { was, now } => format!(
             "the spill's pieces were dealt to --tasks {was}, not {now}: run the spill tasks \
