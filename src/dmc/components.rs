@@ -53,8 +53,10 @@ use glam::DVec3;
 use serde::{Deserialize, Serialize};
 
 use super::contour::{vertex_owner_key, FaceKey, VertexId};
-use super::precision::Pick;
-use super::stream::{AssemblyOut, ChunkLayout, ChunkPart, NearFace, PartSource};
+use super::precision::{Pick, StarHints};
+use super::stream::{
+    has_no_suspects, AssemblyOut, ChunkLayout, ChunkPart, FacesToCheck, NearFace, PartSource,
+};
 use crate::core::{FaceList, PointChunk, PointSchema};
 use crate::error::{Error, Result};
 use crate::mesh::split::vertex_fans;
@@ -795,8 +797,27 @@ impl Trimmed<'_> {
             }
         }
         let first = range.start;
-        let faces_of = |i| kept_faces(parts, source, plan, layout, &copies, map, pick, first + i);
-        in_windows(range.len(), faces_of, |(faces, near)| {
+        let every_face = out.wants_faces();
+        let faces_of = |i| {
+            let position = first + i;
+            let k = chunks[position];
+            let damage = matches!(pick, Pick::Damaged);
+            let skipped = !pick.visits(k) || (damage && has_no_suspects(parts, k, map)?);
+            if every_face || !skipped {
+                let look = Look {
+                    pick,
+                    every_face,
+                    map,
+                };
+                kept_faces(parts, source, plan, layout, &copies, look, position)
+            } else {
+                Ok(KeptFaces::default())
+            }
+        };
+        in_windows(range.len(), faces_of, |(faces, near, hints)| {
+            if !hints.is_empty() {
+                out.star_hints(&hints);
+            }
             out.faces(&faces, &near)
         })?;
         if !out.wants_vertices() {
@@ -878,23 +899,40 @@ fn kept_vertices(
     Ok(chunk)
 }
 
-/// The faces of a chunk with their output vertex indices, and those of them a pick picked
-/// (`dmc::precision::Pick`) with their corners' output positions.
-type KeptFaces = (FaceList, Vec<NearFace>);
+/// The faces of a chunk with their output vertex indices (none when the pass takes only
+/// the picked), those of them a pick picked (`dmc::precision::Pick`) with their corners'
+/// output positions, and for a damage pass where the faces around the picked faces' corners
+/// lie (`precision::StarHints`).
+type KeptFaces = (FaceList, Vec<NearFace>, StarHints);
+
+/// What a pass over a chunk's faces looks for: its pick, whether it numbers every face or
+/// only the picked (a float guard's pass; a damage pass then looks at the part's suspects
+/// alone, `ChunkPart::faces_to_check`), and the map of the output positions.
+#[derive(Clone, Copy)]
+struct Look<'a> {
+    pick: Pick<'a>,
+    every_face: bool,
+    map: &'a (dyn Fn(DVec3) -> DVec3 + Sync),
+}
 
 /// The kept faces of the chunk at `position` among the plan's chunks, with their output
-/// vertex indices, and the faces `pick` picks with their corners' positions mapped by `map`.
-#[allow(clippy::too_many_arguments)]
+/// vertex indices, and the faces the look's pick picks with their corners' positions mapped
+/// by its map (see [`KeptFaces`]).
 fn kept_faces(
     parts: &dyn PartSource,
     source: &dyn ComponentSource,
     plan: &TrimPlan,
     layout: ChunkLayout,
     copies: &HashMap<Slot, Copies<'_>>,
-    map: &(dyn Fn(DVec3) -> DVec3 + Sync),
-    pick: Pick<'_>,
+    look: Look<'_>,
     position: usize,
 ) -> Result<KeptFaces> {
+    let Look {
+        pick,
+        every_face,
+        map,
+    } = look;
+    let damage = matches!(pick, Pick::Damaged);
     type Held = (Arc<ChunkPart>, Vec<u32>);
     let k = plan.chunks[position];
     let part = parts.load(k)?;
@@ -908,8 +946,15 @@ fn kept_faces(
     let mut neighbours: HashMap<u64, Held> = HashMap::new();
     let mut faces = FaceList::new();
     let mut near = Vec::new();
-    for ((triangle, key), &node) in part.faces.iter().zip(&part.face_keys).zip(&c.face_node) {
-        if !plan.node_kept(position, node) {
+    let mut hints = StarHints::default();
+    let looked_at = if damage && !every_face {
+        part.faces_to_check(map)
+    } else {
+        FacesToCheck::All(part.faces.len())
+    };
+    for f in looked_at.iter() {
+        let (triangle, key, node) = (&part.faces[f], &part.face_keys[f], c.face_node[f]);
+        if !plan.node_kept(position, node) || (!every_face && !pick.may_pick(triangle)) {
             continue;
         }
         let mut corners = [0u32; 3];
@@ -972,9 +1017,25 @@ fn kept_faces(
             }
             if pick.picks(&corners, &positions) {
                 near.push((corners, positions));
+                if damage {
+                    // The faces around a corner are its owner's and those of the chunks
+                    // the owner's part reaches into.
+                    for &(owner, _) in &found {
+                        let holder: &ChunkPart = if owner == k {
+                            &part
+                        } else {
+                            neighbours.get(&owner).map_or(&part, |(p, _)| &**p)
+                        };
+                        hints.chunks.push(owner);
+                        hints.chunks.extend_from_slice(&holder.reach);
+                    }
+                    hints.ids.extend_from_slice(triangle);
+                }
             }
         }
-        faces.push(&corners);
+        if every_face {
+            faces.push(&corners);
+        }
     }
-    Ok((faces, near))
+    Ok((faces, near, hints))
 }

@@ -17,7 +17,7 @@ use glam::DVec3;
 
 use crate::dmc::components::{ChunkComponents, ChunkNode, ExactSum, TrimSplit};
 use crate::dmc::contour::FaceKey;
-use crate::dmc::stream::ChunkPart;
+use crate::dmc::stream::{ChunkPart, SuspectSummary};
 use crate::job::columns::{ColumnReader, ColumnWriter};
 
 /// What `u32` node columns hold for "no node".
@@ -53,11 +53,34 @@ fn read_keys(input: &mut ColumnReader<'_>, count: usize) -> Option<Vec<FaceKey>>
     )
 }
 
+/// Bytes of a chunk file's body that hold the chunk and its [`SuspectSummary`].
+pub(crate) const SUMMARY_BYTES: usize = 8 * 8;
+
+/// The chunk and the suspect summary at the start of a chunk file's body.
+pub(crate) fn read_summary(input: &mut ColumnReader<'_>) -> Option<(u64, SuspectSummary)> {
+    let chunk = input.word()?;
+    let suspects = input.word()?;
+    let mut corners = [0.0f64; 6];
+    for c in &mut corners {
+        *c = f64::from_bits(input.word()?);
+    }
+    let map = [
+        DVec3::new(corners[0], corners[1], corners[2]),
+        DVec3::new(corners[3], corners[4], corners[5]),
+    ];
+    Some((chunk, SuspectSummary { suspects, map }))
+}
+
 /// The body of a chunk file.
 pub(crate) fn encode_part(part: &ChunkPart) -> Vec<u8> {
     let mut out = ColumnWriter::new();
-    out.word(part.chunk)
-        .column(&part.ids)
+    out.word(part.chunk).word(part.suspects.len() as u64);
+    for v in part.suspect_map {
+        for c in v.to_array() {
+            out.word(c.to_bits());
+        }
+    }
+    out.column(&part.ids)
         .column(&part.first)
         .column(&part.copies)
         .column(&vectors(&part.positions))
@@ -69,14 +92,15 @@ pub(crate) fn encode_part(part: &ChunkPart) -> Vec<u8> {
     write_keys(&mut out, part.moved.iter().map(|m| &m.0));
     out.column(&part.moved.iter().map(|m| m.1).collect::<Vec<_>>())
         .column(&part.moved.iter().map(|m| m.2).collect::<Vec<_>>())
-        .column(&part.reach);
+        .column(&part.reach)
+        .column(&part.suspects);
     out.finish()
 }
 
 /// The part in a chunk file's body, or `None` when it does not decode to the end.
 pub(crate) fn decode_part(body: &[u8]) -> Option<ChunkPart> {
     let mut input = ColumnReader::new(body);
-    let chunk = input.word()?;
+    let (chunk, summary) = read_summary(&mut input)?;
     let ids = input.column()?;
     let first = input.column()?;
     let copies = input.column()?;
@@ -107,6 +131,8 @@ pub(crate) fn decode_part(body: &[u8]) -> Option<ChunkPart> {
         .map(|((key, vertex), copy)| (key, vertex, copy))
         .collect();
     let reach = input.column()?;
+    let suspects = input.column_of(summary.suspects as usize)?;
+    let suspect_map = summary.map;
     input.is_done().then_some(ChunkPart {
         chunk,
         ids,
@@ -120,6 +146,8 @@ pub(crate) fn decode_part(body: &[u8]) -> Option<ChunkPart> {
         face_keys,
         moved,
         reach,
+        suspects,
+        suspect_map,
     })
 }
 
@@ -251,6 +279,11 @@ mod tests {
             face_keys: vec![key(1), key(2)],
             moved: vec![(key(2), u128::MAX - 1, 1), (key(5), 3, 4), (key(6), 9, 2)],
             reach: vec![41, 43],
+            suspects: vec![1],
+            suspect_map: [
+                DVec3::new(-3.5, 0.0, 1e9),
+                DVec3::new(2.0, 4.0, f64::MIN_POSITIVE),
+            ],
         }
     }
 
@@ -317,10 +350,21 @@ mod tests {
 
     #[test]
     fn the_layout_is_fixed_little_endian() {
-        let body = encode_part(&part());
-        // The chunk word, then the ids column: its count and the first id's 16 bytes.
+        let part = part();
+        let body = encode_part(&part);
+        // The chunk word, the suspects' count and map (six doubles), then the ids column:
+        // its count and the first id's 16 bytes.
         assert_eq!(body[..8], 42u64.to_le_bytes());
-        assert_eq!(body[8..16], 2u64.to_le_bytes());
-        assert_eq!(body[16..32], 3u128.to_le_bytes());
+        assert_eq!(body[8..16], 1u64.to_le_bytes());
+        assert_eq!(body[16..24], (-3.5f64).to_le_bytes());
+        assert_eq!(body[56..64], f64::MIN_POSITIVE.to_le_bytes());
+        assert_eq!(body[64..72], 2u64.to_le_bytes());
+        assert_eq!(body[72..88], 3u128.to_le_bytes());
+        // The summary reads from the first bytes alone.
+        let mut start = ColumnReader::new(&body[..SUMMARY_BYTES]);
+        let (chunk, summary) = read_summary(&mut start).expect("summary");
+        assert_eq!(chunk, 42);
+        assert_eq!(summary.suspects, 1);
+        assert_eq!(summary.map, part.suspect_map);
     }
 }

@@ -39,12 +39,13 @@ use super::files;
 use super::precision::{Pick, Precision};
 use super::stream::{
     assemble_as, assemble_range, contour_part, guard_positions, AssemblyOut, AssemblyReport,
-    ChunkLayout, ChunkPart, MeshOut, PartSource, Streamed,
+    ChunkLayout, ChunkPart, MeshOut, PartSource, Streamed, SuspectSummary,
 };
 use super::{ExtractOptions, ImplicitField};
 use crate::core::PointSchema;
 use crate::error::{Error, Result};
 use crate::io::atomic::AtomicFile;
+use crate::job::columns::ColumnReader;
 use crate::job::state::StateKind;
 use crate::job::{JobDir, StateGate};
 use crate::octree::store::OctreeStore;
@@ -55,8 +56,8 @@ use crate::octree::store::OctreeStore;
 /// the job's one state format, `job::state`, instead of `state.json`; 6: only the occupied
 /// chunks, each part listing the chunks whose faces use its vertices; 7: chunk files as
 /// fixed little-endian columns instead of bincode; 8: the density is the sampling depth,
-/// `sampling_depth`).
-const STATE_VERSION: u32 = 8;
+/// `sampling_depth`; 9: each part marks the faces floats may damage, `ChunkPart::suspects`).
+const STATE_VERSION: u32 = 9;
 
 /// The extraction's state record (`job::state`).
 pub const EXTRACT_KIND: StateKind = StateKind {
@@ -329,6 +330,28 @@ impl ExtractDir {
         Ok(u64_at(&header, 8))
     }
 
+    /// What chunk `k`'s file says of its float-guard suspects, from the start of its body
+    /// (the body is checked on load; a damaged start reads as `None`, and the part is then
+    /// loaded and checked).
+    ///
+    /// # Errors
+    /// As [`ExtractDir::part_vertex_count`].
+    pub(crate) fn part_suspects(&self, k: u64) -> Result<Option<SuspectSummary>> {
+        use std::io::Read;
+        let path = self.chunk_path(k);
+        let mut start = [0u8; PART_HEADER + files::SUMMARY_BYTES];
+        std::fs::File::open(&path)
+            .and_then(|mut f| f.read_exact(&mut start))
+            .map_err(|e| Error::io(&path, e))?;
+        if start[..8] != PART_MAGIC {
+            return Err(Error::format(&path, "not an octosurf chunk file"));
+        }
+        let mut body = ColumnReader::new(&start[PART_HEADER..]);
+        Ok(files::read_summary(&mut body)
+            .filter(|(chunk, _)| *chunk == k)
+            .map(|(_, summary)| summary))
+    }
+
     /// Contours and saves every chunk that has no valid file yet and whose position `i` in
     /// [`ExtractDir::chunks`] `select` accepts, in parallel.
     ///
@@ -516,6 +539,9 @@ impl PartSource for PartCache<'_> {
     }
     fn vertex_count(&self, k: u64) -> Result<u64> {
         self.source.vertex_count(k)
+    }
+    fn suspects(&self, k: u64) -> Result<Option<SuspectSummary>> {
+        self.source.suspects(k)
     }
     fn load(&self, k: u64) -> Result<Arc<ChunkPart>> {
         {
@@ -815,6 +841,9 @@ impl PartSource for ExtractDir {
     }
     fn vertex_count(&self, k: u64) -> Result<u64> {
         self.part_vertex_count(k)
+    }
+    fn suspects(&self, k: u64) -> Result<Option<SuspectSummary>> {
+        self.part_suspects(k)
     }
     fn load(&self, k: u64) -> Result<Arc<ChunkPart>> {
         self.load_part(k).map(Arc::new)

@@ -644,7 +644,7 @@ pub(crate) fn assemble_pieces(
             }
             Ok(())
         }
-        Pick::Touching(wanted) => {
+        Pick::Touching(wanted, _) => {
             let stars = faces_touching(pieces, schema, |c| wanted.touches(c))?;
             out.faces(&FaceList::new(), &stars)
         }

@@ -24,7 +24,14 @@
 //! other on every axis after rounding (*near*), or a rounded triangle whose normal does not
 //! point the way the exact one does. Then, when there are any, the second keeps every face
 //! around their corners ([`Pick::Touching`], [`FloatGuard::star_face`]), so that the guard
-//! holds those vertices' whole stars; the third writes. Assembly tasks save the damaged faces
+//! holds those vertices' whole stars; the third writes. The first two are short: contouring
+//! marks in each chunk's part the faces that may be damaged ([`is_suspect`], a slightly
+//! wider test on the same positions, `stream::ChunkPart::suspects`), so the damage pass
+//! opens only the chunks with suspects (a chunk file's first bytes say how many) and looks
+//! at those faces alone; it notes where their corners' stars lie ([`StarHints`]), and the
+//! star pass opens only those chunks and numbers only the faces holding a corner's id. On
+//! the 1M-point torus at depth 10 they take about 0.1 and 0.2 s, where each was a whole
+//! walk over the 2,307 chunks before. Assembly tasks save the damaged faces
 //! of their chunks in their pieces (`dmc::pieces`); the finish takes them, then the faces
 //! around their corners from the pieces' faces, in the same order, with the positions of the
 //! pieces' unrounded vertices: the same faces as one process's passes, so the same bytes.
@@ -61,6 +68,7 @@ use std::collections::{BTreeMap, HashMap, HashSet};
 use glam::DVec3;
 use serde::{Deserialize, Serialize};
 
+use super::contour::VertexId;
 use crate::core::{FaceList, PointChunk, ScalarType};
 use crate::error::ExtractError;
 
@@ -149,6 +157,24 @@ pub(crate) fn is_damaged(corners: &[DVec3; 3]) -> bool {
         || collapse::normal(r.map(widen)).dot(collapse::normal(*corners)) <= 0.0
 }
 
+/// True for every face [`is_damaged`] may call damaged, and for a few more: two corners
+/// within one float step more than [`NEAR_STEPS`] of each other, or a rounded normal not
+/// clearly on the exact one's side. Contouring marks these *suspects* in each chunk's part
+/// (`stream::ChunkPart::suspects`), so the guard's damage pass looks at them alone: the
+/// positions are the same bits there (every chunk computes a shared vertex's position the
+/// same way, `contour`), so the wider test only keeps the marking safe against a change of
+/// evaluation order.
+pub(crate) fn is_suspect(corners: &[DVec3; 3]) -> bool {
+    let r = corners.map(round);
+    let close = |a, b| rounded_steps(a, b) <= NEAR_STEPS + 1;
+    if close(r[0], r[1]) || close(r[1], r[2]) || close(r[0], r[2]) {
+        return true;
+    }
+    let rounded = collapse::normal(r.map(widen));
+    let exact = collapse::normal(*corners);
+    rounded.dot(exact) <= 1e-6 * rounded.length() * exact.length()
+}
+
 /// The vertices whose stars the guard needs: the corners of the damaged faces.
 #[derive(Clone, Debug, Default)]
 pub(crate) struct Wanted(Vec<u32>);
@@ -178,8 +204,43 @@ pub(crate) enum Pick<'w> {
     Nothing,
     /// The damaged faces ([`is_damaged`]).
     Damaged,
-    /// The faces touching the damaged faces' corners ([`Wanted::touches`]).
-    Touching(&'w Wanted),
+    /// The faces touching the damaged faces' corners ([`Wanted::touches`]), looked for
+    /// where the damage pass said they lie (`None`: everywhere).
+    Touching(&'w Wanted, Option<&'w StarHints>),
+}
+
+/// Where a star pass finds the faces around the damaged faces' corners, from what the
+/// damage pass saw of each damaged face: the chunks of its corners and the chunks those
+/// reach into (`ChunkPart::reach`: every face around a vertex is its owner's or theirs),
+/// and its corners' vertex ids (a face around a corner holds its id), so that the pass
+/// skips the other chunks and numbers only the faces holding one of the ids.
+#[derive(Clone, Debug, Default)]
+pub(crate) struct StarHints {
+    /// The chunks, increasing once [`StarHints::finish`]ed.
+    pub(crate) chunks: Vec<u64>,
+    /// The corners' ids, increasing once finished.
+    pub(crate) ids: Vec<VertexId>,
+}
+
+impl StarHints {
+    /// Adds what `other` holds.
+    pub(crate) fn extend(&mut self, other: &StarHints) {
+        self.chunks.extend_from_slice(&other.chunks);
+        self.ids.extend_from_slice(&other.ids);
+    }
+
+    /// Sorts and deduplicates both lists.
+    pub(crate) fn finish(&mut self) {
+        self.chunks.sort_unstable();
+        self.chunks.dedup();
+        self.ids.sort_unstable();
+        self.ids.dedup();
+    }
+
+    /// True when nothing was said.
+    pub(crate) fn is_empty(&self) -> bool {
+        self.chunks.is_empty() && self.ids.is_empty()
+    }
 }
 
 impl Pick<'_> {
@@ -188,6 +249,26 @@ impl Pick<'_> {
         match precision {
             Precision::Single => Pick::Damaged,
             Precision::Double => Pick::Nothing,
+        }
+    }
+
+    /// False when the pass may skip chunk `k`: a star pass that knows where the stars lie.
+    pub(crate) fn visits(&self, k: u64) -> bool {
+        match self {
+            Pick::Touching(_, Some(hints)) => hints.chunks.binary_search(&k).is_ok(),
+            _ => true,
+        }
+    }
+
+    /// False when a pass that takes only the picked faces may skip the face with vertex ids
+    /// `ids` without numbering it: a star pass that knows the corners' ids.
+    pub(crate) fn may_pick(&self, ids: &[VertexId; 3]) -> bool {
+        match self {
+            Pick::Nothing => false,
+            Pick::Damaged | Pick::Touching(_, None) => true,
+            Pick::Touching(_, Some(hints)) => {
+                ids.iter().any(|id| hints.ids.binary_search(id).is_ok())
+            }
         }
     }
 
@@ -202,7 +283,7 @@ impl Pick<'_> {
         match self {
             Pick::Nothing => false,
             Pick::Damaged => true,
-            Pick::Touching(wanted) => wanted.touches(corners),
+            Pick::Touching(wanted, _) => wanted.touches(corners),
         }
     }
 
@@ -212,7 +293,7 @@ impl Pick<'_> {
         match self {
             Pick::Nothing => false,
             Pick::Damaged => is_damaged(positions),
-            Pick::Touching(wanted) => wanted.touches(corners),
+            Pick::Touching(wanted, _) => wanted.touches(corners),
         }
     }
 }
@@ -625,6 +706,27 @@ mod tests {
         seen.sort_unstable();
         seen.dedup();
         assert_eq!(seen.len(), 5, "five distinct positions");
+    }
+
+    proptest::proptest! {
+        /// Every face the damage test calls damaged is a suspect (contouring marks the
+        /// suspects, and the damage pass looks at them alone): triangles of all sizes
+        /// around a float step, at coordinates where a step is 1/256.
+        #[test]
+        fn every_damaged_face_is_a_suspect(
+            base in proptest::array::uniform3(39_990.0f64..40_010.0),
+            offsets in proptest::array::uniform6(-1.0f64..1.0),
+            scale in -12i32..4,
+        ) {
+            let size = 2f64.powi(scale) / 256.0;
+            let b = DVec3::from_array(base);
+            let corners = [
+                b,
+                b + size * DVec3::new(offsets[0], offsets[1], offsets[2]),
+                b + size * DVec3::new(offsets[3], offsets[4], offsets[5]),
+            ];
+            proptest::prop_assert!(!is_damaged(&corners) || is_suspect(&corners));
+        }
     }
 
     /// An octahedron whose top vertex is a square far smaller than a float step (at 40000,

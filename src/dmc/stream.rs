@@ -48,7 +48,7 @@ use serde::{Deserialize, Serialize};
 
 use super::contour::{vertex_owner_key, CellContourer, CellTriangles, FaceKey, VertexId};
 use super::dual_grid::{chunk_of_order_key, DualGrid};
-use super::precision::{Face, FloatGuard, OutputPositions, Pick, Precision};
+use super::precision::{is_suspect, Face, FloatGuard, OutputPositions, Pick, Precision, StarHints};
 use super::{ExtractOptions, ImplicitField, DENSITY};
 use crate::core::{FaceList, PointChunk, PointSchema, PolyMesh, ScalarType};
 use crate::error::{Error, Result};
@@ -115,6 +115,14 @@ pub struct ChunkPart {
     /// The other chunks owning a face that uses one of this chunk's vertices, increasing
     /// (from the halo: in a sparse tree they need not be the chunk's neighbours).
     pub reach: Vec<u64>,
+    /// The faces (indices into `faces`, increasing) that rounding to floats may damage
+    /// (`precision::is_suspect`) with positions mapped as `suspect_map` says: the float
+    /// guard's damage pass looks at these alone.
+    pub suspects: Vec<u32>,
+    /// Where the mapping the suspects were found with sends the unit cube's corners
+    /// `(0, 0, 0)` and `(1, 1, 1)` (the store's placement, `StoreHeader::to_input`). An
+    /// assembly whose map sends them elsewhere looks at every face.
+    pub suspect_map: [DVec3; 2],
 }
 
 impl ChunkPart {
@@ -136,7 +144,8 @@ impl ChunkPart {
             + size_of_val(&self.faces[..])
             + size_of_val(&self.face_keys[..])
             + size_of_val(&self.moved[..])
-            + size_of_val(&self.reach[..]);
+            + size_of_val(&self.reach[..])
+            + size_of_val(&self.suspects[..]);
         (bytes + std::mem::size_of::<ChunkPart>()) as u64
     }
 
@@ -164,6 +173,16 @@ impl ChunkPart {
         self.first[rank] + copy
     }
 
+    /// The faces the float guard's damage pass must look at when positions are mapped by
+    /// `map`: the suspects when `map` is the one they were found with, else every face.
+    pub(crate) fn faces_to_check(&self, map: &dyn Fn(DVec3) -> DVec3) -> FacesToCheck<'_> {
+        if map(DVec3::ZERO) == self.suspect_map[0] && map(DVec3::ONE) == self.suspect_map[1] {
+            FacesToCheck::Some(&self.suspects)
+        } else {
+            FacesToCheck::All(self.faces.len())
+        }
+    }
+
     /// True when the columns agree in length with each other and with `options`.
     pub fn is_consistent(&self, options: &ExtractOptions) -> bool {
         let n = self.ids.len();
@@ -175,11 +194,46 @@ impl ChunkPart {
             && self.colors.len() == if options.colors { n } else { 0 }
             && self.face_keys.len() == self.faces.len()
             && self.copies.iter().all(|&c| c >= 1)
+            && self.suspects.windows(2).all(|w| w[0] < w[1])
+            && self
+                .suspects
+                .last()
+                .map_or(true, |&f| (f as usize) < self.faces.len())
+    }
+}
+
+/// What the start of a chunk file's body says of the float guard's suspects
+/// (`ChunkPart::suspects`): their number and where the map they were found with sends the
+/// unit cube's corners. The damage pass reads it alone to skip the chunks without any.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SuspectSummary {
+    /// Number of suspect faces.
+    pub suspects: u64,
+    /// `ChunkPart::suspect_map`.
+    pub map: [DVec3; 2],
+}
+
+/// The faces of a part a damage pass looks at ([`ChunkPart::faces_to_check`]).
+pub(crate) enum FacesToCheck<'p> {
+    /// These (increasing indices into the part's faces).
+    Some(&'p [u32]),
+    /// All of the part's this many faces.
+    All(usize),
+}
+
+impl FacesToCheck<'_> {
+    /// The face indices, increasing.
+    pub(crate) fn iter(&self) -> Box<dyn Iterator<Item = usize> + '_> {
+        match self {
+            FacesToCheck::Some(faces) => Box::new(faces.iter().map(|&f| f as usize)),
+            FacesToCheck::All(n) => Box::new(0..*n),
+        }
     }
 }
 
 /// Contours chunk `chunk` (of depth `options.chunk_depth`) with its halo; with `split`, also
-/// decides the fans of its pinched vertices.
+/// decides the fans of its pinched vertices; marks the faces floats may damage, with
+/// positions mapped into the store's input coordinates (`ChunkPart::suspects`).
 pub fn contour_part<F: ImplicitField + ?Sized>(
     grid: &DualGrid<'_>,
     field: &F,
@@ -256,8 +310,15 @@ pub fn contour_part<F: ImplicitField + ?Sized>(
         }
     }
     part.moved.sort_unstable();
-    for (key, triangle) in triangles {
+    let header = grid.store().header();
+    let map = |p| header.to_input(p);
+    part.suspect_map = [map(DVec3::ZERO), map(DVec3::ONE)];
+    for ((key, triangle), local) in triangles.into_iter().zip(&local_triangles) {
         if mine(key.owner) {
+            let corners = local.map(|v| map(vertices[v as usize].position));
+            if is_suspect(&corners) {
+                part.suspects.push(part.faces.len() as u32);
+            }
             part.faces.push(triangle);
             part.face_keys.push(key);
         } else if triangle.iter().any(|&id| mine(vertex_owner_key(id))) {
@@ -309,6 +370,27 @@ pub trait PartSource {
     /// # Errors
     /// When the part cannot be read or is malformed.
     fn load(&self, k: u64) -> Result<Arc<ChunkPart>>;
+
+    /// What chunk `k` says of its float-guard suspects without loading its part (`None`:
+    /// the source cannot tell, and a damage pass loads the part).
+    ///
+    /// # Errors
+    /// When the part's file cannot be read.
+    fn suspects(&self, _k: u64) -> Result<Option<SuspectSummary>> {
+        Ok(None)
+    }
+}
+
+/// True when a damage pass with positions mapped by `map` may skip chunk `k` unloaded: its
+/// part says it has no suspects for this map.
+pub(crate) fn has_no_suspects(
+    parts: &dyn PartSource,
+    k: u64,
+    map: &dyn Fn(DVec3) -> DVec3,
+) -> Result<bool> {
+    Ok(parts
+        .suspects(k)?
+        .is_some_and(|s| s.suspects == 0 && s.map == [map(DVec3::ZERO), map(DVec3::ONE)]))
 }
 
 /// Parts held in memory: the occupied chunks, increasing, and their parts.
@@ -488,14 +570,18 @@ pub(crate) fn guard_positions(
     if guard.looks() {
         let mut damaged = Picked::default();
         pass(Pick::Damaged, &mut damaged)?;
-        for (corners, positions) in damaged.0 {
+        for (corners, positions) in damaged.faces {
             guard.record(corners, positions);
         }
         let wanted = guard.wanted();
         if !wanted.is_empty() {
+            // Where the damage pass said where they lie, the star pass looks there alone.
+            let mut hints = damaged.hints;
+            hints.finish();
+            let visit = (!hints.is_empty()).then_some(&hints);
             let mut stars = Picked::default();
-            pass(Pick::Touching(&wanted), &mut stars)?;
-            for (corners, positions) in stars.0 {
+            pass(Pick::Touching(&wanted, visit), &mut stars)?;
+            for (corners, positions) in stars.faces {
                 guard.star_face(corners, positions);
             }
         }
@@ -503,14 +589,26 @@ pub(crate) fn guard_positions(
     guard.resolve().map_err(|e| Error::stage(job, e))
 }
 
-/// The faces a guard pass picked, in output order (it takes no vertices).
+/// The faces a guard pass picked, in output order (it takes neither the other faces nor
+/// vertices), and where the pass said the faces around their corners lie.
 #[derive(Default)]
-struct Picked(Vec<Face>);
+struct Picked {
+    faces: Vec<Face>,
+    hints: StarHints,
+}
 
 impl AssemblyOut for Picked {
     fn faces(&mut self, _: &FaceList, picked: &[NearFace]) -> Result<()> {
-        self.0.extend_from_slice(picked);
+        self.faces.extend_from_slice(picked);
         Ok(())
+    }
+
+    fn star_hints(&mut self, hints: &StarHints) {
+        self.hints.extend(hints);
+    }
+
+    fn wants_faces(&self) -> bool {
+        false
     }
 
     fn wants_vertices(&self) -> bool {
@@ -540,6 +638,18 @@ pub(crate) trait AssemblyOut {
     /// # Errors
     /// The output's write errors.
     fn faces(&mut self, faces: &FaceList, picked: &[NearFace]) -> Result<()>;
+
+    /// Where the faces around the corners of the faces picked in the next call of `faces`
+    /// lie (`precision::StarHints`): a star pass then looks only there when a damage pass
+    /// said it for all its picks. Said only by assemblies over the chunks' parts, before
+    /// their `faces`.
+    fn star_hints(&mut self, _hints: &StarHints) {}
+
+    /// False when the output takes only the picked faces (a float guard's pass): the
+    /// assembly then need not number the others.
+    fn wants_faces(&self) -> bool {
+        true
+    }
 
     /// False when the output takes only faces (a float guard's pass): the assembly then
     /// stops after them.
@@ -657,17 +767,39 @@ pub(crate) fn assemble_range(
         ..AssemblyReport::default()
     };
     let single = pick.needs_positions();
+    let every_face = out.wants_faces();
+    let damage = matches!(pick, Pick::Damaged);
     let mut neighbours: HashMap<u64, Arc<ChunkPart>> = HashMap::new();
     for &k in &chunks[range.clone()] {
+        let skipped = !pick.visits(k) || (damage && has_no_suspects(parts, k, map)?);
+        if !every_face && skipped {
+            continue;
+        }
         let part = parts.load(k)?;
         report.split_vertices += part.split_vertices();
         let mut faces = FaceList::new();
         let mut near = Vec::new();
         let mut used: Vec<u64> = Vec::new();
-        for (triangle, key) in part.faces.iter().zip(&part.face_keys) {
+        let mut hints = StarHints::default();
+        let looked_at = if damage && !every_face {
+            part.faces_to_check(map)
+        } else {
+            FacesToCheck::All(part.faces.len())
+        };
+        for f in looked_at.iter() {
+            let (triangle, key) = (&part.faces[f], &part.face_keys[f]);
+            if !every_face && !pick.may_pick(triangle) {
+                continue;
+            }
             let mut indices = [0u32; 3];
             let mut positions = [DVec3::ZERO; 3];
-            for ((slot, position), &id) in indices.iter_mut().zip(&mut positions).zip(triangle) {
+            let mut holders: [Option<Arc<ChunkPart>>; 3] = [None, None, None];
+            for (((slot, position), holding), &id) in indices
+                .iter_mut()
+                .zip(&mut positions)
+                .zip(&mut holders)
+                .zip(triangle)
+            {
                 let owner = layout.chunk_of(vertex_owner_key(id));
                 if !used.contains(&owner) {
                     used.push(owner);
@@ -694,11 +826,28 @@ pub(crate) fn assemble_range(
                 if single {
                     *position = map(holder.positions[rank]);
                 }
+                if damage {
+                    *holding = Some(holder);
+                }
             }
             if single && pick.picks(&indices, &positions) {
                 near.push((indices, positions));
+                // The faces around a corner are its owner's and those of the chunks the
+                // owner's part reaches into.
+                for holder in holders.iter().flatten() {
+                    hints.chunks.push(holder.chunk);
+                    hints.chunks.extend_from_slice(&holder.reach);
+                }
+                if damage {
+                    hints.ids.extend_from_slice(triangle);
+                }
             }
-            faces.push(&indices);
+            if every_face {
+                faces.push(&indices);
+            }
+        }
+        if !hints.is_empty() {
+            out.star_hints(&hints);
         }
         out.faces(&faces, &near)?;
         // The next chunk reaches into mostly the same neighbours; keep only those.
