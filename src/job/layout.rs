@@ -13,6 +13,7 @@
 //! DIR/normals/scans.ply                  registered range scans merged into one cloud
 //! DIR/work/  DIR/octree.partial/  DIR/octree/   the ingest's scratch and the store
 //! DIR/solve/state.bin                    the solve's state; level-DD.coef, refined-DD.coef
+//! DIR/solve/setup.bin                    the set-up phase a solve is in (gone once set up)
 //! DIR/solve/scratch/                     memory-mapped scratch arrays under a budget
 //! DIR/solve/hierarchy/                   the kept tree (`poisson::kept`)
 //! DIR/solve/slabs/                       slab tasks: coarse.bin (+ .lock), slab-K-of-N.bin, scratch-K/
@@ -86,6 +87,12 @@ impl JobDir {
     /// `solve/state.bin`.
     pub fn solve_state(&self) -> PathBuf {
         self.solve_dir().join("state.bin")
+    }
+
+    /// `solve/setup.bin`: the phase of its set-up a solve is in, removed once it is set up
+    /// (`poisson::storage`).
+    pub fn solve_setup(&self) -> PathBuf {
+        self.solve_dir().join("setup.bin")
     }
 
     /// `solve/state.json`: where builds before the one state format kept the solve's state.

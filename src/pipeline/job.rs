@@ -615,10 +615,11 @@ impl Job {
         let bar = progress::task("solve", levels_in_all);
         let mut levels = Vec::new();
         let mut resumed = 0;
-        let solution = poisson::solve_job(
+        let solution = poisson::storage::solve_job_phases(
             self.path(),
             params,
             Some(self.memory),
+            |phase| bar.set_message(phase.to_string()),
             |report, restored| {
                 resumed += usize::from(restored);
                 // The bar's length is every level of the store, known up front; only a store

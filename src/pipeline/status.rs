@@ -55,6 +55,10 @@ pub struct StageProgress {
     pub total: Option<u64>,
     /// The next unit to do (where a killed run stopped), e.g. `level 7`.
     pub next: Option<String>,
+    /// The step before the next unit the stage is in (running) or a killed run stopped in,
+    /// when the stage records one: the solve's set-up, e.g. `the set-up, phase 4 of 6:
+    /// splatting the normals`.
+    pub phase: Option<String>,
     /// The state in words, one line.
     pub detail: String,
 }
@@ -68,8 +72,16 @@ impl StageProgress {
             done: 0,
             total: None,
             next: None,
+            phase: None,
             detail,
         }
+    }
+
+    /// In `phase` before its next unit: said in the detail too.
+    fn in_phase(mut self, phase: String) -> Self {
+        self.detail = format!("{}; in {phase}", self.detail);
+        self.phase = Some(phase);
+        self
     }
 
     fn counted(mut self, done: u64, total: Option<u64>, next: Option<String>) -> Self {
@@ -122,10 +134,13 @@ impl JobStatus {
             }
             return self.stopped_between_stages();
         };
-        let at = current
+        let mut at = current
             .next
             .as_ref()
             .map_or_else(String::new, |n| format!(" at {n}"));
+        if let Some(phase) = &current.phase {
+            at = format!("{at}, in {phase}");
+        }
         Some(match self.running {
             Some(pid) => format!("running (process {pid}) in {}{at}", current.stage),
             None => format!(
@@ -464,11 +479,18 @@ fn solve_progress(job: &JobDir, store: Option<&OctreeStore>) -> StageProgress {
             ),
         )
         .counted(done, Some(total), None),
-        _ => new(
-            StageState::InProgress,
-            format!("{} of {levels} levels solved", state.levels_done),
-        )
-        .counted(done, Some(total), next),
+        _ => {
+            let progress = new(
+                StageState::InProgress,
+                format!("{} of {levels} levels solved", state.levels_done),
+            )
+            .counted(done, Some(total), next);
+            // A solve not finished sets up again before its next unit (`poisson::storage`).
+            match crate::poisson::storage::setup_phase(job) {
+                Some(phase) => progress.in_phase(phase.to_string()),
+                None => progress,
+            }
+        }
     }
 }
 

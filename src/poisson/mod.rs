@@ -163,11 +163,23 @@ impl PoissonSolver {
         params: &PoissonParams,
         scratch: Scratch,
     ) -> Result<PoissonSolver> {
+        PoissonSolver::new_in_phases(input, params, scratch, &mut |_| Ok(()))
+    }
+
+    /// As [`PoissonSolver::new_in`], calling `on_phase` as the set-up enters each of its
+    /// phases (what the job's solve records, `storage`); an error from it ends the set-up.
+    pub(crate) fn new_in_phases(
+        input: &TreeInput<'_>,
+        params: &PoissonParams,
+        scratch: Scratch,
+        on_phase: &mut dyn FnMut(SetupPhase) -> Result<()>,
+    ) -> Result<PoissonSolver> {
         params.validate()?;
         let mut clock = PhaseClock::default();
+        on_phase(SetupPhase::Hierarchy)?;
         let tree = Hierarchy::build_in(&input.level_keys(), &scratch)?;
         clock.lap("hierarchy");
-        PoissonSolver::with_tree(input, params, scratch, tree, None, clock)
+        PoissonSolver::with_tree(input, params, scratch, tree, None, clock, on_phase)
     }
 
     /// A slab task's solver (`slab`) on the built `tree`: the set-up of
@@ -183,10 +195,12 @@ impl PoissonSolver {
     ) -> Result<PoissonSolver> {
         params.validate()?;
         let clock = PhaseClock::default();
-        PoissonSolver::with_tree(input, params, scratch, tree, Some((window, share)), clock)
+        let window = Some((window, share));
+        PoissonSolver::with_tree(input, params, scratch, tree, window, clock, &mut |_| Ok(()))
     }
 
-    /// The set-up after the hierarchy (a slab task's with `slab`).
+    /// The set-up after the hierarchy (a slab task's with `slab`), calling `on_phase` as it
+    /// enters each phase.
     fn with_tree(
         input: &TreeInput<'_>,
         params: &PoissonParams,
@@ -194,16 +208,20 @@ impl PoissonSolver {
         tree: Hierarchy,
         slab: Option<(&slab::SetupWindow, slab::Shared)>,
         mut clock: PhaseClock,
+        on_phase: &mut dyn FnMut(SetupPhase) -> Result<()>,
     ) -> Result<PoissonSolver> {
         let (window, mut share) = slab.unzip();
         let basis = Basis1d {
             degree: params.degree,
             boundary: params.boundary,
         };
+        on_phase(SetupPhase::Elements)?;
         let elements = Elements::new(basis, tree.depth());
         clock.lap("elements");
+        on_phase(SetupPhase::Noise)?;
         let scatter = noise::leaf_scatter(&tree, input, &scratch)?;
         clock.lap("noise");
+        on_phase(SetupPhase::Splat)?;
         let counts = share.as_mut().map(|s| s.counts(&scratch)).transpose()?;
         let cut = window
             .zip(counts.as_deref())
@@ -226,8 +244,10 @@ impl PoissonSolver {
             share.install_field(&mut splat, &scratch)?;
         }
         clock.lap("splat");
+        on_phase(SetupPhase::ScreeningSamples)?;
         let screen = density::screen_samples(&tree, input, &scatter, &scratch)?;
         clock.lap("screening samples");
+        on_phase(SetupPhase::Divergence)?;
         let mut constraints = system::divergence(&tree, &elements, &splat, &scratch, window)?;
         if let Some(share) = share.as_mut() {
             share.install_constraints(&mut constraints, &scratch)?;
@@ -646,6 +666,71 @@ impl PoissonSolver {
         phases.append(&mut clock.laps);
         solution.phases = phases;
         solution
+    }
+}
+
+/// The phases of the solver's set-up ([`PoissonSolver::new_in`]), in the order it enters
+/// them: what a job's solve records while it sets up (`storage`), so that `octosurf info`
+/// names the phase a solve killed before its first level stopped in. Its laps in
+/// [`PoissonSolver::setup_phases`] have the same names.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub(crate) enum SetupPhase {
+    /// Building the hierarchy (topology and neighbour rings) from the store's keys.
+    Hierarchy,
+    /// The B-spline integral tables.
+    Elements,
+    /// The scatter of the samples per finest node (`noise`).
+    Noise,
+    /// Splatting the normals into the vector field (`density`).
+    Splat,
+    /// The screening samples.
+    ScreeningSamples,
+    /// The divergence of the field: every level's constraints (`system`).
+    Divergence,
+}
+
+impl SetupPhase {
+    /// Every phase, in order.
+    pub(crate) const ALL: [SetupPhase; 6] = [
+        SetupPhase::Hierarchy,
+        SetupPhase::Elements,
+        SetupPhase::Noise,
+        SetupPhase::Splat,
+        SetupPhase::ScreeningSamples,
+        SetupPhase::Divergence,
+    ];
+
+    /// The phase's place in the set-up, from 1.
+    pub(crate) fn number(self) -> usize {
+        SetupPhase::ALL
+            .iter()
+            .position(|&p| p == self)
+            .map_or(0, |i| i + 1)
+    }
+
+    /// What the set-up does in this phase, in words.
+    pub(crate) fn words(self) -> &'static str {
+        match self {
+            SetupPhase::Hierarchy => "building the hierarchy",
+            SetupPhase::Elements => "tabulating the B-spline integrals",
+            SetupPhase::Noise => "estimating the samples' noise",
+            SetupPhase::Splat => "splatting the normals",
+            SetupPhase::ScreeningSamples => "placing the screening samples",
+            SetupPhase::Divergence => "computing the constraints from the divergence",
+        }
+    }
+}
+
+impl std::fmt::Display for SetupPhase {
+    /// `the set-up, phase 4 of 6: splatting the normals`.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "the set-up, phase {} of {}: {}",
+            self.number(),
+            SetupPhase::ALL.len(),
+            self.words()
+        )
     }
 }
 

@@ -2,6 +2,7 @@
 //!
 //! ```text
 //! DIR/solve/state.bin       params, store fingerprint, levels finished, their reports
+//! DIR/solve/setup.bin       the set-up phase being worked on, while the solver sets up
 //! DIR/solve/level-DD.coef   little-endian f64 coefficients of level DD, store order
 //! DIR/solve/refined-DD.coef the same after the refinement passes (levels above full depth)
 //! DIR/solve/slabs/          the slab tasks' files, assembled into the above (`slab`)
@@ -14,9 +15,14 @@
 //! After each level its coefficients are written (temporary name, then rename) and only then
 //! is `state.bin` replaced, so a killed solve restarts at the level it was in; a state whose
 //! parameters or store fingerprint differ from the current ones is ignored (the solve starts
-//! over). Under a memory budget the solver's big per-node arrays are scratch files in
-//! `DIR/solve/scratch/` (see `scratch`), removed when the solve or the extraction that made
-//! them ends. This module does not decide what is solved (that is `PoissonSolver`).
+//! over). The solver's set-up (the hierarchy, the splat, the constraints) is no unit: every
+//! run that solves sets up again before its next level. While it sets up, `setup.bin` names
+//! the phase it has entered (`SetupPhase`, written atomically at each, tied to the bytes of
+//! the `state.bin` it works from, removed once the solver is set up), so that `octosurf info`
+//! says where a killed solve stopped; nothing reads it to resume. Under a memory budget the
+//! solver's big per-node arrays are scratch files in `DIR/solve/scratch/` (see `scratch`),
+//! removed when the solve or the extraction that made them ends. This module does not decide
+//! what is solved (that is `PoissonSolver`).
 
 use std::path::{Path, PathBuf};
 
@@ -24,12 +30,13 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::io::atomic::AtomicFile;
+use crate::job::identity::{fnv1a, FNV_OFFSET};
 use crate::job::state::StateKind;
 use crate::job::JobDir;
 use crate::octree::flush::BackgroundFlush;
 use crate::octree::OctreeStore;
 use crate::poisson::scratch::{MappedVec, Scratch};
-use crate::poisson::{LevelReport, PoissonParams, PoissonSolver, Solution, TreeInput};
+use crate::poisson::{LevelReport, PoissonParams, PoissonSolver, SetupPhase, Solution, TreeInput};
 
 /// Version of the files above (3: the state in the job's one state format, `job::state`,
 /// instead of `state.json`; 4: level reports with the bytes each level read and wrote).
@@ -63,6 +70,37 @@ pub struct SolveState {
     /// True once the refinement passes' levels are saved (`refined-DD.coef`).
     #[serde(default)]
     pub refined: bool,
+}
+
+/// The set-up marker's record (`job::state`).
+pub(crate) const SETUP_KIND: StateKind = StateKind {
+    magic: *b"OCTSETUP",
+    version: 1,
+    what: "solve set-up marker",
+};
+
+/// What `setup.bin` records while the solver sets up.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+struct SetupMarker {
+    /// FNV-1a of the bytes of the `state.bin` the solve set up from: the marker says
+    /// nothing beside another state (one a later solve or another build wrote).
+    state: u64,
+    /// The phase entered last.
+    phase: SetupPhase,
+}
+
+/// FNV-1a of the bytes of the job's solve state, when it has one.
+fn state_checksum(job: &JobDir) -> Option<u64> {
+    std::fs::read(job.solve_state())
+        .ok()
+        .map(|bytes| fnv1a(FNV_OFFSET, &bytes))
+}
+
+/// The set-up phase the solve of `job` is in (running) or was killed in, when `setup.bin`
+/// belongs to its current `state.bin`.
+pub(crate) fn setup_phase(job: &JobDir) -> Option<SetupPhase> {
+    let marker: SetupMarker = SETUP_KIND.read_ok(&job.solve_setup())?;
+    (state_checksum(job) == Some(marker.state)).then_some(marker.phase)
 }
 
 /// The solve's folder inside a job.
@@ -200,6 +238,22 @@ pub fn solve_job(
     job: &Path,
     params: &PoissonParams,
     memory: Option<u64>,
+    on_level: impl FnMut(&LevelReport, bool),
+) -> Result<Solution> {
+    solve_job_phases(job, params, memory, |_| {}, on_level)
+}
+
+/// As [`solve_job`]; `on_setup` hears each phase of the solver's set-up as it enters it,
+/// once `setup.bin` names it (not for a finished solve, which is loaded, nor for the
+/// assembly of slab tasks).
+///
+/// # Errors
+/// As [`solve_job`].
+pub(crate) fn solve_job_phases(
+    job: &Path,
+    params: &PoissonParams,
+    memory: Option<u64>,
+    mut on_setup: impl FnMut(SetupPhase),
     mut on_level: impl FnMut(&LevelReport, bool),
 ) -> Result<Solution> {
     let store = OctreeStore::open(&JobDir::new(job).store())?;
@@ -242,7 +296,23 @@ pub fn solve_job(
     }
     let input = TreeInput::from_store(&store);
     let scratch = scratch_for(&dir, memory)?;
-    let mut solver = PoissonSolver::new_in(&input, params, scratch)?;
+    // The marker of the set-up's phase, tied to the state it sets up from (not rewritten
+    // until a level is solved); flushing it is not needed, nothing resumes from it.
+    let marker = dir.job.solve_setup();
+    let tie = state_checksum(&dir.job);
+    let mut enter = |phase: SetupPhase| {
+        if let Some(state) = tie {
+            SETUP_KIND.write(&marker, &SetupMarker { state, phase }, false)?;
+        }
+        on_setup(phase);
+        Ok(())
+    };
+    let mut solver = PoissonSolver::new_in_phases(&input, params, scratch, &mut enter)?;
+    match std::fs::remove_file(&marker) {
+        Ok(()) => {}
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+        Err(e) => return Err(Error::io(&marker, e)),
+    }
     // True when a resumable earlier run finished every level and the refinement passes.
     let mut was_refined = false;
     if let Some(saved) = dir.load_state() {

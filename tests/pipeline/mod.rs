@@ -1,9 +1,9 @@
 //! The pipeline as a library and its job state: `octosurf info DIR` reports every stage's
 //! progress (normals, ingest, solve levels, extraction chunks, component tasks, assembly)
 //! and, on a job a killed run left, the stage and the unit it stopped at (here the ingest's
-//! phases and the ingest's and solve's cluster tasks, killed through the public API; the
-//! normals stage, the solve's levels and the extraction's chunks are unit tests of
-//! `pipeline::status`, which write the stages' state records themselves).
+//! phases, the solve's set-up phases and the ingest's and solve's cluster tasks, killed
+//! through the public API; the normals stage, the solve's levels and the extraction's chunks
+//! are unit tests of `pipeline::status`, which write the stages' state records themselves).
 
 use std::path::Path;
 
@@ -394,46 +394,65 @@ fn info_names_the_unit_a_killed_ingest_stopped_at_in_every_phase() {
     );
 }
 
-/// A solve killed before its first level or between levels (here by an observer that panics
-/// when the solve starts, then when it reports its first level: the solve unwinds as a killed
-/// one stops, leaving what it wrote): `status` names the level it stopped before, never
-/// just the stage, and the rerun continues there to the coefficients of an uninterrupted solve.
-#[test]
-fn info_names_the_level_a_killed_solve_stopped_at() {
-    use octosurf::ingest::Confidence;
-    use octosurf::pipeline::{Stage, StageState};
-    use octosurf::poisson::PoissonParams;
+/// Runs the solve of `job` with an observer that panics at the first event `kill` picks:
+/// the solve unwinds as a killed one stops, leaving what it wrote.
+fn killed_solve(
+    job: &Path,
+    kill: impl Fn(&octosurf::progress::Event<'_>) -> bool + Send + Sync + 'static,
+) {
     use octosurf::progress::{Event, Observer};
     use std::sync::atomic::{AtomicBool, Ordering};
-    use std::sync::Arc;
 
-    /// Panics once, at the first event `kill` picks.
-    struct Killer(fn(&Event<'_>) -> bool, AtomicBool);
-    impl Observer for Killer {
+    /// Panics once, at the first event its predicate picks.
+    struct Killer<F>(F, AtomicBool);
+    impl<F: Fn(&Event<'_>) -> bool + Send + Sync> Observer for Killer<F> {
         fn event(&self, event: &Event<'_>) {
             if (self.0)(event) && !self.1.swap(true, Ordering::Relaxed) {
                 panic!("killed");
             }
         }
     }
-    let killed_solve = |job: &Path, kill: fn(&Event<'_>) -> bool| {
-        let job = octosurf::Job::open(job)
-            .expect("job")
-            .with_observer(Arc::new(Killer(kill, AtomicBool::new(false))));
-        let run = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-            job.solve(&PoissonParams::default())
-        }));
-        assert!(run.is_err(), "the solve was not killed");
-    };
+    let job = octosurf::Job::open(job)
+        .expect("job")
+        .with_observer(std::sync::Arc::new(Killer(kill, AtomicBool::new(false))));
+    let run = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        job.solve(&octosurf::poisson::PoissonParams::default())
+    }));
+    assert!(run.is_err(), "the solve was not killed");
+}
+
+/// A new job in `dir` named `name`, ingested (8000 points on a sphere, depth 5).
+fn ingested(dir: &Path, name: &str) -> std::path::PathBuf {
+    let job = dir.join(name);
+    octosurf::Job::create(&job)
+        .expect("job")
+        .ingest(
+            &["synthetic:sphere:8000".into()],
+            5,
+            &octosurf::ingest::Confidence::default(),
+        )
+        .expect("ingest");
+    job
+}
+
+/// True for the solve's message about a level (solved or resumed).
+fn a_level_message(e: &octosurf::progress::Event<'_>) -> bool {
+    use octosurf::progress::Event;
+    matches!(e, Event::TaskMessage { message, .. } if message.starts_with("level "))
+}
+
+/// A solve killed before its first level or between levels (here by an observer that panics
+/// when the solve starts, then when it reports its first level: the solve unwinds as a killed
+/// one stops, leaving what it wrote): `status` names the level it stopped before, never
+/// just the stage, and the rerun continues there to the coefficients of an uninterrupted solve.
+#[test]
+fn info_names_the_level_a_killed_solve_stopped_at() {
+    use octosurf::pipeline::{Stage, StageState};
+    use octosurf::poisson::PoissonParams;
+    use octosurf::progress::Event;
+
     let dir = tempfile::tempdir().expect("tempdir");
-    let ingested = |name: &str| {
-        let job = dir.path().join(name);
-        octosurf::Job::create(&job)
-            .expect("job")
-            .ingest(&["synthetic:sphere:8000".into()], 5, &Confidence::default())
-            .expect("ingest");
-        job
-    };
+    let ingested = |name: &str| ingested(dir.path(), name);
     let job = ingested("job");
     let status = octosurf::Job::open(&job).expect("job").status();
     let solve = status.stage(Stage::Solve).expect("solve");
@@ -457,7 +476,7 @@ fn info_names_the_level_a_killed_solve_stopped_at() {
         Some("stopped after ingest; solve is next, from level 0")
     );
     // Killed once level 0 is saved (the solve's message about it): at level 1.
-    killed_solve(&job, |e| matches!(e, Event::TaskMessage { .. }));
+    killed_solve(&job, a_level_message);
     let (current, next) = stopped_at(&job);
     assert_eq!((current.stage, current.done), (Stage::Solve, 1));
     assert_eq!(next, "level 1");
@@ -468,6 +487,116 @@ fn info_names_the_level_a_killed_solve_stopped_at() {
         .expect("resumed");
     assert_eq!(resumed.levels_resumed, 1);
     let whole = ingested("whole");
+    octosurf::Job::open(&whole)
+        .expect("job")
+        .solve(&PoissonParams::default())
+        .expect("solve");
+    for d in 0..=5 {
+        let level = |job: &Path| std::fs::read(JobDir::new(job).solve_level(d)).expect("level");
+        assert!(level(&job) == level(&whole), "level {d} differs");
+    }
+}
+
+/// A solve killed in its set-up, before a level is solved (here by an observer that panics
+/// at the solve's message as it enters each phase: the hierarchy, the integral tables, the
+/// noise estimate, the splat, the screening samples, the divergence): `status` and `info`
+/// name the set-up and the phase, for a fresh solve and for one resuming from a saved
+/// level, and the rerun gives the coefficients of an uninterrupted solve and leaves no
+/// marker.
+#[test]
+fn info_names_the_set_up_phase_a_killed_solve_stopped_in() {
+    use octosurf::pipeline::{Stage, StageState};
+    use octosurf::poisson::PoissonParams;
+    use octosurf::progress::Event;
+
+    const CONTINUE: &str = "(no process holds the job; run it again to continue)";
+    let phases = [
+        "building the hierarchy",
+        "tabulating the B-spline integrals",
+        "estimating the samples' noise",
+        "splatting the normals",
+        "placing the screening samples",
+        "computing the constraints from the divergence",
+    ];
+    /// True for the solve's message as its set-up enters the phase that does `words`.
+    fn entering(words: &'static str) -> impl Fn(&Event<'_>) -> bool + Send + Sync + 'static {
+        move |e| match e {
+            Event::TaskMessage { message, .. } => message.ends_with(words),
+            _ => false,
+        }
+    }
+    let dir = tempfile::tempdir().expect("tempdir");
+    let job = ingested(dir.path(), "job");
+    for (i, words) in phases.into_iter().enumerate() {
+        killed_solve(&job, entering(words));
+        let status = octosurf::Job::open(&job).expect("job").status();
+        let solve = status.stage(Stage::Solve).expect("solve");
+        let phase = format!("the set-up, phase {} of 6: {words}", i + 1);
+        assert_eq!(
+            (solve.state, solve.done, solve.next.as_deref()),
+            (StageState::InProgress, 0, Some("level 0"))
+        );
+        assert_eq!(solve.phase.as_deref(), Some(phase.as_str()));
+        assert_eq!(solve.detail, format!("0 of 6 levels solved; in {phase}"));
+        assert_eq!(
+            status.summary(),
+            Some(format!(
+                "stopped in solve at level 0, in {phase} {CONTINUE}"
+            ))
+        );
+    }
+    // The command line says it: the text's stage and status lines, the JSON's fields.
+    let path = job.to_str().expect("utf-8");
+    let text = octosurf(&["info", path]);
+    assert!(text.status.success());
+    let text = String::from_utf8(text.stdout).expect("utf-8");
+    let phase = "the set-up, phase 6 of 6: computing the constraints from the divergence";
+    assert!(
+        text.contains(&format!(
+            "stage:     solve: 0 of 6 levels solved; in {phase}; stopped before level 0\n"
+        )),
+        "{text}"
+    );
+    assert!(
+        text.contains(&format!(
+            "status:    stopped in solve at level 0, in {phase} {CONTINUE}\n"
+        )),
+        "{text}"
+    );
+    let json = info(&job);
+    let solve = stage(&json, "solve");
+    assert_eq!(
+        (&solve["next"], &solve["phase"]),
+        (&"level 0".into(), &phase.into())
+    );
+    assert_eq!(stage(&json, "ingest")["phase"], serde_json::Value::Null);
+
+    // One level saved, then killed in the set-up of the run resuming from it: at level 1,
+    // in the phase.
+    killed_solve(&job, a_level_message);
+    killed_solve(&job, entering("splatting the normals"));
+    let status = octosurf::Job::open(&job).expect("job").status();
+    assert_eq!(
+        status.summary(),
+        Some(format!(
+            "stopped in solve at level 1, in the set-up, phase 4 of 6: splatting the normals \
+             {CONTINUE}"
+        ))
+    );
+    let resumed = octosurf::Job::open(&job)
+        .expect("job")
+        .solve(&PoissonParams::default())
+        .expect("resumed");
+    assert_eq!(resumed.levels_resumed, 1);
+    let paths = JobDir::new(&job);
+    assert!(!paths.solve_setup().exists(), "the set-up's marker is left");
+    let status = octosurf::Job::open(&job).expect("job").status();
+    let solve = status.stage(Stage::Solve).expect("solve");
+    assert_eq!(
+        (solve.state, solve.phase.as_deref()),
+        (StageState::Done, None)
+    );
+    let whole = ingested(dir.path(), "whole");
     octosurf::Job::open(&whole)
         .expect("job")
         .solve(&PoissonParams::default())
