@@ -56,7 +56,8 @@ pub mod volume_io;
 #[doc(hidden)]
 pub mod bench_support {
     pub use crate::ingest::sort::{radix_sort_by_key, sort_unique};
-    pub use crate::normals::estimate::{build_tree, neighbourhoods_in, spatial_order};
+    pub use crate::normals::estimate::{neighbourhoods_in, spatial_order};
+    pub use crate::normals::kdtree::build_tree;
 }
 
 pub use crate::error::{Error, Result};

@@ -24,7 +24,6 @@ use rayon::prelude::*;
 
 use crate::error::{Error, Result};
 use crate::ingest::files::{Appender, PositionedFile, RecordReader};
-use crate::ingest::spill::run_name;
 use crate::ingest::Context;
 use crate::job::manifest::MergeCheckpoint;
 use crate::octree::record::{add_child, add_point, empty_node, PointRecord};
@@ -65,11 +64,7 @@ pub(crate) fn run(ctx: &mut Context<'_>) -> Result<()> {
     let block = (ctx.memory / 4 / (runs.max(1) as u64) / 40).clamp(256, 1 << 16) as usize;
     let mut readers = (0..runs)
         .map(|r| {
-            RecordReader::<PointRecord>::open(
-                &ctx.job.work().join(run_name(r)),
-                checkpoint.cursors[r],
-                block,
-            )
+            RecordReader::<PointRecord>::open(&ctx.job.ingest_run(r), checkpoint.cursors[r], block)
         })
         .collect::<Result<Vec<_>>>()?;
     let mut out = Columns::open(ctx, checkpoint.points)?;

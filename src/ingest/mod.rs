@@ -374,8 +374,29 @@ pub fn ingest_task(
             Prepared::of(inputs, params)?
         }
     };
-    let stop = control.stop_after_units;
-    tasks::run_task(dir, inputs, &prepared, phase, (task, tasks), stop)
+    let Some(job) = tasks::open_task(dir, &prepared, (task, tasks))? else {
+        return Ok(IngestTaskReport {
+            finished: true,
+            ..IngestTaskReport::default()
+        });
+    };
+    let mut stop = tasks::Stop::new(&job, control.stop_after_units);
+    let prepared = &prepared;
+    match phase {
+        IngestPhase::Scan => tasks::scan_task(&job, inputs, prepared, task, tasks, &mut stop),
+        IngestPhase::Spill => tasks::spill_task(&job, inputs, prepared, task, tasks, &mut stop),
+        IngestPhase::Merge => merge_tasks::merge_task(&job, prepared, (task, tasks), &mut stop),
+        IngestPhase::Closure => merge_tasks::closure_task(&job, prepared, (task, tasks), &mut stop),
+    }
+}
+
+/// The progress of the ingest's tasks in job `job`, for `info`: the scan and spill tasks'
+/// files (`tasks`) and the merge and closure tasks' (`merge_tasks`); `None` when no task ran
+/// there.
+pub(crate) fn task_progress(job: &JobDir) -> Option<tasks::TaskProgress> {
+    let mut progress = tasks::task_progress(job)?;
+    (progress.merge_parts, progress.closure_tasks) = merge_tasks::progress(job);
+    Some(progress)
 }
 
 /// [`ingest`] by a process that already holds the job's exclusive lock (`reconstruct`, and
@@ -461,7 +482,9 @@ pub fn ingest_locked(
         base_cpu: manifest.ingest.cpu_seconds,
         manifest,
     };
-    let adopted = tasks::adopt_all(&mut ctx, &prepared)?;
+    // The tasks' files: the scans and runs, then the merge and closure tasks' parts.
+    let mut adopted = tasks::adopt(&mut ctx, &prepared)?;
+    adopted.merge_parts = merge_tasks::adopt(&mut ctx, &prepared)?;
     if adopted != tasks::Adopted::default() {
         log::info!(
             "adopted {} inputs' scans, {} runs and {} merge parts from the ingest tasks",

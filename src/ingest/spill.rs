@@ -36,11 +36,6 @@ pub const BYTES_PER_SPILLED_POINT: u64 = 3 * std::mem::size_of::<PointRecord>() 
 /// Most points per run, whatever the budget (a checkpoint at least this often).
 pub const MAX_RUN: u64 = 4 << 20;
 
-/// The run file `index`.
-pub fn run_name(index: usize) -> String {
-    format!("run-{index:06}.bin")
-}
-
 /// Bytes of memory a point costs when the whole cloud is sorted at once: its record and the
 /// sort's scratch copy.
 pub const BYTES_PER_MEMORY_POINT: u64 = 2 * std::mem::size_of::<PointRecord>() as u64;
@@ -81,7 +76,7 @@ pub(crate) fn run(ctx: &mut Context<'_>) -> Result<()> {
     let capacity = run_capacity(ctx.memory);
     let bits = 3 * u32::from(ctx.depth);
     let first_run = ctx.manifest.ingest.spill.runs.len();
-    let work = ctx.job.work();
+    let dir = ctx.job.clone();
     std::thread::scope(|scope| {
         let (job_tx, job_rx) = mpsc::sync_channel::<RunJob>(1);
         let (done_tx, done_rx) = mpsc::channel::<Result<RunDone>>();
@@ -89,7 +84,7 @@ pub(crate) fn run(ctx: &mut Context<'_>) -> Result<()> {
             let mut scratch = Vec::new();
             for (k, mut job) in job_rx.into_iter().enumerate() {
                 bucket_sort_by_key(&mut job.records, &mut scratch, bits, |r| r.key);
-                let path = work.join(run_name(first_run + k));
+                let path = dir.ingest_run(first_run + k);
                 let written = write_atomic(&path, bytemuck::cast_slice(&job.records)).map(|()| {
                     let len = job.records.len() as u64;
                     job.records.clear();

@@ -28,7 +28,7 @@ use serde::{Deserialize, Serialize};
 use crate::core::PointChunk;
 use crate::error::{Error, IngestError, Result};
 use crate::ingest::sort::bucket_sort_by_key;
-use crate::ingest::spill::{extend_records, run_capacity, run_name, skip};
+use crate::ingest::spill::{extend_records, run_capacity, skip};
 use crate::ingest::weights::column_of;
 use crate::ingest::{scan, Inputs, Prepared, READ_CHUNK};
 use crate::job::manifest::{Confidence, InputScan, Manifest};
@@ -139,7 +139,7 @@ fn pieces_path(job: &JobDir) -> PathBuf {
 }
 
 pub(super) fn run_path(job: &JobDir, piece: usize) -> PathBuf {
-    job.work().join(run_name(piece))
+    job.ingest_run(piece)
 }
 
 /// The job's folder relative name of a task file, for messages.
@@ -150,22 +150,19 @@ pub(super) fn shown(job: &JobDir, path: &Path) -> String {
         .to_string()
 }
 
-/// Runs task `task` of `tasks` of `phase`; the caller holds the job's lock (shared with
-/// the other tasks). `stop_after` fails like a kill after that many units (for tests).
+/// What every task of `tasks` does first (the caller, `ingest::ingest_task`, then runs task
+/// `task` of its phase here or in `merge_tasks`, holding the job's lock, shared with the
+/// other tasks): checks the task against the job and makes the tasks' folder. `None` when
+/// the ingest is finished (the task has nothing to do).
 ///
 /// # Errors
 /// `Error::InvalidArgument` unless `task < tasks`; the stage error (`IngestError`) when the
-/// job was made of other inputs or options, when a spill task finds inputs not scanned
-/// (naming the scan files) or pieces laid out for another number of tasks; the inputs' read
-/// errors.
-pub(crate) fn run_task(
+/// job was made of other inputs or options; `Error::Io` from the folder.
+pub(super) fn open_task(
     dir: &Path,
-    inputs: &dyn Inputs,
     prepared: &Prepared,
-    phase: IngestPhase,
     (task, tasks): (u64, u64),
-    stop_after: Option<u64>,
-) -> Result<IngestTaskReport> {
+) -> Result<Option<JobDir>> {
     crate::job::check_task(task, tasks)?;
     let job = JobDir::new(dir);
     if job.exists() {
@@ -176,30 +173,13 @@ pub(crate) fn run_task(
             return Err(Error::stage(job.root(), as_task(difference)));
         }
         if manifest.ingest.finished {
-            return Ok(IngestTaskReport {
-                finished: true,
-                ..IngestTaskReport::default()
-            });
+            return Ok(None);
         }
     }
     let folder = tasks_dir(&job);
     std::fs::create_dir_all(&folder).map_err(|e| Error::io(&folder, e))?;
     super::mark_work_format(&job)?;
-    let mut stop = Stop {
-        after: stop_after,
-        units: 0,
-        job: &job,
-    };
-    match phase {
-        IngestPhase::Scan => scan_task(&job, inputs, prepared, task, tasks, &mut stop),
-        IngestPhase::Spill => spill_task(&job, inputs, prepared, task, tasks, &mut stop),
-        IngestPhase::Merge => {
-            super::merge_tasks::merge_task(&job, prepared, (task, tasks), &mut stop)
-        }
-        IngestPhase::Closure => {
-            super::merge_tasks::closure_task(&job, prepared, (task, tasks), &mut stop)
-        }
-    }
+    Ok(Some(job))
 }
 
 /// Counts units and stops as if killed where a test asks.
@@ -207,6 +187,17 @@ pub(super) struct Stop<'a> {
     after: Option<u64>,
     units: u64,
     job: &'a JobDir,
+}
+
+impl<'a> Stop<'a> {
+    /// Stops a task of `job` after `after` units (for tests), or never.
+    pub(super) fn new(job: &'a JobDir, after: Option<u64>) -> Stop<'a> {
+        Stop {
+            after,
+            units: 0,
+            job,
+        }
+    }
 }
 
 impl Stop<'_> {
@@ -247,7 +238,7 @@ pub(super) fn job_error(job: &JobDir, message: String) -> Error {
 }
 
 /// Scans the inputs `task mod tasks` whose scan file is missing.
-fn scan_task(
+pub(super) fn scan_task(
     job: &JobDir,
     inputs: &dyn Inputs,
     prepared: &Prepared,
@@ -418,7 +409,7 @@ impl Missing {
 }
 
 /// Spills the pieces `task mod tasks` whose run is missing.
-fn spill_task(
+pub(super) fn spill_task(
     job: &JobDir,
     inputs: &dyn Inputs,
     prepared: &Prepared,
@@ -687,13 +678,6 @@ pub(crate) fn adopt(ctx: &mut super::Context<'_>, prepared: &Prepared) -> Result
     Ok(adopted)
 }
 
-/// [`adopt`], then the merge and closure tasks' files (`merge_tasks::adopt`).
-pub(crate) fn adopt_all(ctx: &mut super::Context<'_>, prepared: &Prepared) -> Result<Adopted> {
-    let mut adopted = adopt(ctx, prepared)?;
-    adopted.merge_parts = super::merge_tasks::adopt(ctx, prepared)?;
-    Ok(adopted)
-}
-
 /// The ingest tasks' files, saved and missing, for `info`.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub(crate) struct TaskProgress {
@@ -712,7 +696,8 @@ pub(crate) struct TaskProgress {
     pub closure_tasks: Option<(u64, u64)>,
 }
 
-/// The progress of the ingest's tasks in job `job`; `None` when no task ran there.
+/// The progress of the ingest's scan and spill tasks in job `job` (`ingest::task_progress`
+/// adds the merge and closure tasks'); `None` when no task ran there.
 pub(crate) fn task_progress(job: &JobDir) -> Option<TaskProgress> {
     if !any_task_files(job) {
         return None;
@@ -751,7 +736,6 @@ pub(crate) fn task_progress(job: &JobDir) -> Option<TaskProgress> {
         let saved = (pieces - progress.missing_runs.len()) as u64;
         progress.runs = Some((saved, pieces as u64));
     }
-    (progress.merge_parts, progress.closure_tasks) = super::merge_tasks::progress(job);
     Some(progress)
 }
 

@@ -12,6 +12,7 @@
 //! DIR/normals/input-NNN[-reoriented].state    what made each companion
 //! DIR/normals/scans.ply                  registered range scans merged into one cloud
 //! DIR/work/  DIR/octree.partial/  DIR/octree/   the ingest's scratch and the store
+//! DIR/work/run-RRRRRR.bin                the ingest's sorted runs, read by the merge
 //! DIR/solve/state.bin                    the solve's state; level-DD.coef, refined-DD.coef
 //! DIR/solve/setup.bin                    the set-up phase a solve is in (gone once set up)
 //! DIR/solve/scratch/                     memory-mapped scratch arrays under a budget
@@ -49,6 +50,12 @@ impl JobDir {
     /// `input/virtual-scan.ply`: the built-in input of `reconstruct` without inputs.
     pub fn builtin_input(&self) -> PathBuf {
         self.input_dir().join("virtual-scan.ply")
+    }
+
+    /// `work/run-RRRRRR.bin`: the ingest's sorted run `index` (the spill's, or spill task
+    /// piece `index`'s), read by the merge.
+    pub fn ingest_run(&self, index: usize) -> PathBuf {
+        self.work().join(format!("run-{index:06}.bin"))
     }
 
     /// `normals/`: companions with estimated normals.

@@ -24,7 +24,7 @@
 //! keep positions only. An input property named `confidence` is replaced by ours.
 //!
 //! This module owns the chunk files in a private temporary folder and the chunk graph. The
-//! plane fits are `estimate.rs`'s, the propagation `orient.rs`'s.
+//! plane fits are `fit.rs`'s, the propagation `orient.rs`'s.
 //!
 //! # References
 //! Hugues Hoppe et al., "Surface reconstruction from unorganized points", SIGGRAPH 1992.

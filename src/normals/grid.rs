@@ -14,12 +14,12 @@
 //! grows, so nine cursors that only move forward find every run without any search.
 //!
 //! For each point of a cell, the k smallest candidates of the block under the canonical order
-//! (squared distance, then coordinates: see `estimate.rs`) are kept. The answer is exact when
+//! (squared distance, then coordinates: see `kdtree.rs`) are kept. The answer is exact when
 //! the distance that decides it (the k-th distance, or the radius when fewer points lie within
 //! it) is smaller than the distance from the point to the block's outer faces (faces on the
 //! border of the grid do not count: no point lies beyond them). Points for which it is not
 //! (isolated points, sparse regions) are retried on larger blocks of cells (up to 9 × 9 × 9,
-//! rows found by binary search), and the rest by the kd-tree of `estimate.rs`, built only
+//! rows found by binary search), and the rest by the kd-tree of `kdtree.rs`, built only
 //! when some point needs it, with the same canonical order, so the result is the same set either
 //! way and does not depend on the cell side, the chunking or the thread count.
 //!
@@ -41,7 +41,8 @@ use std::sync::OnceLock;
 use glam::DVec3;
 use rayon::prelude::*;
 
-use super::estimate::{self, PointTree};
+use super::fit;
+use super::kdtree::{self, squared_distance, PointTree};
 
 /// Target mean number of points per occupied cell, as a fraction of k.
 const OCCUPANCY_PER_K: f64 = 0.5;
@@ -237,7 +238,7 @@ fn cell_side(positions: &[DVec3], min: DVec3, extent: f64, k: usize) -> f64 {
         .par_iter()
         .map(|p| {
             let q = ((*p - min) * scale).max(DVec3::ZERO);
-            estimate::morton3(q.x as u64, q.y as u64, q.z as u64)
+            kdtree::morton3(q.x as u64, q.y as u64, q.z as u64)
         })
         .collect();
     codes.par_sort_unstable();
@@ -281,8 +282,8 @@ pub(crate) fn neighbour_rows(
     let tree: OnceLock<PointTree> = OnceLock::new();
     let fallback = |q: DVec3| {
         let tree =
-            tree.get_or_init(|| estimate::build_tree(positions).expect("positions were checked"));
-        estimate::tree_neighbours(tree, positions, q, k, radius)
+            tree.get_or_init(|| kdtree::build_tree(positions).expect("positions were checked"));
+        kdtree::tree_neighbours(tree, positions, q, k, radius)
     };
     let cells = grid.keys.len();
     let tasks: Vec<Rows> = (0..cells.div_ceil(CELLS_PER_TASK))
@@ -396,7 +397,7 @@ const MAX_BLOCK: u64 = 4;
 /// True when `a` comes before `b` in the canonical order.
 #[inline]
 fn before(a: &Candidate, b: &Candidate) -> bool {
-    estimate::canonical_key_less((a.d2, a.p, a.index), (b.d2, b.p, b.index))
+    kdtree::canonical_key_less((a.d2, a.p, a.index), (b.d2, b.p, b.index))
 }
 
 /// Relative slack on the squared margin below which candidates are kept for selection: any
@@ -478,7 +479,7 @@ fn choose(kept: &[u128], k: usize, candidates: &Candidates, top: &mut Vec<u128>)
     let bits = |v: u128| (v >> 32) as u64;
     let canonical = |a: &u128, b: &u128| {
         let (ja, jb) = (slot(*a), slot(*b));
-        estimate::canonical_cmp(
+        kdtree::canonical_cmp(
             (distance2(*a), candidates.position(ja), candidates.index[ja]),
             (distance2(*b), candidates.position(jb), candidates.index[jb]),
         )
@@ -643,7 +644,7 @@ impl Query<'_> {
         if self.want.fits {
             chosen.clear();
             chosen.extend(kept.iter().map(|&v| candidates.position(slot(v))));
-            out.fits.push(estimate::fit_points(chosen));
+            out.fits.push(fit::fit_points(chosen));
         }
     }
 
@@ -676,13 +677,13 @@ impl Query<'_> {
             if self.want.fits {
                 chosen.clear();
                 chosen.extend(best.iter().map(|b| b.p));
-                out.fits.push(estimate::fit_points(chosen));
+                out.fits.push(fit::fit_points(chosen));
             }
             return;
         }
         let (row, reach) = (self.fallback)(q);
         if self.want.fits {
-            out.fits.push(estimate::plane_fit(self.positions, &row));
+            out.fits.push(fit::plane_fit(self.positions, &row));
         }
         if self.want.lists {
             out.counts.push(row.len() as u32);
@@ -693,15 +694,10 @@ impl Query<'_> {
     }
 }
 
-/// Squared Euclidean distance, summed x, y, z in that order (as everywhere in this module).
-pub(crate) fn squared_distance(a: DVec3, b: DVec3) -> f64 {
-    let d = a - b;
-    d.x * d.x + d.y * d.y + d.z * d.z
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::normals::estimate;
 
     #[test]
     fn keys_round_trip_and_rows_of_three_cells_are_contiguous() {
@@ -745,7 +741,7 @@ mod tests {
             .map(|(i, p)| (squared_distance(q, *p), *p, i as u32))
             .filter(|(d2, _, _)| !matches!(radius, Some(r) if *d2 > r * r))
             .collect();
-        all.sort_by(|a, b| estimate::canonical_cmp(*a, *b));
+        all.sort_by(|a, b| kdtree::canonical_cmp(*a, *b));
         all.truncate(k);
         all.iter().map(|a| a.2).collect()
     }
@@ -784,7 +780,7 @@ mod tests {
             for (k, radius) in [(16, None), (5, None), (8, Some(1.5)), (30, Some(0.05))] {
                 let params = estimate::NormalParams { k, radius };
                 let grid = estimate::neighbourhoods(&positions, &params).expect("valid");
-                let tree = estimate::build_tree(&positions).expect("tree");
+                let tree = kdtree::build_tree(&positions).expect("tree");
                 let reference = estimate::neighbourhoods_in(&tree, &positions, &params);
                 for (i, q) in positions.iter().enumerate().step_by(7) {
                     let expected = brute_force(&positions, *q, k, radius);
@@ -809,7 +805,7 @@ mod tests {
         for positions in clouds {
             for (k, radius) in [(16, None), (5, None), (8, Some(1.5)), (30, Some(0.05))] {
                 let params = estimate::NormalParams { k, radius };
-                let tree = estimate::build_tree(&positions).expect("tree");
+                let tree = kdtree::build_tree(&positions).expect("tree");
                 let reference = estimate::neighbourhoods_in(&tree, &positions, &params);
                 let expected = estimate::estimate_from(&positions, &reference);
                 let (fits, reach) = estimate::fits_and_reach(&positions, &params).expect("fits");

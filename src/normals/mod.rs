@@ -8,9 +8,9 @@
 //! input's directions, re-decide their signs); `file.rs` a point file's normals written to a
 //! point file, in memory or out of core by the budget (`estimate_file`, what the
 //! `normals` verb runs). The neighbour search lives in `grid.rs` (with
-//! the kd-tree of `estimate.rs` for the points it cannot answer), the plane fits in
-//! `estimate.rs`, orientation in `orient.rs`, the out-of-core driver in `chunked.rs`, range
-//! scans in `scans.rs`.
+//! the kd-tree of `kdtree.rs` for the points it cannot answer), the plane fits in `fit.rs`,
+//! the neighbour graph and the unoriented normals in `estimate.rs`, orientation in
+//! `orient.rs`, the out-of-core driver in `chunked.rs`, range scans in `scans.rs`.
 //!
 //! For the pipeline (`ingest`, `reconstruct`): `pipeline::prepare_inputs` gives every input
 //! without normals a companion cloud with estimated normals in the job directory, within the
@@ -24,7 +24,9 @@
 pub(crate) mod chunked;
 pub(crate) mod estimate;
 mod file;
+pub(crate) mod fit;
 mod grid;
+pub(crate) mod kdtree;
 pub(crate) mod orient;
 pub(crate) mod pipeline;
 pub(crate) mod scans;
@@ -37,10 +39,12 @@ pub use chunked::{
     bytes_per_point, estimate_chunked, estimate_to_file, output_schema, ChunkStats, ChunkedParams,
 };
 pub use estimate::{
-    estimate_from, estimate_normals, neighbourhoods, plane_fit, symmetric_eigen3, Estimate,
-    Neighbourhoods, NormalParams, PointTree, DEFAULT_K,
+    estimate_from, estimate_normals, neighbourhoods, Estimate, Neighbourhoods, NormalParams,
+    DEFAULT_K,
 };
 pub use file::{estimate_file, estimate_scans_file, FileOptions, FileReport};
+pub use fit::{plane_fit, symmetric_eigen3};
+pub use kdtree::PointTree;
 pub use orient::{
     orient_along, orient_mst, orient_toward_sensors, orient_toward_viewpoint, sensor_columns,
     Orientation, SENSOR_PREFIXES,
@@ -64,7 +68,7 @@ pub struct PointHints<'a> {
 /// Estimates normals for `positions` and orients them, all in memory.
 ///
 /// # Errors
-/// As `NormalParams::validate` and `estimate::check_positions` (non-finite coordinates, too
+/// As `NormalParams::validate` and `kdtree::check_positions` (non-finite coordinates, too
 /// many points).
 pub fn estimate_oriented(
     positions: &[DVec3],
@@ -152,7 +156,7 @@ pub(crate) fn fit_and_orient(
     orientation: &Orientation,
 ) -> Result<Fitted> {
     params.validate()?;
-    estimate::check_positions(positions)?;
+    kdtree::check_positions(positions)?;
     check_hints(positions.len(), &hints, orientation)?;
     if *orientation != Orientation::Mst {
         let (mut estimate, reach) = estimate::fits_and_reach(positions, params)?;
@@ -213,7 +217,7 @@ fn keep_directions(normals: &mut [DVec3], directions: impl Iterator<Item = DVec3
     for (n, d) in normals.iter_mut().zip(directions) {
         let length = d.length();
         if length.is_finite() && length > 0.0 {
-            *n = estimate::canonical_sign(d / length);
+            *n = fit::canonical_sign(d / length);
         }
     }
 }

@@ -615,7 +615,7 @@ impl Job {
         let bar = progress::task("solve", levels_in_all);
         let mut levels = Vec::new();
         let mut resumed = 0;
-        let solution = poisson::storage::solve_job_phases(
+        let solution = poisson::driver::solve_job_phases(
             self.path(),
             params,
             Some(self.memory),

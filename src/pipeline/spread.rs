@@ -7,7 +7,7 @@
 //! The measure is the spread (standard deviation) of the store's unit-cube positions along
 //! their principal axes, against the finest cell's size.
 
-use crate::normals::estimate::symmetric_eigen3;
+use crate::normals::fit::symmetric_eigen3;
 use crate::octree::store::OctreeStore;
 
 /// How many dimensions a cloud spans at its store's finest resolution.

@@ -261,7 +261,7 @@ fn normals_progress(job: &Path, ingest_started: bool) -> StageProgress {
 
 fn ingest_progress(job: &JobDir, manifest: Option<&Manifest>) -> StageProgress {
     let new = |state, detail: String| StageProgress::new(Stage::Ingest, state, "level", detail);
-    let tasks = crate::ingest::tasks::task_progress(job);
+    let tasks = crate::ingest::task_progress(job);
     let Some(m) = manifest else {
         if job.exists() {
             let why = Manifest::load(&job.manifest())

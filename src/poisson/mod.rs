@@ -15,7 +15,8 @@
 //! constraints, coarse-level correction), `multigrid` (CG over stored rows), `relax`
 //! (matrix-free block Gauss–Seidel on the fine levels), `evaluate` (the solution),
 //! `fast_eval` (χ at cell centres for extraction), `scratch` (where per-node arrays live),
-//! `storage` (the job's `solve/` folder: per-level results and the resumable driver).
+//! `storage` (the job's `solve/` folder: per-level results, the state), `driver` (the
+//! resumable driver of a job's solve over them, and the slab tasks' assembly: `slab`).
 //!
 //! After the cascade, `--refine-passes N` (default 0) passes of block Gauss–Seidel over the
 //! levels above `full_depth` re-solve each with all others fixed ([`PoissonSolver::refine`]),
@@ -42,6 +43,7 @@
 
 pub mod bspline;
 mod density;
+pub(crate) mod driver;
 pub mod elements;
 mod evaluate;
 mod fast_eval;
@@ -61,13 +63,12 @@ mod tree;
 use std::time::Instant;
 
 pub use bspline::{Boundary, Degree};
+pub use driver::{keep_hierarchy, load_solution, load_solution_within, solve_job};
 pub use evaluate::{LevelReport, PhaseReport, Solution};
 pub use params::PoissonParams;
 pub use scratch::Scratch;
 pub use slab::{CoarseReport, SlabTaskReport, DEFAULT_HALO as DEFAULT_SLAB_HALO};
-pub use storage::{
-    keep_hierarchy, load_solution, load_solution_within, solve_job, SolveDir, SolveState,
-};
+pub use storage::{SolveDir, SolveState};
 pub use tree::Hierarchy;
 
 use crate::error::{Error, Result};

@@ -22,7 +22,7 @@ use glam::DVec3;
 use rayon::prelude::*;
 
 use super::boundary::{boundary_curve_point, boundary_role, BoundaryRole};
-use super::levels::poly_mesh;
+use super::output::poly_mesh;
 use crate::core::{FaceList, PolyMesh};
 use crate::mesh::{EdgeId, FaceId, HalfedgeMesh, VertexId};
 

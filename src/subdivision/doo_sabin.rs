@@ -24,7 +24,7 @@ use std::f64::consts::TAU;
 
 use glam::DVec3;
 
-use super::levels::poly_mesh;
+use super::output::poly_mesh;
 use crate::core::{FaceList, PolyMesh};
 use crate::mesh::{HalfedgeId, HalfedgeMesh, VertexId};
 

@@ -1,13 +1,11 @@
 //! The driver: pick a [`Scheme`] and repeat its step `levels` times, rebuilding the halfedge
-//! mesh between steps. Also the small constructor of the indexed output shared by the schemes.
+//! mesh between steps.
 
 use std::fmt;
 use std::str::FromStr;
 
-use glam::DVec3;
-
 use super::{catmull_clark_step, doo_sabin_step, loop_step};
-use crate::core::{FaceList, PointChunk, PointSchema, PolyMesh, ScalarType};
+use crate::core::PolyMesh;
 use crate::error::{Error, Result};
 use crate::mesh::{HalfedgeMesh, NonManifold};
 
@@ -91,16 +89,4 @@ pub fn subdivide(mesh: &HalfedgeMesh, scheme: Scheme, levels: usize) -> Result<P
 pub fn subdivide_poly(mesh: &PolyMesh, scheme: Scheme, levels: usize) -> Result<PolyMesh> {
     let (halfedges, _) = HalfedgeMesh::from_poly(mesh, NonManifold::Refuse)?;
     subdivide(&halfedges, scheme, levels)
-}
-
-/// An indexed mesh from positions and faces, positions stored as `f64`.
-pub(super) fn poly_mesh(positions: Vec<DVec3>, faces: FaceList) -> PolyMesh {
-    PolyMesh {
-        vertices: PointChunk {
-            positions,
-            ..PointChunk::default()
-        },
-        schema: PointSchema::positions(ScalarType::F64),
-        faces,
-    }
 }

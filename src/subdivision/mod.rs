@@ -6,7 +6,8 @@
 //! - `loop_scheme`: [`loop_step`];
 //! - `catmull_clark`: [`catmull_clark_step`];
 //! - `doo_sabin`: [`doo_sabin_step`];
-//! - `levels`: [`Scheme`] and [`subdivide`], which repeats a step `levels` times.
+//! - `levels`: [`Scheme`] and [`subdivide`], which repeats a step `levels` times;
+//! - `boundary` and `output`: what the steps share (boundary rules, the indexed result).
 //!
 //! Every step reads a [`crate::mesh::HalfedgeMesh`] and returns an indexed
 //! [`crate::core::PolyMesh`] (positions as `f64`, no other vertex attributes). It does not
@@ -17,6 +18,7 @@ mod catmull_clark;
 mod doo_sabin;
 mod levels;
 mod loop_scheme;
+mod output;
 
 pub use catmull_clark::catmull_clark_step;
 pub use doo_sabin::doo_sabin_step;
