@@ -157,7 +157,9 @@ impl JobDir {
     /// its holder exits however it dies, so taking it is atomic and a stale lock is never
     /// mistaken for a live one. The file also holds the holder's pid, for the message and
     /// to respect a live process that wrote its pid without taking the `flock` (older
-    /// versions did that).
+    /// versions did that). A refused `flock` is tried again for up to 100 ms, so that a
+    /// child another thread is starting, which holds a copy of the descriptor until it
+    /// execs, is not taken for a holder.
     ///
     /// # Errors
     /// `Error::Job` when the folder does not exist or another live process drives the job;
@@ -203,7 +205,7 @@ impl JobDir {
                 .truncate(false)
                 .open(&path)
                 .map_err(|e| Error::io(&path, e))?;
-            match try_flock(&file, mode) {
+            match try_flock_patiently(&file, mode, LOCK_PATIENCE) {
                 Ok(true) => {}
                 Ok(false) => {
                     let holder = self.holder().or_else(|| holder_pid(&mut file));
@@ -276,6 +278,37 @@ pub enum Mode {
     Exclusive,
     /// Any number of holders (and no exclusive one): tasks of an array job.
     Shared,
+}
+
+/// How long a refused `flock` on the job's lock is tried again before the job is reported in
+/// use. A child that another thread of this process is starting holds a copy of every
+/// descriptor of the process from its fork until its exec (ours are close-on-exec), and so,
+/// for that moment, the `flock` of a lock file this process has just closed: without
+/// patience, a lock this process has just let go reads as held by this process. A holder
+/// that drives the job holds it far longer.
+const LOCK_PATIENCE: std::time::Duration = std::time::Duration::from_millis(100);
+
+/// [`try_flock`], tried again (after 1, 2, 4, ... ms, at most 20 ms apart) while it is refused,
+/// for up to `patience`: `Ok(false)` when it still is then.
+fn try_flock_patiently(
+    file: &std::fs::File,
+    mode: Mode,
+    patience: std::time::Duration,
+) -> std::io::Result<bool> {
+    use std::time::{Duration, Instant};
+    let start = Instant::now();
+    let mut pause = Duration::from_millis(1);
+    loop {
+        if try_flock(file, mode)? {
+            return Ok(true);
+        }
+        let waited = start.elapsed();
+        if waited >= patience {
+            return Ok(false);
+        }
+        std::thread::sleep(pause.min(patience - waited));
+        pause = (pause * 2).min(Duration::from_millis(20));
+    }
 }
 
 /// Takes a `flock` on `file` without waiting: `Ok(false)` when another open file description
@@ -478,6 +511,53 @@ mod tests {
         drop(held);
         assert_eq!(job.holder(), None);
         job.lock().expect("free again once dropped");
+    }
+
+    /// The race of a child started by another thread: between its fork and its exec it
+    /// holds a copy of the lock file's descriptor, so for a moment the `flock` stays held
+    /// after this process let go. Here a child holds it on purpose (the locked file is its
+    /// standard output: `cat`, until its input ends), long enough to be refused, then lets
+    /// go 20 ms into the next `lock`, which takes it.
+    #[test]
+    fn a_lock_a_child_holds_for_a_moment_is_taken_once_it_lets_go() {
+        use std::process::{Command, Stdio};
+        let dir = tempfile::tempdir().expect("tempdir");
+        let job = JobDir::new(dir.path());
+        job.create().expect("create");
+        let file = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(job.lock_path())
+            .expect("lock file");
+        assert!(try_flock(&file, Mode::Exclusive).expect("flock"));
+        let mut child = Command::new("cat")
+            .stdin(Stdio::piped())
+            .stdout(Stdio::from(file))
+            .spawn()
+            .expect("spawn cat");
+        // Only the child's copy of the descriptor holds the flock now (spawn returns once
+        // it has exec'd): held for longer than the patience, the lock is refused.
+        let refused = job.lock().err().expect("a lock the child holds is refused");
+        assert!(refused.to_string().contains("in use by"), "{refused}");
+        let input = child.stdin.take().expect("cat's input");
+        let release = std::thread::spawn(move || {
+            std::thread::sleep(std::time::Duration::from_millis(20));
+            drop(input); // cat sees the end of its input and exits: the flock goes
+        });
+        let started = std::time::Instant::now();
+        let lock = job.lock().expect("taken once the child lets go");
+        let waited = started.elapsed();
+        release.join().expect("release");
+        assert!(child.wait().expect("cat").success());
+        assert!(
+            waited >= std::time::Duration::from_millis(15),
+            "taken after {waited:?}, before the child let go"
+        );
+        let text = std::fs::read_to_string(job.lock_path()).expect("read");
+        assert_eq!(text.trim(), std::process::id().to_string());
+        drop(lock);
     }
 
     #[test]
