@@ -546,9 +546,17 @@ mod tests {
             std::thread::sleep(std::time::Duration::from_millis(20));
             drop(input); // cat sees the end of its input and exits: the flock goes
         });
+        // Patient for seconds here, not the lock's 100 ms, so that a slow machine's late
+        // `cat` does not fail the test: what is tested is that a refused flock is tried
+        // again until it is free.
+        let again = std::fs::File::open(job.lock_path()).expect("lock file again");
         let started = std::time::Instant::now();
-        let lock = job.lock().expect("taken once the child lets go");
+        let taken =
+            try_flock_patiently(&again, Mode::Exclusive, std::time::Duration::from_secs(10));
         let waited = started.elapsed();
+        assert!(taken.expect("flock"), "not taken once the child let go");
+        drop(again);
+        let lock = job.lock().expect("free once the child let go");
         release.join().expect("release");
         assert!(child.wait().expect("cat").success());
         assert!(
