@@ -385,6 +385,15 @@ impl ExtractDir {
             }))
     }
 
+    /// True when every chunk has a file that loads and checks (what [`ExtractDir::run_chunks`]
+    /// would keep): a rerun then needs no field to contour with. Stops at the first chunk
+    /// without one.
+    pub fn all_parts_sound(&self) -> bool {
+        self.chunks
+            .par_iter()
+            .all(|&k| self.chunk_path(k).exists() && self.load_part(k).is_ok())
+    }
+
     fn run_chunk<F: ImplicitField + ?Sized>(
         &self,
         grid: &DualGrid<'_>,

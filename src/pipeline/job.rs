@@ -841,10 +841,29 @@ impl Job {
         let given = self.lock_solution().take();
         let _observed = self.observed();
         let extract_stage = progress::stage(Stage::Extract);
-        let solved = self.open_solved(params, NeedsField::Yes, given, false)?;
+        // A rerun whose chunk files are all there and sound contours nothing: the solution
+        // (its coefficients and hierarchy) is loaded only when some chunk needs it.
+        let solved = match given {
+            Some(solution) => self.open_solved(params, NeedsField::Yes, Some(solution), false)?,
+            None => {
+                let without = self.open_solved(params, NeedsField::No, None, false)?;
+                if without.dir.all_parts_sound() {
+                    without
+                } else {
+                    drop(without);
+                    self.open_solved(params, NeedsField::Yes, None, false)?
+                }
+            }
+        };
         let loaded = memory::status().rss_anon;
         let sampler = memory::PeakSampler::start(Duration::from_millis(10));
-        let chunks = run_chunks(&solved, |_| true)?;
+        let chunks = match solved.solution {
+            Some(_) => run_chunks(&solved, |_| true)?,
+            None => TaskReport {
+                reused: solved.dir.chunks().len() as u64,
+                ..TaskReport::default()
+            },
+        };
         drop(extract_stage);
         // The chunk files hold everything the rest needs: free the solution for the parts.
         let solved = Solved {

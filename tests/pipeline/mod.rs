@@ -690,3 +690,54 @@ fn info_names_the_missing_unit_of_ingest_and_slab_tasks() {
         Some("stopped after solve; extract is next")
     );
 }
+
+/// A rerun of `extract` whose chunk files are all there and sound contours nothing, and so
+/// does not read the solution (here moved away: the rerun still writes the same bytes); with
+/// a chunk file missing it must contour, and the solution is read again.
+#[test]
+fn a_rerun_extract_with_every_chunk_file_reads_no_solution() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let job = solved_job(dir.path());
+    let first = dir.path().join("first.ply");
+    let first_arg = first.to_str().expect("utf-8");
+    octosurf_ok(&["-q", "extract", "--job", &job, "-o", first_arg]);
+    let bytes = std::fs::read(&first).expect("first mesh");
+
+    let solve = Path::new(&job).join("solve");
+    let aside = dir.path().join("coefficients");
+    std::fs::create_dir(&aside).expect("aside");
+    let coefficients: Vec<_> = std::fs::read_dir(&solve)
+        .expect("solve folder")
+        .map(|e| e.expect("entry").path())
+        .filter(|p| p.extension().is_some_and(|e| e == "coef"))
+        .collect();
+    assert!(
+        !coefficients.is_empty(),
+        "the solve keeps its levels' coefficients"
+    );
+    for path in &coefficients {
+        let name = path.file_name().expect("name");
+        std::fs::rename(path, aside.join(name)).expect("move aside");
+    }
+    let again = dir.path().join("again.ply");
+    let again_arg = again.to_str().expect("utf-8");
+    octosurf_ok(&["-q", "extract", "--job", &job, "-o", again_arg]);
+    assert!(std::fs::read(&again).expect("again") == bytes);
+
+    // One chunk file gone: the rerun must contour it, which needs the solution.
+    let chunk = std::fs::read_dir(Path::new(&job).join("extract"))
+        .expect("extract folder")
+        .map(|e| e.expect("entry").path())
+        .find(|p| p.extension().is_some_and(|e| e == "part"))
+        .expect("a chunk file");
+    std::fs::remove_file(&chunk).expect("remove a chunk file");
+    let refused = octosurf(&["-q", "extract", "--job", &job, "-o", again_arg]);
+    assert!(!refused.status.success(), "contoured without the solution");
+    for path in &coefficients {
+        let name = path.file_name().expect("name");
+        std::fs::rename(aside.join(name), path).expect("move back");
+    }
+    octosurf_ok(&["-q", "extract", "--job", &job, "-o", again_arg]);
+    assert!(std::fs::read(&again).expect("again") == bytes);
+    assert!(chunk.exists(), "the missing chunk was contoured again");
+}
