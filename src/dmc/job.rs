@@ -385,13 +385,14 @@ impl ExtractDir {
             }))
     }
 
-    /// True when every chunk has a file that loads and checks (what [`ExtractDir::run_chunks`]
-    /// would keep): a rerun then needs no field to contour with. Stops at the first chunk
-    /// without one.
-    pub fn all_parts_sound(&self) -> bool {
+    /// For each chunk (by position in [`ExtractDir::chunks`]), true when it has a file that
+    /// loads and checks (what [`ExtractDir::run_chunks`] would keep): when all are, a rerun
+    /// needs no field to contour with, and otherwise only the others need contouring.
+    pub fn sound_parts(&self) -> Vec<bool> {
         self.chunks
             .par_iter()
-            .all(|&k| self.chunk_path(k).exists() && self.load_part(k).is_ok())
+            .map(|&k| self.chunk_path(k).exists() && self.load_part(k).is_ok())
+            .collect()
     }
 
     fn run_chunk<F: ImplicitField + ?Sized>(

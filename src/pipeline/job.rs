@@ -842,25 +842,39 @@ impl Job {
         let _observed = self.observed();
         let extract_stage = progress::stage(Stage::Extract);
         // A rerun whose chunk files are all there and sound contours nothing: the solution
-        // (its coefficients and hierarchy) is loaded only when some chunk needs it.
-        let solved = match given {
-            Some(solution) => self.open_solved(params, NeedsField::Yes, Some(solution), false)?,
+        // (its coefficients and hierarchy) is loaded only when some chunk needs it, and only
+        // the chunks without a sound file are contoured (each file is read once here).
+        let (solved, sound) = match given {
+            Some(solution) => (
+                self.open_solved(params, NeedsField::Yes, Some(solution), false)?,
+                None,
+            ),
             None => {
                 let without = self.open_solved(params, NeedsField::No, None, false)?;
-                if without.dir.all_parts_sound() {
-                    without
+                let sound = without.dir.sound_parts();
+                if sound.iter().all(|&s| s) {
+                    (without, Some(sound))
                 } else {
                     drop(without);
-                    self.open_solved(params, NeedsField::Yes, None, false)?
+                    let with = self.open_solved(params, NeedsField::Yes, None, false)?;
+                    (with, Some(sound))
                 }
             }
         };
         let loaded = memory::status().rss_anon;
         let sampler = memory::PeakSampler::start(Duration::from_millis(10));
+        let kept = sound
+            .as_ref()
+            .map_or(0, |s| s.iter().filter(|&&s| s).count()) as u64;
         let chunks = match solved.solution {
-            Some(_) => run_chunks(&solved, |_| true)?,
+            Some(_) => {
+                let to_contour = |i: u64| sound.as_ref().map_or(true, |s| !s[i as usize]);
+                let mut report = run_chunks(&solved, to_contour)?;
+                report.reused += kept;
+                report
+            }
             None => TaskReport {
-                reused: solved.dir.chunks().len() as u64,
+                reused: kept,
                 ..TaskReport::default()
             },
         };
