@@ -54,9 +54,7 @@ use serde::{Deserialize, Serialize};
 
 use super::contour::{vertex_owner_key, FaceKey, VertexId};
 use super::precision::{Pick, StarHints};
-use super::stream::{
-    has_no_suspects, AssemblyOut, ChunkLayout, ChunkPart, FacesToCheck, NearFace, PartSource,
-};
+use super::stream::{has_no_suspects, AssemblyOut, ChunkLayout, ChunkPart, NearFace, PartSource};
 use crate::core::{FaceList, PointChunk, PointSchema};
 use crate::error::{Error, Result};
 use crate::mesh::split::vertex_fans;
@@ -947,12 +945,7 @@ fn kept_faces(
     let mut faces = FaceList::new();
     let mut near = Vec::new();
     let mut hints = StarHints::default();
-    let looked_at = if damage && !every_face {
-        part.faces_to_check(map)
-    } else {
-        FacesToCheck::All(part.faces.len())
-    };
-    for f in looked_at.iter() {
+    for f in part.faces_to_check(pick, every_face, map).iter() {
         let (triangle, key, node) = (&part.faces[f], &part.face_keys[f], c.face_node[f]);
         if !plan.node_kept(position, node) || (!every_face && !pick.may_pick(triangle)) {
             continue;

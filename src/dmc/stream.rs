@@ -173,10 +173,20 @@ impl ChunkPart {
         self.first[rank] + copy
     }
 
-    /// The faces the float guard's damage pass must look at when positions are mapped by
-    /// `map`: the suspects when `map` is the one they were found with, else every face.
-    pub(crate) fn faces_to_check(&self, map: &dyn Fn(DVec3) -> DVec3) -> FacesToCheck<'_> {
-        if map(DVec3::ZERO) == self.suspect_map[0] && map(DVec3::ONE) == self.suspect_map[1] {
+    /// The faces a pass of `pick` must look at, with positions mapped by `map`: for a float
+    /// guard's damage pass that takes only the picked faces (`every_face` false), the
+    /// suspects when `map` is the one they were found with; else every face.
+    pub(crate) fn faces_to_check(
+        &self,
+        pick: Pick<'_>,
+        every_face: bool,
+        map: &dyn Fn(DVec3) -> DVec3,
+    ) -> FacesToCheck<'_> {
+        let suspects_do = matches!(pick, Pick::Damaged)
+            && !every_face
+            && map(DVec3::ZERO) == self.suspect_map[0]
+            && map(DVec3::ONE) == self.suspect_map[1];
+        if suspects_do {
             FacesToCheck::Some(&self.suspects)
         } else {
             FacesToCheck::All(self.faces.len())
@@ -781,12 +791,7 @@ pub(crate) fn assemble_range(
         let mut near = Vec::new();
         let mut used: Vec<u64> = Vec::new();
         let mut hints = StarHints::default();
-        let looked_at = if damage && !every_face {
-            part.faces_to_check(map)
-        } else {
-            FacesToCheck::All(part.faces.len())
-        };
-        for f in looked_at.iter() {
+        for f in part.faces_to_check(pick, every_face, map).iter() {
             let (triangle, key) = (&part.faces[f], &part.face_keys[f]);
             if !every_face && !pick.may_pick(triangle) {
                 continue;

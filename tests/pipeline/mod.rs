@@ -486,14 +486,19 @@ fn info_names_the_level_a_killed_solve_stopped_at() {
         .solve(&PoissonParams::default())
         .expect("resumed");
     assert_eq!(resumed.levels_resumed, 1);
-    let whole = ingested("whole");
-    octosurf::Job::open(&whole)
+    assert_levels_of_a_whole_solve(&job, &ingested("whole"));
+}
+
+/// Solves the ingested job `whole` in one go and asserts that `job`'s six level files are
+/// its bytes.
+fn assert_levels_of_a_whole_solve(job: &Path, whole: &Path) {
+    octosurf::Job::open(whole)
         .expect("job")
-        .solve(&PoissonParams::default())
+        .solve(&octosurf::poisson::PoissonParams::default())
         .expect("solve");
     for d in 0..=5 {
         let level = |job: &Path| std::fs::read(JobDir::new(job).solve_level(d)).expect("level");
-        assert!(level(&job) == level(&whole), "level {d} differs");
+        assert!(level(job) == level(whole), "level {d} differs");
     }
 }
 
@@ -596,15 +601,7 @@ fn info_names_the_set_up_phase_a_killed_solve_stopped_in() {
         (solve.state, solve.phase.as_deref()),
         (StageState::Done, None)
     );
-    let whole = ingested(dir.path(), "whole");
-    octosurf::Job::open(&whole)
-        .expect("job")
-        .solve(&PoissonParams::default())
-        .expect("solve");
-    for d in 0..=5 {
-        let level = |job: &Path| std::fs::read(JobDir::new(job).solve_level(d)).expect("level");
-        assert!(level(&job) == level(&whole), "level {d} differs");
-    }
+    assert_levels_of_a_whole_solve(&job, &ingested(dir.path(), "whole"));
 }
 
 /// The ingest's and the solve's cluster tasks leave only their own files (no manifest, no
