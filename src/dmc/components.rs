@@ -54,7 +54,7 @@ use serde::{Deserialize, Serialize};
 
 use super::contour::{vertex_owner_key, FaceKey, VertexId};
 use super::precision::{Pick, StarHints};
-use super::stream::{has_no_suspects, AssemblyOut, ChunkLayout, ChunkPart, NearFace, PartSource};
+use super::stream::{skips_chunk, AssemblyOut, ChunkLayout, ChunkPart, NearFace, PartSource};
 use crate::core::{FaceList, PointChunk, PointSchema};
 use crate::error::{Error, Result};
 use crate::mesh::split::vertex_fans;
@@ -798,10 +798,7 @@ impl Trimmed<'_> {
         let every_face = out.wants_faces();
         let faces_of = |i| {
             let position = first + i;
-            let k = chunks[position];
-            let damage = matches!(pick, Pick::Damaged);
-            let skipped = !pick.visits(k) || (damage && has_no_suspects(parts, k, map)?);
-            if every_face || !skipped {
+            if !skips_chunk(parts, pick, every_face, chunks[position], map)? {
                 let look = Look {
                     pick,
                     every_face,

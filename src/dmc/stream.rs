@@ -391,13 +391,26 @@ pub trait PartSource {
     }
 }
 
-/// True when a damage pass with positions mapped by `map` may skip chunk `k` unloaded: its
-/// part says it has no suspects for this map.
-pub(crate) fn has_no_suspects(
+/// True when a pass of `pick` that takes only the picked faces (`every_face` false) may skip
+/// chunk `k` unloaded: a star pass that knows where the stars lie, or a damage pass (with
+/// positions mapped by `map`) whose chunk says it has no suspects for this map. A pass that
+/// numbers every face skips nothing and reads no chunk's first bytes.
+pub(crate) fn skips_chunk(
     parts: &dyn PartSource,
+    pick: Pick<'_>,
+    every_face: bool,
     k: u64,
     map: &dyn Fn(DVec3) -> DVec3,
 ) -> Result<bool> {
+    if every_face {
+        return Ok(false);
+    }
+    if !pick.visits(k) {
+        return Ok(true);
+    }
+    if !matches!(pick, Pick::Damaged) {
+        return Ok(false);
+    }
     Ok(parts
         .suspects(k)?
         .is_some_and(|s| s.suspects == 0 && s.map == [map(DVec3::ZERO), map(DVec3::ONE)]))
@@ -781,8 +794,7 @@ pub(crate) fn assemble_range(
     let damage = matches!(pick, Pick::Damaged);
     let mut neighbours: HashMap<u64, Arc<ChunkPart>> = HashMap::new();
     for &k in &chunks[range.clone()] {
-        let skipped = !pick.visits(k) || (damage && has_no_suspects(parts, k, map)?);
-        if !every_face && skipped {
+        if skips_chunk(parts, pick, every_face, k, map)? {
             continue;
         }
         let part = parts.load(k)?;
