@@ -3,6 +3,8 @@
 //! background thread sampling `RssAnon` from `/proc/self/status`, plus `VmHWM` at the end).
 //!
 //! It only measures and parses; the stages size their buffers from the budget themselves.
+//! It also reads one property of the machine that decides how memory maps behave under a
+//! cap: the read-ahead of the device holding a job ([`readahead_bytes`]).
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
@@ -283,8 +285,104 @@ impl Drop for PeakSampler {
     }
 }
 
+/// Read-ahead above which a capped run is warned (`readahead_warning`): Linux's default is
+/// 128 KiB; a page fault in a memory map of a file reads this much around the page.
+pub const READAHEAD_WARN_BYTES: u64 = 1 << 20;
+
+/// The read-ahead of the device (or network filesystem) holding `path`, in bytes: what
+/// the kernel reads around every page fault of a memory map of a file there that misses
+/// the page cache (`/sys/class/bdi/MAJ:MIN/read_ahead_kb`, else the block device's
+/// `queue/read_ahead_kb`, its own or its disk's for a partition). `None` when it cannot be
+/// read (no such path, no sysfs).
+///
+/// Under a memory cap this decides how the stages' maps behave: at 8 MiB (set on some
+/// disks, RAID and cluster filesystems) each miss of a pass that looks nodes up here and
+/// there reads 8 MiB, evicting what the pass needs next; on the 1M torus at depth 10
+/// under a 160 MiB cap the solve took 133 s and read 97 GB at 8 MiB, 41 s and 9 GB at
+/// 128 KiB (`benches/results/2026-12-25-readahead.md`).
+pub fn readahead_bytes(path: &std::path::Path) -> Option<u64> {
+    use std::os::unix::fs::MetadataExt;
+    let dev = std::fs::metadata(path).ok()?.dev();
+    readahead_candidates(libc::major(dev), libc::minor(dev))
+        .iter()
+        .find_map(|file| std::fs::read_to_string(file).ok())
+        .and_then(|text| parse_readahead_kb(&text))
+}
+
+/// Where a device's read-ahead is written down, most specific first: the backing device
+/// info named by the filesystem's device (a whole disk, or a network or FUSE filesystem),
+/// the block device's queue, and a partition's disk's queue.
+fn readahead_candidates(major: u32, minor: u32) -> [std::path::PathBuf; 3] {
+    let id = format!("{major}:{minor}");
+    [
+        format!("/sys/class/bdi/{id}/read_ahead_kb").into(),
+        format!("/sys/dev/block/{id}/queue/read_ahead_kb").into(),
+        format!("/sys/dev/block/{id}/../queue/read_ahead_kb").into(),
+    ]
+}
+
+/// A `read_ahead_kb` file's value, in bytes.
+fn parse_readahead_kb(text: &str) -> Option<u64> {
+    text.trim().parse::<u64>().ok().map(|kib| kib * 1024)
+}
+
+/// Memory-mapped files read together by one pass, as many as a budget must hold a
+/// read-ahead window of each for: above that, a map's read-around evicts the others'.
+const READAHEAD_STREAMS: u64 = 16;
+
+/// Whether a stage with `budget` bytes should tell the kernel that its memory maps of files
+/// on a device reading ahead `readahead` bytes are read in no order (`MADV_RANDOM`: a
+/// miss reads its page alone): when the read-ahead windows of the streams a pass reads
+/// together would not fit in the budget. Else the kernel's read-ahead serves the
+/// passes that read the maps in order far better than page-sized reads.
+///
+/// Measured on this project's machine (`benches/results/2026-12-25-readahead.md`): with 8
+/// MiB of read-ahead the 32M torus's solve under a 160 MiB cap (`--memory 96M`) did not
+/// finish in 10 minutes with the default advice and took 203 s with `MADV_RANDOM`; the
+/// 1M torus's extraction took 76 s against 27 s under the same cap and budget, and 17 s
+/// against 22 s under a 325 MiB cap with `--memory 162M`, where the default advice wins.
+pub fn maps_read_at_random(readahead: Option<u64>, budget: u64) -> bool {
+    readahead.is_some_and(|bytes| bytes.saturating_mul(READAHEAD_STREAMS) > budget)
+}
+
+/// The warning for a run under a cgroup memory limit (`cap`) whose job folder's device
+/// reads ahead `readahead` bytes, when that is more than [`READAHEAD_WARN_BYTES`]: the
+/// stages' memory maps would read that much around every miss. `None` otherwise.
+pub fn readahead_warning(readahead: u64, cap: u64) -> Option<String> {
+    (readahead > READAHEAD_WARN_BYTES).then(|| {
+        format!(
+            "the job folder's device reads ahead {} around every page the stages' memory \
+             maps miss; under this process's memory limit of {} the solve and the \
+             extraction then read their files many times over and run several times \
+             slower. Linux's default of 128 KiB avoids that (the device's read_ahead_kb \
+             under /sys/class/bdi, or `blockdev --setra`)",
+            format_size(readahead),
+            format_size(cap)
+        )
+    })
+}
+
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn readahead_is_read_from_sysfs_in_bytes_and_warned_of_above_a_mebibyte() {
+        assert_eq!(parse_readahead_kb("8192\n"), Some(8 << 20));
+        assert_eq!(parse_readahead_kb("garbage"), None);
+        assert!(readahead_candidates(8, 1)[0].ends_with("8:1/read_ahead_kb"));
+        assert_eq!(readahead_bytes(std::path::Path::new("/no/such/path")), None);
+        let warned = readahead_warning(8 << 20, 160 << 20).expect("8 MiB is warned of");
+        assert!(
+            warned.contains("8.0M") && warned.contains("160.0M"),
+            "{warned}"
+        );
+        assert_eq!(readahead_warning(128 << 10, 160 << 20), None);
+        // 16 windows of 8 MiB fit in 162 MiB, not in 96 MiB; 128 KiB ones fit in both.
+        assert!(!maps_read_at_random(Some(8 << 20), 162 << 20));
+        assert!(maps_read_at_random(Some(8 << 20), 96 << 20));
+        assert!(!maps_read_at_random(Some(128 << 10), 96 << 20));
+        assert!(!maps_read_at_random(None, 1 << 20));
+    }
+
     use super::*;
 
     #[test]

@@ -603,6 +603,7 @@ impl Job {
     pub fn solve(&self, params: &PoissonParams) -> Result<SolveReport> {
         let _lock = self.exclusive()?;
         self.warn_if_degenerate();
+        self.warn_if_readahead_thrashes();
         let _observed = self.observed();
         let _stage = progress::stage(Stage::Solve);
         let start = Instant::now();
@@ -678,6 +679,7 @@ impl Job {
         halo: u32,
     ) -> Result<poisson::SlabTaskReport> {
         let _run = self.task_run(Stage::Solve, Some((u64::from(task), u64::from(tasks))))?;
+        self.warn_if_readahead_thrashes();
         poisson::slab::solve_slab_task(self.path(), params, Some(self.memory), task, tasks, halo)
     }
 
@@ -740,6 +742,22 @@ impl Job {
         }
     }
 
+    /// Warns, once per process, when the process has a memory limit and the job folder's
+    /// device reads ahead so much that the stages' memory maps would thrash under it
+    /// (`memory::readahead_warning`).
+    fn warn_if_readahead_thrashes(&self) {
+        static WARNED: std::sync::Once = std::sync::Once::new();
+        let Some(cap) = memory::cgroup_limit() else {
+            return;
+        };
+        let Some(readahead) = memory::readahead_bytes(self.path()) else {
+            return;
+        };
+        if let Some(warning) = memory::readahead_warning(readahead, cap) {
+            WARNED.call_once(|| log::warn!("{warning}"));
+        }
+    }
+
     fn lock_solution(&self) -> std::sync::MutexGuard<'_, Option<Solution>> {
         // A panic elsewhere cannot leave the option half-set.
         self.solution.lock().unwrap_or_else(|e| e.into_inner())
@@ -784,11 +802,27 @@ impl Job {
         write: &WriteOptions,
     ) -> Result<ExtractReport> {
         let _lock = self.exclusive()?;
+        let meter = super::stats::StageMeter::start("extract");
         let (sink, report) =
             self.extract_into(params, output, |schema| create_sink(output, schema, write))?;
         sink.finish()?;
         self.finish_assembly(output, &report)?;
+        let counts = serde_json::json!({
+            "vertices": report.vertices,
+            "triangles": report.triangles,
+            "chunks_contoured": report.chunks.contoured,
+            "chunks_reused": report.chunks.reused,
+        });
+        self.record_stage(&meter.finish(false, counts))?;
         Ok(report)
+    }
+
+    /// Sets the stage's entry of `stats.json` (`"extract"` for a stand-alone extraction;
+    /// a whole run records its stages under `"reconstruct"` too).
+    fn record_stage(&self, stats: &super::stats::StageStats) -> Result<()> {
+        let value = serde_json::to_value(stats)
+            .map_err(|e| Error::format(self.dir.stats(), format!("cannot encode stats: {e}")))?;
+        self.dir.set_stats_entry(stats.name, value)
     }
 
     /// Extracts the surface into a mesh in memory (positions in input coordinates).
@@ -839,6 +873,7 @@ impl Job {
             return self.extract_from_pieces(params, output, found, open);
         }
         let given = self.lock_solution().take();
+        self.warn_if_readahead_thrashes();
         let _observed = self.observed();
         let extract_stage = progress::stage(Stage::Extract);
         // A rerun whose chunk files are all there and sound contours nothing: the solution
@@ -1191,10 +1226,14 @@ impl Job {
             (None, None) => return Err(self.extract_error(ExtractError::NoIsoValue)),
         };
         let store = OctreeStore::open(&self.dir.store())?;
-        // Contouring looks the store and the solution up chunk by chunk, not in file order.
-        store.advise_random_access();
-        if let Some(solution) = &solution {
-            solution.advise_random_access();
+        // Contouring looks the store and the solution up chunk by chunk, not in file order:
+        // when the budget is small against the device's read-ahead, a miss should read its
+        // page alone, else the read-ahead around it serves the chunk's next lookups.
+        if memory::maps_read_at_random(memory::readahead_bytes(self.path()), self.memory) {
+            store.advise_random_access();
+            if let Some(solution) = &solution {
+                solution.advise_random_access();
+            }
         }
         if let Some(asked) = params.chunk_depth.filter(|&c| c > store.depth()) {
             return Err(self.extract_error(ExtractError::ChunkDepthTooDeep {

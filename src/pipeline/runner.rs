@@ -91,6 +91,11 @@ struct RunRecord<'a> {
     inputs: Vec<String>,
     depth: u8,
     memory_budget: u64,
+    /// The process's cgroup memory limit, when it has one.
+    memory_limit: Option<u64>,
+    /// The read-ahead of the job folder's device (`memory::readahead_bytes`): what a
+    /// memory map's page fault reads there, which decides a capped run's reads.
+    readahead_bytes: Option<u64>,
     point_weight: f64,
     /// Every solver option.
     solver: &'a PoissonParams,
@@ -132,6 +137,8 @@ pub fn run(
             inputs: record_inputs.clone(),
             depth: params.depth,
             memory_budget: job.memory(),
+            memory_limit: crate::memory::cgroup_limit(),
+            readahead_bytes: crate::memory::readahead_bytes(job.path()),
             point_weight: params.solver.point_weight,
             solver: &params.solver,
             normals: format!("{:?}", params.normals.mode).to_lowercase(),

@@ -14,7 +14,7 @@ use crate::error::{Error, Result};
 use crate::job::JobDir;
 use crate::octree::flush::BackgroundFlush;
 use crate::octree::OctreeStore;
-use crate::poisson::storage::{scratch_for, SolveDir, SolveState, STATE_VERSION};
+use crate::poisson::storage::{self, scratch_for, SolveDir, SolveState, STATE_VERSION};
 use crate::poisson::{LevelReport, PoissonParams, PoissonSolver, SetupPhase, Solution, TreeInput};
 
 /// Solves the store of job `job`, resuming from the levels a previous run saved, saving each
@@ -49,6 +49,7 @@ pub(crate) fn solve_job_phases(
     mut on_level: impl FnMut(&LevelReport, bool),
 ) -> Result<Solution> {
     let store = OctreeStore::open(&JobDir::new(job).store())?;
+    storage::advise_store(&store, memory);
     // An ingest that left its store unflushed leaves the flush to this stage: the disk is idle
     // while the solver computes (see `octree::flush`).
     let store_flush = BackgroundFlush::start(&JobDir::new(job).store())?;

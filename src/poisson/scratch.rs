@@ -24,6 +24,9 @@ pub struct Scratch {
     dir: Option<PathBuf>,
     /// Arrays of at least this many bytes go to files.
     threshold: u64,
+    /// The files' maps are read in no order (`memory::maps_read_at_random` for the
+    /// folder's device and the budget, 64 thresholds).
+    random: bool,
 }
 
 impl Scratch {
@@ -50,9 +53,11 @@ impl Scratch {
                 }
             }
         }
+        let budget = threshold.saturating_mul(64);
         Ok(Scratch {
             dir: Some(dir.to_path_buf()),
             threshold,
+            random: crate::memory::maps_read_at_random(crate::memory::readahead_bytes(dir), budget),
         })
     }
 
@@ -96,6 +101,13 @@ impl Scratch {
         }
     }
 
+    /// Advises a new array's map as the folder's device and the budget want.
+    fn advise<T: bytemuck::Pod>(&self, v: &MappedVec<T>) {
+        if self.random {
+            v.advise_random();
+        }
+    }
+
     /// The file for an array of `bytes` bytes named `what`, or `None` for anonymous memory.
     fn file_for(&self, bytes: u64, what: &str) -> Option<PathBuf> {
         let dir = self.dir.as_ref()?;
@@ -114,6 +126,7 @@ impl Scratch {
         let bytes = (len * std::mem::size_of::<T>()) as u64;
         let mut v = MappedVec::new(len, self.file_for(bytes, what))?;
         v.len = len;
+        self.advise(&v);
         Ok(v)
     }
 
@@ -149,6 +162,7 @@ impl Scratch {
             len,
             self.file_for((len * std::mem::size_of::<T>()) as u64, what),
         )?;
+        self.advise(&v);
         for value in values {
             v.push(value);
         }

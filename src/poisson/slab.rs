@@ -395,6 +395,7 @@ fn open_for_slabs(
     scratch_dir: &Path,
 ) -> Result<(OctreeStore, Scratch)> {
     let store = OctreeStore::open(&dir.store())?;
+    storage::advise_store(&store, memory);
     let slabs = dir.solve_slabs_dir();
     std::fs::create_dir_all(&slabs).map_err(|e| Error::io(&slabs, e))?;
     let scratch = match memory {

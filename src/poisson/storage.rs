@@ -258,6 +258,18 @@ impl SolveDir {
 /// per-node arrays together stay well inside it).
 pub(crate) const SCRATCH_SHARE: u64 = 64;
 
+/// Advises the store's maps for reads in no order when the budget is small against the
+/// read-ahead of the job's device (`memory::maps_read_at_random`); else leaves the kernel's
+/// read-ahead to serve the passes that read the store in order.
+pub(crate) fn advise_store(store: &crate::octree::OctreeStore, memory: Option<u64>) {
+    let Some(budget) = memory else {
+        return;
+    };
+    if crate::memory::maps_read_at_random(crate::memory::readahead_bytes(store.dir()), budget) {
+        store.advise_random_access();
+    }
+}
+
 /// The placement of a solve's per-node arrays under a `memory` budget: files in
 /// `DIR/solve/scratch/` for every array of at least 1/64 of the budget.
 pub(crate) fn scratch_for(dir: &SolveDir, memory: Option<u64>) -> Result<Scratch> {

@@ -85,6 +85,22 @@ fn info_reports_every_stage_of_a_finished_job() {
     let assembly = stage(&after, "assembly");
     assert_eq!(assembly["state"], "done");
     let mesh = octosurf::io::read_mesh(&out).expect("mesh");
+    // Each stand-alone stage measured itself into stats.json: the extraction too.
+    let stats: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(Path::new(&job).join("stats.json")).expect("stats.json"),
+    )
+    .expect("stats are JSON");
+    let extracted = &stats["extract"];
+    assert_eq!(
+        extracted["counts"]["triangles"].as_u64(),
+        Some(mesh.faces.len() as u64),
+        "{stats}"
+    );
+    assert_eq!(extracted["counts"]["chunks_contoured"].as_u64(), Some(64));
+    for field in ["bytes_read", "bytes_written", "peak_resident_bytes"] {
+        assert!(extracted[field].is_u64(), "{field} missing: {stats}");
+    }
+    assert!(stats["solve"]["bytes_written"].is_u64(), "{stats}");
     let detail = assembly["detail"].as_str().expect("detail");
     assert!(
         detail.contains(&format!("{} triangles", mesh.faces.len())) && detail.contains(out_arg),
