@@ -345,6 +345,11 @@ pub fn maps_read_at_random(readahead: Option<u64>, budget: u64) -> bool {
     readahead.is_some_and(|bytes| bytes.saturating_mul(READAHEAD_STREAMS) > budget)
 }
 
+/// [`maps_read_at_random`] for files under `path` (its device's [`readahead_bytes`]).
+pub fn maps_under_read_at_random(path: &std::path::Path, budget: u64) -> bool {
+    maps_read_at_random(readahead_bytes(path), budget)
+}
+
 /// The warning for a run under a cgroup memory limit (`cap`) whose job folder's device
 /// reads ahead `readahead` bytes, when that is more than [`READAHEAD_WARN_BYTES`]: the
 /// stages' memory maps would read that much around every miss. `None` otherwise.
@@ -364,6 +369,8 @@ pub fn readahead_warning(readahead: u64, cap: u64) -> Option<String> {
 
 #[cfg(test)]
 mod tests {
+    use super::*;
+
     #[test]
     fn readahead_is_read_from_sysfs_in_bytes_and_warned_of_above_a_mebibyte() {
         assert_eq!(parse_readahead_kb("8192\n"), Some(8 << 20));
@@ -382,8 +389,6 @@ mod tests {
         assert!(!maps_read_at_random(Some(128 << 10), 96 << 20));
         assert!(!maps_read_at_random(None, 1 << 20));
     }
-
-    use super::*;
 
     #[test]
     fn cgroup_limit_files_parse_bytes_and_no_limit() {

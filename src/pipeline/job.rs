@@ -1229,7 +1229,7 @@ impl Job {
         // Contouring looks the store and the solution up chunk by chunk, not in file order:
         // when the budget is small against the device's read-ahead, a miss should read its
         // page alone, else the read-ahead around it serves the chunk's next lookups.
-        if memory::maps_read_at_random(memory::readahead_bytes(self.path()), self.memory) {
+        if memory::maps_under_read_at_random(self.path(), self.memory) {
             store.advise_random_access();
             if let Some(solution) = &solution {
                 solution.advise_random_access();

@@ -25,7 +25,7 @@ pub struct Scratch {
     /// Arrays of at least this many bytes go to files.
     threshold: u64,
     /// The files' maps are read in no order (`memory::maps_read_at_random` for the
-    /// folder's device and the budget, 64 thresholds).
+    /// folder's device and the budget, [`Scratch::window_bytes`]).
     random: bool,
 }
 
@@ -53,12 +53,13 @@ impl Scratch {
                 }
             }
         }
-        let budget = threshold.saturating_mul(64);
-        Ok(Scratch {
+        let mut scratch = Scratch {
             dir: Some(dir.to_path_buf()),
             threshold,
-            random: crate::memory::maps_read_at_random(crate::memory::readahead_bytes(dir), budget),
-        })
+            random: false,
+        };
+        scratch.random = crate::memory::maps_under_read_at_random(dir, scratch.window_bytes());
+        Ok(scratch)
     }
 
     /// The scratch folder, if any.

@@ -265,7 +265,7 @@ pub(crate) fn advise_store(store: &crate::octree::OctreeStore, memory: Option<u6
     let Some(budget) = memory else {
         return;
     };
-    if crate::memory::maps_read_at_random(crate::memory::readahead_bytes(store.dir()), budget) {
+    if crate::memory::maps_under_read_at_random(store.dir(), budget) {
         store.advise_random_access();
     }
 }
